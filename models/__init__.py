@@ -1,0 +1,42 @@
+"""armstack.models: robot models and their discrete-time dynamics.
+
+``load_arm`` gives an ``Arm`` (Pinocchio dynamics of a URDF arm with analytic
+derivatives); ``Arm.discretize`` gives a ``DiscreteDynamics`` x+ = f(x, u) with
+exact Jacobians, the interface every solver in ``stack`` is written against.
+"""
+
+from models.arm import Arm, load_arm
+from models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
+from models.errors import (
+    ArmstackError,
+    LimitError,
+    NonFiniteError,
+    ShapeError,
+    SimulationError,
+    SolverError,
+    SpecError,
+    UnknownNameError,
+    URDFError,
+)
+from models.registry import ARMS, ArmSpec, registered_names
+
+__all__ = [
+    "ARMS",
+    "INTEGRATORS",
+    "Arm",
+    "ArmDynamics",
+    "ArmSpec",
+    "ArmstackError",
+    "DiscreteDynamics",
+    "DiscreteDynamicsBase",
+    "LimitError",
+    "NonFiniteError",
+    "ShapeError",
+    "SimulationError",
+    "SolverError",
+    "SpecError",
+    "URDFError",
+    "UnknownNameError",
+    "load_arm",
+    "registered_names",
+]

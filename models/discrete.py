@@ -1,0 +1,238 @@
+"""Discrete-time dynamics x+ = f(x, u) and their exact Jacobians.
+
+For an arm, x = [q, v] [nx = nq + nv], u = tau [nu], a = ABA(q, v, u).
+
+semi_implicit_euler (default; Crocoddyl's IntegratedActionModelEuler)::
+
+    v+ = v + dt a,    q+ = q + dt v+
+
+rk4: classic 4-stage Runge-Kutta on xdot = F(x, u) = [v, a(q, v, u)], with u
+held constant over the step (zero-order hold).
+
+Jacobians fx = df/dx [nx, nx] and fu = df/du [nx, nu] are the exact derivatives
+of the discrete map, by the chain rule through the integrator from Pinocchio's
+analytic ABA derivatives (``computeABADerivatives``); finite differences are for
+tests only.  Trajectories are time-first: xs [N+1, nx], us [N, nu],
+fxs [N, nx, nx], fus [N, nx, nu].
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import pinocchio as pin
+
+from models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
+
+INTEGRATORS = ("semi_implicit_euler", "rk4")
+
+
+@runtime_checkable
+class DiscreteDynamics(Protocol):
+    """What the solvers in ``stack`` need from a model.
+
+    Attributes:
+        nx, nu: state and control dimensions.
+        dt: time step (s).
+        u_lower, u_upper: [nu] control bounds (-inf/inf where none).
+    """
+
+    nx: int
+    nu: int
+    dt: float
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+
+    def step(self, x, u) -> np.ndarray:
+        """x+ [nx]."""
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """(fx [nx, nx], fu [nx, nu]) at (x, u)."""
+
+    def rollout(self, x0, us) -> np.ndarray:
+        """xs [N+1, nx] from x0 [nx] under us [N, nu]."""
+
+    def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        """(fxs [N, nx, nx], fus [N, nx, nu]) at (xs[k], us[k]), k < N."""
+
+
+class DiscreteDynamicsBase:
+    """Shared checks and trajectory loops for ``DiscreteDynamics`` models.
+
+    Subclasses set ``nx, nu, dt, u_lower, u_upper`` and implement the unchecked
+    kernels ``_step(x, u)`` and ``_derivatives(x, u)``; they may override
+    ``_derivatives_along`` with a faster batched version.
+    """
+
+    nx: int
+    nu: int
+    dt: float
+
+    def step(self, x, u) -> np.ndarray:
+        return self._step(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        return self._derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
+
+    def rollout(self, x0, us) -> np.ndarray:
+        x0 = expect_vector(x0, self.nx, "x0")
+        us = self._check_us(us)
+        xs = np.empty((len(us) + 1, self.nx))
+        xs[0] = x0
+        for k, u in enumerate(us):
+            xs[k + 1] = self._step(xs[k], u)
+        return xs
+
+    def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        us = self._check_us(us)
+        N = len(us)
+        xs = np.asarray(xs, dtype=float)
+        if xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1):
+            raise_shape = f"xs: expected ({N + 1}, {self.nx}) or ({N}, {self.nx}), got {xs.shape}"
+            from models.errors import ShapeError
+
+            raise ShapeError(raise_shape)
+        expect_finite(xs[:N], "xs")
+        return self._derivatives_along(xs[:N], us)
+
+    def _check_us(self, us) -> np.ndarray:
+        us = np.asarray(us, dtype=float)
+        if us.ndim != 2 or us.shape[1] != self.nu:
+            expect_shape(us, (len(us) if us.ndim else 0, self.nu), "us")
+        return expect_finite(us, "us")
+
+    def _derivatives_along(self, xs, us):
+        N = len(us)
+        fxs, fus = np.empty((N, self.nx, self.nx)), np.empty((N, self.nx, self.nu))
+        for k in range(N):
+            fxs[k], fus[k] = self._derivatives(xs[k], us[k])
+        return fxs, fus
+
+
+class ArmDynamics(DiscreteDynamicsBase):
+    """The discretised arm: x = [q, v], u = tau.
+
+    Holds its own Pinocchio ``Data`` (not shared with the ``Arm``), so one
+    instance per thread.
+
+    Args:
+        arm: a ``models.Arm``.
+        dt: time step (s), finite and > 0.
+        integrator: "semi_implicit_euler" or "rk4".
+    """
+
+    def __init__(self, arm, dt: float, integrator: str = "semi_implicit_euler"):
+        self.arm = arm
+        self.dt = expect_positive(dt, "dt")
+        self.integrator = expect_option(integrator, INTEGRATORS, "integrator")
+        self.model = arm.model
+        self.data = arm.model.createData()
+        n = arm.nv
+        self.nq, self.nv, self.nx, self.nu = arm.nq, n, arm.nq + n, arm.nu
+        self.u_lower = -arm.torque_limits
+        self.u_upper = arm.torque_limits
+        # Views into the Data fields computeABADerivatives writes; they stay
+        # valid for the life of self.data, and are copied before being kept.
+        self._da_dq, self._da_dv, self._da_du = self.data.ddq_dq, self.data.ddq_dv, self.data.Minv
+        dt = self.dt
+        # Semi-implicit Euler: [fx | fu] = E + [dt^2 D; dt D] with
+        # D = [da_dq | da_dv | da_du] [n, 3n] and E constant.
+        E = np.zeros((2, n, 3 * n))
+        E[0, :, :n] = np.eye(n)
+        E[0, :, n : 2 * n] = dt * np.eye(n)
+        E[1, :, n : 2 * n] = np.eye(n)
+        self._E = E
+        self._g = np.array([dt * dt, dt]).reshape(2, 1, 1)
+        self._eye = np.eye(n)
+        if self.integrator == "rk4":
+            self._step = self._step_rk4
+            self._derivatives = self._derivatives_rk4
+            self._derivatives_along = super()._derivatives_along
+
+    def __repr__(self) -> str:
+        return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
+
+    # ---------------------------------------------------- semi-implicit Euler
+    def _step(self, x, u):
+        n = self.nq
+        a = pin.aba(self.model, self.data, x[:n], x[n:], u)
+        v_next = x[n:] + self.dt * a
+        return np.concatenate((x[:n] + self.dt * v_next, v_next))
+
+    def _derivatives(self, x, u):
+        n = self.nq
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
+        D = np.concatenate((self._da_dq, self._da_dv, self._da_du), axis=1)
+        J = (self._E + self._g * D).reshape(2 * n, 3 * n)
+        return J[:, : 2 * n], J[:, 2 * n :]
+
+    def _derivatives_along(self, xs, us):
+        n, N, dt = self.nq, len(us), self.dt
+        A = np.empty((N, n, n))
+        B = np.empty((N, n, n))
+        C = np.empty((N, n, n))
+        cabd, model, data = pin.computeABADerivatives, self.model, self.data
+        dq, dv, du = self._da_dq, self._da_dv, self._da_du
+        qs, vs = xs[:, :n], xs[:, n:]
+        for k in range(N):
+            cabd(model, data, qs[k], vs[k], us[k])
+            A[k] = dq
+            B[k] = dv
+            C[k] = du
+        # Chain rule, batched over the horizon.
+        fxs = np.empty((N, 2 * n, 2 * n))
+        fus = np.empty((N, 2 * n, n))
+        fxs[:, n:, :n] = dt * A
+        fxs[:, n:, n:] = dt * B + self._eye
+        fus[:, n:] = dt * C
+        fxs[:, :n] = dt * fxs[:, n:]
+        fxs[:, :n, :n] += self._eye
+        fus[:, :n] = dt * fus[:, n:]
+        return fxs, fus
+
+    # -------------------------------------------------------------------- RK4
+    def _F(self, x, u):
+        n = self.nq
+        return np.concatenate((x[n:], pin.aba(self.model, self.data, x[:n], x[n:], u)))
+
+    def _F_derivatives(self, x, u):
+        """Continuous Jacobians Fx [nx, nx], Fu [nx, nu] and F(x, u)."""
+        n = self.nq
+        dq, dv, du = pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
+        Fx = np.zeros((2 * n, 2 * n))
+        Fx[:n, n:] = self._eye
+        Fx[n:, :n] = dq
+        Fx[n:, n:] = dv
+        Fu = np.zeros((2 * n, n))
+        Fu[n:] = du
+        F = np.concatenate((x[n:], self.data.ddq))
+        return F, Fx, Fu
+
+    def _step_rk4(self, x, u):
+        h = self.dt
+        k1 = self._F(x, u)
+        k2 = self._F(x + 0.5 * h * k1, u)
+        k3 = self._F(x + 0.5 * h * k2, u)
+        k4 = self._F(x + h * k3, u)
+        return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def _derivatives_rk4(self, x, u):
+        h, I = self.dt, np.eye(self.nx)
+        k1, A1, B1 = self._F_derivatives(x, u)
+        dk1x, dk1u = A1, B1
+        k2, A2, B2 = self._F_derivatives(x + 0.5 * h * k1, u)
+        dk2x, dk2u = A2 @ (I + 0.5 * h * dk1x), A2 @ (0.5 * h * dk1u) + B2
+        k3, A3, B3 = self._F_derivatives(x + 0.5 * h * k2, u)
+        dk3x, dk3u = A3 @ (I + 0.5 * h * dk2x), A3 @ (0.5 * h * dk2u) + B3
+        _, A4, B4 = self._F_derivatives(x + h * k3, u)
+        dk4x, dk4u = A4 @ (I + h * dk3x), A4 @ (h * dk3u) + B4
+        fx = I + (h / 6.0) * (dk1x + 2 * dk2x + 2 * dk3x + dk4x)
+        fu = (h / 6.0) * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
+        return fx, fu
+
+    # ------------------------------------------------------ continuous model
+    def continuous_derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """(A [nx, nx], B [nx, nu]) of xdot = F(x, u) = [v, ABA(q, v, u)]."""
+        _, Fx, Fu = self._F_derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
+        return Fx, Fu

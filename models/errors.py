@@ -1,0 +1,46 @@
+"""Typed exceptions shared by every armstack layer.
+
+Every error a user can foresee (a wrong shape, an unknown name, a bad limit, a
+malformed URDF) is raised as one of these, with a message that names the bad
+value and says what was expected.  Each class also derives from the builtin
+exception a caller would naturally catch (``ValueError``, ``KeyError``-like
+lookups are ``ValueError`` too, ``RuntimeError`` for failures at run time).
+"""
+
+from __future__ import annotations
+
+
+class ArmstackError(Exception):
+    """Base class of every armstack exception."""
+
+
+class ShapeError(ArmstackError, ValueError):
+    """An array has the wrong shape: ``"Q: expected (4, 4), got (4, 3)"``."""
+
+
+class NonFiniteError(ArmstackError, ValueError):
+    """An array holds NaN or infinity where finite numbers are required."""
+
+
+class UnknownNameError(ArmstackError, ValueError):
+    """A name (arm, frame, joint, option) is not one of the known ones."""
+
+
+class URDFError(ArmstackError, ValueError):
+    """A URDF file is missing, malformed, or describes no usable arm."""
+
+
+class LimitError(ArmstackError, ValueError):
+    """A limit (torque, position, velocity) is malformed or cannot be met."""
+
+
+class SpecError(ArmstackError, ValueError):
+    """A problem specification is incomplete or inconsistent."""
+
+
+class SolverError(ArmstackError, RuntimeError):
+    """A numerical solver failed in a way its result cannot express."""
+
+
+class SimulationError(ArmstackError, RuntimeError):
+    """A simulation diverged or could not be run."""
