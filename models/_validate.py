@@ -40,14 +40,15 @@ def expect_finite(arr: np.ndarray, name: str) -> np.ndarray:
         return arr
     idx = tuple(int(i) for i in np.argwhere(bad)[0])
     where = idx[0] if len(idx) == 1 else idx
-    raise NonFiniteError(f"{name}: expected finite values, got {arr[idx]!r} at index {where}")
+    raise NonFiniteError(f"{name}: expected finite values, got {float(arr[idx])!r} at index {where}")
 
 
 def expect_vector(a, n: int, name: str) -> np.ndarray:
     """Return ``a`` as a finite float vector of length ``n``."""
-    arr = a if isinstance(a, np.ndarray) and a.dtype == np.float64 else np.asarray(a, dtype=float)
-    if arr.shape != (n,):
-        expect_shape(arr, (n,), name)
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,):
+        arr = a
+    else:
+        arr = expect_shape(a, (n,), name)
     return expect_finite(arr, name)
 
 

@@ -82,6 +82,15 @@ class Arm:
         self.velocity_limits = np.where(vel > 0, vel, np.inf)
         for arr in (self.position_lower, self.position_upper, self.velocity_limits):
             arr.setflags(write=False)
+        # Frame name -> id.  A name may be shared by a joint frame and a body
+        # frame (URDF allows a joint and a link of the same name); the body or
+        # operational frame wins, as it is the one a user means.
+        self._frame_ids: dict[str, int] = {}
+        rank = {pin.FrameType.BODY: 0, pin.FrameType.OP_FRAME: 1}
+        for fid, f in enumerate(model.frames):
+            best = self._frame_ids.get(f.name)
+            if best is None or rank.get(f.type, 2) < rank.get(model.frames[best].type, 2):
+                self._frame_ids[f.name] = fid
         self.ee_frame = self._check_frame(ee_frame)
         self.reference_q = np.array(reference_q, dtype=float)
         self.reference_q.setflags(write=False)
@@ -93,10 +102,10 @@ class Arm:
     @property
     def frame_names(self) -> list[str]:
         """All frame names of the model, in model order."""
-        return [f.name for f in self.model.frames]
+        return list(self._frame_ids)
 
     def _check_frame(self, frame: str) -> str:
-        if not isinstance(frame, str) or not self.model.existFrame(frame):
+        if not isinstance(frame, str) or frame not in self._frame_ids:
             raise UnknownNameError(
                 f"unknown frame {frame!r} on arm {self.name!r}; available frames: "
                 + ", ".join(self.frame_names)
@@ -105,7 +114,7 @@ class Arm:
 
     def frame_id(self, frame: str | None = None) -> int:
         """Pinocchio id of ``frame`` (default: the end-effector frame)."""
-        return self.model.getFrameId(self._check_frame(self.ee_frame if frame is None else frame))
+        return self._frame_ids[self._check_frame(self.ee_frame if frame is None else frame)]
 
     def _q(self, q) -> np.ndarray:
         return expect_vector(q, self.nq, "q")
@@ -280,7 +289,7 @@ def _check_torque_limits(model: pin.Model, limits, source: str, path: Path) -> n
     for i, val in enumerate(arr):
         if np.isnan(val) or val < 0:
             raise LimitError(
-                f"torque_limits[{i}] ({names[i]}): expected a positive number, got {val!r}"
+                f"torque_limits[{i}] ({names[i]}): expected a positive number, got {float(val)!r}"
             )
         if val == 0:
             hint = " (the URDF gives 0, i.e. none: pass torque_limits=...)" if source == "urdf" else ""

@@ -23,6 +23,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
+from models import _kernels
 from models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
 
 INTEGRATORS = ("semi_implicit_euler", "rk4")
@@ -135,60 +136,107 @@ class ArmDynamics(DiscreteDynamicsBase):
         # Views into the Data fields computeABADerivatives writes; they stay
         # valid for the life of self.data, and are copied before being kept.
         self._da_dq, self._da_dv, self._da_du = self.data.ddq_dq, self.data.ddq_dv, self.data.Minv
-        dt = self.dt
-        # Semi-implicit Euler: [fx | fu] = E + [dt^2 D; dt D] with
-        # D = [da_dq | da_dv | da_du] [n, 3n] and E constant.
-        E = np.zeros((2, n, 3 * n))
-        E[0, :, :n] = np.eye(n)
-        E[0, :, n : 2 * n] = dt * np.eye(n)
-        E[1, :, n : 2 * n] = np.eye(n)
-        self._E = E
-        self._g = np.array([dt * dt, dt]).reshape(2, 1, 1)
+        self._x_shape, self._u_shape = (self.nx,), (self.nu,)
         self._eye = np.eye(n)
         if self.integrator == "rk4":
             self._step = self._step_rk4
             self._derivatives = self._derivatives_rk4
             self._derivatives_along = super()._derivatives_along
+            self.step = super().step
+            self.derivatives = super().derivatives
+            self.derivatives_along = super().derivatives_along
 
     def __repr__(self) -> str:
         return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
 
     # ---------------------------------------------------- semi-implicit Euler
-    def _step(self, x, u):
+    def _fast(self, x, u) -> bool:
+        """True when x, u are float64 vectors of the right length (the common
+        case; anything else takes the checked path, which converts or raises)."""
+        return (
+            x.__class__ is np.ndarray
+            and u.__class__ is np.ndarray
+            and x.shape == self._x_shape
+            and u.shape == self._u_shape
+            and x.dtype == np.float64
+            and u.dtype == np.float64
+        )
+
+    def step(self, x, u) -> np.ndarray:
+        if not self._fast(x, u):
+            return super().step(x, u)
+        x_next, finite = self._step_checked(x, u)
+        if not finite:
+            expect_finite(x, "x")
+            expect_finite(u, "u")
+        return x_next
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        # _fast inlined: this is the hottest call of the single-knot API.
+        if not (
+            x.__class__ is np.ndarray
+            and u.__class__ is np.ndarray
+            and x.shape == self._x_shape
+            and u.shape == self._u_shape
+            and x.dtype == np.float64
+            and u.dtype == np.float64
+        ):
+            return super().derivatives(x, u)
         n = self.nq
-        a = pin.aba(self.model, self.data, x[:n], x[n:], u)
-        v_next = x[n:] + self.dt * a
-        return np.concatenate((x[:n] + self.dt * v_next, v_next))
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
+        fx, fu, finite = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+        if not finite:
+            expect_finite(x, "x")
+            expect_finite(u, "u")
+        return fx, fu
+
+    def _step_checked(self, x, u):
+        n = self.nq
+        return _kernels.sie_update(x, pin.aba(self.model, self.data, x[:n], x[n:], u), self.dt)
+
+    def _step(self, x, u):
+        return self._step_checked(x, u)[0]
 
     def _derivatives(self, x, u):
         n = self.nq
         pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
-        D = np.concatenate((self._da_dq, self._da_dv, self._da_du), axis=1)
-        J = (self._E + self._g * D).reshape(2 * n, 3 * n)
-        return J[:, : 2 * n], J[:, 2 * n :]
+        fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+        return fx, fu
 
-    def _derivatives_along(self, xs, us):
-        n, N, dt = self.nq, len(us), self.dt
-        A = np.empty((N, n, n))
-        B = np.empty((N, n, n))
-        C = np.empty((N, n, n))
+    def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        fast = (
+            xs.__class__ is np.ndarray
+            and us.__class__ is np.ndarray
+            and xs.dtype == np.float64
+            and us.dtype == np.float64
+            and us.ndim == 2
+            and us.shape[1] == self.nu
+            and xs.ndim == 2
+            and xs.shape[1] == self.nx
+            and xs.shape[0] in (len(us), len(us) + 1)
+        )
+        if not fast:
+            return super().derivatives_along(xs, us)
+        fxs, fus, finite = self._sie_along(xs[: len(us)], us)
+        if not finite:
+            expect_finite(xs[: len(us)], "xs")
+            expect_finite(us, "us")
+        return fxs, fus
+
+    def _sie_along(self, xs, us):
+        n, N = self.nq, len(us)
+        A, B, C = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n))
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
-        qs, vs = xs[:, :n], xs[:, n:]
-        for k in range(N):
-            cabd(model, data, qs[k], vs[k], us[k])
+        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], us)):
+            cabd(model, data, q, v, u)
             A[k] = dq
             B[k] = dv
             C[k] = du
-        # Chain rule, batched over the horizon.
-        fxs = np.empty((N, 2 * n, 2 * n))
-        fus = np.empty((N, 2 * n, n))
-        fxs[:, n:, :n] = dt * A
-        fxs[:, n:, n:] = dt * B + self._eye
-        fus[:, n:] = dt * C
-        fxs[:, :n] = dt * fxs[:, n:]
-        fxs[:, :n, :n] += self._eye
-        fus[:, :n] = dt * fus[:, n:]
+        return _kernels.sie_jacobians_along(A, B, C, self.dt, xs, us)
+
+    def _derivatives_along(self, xs, us):
+        fxs, fus, _ = self._sie_along(xs, us)
         return fxs, fus
 
     # -------------------------------------------------------------------- RK4

@@ -1,0 +1,38 @@
+# armstack: two commands set up everything on a fresh machine.
+#   make demo   create .venv if missing, install, run the default task -> out/
+#   make test   same venv, run the whole test suite
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.armstack-installed
+
+.PHONY: demo test install browser bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# Headless Chromium for the HTML replay tests (Debian package); the tests skip
+# with a message saying why when it cannot be installed.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+	      || echo "chromium could not be installed: browser tests will be skipped"; \
+	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
+
+demo: install
+	$(PY) scripts/demo.py
+
+test: install browser
+	$(PY) -m pytest
+
+bench: install
+	$(PY) scripts/bench_models.py
+
+clean:
+	rm -rf out .pytest_cache
