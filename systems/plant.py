@@ -23,7 +23,9 @@ draws:
   has none (``keep_damping=True`` keeps the viscous damping);
 - ``package://PKG/...`` mesh names become absolute paths, and every visual mesh
   Meshcat cannot draw (.stl, .dae, ...) is converted to .obj with trimesh, one
-  .obj per colour, the colour carried as the visual's URDF material.
+  .obj per colour, the colour carried as the visual's URDF material; a mesh of
+  more than ``MAX_MESH_FACES`` triangles is decimated to about that many, so
+  that HTML replays stay small (< 10 MB for every registered arm).
 
 Both the converted meshes and the URDF are cached (by default under
 ``~/.cache/armstack``: ``meshes/`` and ``urdf/``), keyed by the source files'
@@ -36,6 +38,7 @@ import hashlib
 import json
 import os
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import NamedTuple
@@ -46,11 +49,19 @@ from models import registry, urdf
 from models.errors import URDFError
 
 # Bump when the rewriting or conversion changes, so stale cache entries are ignored.
-_CACHE_VERSION = "2"
+_CACHE_VERSION = "3"
 # Mesh formats Drake's Meshcat draws as they are.
 MESHCAT_MESH_SUFFIXES = (".obj", ".gltf")
 # trimesh's colour for geometry that has none (STL): treated as "no colour".
 _TRIMESH_DEFAULT_RGBA = (102, 102, 102, 255)
+# Converted meshes with more triangles are decimated to about this many: the CAD
+# meshes of example-robot-data (up to 56k triangles a link) made the HTML
+# replays of panda and z1 46 MB and 68 MB; at 4000 a link every arm's is < 10 MB.
+MAX_MESH_FACES = 4000
+# Parts of a decimated mesh with at most this many triangles are kept as they are.
+_SMALL_PART_FACES = 200
+# Decimal digits of the .obj vertex coordinates: 1e-6 of a metre.
+_OBJ_DIGITS = 6
 
 
 def default_cache_dir() -> Path:
@@ -141,16 +152,49 @@ def _rgba_of(geometry) -> tuple[float, float, float, float] | None:
     return tuple(round(float(c), 4) for c in color[:4])
 
 
-def convert_mesh(src: Path, mesh_dir: Path) -> list[tuple[Path, tuple[float, ...] | None]]:
+def decimate(mesh, face_count: int):
+    """``mesh`` with about ``face_count`` triangles (quadric edge collapse).
+
+    Vertices at the same position are merged first (CAD exports split them at
+    every normal or texture seam, which would stop edges from collapsing);
+    colours, texture coordinates and normals are dropped, and the viewer
+    computes normals from the faces.  Uses ``fast_simplification`` (the
+    Fast-Quadric-Mesh-Simplification library) through trimesh.
+
+    Args:
+        mesh: a ``trimesh.Trimesh``.
+        face_count: target number of triangles (> 0).
+
+    Returns:
+        A new ``trimesh.Trimesh``; ``mesh`` itself when it has no more than
+        ``face_count`` triangles.
+    """
+    import trimesh
+
+    if len(mesh.faces) <= face_count:
+        return mesh
+    merged = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=True)
+    if len(merged.faces) <= face_count:
+        return merged
+    return merged.simplify_quadric_decimation(face_count=int(face_count))
+
+
+def convert_mesh(
+    src: Path, mesh_dir: Path, *, max_faces: int | None = MAX_MESH_FACES
+) -> list[tuple[Path, tuple[float, ...] | None]]:
     """Convert a mesh file to Wavefront .obj files Meshcat can draw, cached.
 
     The scene graph's transforms are applied, and geometry is grouped by
     colour: one .obj per colour.  Units and up-axis are taken as stored (every
-    registered arm's .dae is in metres, Z up).
+    registered arm's .dae is in metres, Z up).  A file with more than
+    ``max_faces`` triangles is decimated (see ``decimate``) to about that many,
+    shared among its colour parts in proportion to their size, which keeps
+    HTML replays small.
 
     Args:
         src: the mesh file (.stl, .dae, ... anything trimesh reads).
         mesh_dir: cache folder; reused when ``src``'s path, mtime and size match.
+        max_faces: triangle budget of the whole file; ``None`` keeps every triangle.
 
     Returns:
         [(obj_path, rgba or None)], rgba in [0, 1], None where the file has no colour.
@@ -158,7 +202,7 @@ def convert_mesh(src: Path, mesh_dir: Path) -> list[tuple[Path, tuple[float, ...
     Raises:
         URDFError: trimesh cannot read the file, or it holds no triangles.
     """
-    key = _file_key(src)
+    key = _file_key(src, extra=f"|max_faces={max_faces}")
     manifest = mesh_dir / f"{src.stem}-{key}.json"
     if manifest.is_file():
         try:
@@ -183,11 +227,27 @@ def convert_mesh(src: Path, mesh_dir: Path) -> list[tuple[Path, tuple[float, ...
     groups: dict[tuple | None, list] = {}
     for m in meshes:
         groups.setdefault(_rgba_of(m), []).append(m)
+    merged = [trimesh.util.concatenate(g) if len(g) > 1 else g[0] for g in groups.values()]
+    total = sum(len(m.faces) for m in merged)
     parts = []
-    for i, (rgba, group) in enumerate(groups.items()):
-        mesh = trimesh.util.concatenate(group) if len(group) > 1 else group[0]
+    for i, (rgba, mesh) in enumerate(zip(groups, merged)):
+        normals = True
+        if max_faces is not None and total > max_faces and len(mesh.faces) > _SMALL_PART_FACES:
+            target = max(_SMALL_PART_FACES, round(len(mesh.faces) * max_faces / total))
+            try:
+                mesh = decimate(mesh, target)
+                # No normals: three.js computes one per face, crisp at CAD edges, where
+                # trimesh's averaged vertex normals blotch; and the file is a third smaller.
+                normals = False
+            except Exception as exc:  # fast_simplification missing or failing: bigger, still drawable
+                warnings.warn(f"mesh {str(src)!r} kept at {len(mesh.faces)} triangles: {exc!r}", stacklevel=2)
         text = trimesh.exchange.obj.export_obj(
-            mesh, include_normals=True, include_color=False, include_texture=False
+            mesh,
+            include_normals=normals,
+            include_color=False,
+            include_texture=False,
+            digits=_OBJ_DIGITS,
+            header=None,
         )
         out = mesh_dir / f"{src.stem}-{key}-{i}.obj"
         _atomic_write(out, text)
@@ -352,8 +412,9 @@ def _root_link(root: ET.Element) -> str:
     return roots[0]
 
 
-def _populate(plant, arm, path: Path, *, gravity: bool):
-    """Parse ``path`` into ``plant``, weld it, set limits and actuators, Finalize."""
+def _populate(plant, arm, path: Path, *, gravity: bool, payload=None):
+    """Parse ``path`` into ``plant``, weld it, set limits and actuators, add the
+    payload, Finalize."""
     from pydrake.multibody.parsing import Parser
 
     parser = Parser(plant)
@@ -371,6 +432,8 @@ def _populate(plant, arm, path: Path, *, gravity: bool):
         joint.set_position_limits([arm.position_lower[i]], [arm.position_upper[i]])
         joint.set_velocity_limits([-arm.velocity_limits[i]], [arm.velocity_limits[i]])
         plant.AddJointActuator(name, joint, float(arm.torque_limits[i]))
+    if payload is not None:
+        _add_payload(plant, arm, instance, payload)
     g = arm.gravity_vector if gravity else np.zeros(3)
     plant.mutable_gravity_field().set_gravity_vector(g)
     plant.Finalize()
@@ -383,6 +446,28 @@ def _populate(plant, arm, path: Path, *, gravity: bool):
             f"{list(arm.joint_names)}"
         )
     return instance
+
+
+def _add_payload(plant, arm, instance, payload) -> None:
+    """Weld a point mass ``payload = (mass kg, [3] offset in the ee frame, m)``
+    to the body of the arm's end-effector frame."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import SpatialInertia
+
+    mass, offset = payload
+    mass = float(mass)
+    offset = np.asarray(offset, dtype=float)
+    if not (np.isfinite(mass) and mass > 0) or offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise ValueError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    frame = plant.GetFrameByName(arm.ee_frame, instance)
+    p_BP = frame.GetFixedPoseInBodyFrame() @ offset
+    radius = 0.03  # a small solid sphere, drawn in replays
+    body = plant.AddRigidBody("payload", instance, SpatialInertia.SolidSphereWithMass(mass, radius))
+    plant.WeldFrames(frame.body().body_frame(), body.body_frame(), RigidTransform(p_BP))
+    if plant.geometry_source_is_registered():
+        from pydrake.geometry import Sphere
+
+        plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "payload", [0.9, 0.5, 0.1, 1.0])
 
 
 def arm_dof_indices(plant, arm, model_instance=None) -> tuple[np.ndarray, np.ndarray]:
@@ -413,6 +498,7 @@ def add_arm_plant(
     time_step: float = 0.0,
     gravity: bool = True,
     cache_dir: str | Path | None = None,
+    payload=None,
 ) -> ArmPlant:
     """Add the arm's MultibodyPlant and a SceneGraph to ``builder``.
 
@@ -426,6 +512,8 @@ def add_arm_plant(
         time_step: 0 for a continuous plant, else the discrete step (s).
         gravity: ``False`` zeroes the gravity field (m/s²).
         cache_dir: see ``drake_urdf``.
+        payload: (mass kg, [3] offset m in the ee frame): a point mass welded
+            to the end effector, unknown to the arm's own model.
 
     Returns:
         ``ArmPlant(plant, scene_graph, model_instance)``, plant finalized.
@@ -438,12 +526,17 @@ def add_arm_plant(
     path = drake_urdf(arm, cache_dir=cache_dir)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
     plant.set_name("plant")
-    instance = _populate(plant, arm, path, gravity=gravity)
+    instance = _populate(plant, arm, path, gravity=gravity, payload=payload)
     return ArmPlant(plant, scene_graph, instance)
 
 
 def make_arm_plant(
-    arm, *, time_step: float = 0.0, gravity: bool = True, cache_dir: str | Path | None = None
+    arm,
+    *,
+    time_step: float = 0.0,
+    gravity: bool = True,
+    cache_dir: str | Path | None = None,
+    payload=None,
 ):
     """A finalized standalone MultibodyPlant of ``arm`` (no SceneGraph, no visuals).
 
@@ -463,16 +556,18 @@ def make_arm_plant(
     path = drake_urdf(arm, cache_dir=cache_dir, visuals=False)
     plant = MultibodyPlant(time_step)
     plant.set_name("plant")
-    _populate(plant, arm, path, gravity=gravity)
+    _populate(plant, arm, path, gravity=gravity, payload=payload)
     return plant
 
 
 __all__ = [
+    "MAX_MESH_FACES",
     "MESHCAT_MESH_SUFFIXES",
     "ArmPlant",
     "add_arm_plant",
     "arm_dof_indices",
     "convert_mesh",
+    "decimate",
     "default_cache_dir",
     "drake_urdf",
     "make_arm_plant",

@@ -1,0 +1,121 @@
+"""Hold a pose with joint-level PD + gravity compensation, on the Drake plant.
+
+Two experiments, each a closed loop of the armstack PID block (1 kHz, zero-order
+hold, torques saturated at the arm's limits) around a Drake MultibodyPlant:
+
+1. pulse: PD + gravity compensation holds the reference posture while a torque
+   pulse hits every joint; the arm is knocked away and returns.
+2. payload: the plant carries a payload at the end effector that the
+   controller's model lacks, so gravity compensation is wrong: PD settles with
+   a steady-state error; PID's integral term removes it (anti-windup: clamp).
+
+Writes the replay of the pulse run to --html, a plot of all runs to --plot and
+the metrics (settling time, overshoot, steady-state error, max |u|/limit,
+saturated fraction) to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from stack.pid import PID, gains_for_bandwidth
+from systems.controllers import PIDController
+from systems.diagram import TorquePulse
+from systems.report import add_task_arguments, check_writable, plot_runs, write_json
+from systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_task_arguments(parser, "hold")
+    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
+    parser.add_argument("--pulse", type=float, default=0.3, help="pulse size as a fraction of the torque limits")
+    parser.add_argument("--pulse-start", type=float, default=1.0, help="pulse start (s)")
+    parser.add_argument("--pulse-duration", type=float, default=0.1, help="pulse length (s)")
+    parser.add_argument("--payload", type=float, default=2.0, help="unmodelled payload mass at the end effector (kg)")
+    parser.add_argument("--omega", type=float, default=30.0, help="PD bandwidth (rad/s)")
+    parser.add_argument("--ki-ratio", type=float, default=0.3, help="PID: Ki = ki_ratio * omega * Kp")
+    parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
+    args = parser.parse_args(argv)
+    if args.duration <= 0 or args.period <= 0 or args.payload <= 0 or args.pulse < 0:
+        parser.error("--duration, --period and --payload must be > 0 and --pulse >= 0")
+    if not args.pulse_start + args.pulse_duration < args.duration:
+        parser.error("the pulse must end before --duration")
+    arm = load_arm_or_exit(parser, args.robot)
+    outputs = {k: getattr(args, k) for k in ("html", "plot", "json") if getattr(args, k)}
+    for path in outputs.values():
+        check_writable(path)
+
+    rng = np.random.default_rng(args.seed)
+    q_goal = arm.reference_q.copy()
+    x_ref = np.concatenate((q_goal, np.zeros(arm.nv)))
+    x0 = perturbed_start(arm, q_goal, rng, 0.02)
+    kp, ki, kd = gains_for_bandwidth(arm, omega=args.omega, ki_ratio=args.ki_ratio)
+    pd = PID.for_arm(arm, args.period, kp=kp, kd=kd)
+    pid = PID.for_arm(arm, args.period, kp=kp, ki=ki, kd=kd, anti_windup="clamp")
+    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
+    pulse = TorquePulse(args.pulse_start, args.pulse_duration, tuple(args.pulse * arm.torque_limits * signs))
+    payload = (args.payload, (0.0, 0.0, 0.0))
+
+    runs, results = {}, {}
+    runs["PD + g(q), torque pulse"], _ = run_loop(
+        arm, PIDController(pd), x0=x0, x_ref=x_ref, duration=args.duration, disturbances=[pulse],
+        html=outputs.get("html"),
+    )
+    runs[f"PD + g(q), {args.payload:g} kg payload"], _ = run_loop(
+        arm, PIDController(pd), x0=x0, x_ref=x_ref, duration=args.duration, payload=payload
+    )
+    runs[f"PID + g(q), {args.payload:g} kg payload"], _ = run_loop(
+        arm, PIDController(pid), x0=x0, x_ref=x_ref, duration=args.duration, payload=payload
+    )
+    for label, tr in runs.items():
+        m = trace_metrics(tr, arm)
+        after = tr.t >= args.pulse_start + args.pulse_duration
+        if "pulse" in label:
+            # Settling and overshoot describe the return from the initial
+            # perturbation (before the pulse); the pulse has its own figures.
+            before = trace_metrics(_slice(tr, tr.t < args.pulse_start), arm)
+            m["settling_time_s"], m["overshoot_percent"] = before["settling_time_s"], before["overshoot_percent"]
+            e = np.abs(tr.x_ref[:, : arm.nq] - tr.x[:, : arm.nq])
+            m["recovery_time_after_pulse_s"] = float(
+                trace_metrics(_slice(tr, after), arm)["settling_time_s"] - (args.pulse_start + args.pulse_duration)
+            )
+            m["peak_deviation_during_pulse_rad"] = float(np.max(e[tr.t >= args.pulse_start]))
+        results[label] = m
+
+    summary = {
+        "task": "hold",
+        "robot": arm.name,
+        "seed": args.seed,
+        "controller_period_s": args.period,
+        "gains": {"kp": kp, "ki": ki, "kd": kd},
+        "pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau},
+        "payload_kg": args.payload,
+        "runs": results,
+        "outputs": outputs,
+    }
+    if "plot" in outputs:
+        plot_runs(outputs["plot"], runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
+                  title=f"{arm.name}: holding a pose (PD/PID block at {1 / args.period:g} Hz on the Drake plant)",
+                  positions="error")
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    for label, m in results.items():
+        print(f"{label:34s} steady-state error {m['steady_state_error_rad']:.2e} rad, "
+              f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def _slice(trace, mask):
+    from dataclasses import replace
+
+    return replace(trace, t=trace.t[mask], x=trace.x[mask], u_cmd=trace.u_cmd[mask], u=trace.u[mask],
+                   x_ref=trace.x_ref[mask])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,228 @@
+"""Discrete-time joint-space PID/PD control with saturation and anti-windup.
+
+For each joint, at sample k (period dt), with measured x_k = [q_k, v_k] and
+desired x_ref = [q_ref, v_ref]:
+
+    e_k = q_ref - q_k                                   (position error, rad)
+    I_k = I_{k-1} + e_k dt                              (integral, rad s)
+    D_k = de/dt, from the measurement (not the error, so a step in q_ref does
+          not kick the output):
+            "velocity":   D_k = v_ref - v_k             (arms measure v)
+            "difference": D_k = v_ref - (q_k - q_{k-1}) / dt   (the seed's form)
+          optionally low-pass filtered, first order with time constant tau_d:
+            D_f,k = a D_f,k-1 + (1 - a) D_k,   a = tau_d / (tau_d + dt)
+    u_raw = u_ff + Kp e_k + Ki I_k + Kd D_f,k,  u_ff = g(q_k) with gravity
+            compensation (the controller's own model), else 0
+    u_k   = clip(u_raw, -u_max, u_max)                  (saturation, N·m)
+
+Anti-windup, when u_raw is clipped:
+    "none":             I_k as above (the integrator winds up);
+    "clamp":            conditional integration: I_k = I_{k-1} on the joints
+                        where the output is saturated and e_k pushes further
+                        into saturation;
+    "back_calculation": I_k += dt (u_k - u_raw) / (Ki T_t), bleeding the
+                        integrator at the tracking time constant T_t.
+
+The controller is a pure function of its state: ``update(state, x, x_ref)``
+returns ``(u, new_state)``, so a Drake block can keep the state in its Context.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stack._checks import expect_option, expect_positive, expect_vector, gain_vector
+
+ANTI_WINDUP = ("none", "clamp", "back_calculation")
+DERIVATIVE = ("velocity", "difference")
+
+
+@dataclass(frozen=True)
+class PIDState:
+    """Memory of the controller between samples.
+
+    Attributes:
+        integral: [n] I_{k-1} (rad s).
+        q_prev: [n] q_{k-1} (rad), used by the "difference" derivative.
+        d_filtered: [n] D_f,k-1 (rad/s).
+        started: False before the first sample.
+    """
+
+    integral: np.ndarray
+    q_prev: np.ndarray
+    d_filtered: np.ndarray
+    started: bool = False
+
+    def to_vector(self) -> np.ndarray:
+        """[3n + 1] packed form, for a Drake discrete state."""
+        return np.concatenate((self.integral, self.q_prev, self.d_filtered, [float(self.started)]))
+
+    @classmethod
+    def from_vector(cls, z: np.ndarray) -> PIDState:
+        n = (len(z) - 1) // 3
+        return cls(z[:n].copy(), z[n : 2 * n].copy(), z[2 * n : 3 * n].copy(), bool(z[-1] > 0.5))
+
+
+class PID:
+    """Joint-space PID (PD when ``ki`` is 0) for an n-joint arm.
+
+    Args:
+        n: number of joints.
+        dt: sample period (s).
+        kp, ki, kd: gains, scalars or [n] (N·m/rad, N·m/(rad s), N·m s/rad).
+        u_max: [n] saturation |u_i| <= u_max[i] (N·m); default none.
+        anti_windup: "none", "clamp" or "back_calculation".
+        tracking_time: T_t of back-calculation (s); default sqrt(Ti Td) with
+            Ti = Kp/Ki, Td = Kd/Kp (the slowest joint), else 10 dt.
+        derivative: "velocity" (measured v) or "difference" (of measured q).
+        tau_d: derivative filter time constant (s); None or 0 for no filter.
+        gravity: a callable q -> g(q) [n] (e.g. ``arm.gravity`` of the
+            controller's own model) for gravity-compensation feed-forward.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        dt: float,
+        *,
+        kp,
+        ki=0.0,
+        kd=0.0,
+        u_max=None,
+        anti_windup: str = "clamp",
+        tracking_time: float | None = None,
+        derivative: str = "velocity",
+        tau_d: float | None = None,
+        gravity=None,
+    ):
+        self.n = int(n)
+        self.dt = expect_positive(dt, "dt")
+        self.kp = gain_vector(kp, n, "kp")
+        self.ki = gain_vector(ki, n, "ki")
+        self.kd = gain_vector(kd, n, "kd")
+        self.u_max = np.full(n, np.inf) if u_max is None else _limit_vector(u_max, n)
+        self.anti_windup = expect_option(anti_windup, ANTI_WINDUP, "anti_windup")
+        self.derivative = expect_option(derivative, DERIVATIVE, "derivative")
+        self.tau_d = 0.0 if tau_d is None else expect_positive(tau_d, "tau_d", allow_zero=True)
+        self.tracking_time = self._tracking_time(tracking_time)
+        self.gravity = gravity
+
+    @classmethod
+    def for_arm(cls, arm, dt: float, *, kp, kd, ki=0.0, gravity_compensation: bool = True, **kwargs) -> PID:
+        """A PID on every joint of ``arm``, saturating at its torque limits,
+        with gravity compensation from ``arm`` (the controller's model)."""
+        kwargs.setdefault("u_max", arm.torque_limits)
+        return cls(
+            arm.nv,
+            dt,
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            gravity=arm.gravity if gravity_compensation else None,
+            **kwargs,
+        )
+
+    def _tracking_time(self, tracking_time):
+        if tracking_time is not None:
+            return expect_positive(tracking_time, "tracking_time")
+        # Astrom & Hagglund's rule of thumb T_t = sqrt(Ti Td), Ti = Kp/Ki,
+        # Td = Kd/Kp, taken on the joint with the slowest integrator.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ti = np.where(self.ki > 0, self.kp / self.ki, np.nan)
+            td = np.where(self.kp > 0, self.kd / self.kp, np.nan)
+            tt = np.sqrt(ti * td)
+        tt = tt[np.isfinite(tt) & (tt > 0)]
+        return float(np.max(tt)) if tt.size else 10 * self.dt
+
+    @property
+    def state_size(self) -> int:
+        """Length of ``PIDState.to_vector()``."""
+        return 3 * self.n + 1
+
+    def initial_state(self) -> PIDState:
+        z = np.zeros(self.n)
+        return PIDState(z, z.copy(), z.copy(), False)
+
+    def update(self, state: PIDState, x, x_ref) -> tuple[np.ndarray, PIDState]:
+        """One sample of the controller.
+
+        Args:
+            state: memory from the previous sample (``initial_state()`` first).
+            x: [2n] measured state [q, v].
+            x_ref: [2n] desired state [q_ref, v_ref].
+
+        Returns:
+            (u [n] saturated torque (N·m), next state).
+        """
+        n, dt = self.n, self.dt
+        x = expect_vector(x, 2 * n, "x")
+        x_ref = expect_vector(x_ref, 2 * n, "x_ref")
+        q, v = x[:n], x[n:]
+        e = x_ref[:n] - q
+        if self.derivative == "velocity":
+            d = x_ref[n:] - v
+        else:
+            q_prev = state.q_prev if state.started else q
+            d = x_ref[n:] - (q - q_prev) / dt
+        if self.tau_d > 0 and state.started:
+            a = self.tau_d / (self.tau_d + dt)
+            d = a * state.d_filtered + (1 - a) * d
+        u_ff = self.gravity(q) if self.gravity is not None else np.zeros(n)
+        integral = state.integral + e * dt
+        u_pd = u_ff + self.kp * e + self.kd * d
+        u_raw = u_pd + self.ki * integral
+        u = np.clip(u_raw, -self.u_max, self.u_max)
+        if self.anti_windup == "clamp":
+            # Hold the integrator where the output saturates and the error
+            # would push it further in.
+            winding = (u != u_raw) & (e * self.ki * (u_raw - u) > 0)
+            if winding.any():
+                integral = np.where(winding, state.integral, integral)
+                u_raw = u_pd + self.ki * integral
+                u = np.clip(u_raw, -self.u_max, self.u_max)
+        elif self.anti_windup == "back_calculation":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                bleed = np.where(self.ki > 0, (u - u_raw) / (self.ki * self.tracking_time), 0.0)
+            integral = integral + dt * bleed
+        return u, PIDState(integral, q.copy(), d, True)
+
+
+def _limit_vector(value, n: int) -> np.ndarray:
+    """Saturation limits: scalar or [n], each > 0 (inf allowed: no limit)."""
+    arr = np.asarray(value, dtype=float)
+    arr = np.full(n, float(arr)) if arr.ndim == 0 else arr
+    if arr.shape != (n,):
+        from models.errors import ShapeError
+
+        raise ShapeError(f"u_max: expected a scalar or shape ({n},), got {arr.shape}")
+    bad = np.isnan(arr) | (arr <= 0)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"u_max[{i}]: expected a limit > 0, got {float(arr[i])!r}")
+    return arr
+
+
+def gains_for_bandwidth(arm, q=None, *, omega: float = 20.0, zeta: float = 1.0, ki_ratio: float = 0.0):
+    """Per-joint PD(ID) gains from the arm's inertia: each joint behaves like
+    a mass-spring-damper M_ii e'' + Kd e' + Kp e = 0 with natural frequency
+    omega (rad/s) and damping ratio zeta:
+
+        Kp = M_ii omega^2,   Kd = 2 zeta M_ii omega,   Ki = ki_ratio omega Kp
+
+    Args:
+        arm: the controller's ``models.Arm``.
+        q: [nq] posture at which M(q) is taken (default ``arm.reference_q``).
+        omega: closed-loop natural frequency (rad/s).
+        zeta: damping ratio.
+        ki_ratio: integral gain as a fraction of omega Kp (0: PD).
+
+    Returns:
+        (kp [n], ki [n], kd [n]).
+    """
+    omega = expect_positive(omega, "omega")
+    zeta = expect_positive(zeta, "zeta")
+    m = np.diag(arm.mass_matrix(arm.reference_q if q is None else q))
+    kp = m * omega**2
+    return kp, ki_ratio * omega * kp, 2 * zeta * m * omega

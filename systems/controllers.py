@@ -1,0 +1,112 @@
+"""Drake blocks around the ``stack`` controllers.
+
+Every controller runs as on a real robot: a discrete-time block with its own
+period, sampling its inputs in a periodic discrete update and holding its
+torque between samples (zero-order hold: the torque is discrete state, output
+through a state output port, so evaluating the output never re-runs the
+controller).  The algorithm lives in ``stack``; these blocks only move vectors
+between ports, Context and the algorithm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from stack.pid import PID, PIDState
+
+
+class SampledController(LeafSystem):
+    """Base of armstack's controller blocks.
+
+    .. pydrake_system::
+
+        name: SampledController
+        input_ports:
+        - state
+        - desired_state (when ``has_desired_state``)
+        output_ports:
+        - torque
+
+    Subclasses implement ``initial_memory() -> [m]`` and
+    ``compute(t, x, x_ref, memory) -> (u [nu], memory [m])``.  The memory is
+    the controller's own state (integrators, previous samples), kept in the
+    Context as a second discrete-state group.
+
+    Args:
+        nx: length of the ``state`` (and ``desired_state``) ports.
+        nu: length of the ``torque`` port.
+        period: sample period (s).
+        has_desired_state: declare the ``desired_state`` input port.
+        u_initial: [nu] torque held before the first sample (default 0).
+    """
+
+    def __init__(self, nx: int, nu: int, period: float, *, has_desired_state: bool, u_initial=None):
+        super().__init__()
+        self.nx, self.nu, self.period = nx, nu, float(period)
+        self._state_port = self.DeclareVectorInputPort("state", nx)
+        self._desired_port = self.DeclareVectorInputPort("desired_state", nx) if has_desired_state else None
+        u0 = np.zeros(nu) if u_initial is None else np.asarray(u_initial, dtype=float)
+        self._torque_index = self.DeclareDiscreteState(BasicVector(u0))
+        memory = np.asarray(self.initial_memory(), dtype=float)
+        # A zero-length group is not allowed; keep one dummy entry.
+        self._memory_len = len(memory)
+        self._memory_index = self.DeclareDiscreteState(memory if len(memory) else np.zeros(1))
+        self.DeclareStateOutputPort("torque", self._torque_index)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+
+    def initial_memory(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def compute(self, t: float, x: np.ndarray, x_ref: np.ndarray | None, memory: np.ndarray):
+        raise NotImplementedError
+
+    def _update(self, context, discrete_state):
+        x = self._state_port.Eval(context)
+        x_ref = self._desired_port.Eval(context) if self._desired_port is not None else None
+        memory = context.get_discrete_state(self._memory_index).get_value()[: self._memory_len]
+        u, memory = self.compute(context.get_time(), x, x_ref, memory)
+        discrete_state.set_value(self._torque_index, u)
+        if self._memory_len:
+            discrete_state.set_value(self._memory_index, memory)
+
+    def get_state_input_port(self):
+        return self._state_port
+
+    def get_desired_state_input_port(self):
+        if self._desired_port is None:
+            raise ValueError(f"{self.get_name()!r} has no desired_state input port")
+        return self._desired_port
+
+    def get_torque_output_port(self):
+        return self.get_output_port(0)
+
+
+class PIDController(SampledController):
+    """Joint-level PID/PD block around ``stack.pid.PID``.
+
+    .. pydrake_system::
+
+        name: PIDController
+        input_ports:
+        - state
+        - desired_state
+        output_ports:
+        - torque
+
+    Args:
+        pid: the algorithm (gains, limits, anti-windup, gravity model).
+        period: sample period (s); default ``pid.dt``.
+    """
+
+    def __init__(self, pid: PID, *, period: float | None = None):
+        self.pid = pid
+        super().__init__(2 * pid.n, pid.n, pid.dt if period is None else period, has_desired_state=True)
+        self.set_name("pid")
+
+    def initial_memory(self) -> np.ndarray:
+        return self.pid.initial_state().to_vector()
+
+    def compute(self, t, x, x_ref, memory):
+        u, state = self.pid.update(PIDState.from_vector(memory), x, x_ref)
+        return u, state.to_vector()

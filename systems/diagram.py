@@ -1,0 +1,242 @@
+"""Closed-loop diagrams: the Drake plant, a controller block, references,
+disturbances, loggers and an optional Meshcat visualiser, and a runner that
+returns a trace.
+
+    reference ──► [controller] ──u_cmd──► [saturation] ──u──► [plant] ──x──┐
+                       ▲                                ▲ disturbance      │
+                       └──────────────── state ─────────┴──────────────────┘
+
+The controller sees only the measured state port; its model is its own. The
+plant saturates the applied torque at the plant arm's limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from models._validate import expect_positive, expect_vector
+from models.errors import SimulationError
+from systems.plant import add_arm_plant
+
+
+@dataclass(frozen=True)
+class TorquePulse:
+    """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration)."""
+
+    start: float
+    duration: float
+    tau: tuple[float, ...]
+
+
+@dataclass
+class ClosedLoop:
+    """A built closed loop and the handles to its parts."""
+
+    diagram: object
+    plant: object
+    scene_graph: object
+    controller: object
+    arm: object
+    plant_arm: object
+    loggers: dict
+    visualizer: object | None = None
+    meshcat: object | None = None
+    extras: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """What happened in a run, sampled at the logging period.
+
+    Attributes:
+        t: [T] times (s).
+        x: [T, nx] measured plant state [q, v].
+        u_cmd: [T, nu] torque commanded by the controller (N·m).
+        u: [T, nu] torque applied to the plant after saturation (N·m).
+        x_ref: [T, nx] desired state (NaN where the loop has none).
+        torque_limits: [nu] the plant's limits (N·m).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u_cmd: np.ndarray
+    u: np.ndarray
+    x_ref: np.ndarray
+    torque_limits: np.ndarray
+
+
+def _pulses_source(pulses, nv):
+    """A zero-order-hold trajectory of the summed pulses [nv]."""
+    edges = sorted({0.0} | {p.start for p in pulses} | {p.start + p.duration for p in pulses})
+    breaks = edges + [edges[-1] + 1.0]
+    values = []
+    for t in breaks:
+        tau = np.zeros(nv)
+        for p in pulses:
+            if p.start <= t < p.start + p.duration:
+                tau += np.asarray(p.tau, dtype=float)
+        values.append(tau)
+    return PiecewisePolynomial.ZeroOrderHold(breaks, np.array(values).T)
+
+
+def build_closed_loop(
+    arm,
+    controller,
+    *,
+    plant_arm=None,
+    time_step: float = 0.0,
+    x_ref=None,
+    reference=None,
+    disturbances=(),
+    payload=None,
+    meshcat=None,
+    log_period: float | None = None,
+) -> ClosedLoop:
+    """Wire plant + controller block (+ reference, disturbance, visualiser, loggers).
+
+    Args:
+        arm: the controller's arm (``models.Arm``): sizes the ports.
+        controller: a ``systems.controllers.SampledController`` block.
+        plant_arm: the simulated arm, if it differs from the controller's
+            (default ``arm``); its torque limits saturate the plant input.
+        time_step: plant time step (s); 0 for a continuous plant.
+        x_ref: [nx] constant desired state, for controllers with a
+            ``desired_state`` port.
+        reference: a ``PiecewisePolynomial`` [nx] desired-state trajectory
+            (instead of ``x_ref``).
+        disturbances: ``TorquePulse`` s added to the plant's generalized forces.
+        payload: (mass kg, [3] offset in the ee frame) added to the plant arm's
+            end effector (the controller's model does not know it).
+        meshcat: a ``Meshcat`` to visualise (and record) in.
+        log_period: logging period (s); default the controller's period.
+    """
+    plant_arm = arm if plant_arm is None else plant_arm
+    nx, nu = arm.nq + arm.nv, arm.nu
+    builder = DiagramBuilder()
+    handles = add_arm_plant(builder, plant_arm, time_step=time_step, payload=payload)
+    plant = handles.plant
+    builder.AddSystem(controller)
+    lim = plant_arm.torque_limits
+    sat = builder.AddNamedSystem("saturation", Saturation(-lim, lim))
+    builder.Connect(plant.get_state_output_port(handles.model_instance), controller.get_state_input_port())
+    builder.Connect(controller.get_torque_output_port(), sat.get_input_port())
+    builder.Connect(sat.get_output_port(), plant.get_actuation_input_port(handles.model_instance))
+    period = controller.period if log_period is None else expect_positive(log_period, "log_period")
+
+    ref_port = None
+    if controller._desired_port is not None:
+        if reference is not None:
+            src = builder.AddNamedSystem("reference", TrajectorySource(reference))
+        else:
+            if x_ref is None:
+                raise ValueError(f"controller {controller.get_name()!r} needs x_ref or reference")
+            src = builder.AddNamedSystem("reference", ConstantVectorSource(expect_vector(x_ref, nx, "x_ref")))
+        ref_port = src.get_output_port()
+        builder.Connect(ref_port, controller.get_desired_state_input_port())
+    if disturbances:
+        for p in disturbances:
+            expect_vector(p.tau, plant_arm.nv, "TorquePulse.tau")
+        dist = builder.AddNamedSystem("disturbance", TrajectorySource(_pulses_source(disturbances, plant_arm.nv)))
+        builder.Connect(dist.get_output_port(), plant.get_applied_generalized_force_input_port())
+
+    loggers = {
+        "x": LogVectorOutput(plant.get_state_output_port(handles.model_instance), builder, period),
+        "u_cmd": LogVectorOutput(controller.get_torque_output_port(), builder, period),
+        "u": LogVectorOutput(sat.get_output_port(), builder, period),
+    }
+    if ref_port is not None:
+        loggers["x_ref"] = LogVectorOutput(ref_port, builder, period)
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+
+    visualizer = None
+    if meshcat is not None:
+        from systems.replay import add_meshcat_visualizer
+
+        visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(f"closed_loop_{arm.name}_{controller.get_name()}")
+    return ClosedLoop(
+        diagram=diagram,
+        plant=plant,
+        scene_graph=handles.scene_graph,
+        controller=controller,
+        arm=arm,
+        plant_arm=plant_arm,
+        loggers=loggers,
+        visualizer=visualizer,
+        meshcat=meshcat,
+    )
+
+
+def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None) -> Trace:
+    """Run the loop from x0 for ``duration`` seconds and return its trace.
+
+    Args:
+        x0: [nx] initial plant state [q, v].
+        duration: simulated time (s).
+        html: write a Meshcat static-HTML replay here (needs ``meshcat``).
+
+    Raises:
+        SimulationError: the state became non-finite.
+    """
+    arm = loop.plant_arm
+    x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
+    duration = expect_positive(duration, "duration")
+    if html is not None:
+        from systems.replay import check_writable
+
+        if loop.visualizer is None:
+            raise ValueError("html replay requested but the loop was built without meshcat")
+        check_writable(html)
+    simulator = Simulator(loop.diagram)
+    context = simulator.get_mutable_context()
+    plant_context = loop.plant.GetMyMutableContextFromRoot(context)
+    loop.plant.SetPositionsAndVelocities(plant_context, x0)
+    if loop.visualizer is not None and html is not None:
+        loop.visualizer.StartRecording()
+    simulator.Initialize()
+    try:
+        simulator.AdvanceTo(duration)
+    except RuntimeError as exc:
+        raise SimulationError(f"simulation of {loop.diagram.get_name()!r} failed: {exc}") from exc
+    trace = _trace(loop, context)
+    if not np.all(np.isfinite(trace.x)):
+        k = int(np.argmax(~np.all(np.isfinite(trace.x), axis=1)))
+        raise SimulationError(
+            f"state became non-finite at t = {trace.t[k]:.4f} s under {loop.controller.get_name()!r}; "
+            f"last finite state {trace.x[k - 1] if k else x0}"
+        )
+    if html is not None:
+        from systems.replay import write_replay
+
+        write_replay(loop.meshcat, loop.visualizer, html)
+    return trace
+
+
+def _trace(loop: ClosedLoop, context) -> Trace:
+    logs = {k: lg.FindLog(context) for k, lg in loop.loggers.items()}
+    t = logs["x"].sample_times()
+    n = len(t)
+
+    def data(key):
+        d = logs[key].data().T
+        return d[:n]
+
+    x = data("x")
+    x_ref = data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan)
+    return Trace(
+        t=t.copy(),
+        x=x.copy(),
+        u_cmd=data("u_cmd").copy(),
+        u=data("u").copy(),
+        x_ref=x_ref.copy(),
+        torque_limits=np.array(loop.plant_arm.torque_limits),
+    )

@@ -1,0 +1,142 @@
+"""Outputs of scripted tasks: argument plumbing, atomic JSON, plots.
+
+Every task writes ``out/NAME.html`` (Meshcat replay), ``out/NAME.png`` (plot)
+and ``out/NAME.json`` (metrics) by default; each path can be changed or turned
+off, and every path is checked for writability before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import ArmstackError
+
+
+class OutputPathError(ArmstackError, ValueError):
+    """An output path cannot be written."""
+
+
+def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str = "ur5") -> None:
+    """The options every task shares: --robot, --html, --plot, --json, --seed."""
+    parser.add_argument("--robot", default=robot, help=f"arm to use (default {robot})")
+    parser.add_argument("--html", default=f"out/{name}.html", help="Meshcat replay path ('' for none)")
+    parser.add_argument("--plot", default=f"out/{name}.png", help="plot path ('' for none)")
+    parser.add_argument("--json", default=f"out/{name}.json", help="metrics path ('' for none)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+
+
+def check_writable(path) -> Path:
+    """Raise ``OutputPathError`` unless ``path`` can be created or replaced.
+
+    Checks before any work is done, so a bad path fails fast and leaves nothing.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"output path {str(path)!r} is a directory; expected a file path")
+    parent = path.parent
+    for p in [parent, *parent.parents]:
+        if p.exists():
+            if not p.is_dir():
+                raise OutputPathError(f"output path {str(path)!r}: {str(p)!r} is not a directory")
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise OutputPathError(f"output path {str(path)!r}: directory {str(p)!r} is not writable")
+            break
+    return path
+
+
+def atomic_write(path, write) -> Path:
+    """Call ``write(tmp_path)`` then rename into ``path``; no partial file on
+    any error, Ctrl-C included."""
+    path = check_writable(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path, obj) -> Path:
+    """Atomically write ``obj`` as JSON (numpy converted; inf/NaN -> null)."""
+    text = json.dumps(_jsonable(obj), indent=2)
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, positions: str = "absolute") -> Path:
+    """Joint positions vs reference and torques vs limits, one column per run.
+
+    Args:
+        path: PNG path.
+        runs: label -> ``systems.diagram.Trace``.
+        joint_names: [n] labels.
+        torque_limits: [nu] limits drawn as dashed lines (N·m).
+        title: figure title.
+        positions: "absolute" plots q and q_ref; "error" plots q - q_ref
+            (mrad), for tasks that hold a pose.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(joint_names)
+    fig, axes = plt.subplots(2, len(runs), figsize=(5.5 * len(runs), 7), squeeze=False, sharex="col")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for col, (label, tr) in enumerate(runs.items()):
+        ax_q, ax_u = axes[0, col], axes[1, col]
+        for i in range(n):
+            c = colors[i % len(colors)]
+            if positions == "error":
+                ax_q.plot(tr.t, 1e3 * (tr.x[:, i] - tr.x_ref[:, i]), color=c, label=joint_names[i])
+            else:
+                ax_q.plot(tr.t, tr.x[:, i], color=c, label=joint_names[i])
+                if np.isfinite(tr.x_ref[:, i]).any():
+                    ax_q.plot(tr.t, tr.x_ref[:, i], color=c, ls="--", lw=0.8)
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / torque_limits[i], color=c)
+        ax_u.axhline(1.0, color="k", ls="--", lw=0.8)
+        ax_u.axhline(-1.0, color="k", ls="--", lw=0.8)
+        ax_q.set_title(label)
+        ax_q.set_ylabel("q - q_ref (mrad)" if positions == "error" else "q (rad); dashed: reference")
+        ax_u.set_ylabel("u / torque limit; dashed: ±limit")
+        ax_u.set_xlabel("t (s)")
+        ax_q.grid(alpha=0.3)
+        ax_u.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    fig.tight_layout()
+
+    def save(tmp):
+        fig.savefig(tmp, format="png", dpi=90)
+
+    try:
+        return atomic_write(path, save)
+    finally:
+        plt.close(fig)

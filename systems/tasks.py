@@ -1,0 +1,67 @@
+"""Shared pieces of the scripted arm tasks: loading, building and running a
+closed loop with optional replay, and collecting its metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import models
+from stack import metrics
+from systems.diagram import build_closed_loop, simulate
+
+
+def run_loop(
+    arm,
+    controller,
+    *,
+    x0,
+    duration: float,
+    x_ref=None,
+    reference=None,
+    plant_arm=None,
+    disturbances=(),
+    payload=None,
+    html=None,
+    time_step: float = 0.0,
+):
+    """Build the loop, run it (recording a replay to ``html`` if given) and
+    return ``(trace, loop)``."""
+    meshcat = None
+    if html:
+        from systems.replay import frame_camera, make_meshcat
+
+        meshcat = make_meshcat()
+        frame_camera(meshcat, arm)
+    loop = build_closed_loop(
+        arm,
+        controller,
+        plant_arm=plant_arm,
+        time_step=time_step,
+        x_ref=x_ref,
+        reference=reference,
+        disturbances=disturbances,
+        payload=payload,
+        meshcat=meshcat,
+    )
+    trace = simulate(loop, x0=x0, duration=duration, html=html or None)
+    return trace, loop
+
+
+def trace_metrics(trace, arm, *, band: float = 1e-3, q0=None) -> dict:
+    """``stack.metrics.summary`` of a trace (joint positions vs reference)."""
+    nq = arm.nq
+    q_ref = trace.x_ref[:, :nq]
+    return metrics.summary(trace.t, trace.x[:, :nq], q_ref, trace.u_cmd, trace.torque_limits, q0=q0, band=band)
+
+
+def load_arm_or_exit(parser, name: str):
+    """``models.load_arm``, turning a foreseeable mistake into a usage error."""
+    try:
+        return models.load_arm(name)
+    except models.ArmstackError as exc:
+        parser.error(str(exc))
+
+
+def perturbed_start(arm, q_goal, rng, scale: float) -> np.ndarray:
+    """x0 = [q_goal + scale * N(0, 1), 0], seeded."""
+    return np.concatenate((q_goal + scale * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
