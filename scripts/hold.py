@@ -23,7 +23,7 @@ import numpy as np
 from stack.pid import PID, gains_for_bandwidth
 from systems.controllers import PIDController
 from systems.diagram import TorquePulse
-from systems.report import add_task_arguments, check_writable, plot_runs, write_json
+from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
 from systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 
 
@@ -44,9 +44,7 @@ def main(argv=None) -> dict:
     if not args.pulse_start + args.pulse_duration < args.duration:
         parser.error("the pulse must end before --duration")
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = {k: getattr(args, k) for k in ("html", "plot", "json") if getattr(args, k)}
-    for path in outputs.values():
-        check_writable(path)
+    outputs = task_outputs(parser, args)
 
     rng = np.random.default_rng(args.seed)
     q_goal = arm.reference_q.copy()

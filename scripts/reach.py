@@ -16,7 +16,7 @@ import numpy as np
 
 from stack.pid import PID, gains_for_bandwidth
 from systems.controllers import PIDController
-from systems.report import add_task_arguments, check_writable, plot_runs, write_json
+from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
 from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
 
 
@@ -33,9 +33,7 @@ def main(argv=None) -> dict:
     if min(args.duration, args.period, args.omega, args.zeta, args.band) <= 0 or args.offset < 0:
         parser.error("--duration, --period, --omega, --zeta, --band must be > 0 and --offset >= 0")
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = {k: getattr(args, k) for k in ("html", "plot", "json") if getattr(args, k)}
-    for path in outputs.values():
-        check_writable(path)
+    outputs = task_outputs(parser, args)
 
     rng = np.random.default_rng(args.seed)
     q0 = arm.reference_q.copy()

@@ -107,6 +107,7 @@ class PID:
         self.derivative = expect_option(derivative, DERIVATIVE, "derivative")
         self.tau_d = 0.0 if tau_d is None else expect_positive(tau_d, "tau_d", allow_zero=True)
         self.tracking_time = self._tracking_time(tracking_time)
+        self._has_integral = bool(np.any(self.ki > 0))
         self.gravity = gravity
 
     @classmethod
@@ -169,9 +170,13 @@ class PID:
         if self.tau_d > 0 and state.started:
             a = self.tau_d / (self.tau_d + dt)
             d = a * state.d_filtered + (1 - a) * d
-        u_ff = self.gravity(q) if self.gravity is not None else np.zeros(n)
+        u_pd = self.kp * e + self.kd * d
+        if self.gravity is not None:
+            u_pd += self.gravity(q)
+        if not self._has_integral:  # PD: nothing to integrate or wind up
+            u = np.clip(u_pd, -self.u_max, self.u_max)
+            return u, PIDState(state.integral, q.copy(), d, True)
         integral = state.integral + e * dt
-        u_pd = u_ff + self.kp * e + self.kd * d
         u_raw = u_pd + self.ki * integral
         u = np.clip(u_raw, -self.u_max, self.u_max)
         if self.anti_windup == "clamp":

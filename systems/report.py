@@ -32,6 +32,18 @@ def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
 
 
+def task_outputs(parser: argparse.ArgumentParser, args) -> dict:
+    """The requested outputs {"html"|"plot"|"json": path}, each checked for
+    writability up front; a bad path is a usage error (exit 2, no traceback)."""
+    outputs = {k: getattr(args, k) for k in ("html", "plot", "json") if getattr(args, k, "")}
+    for path in outputs.values():
+        try:
+            check_writable(path)
+        except OutputPathError as exc:
+            parser.error(str(exc))
+    return outputs
+
+
 def check_writable(path) -> Path:
     """Raise ``OutputPathError`` unless ``path`` can be created or replaced.
 

@@ -53,3 +53,50 @@ def test_bench_models_prints_ratios():
 def test_bench_models_rejects_bad_arguments(bad):
     out = run_script("bench_models.py", *bad)
     assert out.returncode == 2 and "Traceback" not in out.stderr
+
+
+@pytest.mark.drake
+def test_hold_pins_its_key_numbers(tmp_path):
+    paths = {k: tmp_path / f"hold.{k}" for k in ("json", "png")}
+    out = run_script(
+        "hold.py", "--duration", "1.5", "--pulse-start", "0.6", "--html", "",
+        "--json", str(paths["json"]), "--plot", str(paths["png"]),
+    )
+    assert out.returncode == 0, out.stderr
+    runs = json.loads(paths["json"].read_text())["runs"]
+    pulse, pd, pid = runs.values()
+    assert pulse["final_error_rad"] < 1e-3
+    assert pulse["peak_deviation_during_pulse_rad"] > 1e-2
+    assert pd["steady_state_error_rad"] > 5e-3  # PD sags under the unmodelled payload
+    assert pid["final_error_rad"] < 0.1 * pd["final_error_rad"]  # the integral removes most of it
+    assert paths["png"].stat().st_size > 10_000
+
+
+@pytest.mark.drake
+def test_reach_pins_its_key_numbers(tmp_path):
+    path = tmp_path / "reach.json"
+    out = run_script("reach.py", "--robot", "panda", "--duration", "2", "--html", "", "--plot", "", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    m = json.loads(path.read_text())["metrics"]
+    assert m["final_error_rad"] < 1e-3
+    assert m["settling_time_s"] < 1.5
+    assert m["max_u_over_limit"] <= 1.0 + 1e-9
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("script", ["hold.py", "reach.py"])
+def test_task_rejects_unwritable_output_before_running(tmp_path, script):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    out = run_script(script, "--json", str(blocker / "x.json"), "--html", "", "--plot", "")
+    assert out.returncode != 0
+    assert "is not a directory" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.drake
+def test_bench_systems_prints_ratio():
+    out = run_script("bench_systems.py", "--duration", "0.2", "--repeats", "1")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["ratio_armstack_over_drake_cpp"] > 0
+    assert max(result["final_error_rad"].values()) < 0.1

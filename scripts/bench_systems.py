@@ -1,0 +1,120 @@
+"""Benchmark the armstack PD block in a closed loop against Drake's C++ blocks.
+
+Simulates --duration seconds of an arm (default UR5) holding a pose after a
+perturbation, twice on the same Drake plant (discrete, 1 ms step by default):
+
+* armstack: the ``PIDController`` block (PD + gravity compensation from the
+  controller's Pinocchio model, 1 kHz zero-order hold), ``Saturation``,
+  three loggers (``systems.diagram.build_closed_loop``);
+* drake: Drake's C++ ``PidController`` + ``InverseDynamics`` in gravity
+  compensation mode, an ``Adder``, the same ``Saturation`` and loggers.
+
+Prints one JSON object: median wall time of each (over --repeats runs,
+interleaved), their ratio (target <= 2), and the final errors (both must hold).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import InverseDynamics, PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, Saturation
+
+import models
+from stack.pid import PID, gains_for_bandwidth
+from systems.controllers import PIDController
+from systems.diagram import build_closed_loop
+from systems.plant import add_arm_plant, make_arm_plant
+
+
+def drake_loop(arm, kp, kd, x_ref, time_step, period):
+    builder = DiagramBuilder()
+    handles = add_arm_plant(builder, arm, time_step=time_step)
+    plant = handles.plant
+    model_plant = make_arm_plant(arm)  # the controller's own model
+    pid = builder.AddSystem(PidController(kp, np.zeros(arm.nv), kd))
+    grav = builder.AddSystem(InverseDynamics(model_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+    add = builder.AddSystem(Adder(2, arm.nu))
+    sat = builder.AddSystem(Saturation(-arm.torque_limits, arm.torque_limits))
+    ref = builder.AddSystem(ConstantVectorSource(x_ref))
+    state = plant.get_state_output_port(handles.model_instance)
+    builder.Connect(state, pid.get_input_port_estimated_state())
+    builder.Connect(ref.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(state, grav.get_input_port_estimated_state())
+    builder.Connect(pid.get_output_port_control(), add.get_input_port(0))
+    builder.Connect(grav.get_output_port_generalized_force(), add.get_input_port(1))
+    builder.Connect(add.get_output_port(), sat.get_input_port())
+    builder.Connect(sat.get_output_port(), plant.get_actuation_input_port(handles.model_instance))
+    for port in (state, add.get_output_port(), sat.get_output_port()):
+        LogVectorOutput(port, builder, period)
+    diagram = builder.Build()
+    diagram._model_plant = model_plant  # InverseDynamics holds a raw pointer: keep its plant alive
+    return diagram, plant
+
+
+def run(diagram, plant, x0, duration) -> tuple[float, np.ndarray]:
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), x0)
+    t0 = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    wall = time.perf_counter() - t0
+    return wall, plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(context))
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robot", default="ur5")
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
+    parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
+    parser.add_argument("--time-step", type=float, default=0.001, help="plant step (s); 0 for continuous")
+    parser.add_argument("--repeats", type=int, default=5, help="runs of each loop (median taken)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.duration <= 0 or args.period <= 0 or args.time_step < 0 or args.repeats < 1:
+        parser.error("--duration, --period must be > 0, --time-step >= 0, --repeats >= 1")
+    try:
+        arm = models.load_arm(args.robot)
+    except models.ArmstackError as exc:
+        parser.error(str(exc))
+    rng = np.random.default_rng(args.seed)
+    x_ref = np.concatenate((arm.reference_q, np.zeros(arm.nv)))
+    x0 = x_ref + np.concatenate((0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
+    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
+
+    ours = build_closed_loop(
+        arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd)), x_ref=x_ref, time_step=args.time_step
+    )
+    theirs = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)
+    walls = {"armstack": [], "drake_cpp": []}
+    finals = {}
+    for _ in range(args.repeats):
+        walls["armstack"].append(run(ours.diagram, ours.plant, x0, args.duration)[0])
+        w, xf = run(*theirs, x0, args.duration)
+        walls["drake_cpp"].append(w)
+    finals["armstack"] = run(ours.diagram, ours.plant, x0, args.duration)[1]
+    finals["drake_cpp"] = run(*theirs, x0, args.duration)[1]
+    med = {k: float(np.median(v)) for k, v in walls.items()}
+    result = {
+        "benchmark": "systems",
+        "robot": arm.name,
+        "simulated_s": args.duration,
+        "controller_period_s": args.period,
+        "plant_time_step_s": args.time_step,
+        "repeats": args.repeats,
+        "median_wall_s": med,
+        "ratio_armstack_over_drake_cpp": med["armstack"] / med["drake_cpp"],
+        "target_ratio": 2.0,
+        "final_error_rad": {k: float(np.max(np.abs(v[: arm.nq] - x_ref[: arm.nq]))) for k, v in finals.items()},
+    }
+    print(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
