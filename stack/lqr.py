@@ -1,0 +1,308 @@
+"""Linear-quadratic regulators.
+
+Discrete time, x+ = A x + B u, cost sum_k (x_k' Q x_k + u_k' R u_k) (+ x_N' Qf x_N):
+
+    infinite horizon (``dlqr``): S = Q + A'SA - A'SB (R + B'SB)^-1 B'SA,
+                                 K = (R + B'SB)^-1 B'SA
+    finite horizon (``finite_horizon``), backward from S_N = Qf:
+        K_k = (R_k + B_k' S_{k+1} B_k)^-1 B_k' S_{k+1} A_k
+        S_k = Q_k + A_k' S_{k+1} (A_k - B_k K_k)
+
+Continuous time (``lqr``), xdot = A x + B u, cost integral of x'Qx + u'Ru:
+    0 = SA + A'S - S B R^-1 B' S + Q,  K = R^-1 B' S.
+
+All return the gain in the convention u = -K x (about an operating point:
+u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
+(``solve_discrete_are``, ``solve_continuous_are``).
+
+``Stabiliser`` is LQR about an arm equilibrium (q_g, v = 0) with the gravity
+torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
+about a nominal trajectory (xs, us).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
+from stack._checks import expect_finite, expect_positive, expect_shape, expect_vector
+
+
+# ------------------------------------------------------------------ checks
+def _matrix(M, shape, name) -> np.ndarray:
+    return expect_finite(expect_shape(M, shape, name), name)
+
+
+def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
+    """``M`` as a finite, symmetric, PSD (or PD) [n, n] matrix.
+
+    Raises:
+        ShapeError, NonFiniteError, WeightError naming the matrix.
+    """
+    M = _matrix(M, (n, n), name)
+    asym = np.max(np.abs(M - M.T)) if n else 0.0
+    if asym > 1e-9 * max(1.0, np.max(np.abs(M))):
+        i, j = np.unravel_index(np.argmax(np.abs(M - M.T)), M.shape)
+        raise WeightError(f"{name}: expected a symmetric matrix, but {name}[{i},{j}] = {float(M[i, j])!r} "
+                          f"!= {name}[{j},{i}] = {float(M[j, i])!r}")
+    M = 0.5 * (M + M.T)
+    eig = np.linalg.eigvalsh(M) if n else np.zeros(0)
+    tol = 1e-12 * max(1.0, np.max(np.abs(eig), initial=0.0))
+    lo = float(eig.min()) if n else 0.0
+    if definite and lo <= tol:
+        raise WeightError(f"{name}: expected a positive definite matrix, smallest eigenvalue {lo:.3g}")
+    if not definite and lo < -tol:
+        raise WeightError(f"{name}: expected a positive semidefinite matrix, smallest eigenvalue {lo:.3g}")
+    return M
+
+
+def _check_AB(A, B):
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ShapeError(f"A: expected a square matrix, got {A.shape}")
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float)
+    if B.ndim != 2 or B.shape[0] != n:
+        raise ShapeError(f"B: expected ({n}, nu), got {B.shape}")
+    return _matrix(A, (n, n), "A"), _matrix(B, B.shape, "B")
+
+
+def check_stabilizable(A, B, *, discrete: bool) -> None:
+    """PBH test: every mode that is not asymptotically stable must be
+    controllable, rank [A - lambda I, B] = n.
+
+    Raises:
+        NotStabilizableError naming the eigenvalue and its eigenvector.
+    """
+    n = A.shape[0]
+    eigvals, eigvecs = np.linalg.eig(A)
+    scale = max(1.0, np.linalg.norm(A), np.linalg.norm(B))
+    for lam, vec in zip(eigvals, eigvecs.T):
+        unstable = abs(lam) >= 1 - 1e-10 if discrete else lam.real >= -1e-10
+        if not unstable:
+            continue
+        M = np.hstack((A - lam * np.eye(n), B))
+        s = np.linalg.svd(M, compute_uv=False)
+        if s[-1] < 1e-9 * scale:
+            kind = "|lambda| >= 1" if discrete else "Re(lambda) >= 0"
+            raise NotStabilizableError(
+                f"(A, B) is not stabilizable: mode lambda = {lam:.6g} ({kind}) with eigenvector "
+                f"{np.round(vec, 6)} is not reachable from the input"
+            )
+
+
+# ------------------------------------------------------------- regulators
+def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """Infinite-horizon discrete LQR.
+
+    Args:
+        A: [nx, nx], B: [nx, nu], Q: [nx, nx] PSD, R: [nu, nu] PD.
+
+    Returns:
+        (K [nu, nx], S [nx, nx]) with u = -K x.
+
+    Raises:
+        ShapeError, WeightError, NotStabilizableError, SolverError.
+    """
+    A, B = _check_AB(A, B)
+    nx, nu = B.shape
+    Q = check_weight(Q, nx, "Q", definite=False)
+    R = check_weight(R, nu, "R", definite=True)
+    check_stabilizable(A, B, discrete=True)
+    try:
+        S = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SolverError(f"discrete Riccati equation has no stabilising solution: {exc}") from exc
+    K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
+    return K, 0.5 * (S + S.T)
+
+
+def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """Infinite-horizon continuous LQR: (K [nu, nx], S [nx, nx]), u = -K x."""
+    A, B = _check_AB(A, B)
+    nx, nu = B.shape
+    Q = check_weight(Q, nx, "Q", definite=False)
+    R = check_weight(R, nu, "R", definite=True)
+    check_stabilizable(A, B, discrete=False)
+    try:
+        S = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SolverError(f"continuous Riccati equation has no stabilising solution: {exc}") from exc
+    K = np.linalg.solve(R, B.T @ S)
+    return K, 0.5 * (S + S.T)
+
+
+def _stack(M, N, shape, name):
+    """A single matrix broadcast to [N, *shape], or a checked [N, *shape] stack."""
+    M = np.asarray(M, dtype=float)
+    if M.shape == shape:
+        return np.broadcast_to(M, (N, *shape))
+    if M.shape != (N, *shape):
+        raise ShapeError(f"{name}: expected {shape} or {(N, *shape)}, got {M.shape}")
+    return expect_finite(M, name)
+
+
+def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Finite-horizon, time-varying discrete LQR by the backward Riccati recursion.
+
+    Args:
+        As: [N, nx, nx] (or one [nx, nx] for all k), Bs: [N, nx, nu] (or one).
+        Qs: [N, nx, nx] or [nx, nx], Rs: [N, nu, nu] or [nu, nu], Qf: [nx, nx].
+        N: horizon, needed only when every matrix is constant.
+
+    Returns:
+        (Ks [N, nu, nx], Ss [N+1, nx, nx]); u_k = -Ks[k] x_k minimises
+        sum_{k<N} x'Q_k x + u'R_k u + x_N' Qf x_N, and x_k' Ss[k] x_k is the
+        cost-to-go.
+    """
+    As_arr, Bs_arr = np.asarray(As, dtype=float), np.asarray(Bs, dtype=float)
+    if N is None:
+        for M in (As_arr, Bs_arr, np.asarray(Qs), np.asarray(Rs)):
+            if M.ndim == 3:
+                N = M.shape[0]
+                break
+        else:
+            raise ValueError("finite_horizon: N is required when every matrix is constant")
+    if N < 1:
+        raise ValueError(f"N: expected an integer >= 1, got {N!r}")
+    nx = As_arr.shape[-1]
+    nu = Bs_arr.shape[-1]
+    As_arr = _stack(As_arr, N, (nx, nx), "As")
+    Bs_arr = _stack(Bs_arr, N, (nx, nu), "Bs")
+    Qs_arr = _stack(Qs, N, (nx, nx), "Qs")
+    Rs_arr = _stack(Rs, N, (nu, nu), "Rs")
+    for name, stack_, n, definite in (("Qs", Qs_arr, nx, False), ("Rs", Rs_arr, nu, True)):
+        if stack_.strides[0] == 0:
+            check_weight(stack_[0], n, name, definite=definite)
+        else:
+            for k in range(N):
+                check_weight(stack_[k], n, f"{name}[{k}]", definite=definite)
+    Qf = check_weight(Qf, nx, "Qf", definite=False)
+    Ks = np.empty((N, nu, nx))
+    Ss = np.empty((N + 1, nx, nx))
+    Ss[N] = Qf
+    for k in range(N - 1, -1, -1):
+        A, B, S = As_arr[k], Bs_arr[k], Ss[k + 1]
+        SB = S @ B
+        Ks[k] = np.linalg.solve(Rs_arr[k] + B.T @ SB, SB.T @ A)
+        Sk = Qs_arr[k] + A.T @ S @ (A - B @ Ks[k])
+        Ss[k] = 0.5 * (Sk + Sk.T)
+    return Ks, Ss
+
+
+# ------------------------------------------------------------- policies
+@dataclass(frozen=True)
+class TrackingPolicy:
+    """Time-varying LQR about a nominal trajectory:
+    u_k = us[k] - Ks[k] (x - xs[k]), k = floor(t / dt).
+
+    Attributes:
+        xs: [N+1, nx] nominal states, us: [N, nu] nominal controls,
+        Ks: [N, nu, nx] gains, dt: step (s), u_lower/u_upper: [nu] bounds.
+        After the horizon the policy holds xs[N] with the last gain and us[N-1].
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    Ks: np.ndarray
+    dt: float
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+
+    @property
+    def horizon(self) -> int:
+        return len(self.us)
+
+    def index(self, t: float) -> int:
+        return int(min(max(np.floor(t / self.dt + 1e-9), 0), self.horizon - 1))
+
+    def control(self, k: int, x) -> np.ndarray:
+        """u at knot k (clipped into the bounds) for measured state x [nx]."""
+        x = expect_vector(x, self.xs.shape[1], "x")
+        k = int(min(max(k, 0), self.horizon - 1))
+        x_nom = self.xs[k] if k < self.horizon else self.xs[-1]
+        u = self.us[k] - self.Ks[k] @ (x - x_nom)
+        return np.clip(u, self.u_lower, self.u_upper)
+
+
+def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
+    """Time-varying LQR gains about (xs, us) for a ``DiscreteDynamics``.
+
+    Args:
+        dynamics: the model (its ``derivatives_along`` linearises it).
+        xs: [N+1, nx], us: [N, nu] nominal trajectory.
+        Q: [nx, nx], R: [nu, nu], Qf: [nx, nx] tracking weights.
+    """
+    xs = np.asarray(xs, dtype=float)
+    us = np.asarray(us, dtype=float)
+    fxs, fus = dynamics.derivatives_along(xs, us)
+    Ks, _ = finite_horizon(fxs, fus, Q, R, Qf)
+    return TrackingPolicy(xs.copy(), us.copy(), Ks, dynamics.dt,
+                          np.asarray(dynamics.u_lower, float), np.asarray(dynamics.u_upper, float))
+
+
+class Stabiliser:
+    """LQR about an arm equilibrium x_g = (q_goal, 0), with the gravity torque
+    u_g = g(q_goal) as feed-forward:  u = u_g - K (x - x_g).
+
+    The discretised arm (step ``dt``) is linearised at (x_g, u_g) with its
+    exact Jacobians and K comes from ``dlqr``; with ``continuous=True``, the
+    continuous linearisation and ``lqr`` are used instead.
+
+    Args:
+        arm: the controller's ``models.Arm``.
+        q_goal: [nq] equilibrium posture (rad).
+        Q: [nx, nx] state weight (default identity), R: [nu, nu] (default I).
+        dt: controller period (s).
+        continuous: design on the continuous-time model.
+        integrator: discretisation used for the design.
+
+    Raises:
+        LimitError: the gravity torque at the goal exceeds a torque limit
+            (the joint is named).
+    """
+
+    def __init__(self, arm, q_goal, Q=None, R=None, *, dt: float, continuous: bool = False,
+                 integrator: str = "semi_implicit_euler"):
+        self.arm = arm
+        self.dt = expect_positive(dt, "dt")
+        q_goal = expect_vector(q_goal, arm.nq, "q_goal")
+        nx, nu = arm.nq + arm.nv, arm.nu
+        self.x_goal = np.concatenate((q_goal, np.zeros(arm.nv)))
+        self.u_goal = arm.gravity(q_goal)
+        over = np.abs(self.u_goal) > arm.torque_limits
+        if over.any():
+            i = int(np.argmax(over))
+            raise LimitError(
+                f"goal posture needs gravity torque {self.u_goal[i]:.4g} N·m at joint {arm.joint_names[i]!r}, "
+                f"beyond its limit {arm.torque_limits[i]:.4g} N·m: the arm cannot be held there"
+            )
+        self.Q = np.eye(nx) if Q is None else check_weight(Q, nx, "Q", definite=False)
+        self.R = np.eye(nu) if R is None else check_weight(R, nu, "R", definite=True)
+        self.dynamics = arm.discretize(self.dt, integrator)
+        self.continuous = continuous
+        if continuous:
+            self.A, self.B = self.dynamics.continuous_derivatives(self.x_goal, self.u_goal)
+            self.K, self.S = lqr(self.A, self.B, self.Q, self.R)
+        else:
+            self.A, self.B = self.dynamics.derivatives(self.x_goal, self.u_goal)
+            self.K, self.S = dlqr(self.A, self.B, self.Q, self.R)
+        self.u_lower, self.u_upper = -arm.torque_limits, arm.torque_limits
+
+    def control(self, x, *, clip: bool = True) -> np.ndarray:
+        """u = u_g - K (x - x_g) [nu], clipped into the torque limits unless clip=False."""
+        x = expect_vector(x, self.x_goal.size, "x")
+        u = self.u_goal - self.K @ (x - self.x_goal)
+        return np.clip(u, self.u_lower, self.u_upper) if clip else u
+
+    def closed_loop_eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A - B K (discrete: inside the unit circle)."""
+        return np.linalg.eigvals(self.A - self.B @ self.K)
+
+    def cost_to_go(self, x) -> float:
+        """(x - x_g)' S (x - x_g): the LQR value, a Lyapunov function near x_g."""
+        dx = expect_vector(x, self.x_goal.size, "x") - self.x_goal
+        return float(dx @ self.S @ dx)

@@ -1,0 +1,166 @@
+"""stack.lqr: closed forms, Riccati identities, finite -> infinite horizon,
+stabiliser about arm equilibria, and typed errors."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import models
+from models import LimitError, NotStabilizableError, ShapeError, WeightError
+from stack.lqr import Stabiliser, check_weight, dlqr, finite_horizon, lqr, tvlqr
+
+
+def test_double_integrator_closed_form():
+    """xdot = [v, u], Q = I, R = 1: K = [1, sqrt(3)] (Drake controllers_test)."""
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K, S = lqr(A, B, np.eye(2), np.eye(1))
+    np.testing.assert_allclose(K, [[1.0, np.sqrt(3.0)]], rtol=1e-10)
+    np.testing.assert_allclose(S, [[np.sqrt(3), 1], [1, np.sqrt(3)]], rtol=1e-10)
+
+
+def test_scalar_closed_form():
+    """xdot = u, cost q x^2 + r u^2: S = sqrt(q r), K = sqrt(q / r)."""
+    q, r = 4.0, 0.25
+    K, S = lqr([[0.0]], [[1.0]], [[q]], [[r]])
+    np.testing.assert_allclose(S, [[np.sqrt(q * r)]])
+    np.testing.assert_allclose(K, [[np.sqrt(q / r)]])
+
+
+def test_discrete_riccati_identity_and_stability(rng):
+    nx, nu = 4, 2
+    A = rng.standard_normal((nx, nx))
+    B = rng.standard_normal((nx, nu))
+    Q, R = np.diag([1.0, 2.0, 0.5, 1.0]), np.diag([0.3, 1.0])
+    K, S = dlqr(A, B, Q, R)
+    residual = Q + A.T @ S @ A - A.T @ S @ B @ np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A) - S
+    assert np.max(np.abs(residual)) < 1e-8 * np.max(np.abs(S))
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1
+
+
+def test_finite_horizon_converges_to_dlqr(rng):
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([[0.005], [0.1]])
+    Q, R = np.eye(2), np.array([[0.1]])
+    K_inf, S_inf = dlqr(A, B, Q, R)
+    Ks, Ss = finite_horizon(A, B, Q, R, np.zeros((2, 2)), N=400)
+    assert Ks.shape == (400, 1, 2) and Ss.shape == (401, 2, 2)
+    np.testing.assert_allclose(Ks[0], K_inf, rtol=1e-8)
+    np.testing.assert_allclose(Ss[0], S_inf, rtol=1e-8)
+    # Starting from S_N = S_inf the recursion stays there.
+    Ks2, Ss2 = finite_horizon(A, B, Q, R, S_inf, N=5)
+    np.testing.assert_allclose(Ss2, np.broadcast_to(S_inf, Ss2.shape), rtol=1e-10)
+
+
+def test_finite_horizon_cost_to_go_matches_rollout(rng):
+    """x0' S_0 x0 equals the summed cost of running u = -K_k x (time-varying)."""
+    N, nx, nu = 30, 3, 2
+    As = np.eye(nx) + 0.1 * rng.standard_normal((N, nx, nx))
+    Bs = 0.1 * rng.standard_normal((N, nx, nu))
+    Q, R, Qf = np.eye(nx), 0.5 * np.eye(nu), 3 * np.eye(nx)
+    Ks, Ss = finite_horizon(As, Bs, Q, R, Qf)
+    x = rng.standard_normal(nx)
+    x0, cost = x.copy(), 0.0
+    for k in range(N):
+        u = -Ks[k] @ x
+        cost += x @ Q @ x + u @ R @ u
+        x = As[k] @ x + Bs[k] @ u
+    cost += x @ Qf @ x
+    np.testing.assert_allclose(x0 @ Ss[0] @ x0, cost, rtol=1e-10)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "double_pendulum"])
+def test_stabiliser_about_arm_equilibrium(arms, name):
+    arm = arms[name]
+    nx = arm.nq + arm.nv
+    st = Stabiliser(arm, arm.reference_q, np.diag([100.0] * arm.nq + [1.0] * arm.nv), 0.01 * np.eye(arm.nu), dt=0.01)
+    assert st.Q.shape == (nx, nx)
+    np.testing.assert_allclose(st.u_goal, arm.gravity(arm.reference_q))
+    np.testing.assert_allclose(st.control(st.x_goal), st.u_goal)
+    assert np.max(np.abs(st.closed_loop_eigenvalues())) < 1
+    # The discrete model in closed loop converges from a small perturbation.
+    dyn = arm.discretize(0.01)
+    x = st.x_goal + np.r_[0.02 * np.ones(arm.nq), np.zeros(arm.nv)]
+    values = []
+    for _ in range(300):
+        x = dyn.step(x, st.control(x))
+        values.append(st.cost_to_go(x))
+    assert np.max(np.abs(x - st.x_goal)) < 1e-6
+    assert np.all(np.diff(values) <= 1e-12), "the LQR value must decrease along the closed loop"
+
+
+def test_discrete_design_converges_to_continuous_as_dt_shrinks(arms):
+    arm = arms["double_pendulum"]
+    K_c = Stabiliser(arm, [0.0, 0.0], dt=0.01, continuous=True).K
+    errs = [np.linalg.norm(Stabiliser(arm, [0.0, 0.0], dt=dt).K - K_c) / np.linalg.norm(K_c) for dt in (1e-3, 1e-4)]
+    assert errs[1] < errs[0] / 3 and errs[1] < 0.08, f"relative gain errors {errs}"
+
+
+def test_tvlqr_along_constant_equilibrium_equals_finite_horizon(arms):
+    arm = arms["double_pendulum"]
+    dyn = arm.discretize(0.01)
+    N = 20
+    xs = np.zeros((N + 1, 4))
+    us = np.zeros((N, 2))
+    policy = tvlqr(dyn, xs, us, np.eye(4), np.eye(2), np.eye(4))
+    A, B = dyn.derivatives(xs[0], us[0])
+    Ks, _ = finite_horizon(A, B, np.eye(4), np.eye(2), np.eye(4), N=N)
+    np.testing.assert_allclose(policy.Ks, Ks, rtol=1e-12)
+    x = np.array([0.01, -0.01, 0, 0])
+    np.testing.assert_allclose(policy.control(0, x), np.clip(-Ks[0] @ x, -2, 2))
+    assert policy.index(0.095) == 9 and policy.index(10.0) == N - 1
+
+
+# ------------------------------------------------------------- bad input
+def test_weight_not_symmetric():
+    with pytest.raises(WeightError, match=r"Q: expected a symmetric matrix, but Q\[0,1\] = 1.0 != Q\[1,0\] = 0.0"):
+        dlqr(np.eye(2), np.eye(2), [[1.0, 1.0], [0.0, 1.0]], np.eye(2))
+
+
+def test_weight_not_psd():
+    with pytest.raises(WeightError, match="Q: expected a positive semidefinite matrix, smallest eigenvalue -1"):
+        dlqr(np.eye(2), np.eye(2), np.diag([1.0, -1.0]), np.eye(2))
+
+
+def test_r_not_positive_definite():
+    with pytest.raises(WeightError, match="R: expected a positive definite matrix, smallest eigenvalue 0"):
+        lqr(np.zeros((2, 2)), np.eye(2), np.eye(2), np.diag([1.0, 0.0]))
+
+
+def test_shapes_named():
+    with pytest.raises(ShapeError, match=r"Q: expected \(2, 2\), got \(3, 3\)"):
+        dlqr(np.eye(2), np.ones((2, 1)), np.eye(3), np.eye(1))
+    with pytest.raises(ShapeError, match=r"B: expected \(2, nu\), got \(3, 1\)"):
+        dlqr(np.eye(2), np.ones((3, 1)), np.eye(2), np.eye(1))
+    with pytest.raises(ShapeError, match=r"R: expected \(1, 1\), got \(2, 2\)"):
+        lqr(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(2))
+    with pytest.raises(ShapeError, match=r"Bs: expected \(2, 1\) or \(4, 2, 1\), got \(5, 2, 1\)"):
+        finite_horizon(np.zeros((4, 2, 2)), np.zeros((5, 2, 1)), np.eye(2), np.eye(1), np.eye(2))
+
+
+def test_non_finite_entries():
+    with pytest.raises(models.NonFiniteError, match=r"A: expected finite values, got nan at index \(0, 1\)"):
+        dlqr([[1.0, np.nan], [0.0, 1.0]], np.eye(2), np.eye(2), np.eye(2))
+
+
+def test_not_stabilizable_names_the_mode():
+    # Second state unstable (eigenvalue 2) and not actuated.
+    A = np.diag([0.5, 2.0])
+    B = np.array([[1.0], [0.0]])
+    with pytest.raises(NotStabilizableError, match=r"mode lambda = 2 .*eigenvector \[0\.? 1\.?\]"):
+        dlqr(A, B, np.eye(2), np.eye(1))
+    with pytest.raises(NotStabilizableError, match="Re"):
+        lqr(np.diag([-1.0, 1.0]), B, np.eye(2), np.eye(1))
+
+
+def test_goal_beyond_torque_limits_names_joint():
+    arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
+    with pytest.raises(LimitError, match=r"gravity torque .* at joint 'joint1', beyond its limit 0.3"):
+        Stabiliser(arm, [np.pi / 2, 0.0], dt=0.01)
+
+
+def test_check_weight_accepts_psd_singular():
+    np.testing.assert_array_equal(check_weight(np.diag([1.0, 0.0]), 2, "Q", definite=False), np.diag([1.0, 0.0]))
+    with pytest.raises(ValueError, match="N: expected an integer >= 1, got 0"):
+        finite_horizon(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2), N=0)
+    assert isinstance(scipy.linalg.solve_discrete_are, object)
