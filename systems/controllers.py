@@ -99,10 +99,10 @@ class PIDController(SampledController):
         period: sample period (s); default ``pid.dt``.
     """
 
-    def __init__(self, pid: PID, *, period: float | None = None):
+    def __init__(self, pid: PID, *, period: float | None = None, name: str = "pid"):
         self.pid = pid
         super().__init__(2 * pid.n, pid.n, pid.dt if period is None else period, has_desired_state=True)
-        self.set_name("pid")
+        self.set_name(name)
 
     def initial_memory(self) -> np.ndarray:
         return self.pid.initial_state().to_vector()
@@ -110,3 +110,31 @@ class PIDController(SampledController):
     def compute(self, t, x, x_ref, memory):
         u, state = self.pid.update(PIDState.from_vector(memory), x, x_ref)
         return u, state.to_vector()
+
+
+class LQRController(SampledController):
+    """LQR stabiliser block around ``stack.lqr.Stabiliser``:
+    u = u_g - K (x - x_g), clipped into the torque limits.
+
+    .. pydrake_system::
+
+        name: LQRController
+        input_ports:
+        - state
+        output_ports:
+        - torque
+
+    Args:
+        stabiliser: the algorithm (goal, gain, gravity feed-forward).
+        period: sample period (s); default ``stabiliser.dt``.
+    """
+
+    def __init__(self, stabiliser, *, period: float | None = None, name: str = "lqr"):
+        self.stabiliser = stabiliser
+        nx, nu = stabiliser.x_goal.size, stabiliser.u_goal.size
+        super().__init__(nx, nu, stabiliser.dt if period is None else period, has_desired_state=False,
+                         u_initial=stabiliser.u_goal)
+        self.set_name(name)
+
+    def compute(self, t, x, x_ref, memory):
+        return self.stabiliser.control(x), memory

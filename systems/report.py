@@ -16,11 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models.errors import ArmstackError
-
-
-class OutputPathError(ArmstackError, ValueError):
-    """An output path cannot be written."""
+from models.errors import OutputPathError
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str = "ur5") -> None:
@@ -72,6 +68,10 @@ def atomic_write(path, write) -> Path:
     os.close(fd)
     try:
         write(Path(tmp))
+        # mkstemp makes 0600 files; outputs get the usual umask-based mode.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -100,3 +100,17 @@ def test_bench_systems_prints_ratio():
     result = json.loads(out.stdout)
     assert result["ratio_armstack_over_drake_cpp"] > 0
     assert max(result["final_error_rad"].values()) < 0.1
+
+
+@pytest.mark.drake
+def test_balance_pins_its_key_numbers(tmp_path):
+    path = tmp_path / "balance.json"
+    out = run_script("balance.py", "--grid", "3", "--half-width", "0.3", "--duration", "3", "--html", "",
+                     "--plot", str(tmp_path / "b.png"), "--json", str(path), "--no-progress")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(path.read_text())
+    assert result["double_pendulum"]["fraction_stabilised"] == 1.0  # small angles, all caught
+    lqr, pd = result["arm_pulse"]["runs"]["LQR"], result["arm_pulse"]["runs"]["PD + g(q)"]
+    assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3
+    assert lqr["peak_deviation_rad"] < pd["peak_deviation_rad"]
+    assert (tmp_path / "b.png").stat().st_size > 10_000

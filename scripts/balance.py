@@ -1,0 +1,176 @@
+"""Balance with LQR on the Drake plant: the double pendulum upright, and arms
+holding a pose against a torque pulse (LQR vs PD).
+
+1. Region of attraction: the double pendulum (torque limits on) is balanced
+   upright (q = 0) by the LQR stabiliser (100 Hz, u = u_g - K (x - x_g), u_g =
+   g(q_g) = 0 upright; |u| <= --torque-limit, 0.3 N·m by default) from a grid of
+   initial angles (seeded jitter, v = 0).  A
+   start counts as stabilised when after --duration seconds |q| < 0.05 rad and
+   |v| < 0.1 rad/s.  Reports the fraction stabilised and plots the grid.
+2. Pulse: --robot (default UR5; also try panda) holds its reference posture
+   under the LQR stabiliser and, separately, under the PD + gravity block, and
+   the same torque pulse hits both; peak deviation and recovery are compared.
+
+Writes the replay of one balance run to --html, the plot to --plot, the
+metrics to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from tqdm import tqdm
+
+import models
+from stack.lqr import Stabiliser
+from stack.pid import PID, gains_for_bandwidth
+from systems.controllers import LQRController, PIDController
+from systems.diagram import TorquePulse, build_closed_loop, simulate
+from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
+from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
+
+
+def pendulum_stabiliser(arm, dt):
+    Q = np.diag([10.0, 10.0, 1.0, 1.0])
+    return Stabiliser(arm, [0.0, 0.0], Q, np.eye(2), dt=dt)
+
+
+def region_of_attraction(arm, stabiliser, *, half_width, n, duration, rng, progress=True):
+    """Simulate from an n x n jittered grid of angles; returns (starts [n², 2], ok [n²])."""
+    loop = build_closed_loop(arm, LQRController(stabiliser))
+    axis = np.linspace(-half_width, half_width, n)
+    step = axis[1] - axis[0] if n > 1 else half_width
+    starts = np.array([(a, b) for a in axis for b in axis]) + rng.uniform(-0.25, 0.25, (n * n, 2)) * step
+    ok = np.zeros(len(starts), dtype=bool)
+    for i, q0 in enumerate(tqdm(starts, desc="region of attraction", disable=not progress, leave=False)):
+        trace = simulate(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration)
+        xf = trace.x[-1]
+        ok[i] = np.all(np.abs(xf[:2]) < 0.05) and np.all(np.abs(xf[2:]) < 0.1)
+    return starts, ok
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_task_arguments(parser, "balance")
+    parser.add_argument("--grid", type=int, default=15, help="grid points per angle for the region of attraction")
+    parser.add_argument("--half-width", type=float, default=1.2, help="grid half-width (rad)")
+    parser.add_argument("--duration", type=float, default=4.0, help="simulated seconds per balance run")
+    parser.add_argument("--torque-limit", type=float, default=0.3,
+                        help="double-pendulum torque limit (N·m); the default 0.3 is below the largest static "
+                             "holding torque (0.75 N·m), so saturation bounds the region of attraction")
+    parser.add_argument("--pulse", type=float, default=0.3, help="arm pulse as a fraction of its torque limits")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.grid < 1 or args.half_width <= 0 or args.duration <= 0:
+        parser.error("--grid must be >= 1, --half-width and --duration > 0")
+    if not args.torque_limit > 0:
+        parser.error(f"--torque-limit: expected > 0, got {args.torque_limit}")
+    arm = load_arm_or_exit(parser, args.robot)
+    outputs = task_outputs(parser, args)
+    rng = np.random.default_rng(args.seed)
+
+    # 1. Double pendulum region of attraction.
+    dp = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
+    st = pendulum_stabiliser(dp, 0.01)
+    starts, ok = region_of_attraction(dp, st, half_width=args.half_width, n=args.grid, duration=args.duration,
+                                      rng=rng, progress=not args.no_progress)
+    # Replay: the stabilised start farthest from upright.
+    demo_q0 = starts[ok][np.argmax(np.linalg.norm(starts[ok], axis=1))] if ok.any() else np.array([0.1, -0.1])
+    dp_trace, _ = run_loop(dp, LQRController(st), x0=np.r_[demo_q0, 0, 0], duration=args.duration,
+                           html=outputs.get("html"))
+
+    # 2. Arm: LQR vs PD against the same torque pulse.
+    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
+    arm_st = Stabiliser(arm, arm.reference_q, Q, 0.01 * np.eye(arm.nu), dt=0.001)
+    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
+    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
+    pulse = TorquePulse(0.5, 0.1, tuple(args.pulse * arm.torque_limits * signs))
+    arm_runs = {}
+    for label, block in {"LQR": LQRController(arm_st), "PD + g(q)": PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd))}.items():
+        trace = simulate(build_closed_loop(arm, block, x_ref=None if label == "LQR" else x_ref, disturbances=[pulse],
+                                           log_period=0.001), x0=x_ref, duration=2.0)
+        dev = np.max(np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1)
+        back = np.nonzero(dev > 1e-3)[0]
+        m = trace_metrics(trace, arm) if label != "LQR" else {}
+        arm_runs[label] = {
+            "trace": trace,
+            "peak_deviation_rad": float(dev.max()),
+            "recovery_time_s": float(trace.t[back[-1] + 1] - (pulse.start + pulse.duration)) if len(back) and back[-1] + 1 < len(trace.t) else None,
+            "final_error_rad": float(dev[-1]),
+            "max_u_over_limit": float(np.max(np.abs(trace.u_cmd) / arm.torque_limits)),
+            "saturated_fraction": float(np.mean(np.any(np.abs(trace.u_cmd) >= arm.torque_limits * (1 - 1e-9), axis=1))),
+            **({k: m[k] for k in ("effort",)} if m else {}),
+        }
+
+    summary = {
+        "task": "balance",
+        "seed": args.seed,
+        "double_pendulum": {
+            "torque_limits_Nm": dp.torque_limits,
+            "K": st.K,
+            "controller_period_s": st.dt,
+            "grid": args.grid,
+            "half_width_rad": args.half_width,
+            "samples": len(starts),
+            "fraction_stabilised": float(ok.mean()),
+            "stabilised_starts": starts[ok],
+            "failed_starts": starts[~ok],
+            "replay_start_q": demo_q0,
+            "replay_final_state": dp_trace.x[-1],
+            "replay_max_u_over_limit": float(np.max(np.abs(dp_trace.u_cmd) / dp.torque_limits)),
+        },
+        "arm_pulse": {
+            "robot": arm.name,
+            "pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau},
+            "runs": {k: {kk: vv for kk, vv in v.items() if kk != "trace"} for k, v in arm_runs.items()},
+        },
+        "outputs": outputs,
+    }
+    if "plot" in outputs:
+        _plot(outputs["plot"], starts, ok, arm, arm_runs, x_ref, summary)
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    print(f"double pendulum upright: {100 * ok.mean():.1f} % of {len(starts)} starts stabilised "
+          f"(|q0| <= {args.half_width} rad, limits {dp.torque_limits.tolist()} N·m)")
+    for label, r in summary["arm_pulse"]["runs"].items():
+        print(f"{arm.name} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
+              f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def _plot(path, starts, ok, arm, arm_runs, x_ref, summary):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 5))
+    ax0.scatter(*starts[ok].T, c="tab:green", s=25, label="stabilised")
+    ax0.scatter(*starts[~ok].T, c="tab:red", marker="x", s=25, label="not stabilised")
+    ax0.set_xlabel("q1(0) (rad)")
+    ax0.set_ylabel("q2(0) (rad)")
+    ax0.set_aspect("equal")
+    frac = summary["double_pendulum"]["fraction_stabilised"]
+    ax0.set_title(f"double pendulum upright, LQR: {100 * frac:.0f} % stabilised")
+    ax0.legend(loc="upper right", fontsize=8)
+    for label, r in arm_runs.items():
+        tr = r["trace"]
+        ax1.plot(tr.t, 1e3 * np.max(np.abs(tr.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1), label=label)
+    ax1.set_xlabel("t (s)")
+    ax1.set_ylabel("max joint deviation (mrad)")
+    ax1.set_title(f"{arm.name}: torque pulse, LQR vs PD")
+    ax1.legend()
+    ax1.grid(alpha=0.3)
+    fig.tight_layout()
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=90))
+    finally:
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
