@@ -11,12 +11,15 @@ from models.errors import (
     ArmstackError,
     LimitError,
     NonFiniteError,
+    NotStabilizableError,
+    OutputPathError,
     ShapeError,
     SimulationError,
     SolverError,
     SpecError,
     UnknownNameError,
     URDFError,
+    WeightError,
 )
 from models.registry import ARMS, ArmSpec, registered_names
 
@@ -31,12 +34,15 @@ __all__ = [
     "DiscreteDynamicsBase",
     "LimitError",
     "NonFiniteError",
+    "NotStabilizableError",
+    "OutputPathError",
     "ShapeError",
     "SimulationError",
     "SolverError",
     "SpecError",
     "URDFError",
     "UnknownNameError",
+    "WeightError",
     "load_arm",
     "registered_names",
 ]

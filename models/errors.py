@@ -38,9 +38,21 @@ class SpecError(ArmstackError, ValueError):
     """A problem specification is incomplete or inconsistent."""
 
 
+class OutputPathError(ArmstackError, ValueError):
+    """An output path cannot be written: it is a directory, lies under a file, or is read-only."""
+
+
 class SolverError(ArmstackError, RuntimeError):
     """A numerical solver failed in a way its result cannot express."""
 
 
 class SimulationError(ArmstackError, RuntimeError):
     """A simulation diverged or could not be run."""
+
+
+class WeightError(ArmstackError, ValueError):
+    """A cost weight is not symmetric, not positive (semi)definite, or not finite."""
+
+
+class NotStabilizableError(ArmstackError, ValueError):
+    """(A, B) has an unstable mode that the input cannot reach."""
