@@ -167,7 +167,7 @@ def _plot(path, starts, ok, arm, arm_runs, x_ref, summary):
     ax1.grid(alpha=0.3)
     fig.tight_layout()
     try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=90))
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))
     finally:
         plt.close(fig)
 

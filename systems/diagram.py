@@ -191,7 +191,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
     duration = expect_positive(duration, "duration")
     if html is not None:
-        from systems.replay import check_writable
+        from systems.files import check_writable
 
         if loop.visualizer is None:
             raise ValueError("html replay requested but the loop was built without meshcat")
@@ -201,7 +201,9 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
     loop.plant.SetPositionsAndVelocities(plant_context, x0)
     if loop.visualizer is not None and html is not None:
-        loop.visualizer.StartRecording()
+        from systems.replay import start_recording
+
+        start_recording(loop.visualizer)
     simulator.Initialize()
     try:
         simulator.AdvanceTo(duration)

@@ -10,13 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from models.errors import OutputPathError
+from systems.files import atomic_write, atomic_write_text, check_writable
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str = "ur5") -> None:
@@ -40,45 +39,6 @@ def task_outputs(parser: argparse.ArgumentParser, args) -> dict:
     return outputs
 
 
-def check_writable(path) -> Path:
-    """Raise ``OutputPathError`` unless ``path`` can be created or replaced.
-
-    Checks before any work is done, so a bad path fails fast and leaves nothing.
-    """
-    path = Path(path)
-    if path.is_dir():
-        raise OutputPathError(f"output path {str(path)!r} is a directory; expected a file path")
-    parent = path.parent
-    for p in [parent, *parent.parents]:
-        if p.exists():
-            if not p.is_dir():
-                raise OutputPathError(f"output path {str(path)!r}: {str(p)!r} is not a directory")
-            if not os.access(p, os.W_OK | os.X_OK):
-                raise OutputPathError(f"output path {str(path)!r}: directory {str(p)!r} is not writable")
-            break
-    return path
-
-
-def atomic_write(path, write) -> Path:
-    """Call ``write(tmp_path)`` then rename into ``path``; no partial file on
-    any error, Ctrl-C included."""
-    path = check_writable(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        # mkstemp makes 0600 files; outputs get the usual umask-based mode.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def _jsonable(obj):
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
@@ -98,8 +58,7 @@ def _jsonable(obj):
 
 def write_json(path, obj) -> Path:
     """Atomically write ``obj`` as JSON (numpy converted; inf/NaN -> null)."""
-    text = json.dumps(_jsonable(obj), indent=2)
-    return atomic_write(path, lambda tmp: tmp.write_text(text))
+    return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2))
 
 
 def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, positions: str = "absolute") -> Path:
@@ -145,10 +104,7 @@ def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, posit
     fig.suptitle(title)
     fig.tight_layout()
 
-    def save(tmp):
-        fig.savefig(tmp, format="png", dpi=90)
-
     try:
-        return atomic_write(path, save)
+        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))
     finally:
         plt.close(fig)

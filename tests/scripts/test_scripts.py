@@ -90,7 +90,7 @@ def test_task_rejects_unwritable_output_before_running(tmp_path, script):
     blocker.write_text("")
     out = run_script(script, "--json", str(blocker / "x.json"), "--html", "", "--plot", "")
     assert out.returncode != 0
-    assert "is not a directory" in out.stderr and "Traceback" not in out.stderr
+    assert "is a file, not a directory" in out.stderr and "Traceback" not in out.stderr
 
 
 @pytest.mark.drake

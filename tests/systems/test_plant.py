@@ -15,12 +15,6 @@ pytestmark = pytest.mark.drake
 NAMES = models.registered_names()
 
 
-@pytest.fixture(scope="session")
-def cache_dir(tmp_path_factory):
-    """One mesh/URDF cache for the session, outside the user's home."""
-    return tmp_path_factory.mktemp("armstack_cache")
-
-
 def _random_states(arm, rng, n=5):
     """n states (q within limits near reference_q, v random), q, v [nq], [nv]."""
     for _ in range(n):

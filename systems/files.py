@@ -1,0 +1,106 @@
+"""Output files: checked up front, written atomically.
+
+``check_writable`` tells, before any expensive run, whether a path can be
+written; ``atomic_write`` writes through a temporary file in the target folder
+and ``os.replace``, so a crash or Ctrl-C never leaves a partial file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from models.errors import OutputPathError
+
+
+def check_writable(path: str | Path) -> Path:
+    """Check that a file can be written at ``path``, leaving nothing behind.
+
+    Call it before an expensive run whose result goes to ``path``.  Missing
+    parent folders are fine (``write_replay`` creates them) as long as they
+    can be created; none is created here.  Where the parent folder exists, a
+    temporary file is made and removed in it, which catches read-only mounts.
+
+    Args:
+        path: the output file.
+
+    Returns:
+        ``path`` as an absolute ``Path``.
+
+    Raises:
+        OutputPathError: ``path`` is a folder or another non-regular file, an
+            ancestor of it is a file, or the folder that would hold it is not
+            writable.
+    """
+    path = Path(path).expanduser().absolute()
+    if path.is_dir():
+        raise OutputPathError(f"output path {str(path)!r} is a directory; expected a file name")
+    if path.exists() and not path.is_file():
+        raise OutputPathError(f"output path {str(path)!r} exists and is not a regular file")
+    ancestor = path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputPathError(
+            f"output path {str(path)!r} cannot be created: {str(ancestor)!r} is a file, not a directory"
+        )
+    if ancestor == path.parent:
+        # Probe with a real file: os.access says yes to root even on a read-only mount.
+        try:
+            fd, probe = tempfile.mkstemp(dir=ancestor, prefix=f".{path.name}.", suffix=".probe")
+        except OSError as exc:
+            raise OutputPathError(f"output path {str(path)!r} is not writable: {exc}") from exc
+        os.close(fd)
+        os.unlink(probe)
+    elif not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputPathError(
+            f"output path {str(path)!r} cannot be created: {str(ancestor)!r} is not writable"
+        )
+    return path
+
+
+def _write_bytes(f, data: bytes) -> None:
+    """Write ``data`` to the open file ``f`` (a seam for tests that fail midway)."""
+    f.write(data)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see ``atomic_write``)."""
+    return atomic_write(path, lambda f: _write_bytes(f, text.encode("utf-8")))
+
+
+def atomic_write(path: str | Path, write) -> Path:
+    """Call ``write(f)`` on a binary temporary file, then ``os.replace`` it onto ``path``.
+
+    Parent folders are created.  On any exception, KeyboardInterrupt included,
+    the temporary file is removed and ``path`` is left as it was.
+
+    Args:
+        path: the output file.
+        write: a callable taking the open binary file.
+
+    Returns:
+        ``path`` as an absolute ``Path``.
+
+    Raises:
+        OutputPathError: ``path`` cannot be written (see ``check_writable``).
+    """
+    path = check_writable(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise OutputPathError(f"output path {str(path)!r} is not writable: {exc}") from exc
+    try:
+        with os.fdopen(fd, "wb") as f:
+            # mkstemp makes the file private (0600); a replay is for sharing.
+            os.fchmod(f.fileno(), path.stat().st_mode & 0o777 if path.exists() else 0o644)
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

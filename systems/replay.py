@@ -1,0 +1,180 @@
+"""Meshcat recordings of a simulation, written as self-contained HTML replays.
+
+A run is recorded as Drake does it (``visualizers_test.py``): the diagram has a
+``MeshcatVisualizer`` on the SceneGraph; recording starts before the simulation,
+and afterwards the recording is stopped, published as the scene's animation,
+and ``Meshcat.StaticHtml()`` (the scene, the animation and the viewer's
+JavaScript in one file, loading nothing from the network) is written to disk.
+
+The file is written atomically: to a temporary file in the target folder, then
+renamed over the target, so a crash or Ctrl-C never leaves a partial replay.
+``check_writable`` tells up front, before any expensive simulation, whether the
+target can be written at all.
+
+Meshcat itself is bound to ``localhost``, never to all interfaces, on the first
+free port in 7000-7999.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from systems.files import atomic_write_text, check_writable
+
+# Meshcat's default camera (three.js PerspectiveCamera in meshcat's index.js) has a
+# 75 degree vertical field of view; a sphere of radius r fits in it at distance
+# r / sin(37.5 deg) = 1.64 r (the 4:3 window is wider than tall).  The bounding
+# sphere is loose around an arm, so a little less still shows all of it.
+_FIT_DISTANCE_PER_RADIUS = 1.5
+# Frames sit at joint origins: link geometry reaches past them by about this much (m).
+_GEOMETRY_MARGIN = 0.1
+# Viewing direction, from the target towards the camera, in Drake's z-up world:
+# in front (+x), to the right (-y) and above (+z) the arm: 45 deg azimuth, 28 deg
+# elevation, which shows an arm stretched along x and a pendulum swinging in y-z.
+_VIEW_DIRECTION = np.array([1.0, -1.0, 0.75])
+
+
+def make_meshcat(*, port: int | None = None):
+    """A Meshcat server listening on localhost only.
+
+    Args:
+        port: TCP port; ``None`` takes the first free one in 7000-7999, 0 any
+            free ("ephemeral") port.
+
+    Returns:
+        ``pydrake.geometry.Meshcat``; ``web_url()`` is ``http://localhost:PORT``.
+    """
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    return Meshcat(MeshcatParams(host="localhost", port=port))
+
+
+def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: float = 1 / 64):
+    """Add a ``MeshcatVisualizer`` named "visualizer" drawing ``scene_graph``.
+
+    It draws the illustration geometry (the URDF visuals) under the Meshcat
+    path ``/drake/visualizer``.
+
+    Args:
+        builder: a ``DiagramBuilder`` that holds ``scene_graph``.
+        scene_graph: the ``SceneGraph`` (e.g. ``ArmPlant.scene_graph``).
+        meshcat: the ``Meshcat`` to draw in (see ``make_meshcat``).
+        publish_period: seconds of simulated time between published frames;
+            the recording has one frame per period.
+
+    Returns:
+        The ``MeshcatVisualizer``.
+    """
+    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+
+    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period)
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    visualizer.set_name("visualizer")
+    return visualizer
+
+
+def _posture_points(arm, q) -> np.ndarray:
+    """[n, 3] world points (m) that outline ``arm`` at ``q``.
+
+    The world origin, every Pinocchio frame, and for each body its centre of
+    mass c and the point 2 c - o opposite its joint origin o: frames sit at the
+    joints, so a last link (a pendulum's, a tool) reaches past every frame, to
+    about twice its centre of mass.
+    """
+    import pinocchio as pin
+
+    model = arm.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+    points = [np.zeros(3)] + [arm.frame_position(q, name) for name in arm.frame_names]
+    for i in range(1, model.njoints):
+        X_WJ = data.oMi[i]
+        p_WC = X_WJ.act(model.inertias[i].lever)
+        points += [p_WC, 2.0 * p_WC - X_WJ.translation]
+    return np.array(points)
+
+
+def camera_pose(arm) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame ``arm`` at its reference posture.
+
+    The target is the centre of the bounding box of every Pinocchio frame at
+    ``arm.reference_q``, the world origin (where the arm is mounted) and an
+    estimate of each link's far end (twice its centre of mass).  The camera
+    looks at it from in front, to the right and above (``_VIEW_DIRECTION``),
+    from a distance proportional to the box's half-diagonal plus a margin for
+    link geometry.
+
+    Args:
+        arm: a ``models.Arm``.
+
+    Returns:
+        (p_WC [3], p_WT [3]): camera and target positions in the world (m).
+    """
+    points = _posture_points(arm, arm.reference_q)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    p_WT = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) + _GEOMETRY_MARGIN
+    direction = _VIEW_DIRECTION / np.linalg.norm(_VIEW_DIRECTION)
+    p_WC = p_WT + _FIT_DISTANCE_PER_RADIUS * radius * direction
+    return p_WC, p_WT
+
+
+def frame_camera(meshcat, arm) -> None:
+    """Point Meshcat's camera at ``arm`` at its reference posture (see ``camera_pose``).
+
+    The pose is part of the scene, so ``StaticHtml`` replays open with it.
+
+    Args:
+        meshcat: the ``Meshcat``.
+        arm: a ``models.Arm``.
+    """
+    p_WC, p_WT = camera_pose(arm)
+    meshcat.SetCameraPose(p_WC, p_WT)
+
+
+# ------------------------------------------------------------------ recording
+def start_recording(visualizer) -> None:
+    """Start recording every frame ``visualizer`` publishes (call before simulating).
+
+    Args:
+        visualizer: the ``MeshcatVisualizer`` (see ``add_meshcat_visualizer``).
+    """
+    # Also set the scene's transforms while recording, so the replay's static
+    # scene is the last frame: before its animation has played (or where it never
+    # plays) a replay shows where the run ended, not where it began.
+    visualizer.StartRecording(set_transforms_while_recording=True)
+
+
+def write_replay(meshcat, visualizer, path: str | Path) -> Path:
+    """Stop recording, publish the recording, and write the HTML replay to ``path``.
+
+    Args:
+        meshcat: the ``Meshcat`` the visualizer draws in.
+        visualizer: the recording ``MeshcatVisualizer``.
+        path: the output ``.html`` file (parent folders are created).
+
+    Returns:
+        ``path`` as an absolute ``Path``.
+
+    Raises:
+        OutputPathError: ``path`` cannot be written; checked before anything is
+            stopped or published.
+    """
+    path = check_writable(path)
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    return atomic_write_text(path, meshcat.StaticHtml())
+
+
+__all__ = [
+    "add_meshcat_visualizer",
+    "atomic_write_text",
+    "camera_pose",
+    "check_writable",
+    "frame_camera",
+    "make_meshcat",
+    "start_recording",
+    "write_replay",
+]
