@@ -26,13 +26,14 @@ browser:
 	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
 
 demo: install
-	$(PY) scripts/demo.py
+	$(PY) scripts/hold.py
 
 test: install browser
 	$(PY) -m pytest
 
 bench: install
 	$(PY) scripts/bench_models.py
+	$(PY) scripts/bench_systems.py
 
 clean:
 	rm -rf out .pytest_cache

@@ -7,7 +7,7 @@ holding a pose against a torque pulse (LQR vs PD).
    initial angles (seeded jitter, v = 0).  A
    start counts as stabilised when after --duration seconds |q| < 0.05 rad and
    |v| < 0.1 rad/s.  Reports the fraction stabilised and plots the grid.
-2. Pulse: --robot (default UR5; also try panda) holds its reference posture
+2. Pulse: each of --robots (default UR5 and Panda) holds its reference posture
    under the LQR stabiliser and, separately, under the PD + gravity block, and
    the same torque pulse hits both; peak deviation and recovery are compared.
 
@@ -28,7 +28,8 @@ from stack.pid import PID, gains_for_bandwidth
 from systems.controllers import LQRController, PIDController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
 from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
-from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
+from stack import metrics
+from systems.tasks import load_arm_or_exit, run_loop
 
 
 def pendulum_stabiliser(arm, dt):
@@ -52,7 +53,8 @@ def region_of_attraction(arm, stabiliser, *, half_width, n, duration, rng, progr
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_task_arguments(parser, "balance")
+    add_task_arguments(parser, "balance", robot=None)
+    parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], help="arms for the LQR-vs-PD pulse test")
     parser.add_argument("--grid", type=int, default=15, help="grid points per angle for the region of attraction")
     parser.add_argument("--half-width", type=float, default=1.2, help="grid half-width (rad)")
     parser.add_argument("--duration", type=float, default=4.0, help="simulated seconds per balance run")
@@ -66,7 +68,8 @@ def main(argv=None) -> dict:
         parser.error("--grid must be >= 1, --half-width and --duration > 0")
     if not args.torque_limit > 0:
         parser.error(f"--torque-limit: expected > 0, got {args.torque_limit}")
-    arm = load_arm_or_exit(parser, args.robot)
+    for name in args.robots:
+        load_arm_or_exit(parser, name)
     outputs = task_outputs(parser, args)
     rng = np.random.default_rng(args.seed)
 
@@ -80,29 +83,8 @@ def main(argv=None) -> dict:
     dp_trace, _ = run_loop(dp, LQRController(st), x0=np.r_[demo_q0, 0, 0], duration=args.duration,
                            html=outputs.get("html"))
 
-    # 2. Arm: LQR vs PD against the same torque pulse.
-    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
-    Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
-    arm_st = Stabiliser(arm, arm.reference_q, Q, 0.01 * np.eye(arm.nu), dt=0.001)
-    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
-    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
-    pulse = TorquePulse(0.5, 0.1, tuple(args.pulse * arm.torque_limits * signs))
-    arm_runs = {}
-    for label, block in {"LQR": LQRController(arm_st), "PD + g(q)": PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd))}.items():
-        trace = simulate(build_closed_loop(arm, block, x_ref=None if label == "LQR" else x_ref, disturbances=[pulse],
-                                           log_period=0.001), x0=x_ref, duration=2.0)
-        dev = np.max(np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1)
-        back = np.nonzero(dev > 1e-3)[0]
-        m = trace_metrics(trace, arm) if label != "LQR" else {}
-        arm_runs[label] = {
-            "trace": trace,
-            "peak_deviation_rad": float(dev.max()),
-            "recovery_time_s": float(trace.t[back[-1] + 1] - (pulse.start + pulse.duration)) if len(back) and back[-1] + 1 < len(trace.t) else None,
-            "final_error_rad": float(dev[-1]),
-            "max_u_over_limit": float(np.max(np.abs(trace.u_cmd) / arm.torque_limits)),
-            "saturated_fraction": float(np.mean(np.any(np.abs(trace.u_cmd) >= arm.torque_limits * (1 - 1e-9), axis=1))),
-            **({k: m[k] for k in ("effort",)} if m else {}),
-        }
+    # 2. Arms: LQR vs PD against the same torque pulse.
+    pulse_results = {name: arm_pulse(load_arm_or_exit(parser, name), args.pulse) for name in args.robots}
 
     summary = {
         "task": "balance",
@@ -122,33 +104,68 @@ def main(argv=None) -> dict:
             "replay_max_u_over_limit": float(np.max(np.abs(dp_trace.u_cmd) / dp.torque_limits)),
         },
         "arm_pulse": {
-            "robot": arm.name,
-            "pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau},
-            "runs": {k: {kk: vv for kk, vv in v.items() if kk != "trace"} for k, v in arm_runs.items()},
+            name: {
+                "pulse": r["pulse"],
+                "runs": {k: {kk: vv for kk, vv in v.items() if kk != "trace"} for k, v in r["runs"].items()},
+            }
+            for name, r in pulse_results.items()
         },
         "outputs": outputs,
     }
     if "plot" in outputs:
-        _plot(outputs["plot"], starts, ok, arm, arm_runs, x_ref, summary)
+        _plot(outputs["plot"], starts, ok, pulse_results, summary)
     if "json" in outputs:
         write_json(outputs["json"], summary)
     print(f"double pendulum upright: {100 * ok.mean():.1f} % of {len(starts)} starts stabilised "
           f"(|q0| <= {args.half_width} rad, limits {dp.torque_limits.tolist()} N·m)")
-    for label, r in summary["arm_pulse"]["runs"].items():
-        print(f"{arm.name} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
-              f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}")
+    for name, res in summary["arm_pulse"].items():
+        for label, r in res["runs"].items():
+            print(f"{name:6s} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
+                  f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}")
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary
 
 
-def _plot(path, starts, ok, arm, arm_runs, x_ref, summary):
+def arm_pulse(arm, pulse_fraction: float) -> dict:
+    """LQR and PD + gravity hold the arm's reference posture; the same pulse
+    hits both.  Returns {"pulse": ..., "runs": {label: figures and trace}}."""
+    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
+    stabiliser = Stabiliser(arm, arm.reference_q, Q, 0.01 * np.eye(arm.nu), dt=0.001)
+    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
+    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
+    pulse = TorquePulse(0.5, 0.1, tuple(pulse_fraction * arm.torque_limits * signs))
+    blocks = {"LQR": (LQRController(stabiliser), None),
+              "PD + g(q)": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_ref)}
+    runs = {}
+    for label, (block, ref) in blocks.items():
+        loop = build_closed_loop(arm, block, x_ref=ref, disturbances=[pulse], log_period=0.001)
+        trace = simulate(loop, x0=x_ref, duration=2.0)
+        dev = np.max(np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1)
+        out = np.nonzero(dev > 1e-3)[0]
+        recovered = len(out) and out[-1] + 1 < len(trace.t)
+        runs[label] = {
+            "trace": trace,
+            "peak_deviation_rad": float(dev.max()),
+            "recovery_time_s": float(trace.t[out[-1] + 1] - (pulse.start + pulse.duration)) if recovered else None,
+            "final_error_rad": float(dev[-1]),
+            "max_u_over_limit": metrics.max_torque_ratio(trace.u_cmd, arm.torque_limits),
+            "saturated_fraction": metrics.saturated_fraction(trace.u_cmd, arm.torque_limits),
+            "effort": metrics.effort(trace.t, trace.u_cmd),
+        }
+    return {"pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau}, "runs": runs,
+            "x_ref": x_ref, "nq": arm.nq}
+
+
+def _plot(path, starts, ok, pulse_results, summary):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 5))
+    fig, axes = plt.subplots(1, 1 + len(pulse_results), figsize=(5.5 * (1 + len(pulse_results)), 5))
+    ax0 = axes[0]
     ax0.scatter(*starts[ok].T, c="tab:green", s=25, label="stabilised")
     ax0.scatter(*starts[~ok].T, c="tab:red", marker="x", s=25, label="not stabilised")
     ax0.set_xlabel("q1(0) (rad)")
@@ -157,14 +174,16 @@ def _plot(path, starts, ok, arm, arm_runs, x_ref, summary):
     frac = summary["double_pendulum"]["fraction_stabilised"]
     ax0.set_title(f"double pendulum upright, LQR: {100 * frac:.0f} % stabilised")
     ax0.legend(loc="upper right", fontsize=8)
-    for label, r in arm_runs.items():
-        tr = r["trace"]
-        ax1.plot(tr.t, 1e3 * np.max(np.abs(tr.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1), label=label)
-    ax1.set_xlabel("t (s)")
-    ax1.set_ylabel("max joint deviation (mrad)")
-    ax1.set_title(f"{arm.name}: torque pulse, LQR vs PD")
-    ax1.legend()
-    ax1.grid(alpha=0.3)
+    for ax, (name, res) in zip(axes[1:], pulse_results.items()):
+        nq, x_ref = res["nq"], res["x_ref"]
+        for label, r in res["runs"].items():
+            tr = r["trace"]
+            ax.plot(tr.t, 1e3 * np.max(np.abs(tr.x[:, :nq] - x_ref[:nq]), axis=1), label=label)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("max joint deviation (mrad)")
+        ax.set_title(f"{name}: torque pulse, LQR vs PD")
+        ax.legend()
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     try:
         atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))

@@ -18,9 +18,11 @@ from models.errors import OutputPathError
 from systems.files import atomic_write, atomic_write_text, check_writable
 
 
-def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str = "ur5") -> None:
-    """The options every task shares: --robot, --html, --plot, --json, --seed."""
-    parser.add_argument("--robot", default=robot, help=f"arm to use (default {robot})")
+def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5") -> None:
+    """The options every task shares: --robot (unless robot is None), --html,
+    --plot, --json, --seed."""
+    if robot is not None:
+        parser.add_argument("--robot", default=robot, help=f"arm to use (default {robot})")
     parser.add_argument("--html", default=f"out/{name}.html", help="Meshcat replay path ('' for none)")
     parser.add_argument("--plot", default=f"out/{name}.png", help="plot path ('' for none)")
     parser.add_argument("--json", default=f"out/{name}.json", help="metrics path ('' for none)")

@@ -105,12 +105,16 @@ def test_bench_systems_prints_ratio():
 @pytest.mark.drake
 def test_balance_pins_its_key_numbers(tmp_path):
     path = tmp_path / "balance.json"
-    out = run_script("balance.py", "--grid", "3", "--half-width", "0.3", "--duration", "3", "--html", "",
+    out = run_script("balance.py", "--grid", "3", "--half-width", "0.3", "--duration", "3", "--robots", "ur5",
+                     "--html", str(tmp_path / "b.html"),
                      "--plot", str(tmp_path / "b.png"), "--json", str(path), "--no-progress")
     assert out.returncode == 0, out.stderr
     result = json.loads(path.read_text())
     assert result["double_pendulum"]["fraction_stabilised"] == 1.0  # small angles, all caught
-    lqr, pd = result["arm_pulse"]["runs"]["LQR"], result["arm_pulse"]["runs"]["PD + g(q)"]
+    runs = result["arm_pulse"]["ur5"]["runs"]
+    lqr, pd = runs["LQR"], runs["PD + g(q)"]
     assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3
     assert lqr["peak_deviation_rad"] < pd["peak_deviation_rad"]
     assert (tmp_path / "b.png").stat().st_size > 10_000
+    html = (tmp_path / "b.html").read_text()
+    assert "<script" in html and len(html) > 1_000_000  # viewer + embedded scene and animation
