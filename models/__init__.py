@@ -7,6 +7,7 @@ exact Jacobians, the interface every solver in ``stack`` is written against.
 
 from models.arm import Arm, load_arm
 from models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
+from models.linear import LinearDynamics
 from models.errors import (
     ArmstackError,
     LimitError,
@@ -32,6 +33,7 @@ __all__ = [
     "ArmstackError",
     "DiscreteDynamics",
     "DiscreteDynamicsBase",
+    "LinearDynamics",
     "LimitError",
     "NonFiniteError",
     "NotStabilizableError",

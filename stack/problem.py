@@ -1,0 +1,195 @@
+"""Finite-horizon optimal-control problems on an arm, and the problem-spec loader.
+
+    minimise  J = sum_{k<N} dt l(x_k, u_k) + l_N(x_N)
+    subject to x_{k+1} = f(x_k, u_k),  x_0 given,  u_lower <= u_k <= u_upper
+
+with f a ``DiscreteDynamics`` and l, l_N sums of ``stack.costs`` terms.  A
+problem is built in code or loaded from a problem-spec JSON in the format of
+``../shared/problems/README.md`` (``load_problem``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import models
+from models.errors import ArmstackError, SpecError
+from stack._checks import expect_finite
+from stack.costs import CostSum, make_cost
+
+
+@dataclass
+class Problem:
+    """An optimal-control problem.
+
+    Attributes:
+        dynamics: the model x+ = f(x, u).
+        x0: [nx] initial state.
+        N: horizon (knots).
+        running: running cost sum (its ``scale`` is dt).
+        terminal: terminal cost sum.
+        u_lower, u_upper: [nu] control bounds.
+        us_init: [N, nu] initial guess of the controls.
+        settings: solver settings (maxiter, th_stop, reg_init).
+        goal: how ``goal_error`` is measured (spec "goal" entry).
+        arm: the ``models.Arm`` when the model is an arm.
+        name: a label.
+    """
+
+    dynamics: object
+    x0: np.ndarray
+    N: int
+    running: CostSum
+    terminal: CostSum
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+    us_init: np.ndarray
+    settings: dict = field(default_factory=dict)
+    goal: dict | None = None
+    arm: object | None = None
+    name: str = "problem"
+
+    @property
+    def nx(self) -> int:
+        return self.dynamics.nx
+
+    @property
+    def nu(self) -> int:
+        return self.dynamics.nu
+
+    @property
+    def dt(self) -> float:
+        return self.dynamics.dt
+
+    def cost(self, xs, us) -> float:
+        """J for xs [N+1, nx], us [N, nu]."""
+        return float(self.running.values(xs[: self.N], us).sum() + self.terminal.values(xs[self.N :], None).sum())
+
+    def goal_error(self, xs) -> float:
+        """Error of the final state under the spec's goal definition."""
+        xN = xs[-1]
+        if not self.goal:
+            return float("nan")
+        if self.goal.get("type") == "frame_translation":
+            p = self.arm.frame_position(xN[: self.arm.nq], self.goal["frame"])
+            return float(np.linalg.norm(p - np.asarray(self.goal["target"], dtype=float)))
+        return float(np.linalg.norm(xN - np.asarray(self.goal["target"], dtype=float)))
+
+    def max_abs_u_over_limit(self, us) -> float:
+        """max over k, i of how far |u| exceeds the bounds (0 when within)."""
+        over = np.maximum(us - self.u_upper, self.u_lower - us)
+        return float(max(0.0, np.max(over)))
+
+
+def _get(spec: dict, path: str):
+    node = spec
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise SpecError(f"problem spec: missing field {path!r}")
+        node = node[part]
+    return node
+
+
+def _vector(spec, path, n) -> np.ndarray:
+    value = _get(spec, path)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"problem spec: {path}: expected {n} numbers, got {value!r}") from exc
+    if arr.shape != (n,):
+        raise SpecError(f"problem spec: {path}: expected {n} numbers, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise SpecError(f"problem spec: {path}: expected finite numbers, got {arr.tolist()}")
+    return arr
+
+
+def load_problem(spec) -> Problem:
+    """Build a ``Problem`` from a problem-spec JSON file, its text, or a dict.
+
+    Raises:
+        SpecError: missing fields, wrong lengths, unknown cost types, frames,
+            joints or integrators, N or dt out of range; the message names the
+            field.
+    """
+    if isinstance(spec, (str, Path)) and not str(spec).lstrip().startswith("{"):
+        path = Path(spec)
+        if not path.is_file():
+            raise SpecError(f"problem spec not found: {str(path)!r}")
+        try:
+            spec = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SpecError(f"problem spec {str(path)!r} is not valid JSON: {exc}") from exc
+    elif isinstance(spec, str):
+        spec = json.loads(spec)
+    if not isinstance(spec, dict):
+        raise SpecError(f"problem spec: expected a JSON object, got {type(spec).__name__}")
+    robot = _get(spec, "robot")
+    locked = {j["name"]: float(j["value"]) for j in robot.get("locked_joints") or []}
+    dt = _get(spec, "dynamics.dt")
+    N = _get(spec, "dynamics.N")
+    if isinstance(N, bool) or not isinstance(N, int) or N < 1:
+        raise SpecError(f"problem spec: dynamics.N: expected an integer >= 1, got {N!r}")
+    try:
+        name = _get(spec, "robot.name")
+        # Bounds are given by the spec; load with them so the arm's limits agree.
+        arm0 = models.load_arm(name, locked_joints=locked)
+        lower = _vector(spec, "control_bounds.lower", arm0.nu)
+        upper = _vector(spec, "control_bounds.upper", arm0.nu)
+        if np.any(lower >= upper):
+            i = int(np.argmax(lower >= upper))
+            raise SpecError(f"problem spec: control_bounds: lower[{i}] = {lower[i]} >= upper[{i}] = {upper[i]}")
+        arm = models.load_arm(name, locked_joints=locked, torque_limits=np.maximum(np.abs(lower), np.abs(upper)))
+        names = robot.get("joint_names")
+        if names is not None and list(names) != list(arm.joint_names):
+            raise SpecError(f"problem spec: robot.joint_names {names} do not match the arm's {list(arm.joint_names)}")
+        gravity = robot.get("gravity")
+        if gravity is not None and not np.allclose(gravity, arm.gravity_vector):
+            raise SpecError(f"problem spec: robot.gravity {gravity} differs from the model's {arm.gravity_vector.tolist()}")
+        dyn = arm.discretize(dt, _get(spec, "dynamics.integrator"))
+        nx, nu = dyn.nx, dyn.nu
+        x0 = _vector(spec, "x0", nx)
+        running = CostSum([make_cost(arm, c, nx, nu) for c in _get(spec, "cost.running")], scale=dyn.dt)
+        terminal = CostSum([make_cost(arm, c, nx, nu) for c in _get(spec, "cost.terminal")])
+        for term in terminal.terms:
+            if term.__class__.__name__ in ("ControlCost", "ControlGravityCost"):
+                raise SpecError(f"problem spec: terminal cost {term.name!r} of type control has no control")
+    except SpecError:
+        raise
+    except (ArmstackError, ValueError, KeyError, TypeError) as exc:
+        raise SpecError(f"problem spec: {exc}") from exc
+    # initial_guess.us is prose: "zeros ..." or "gravity compensation ...".
+    guess = str((spec.get("initial_guess") or {}).get("us", "zeros")).strip().lower()
+    if guess.startswith("zeros"):
+        us_init = np.zeros((N, nu))
+    elif guess.startswith("gravity"):
+        us_init = np.tile(arm.gravity(x0[: arm.nq]), (N, 1))
+    else:
+        raise SpecError(f"problem spec: initial_guess.us: expected 'zeros ...' or 'gravity ...', got {guess!r}")
+    settings = dict(spec.get("solver_settings") or {})
+    return Problem(
+        dynamics=dyn,
+        x0=x0,
+        N=N,
+        running=running,
+        terminal=terminal,
+        u_lower=lower,
+        u_upper=upper,
+        us_init=np.clip(us_init, lower, upper),
+        settings={k: settings[k] for k in ("maxiter", "th_stop", "reg_init") if k in settings},
+        goal=spec.get("goal"),
+        arm=arm,
+        name=spec.get("name", "problem"),
+    )
+
+
+def check_trajectory(problem: Problem, xs=None, us=None):
+    """Shapes of a candidate trajectory for ``problem``."""
+    if us is not None:
+        us = expect_finite(np.asarray(us, dtype=float), "us")
+        if us.shape != (problem.N, problem.nu):
+            raise models.ShapeError(f"us: expected ({problem.N}, {problem.nu}), got {us.shape}")
+    return xs, us
