@@ -118,3 +118,23 @@ def test_balance_pins_its_key_numbers(tmp_path):
     assert (tmp_path / "b.png").stat().st_size > 10_000
     html = (tmp_path / "b.html").read_text()
     assert "<script" in html and len(html) > 1_000_000  # viewer + embedded scene and animation
+
+
+PROBLEMS = ROOT.parent / "shared" / "problems"
+
+
+def test_solve_prints_the_promised_json():
+    out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--solver", "ilqr", "--json")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    for key in ("solver", "converged", "iterations", "cost", "wall_time_s", "max_abs_u_over_limit", "goal_error"):
+        assert key in report
+    assert report["converged"] and abs(report["cost"] - 0.245723) / 0.245723 < 1e-3
+    assert report["max_abs_u_over_limit"] == 0.0
+
+
+@pytest.mark.parametrize("args, match", [(["/nonexistent.json"], "problem spec not found"),
+                                         ([str(PROBLEMS / "ur5_reach.json"), "--maxiter", "0"], "--maxiter")])
+def test_solve_rejects_bad_input(args, match):
+    out = run_script("solve.py", *args)
+    assert out.returncode == 2 and match in out.stderr and "Traceback" not in out.stderr

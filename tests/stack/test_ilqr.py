@@ -1,0 +1,220 @@
+"""iLQR: LQ equivalence with finite-horizon LQR, cost derivatives, monotone
+cost, bounds, the shipped problem specs against Crocoddyl's reference costs,
+and failure reporting."""
+
+import copy
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import models
+from models import SpecError, UnknownNameError
+from stack.costs import ControlCost, ControlGravityCost, CostSum, FrameTranslationCost, StateCost
+from stack.ilqr import box_qp, solve
+from stack.lqr import finite_horizon
+from stack.problem import Problem, load_problem
+
+# The benchmark problem specs live in shared/, beside the checkout.
+PROBLEMS = Path(os.environ.get("ARMSTACK_PROBLEMS", Path(__file__).resolve().parents[3] / "shared" / "problems"))
+# Crocoddyl 3.2.1 SolverBoxFDDP on this machine kind (../shared/problems/README.md).
+REFERENCE = {"ur5_reach": 0.245723, "pendulum_swingup": 0.497263}
+EPS = np.finfo(float).eps
+
+
+def lq_problem(rng, N=15, bounds=None):
+    nx, nu, dt = 4, 2, 0.1
+    A = np.eye(nx) + 0.1 * rng.standard_normal((nx, nx))
+    B = 0.1 * rng.standard_normal((nx, nu))
+    lo, hi = (None, None) if bounds is None else (-bounds * np.ones(nu), bounds * np.ones(nu))
+    dyn = models.LinearDynamics(A, B, dt, lo, hi)
+    q, r, qf = np.array([1.0, 2.0, 0.5, 1.0]), np.array([0.3, 0.7]), np.array([5.0, 5.0, 1.0, 1.0])
+    running = CostSum([StateCost(nx, np.zeros(nx), 1.0, q), ControlCost(nu, None, 1.0, r)], scale=dt)
+    terminal = CostSum([StateCost(nx, np.zeros(nx), 1.0, qf)])
+    x0 = rng.standard_normal(nx)
+    problem = Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, np.zeros((N, nu)),
+                      settings={"maxiter": 50, "th_stop": 1e-12, "reg_init": 1e-9})
+    return problem, A, B, np.diag(q) * dt, np.diag(r) * dt, np.diag(qf)
+
+
+def test_lq_problem_solved_in_one_iteration_equals_finite_horizon_lqr(rng):
+    problem, A, B, Q, R, Qf = lq_problem(rng)
+    result = solve(problem, reg_init=1e-12, reg_min=1e-12)
+    first = result.history[0]
+    assert first["step"] == 1.0
+    # The second iteration finds nothing left to gain: the first was the LQ optimum.
+    assert result.converged and result.iterations == 2, result.reason
+    Ks, _ = finite_horizon(A, B, Q, R, Qf, N=problem.N)
+    np.testing.assert_allclose(result.Ks, Ks, rtol=1e-6, atol=1e-9)
+    x, us = problem.x0.copy(), []
+    for k in range(problem.N):
+        us.append(-Ks[k] @ x)
+        x = A @ x + B @ us[-1]
+    np.testing.assert_allclose(result.us, us, rtol=1e-6, atol=1e-9)
+
+
+def test_box_qp_matches_brute_force(rng):
+    for _ in range(20):
+        M = rng.standard_normal((3, 3))
+        H = M @ M.T + 0.1 * np.eye(3)
+        g = 3 * rng.standard_normal(3)
+        lo, hi = -rng.uniform(0.1, 1, 3), rng.uniform(0.1, 1, 3)
+        x, free, _, ok = box_qp(H, g, lo, hi, np.zeros(3))
+        assert ok and np.all(x >= lo) and np.all(x <= hi)
+        grid = np.stack(np.meshgrid(*[np.linspace(l, h, 41) for l, h in zip(lo, hi)]), -1).reshape(-1, 3)
+        f = 0.5 * np.einsum("ki,ij,kj->k", grid, H, grid) + grid @ g
+        assert 0.5 * x @ H @ x + g @ x <= f.min() + 1e-9 * max(1, abs(f.min()))
+
+
+def central_diff(f, x):
+    cols = []
+    for i in range(len(x)):
+        h = (2 * EPS) ** (1 / 3) * max(1.0, abs(x[i]))
+        e = np.zeros_like(x)
+        e[i] = h
+        cols.append((f(x + e) - f(x - e)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("kind", ["state", "control", "control_gravity", "frame_translation"])
+def test_cost_derivatives_against_finite_differences(arms, rng, kind):
+    arm = arms["panda"]
+    nx, nu = arm.nq + arm.nv, arm.nu
+    term = {
+        "state": lambda: StateCost(nx, rng.standard_normal(nx), 2.0, rng.uniform(0, 1, nx)),
+        "control": lambda: ControlCost(nu, rng.standard_normal(nu), 0.5, rng.uniform(0, 1, nu)),
+        "control_gravity": lambda: ControlGravityCost(arm, 0.3, rng.uniform(0, 1, nu)),
+        "frame_translation": lambda: FrameTranslationCost(arm, "panda_hand_tcp", [0.4, 0.1, 0.5], 7.0),
+    }[kind]()
+    costs = CostSum([term], scale=0.01)
+    x = np.r_[arm.reference_q + 0.3 * rng.standard_normal(arm.nq), rng.standard_normal(arm.nv)]
+    u = arm.gravity(x[: arm.nq]) + rng.standard_normal(nu)
+    d = costs.derivatives(x[None], u[None], nx, nu)
+    value = lambda x_, u_: costs.values(x_[None], u_[None])[0]  # noqa: E731
+    np.testing.assert_allclose(d.lx[0], central_diff(lambda x_: value(x_, u), x), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(d.lu[0], central_diff(lambda u_: value(x, u_), u), rtol=1e-6, atol=1e-9)
+    # Gauss-Newton Hessians: 0.01 * weight * R' diag(a) R with R the residual Jacobian.
+    r = lambda x_, u_: term.residuals(x_[None], u_[None])[0]  # noqa: E731
+    Rx = central_diff(lambda x_: r(x_, u), x)
+    Ru = central_diff(lambda u_: r(x, u_), u)
+    W = 0.01 * term.weight * np.diag(term.a)
+    np.testing.assert_allclose(d.lxx[0], Rx.T @ W @ Rx, rtol=1e-5, atol=1e-8)
+    np.testing.assert_allclose(d.luu[0], Ru.T @ W @ Ru, rtol=1e-5, atol=1e-8)
+    np.testing.assert_allclose(d.lux[0], Ru.T @ W @ Rx, rtol=1e-5, atol=1e-8)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    out = {}
+    for name in REFERENCE:
+        problem = load_problem(PROBLEMS / f"{name}.json")
+        out[name] = (problem, solve(problem))
+    return out
+
+
+def test_ur5_reach_matches_crocoddyl_reference_cost(solved):
+    problem, result = solved["ur5_reach"]
+    assert result.converged, result.reason
+    assert abs(result.cost - REFERENCE["ur5_reach"]) / REFERENCE["ur5_reach"] < 1e-3, result.cost
+    assert problem.goal_error(result.xs) < 1e-3
+
+
+def test_pendulum_swingup_converges_at_least_as_low_as_crocoddyl(solved):
+    """The swing-up has several local minima; armstack's iLQR converges to one
+    whose cost is not above Crocoddyl's reference (it is lower: 0.284)."""
+    problem, result = solved["pendulum_swingup"]
+    assert result.converged, result.reason
+    assert result.cost <= REFERENCE["pendulum_swingup"] * (1 + 1e-3), result.cost
+    assert problem.goal_error(result.xs) < 1e-2
+    # It must swing: the limit is below the static holding torque.
+    assert np.max(np.abs(problem.arm.gravity([np.pi / 2, 0.0]))) > 0.3
+
+
+@pytest.mark.parametrize("name", list(REFERENCE))
+def test_cost_never_increases_and_controls_stay_in_bounds(solved, name):
+    problem, result = solved[name]
+    costs = [h["cost"] for h in result.history]
+    assert np.all(np.diff(costs) <= 1e-12), f"{name}: accepted iterations raised the cost"
+    assert np.all(result.us >= problem.u_lower - 1e-12) and np.all(result.us <= problem.u_upper + 1e-12)
+    np.testing.assert_allclose(problem.cost(result.xs, result.us), result.cost)
+    np.testing.assert_allclose(problem.dynamics.rollout(problem.x0, result.us), result.xs, atol=1e-12)
+    assert result.Ks.shape == (problem.N, problem.nu, problem.nx)
+
+
+def test_maxiter_reported_not_raised():
+    problem = load_problem(PROBLEMS / "ur5_reach.json")
+    result = solve(problem, maxiter=2)
+    assert not result.converged and "maxiter" in result.reason and result.iterations == 2
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered", "ignore:invalid value encountered")
+def test_non_finite_rollout_reported(rng):
+    problem, *_ = lq_problem(rng)
+    problem.dynamics.A = problem.dynamics.A * 1e200
+    result = solve(problem)
+    assert not result.converged and "non-finite" in result.reason
+
+
+# ------------------------------------------------------------- problem specs
+def spec(name="ur5_reach"):
+    return json.loads((PROBLEMS / f"{name}.json").read_text())
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda s: s.pop("x0"), "missing field 'x0'"),
+        (lambda s: s["dynamics"].pop("dt"), "missing field 'dynamics.dt'"),
+        (lambda s: s["dynamics"].update(N=0), r"dynamics.N: expected an integer >= 1, got 0"),
+        (lambda s: s.update(x0=[0.0] * 5), "x0: expected 12 numbers, got 5"),
+        (lambda s: s["control_bounds"].update(lower=[200] * 6), r"lower\[0\] = 200.0 >= upper\[0\] = 150.0"),
+        (lambda s: s["cost"]["running"][0].update(type="huber"), "unknown type 'huber'"),
+        (lambda s: s["cost"]["running"][0].update(frame="tool9"), "unknown frame 'tool9'"),
+        (lambda s: s["robot"].update(name="ur55"), "unknown arm 'ur55'"),
+        (lambda s: s["dynamics"].update(integrator="euler"), "integrator: unknown value 'euler'"),
+        (lambda s: s["robot"].update(joint_names=["a"]), "joint_names"),
+        (lambda s: s["cost"]["running"][1].update(activation_weights=[1.0]), r"activation_weights: expected \(12,\)"),
+    ],
+)
+def test_bad_problem_specs(edit, match):
+    s = copy.deepcopy(spec())
+    edit(s)
+    with pytest.raises(SpecError, match=match):
+        load_problem(s)
+
+
+def test_missing_and_malformed_spec_files(tmp_path):
+    with pytest.raises(SpecError, match="problem spec not found"):
+        load_problem(tmp_path / "nope.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(SpecError, match="is not valid JSON"):
+        load_problem(tmp_path / "bad.json")
+    assert issubclass(SpecError, ValueError) and not issubclass(UnknownNameError, SpecError)
+
+
+def test_spec_with_locked_joints_and_other_arm():
+    """Any file of the format: a Panda reach with its fingers locked."""
+    s = spec()
+    arm = models.load_arm("panda")
+    q0 = arm.reference_q
+    s["robot"].update(name="panda", joint_names=list(arm.joint_names),
+                      locked_joints=[{"name": "panda_finger_joint1", "value": 0.0},
+                                     {"name": "panda_finger_joint2", "value": 0.0}])
+    s["x0"] = list(q0) + [0.0] * 7
+    s["control_bounds"] = {"lower": list(-arm.torque_limits), "upper": list(arm.torque_limits)}
+    target = arm.frame_position(q0) + [0.1, -0.1, 0.05]
+    for term in s["cost"]["running"] + s["cost"]["terminal"]:
+        if term["type"] == "frame_translation":
+            term.update(frame="panda_hand_tcp", target=list(target))
+        if term["type"] == "state":
+            term["reference"] = [0.0] * 14
+            term["activation_weights"] = term["activation_weights"][:6] + [0.1] + term["activation_weights"][6:] + [1.0]
+    s["goal"] = {"type": "frame_translation", "frame": "panda_hand_tcp", "target": list(target)}
+    s["dynamics"]["N"] = 50
+    problem = load_problem(s)
+    assert problem.nx == 14 and problem.N == 50
+    result = solve(problem, maxiter=100)
+    assert result.converged, result.reason
+    assert problem.goal_error(result.xs) < 5e-3
