@@ -26,7 +26,7 @@ browser:
 	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
 
 demo: install
-	$(PY) scripts/hold.py
+	$(PY) scripts/swingup.py
 
 test: install browser
 	$(PY) -m pytest

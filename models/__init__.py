@@ -5,7 +5,7 @@ derivatives); ``Arm.discretize`` gives a ``DiscreteDynamics`` x+ = f(x, u) with
 exact Jacobians, the interface every solver in ``stack`` is written against.
 """
 
-from models.arm import Arm, load_arm
+from models.arm import Arm, load_arm, with_scaled_link
 from models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
 from models.linear import LinearDynamics
 from models.errors import (
@@ -46,5 +46,6 @@ __all__ = [
     "UnknownNameError",
     "WeightError",
     "load_arm",
+    "with_scaled_link",
     "registered_names",
 ]

@@ -320,3 +320,32 @@ def _reference_q(spec, model: pin.Model, full_root, locked) -> np.ndarray:
 
 
 __all__ = ["Arm", "load_arm"]
+
+
+def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> Arm:
+    """The same arm with one link's mass and inertia scaled by ``factor``
+    (e.g. 1.1: 10 % heavier), for a plant that differs from the controller's
+    model.  The modified URDF is written beside the cache; locked joints,
+    torque limits, ee frame and reference posture are kept.
+    """
+    import hashlib
+    import os
+    import tempfile
+
+    if not (np.isfinite(factor) and factor > 0):
+        raise ValueError(f"factor: expected a finite number > 0, got {factor!r}")
+    root = urdf.scaled_link_inertia(urdf.read_urdf(arm.urdf_path), link, float(factor))
+    text = urdf.to_string(root)
+    folder = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "armstack" / "variants"
+    folder.mkdir(parents=True, exist_ok=True)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
+    path = folder / f"{arm.name}_{link}_x{factor:g}_{digest}.urdf"
+    if not path.exists():
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    variant = load_arm(path, locked_joints=arm.locked_joints, torque_limits=arm.torque_limits, ee_frame=arm.ee_frame)
+    variant.name = f"{arm.name} ({link} x{factor:g})"
+    variant.reference_q = arm.reference_q
+    return variant

@@ -141,3 +141,26 @@ def _weld(joint: ET.Element, value: float) -> None:
 def to_string(root: ET.Element) -> str:
     """Serialise a robot element to a URDF string."""
     return ET.tostring(root, encoding="unicode")
+
+
+def scaled_link_inertia(root: ET.Element, link: str, factor: float) -> ET.Element:
+    """A copy of the robot with ``link``'s mass and rotational inertia scaled
+    by ``factor`` (same centre of mass): a heavier or lighter link.
+
+    Raises:
+        UnknownNameError: no such link with an <inertial>.
+    """
+    root = copy.deepcopy(root)
+    for el in root.findall("link"):
+        if el.get("name") == link and el.find("inertial") is not None:
+            inertial = el.find("inertial")
+            mass = inertial.find("mass")
+            mass.set("value", repr(float(mass.get("value")) * factor))
+            inertia = inertial.find("inertia")
+            if inertia is not None:
+                for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                    if inertia.get(key) is not None:
+                        inertia.set(key, repr(float(inertia.get(key)) * factor))
+            return root
+    names = [el.get("name") for el in root.findall("link") if el.find("inertial") is not None]
+    raise UnknownNameError(f"no link {link!r} with inertia; links with inertia: {', '.join(names)}")

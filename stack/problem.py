@@ -193,3 +193,49 @@ def check_trajectory(problem: Problem, xs=None, us=None):
         if us.shape != (problem.N, problem.nu):
             raise models.ShapeError(f"us: expected ({problem.N}, {problem.nu}), got {us.shape}")
     return xs, us
+
+
+def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None) -> Problem:
+    """The double-pendulum swing-up of ``../shared/problems/pendulum_swingup``:
+    from hanging at rest to upright at rest (q = 0), torque bounds = the arm's
+    limits; running cost 0.1·½|u|² + 0.01·½|x - x_g|²_a, terminal
+    1e4·½|x_N - x_g|²_a with a = [1, 1, 0.1, 0.1] per joint pair."""
+    from stack.costs import ControlCost, StateCost
+
+    dyn = arm.discretize(dt)
+    nx, nu = dyn.nx, dyn.nu
+    x_goal = np.zeros(nx) if q_goal is None else np.concatenate((q_goal, np.zeros(arm.nv)))
+    x0 = np.concatenate(([np.pi], np.zeros(nx - 1))) if x0 is None else np.asarray(x0, dtype=float)
+    a = np.concatenate((np.ones(arm.nq), 0.1 * np.ones(arm.nv)))
+    running = CostSum([ControlCost(nu, None, 0.1, name="u_reg"), StateCost(nx, x_goal, 0.01, a, "x_goal")], scale=dt)
+    terminal = CostSum([StateCost(nx, x_goal, 1e4, a, "x_goal")])
+    return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, np.zeros((N, nu)),
+                   settings={"maxiter": 500, "th_stop": 1e-7, "reg_init": 1e-9},
+                   goal={"type": "state", "target": x_goal.tolist()}, arm=arm, name=f"{arm.name}_swingup")
+
+
+def reach_problem(arm, target, *, q0=None, dt: float = 0.01, N: int = 100, frame: str | None = None) -> Problem:
+    """An end-effector reach as ``../shared/problems/ur5_reach``: move ``frame``
+    (default the ee frame) to ``target`` [3] (m), from rest at q0 to rest;
+    running 10·½|p - target|² + 0.1·½|x|²_a (a = 0.1 on q, 1 on v) +
+    1e-3·½|u - g(q)|², terminal 1e4·½|p - target|² + 10·½|v|²."""
+    from stack.costs import ControlGravityCost, FrameTranslationCost, StateCost
+
+    dyn = arm.discretize(dt)
+    nx = dyn.nx
+    frame = arm.ee_frame if frame is None else frame
+    q0 = arm.reference_q if q0 is None else np.asarray(q0, dtype=float)
+    x0 = np.concatenate((q0, np.zeros(arm.nv)))
+    x_reg = np.concatenate((q0, np.zeros(arm.nv)))
+    a_run = np.concatenate((0.1 * np.ones(arm.nq), np.ones(arm.nv)))
+    a_term = np.concatenate((np.zeros(arm.nq), np.ones(arm.nv)))
+    running = CostSum([FrameTranslationCost(arm, frame, target, 10.0, name="ee"),
+                       StateCost(nx, x_reg, 0.1, a_run, "x_reg"), ControlGravityCost(arm, 1e-3, name="u_reg")],
+                      scale=dt)
+    terminal = CostSum([FrameTranslationCost(arm, frame, target, 1e4, name="ee"),
+                        StateCost(nx, x_reg, 10.0, a_term, "x_reg")])
+    us_init = np.tile(arm.gravity(q0), (N, 1))
+    return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, np.clip(us_init, dyn.u_lower, dyn.u_upper),
+                   settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
+                   goal={"type": "frame_translation", "frame": frame, "target": list(np.asarray(target, float))},
+                   arm=arm, name=f"{arm.name}_reach")

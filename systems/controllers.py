@@ -138,3 +138,58 @@ class LQRController(SampledController):
 
     def compute(self, t, x, x_ref, memory):
         return self.stabiliser.control(x), memory
+
+
+class TrackingController(SampledController):
+    """Time-varying feedback along a plan, optionally handing over to a
+    stabiliser at the goal.
+
+    .. pydrake_system::
+
+        name: TrackingController
+        input_ports:
+        - state
+        output_ports:
+        - torque
+
+    At sample time t (plan knot k = floor((t - t_start) / dt)):
+    ``u = us[k] - Ks[k] (x - xs[k])`` clipped into the bounds
+    (``stack.lqr.TrackingPolicy``).  With a ``catch`` stabiliser, from
+    ``catch_after`` seconds on the block switches to ``catch.control(x)`` the
+    first time x is inside its basin, ``catch.cost_to_go(x) <= catch_level``,
+    and stays switched (a flag in the Context).  Before the switch, past the
+    plan's end, the last knot's feedback holds.
+
+    Args:
+        policy: the ``TrackingPolicy`` (open loop: all Ks zero).
+        period: sample period (s); default the plan's dt.
+        t_start: time at which knot 0 is applied (s).
+        catch: optional ``stack.lqr.Stabiliser``.
+        catch_after: earliest switch time (s); default the plan's end.
+        catch_level: basin level of the stabiliser's cost-to-go.
+    """
+
+    def __init__(self, policy, *, period=None, t_start: float = 0.0, catch=None, catch_after=None,
+                 catch_level: float = 1.0, name: str = "tracker"):
+        self.policy, self.t_start, self.catch = policy, float(t_start), catch
+        self.catch_after = t_start + policy.horizon * policy.dt if catch_after is None else float(catch_after)
+        self.catch_level = float(catch_level)
+        nx, nu = policy.xs.shape[1], policy.us.shape[1]
+        super().__init__(nx, nu, policy.dt if period is None else period, has_desired_state=False,
+                         u_initial=policy.us[0])
+        self.set_name(name)
+
+    def initial_memory(self):
+        return np.zeros(1)  # 1 once handed over to the stabiliser
+
+    def compute(self, t, x, x_ref, memory):
+        switched = memory[0] > 0.5
+        if self.catch is not None and not switched and t >= self.catch_after - 1e-12:
+            switched = self.catch.cost_to_go(x) <= self.catch_level
+        if switched:
+            return self.catch.control(x), np.ones(1)
+        return self.policy.control(self.policy.index(t - self.t_start), x), np.zeros(1)
+
+    def switched(self, context) -> bool:
+        """Whether the block has handed over to the stabiliser."""
+        return bool(context.get_discrete_state(self._memory_index).get_value()[0] > 0.5)

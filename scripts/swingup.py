@@ -1,0 +1,185 @@
+"""Double-pendulum swing-up: iLQR plans it, time-varying LQR executes it on the
+Drake plant, the LQR stabiliser catches it upright.
+
+The torque limit (--torque-limit, 0.3 N·m) is below the static holding torque
+(0.75 N·m at joint 1), so the plan must pump energy.  iLQR (box-constrained)
+plans hanging -> upright over --horizon knots of dt = 0.01 s; the plan is
+executed on the continuous Drake MultibodyPlant by a 100 Hz tracking block,
+u = u_k - K_k (x - x_k) with TVLQR gains along the plan, which hands over to
+the LQR stabiliser about upright inside its basin.  The plan keeps
+--plan-margin (90 %) of the limit, so the feedback has torque left to correct
+with.  Success: within 0.05 rad
+of upright and |v| < 0.1 rad/s at the end, torques within limits throughout.
+
+The seed's open-loop lesson is run on a plant whose second link is 10 %
+heavier than the controller's model: the plan's torques alone (open loop)
+miss the top; with its feedback gains the same plan still arrives.
+
+Writes the replay of the nominal run to --html, a plot (iLQR cost per
+iteration, q and torques vs limits for each run) to --plot, metrics to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+import models
+from stack.ilqr import solve
+from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from stack.problem import swingup_problem
+from systems.controllers import TrackingController
+from systems.diagram import build_closed_loop, simulate
+from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
+from systems.tasks import run_loop
+
+UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
+
+
+def outcome(trace, limits) -> dict:
+    xf = trace.x[-1]
+    nq = len(xf) // 2
+    return {
+        "final_state": xf,
+        "final_angle_error_rad": float(np.max(np.abs(xf[:nq]))),
+        "final_speed_rad_s": float(np.max(np.abs(xf[nq:]))),
+        "success": bool(np.all(np.abs(xf[:nq]) < UPRIGHT_TOL_Q) and np.all(np.abs(xf[nq:]) < UPRIGHT_TOL_V)),
+        "max_u_over_limit": float(np.max(np.abs(trace.u_cmd) / limits)),
+        "max_applied_u_over_limit": float(np.max(np.abs(trace.u) / limits)),
+    }
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_task_arguments(parser, "swingup", robot=None)
+    parser.add_argument("--torque-limit", type=float, default=0.3, help="|u_i| limit (N·m)")
+    parser.add_argument("--horizon", type=int, default=300, help="plan knots (dt = 0.01 s)")
+    parser.add_argument("--plan-margin", type=float, default=0.9,
+                        help="plan within this fraction of the torque limit, leaving the rest to the feedback")
+    parser.add_argument("--hold", type=float, default=2.0, help="seconds simulated after the plan ends")
+    parser.add_argument("--heavier", type=float, default=1.1, help="mass factor of link2 in the mismatched plant")
+    parser.add_argument("--maxiter", type=int, default=500, help="iLQR iteration limit")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if not args.torque_limit > 0 or args.horizon < 10 or args.hold < 0 or not args.heavier > 0 or args.maxiter < 1 \
+            or not 0 < args.plan_margin <= 1:
+        parser.error("--torque-limit > 0, --horizon >= 10, --hold >= 0, --heavier > 0, --maxiter >= 1, "
+                     "0 < --plan-margin <= 1")
+    outputs = task_outputs(parser, args)
+    arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
+    heavy = models.with_scaled_link(arm, "link2", args.heavier)
+
+    # 1. Plan, within a margin of the limits so that the feedback has authority left.
+    planning_arm = models.load_arm("double_pendulum", torque_limits=[args.plan_margin * args.torque_limit] * 2)
+    problem = swingup_problem(planning_arm, N=args.horizon)
+    bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=args.no_progress, leave=False)
+    plan = solve(problem, maxiter=args.maxiter,
+                 callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
+    bar.close()
+    dt, T = problem.dt, problem.N * problem.dt
+
+    # 2. Feedback: TVLQR along the plan, LQR stabiliser upright.
+    Q, R = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2)
+    policy = tvlqr(arm.discretize(dt), plan.xs, plan.us, 10 * Q * dt, R * dt, 100 * Q)
+    catch = Stabiliser(arm, [0.0, 0.0], Q, R, dt=dt)
+    open_loop = TrackingPolicy(plan.xs, plan.us, np.zeros_like(policy.Ks), dt, policy.u_lower, policy.u_upper)
+    duration = T + args.hold
+    x0 = problem.x0
+
+    runs, results = {}, {}
+    t0 = time.perf_counter()
+    runs["feedback (TVLQR + LQR catch)"], loop = run_loop(
+        arm, TrackingController(policy, catch=catch, catch_level=50.0), x0=x0, duration=duration,
+        html=outputs.get("html"))
+    for label, ctrl, plant_arm in [
+        (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop), heavy),
+        (f"feedback, link2 x{args.heavier:g}", TrackingController(policy, catch=catch, catch_level=50.0), heavy),
+    ]:
+        runs[label] = simulate(build_closed_loop(arm, ctrl, plant_arm=plant_arm), x0=x0, duration=duration)
+    sim_wall = time.perf_counter() - t0
+    for label, tr in runs.items():
+        results[label] = outcome(tr, arm.torque_limits)
+
+    summary = {
+        "task": "swingup",
+        "robot": arm.name,
+        "torque_limits_Nm": arm.torque_limits,
+        "static_holding_torque_joint1_Nm": float(abs(arm.gravity([np.pi / 2, 0.0])[0])),
+        "plan": {
+            "solver": "ilqr",
+            "horizon": problem.N,
+            "planned_torque_limit_Nm": planning_arm.torque_limits,
+            "converged": plan.converged,
+            "reason": plan.reason,
+            "iterations": plan.iterations,
+            "cost": plan.cost,
+            "wall_time_s": plan.wall_time_s,
+            "goal_error": problem.goal_error(plan.xs),
+            "max_abs_u_over_limit": problem.max_abs_u_over_limit(plan.us),
+        },
+        "runs": results,
+        "open_loop_vs_feedback_final_error_rad": {
+            "open_loop": results[f"open loop, link2 x{args.heavier:g}"]["final_angle_error_rad"],
+            "feedback": results[f"feedback, link2 x{args.heavier:g}"]["final_angle_error_rad"],
+        },
+        "simulation_wall_time_s": sim_wall,
+        "outputs": outputs,
+    }
+    if "plot" in outputs:
+        _plot(outputs["plot"], plan, runs, arm, T)
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    p = summary["plan"]
+    print(f"iLQR: {'converged' if p['converged'] else 'NOT converged'} in {p['iterations']} iterations, "
+          f"cost {p['cost']:.4f}, {p['wall_time_s']:.2f} s")
+    for label, r in results.items():
+        print(f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
+              f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def _plot(path, plan, runs, arm, T):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, len(runs), figsize=(5.5 * len(runs), 9), squeeze=False)
+    costs = [h["cost"] for h in plan.history]
+    for col, (label, tr) in enumerate(runs.items()):
+        ax_c, ax_q, ax_u = axes[:, col]
+        if col == 0:
+            ax_c.semilogy(costs)
+            ax_c.set_xlabel("iLQR iteration")
+            ax_c.set_ylabel("cost")
+            ax_c.set_title(f"plan: {plan.iterations} iterations, cost {plan.cost:.3f}")
+        else:
+            ax_c.axis("off")
+        for i in range(2):
+            ax_q.plot(tr.t, tr.x[:, i], label=f"q{i + 1}")
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / arm.torque_limits[i], label=f"u{i + 1}")
+        t_plan = np.arange(len(plan.xs)) * 0.01
+        ax_q.plot(t_plan, plan.xs[:, 0], "k--", lw=0.8, label="plan")
+        ax_q.plot(t_plan, plan.xs[:, 1], "k--", lw=0.8)
+        ax_q.axvline(T, color="grey", lw=0.6)
+        ax_q.set_title(label)
+        ax_q.set_ylabel("q (rad); 0 = upright")
+        ax_u.axhline(1, color="k", ls="--", lw=0.8)
+        ax_u.axhline(-1, color="k", ls="--", lw=0.8)
+        ax_u.set_ylabel("u / limit")
+        ax_u.set_xlabel("t (s)")
+        ax_q.legend(fontsize=7)
+    fig.tight_layout()
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
+    finally:
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
