@@ -1,11 +1,18 @@
-"""Reach a joint-space goal with joint-level PD + gravity compensation on the
-Drake plant.
+"""Reach a goal on the Drake plant.
 
-The goal is the arm's reference posture moved by a seeded offset on every
-joint (--offset rad at most); the PD block (1 kHz, zero-order hold) sees the
-goal as a step in its desired state, so large offsets saturate the torques at
-the arm's limits.  Writes the replay to --html, the plot (q vs goal, torques vs
-limits) to --plot and the metrics to --json.
+--planner pd (default): joint-space reach with joint-level PD + gravity
+compensation.  The goal is the arm's reference posture moved by a seeded
+offset on every joint (--offset rad at most); the PD block (1 kHz, zero-order
+hold) sees it as a step in its desired state, so large offsets saturate the
+torques at the arm's limits.
+
+--planner ilqr: end-effector reach.  iLQR plans a --duration-long motion of
+the end effector to its start position plus --ee-offset (m) within the torque
+limits (costs as in ../shared/problems/ur5_reach.json), and a 100 Hz tracking
+block executes it with TVLQR feedback along the plan.
+
+Writes the replay to --html, the plot (q vs reference, torques vs limits) to
+--plot and the metrics to --json.
 """
 
 from __future__ import annotations
@@ -14,8 +21,11 @@ import argparse
 
 import numpy as np
 
+from stack.ilqr import solve
+from stack.lqr import tvlqr
 from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import PIDController
+from stack.problem import reach_problem
+from systems.controllers import PIDController, TrackingController
 from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
 from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
 
@@ -29,12 +39,17 @@ def main(argv=None) -> dict:
     parser.add_argument("--zeta", type=float, default=1.0, help="PD damping ratio")
     parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
     parser.add_argument("--band", type=float, default=0.01, help="settling band (rad)")
+    parser.add_argument("--planner", choices=("pd", "ilqr"), default="pd", help="pd: joint-space PD; ilqr: plan + track")
+    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2),
+                        help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
     if min(args.duration, args.period, args.omega, args.zeta, args.band) <= 0 or args.offset < 0:
         parser.error("--duration, --period, --omega, --zeta, --band must be > 0 and --offset >= 0")
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
 
+    if args.planner == "ilqr":
+        return ilqr_reach(arm, args, outputs)
     rng = np.random.default_rng(args.seed)
     q0 = arm.reference_q.copy()
     q_goal = q0 + args.offset * rng.uniform(-1, 1, arm.nq)
@@ -67,6 +82,58 @@ def main(argv=None) -> dict:
     print(f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
           f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
           f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def ilqr_reach(arm, args, outputs) -> dict:
+    """Plan an end-effector reach with iLQR, track it with TVLQR on the plant."""
+    q0 = arm.reference_q.copy()
+    p_start = arm.frame_position(q0)
+    target = p_start + np.asarray(args.ee_offset)
+    dt = 0.01
+    N = max(10, int(round(args.duration / dt)))
+    problem = reach_problem(arm, target, q0=q0, dt=dt, N=N)
+    plan = solve(problem)
+    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
+    policy = tvlqr(problem.dynamics, plan.xs, plan.us, Q * dt, 1e-2 * np.eye(arm.nu) * dt, 10 * Q)
+    hold = 0.5
+    trace, _ = run_loop(arm, TrackingController(policy), x0=problem.x0, duration=N * dt + hold,
+                        html=outputs.get("html"))
+    p_final = arm.frame_position(trace.x[-1, : arm.nq])
+    # The plan as the reference of the plot and metrics: x_ref(t) = xs[k(t)].
+    k = np.minimum(np.floor(trace.t / dt + 1e-9).astype(int), N)
+    from dataclasses import replace
+
+    trace = replace(trace, x_ref=plan.xs[k])
+    m = trace_metrics(trace, arm, band=args.band, q0=q0)
+    summary = {
+        "task": "reach",
+        "planner": "ilqr",
+        "robot": arm.name,
+        "ee_frame": arm.ee_frame,
+        "ee_start_m": p_start,
+        "ee_target_m": target,
+        "plan": {"converged": plan.converged, "reason": plan.reason, "iterations": plan.iterations,
+                 "cost": plan.cost, "wall_time_s": plan.wall_time_s, "goal_error_m": problem.goal_error(plan.xs),
+                 "max_abs_u_over_limit": problem.max_abs_u_over_limit(plan.us)},
+        "ee_error_on_plant_m": float(np.linalg.norm(p_final - target)),
+        "final_speed_rad_s": float(np.max(np.abs(trace.x[-1, arm.nq :]))),
+        "max_u_over_limit": m["max_u_over_limit"],
+        "tracking_rms_rad": float(np.sqrt(np.mean((trace.x[:, : arm.nq] - trace.x_ref[:, : arm.nq]) ** 2))),
+        "metrics": m,
+        "outputs": outputs,
+    }
+    if "plot" in outputs:
+        plot_runs(outputs["plot"], {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names,
+                  torque_limits=arm.torque_limits,
+                  title=f"{arm.name}: end-effector reach, iLQR plan + TVLQR tracking on the Drake plant")
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    print(f"{arm.name} iLQR reach: plan {'converged' if plan.converged else 'NOT converged'} in {plan.iterations} "
+          f"iterations ({plan.wall_time_s:.2f} s); end-effector error on the plant "
+          f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

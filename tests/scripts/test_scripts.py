@@ -138,3 +138,33 @@ def test_solve_prints_the_promised_json():
 def test_solve_rejects_bad_input(args, match):
     out = run_script("solve.py", *args)
     assert out.returncode == 2 and match in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.drake
+@pytest.mark.slow
+def test_swingup_pins_its_key_numbers(tmp_path):
+    """The full default swing-up (about 25 s): planned, tracked, caught; the
+    open-loop run on the heavier plant misses, the feedback run arrives."""
+    path = tmp_path / "swingup.json"
+    out = run_script("swingup.py", "--html", str(tmp_path / "s.html"), "--plot", str(tmp_path / "s.png"),
+                     "--json", str(path), "--no-progress", timeout=600)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(path.read_text())
+    assert r["plan"]["converged"] and r["plan"]["max_abs_u_over_limit"] == 0.0
+    nominal, open_loop, feedback = r["runs"].values()
+    assert nominal["success"] and feedback["success"]
+    assert not open_loop["success"] and open_loop["final_angle_error_rad"] > 1.0
+    for run in r["runs"].values():
+        assert run["max_applied_u_over_limit"] <= 1.0 + 1e-9
+    assert r["static_holding_torque_joint1_Nm"] > r["torque_limits_Nm"][0]
+    assert (tmp_path / "s.html").stat().st_size > 1_000_000
+
+
+@pytest.mark.drake
+def test_reach_ilqr_pins_its_key_numbers(tmp_path):
+    path = tmp_path / "r.json"
+    out = run_script("reach.py", "--planner", "ilqr", "--duration", "0.6", "--html", "", "--plot", "",
+                     "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    r = json.loads(path.read_text())
+    assert r["plan"]["converged"] and r["ee_error_on_plant_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0
