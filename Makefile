@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.armstack-installed
 
-.PHONY: demo test install browser bench clean
+.PHONY: demo test install browser bench crocoddyl-venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -34,6 +34,14 @@ test: install browser
 bench: install
 	$(PY) scripts/bench_models.py
 	$(PY) scripts/bench_systems.py
+	$(PY) scripts/bench_ilqr.py
+
+# Crocoddyl 3.2.1, the reference solver of scripts/bench_ilqr.py, needs exactly
+# pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.
+crocoddyl-venv:
+	test -x .venv-crocoddyl/bin/python || $(PYTHON) -m venv .venv-crocoddyl
+	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
+	  "example-robot-data-loaders==5.0.0" numpy
 
 clean:
 	rm -rf out .pytest_cache

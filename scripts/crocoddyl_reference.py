@@ -109,7 +109,8 @@ def main(argv=None):
         solver = crocoddyl.SolverBoxFDDP(problem)
         solver.th_stop = s.get("th_stop", 1e-9)
         t0 = time.perf_counter()
-        solver.solve(xs0, us0, s.get("maxiter", 100), False, s.get("reg_init", 1e-9))
+        # The initial guess is a rollout, hence feasible (as in the README reference runs).
+        solver.solve(xs0, us0, s.get("maxiter", 100), True, s.get("reg_init", 1e-9))
         times.append(time.perf_counter() - t0)
     xs, us = np.array(solver.xs), np.array(solver.us)
     goal = spec.get("goal", {})

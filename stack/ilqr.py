@@ -42,8 +42,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
+from stack import _ilqr_kernels as _kernels
 from stack._checks import expect_shape
 
 
@@ -75,122 +75,60 @@ class ILQRResult:
     wall_time_s: float
 
 
-def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5, accept: float = 0.1,
-           alphas=tuple(2.0 ** -np.arange(10))):
+def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5, accept: float = 0.1):
     """min ½ x'Hx + g'x  s.t. lower <= x <= upper, by projected Newton
     (Tassa et al. 2014, with the iteration limits of Crocoddyl's BoxQP).
 
     Each iteration classifies the variables as clamped (at a bound with the
     gradient pushing outwards) or free, takes the Newton step on the free ones
-    and backtracks along its projection (alphas) until the decrease is at
-    least ``accept`` times the first-order one.  It stops when the gradient is
-    below ``th_grad``, nothing is free, no step is accepted, or after
-    ``maxiter`` iterations.
+    and backtracks along its projection (alpha = 1, 1/2, ..., 1/512) until the
+    decrease is at least ``accept`` times the first-order one.  It stops when
+    the gradient is below ``th_grad``, nothing is free, no step is accepted,
+    or after ``maxiter`` iterations.
 
     Args:
         H: [n, n] symmetric, g: [n], lower/upper: [n] (may be -inf/inf), x0: [n]
         warm start.
 
     Returns:
-        (x [n], free [n] bool, Cholesky factor of H[free][:, free] or None,
-        ok) where ok is False if H_ff is not positive definite.
+        (x [n], free [n] bool, ok) where ok is False if H restricted to the
+        free variables is not positive definite.
     """
-    n = len(g)
-    x = np.clip(x0, lower, upper)
-    factor, factored = None, None
-    free = np.ones(n, dtype=bool)
-
-    def value(z):
-        return 0.5 * z @ H @ z + g @ z
-
-    for _ in range(maxiter):
-        grad = g + H @ x
-        free = ~(((x == lower) & (grad > 0)) | ((x == upper) & (grad < 0)))
-        done = not free.any() or np.max(np.abs(grad)) <= th_grad
-        if free.any() and (factored is None or np.any(free != factored)):
-            try:
-                factor = scipy.linalg.cho_factor(H[np.ix_(free, free)], lower=False, check_finite=False)
-            except (np.linalg.LinAlgError, ValueError):
-                return x, free, None, False
-            if not np.all(np.isfinite(factor[0])):
-                return x, free, None, False
-            factored = free
-        if done:
-            break
-        step = np.zeros(n)
-        step[free] = -scipy.linalg.cho_solve(factor, grad[free], check_finite=False)
-        f0 = value(x)
-        for alpha in alphas:
-            xn = np.clip(x + alpha * step, lower, upper)
-            if f0 - value(xn) > accept * grad @ (x - xn):
-                x = xn
-                break
-        else:
-            break  # no step accepted: further iterations would repeat this one
-    return x, free, (factor if free.any() else None), True
+    f = np.ascontiguousarray
+    x, free, _, _, ok = _kernels.box_qp(f(H, dtype=float), f(g, dtype=float), f(lower, dtype=float),
+                                        f(upper, dtype=float), f(x0, dtype=float), maxiter, th_grad, accept)
+    return x, free, ok
 
 
 def _backward(problem, fxs, fus, dr, dT, us, ks_prev, reg):
-    """One backward pass; returns (ok, ks, Ks, d1, d2)."""
-    N, nx, nu = problem.N, problem.nx, problem.nu
-    lo, hi = problem.u_lower, problem.u_upper
-    bounded = np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))
-    Vx, Vxx = dT.lx[0].copy(), dT.lxx[0].copy()
-    ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
-    d1 = d2 = 0.0
-    I_u, I_x = np.eye(nu), np.eye(nx)
-    for k in range(N - 1, -1, -1):
-        fx, fu = fxs[k], fus[k]
-        Vxx_r = Vxx + reg * I_x
-        Qx = dr.lx[k] + fx.T @ Vx
-        Qu = dr.lu[k] + fu.T @ Vx
-        # The same (regularised) Vxx in Qxx, Quu and Qux keeps the Q block
-        # positive semidefinite, so Vxx (its Schur complement) stays so too.
-        VxxFx = Vxx_r @ fx
-        Qxx = dr.lxx[k] + fx.T @ VxxFx
-        Quu = dr.luu[k] + fu.T @ (Vxx_r @ fu) + reg * I_u
-        Qux = dr.lux[k] + fu.T @ VxxFx
-        Quu = 0.5 * (Quu + Quu.T)
-        if bounded:
-            kk, free, factor, ok = box_qp(Quu, Qu, lo - us[k], hi - us[k], ks_prev[k])
-            if not ok:
-                return False, None, None, 0.0, 0.0
-            K = np.zeros((nu, nx))
-            if factor is not None:
-                K[free] = -scipy.linalg.cho_solve(factor, Qux[free], check_finite=False)
-            Qu_f = np.where(free, Qu, 0.0)
-        else:
-            try:
-                factor = scipy.linalg.cho_factor(Quu, lower=False, check_finite=False)
-            except (np.linalg.LinAlgError, ValueError):
-                return False, None, None, 0.0, 0.0
-            sol = scipy.linalg.cho_solve(factor, np.column_stack((Qu, Qux)), check_finite=False)
-            kk, K = -sol[:, 0], -sol[:, 1:]
-            Qu_f = Qu
-        if not (np.all(np.isfinite(kk)) and np.all(np.isfinite(K))):
-            return False, None, None, 0.0, 0.0
-        ks[k], Ks[k] = kk, K
-        QuuK = Quu @ K
-        Vx = Qx + K.T @ Qu
-        Vxx = Qxx + K.T @ QuuK + K.T @ Qux + Qux.T @ K
-        Vxx = 0.5 * (Vxx + Vxx.T)
-        d1 -= Qu_f @ kk
-        d2 -= kk @ Quu @ kk
-    return True, ks, Ks, d1, d2
+    """One backward pass (compiled, ``stack._ilqr_kernels.backward``);
+    returns (ok, ks, Ks, d1, d2)."""
+    lo, hi = np.asarray(problem.u_lower, float), np.asarray(problem.u_upper, float)
+    bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+    return _kernels.backward(fxs, fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0],
+                             np.ascontiguousarray(us), lo, hi, ks_prev, float(reg), bounded)
 
 
 def _forward(problem, xs, us, ks, Ks, alpha):
-    dyn = problem.dynamics
+    """Roll out u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k)); (None, None) if
+    the state becomes non-finite."""
+    step = problem.dynamics.step
     lo, hi = problem.u_lower, problem.u_upper
     xs_new = np.empty_like(xs)
     us_new = np.empty_like(us)
     xs_new[0] = xs[0]
+    u_ff = us + alpha * ks
+    x = xs[0]
     for k in range(problem.N):
-        u = np.clip(us[k] + alpha * ks[k] + Ks[k] @ (xs_new[k] - xs[k]), lo, hi)
+        u = np.minimum(np.maximum(u_ff[k] + Ks[k] @ (x - xs[k]), lo), hi)
         us_new[k] = u
-        xs_new[k + 1] = dyn.step(xs_new[k], u)
-        if not np.all(np.isfinite(xs_new[k + 1])):
+        try:
+            x = step(x, u)
+        except ValueError:  # a non-finite state or control, named by the model
             return None, None
+        xs_new[k + 1] = x
+    if not np.all(np.isfinite(xs_new)):
+        return None, None
     return xs_new, us_new
 
 

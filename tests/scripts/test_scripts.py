@@ -168,3 +168,13 @@ def test_reach_ilqr_pins_its_key_numbers(tmp_path):
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
     assert r["plan"]["converged"] and r["ee_error_on_plant_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0
+
+
+def test_bench_ilqr_without_crocoddyl():
+    out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "1",
+                     "--crocoddyl-python", sys.executable.replace("python", "python-missing"))
+    assert out.returncode == 2 and "does not exist" in out.stderr
+    out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "1")
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)["problems"]["ur5_reach"]["armstack_ilqr"]
+    assert r["converged"] and r["wall_time_s"] > 0

@@ -61,7 +61,7 @@ def test_box_qp_matches_brute_force(rng):
         H = M @ M.T + 0.1 * np.eye(3)
         g = 3 * rng.standard_normal(3)
         lo, hi = -rng.uniform(0.1, 1, 3), rng.uniform(0.1, 1, 3)
-        x, free, _, ok = box_qp(H, g, lo, hi, np.zeros(3))
+        x, free, ok = box_qp(H, g, lo, hi, np.zeros(3))
         assert ok and np.all(x >= lo) and np.all(x <= hi)
         grid = np.stack(np.meshgrid(*[np.linspace(l, h, 41) for l, h in zip(lo, hi)]), -1).reshape(-1, 3)
         f = 0.5 * np.einsum("ki,ij,kj->k", grid, H, grid) + grid @ g

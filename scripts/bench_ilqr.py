@@ -1,0 +1,95 @@
+"""Benchmark armstack's iLQR against Crocoddyl on the shared problem specs.
+
+For each spec: armstack's box-iLQR (median wall time of --repeats solves,
+iterations, cost, goal error) and, in the same run, Crocoddyl 3.2.1's
+SolverBoxFDDP on the same problem (``scripts/crocoddyl_reference.py``, run in
+its own environment, since Crocoddyl 3.2.1 needs ``pin==4.0.0``; create it with
+``make crocoddyl-venv`` or pass --crocoddyl-python).  Crocoddyl also evaluates
+the cost of armstack's solution, which checks that both solve the same
+problem.  Prints one JSON object with the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import ArmstackError
+from stack.ilqr import solve
+from stack.problem import load_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SPECS = sorted((ROOT.parent / "shared" / "problems").glob("*.json"))
+DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
+
+
+def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
+    problem = load_problem(path)
+    times, result = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = solve(problem)
+        times.append(time.perf_counter() - t0)
+    ours = {
+        "converged": result.converged,
+        "iterations": result.iterations,
+        "cost": result.cost,
+        "wall_time_s": float(np.median(times)),
+        "goal_error": problem.goal_error(result.xs),
+        "max_abs_u_over_limit": problem.max_abs_u_over_limit(result.us),
+    }
+    out = {"armstack_ilqr": ours}
+    if crocoddyl_python is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            sol = Path(tmp) / "sol.npz"
+            np.savez(sol, xs=result.xs, us=result.us)
+            proc = subprocess.run(
+                [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path),
+                 "--repeats", str(repeats), "--evaluate", str(sol)],
+                capture_output=True, text=True, timeout=900,
+            )
+        if proc.returncode != 0:
+            out["crocoddyl_error"] = proc.stderr.strip().splitlines()[-1:] or ["failed"]
+            return out
+        croc = json.loads(proc.stdout)
+        out["crocoddyl"] = croc
+        out["ratio_wall_time_armstack_over_crocoddyl"] = ours["wall_time_s"] / croc["wall_time_s"]
+        out["ratio_time_per_iteration"] = (ours["wall_time_s"] / ours["iterations"]) / (
+            croc["wall_time_s"] / max(croc["iterations"], 1))
+        out["cost_relative_difference"] = (ours["cost"] - croc["cost"]) / croc["cost"]
+        out["crocoddyl_cost_of_armstack_solution"] = croc["evaluated_cost"]
+        out["same_cost_definition_rel_error"] = abs(croc["evaluated_cost"] - ours["cost"]) / ours["cost"]
+    return out
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("specs", nargs="*", type=Path, default=DEFAULT_SPECS, help="problem spec files")
+    parser.add_argument("--repeats", type=int, default=5, help="solves per solver (median wall time)")
+    parser.add_argument("--crocoddyl-python", type=Path, default=None,
+                        help=f"python of the Crocoddyl environment (default {DEFAULT_CROCODDYL} if present)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    if not args.specs:
+        parser.error("no problem specs given and none found beside the checkout")
+    croc = args.crocoddyl_python or (DEFAULT_CROCODDYL if DEFAULT_CROCODDYL.exists() else None)
+    if croc is not None and not Path(croc).exists():
+        parser.error(f"--crocoddyl-python: {str(croc)!r} does not exist")
+    try:
+        results = {p.stem: bench_spec(p, args.repeats, croc) for p in args.specs}
+    except ArmstackError as exc:
+        parser.error(str(exc))
+    report = {"benchmark": "ilqr", "crocoddyl": str(croc) if croc else None, "problems": results}
+    print(json.dumps(report, indent=2, default=float))
+    return report
+
+
+if __name__ == "__main__":
+    main()
