@@ -72,7 +72,9 @@ def test_open_loop_drifts_and_feedback_arrives_with_model_mismatch(arms):
     heavy = models.with_scaled_link(arm, "link2", 1.1)
     from stack.problem import swingup_problem
 
-    problem = swingup_problem(arm, N=120, x0=[0.8, 0.0, 0.0, 0.0])
+    # Plan within 80 % of the limits: the feedback needs authority left.
+    problem = swingup_problem(models.load_arm("double_pendulum", torque_limits=[1.2, 1.2]), N=120,
+                              x0=[0.8, 0.0, 0.0, 0.0])
     plan = solve(problem, maxiter=200)
     assert plan.converged, plan.reason
     policy = tvlqr(arm.discretize(0.01), plan.xs, plan.us, np.diag([100, 100, 10, 10.0]) * 0.01, 1e-3 * np.eye(2), 1e3 * np.eye(4))
