@@ -6,6 +6,11 @@ offset on every joint (--offset rad at most); the PD block (1 kHz, zero-order
 hold) sees it as a step in its desired state, so large offsets saturate the
 torques at the arm's limits.
 
+--controller mpc: a fast joint-space reach (--offset rad, goal weight high)
+where unconstrained LQR would command several times the torque limits: the
+torque-limited MPC (OSQP, 100 Hz, hard bounds) and clipped LQR run side by
+side from the same start; the JSON and plot compare them.
+
 --planner ilqr: end-effector reach.  iLQR plans a --duration-long motion of
 the end effector to its start position plus --ee-offset (m) within the torque
 limits (costs as in ../shared/problems/ur5_reach.json), and a 100 Hz tracking
@@ -22,10 +27,11 @@ import argparse
 import numpy as np
 
 from stack.ilqr import solve
-from stack.lqr import tvlqr
+from stack.lqr import Stabiliser, tvlqr
+from stack.mpc import MPC
 from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
-from systems.controllers import PIDController, TrackingController
+from systems.controllers import LQRController, MPCController, PIDController, TrackingController
 from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
 from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
 
@@ -39,7 +45,11 @@ def main(argv=None) -> dict:
     parser.add_argument("--zeta", type=float, default=1.0, help="PD damping ratio")
     parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
     parser.add_argument("--band", type=float, default=0.01, help="settling band (rad)")
-    parser.add_argument("--planner", choices=("pd", "ilqr"), default="pd", help="pd: joint-space PD; ilqr: plan + track")
+    parser.add_argument("--planner", choices=("none", "ilqr"), default="none",
+                        help="ilqr: plan an end-effector reach and track it")
+    parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
+                        help="pd: joint-space PD; mpc: MPC vs clipped LQR")
+    parser.add_argument("--horizon", type=int, default=20, help="mpc: horizon (steps of 0.01 s)")
     parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
@@ -50,6 +60,8 @@ def main(argv=None) -> dict:
 
     if args.planner == "ilqr":
         return ilqr_reach(arm, args, outputs)
+    if args.controller == "mpc":
+        return mpc_reach(arm, args, outputs)
     rng = np.random.default_rng(args.seed)
     q0 = arm.reference_q.copy()
     q_goal = q0 + args.offset * rng.uniform(-1, 1, arm.nq)
@@ -82,6 +94,52 @@ def main(argv=None) -> dict:
     print(f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
           f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
           f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def mpc_reach(arm, args, outputs) -> dict:
+    """MPC vs clipped LQR on the same fast joint-space reach."""
+    rng = np.random.default_rng(args.seed)
+    q0 = arm.reference_q.copy()
+    q_goal = np.clip(q0 + args.offset * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
+    x0, x_goal = np.r_[q0, np.zeros(arm.nv)], np.r_[q_goal, np.zeros(arm.nv)]
+    u_goal = arm.gravity(q_goal)
+    dt = 0.01
+    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
+    R = 1e-3 * np.eye(arm.nu)
+    mpc = MPC(arm.discretize(dt), N=args.horizon, Q=Q, R=R, x_goal=x_goal, u_goal=u_goal)
+    lqr = Stabiliser(arm, q_goal, Q, R, dt=dt)
+    unclipped = float(np.max(np.abs(lqr.control(x0, clip=False)) / arm.torque_limits))
+    blocks = {"MPC (OSQP, hard torque bounds)": MPCController(mpc), "clipped LQR": LQRController(lqr)}
+    runs, results = {}, {}
+    for label, block in blocks.items():
+        trace, _ = run_loop(arm, block, x0=x0, duration=args.duration,
+                            html=outputs.get("html") if label.startswith("MPC") else None)
+        from dataclasses import replace
+
+        trace = replace(trace, x_ref=np.tile(x_goal, (len(trace.t), 1)))
+        runs[label] = trace
+        results[label] = trace_metrics(trace, arm, band=args.band, q0=q0)
+        if isinstance(block, MPCController):
+            solve_ms = 1e3 * np.array([i.solve_time_s for _, i in block.log])
+            results[label].update(
+                osqp_solve_ms_median=float(np.median(solve_ms)), osqp_solve_ms_p99=float(np.percentile(solve_ms, 99)),
+                fallback_steps=int(sum(i.fallback for _, i in block.log)),
+                bound_active_fraction=float(np.mean([i.bound_active for _, i in block.log])))
+    summary = {"task": "reach", "controller": "mpc vs clipped lqr", "robot": arm.name, "seed": args.seed,
+               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": dt,
+               "unclipped_lqr_max_u_over_limit_at_start": unclipped, "runs": results, "outputs": outputs}
+    if "plot" in outputs:
+        plot_runs(outputs["plot"], runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
+                  title=f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR (100 Hz, Drake plant)")
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    print(f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start")
+    for label, m in results.items():
+        print(f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
+              f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}")
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

@@ -193,3 +193,68 @@ class TrackingController(SampledController):
     def switched(self, context) -> bool:
         """Whether the block has handed over to the stabiliser."""
         return bool(context.get_discrete_state(self._memory_index).get_value()[0] > 0.5)
+
+
+class MPCController(SampledController):
+    """Torque-limited MPC block around ``stack.mpc.MPC``.
+
+    .. pydrake_system::
+
+        name: MPCController
+        input_ports:
+        - state
+        output_ports:
+        - torque
+        - diagnostics
+
+    Regulates to the MPC's goal, or, with a ``reference`` (xs [M+1, nx],
+    us [M, nu] at the MPC's dt), tracks it over a moving window (knot
+    k = floor(t / dt); past its end the window repeats the last knot).  The
+    ``diagnostics`` port holds, for the last sample, [solved (1/0), OSQP
+    iterations, solve time (s), fallback used (1/0), a torque at its bound (1/0)].
+
+    The OSQP workspace (and its warm start) lives in the ``MPC`` object: one
+    block per simulation at a time.
+
+    Args:
+        mpc: the algorithm.
+        period: sample period (s); default the model's dt.
+        reference: optional (xs, us) trajectory to track.
+    """
+
+    def __init__(self, mpc, *, period=None, reference=None, name: str = "mpc"):
+        self.mpc = mpc
+        self.reference = None
+        if reference is not None:
+            xs, us = (np.asarray(a, dtype=float) for a in reference)
+            self.reference = (xs, us)
+        super().__init__(mpc.nx, mpc.nu, mpc.dyn.dt if period is None else period, has_desired_state=False,
+                         u_initial=np.clip(mpc.u_goal if reference is None else self.reference[1][0],
+                                           mpc.u_lower, mpc.u_upper))
+        self.DeclareStateOutputPort("diagnostics", self._memory_index)
+        self.set_name(name)
+        self.log: list = []
+
+    def initial_memory(self):
+        return np.zeros(5)
+
+    def _window(self, t):
+        xs, us = self.reference
+        N, M = self.mpc.N, len(us)
+        k = int(np.floor(t / self.mpc.dyn.dt + 1e-9))
+        ix = np.minimum(np.arange(k, k + N + 1), M)
+        iu = np.minimum(np.arange(k, k + N), M - 1)
+        return xs[ix], us[iu]
+
+    def compute(self, t, x, x_ref, memory):
+        if self.reference is None:
+            u, info = self.mpc.control(x)
+        else:
+            u, info = self.mpc.control(x, *self._window(t))
+        self.log.append((t, info))
+        diag = np.array([info.status == "solved", info.iterations, info.solve_time_s, info.fallback,
+                         info.bound_active], dtype=float)
+        return u, diag
+
+    def get_diagnostics_output_port(self):
+        return self.get_output_port(1)

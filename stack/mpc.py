@@ -1,0 +1,329 @@
+"""Torque-limited model-predictive control on OSQP.
+
+At every control step, with the measured state x, solve over N steps
+
+    minimise    sum_{k<N} (dx_k - rx_k)' Q (dx_k - rx_k) + (du_k - ru_k)' R (du_k - ru_k)
+                + (dx_N - rx_N)' P (dx_N - rx_N) + rho sum |s|² + rho1 sum s
+    subject to  dx_0 = x - xbar_0
+                dx_{k+1} = A_k dx_k + B_k du_k + c_k,       c_k = f(xbar_k, ubar_k) - xbar_{k+1}
+                u_lower - ubar_k <= du_k <= u_upper - ubar_k                (hard torque bounds)
+                x_lower - xbar_k - s_k <= dx_k <= x_upper - xbar_k + s_k,  s_k >= 0
+                                                             (optional joint limits, soft)
+
+in deviations dx = x - xbar, du = u - ubar from a linearisation trajectory
+(xbar, ubar) -- the goal equilibrium, once (``mode="lti"``), or, at every step
+(``mode="ltv"``), the reference window or the shifted previous solution
+(``linearize_about``) -- with (A_k, B_k) the exact Jacobians of the discrete
+model; (rx, ru) is the reference expressed in the same deviations.  Apply
+u = ubar_0 + du_0, shift, repeat.
+
+The QP is built once with a fixed sparsity pattern.  Decision vector:
+
+    z = [dx_0 .. dx_N | du_0 .. du_{N-1} | s_1 .. s_N]     ((N+1) nx + N nu (+ N nx))
+
+Constraint rows: (N+1) nx equalities (initial state, dynamics), N nu torque
+bounds, then with joint limits 2 N nx soft-limit rows and N nx slack bounds.
+``P`` is upper triangular CSC.  Each step only calls ``update(q=, l=, u=)``
+(LTI) or also ``Ax=`` through a precomputed map from the (A_k, B_k) blocks to
+CSC positions (LTV), and warm-starts OSQP from the shifted previous solution.
+
+If OSQP does not report ``solved`` (infeasible, iteration limit, NaN), the
+output falls back to clipped LQR, u = clip(ubar_0 - K (x - xbar_0)) with K the
+infinite-horizon gain of the first stage, and the step's ``MPCInfo`` says so.
+The torque is always clipped into its bounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from models.errors import ShapeError
+from stack._checks import expect_option, expect_positive, expect_positive_int, expect_vector
+from stack.lqr import check_weight, dlqr
+
+MODES = ("lti", "ltv")
+LINEARIZE_ABOUT = ("reference", "previous")
+
+
+@dataclass(frozen=True)
+class MPCInfo:
+    """Diagnostics of one MPC step.
+
+    Attributes:
+        status: OSQP status string ("solved", "primal infeasible", ...).
+        iterations: OSQP iterations.
+        solve_time_s: OSQP solve time (s).
+        fallback: True when the output is the clipped-LQR fallback.
+        bound_active: some torque is at its bound.
+        objective: QP objective (nan on failure).
+    """
+
+    status: str
+    iterations: int
+    solve_time_s: float
+    fallback: bool
+    bound_active: bool
+    objective: float
+
+
+class MPC:
+    """Receding-horizon controller with hard torque bounds.
+
+    Args:
+        dynamics: a ``DiscreteDynamics`` (its ``u_lower``/``u_upper`` are the bounds).
+        N: horizon (steps).
+        Q: [nx, nx] PSD, R: [nu, nu] PD stage weights; P: [nx, nx] terminal
+            weight (default: the LQR cost-to-go S at the goal).
+        x_goal: [nx] goal / linearisation state of the LTI mode.
+        u_goal: [nu] torque at the goal (default 0; e.g. ``arm.gravity(q_goal)``).
+        mode: "lti" (linearise once at the goal) or "ltv" (every step).
+        linearize_about: LTV only: "reference" (the reference window) or
+            "previous" (the shifted previous solution).
+        x_lower, x_upper: [nx] optional state limits (joint positions and
+            velocities); soft with slack penalties rho (quadratic) and rho1 (L1)
+            unless ``soft_limits=False``.
+        osqp_settings: overrides of the OSQP settings.
+    """
+
+    def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, mode: str = "lti",
+                 linearize_about: str = "reference", x_lower=None, x_upper=None, soft_limits: bool = True,
+                 rho: float = 1e4, rho1: float = 1e3, osqp_settings: dict | None = None):
+        self.dyn = dynamics
+        nx, nu = dynamics.nx, dynamics.nu
+        self.nx, self.nu = nx, nu
+        self.N = expect_positive_int(N, "N")
+        self.mode = expect_option(mode, MODES, "mode")
+        self.linearize_about = expect_option(linearize_about, LINEARIZE_ABOUT, "linearize_about")
+        self.Q = check_weight(Q, nx, "Q", definite=False)
+        self.R = check_weight(R, nu, "R", definite=True)
+        self.u_lower = np.asarray(dynamics.u_lower, dtype=float)
+        self.u_upper = np.asarray(dynamics.u_upper, dtype=float)
+        self.x_goal = np.zeros(nx) if x_goal is None else expect_vector(x_goal, nx, "x_goal")
+        self.u_goal = np.zeros(nu) if u_goal is None else expect_vector(u_goal, nu, "u_goal")
+        A, B = dynamics.derivatives(self.x_goal, self.u_goal)
+        self._A0, self._B0 = A, B
+        if P is None:
+            self._K_goal, P = dlqr(A, B, self.Q, self.R)
+        else:
+            self._K_goal = None
+        self.P = check_weight(P, nx, "P", definite=False)
+        self.has_limits = x_lower is not None or x_upper is not None
+        self.x_lower = np.full(nx, -np.inf) if x_lower is None else np.asarray(x_lower, dtype=float)
+        self.x_upper = np.full(nx, np.inf) if x_upper is None else np.asarray(x_upper, dtype=float)
+        if self.x_lower.shape != (nx,) or self.x_upper.shape != (nx,):
+            raise ShapeError(f"x_lower/x_upper: expected ({nx},), got {self.x_lower.shape}/{self.x_upper.shape}")
+        self.soft = bool(soft_limits)
+        self.rho = expect_positive(rho, "rho")
+        self.rho1 = expect_positive(rho1, "rho1", allow_zero=True)
+        settings = dict(verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True,
+                        max_iter=20000)
+        settings.update(osqp_settings or {})
+        self._settings = settings
+        self._build()
+        self._z_prev = None
+        self._prev_lin = None
+
+    # ------------------------------------------------------------- building
+    def _build(self):
+        N, nx, nu = self.N, self.nx, self.nu
+        self.nX, self.nU = (N + 1) * nx, N * nu
+        self.nS = N * nx if (self.has_limits and self.soft) else 0
+        nz = self.nX + self.nU + self.nS
+        self.nz = nz
+        # Cost.
+        blocks = [sp.kron(sp.eye(N), self.Q), self.P, sp.kron(sp.eye(N), self.R)]
+        if self.nS:
+            blocks.append(self.rho * sp.eye(self.nS))
+        self._Pmat = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
+        # Constraints in COO, dynamics blocks first (their values change in LTV).
+        rows, cols, vals = [], [], []
+        self._AB_slots = []  # (k, "A"|"B") -> slice into the COO value list
+        r0 = 0
+        # initial state: I dx_0
+        for i in range(nx):
+            rows.append(r0 + i), cols.append(i), vals.append(1.0)
+        eq_dyn = nx
+        ix, iy = np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij")
+        iu_r, iu_c = np.meshgrid(np.arange(nx), np.arange(nu), indexing="ij")
+        self._dyn_A_pos, self._dyn_B_pos = [], []
+        for k in range(N):
+            row = eq_dyn + k * nx
+            start = len(vals)
+            rows.extend((row + ix).ravel()), cols.extend((k * nx + iy).ravel()), vals.extend(np.ones(nx * nx))
+            self._dyn_A_pos.append(np.arange(start, start + nx * nx))
+            start = len(vals)
+            rows.extend((row + iu_r).ravel()), cols.extend((self.nX + k * nu + iu_c).ravel())
+            vals.extend(np.ones(nx * nu))
+            self._dyn_B_pos.append(np.arange(start, start + nx * nu))
+            for i in range(nx):  # -dx_{k+1}
+                rows.append(row + i), cols.append((k + 1) * nx + i), vals.append(-1.0)
+        n_eq = (N + 1) * nx
+        r = n_eq
+        for k in range(N):  # torque bounds on du_k
+            for i in range(nu):
+                rows.append(r + k * nu + i), cols.append(self.nX + k * nu + i), vals.append(1.0)
+        r += N * nu
+        self._row_u = n_eq
+        self._row_x = r
+        if self.has_limits:
+            for k in range(1, N + 1):
+                for i in range(nx):
+                    rows.append(r + (k - 1) * nx + i), cols.append(k * nx + i), vals.append(1.0)
+                    if self.nS:
+                        rows.append(r + (k - 1) * nx + i), cols.append(self.nX + self.nU + (k - 1) * nx + i)
+                        vals.append(1.0)
+            r += N * nx
+            if self.nS:
+                # dx_k - s_k <= x_upper - xbar_k as a second row block
+                for k in range(1, N + 1):
+                    for i in range(nx):
+                        rows.append(r + (k - 1) * nx + i), cols.append(k * nx + i), vals.append(1.0)
+                        rows.append(r + (k - 1) * nx + i), cols.append(self.nX + self.nU + (k - 1) * nx + i)
+                        vals.append(-1.0)
+                r += N * nx
+                for j in range(self.nS):  # s >= 0
+                    rows.append(r + j), cols.append(self.nX + self.nU + j), vals.append(1.0)
+                r += self.nS
+        self.n_con = r
+        self._coo_vals = np.array(vals, dtype=float)
+        marker = sp.coo_matrix((np.arange(1, len(vals) + 1, dtype=float), (rows, cols)), shape=(r, nz)).tocsc()
+        self._csc_from_coo = marker.data.astype(np.int64) - 1  # CSC position -> COO entry
+        self._Amat = sp.csc_matrix((np.ones(len(vals)), marker.indices, marker.indptr), shape=(r, nz))
+        # Initial linearisation: the goal, for every stage.
+        xbar = np.tile(self.x_goal, (N + 1, 1))
+        ubar = np.tile(self.u_goal, (N, 1))
+        As, Bs = np.broadcast_to(self._A0, (N, nx, nx)), np.broadcast_to(self._B0, (N, nx, nu))
+        self._set_AB(As, Bs)
+        self._Amat.data[:] = self._coo_vals[self._csc_from_coo]
+        q, l, u = self._vectors(self.x_goal, xbar, ubar, np.zeros((N, nx)), xbar, ubar)
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._Pmat, q, self._Amat, l, u, **self._settings)
+        self._lin = (xbar, ubar, np.zeros((N, nx)))
+
+    def _set_AB(self, As, Bs):
+        for k in range(self.N):
+            self._coo_vals[self._dyn_A_pos[k]] = As[k].ravel()
+            self._coo_vals[self._dyn_B_pos[k]] = Bs[k].ravel()
+
+    def _vectors(self, x, xbar, ubar, c, xs_ref, us_ref):
+        """q, l, u for measured x, linearisation (xbar, ubar, defects c) and
+        reference (xs_ref [N+1], us_ref [N])."""
+        N, nx, nu = self.N, self.nx, self.nu
+        rx = xs_ref - xbar
+        ru = us_ref - ubar
+        q = np.concatenate(((-(rx[:N] @ self.Q)).ravel(), -(self.P @ rx[N]), (-(ru @ self.R)).ravel(),
+                            self.rho1 * np.ones(self.nS)))
+        l = np.empty(self.n_con)
+        u = np.empty(self.n_con)
+        l[:nx] = u[:nx] = x - xbar[0]
+        l[nx : (N + 1) * nx] = u[nx : (N + 1) * nx] = -c.ravel()
+        a, b = self._row_u, self._row_u + N * nu
+        l[a:b] = (self.u_lower - ubar).ravel()
+        u[a:b] = (self.u_upper - ubar).ravel()
+        if self.has_limits:
+            a = self._row_x
+            lo = (self.x_lower - xbar[1:]).ravel()
+            hi = (self.x_upper - xbar[1:]).ravel()
+            if self.nS:
+                l[a : a + N * nx], u[a : a + N * nx] = lo, np.inf  # dx + s >= lo
+                a += N * nx
+                l[a : a + N * nx], u[a : a + N * nx] = -np.inf, hi  # dx - s <= hi
+                a += N * nx
+                l[a : a + self.nS], u[a : a + self.nS] = 0.0, np.inf
+            else:
+                l[a : a + N * nx], u[a : a + N * nx] = lo, hi
+        return q, l, u
+
+    # ---------------------------------------------------------------- control
+    def control(self, x, xs_ref=None, us_ref=None) -> tuple[np.ndarray, MPCInfo]:
+        """One MPC step.
+
+        Args:
+            x: [nx] measured state.
+            xs_ref: [N+1, nx] reference window (default the goal).
+            us_ref: [N, nu] reference torques (default ``u_goal``).
+
+        Returns:
+            (u [nu] within the bounds, ``MPCInfo``).
+        """
+        N, nx, nu = self.N, self.nx, self.nu
+        x = expect_vector(x, nx, "x")
+        xs_ref = np.tile(self.x_goal, (N + 1, 1)) if xs_ref is None else np.asarray(xs_ref, dtype=float)
+        us_ref = np.tile(self.u_goal, (N, 1)) if us_ref is None else np.asarray(us_ref, dtype=float)
+        if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
+            raise ShapeError(f"reference: expected xs_ref ({N + 1}, {nx}) and us_ref ({N}, {nu}), "
+                             f"got {xs_ref.shape} and {us_ref.shape}")
+        if self.mode == "lti":
+            xbar, ubar, c = self._lin
+        else:
+            if self.linearize_about == "previous" and self._z_prev is not None:
+                xbar, ubar = self._shifted_previous()
+            else:
+                xbar, ubar = xs_ref, us_ref
+            fxs, fus = self.dyn.derivatives_along(xbar, ubar)
+            nxt = np.array([self.dyn.step(xk, uk) for xk, uk in zip(xbar[:N], ubar)])
+            c = nxt - xbar[1:]
+            self._set_AB(fxs, fus)
+            self._solver.update(Ax=self._coo_vals[self._csc_from_coo])
+            self._lin = (xbar, ubar, c)
+        q, l, u = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
+        self._solver.update(q=q, l=l, u=u)
+        if self._z_prev is not None:
+            self._solver.warm_start(x=self._shift(self._z_prev))
+        res = self._solver.solve(raise_error=False)
+        status = res.info.status
+        ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
+        if ok:
+            du0 = res.x[self.nX : self.nX + nu]
+            u_cmd = ubar[0] + du0
+            self._z_prev = res.x.copy()
+            self._prev_lin = (xbar.copy(), ubar.copy())
+        else:
+            u_cmd = self._fallback(x, xbar[0], ubar[0])
+            self._z_prev = None
+        u_cmd = np.clip(u_cmd, self.u_lower, self.u_upper)
+        active = bool(np.any(u_cmd <= self.u_lower + 1e-6 * (1 + abs(self.u_lower)))
+                      or np.any(u_cmd >= self.u_upper - 1e-6 * (1 + abs(self.u_upper))))
+        info = MPCInfo(status=status, iterations=int(res.info.iter), solve_time_s=float(res.info.solve_time),
+                       fallback=not ok, bound_active=active,
+                       objective=float(res.info.obj_val) if ok else float("nan"))
+        return u_cmd, info
+
+    def _fallback(self, x, xbar0, ubar0):
+        """Clipped LQR about the first stage."""
+        if self._K_goal is None or self.mode == "ltv":
+            try:
+                A, B = self.dyn.derivatives(xbar0, ubar0)
+                K, _ = dlqr(A, B, self.Q, self.R)
+            except (ValueError, RuntimeError):
+                K = np.zeros((self.nu, self.nx))
+        else:
+            K = self._K_goal
+        return np.clip(ubar0 - K @ (x - xbar0), self.u_lower, self.u_upper)
+
+    def _shift(self, z):
+        """Warm start: the previous solution advanced by one step."""
+        N, nx, nu = self.N, self.nx, self.nu
+        X = z[: self.nX].reshape(N + 1, nx)
+        U = z[self.nX : self.nX + self.nU].reshape(N, nu)
+        parts = [np.vstack((X[1:], X[-1:])).ravel(), np.vstack((U[1:], U[-1:])).ravel()]
+        if self.nS:
+            S = z[self.nX + self.nU :].reshape(N, nx)
+            parts.append(np.vstack((S[1:], S[-1:])).ravel())
+        return np.concatenate(parts)
+
+    def _shifted_previous(self):
+        xbar_prev, ubar_prev = self._prev_lin
+        N, nx, nu = self.N, self.nx, self.nu
+        X = xbar_prev + self._z_prev[: self.nX].reshape(N + 1, nx)
+        U = ubar_prev + self._z_prev[self.nX : self.nX + self.nU].reshape(N, nu)
+        return np.vstack((X[1:], X[-1:])), np.clip(np.vstack((U[1:], U[-1:])), self.u_lower, self.u_upper)
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. between runs)."""
+        self._z_prev = None
+        self._prev_lin = None

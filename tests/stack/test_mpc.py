@@ -1,0 +1,122 @@
+"""stack.mpc: equality with finite-horizon LQR when no bound is active, hard
+bounds, soft joint limits, LTV tracking, and the fallback on solver failure."""
+
+import numpy as np
+import pytest
+
+import models
+from models import ShapeError, UnknownNameError
+from stack.lqr import finite_horizon
+from stack.mpc import MPC
+
+
+@pytest.fixture(scope="module")
+def ur5_mpc():
+    arm = models.load_arm("ur5")
+    dyn = arm.discretize(0.01)
+    x_g = np.r_[arm.reference_q, np.zeros(6)]
+    u_g = arm.gravity(arm.reference_q)
+    Q, R = np.diag(np.r_[100 * np.ones(6), np.ones(6)]), 0.01 * np.eye(6)
+    return arm, dyn, x_g, u_g, Q, R
+
+
+def test_inactive_bounds_give_finite_horizon_lqr(ur5_mpc, rng):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=15, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
+    A, B = dyn.derivatives(x_g, u_g)
+    Ks, _ = finite_horizon(A, B, Q, R, mpc.P, N=15)
+    for _ in range(5):
+        x = x_g + np.r_[0.002 * rng.standard_normal(6), 0.002 * rng.standard_normal(6)]
+        u, info = mpc.control(x)
+        assert info.status == "solved" and not info.fallback and not info.bound_active
+        u_lqr = u_g - Ks[0] @ (x - x_g)
+        assert np.linalg.norm(u - u_lqr) <= 1e-4 * np.linalg.norm(u_lqr - u_g), (u, u_lqr)
+
+
+def test_output_never_leaves_the_torque_bounds(ur5_mpc, rng):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=10, Q=1e3 * Q, R=R, x_goal=x_g, u_goal=u_g)
+    active = 0
+    for _ in range(40):
+        x = x_g + np.r_[1.0 * rng.standard_normal(6), 2.0 * rng.standard_normal(6)]
+        u, info = mpc.control(x)
+        assert np.all(u <= arm.torque_limits) and np.all(u >= -arm.torque_limits), (x, u)
+        active += info.bound_active
+    assert active > 20, "large errors should drive the torques to their bounds"
+
+
+def test_ltv_about_constant_reference_equals_lti(ur5_mpc, rng):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    lti = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
+    ltv = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+    x = x_g + np.r_[0.05 * rng.standard_normal(6), np.zeros(6)]
+    xs_ref, us_ref = np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))
+    u1, _ = lti.control(x)
+    u2, _ = ltv.control(x, xs_ref, us_ref)
+    np.testing.assert_allclose(u1, u2, rtol=1e-5, atol=1e-6)
+
+
+def test_ltv_tracking_follows_a_moving_reference():
+    """Double integrator-like joint: track a ramp of the first pendulum joint."""
+    arm = models.load_arm("double_pendulum")
+    dyn = arm.discretize(0.01)
+    T, N = 150, 20
+    t = np.arange(T + N + 1) * 0.01
+    xs_ref = np.zeros((T + N + 1, 4))
+    xs_ref[:, 0] = 0.2 * np.sin(2 * t)
+    xs_ref[:, 2] = 0.4 * np.cos(2 * t)
+    us_ref = np.array([arm.inverse_dynamics(xs_ref[k, :2], xs_ref[k, 2:], (xs_ref[k + 1, 2:] - xs_ref[k, 2:]) / 0.01)
+                       for k in range(T + N)])
+    mpc = MPC(dyn, N=N, Q=np.diag([100, 100, 1, 1.0]), R=0.01 * np.eye(2), mode="ltv")
+    x = xs_ref[0].copy()
+    errs = []
+    for k in range(T):
+        u, info = mpc.control(x, xs_ref[k : k + N + 1], us_ref[k : k + N])
+        assert info.status == "solved"
+        x = dyn.step(x, u)
+        errs.append(abs(x[0] - xs_ref[k + 1, 0]))
+    assert max(errs) < 5e-3, max(errs)
+
+
+def test_soft_joint_limits_keep_the_prediction_inside(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    lo = np.r_[arm.reference_q - 0.05, -np.inf * np.ones(6)]
+    hi = np.r_[arm.reference_q + 0.05, np.inf * np.ones(6)]
+    goal = x_g + np.r_[0.3, np.zeros(11)]  # beyond the upper limit of joint 1
+    mpc = MPC(dyn, N=20, Q=Q, R=R, x_goal=goal, u_goal=arm.gravity(goal[:6]), x_lower=lo, x_upper=hi)
+    x = x_g.copy()
+    for _ in range(150):
+        u, info = mpc.control(x)
+        assert info.status == "solved"
+        x = dyn.step(x, u)
+    assert x[0] <= hi[0] + 5e-3, f"joint 1 at {x[0]:.4f}, limit {hi[0]:.4f}"
+    assert x[0] > hi[0] - 0.02, "it should sit at the limit, as close to the goal as allowed"
+
+
+def test_infeasible_problem_falls_back_to_clipped_lqr(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    lo = np.r_[arm.reference_q - 0.01, -np.inf * np.ones(6)]
+    hi = np.r_[arm.reference_q + 0.01, np.inf * np.ones(6)]
+    mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, x_lower=lo, x_upper=hi, soft_limits=False)
+    x = x_g + np.r_[1.0, np.zeros(11)]  # far outside a hard limit: no feasible plan
+    u, info = mpc.control(x)
+    assert info.fallback and info.status != "solved"
+    assert "infeasible" in info.status
+    np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits, arm.torque_limits))
+    # Iteration limit: also flagged, never an out-of-bound torque.
+    tight = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, osqp_settings={"max_iter": 1, "polishing": False})
+    u, info = tight.control(x_g + np.r_[2.0 * np.ones(6), np.zeros(6)])
+    assert info.fallback and np.all(np.abs(u) <= arm.torque_limits)
+
+
+def test_bad_arguments(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    with pytest.raises(UnknownNameError, match="mode: unknown value 'nmpc'"):
+        MPC(dyn, N=5, Q=Q, R=R, mode="nmpc")
+    with pytest.raises(ValueError, match="N: expected an integer >= 1, got 0"):
+        MPC(dyn, N=0, Q=Q, R=R)
+    with pytest.raises(ShapeError, match=r"Q: expected \(12, 12\)"):
+        MPC(dyn, N=5, Q=np.eye(3), R=R)
+    mpc = MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
+    with pytest.raises(ShapeError, match="reference: expected xs_ref"):
+        mpc.control(x_g, np.zeros((3, 12)), np.zeros((5, 6)))
