@@ -7,9 +7,10 @@ holding a pose against a torque pulse (LQR vs PD).
    initial angles (seeded jitter, v = 0).  A
    start counts as stabilised when after --duration seconds |q| < 0.05 rad and
    |v| < 0.1 rad/s.  Reports the fraction stabilised and plots the grid.
-2. Pulse: each of --robots (default UR5 and Panda) holds its reference posture
-   under the LQR stabiliser and, separately, under the PD + gravity block, and
-   the same torque pulse hits both; peak deviation and recovery are compared.
+2. Disturbance rejection: each of --robots (default UR5 and Panda) holds its
+   reference posture under the LQR stabiliser, the PD + gravity block and the
+   torque-limited MPC, and the same torque pulse hits each; peak deviation,
+   recovery and torque use are compared.
 
 Writes the replay of one balance run to --html, the plot to --plot, the
 metrics to --json.
@@ -25,7 +26,8 @@ from tqdm import tqdm
 import models
 from stack.lqr import Stabiliser
 from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import LQRController, PIDController
+from stack.mpc import MPC
+from systems.controllers import LQRController, MPCController, PIDController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
 from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
 from stack import metrics
@@ -128,16 +130,19 @@ def main(argv=None) -> dict:
 
 
 def arm_pulse(arm, pulse_fraction: float) -> dict:
-    """LQR and PD + gravity hold the arm's reference posture; the same pulse
-    hits both.  Returns {"pulse": ..., "runs": {label: figures and trace}}."""
+    """LQR (1 kHz), PD + gravity (1 kHz) and torque-limited MPC (100 Hz) hold
+    the arm's reference posture; the same pulse hits each.  Returns
+    {"pulse": ..., "runs": {label: figures and trace}}."""
     x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
     Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
     stabiliser = Stabiliser(arm, arm.reference_q, Q, 0.01 * np.eye(arm.nu), dt=0.001)
     kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
     signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
     pulse = TorquePulse(0.5, 0.1, tuple(pulse_fraction * arm.torque_limits * signs))
+    mpc = MPC(arm.discretize(0.01), N=20, Q=Q, R=0.01 * np.eye(arm.nu), x_goal=x_ref, u_goal=arm.gravity(arm.reference_q))
     blocks = {"LQR": (LQRController(stabiliser), None),
-              "PD + g(q)": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_ref)}
+              "PD + g(q)": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_ref),
+              "MPC (100 Hz)": (MPCController(mpc), None)}
     runs = {}
     for label, (block, ref) in blocks.items():
         loop = build_closed_loop(arm, block, x_ref=ref, disturbances=[pulse], log_period=0.001)
@@ -181,7 +186,7 @@ def _plot(path, starts, ok, pulse_results, summary):
             ax.plot(tr.t, 1e3 * np.max(np.abs(tr.x[:, :nq] - x_ref[:nq]), axis=1), label=label)
         ax.set_xlabel("t (s)")
         ax.set_ylabel("max joint deviation (mrad)")
-        ax.set_title(f"{name}: torque pulse, LQR vs PD")
+        ax.set_title(f"{name}: torque pulse, LQR vs PD vs MPC")
         ax.legend()
         ax.grid(alpha=0.3)
     fig.tight_layout()

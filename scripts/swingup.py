@@ -17,6 +17,8 @@ miss the top; with its feedback gains the same plan still arrives.
 
 Writes the replay of the nominal run to --html, a plot (iLQR cost per
 iteration, q and torques vs limits for each run) to --plot, metrics to --json.
+With --tracker mpc, a linear time-varying MPC (OSQP, hard torque bounds,
+linearised along a moving window of the plan) replaces TVLQR and the catch.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from tqdm import tqdm
 import models
 from stack.ilqr import solve
 from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from stack.mpc import MPC
 from stack.problem import swingup_problem
-from systems.controllers import TrackingController
+from systems.controllers import MPCController, TrackingController
 from systems.diagram import build_closed_loop, simulate
 from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
 from systems.tasks import run_loop
@@ -62,6 +65,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--hold", type=float, default=2.0, help="seconds simulated after the plan ends")
     parser.add_argument("--heavier", type=float, default=1.1, help="mass factor of link2 in the mismatched plant")
     parser.add_argument("--maxiter", type=int, default=500, help="iLQR iteration limit")
+    parser.add_argument("--tracker", choices=("tvlqr", "mpc"), default="tvlqr",
+                        help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
+    parser.add_argument("--mpc-horizon", type=int, default=20, help="mpc tracker horizon (steps)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if not args.torque_limit > 0 or args.horizon < 10 or args.hold < 0 or not args.heavier > 0 or args.maxiter < 1 \
@@ -89,14 +95,20 @@ def main(argv=None) -> dict:
     duration = T + args.hold
     x0 = problem.x0
 
+    def tracker():
+        if args.tracker == "mpc":
+            Qm = np.diag([10.0, 10.0, 1.0, 1.0])
+            mpc = MPC(arm.discretize(dt), N=args.mpc_horizon, Q=Qm, R=R, P=10 * Qm, mode="ltv")
+            return MPCController(mpc, reference=(plan.xs, plan.us))
+        return TrackingController(policy, catch=catch, catch_level=50.0)
+
+    name = "MPC tracking" if args.tracker == "mpc" else "TVLQR + LQR catch"
     runs, results = {}, {}
     t0 = time.perf_counter()
-    runs["feedback (TVLQR + LQR catch)"], loop = run_loop(
-        arm, TrackingController(policy, catch=catch, catch_level=50.0), x0=x0, duration=duration,
-        html=outputs.get("html"))
+    runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"))
     for label, ctrl, plant_arm in [
         (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop), heavy),
-        (f"feedback, link2 x{args.heavier:g}", TrackingController(policy, catch=catch, catch_level=50.0), heavy),
+        (f"feedback ({name}), link2 x{args.heavier:g}", tracker(), heavy),
     ]:
         runs[label] = simulate(build_closed_loop(arm, ctrl, plant_arm=plant_arm), x0=x0, duration=duration)
     sim_wall = time.perf_counter() - t0
@@ -106,6 +118,7 @@ def main(argv=None) -> dict:
     summary = {
         "task": "swingup",
         "robot": arm.name,
+        "tracker": args.tracker,
         "torque_limits_Nm": arm.torque_limits,
         "static_holding_torque_joint1_Nm": float(abs(arm.gravity([np.pi / 2, 0.0])[0])),
         "plan": {
@@ -123,7 +136,7 @@ def main(argv=None) -> dict:
         "runs": results,
         "open_loop_vs_feedback_final_error_rad": {
             "open_loop": results[f"open loop, link2 x{args.heavier:g}"]["final_angle_error_rad"],
-            "feedback": results[f"feedback, link2 x{args.heavier:g}"]["final_angle_error_rad"],
+            "feedback": results[f"feedback ({name}), link2 x{args.heavier:g}"]["final_angle_error_rad"],
         },
         "simulation_wall_time_s": sim_wall,
         "outputs": outputs,

@@ -112,8 +112,9 @@ def test_balance_pins_its_key_numbers(tmp_path):
     result = json.loads(path.read_text())
     assert result["double_pendulum"]["fraction_stabilised"] == 1.0  # small angles, all caught
     runs = result["arm_pulse"]["ur5"]["runs"]
-    lqr, pd = runs["LQR"], runs["PD + g(q)"]
-    assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3
+    lqr, pd, mpc = runs["LQR"], runs["PD + g(q)"], runs["MPC (100 Hz)"]
+    assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3 and mpc["final_error_rad"] < 1e-3
+    assert mpc["max_u_over_limit"] <= 1.0 + 1e-9
     assert lqr["peak_deviation_rad"] < pd["peak_deviation_rad"]
     assert (tmp_path / "b.png").stat().st_size > 10_000
     html = (tmp_path / "b.html").read_text()
@@ -178,3 +179,30 @@ def test_bench_ilqr_without_crocoddyl():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)["problems"]["ur5_reach"]["armstack_ilqr"]
     assert r["converged"] and r["wall_time_s"] > 0
+
+
+@pytest.mark.drake
+def test_reach_mpc_beats_clipped_lqr(tmp_path):
+    path = tmp_path / "r.json"
+    out = run_script("reach.py", "--controller", "mpc", "--robot", "panda", "--offset", "1.0", "--duration", "1.5",
+                     "--html", "", "--plot", "", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    r = json.loads(path.read_text())
+    assert r["unclipped_lqr_max_u_over_limit_at_start"] > 2  # unconstrained LQR asks for more than the limits
+    mpc, lqr = r["runs"]["MPC (OSQP, hard torque bounds)"], r["runs"]["clipped LQR"]
+    assert mpc["max_u_over_limit"] <= 1.0 + 1e-9 and mpc["fallback_steps"] == 0
+    assert mpc["final_error_rad"] < 1e-3
+    assert mpc["overshoot_percent"] < lqr["overshoot_percent"]
+
+
+@pytest.mark.drake
+@pytest.mark.slow
+def test_swingup_with_mpc_tracker(tmp_path):
+    path = tmp_path / "s.json"
+    out = run_script("swingup.py", "--tracker", "mpc", "--html", "", "--plot", "", "--json", str(path),
+                     "--no-progress", timeout=600)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(path.read_text())
+    nominal, open_loop, feedback = r["runs"].values()
+    assert nominal["success"] and feedback["success"] and not open_loop["success"]
+    assert nominal["max_u_over_limit"] <= 1.0 + 1e-9

@@ -1,0 +1,47 @@
+"""The MPC block: ports and diagnostics without a simulator, and closed loops
+on the Drake plant that converge within the torque limits."""
+
+import numpy as np
+import pytest
+
+import models
+from stack.mpc import MPC
+from systems.controllers import MPCController
+from systems.diagram import build_closed_loop, simulate
+
+pytestmark = pytest.mark.drake
+
+
+def make(arm, q_goal, N=15):
+    x_g = np.r_[q_goal, np.zeros(arm.nv)]
+    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
+    return MPC(arm.discretize(0.01), N=N, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=arm.gravity(q_goal))
+
+
+def test_block_ports_and_diagnostics(arms):
+    arm = arms["ur5"]
+    mpc = make(arm, arm.reference_q)
+    block = MPCController(mpc)
+    assert block.get_output_port(0).get_name() == "torque"
+    assert block.get_output_port(1).get_name() == "diagnostics"
+    context = block.CreateDefaultContext()
+    x = np.r_[arm.reference_q + 0.5, np.zeros(6)]
+    block.get_input_port(0).FixValue(context, x)
+    context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+    u = block.get_output_port(0).Eval(context)
+    solved, iters, solve_time, fallback, active = block.get_output_port(1).Eval(context)
+    assert solved == 1 and iters > 0 and solve_time > 0 and fallback == 0 and active == 1
+    assert np.all(np.abs(u) <= arm.torque_limits)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_mpc_reaches_within_limits_on_plant(arms, rng, name):
+    arm = arms[name]
+    q_goal = arm.reference_q + 0.8 * rng.uniform(-1, 1, arm.nq)
+    q_goal = np.clip(q_goal, arm.position_lower, arm.position_upper)
+    block = MPCController(make(arm, q_goal))
+    trace = simulate(build_closed_loop(arm, block), x0=np.r_[arm.reference_q, np.zeros(arm.nv)], duration=2.0)
+    assert np.max(np.abs(trace.x[-1, : arm.nq] - q_goal)) < 1e-3
+    assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9), "MPC must never command beyond the limits"
+    assert any(info.bound_active for _, info in block.log), "the reach should use the full torque"
+    assert not any(info.fallback for _, info in block.log)
