@@ -35,6 +35,7 @@ bench: install
 	$(PY) scripts/bench_models.py
 	$(PY) scripts/bench_systems.py
 	$(PY) scripts/bench_ilqr.py
+	$(PY) scripts/bench_mpc.py
 
 # Crocoddyl 3.2.1, the reference solver of scripts/bench_ilqr.py, needs exactly
 # pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.

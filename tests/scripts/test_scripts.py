@@ -206,3 +206,11 @@ def test_swingup_with_mpc_tracker(tmp_path):
     nominal, open_loop, feedback = r["runs"].values()
     assert nominal["success"] and feedback["success"] and not open_loop["success"]
     assert nominal["max_u_over_limit"] <= 1.0 + 1e-9
+
+
+def test_bench_mpc_prints_ratios():
+    out = run_script("bench_mpc.py", "--horizon", "5", "--steps", "5")
+    assert out.returncode == 0, out.stderr
+    results = json.loads(out.stdout)["results"]
+    assert [r["mode"] for r in results] == ["lti", "ltv"]
+    assert all(r["overhead_ratio_median"] > 1 for r in results)

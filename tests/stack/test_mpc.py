@@ -120,3 +120,15 @@ def test_bad_arguments(ur5_mpc):
     mpc = MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
     with pytest.raises(ShapeError, match="reference: expected xs_ref"):
         mpc.control(x_g, np.zeros((3, 12)), np.zeros((5, 6)))
+
+
+def test_ltv_about_the_shifted_previous_solution_converges(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=15, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    x = x_g + np.r_[0.4 * np.ones(6), np.zeros(6)]
+    xs_ref, us_ref = np.tile(x_g, (16, 1)), np.tile(u_g, (15, 1))
+    for _ in range(200):
+        u, info = mpc.control(x, xs_ref, us_ref)
+        assert info.status == "solved" and np.all(np.abs(u) <= arm.torque_limits)
+        x = dyn.step(x, u)
+    assert np.max(np.abs(x - x_g)) < 1e-4
