@@ -323,6 +323,15 @@ class MPC:
         U = ubar_prev + self._z_prev[self.nX : self.nX + self.nU].reshape(N, nu)
         return np.vstack((X[1:], X[-1:])), np.clip(np.vstack((U[1:], U[-1:])), self.u_lower, self.u_upper)
 
+    def predicted_state(self, k: int = 1) -> np.ndarray:
+        """x_k [nx] of the last solved plan (the linearisation point before any)."""
+        xbar = self._lin[0]
+        if self._z_prev is None:
+            return xbar[min(k, self.N)].copy()
+        dx = self._z_prev[: self.nX].reshape(self.N + 1, self.nx)
+        xb = self._prev_lin[0] if self._prev_lin is not None else xbar
+        return xb[min(k, self.N)] + dx[min(k, self.N)]
+
     def reset(self) -> None:
         """Forget the warm start (e.g. between runs)."""
         self._z_prev = None

@@ -146,13 +146,14 @@ class PID:
         z = np.zeros(self.n)
         return PIDState(z, z.copy(), z.copy(), False)
 
-    def update(self, state: PIDState, x, x_ref) -> tuple[np.ndarray, PIDState]:
+    def update(self, state: PIDState, x, x_ref, u_ff=None) -> tuple[np.ndarray, PIDState]:
         """One sample of the controller.
 
         Args:
             state: memory from the previous sample (``initial_state()`` first).
             x: [2n] measured state [q, v].
             x_ref: [2n] desired state [q_ref, v_ref].
+            u_ff: [n] optional feedforward torque (N·m), added before saturation.
 
         Returns:
             (u [n] saturated torque (N·m), next state).
@@ -173,6 +174,8 @@ class PID:
         u_pd = self.kp * e + self.kd * d
         if self.gravity is not None:
             u_pd += self.gravity(q)
+        if u_ff is not None:
+            u_pd += expect_vector(u_ff, n, "u_ff")
         if not self._has_integral:  # PD: nothing to integrate or wind up
             u = np.clip(u_pd, -self.u_max, self.u_max)
             return u, PIDState(state.integral, q.copy(), d, True)

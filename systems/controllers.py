@@ -10,6 +10,8 @@ between ports, Context and the algorithm.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -29,7 +31,7 @@ class SampledController(LeafSystem):
         - torque
 
     Subclasses implement ``initial_memory() -> [m]`` and
-    ``compute(t, x, x_ref, memory) -> (u [nu], memory [m])``.  The memory is
+    ``compute(t, x, x_ref, memory, **extra_inputs) -> (u [nu], memory [m])``.  The memory is
     the controller's own state (integrators, previous samples), kept in the
     Context as a second discrete-state group.
 
@@ -41,11 +43,14 @@ class SampledController(LeafSystem):
         u_initial: [nu] torque held before the first sample (default 0).
     """
 
-    def __init__(self, nx: int, nu: int, period: float, *, has_desired_state: bool, u_initial=None):
+    def __init__(self, nx: int, nu: int, period: float, *, has_desired_state: bool, u_initial=None,
+                 extra_inputs: dict | None = None):
         super().__init__()
         self.nx, self.nu, self.period = nx, nu, float(period)
         self._state_port = self.DeclareVectorInputPort("state", nx)
         self._desired_port = self.DeclareVectorInputPort("desired_state", nx) if has_desired_state else None
+        self._extra_ports = {name: self.DeclareVectorInputPort(name, size)
+                             for name, size in (extra_inputs or {}).items()}
         u0 = np.zeros(nu) if u_initial is None else np.asarray(u_initial, dtype=float)
         self._torque_index = self.DeclareDiscreteState(BasicVector(u0))
         memory = np.asarray(self.initial_memory(), dtype=float)
@@ -54,6 +59,8 @@ class SampledController(LeafSystem):
         self._memory_index = self.DeclareDiscreteState(memory if len(memory) else np.zeros(1))
         self.DeclareStateOutputPort("torque", self._torque_index)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        # Wall time of each sample's computation (s), for benchmarks and reports.
+        self.compute_times: list[float] = []
 
     def initial_memory(self) -> np.ndarray:
         return np.zeros(0)
@@ -62,10 +69,13 @@ class SampledController(LeafSystem):
         raise NotImplementedError
 
     def _update(self, context, discrete_state):
+        t0 = time.perf_counter()
         x = self._state_port.Eval(context)
         x_ref = self._desired_port.Eval(context) if self._desired_port is not None else None
         memory = context.get_discrete_state(self._memory_index).get_value()[: self._memory_len]
-        u, memory = self.compute(context.get_time(), x, x_ref, memory)
+        extras = {name: port.Eval(context) for name, port in self._extra_ports.items()}
+        u, memory = self.compute(context.get_time(), x, x_ref, memory, **extras)
+        self.compute_times.append(time.perf_counter() - t0)
         discrete_state.set_value(self._torque_index, u)
         if self._memory_len:
             discrete_state.set_value(self._memory_index, memory)
@@ -91,24 +101,28 @@ class PIDController(SampledController):
         input_ports:
         - state
         - desired_state
+        - feedforward (with ``feedforward=True``)
         output_ports:
         - torque
 
     Args:
         pid: the algorithm (gains, limits, anti-windup, gravity model).
         period: sample period (s); default ``pid.dt``.
+        feedforward: declare a ``feedforward`` torque input, added before
+            saturation (the inner loop of a layered stack).
     """
 
-    def __init__(self, pid: PID, *, period: float | None = None, name: str = "pid"):
+    def __init__(self, pid: PID, *, period: float | None = None, feedforward: bool = False, name: str = "pid"):
         self.pid = pid
-        super().__init__(2 * pid.n, pid.n, pid.dt if period is None else period, has_desired_state=True)
+        super().__init__(2 * pid.n, pid.n, pid.dt if period is None else period, has_desired_state=True,
+                         extra_inputs={"feedforward": pid.n} if feedforward else None)
         self.set_name(name)
 
     def initial_memory(self) -> np.ndarray:
         return self.pid.initial_state().to_vector()
 
-    def compute(self, t, x, x_ref, memory):
-        u, state = self.pid.update(PIDState.from_vector(memory), x, x_ref)
+    def compute(self, t, x, x_ref, memory, feedforward=None):
+        u, state = self.pid.update(PIDState.from_vector(memory), x, x_ref, u_ff=feedforward)
         return u, state.to_vector()
 
 
@@ -206,12 +220,15 @@ class MPCController(SampledController):
         output_ports:
         - torque
         - diagnostics
+        - desired_state
 
     Regulates to the MPC's goal, or, with a ``reference`` (xs [M+1, nx],
     us [M, nu] at the MPC's dt), tracks it over a moving window (knot
     k = floor(t / dt); past its end the window repeats the last knot).  The
     ``diagnostics`` port holds, for the last sample, [solved (1/0), OSQP
-    iterations, solve time (s), fallback used (1/0), a torque at its bound (1/0)].
+    iterations, solve time (s), fallback used (1/0), a torque at its bound (1/0)];
+    ``desired_state`` the state the MPC predicts one sample ahead, so that the
+    block can drive a faster joint-level PD (``torque`` as its feedforward).
 
     The OSQP workspace (and its warm start) lives in the ``MPC`` object: one
     block per simulation at a time.
@@ -231,12 +248,20 @@ class MPCController(SampledController):
         super().__init__(mpc.nx, mpc.nu, mpc.dyn.dt if period is None else period, has_desired_state=False,
                          u_initial=np.clip(mpc.u_goal if reference is None else self.reference[1][0],
                                            mpc.u_lower, mpc.u_upper))
-        self.DeclareStateOutputPort("diagnostics", self._memory_index)
+        self._diag_index = self.DeclareDiscreteState(np.zeros(5))
+        x_init = mpc.x_goal if reference is None else self.reference[0][0]
+        self._setpoint_index = self.DeclareDiscreteState(np.asarray(x_init, dtype=float))
+        self.DeclareStateOutputPort("diagnostics", self._diag_index)
+        self.DeclareStateOutputPort("desired_state", self._setpoint_index)
         self.set_name(name)
         self.log: list = []
 
-    def initial_memory(self):
-        return np.zeros(5)
+    def _update(self, context, discrete_state):
+        super()._update(context, discrete_state)
+        info = self.log[-1][1]
+        discrete_state.set_value(self._diag_index, np.array(
+            [info.status == "solved", info.iterations, info.solve_time_s, info.fallback, info.bound_active], float))
+        discrete_state.set_value(self._setpoint_index, self.mpc.predicted_state(1))
 
     def _window(self, t):
         xs, us = self.reference
@@ -252,9 +277,10 @@ class MPCController(SampledController):
         else:
             u, info = self.mpc.control(x, *self._window(t))
         self.log.append((t, info))
-        diag = np.array([info.status == "solved", info.iterations, info.solve_time_s, info.fallback,
-                         info.bound_active], dtype=float)
-        return u, diag
+        return u, memory
 
     def get_diagnostics_output_port(self):
         return self.get_output_port(1)
+
+    def get_desired_state_output_port(self):
+        return self.get_output_port(2)

@@ -98,6 +98,7 @@ def build_closed_loop(
     payload=None,
     meshcat=None,
     log_period: float | None = None,
+    outer=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, disturbance, visualiser, loggers).
 
@@ -116,6 +117,10 @@ def build_closed_loop(
             end effector (the controller's model does not know it).
         meshcat: a ``Meshcat`` to visualise (and record) in.
         log_period: logging period (s); default the controller's period.
+        outer: a layered stack's upper block (e.g. an ``MPCController``):
+            it sees the plant state and drives ``controller`` (e.g. a PID
+            block with ``feedforward=True``) through its ``desired_state``
+            and ``torque`` (as feedforward) outputs.
     """
     plant_arm = arm if plant_arm is None else plant_arm
     nx, nu = arm.nq + arm.nv, arm.nu
@@ -131,7 +136,13 @@ def build_closed_loop(
     period = controller.period if log_period is None else expect_positive(log_period, "log_period")
 
     ref_port = None
-    if controller._desired_port is not None:
+    if outer is not None:
+        builder.AddSystem(outer)
+        builder.Connect(plant.get_state_output_port(handles.model_instance), outer.get_state_input_port())
+        builder.Connect(outer.get_desired_state_output_port(), controller.get_desired_state_input_port())
+        builder.Connect(outer.get_torque_output_port(), controller.GetInputPort("feedforward"))
+        ref_port = outer.get_desired_state_output_port()
+    elif controller._desired_port is not None:
         if reference is not None:
             src = builder.AddNamedSystem("reference", TrajectorySource(reference))
         else:
@@ -162,13 +173,14 @@ def build_closed_loop(
 
         visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
     diagram = builder.Build()
-    diagram.set_name(f"closed_loop_{arm.name}_{controller.get_name()}")
+    diagram.set_name(f"closed_loop_{arm.name}_{controller.get_name()}" + (f"_{outer.get_name()}" if outer else ""))
     return ClosedLoop(
         diagram=diagram,
         plant=plant,
         scene_graph=handles.scene_graph,
         controller=controller,
         arm=arm,
+        extras={"outer": outer} if outer is not None else {},
         plant_arm=plant_arm,
         loggers=loggers,
         visualizer=visualizer,

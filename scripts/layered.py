@@ -1,0 +1,104 @@
+"""The layered stack of the seed's closing section, as one Drake diagram:
+
+    iLQR (plans once) -> MPC (100 Hz, tracks the plan, outputs a desired state
+    and a feedforward torque) -> joint PD (1 kHz, closes the loop) -> plant
+
+The task is an end-effector reach (default UR5, --ee-offset from the start).
+The same plan is also run with the MPC driving the plant directly, for
+comparison.  Writes the layered run's replay to --html, a plot to --plot and
+metrics (end-effector error, tracking error, torque use, compute time per
+step of each layer) to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from stack.ilqr import solve
+from stack.mpc import MPC
+from stack.pid import PID, gains_for_bandwidth
+from stack.problem import reach_problem
+from systems.controllers import MPCController, PIDController
+from systems.diagram import build_closed_loop, simulate
+from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
+from systems.tasks import load_arm_or_exit
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_task_arguments(parser, "layered")
+    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2), help="goal offset (m)")
+    parser.add_argument("--duration", type=float, default=1.0, help="plan duration (s)")
+    parser.add_argument("--hold", type=float, default=0.5, help="seconds simulated after the plan")
+    parser.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps of 0.01 s)")
+    parser.add_argument("--pd-omega", type=float, default=40.0, help="inner PD bandwidth (rad/s)")
+    args = parser.parse_args(argv)
+    if args.duration <= 0 or args.hold < 0 or args.horizon < 1 or args.pd_omega <= 0:
+        parser.error("--duration > 0, --hold >= 0, --horizon >= 1, --pd-omega > 0")
+    arm = load_arm_or_exit(parser, args.robot)
+    outputs = task_outputs(parser, args)
+    target = arm.frame_position(arm.reference_q) + np.asarray(args.ee_offset)
+    dt = 0.01
+    problem = reach_problem(arm, target, dt=dt, N=max(10, int(round(args.duration / dt))))
+    plan = solve(problem)
+    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
+
+    def mpc_block():
+        mpc = MPC(arm.discretize(dt), N=args.horizon, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv")
+        return MPCController(mpc, reference=(plan.xs, plan.us))
+
+    kp, _, kd = gains_for_bandwidth(arm, omega=args.pd_omega)
+    duration = problem.N * dt + args.hold
+    layers = {}
+    meshcat = None
+    if "html" in outputs:
+        from systems.replay import frame_camera, make_meshcat
+
+        meshcat = make_meshcat()
+        frame_camera(meshcat, arm)
+    outer = mpc_block()
+    inner = PIDController(PID(arm.nv, 0.001, kp=kp, kd=kd, u_max=arm.torque_limits), feedforward=True, name="joint_pd")
+    loop = build_closed_loop(arm, inner, outer=outer, meshcat=meshcat, log_period=0.001)
+    layers["iLQR -> MPC 100 Hz -> PD 1 kHz"] = (simulate(loop, x0=problem.x0, duration=duration,
+                                                          html=outputs.get("html")), {"mpc": outer, "pd": inner})
+    direct = mpc_block()
+    layers["iLQR -> MPC 100 Hz (direct torque)"] = (
+        simulate(build_closed_loop(arm, direct, log_period=0.001), x0=problem.x0, duration=duration), {"mpc": direct})
+
+    results, traces = {}, {}
+    k_plan = lambda t: np.minimum(np.floor(t / dt + 1e-9).astype(int), problem.N)  # noqa: E731
+    for label, (tr, blocks) in layers.items():
+        plan_q = plan.xs[k_plan(tr.t), : arm.nq]
+        from dataclasses import replace
+
+        traces[label] = replace(tr, x_ref=plan.xs[k_plan(tr.t)])
+        results[label] = {
+            "ee_error_m": float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target)),
+            "tracking_rms_rad": float(np.sqrt(np.mean((tr.x[:, : arm.nq] - plan_q) ** 2))),
+            "max_u_over_limit": float(np.max(np.abs(tr.u_cmd) / arm.torque_limits)),
+            "compute_ms_per_step": {
+                name: {"median": 1e3 * float(np.median(b.compute_times)),
+                       "p99": 1e3 * float(np.percentile(b.compute_times, 99)), "steps": len(b.compute_times)}
+                for name, b in blocks.items()},
+        }
+    summary = {"task": "layered", "robot": arm.name, "ee_target_m": target,
+               "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
+                        "wall_time_s": plan.wall_time_s},
+               "runs": results, "outputs": outputs}
+    if "plot" in outputs:
+        plot_runs(outputs["plot"], traces, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
+                  title=f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone; dashed: iLQR plan")
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    for label, r in results.items():
+        print(f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
+              f"max |u|/limit {r['max_u_over_limit']:.2f}")
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
