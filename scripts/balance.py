@@ -29,7 +29,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.mpc import MPC
 from systems.controllers import LQRController, MPCController, PIDController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
+from systems.report import add_task_arguments, atomic_write, task_outputs, update_index, write_json
 from stack import metrics
 from systems.tasks import load_arm_or_exit, run_loop
 
@@ -124,6 +124,7 @@ def main(argv=None) -> dict:
         for label, r in res["runs"].items():
             print(f"{name:6s} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
                   f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

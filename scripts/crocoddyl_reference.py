@@ -20,10 +20,20 @@ import argparse
 import json
 import time
 
-import crocoddyl
-import example_robot_data
 import numpy as np
-import pinocchio as pin
+
+# Imported in main(): this file runs in Crocoddyl's own environment, and
+# --help works without it.
+crocoddyl = example_robot_data = pin = None
+
+
+def _import_reference_stack():
+    global crocoddyl, example_robot_data, pin
+    import crocoddyl as _crocoddyl
+    import example_robot_data as _erd
+    import pinocchio as _pin
+
+    crocoddyl, example_robot_data, pin = _crocoddyl, _erd, _pin
 
 
 def build(spec):
@@ -100,6 +110,7 @@ def main(argv=None):
     parser.add_argument("--evaluate", default="", help=".npz with xs, us to evaluate Crocoddyl's cost of")
     parser.add_argument("--save", default="", help="write Crocoddyl's xs, us to this .npz")
     args = parser.parse_args(argv)
+    _import_reference_stack()
     spec = json.load(open(args.spec))
     s = spec.get("solver_settings", {})
     problem, model, _ = build(spec)

@@ -23,7 +23,7 @@ import numpy as np
 from stack.pid import PID, gains_for_bandwidth
 from systems.controllers import PIDController
 from systems.diagram import TorquePulse
-from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
+from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
 from systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 
 
@@ -103,6 +103,7 @@ def main(argv=None) -> dict:
     for label, m in results.items():
         print(f"{label:34s} steady-state error {m['steady_state_error_rad']:.2e} rad, "
               f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

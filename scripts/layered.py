@@ -22,7 +22,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
 from systems.controllers import MPCController, PIDController
 from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
+from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
 from systems.tasks import load_arm_or_exit
 
 
@@ -95,6 +95,7 @@ def main(argv=None) -> dict:
     for label, r in results.items():
         print(f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
               f"max |u|/limit {r['max_u_over_limit']:.2f}")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

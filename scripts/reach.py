@@ -32,7 +32,7 @@ from stack.mpc import MPC
 from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
 from systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from systems.report import add_task_arguments, plot_runs, task_outputs, write_json
+from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
 from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
 
 
@@ -94,6 +94,7 @@ def main(argv=None) -> dict:
     print(f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
           f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
           f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary
@@ -140,6 +141,7 @@ def mpc_reach(arm, args, outputs) -> dict:
     for label, m in results.items():
         print(f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
               f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary
@@ -192,6 +194,7 @@ def ilqr_reach(arm, args, outputs) -> dict:
     print(f"{arm.name} iLQR reach: plan {'converged' if plan.converged else 'NOT converged'} in {plan.iterations} "
           f"iterations ({plan.wall_time_s:.2f} s); end-effector error on the plant "
           f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

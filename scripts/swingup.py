@@ -36,7 +36,7 @@ from stack.mpc import MPC
 from stack.problem import swingup_problem
 from systems.controllers import MPCController, TrackingController
 from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, task_outputs, write_json
+from systems.report import add_task_arguments, atomic_write, task_outputs, update_index, write_json
 from systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
@@ -151,6 +151,7 @@ def main(argv=None) -> dict:
     for label, r in results.items():
         print(f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
               f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}")
+    update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
     return summary

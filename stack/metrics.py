@@ -20,12 +20,13 @@ def settling_time(t, e, band: float) -> float:
 
 
 def overshoot(q, q_ref, q0) -> float:
-    """Largest overshoot past the target, over the joints that moved, as a
-    percentage of each joint's step |q_ref - q0|; 0 when nothing moved."""
+    """Largest overshoot past the target, over the joints that moved (a step
+    of at least 10 % of the largest one), as a percentage of each joint's
+    step |q_ref - q0|; 0 when nothing moved."""
     q, q_ref, q0 = np.asarray(q), np.asarray(q_ref), np.asarray(q0)
     step = q_ref[0] - q0 if q_ref.ndim == 2 else q_ref - q0
     target = q_ref if q_ref.ndim == 1 else q_ref[-1]
-    moved = np.abs(step) > 1e-6
+    moved = np.abs(step) > max(1e-6, 0.1 * float(np.max(np.abs(step))))
     if not moved.any():
         return 0.0
     past = (q[:, moved] - target[moved]) * np.sign(step[moved])

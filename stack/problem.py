@@ -239,3 +239,22 @@ def reach_problem(arm, target, *, q0=None, dt: float = 0.01, N: int = 100, frame
                    settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
                    goal={"type": "frame_translation", "frame": frame, "target": list(np.asarray(target, float))},
                    arm=arm, name=f"{arm.name}_reach")
+
+
+def state_goal_problem(arm, x0, x_goal, *, dt: float = 0.01, N: int = 100) -> Problem:
+    """Joint-space reach of an arm: from x0 to x_goal, torques regularised
+    about gravity compensation: running 1e-3·½|u - g(q)|² + 0.01·½|x - x_g|²_a,
+    terminal 1e4·½|x_N - x_g|²_a, a = 1 on q, 0.1 on v."""
+    from stack.costs import ControlGravityCost, StateCost
+
+    dyn = arm.discretize(dt)
+    nx = dyn.nx
+    x0, x_goal = np.asarray(x0, dtype=float), np.asarray(x_goal, dtype=float)
+    a = np.concatenate((np.ones(arm.nq), 0.1 * np.ones(arm.nv)))
+    running = CostSum([ControlGravityCost(arm, 1e-3, name="u_reg"), StateCost(nx, x_goal, 0.01, a, "x_goal")],
+                      scale=dt)
+    terminal = CostSum([StateCost(nx, x_goal, 1e4, a, "x_goal")])
+    us_init = np.clip(np.tile(arm.gravity(x0[: arm.nq]), (N, 1)), dyn.u_lower, dyn.u_upper)
+    return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, us_init,
+                   settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
+                   goal={"type": "state", "target": x_goal.tolist()}, arm=arm, name=f"{arm.name}_state_goal")

@@ -110,3 +110,30 @@ def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, posit
         return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))
     finally:
         plt.close(fig)
+
+
+def update_index(paths) -> Path | None:
+    """Rewrite ``index.html`` in the folder of ``paths`` (the outputs of the
+    run that just finished) linking every replay, plot, table and metrics file
+    there, newest first, plots shown as thumbnails."""
+    import html
+    import time
+
+    paths = [Path(p) for p in paths if p]
+    if not paths:
+        return None
+    folder = paths[0].parent
+    files = sorted((p for p in folder.iterdir() if p.suffix in (".html", ".png", ".json", ".md")
+                    and p.name != "index.html" and not p.name.startswith(".")),
+                   key=lambda p: p.stat().st_mtime, reverse=True)
+    rows = []
+    for p in files:
+        when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(p.stat().st_mtime))
+        name = html.escape(p.name)
+        thumb = f'<br><a href="{name}"><img src="{name}" width="360"></a>' if p.suffix == ".png" else ""
+        kind = {".html": "replay", ".png": "plot", ".json": "metrics", ".md": "table"}[p.suffix]
+        rows.append(f'<li><a href="{name}">{name}</a> <small>({kind}, {when})</small>{thumb}</li>')
+    page = ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>armstack outputs</title></head><body>"
+            "<h1>armstack outputs</h1><p>Replays open offline (self-contained Meshcat HTML).</p><ul>"
+            + "\n".join(rows) + "</ul></body></html>\n")
+    return atomic_write_text(folder / "index.html", page)

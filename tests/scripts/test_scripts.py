@@ -214,3 +214,42 @@ def test_bench_mpc_prints_ratios():
     results = json.loads(out.stdout)["results"]
     assert [r["mode"] for r in results] == ["lti", "ltv"]
     assert all(r["overhead_ratio_median"] > 1 for r in results)
+
+
+@pytest.mark.drake
+def test_readme_example_runs():
+    text = (ROOT / "README.md").read_text()
+    start = text.index("## Using the blocks in your own Drake diagram")
+    block = text[text.index("```python", start) + len("```python") : text.index("```", text.index("```python", start) + 9)]
+    exec(compile(block, "README.md", "exec"), {})
+
+
+@pytest.mark.drake
+def test_compare_writes_table_and_numbers(tmp_path):
+    out = run_script("compare.py", "--tasks", "hold_pulse", "joint_reach", "--md", str(tmp_path / "c.md"),
+                     "--json", str(tmp_path / "c.json"), "--plot", str(tmp_path / "c.png"), "--no-progress")
+    assert out.returncode == 0, out.stderr
+    results = json.loads((tmp_path / "c.json").read_text())["results"]
+    hold = results["hold_pulse (ur5)"]
+    assert set(hold) == {"PD", "PID", "LQR", "MPC", "iLQR+TVLQR"}
+    assert all(r["success"] and r["torque_violations"] == 0 for r in hold.values())
+    assert "| controller |" in (tmp_path / "c.md").read_text()
+    assert (tmp_path / "index.html").exists()
+
+
+@pytest.mark.drake
+def test_layered_stack_reaches(tmp_path):
+    path = tmp_path / "l.json"
+    out = run_script("layered.py", "--duration", "0.6", "--html", "", "--plot", "", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    runs = json.loads(path.read_text())["runs"]
+    layered = runs["iLQR -> MPC 100 Hz -> PD 1 kHz"]
+    assert layered["ee_error_m"] < 5e-3 and layered["max_u_over_limit"] <= 1.0
+    assert layered["compute_ms_per_step"]["pd"]["steps"] > 5 * layered["compute_ms_per_step"]["mpc"]["steps"]
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "scripts").glob("*.py")))
+def test_every_script_explains_itself(script):
+    out = run_script(script, "--help", timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "usage:" in out.stdout and len(out.stdout) > 200
