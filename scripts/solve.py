@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -22,11 +23,13 @@ from systems.files import atomic_write, check_writable
 from systems.report import _jsonable
 
 SOLVERS = ("ilqr",)
+DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "shared" / "problems" / "pendulum_swingup.json"
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("spec", help="problem spec JSON file")
+    parser.add_argument("spec", nargs="?", default=str(DEFAULT_SPEC),
+                        help=f"problem spec JSON file (default {DEFAULT_SPEC.name} of the shared problems)")
     parser.add_argument("--solver", default="ilqr", choices=SOLVERS, help="solver (default ilqr)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--maxiter", type=int, default=None, help="override solver_settings.maxiter")

@@ -105,12 +105,14 @@ def main(argv=None) -> dict:
     name = "MPC tracking" if args.tracker == "mpc" else "TVLQR + LQR catch"
     runs, results = {}, {}
     t0 = time.perf_counter()
-    runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"))
+    runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"),
+                                                progress=not args.no_progress)
     for label, ctrl, plant_arm in [
         (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop), heavy),
         (f"feedback ({name}), link2 x{args.heavier:g}", tracker(), heavy),
     ]:
-        runs[label] = simulate(build_closed_loop(arm, ctrl, plant_arm=plant_arm), x0=x0, duration=duration)
+        runs[label] = simulate(build_closed_loop(arm, ctrl, plant_arm=plant_arm), x0=x0, duration=duration,
+                               progress=not args.no_progress)
     sim_wall = time.perf_counter() - t0
     for label, tr in runs.items():
         results[label] = outcome(tr, arm.torque_limits)

@@ -188,13 +188,15 @@ def build_closed_loop(
     )
 
 
-def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None) -> Trace:
+def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None,
+             progress: bool = False) -> Trace:
     """Run the loop from x0 for ``duration`` seconds and return its trace.
 
     Args:
         x0: [nx] initial plant state [q, v].
         duration: simulated time (s).
         html: write a Meshcat static-HTML replay here (needs ``meshcat``).
+        progress: show a progress bar over simulated time.
 
     Raises:
         SimulationError: the state became non-finite.
@@ -218,7 +220,16 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         start_recording(loop.visualizer)
     simulator.Initialize()
     try:
-        simulator.AdvanceTo(duration)
+        if progress:
+            from tqdm import tqdm
+
+            steps = 50
+            with tqdm(total=steps, desc=f"simulating {duration:g} s", leave=False) as bar:
+                for i in range(1, steps + 1):
+                    simulator.AdvanceTo(duration * i / steps)
+                    bar.update(1)
+        else:
+            simulator.AdvanceTo(duration)
     except RuntimeError as exc:
         raise SimulationError(f"simulation of {loop.diagram.get_name()!r} failed: {exc}") from exc
     trace = _trace(loop, context)

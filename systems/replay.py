@@ -46,9 +46,19 @@ def make_meshcat(*, port: int | None = None):
     Returns:
         ``pydrake.geometry.Meshcat``; ``web_url()`` is ``http://localhost:PORT``.
     """
+    import logging
+
     from pydrake.geometry import Meshcat, MeshcatParams
 
-    return Meshcat(MeshcatParams(host="localhost", port=port))
+    # Drake announces the URL at INFO level; a recording needs no browser, so
+    # keep the tasks' output to their own summary lines.
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    drake_logger.setLevel(logging.WARNING)
+    try:
+        return Meshcat(MeshcatParams(host="localhost", port=port))
+    finally:
+        drake_logger.setLevel(level)
 
 
 def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: float = 1 / 64):

@@ -23,6 +23,7 @@ def run_loop(
     payload=None,
     html=None,
     time_step: float = 0.0,
+    progress: bool = False,
 ):
     """Build the loop, run it (recording a replay to ``html`` if given) and
     return ``(trace, loop)``."""
@@ -43,7 +44,7 @@ def run_loop(
         payload=payload,
         meshcat=meshcat,
     )
-    trace = simulate(loop, x0=x0, duration=duration, html=html or None)
+    trace = simulate(loop, x0=x0, duration=duration, html=html or None, progress=progress)
     return trace, loop
 
 
