@@ -99,6 +99,7 @@ def build_closed_loop(
     meshcat=None,
     log_period: float | None = None,
     outer=None,
+    faults=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, disturbance, visualiser, loggers).
 
@@ -121,24 +122,49 @@ def build_closed_loop(
             it sees the plant state and drives ``controller`` (e.g. a PID
             block with ``feedforward=True``) through its ``desired_state``
             and ``torque`` (as feedforward) outputs.
+        faults: a ``systems.faults.Faults``: measurement noise, sensor
+            dropout, actuator delay, plant friction, payload, disturbances.
     """
     plant_arm = arm if plant_arm is None else plant_arm
     nx, nu = arm.nq + arm.nv, arm.nu
     builder = DiagramBuilder()
-    handles = add_arm_plant(builder, plant_arm, time_step=time_step, payload=payload)
+    if faults is not None:
+        payload = faults.payload if faults.payload is not None else payload
+        disturbances = tuple(disturbances) + tuple(faults.disturbances)
+    handles = add_arm_plant(builder, plant_arm, time_step=time_step, payload=payload,
+                            friction=None if faults is None or not np.any(faults.friction) else faults.friction)
     plant = handles.plant
     builder.AddSystem(controller)
     lim = plant_arm.torque_limits
     sat = builder.AddNamedSystem("saturation", Saturation(-lim, lim))
-    builder.Connect(plant.get_state_output_port(handles.model_instance), controller.get_state_input_port())
-    builder.Connect(controller.get_torque_output_port(), sat.get_input_port())
+    measured = plant.get_state_output_port(handles.model_instance)
+    torque = controller.get_torque_output_port()
+    if faults is not None:
+        from systems.faults import MeasurementNoise, SampleAndHold
+
+        if np.any(faults.noise_std):
+            noise = builder.AddSystem(MeasurementNoise(nx, faults.noise_std, faults.noise_seed, faults.noise_period))
+            builder.Connect(measured, noise.get_input_port())
+            measured = noise.get_output_port()
+        if faults.dropout_probability > 0:
+            drop = builder.AddSystem(SampleAndHold(nx, controller.period, dropout_probability=faults.dropout_probability,
+                                                   seed=faults.noise_seed, name="sensor_dropout"))
+            builder.Connect(measured, drop.get_input_port())
+            measured = drop.get_output_port()
+        if faults.delay_steps:
+            delay = builder.AddSystem(SampleAndHold(nu, controller.period, delay_steps=faults.delay_steps,
+                                                    name="actuator_delay"))
+            builder.Connect(torque, delay.get_input_port())
+            torque = delay.get_output_port()
+    builder.Connect(measured, controller.get_state_input_port())
+    builder.Connect(torque, sat.get_input_port())
     builder.Connect(sat.get_output_port(), plant.get_actuation_input_port(handles.model_instance))
     period = controller.period if log_period is None else expect_positive(log_period, "log_period")
 
     ref_port = None
     if outer is not None:
         builder.AddSystem(outer)
-        builder.Connect(plant.get_state_output_port(handles.model_instance), outer.get_state_input_port())
+        builder.Connect(measured, outer.get_state_input_port())
         builder.Connect(outer.get_desired_state_output_port(), controller.get_desired_state_input_port())
         builder.Connect(outer.get_torque_output_port(), controller.GetInputPort("feedforward"))
         ref_port = outer.get_desired_state_output_port()
@@ -188,6 +214,9 @@ def build_closed_loop(
     )
 
 
+RUNAWAY_SPEED = 1e3  # rad/s: a joint this fast is a blow-up, not motion
+
+
 def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None,
              progress: bool = False) -> Trace:
     """Run the loop from x0 for ``duration`` seconds and return its trace.
@@ -199,7 +228,9 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         progress: show a progress bar over simulated time.
 
     Raises:
-        SimulationError: the state became non-finite.
+        SimulationError: the state became non-finite or ran away (a joint
+            faster than ``RUNAWAY_SPEED``); the message names the time, the
+            controller and the last finite state.  The run stops there.
     """
     arm = loop.plant_arm
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
@@ -218,6 +249,19 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         from systems.replay import start_recording
 
         start_recording(loop.visualizer)
+    from pydrake.systems.framework import EventStatus
+
+    last_good = {"t": 0.0, "x": x0.copy()}
+    nq = arm.nq
+
+    def monitor(root_context):
+        x = loop.plant.GetPositionsAndVelocities(loop.plant.GetMyContextFromRoot(root_context))
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x[nq:])) > RUNAWAY_SPEED:
+            return EventStatus.Failed(loop.plant, "state non-finite or running away")
+        last_good["t"], last_good["x"] = root_context.get_time(), x.copy()
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
     simulator.Initialize()
     try:
         if progress:
@@ -231,7 +275,11 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         else:
             simulator.AdvanceTo(duration)
     except RuntimeError as exc:
-        raise SimulationError(f"simulation of {loop.diagram.get_name()!r} failed: {exc}") from exc
+        raise SimulationError(
+            f"simulation of {loop.diagram.get_name()!r} stopped at t = {last_good['t']:.4f} s under "
+            f"controller {loop.controller.get_name()!r}: the state became non-finite or ran away "
+            f"(|v| > {RUNAWAY_SPEED:g} rad/s); last finite state {np.array2string(last_good['x'], precision=4)}"
+        ) from exc
     trace = _trace(loop, context)
     if not np.all(np.isfinite(trace.x)):
         k = int(np.argmax(~np.all(np.isfinite(trace.x), axis=1)))

@@ -412,7 +412,7 @@ def _root_link(root: ET.Element) -> str:
     return roots[0]
 
 
-def _populate(plant, arm, path: Path, *, gravity: bool, payload=None):
+def _populate(plant, arm, path: Path, *, gravity: bool, payload=None, friction=None):
     """Parse ``path`` into ``plant``, weld it, set limits and actuators, add the
     payload, Finalize."""
     from pydrake.multibody.parsing import Parser
@@ -432,6 +432,8 @@ def _populate(plant, arm, path: Path, *, gravity: bool, payload=None):
         joint.set_position_limits([arm.position_lower[i]], [arm.position_upper[i]])
         joint.set_velocity_limits([-arm.velocity_limits[i]], [arm.velocity_limits[i]])
         plant.AddJointActuator(name, joint, float(arm.torque_limits[i]))
+        if friction is not None:
+            joint.set_default_damping(float(np.broadcast_to(friction, (arm.nv,))[i]))
     if payload is not None:
         _add_payload(plant, arm, instance, payload)
     g = arm.gravity_vector if gravity else np.zeros(3)
@@ -499,6 +501,7 @@ def add_arm_plant(
     gravity: bool = True,
     cache_dir: str | Path | None = None,
     payload=None,
+    friction=None,
 ) -> ArmPlant:
     """Add the arm's MultibodyPlant and a SceneGraph to ``builder``.
 
@@ -514,6 +517,8 @@ def add_arm_plant(
         cache_dir: see ``drake_urdf``.
         payload: (mass kg, [3] offset m in the ee frame): a point mass welded
             to the end effector, unknown to the arm's own model.
+        friction: scalar or [nv] viscous joint friction (N·m·s/rad) the
+            arm's own model lacks.
 
     Returns:
         ``ArmPlant(plant, scene_graph, model_instance)``, plant finalized.
@@ -526,7 +531,7 @@ def add_arm_plant(
     path = drake_urdf(arm, cache_dir=cache_dir)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
     plant.set_name("plant")
-    instance = _populate(plant, arm, path, gravity=gravity, payload=payload)
+    instance = _populate(plant, arm, path, gravity=gravity, payload=payload, friction=friction)
     return ArmPlant(plant, scene_graph, instance)
 
 

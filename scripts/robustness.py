@@ -1,0 +1,160 @@
+"""Robustness campaigns: Monte-Carlo closed loops under faults, on Dask.
+
+For each task (hold: UR5 holds its pose; balance: double pendulum upright,
+0.3 N·m) and controller (PD, LQR, iLQR+TVLQR, MPC), --runs closed loops per
+fault level (0 = none .. 1 = severe: measurement noise, sensor dropout,
+actuator delay, plant friction, unmodelled payload, a torque pulse, all
+scaled together; see ``systems.campaign.faults_at``), each with a randomised
+initial state and its own seed.
+
+The runs go to a Dask distributed cluster: an embedded local one by default
+(--workers processes on this machine, scheduler on 127.0.0.1), or the one at
+--scheduler ADDRESS.  Results are identical, run by run, to --serial.
+
+Writes a table (markdown --md, JSON --json) of success rate, worst error,
+torque-limit violations at the plant and the fault level at which each
+controller starts failing, and a plot of success vs fault level (--plot).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from tqdm import tqdm
+
+from systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_one
+from systems.files import atomic_write_text, check_writable
+from systems.report import atomic_write, task_outputs, update_index, write_json
+
+
+def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = False, progress: bool = True):
+    """Results of ``run_one`` for every spec, in spec order."""
+    if serial:
+        return [run_one(s) for s in tqdm(specs, desc="runs", disable=not progress)]
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = client.map(run_one, specs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results = [None] * len(specs)
+        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs", disable=not progress):
+            results[index[fut.key]] = fut.result()
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def summarise(results, levels):
+    table = {}
+    for r in results:
+        key = (r["task"], r["controller"])
+        table.setdefault(key, []).append(r)
+    out = {}
+    for (task, name), rows in table.items():
+        per_level = {}
+        for lv in levels:
+            rs = [r for r in rows if r["level"] == lv]
+            per_level[f"{lv:g}"] = float(np.mean([r["success"] for r in rs])) if rs else None
+        failing = [lv for lv in levels if per_level[f"{lv:g}"] is not None and per_level[f"{lv:g}"] < 1.0]
+        out[f"{task} / {name}"] = {
+            "task": task, "controller": name,
+            "success_rate": float(np.mean([r["success"] for r in rows])),
+            "success_by_level": per_level,
+            "worst_error_rad": float(max(r["worst_error_rad"] for r in rows)),
+            "plant_torque_violations": int(sum(r["plant_torque_violations"] for r in rows)),
+            "commanded_torque_violations": int(sum(r["commanded_torque_violations"] for r in rows)),
+            "blow_ups": int(sum(bool(r["blew_up"]) for r in rows)),
+            "first_failing_level": float(min(failing)) if failing else None,
+        }
+    return out
+
+
+def markdown(summary, levels) -> str:
+    head = "| task / controller | success | " + " | ".join(f"level {lv:g}" for lv in levels) + \
+        " | worst error (rad) | plant torque violations | starts failing at |"
+    lines = [head, "|---" * (len(levels) + 5) + "|"]
+    for key, s in summary.items():
+        by = " | ".join("–" if v is None else f"{v:.0%}" for v in s["success_by_level"].values())
+        fail = "–" if s["first_failing_level"] is None else f"{s['first_failing_level']:g}"
+        worst = "blew up" if not np.isfinite(s["worst_error_rad"]) else f"{s['worst_error_rad']:.3g}"
+        lines.append(f"| {key} | {s['success_rate']:.0%} | {by} | {worst} | {s['plant_torque_violations']} | {fail} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
+    parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    parser.add_argument("--runs", type=int, default=4, help="runs per (task, controller, level)")
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: embedded local cluster)")
+    parser.add_argument("--workers", type=int, default=2, help="local cluster worker processes")
+    parser.add_argument("--serial", action="store_true", help="run in this process, without Dask")
+    parser.add_argument("--md", default="out/robustness.md")
+    parser.add_argument("--json", default="out/robustness.json")
+    parser.add_argument("--plot", default="out/robustness.png")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.runs < 1 or args.workers < 1 or args.duration <= 0 or any(not 0 <= lv <= 1 for lv in args.levels):
+        parser.error("--runs, --workers >= 1, --duration > 0, levels in [0, 1]")
+    outputs = task_outputs(parser, args)
+    if args.md:
+        check_writable(args.md)
+    levels = sorted(set(args.levels))
+    specs = campaign_specs(args.tasks, args.controllers, levels, args.runs, args.seed, args.duration)
+    results = run_campaign(specs, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
+                           progress=not args.no_progress)
+    summary = summarise(results, levels)
+    table = markdown(summary, levels)
+    if args.md:
+        atomic_write_text(args.md, "# Robustness campaign\n\n" + table)
+    if "json" in outputs:
+        write_json(outputs["json"], {"levels": levels, "summary": summary, "runs": results})
+    if "plot" in outputs:
+        _plot(outputs["plot"], summary, levels)
+    print(table)
+    update_index([*outputs.values(), args.md])
+    for kind, path in {**outputs, **({"md": args.md} if args.md else {})}.items():
+        print(f"wrote {kind}: {path}")
+    return {"summary": summary, "runs": results}
+
+
+def _plot(path, summary, levels):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({s["task"] for s in summary.values()})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for key, s in summary.items():
+            if s["task"] == task:
+                ax.plot(levels, [s["success_by_level"][f"{lv:g}"] for lv in levels], "o-", label=s["controller"])
+        ax.set_title(task)
+        ax.set_xlabel("fault level")
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
+    finally:
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

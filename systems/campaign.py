@@ -1,0 +1,107 @@
+"""Monte-Carlo robustness runs: one closed loop per (task, controller, fault
+level, seed), a pure function of its description so that it gives the same
+result wherever it runs (a Dask worker or this process)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import models
+from models.errors import SimulationError
+from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from stack.mpc import MPC
+from stack.pid import PID, gains_for_bandwidth
+from systems.controllers import LQRController, MPCController, PIDController, TrackingController
+from systems.diagram import TorquePulse, build_closed_loop, simulate
+from systems.faults import Faults
+
+CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
+TASKS = {"hold": "ur5", "balance": "double_pendulum"}
+
+
+def faults_at(level: float, arm, seed: int) -> Faults:
+    """Fault level 0 (none) .. 1 (severe): noise 1e-3 rad / 1e-2 rad/s, 20 %
+    dropout, 2 samples of delay, 2 N·m·s/rad friction (0.02 on the
+    pendulum), a payload of 2 kg (arms) and a torque pulse of 30 % of the
+    limits, all scaled by level."""
+    nq = arm.nq
+    std = level * np.r_[1e-3 * np.ones(nq), 1e-2 * np.ones(arm.nv)]
+    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
+    pulse = TorquePulse(0.5, 0.1, tuple(level * 0.3 * arm.torque_limits * signs))
+    payload = (2.0 * level, (0.0, 0.0, 0.0)) if level > 0 and arm.name != "double_pendulum" else None
+    return Faults(noise_std=tuple(std), noise_seed=seed, dropout_probability=0.2 * level,
+                  delay_steps=int(round(2 * level)), friction=(0.02 if arm.name == "double_pendulum" else 2.0) * level,
+                  payload=payload, disturbances=(pulse,) if level > 0 else ())
+
+
+def _controller(name: str, arm, x_goal):
+    q_goal = x_goal[: arm.nq]
+    if arm.name == "double_pendulum":
+        Q, R, dt = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2), 0.01
+        omega = 15.0
+    else:
+        Q, R, dt = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)]), 1e-2 * np.eye(arm.nu), 0.001
+        omega = 30.0
+    if name == "PD":
+        kp, _, kd = gains_for_bandwidth(arm, q_goal, omega=omega)
+        return PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_goal
+    if name == "LQR":
+        return LQRController(Stabiliser(arm, q_goal, Q, R, dt=dt)), None
+    if name == "MPC":
+        return MPCController(MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_goal, u_goal=arm.gravity(q_goal))), None
+    if name == "iLQR+TVLQR":
+        N = 300
+        xs, us = np.tile(x_goal, (N + 1, 1)), np.tile(arm.gravity(q_goal), (N, 1))
+        policy = tvlqr(arm.discretize(0.01), xs, us, Q * 0.01, R * 0.01, 10 * Q)
+        return TrackingController(TrackingPolicy(xs, us, policy.Ks, 0.01, policy.u_lower, policy.u_upper),
+                                  period=dt), None
+    raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+
+
+def run_one(spec: dict) -> dict:
+    """One run.  ``spec``: task, controller, level, seed, duration.
+
+    Returns a dict of plain floats/bools: success, worst and final error,
+    torque-limit violations at the plant, blow-up message (if any).
+    """
+    task, name, level, seed = spec["task"], spec["controller"], float(spec["level"]), int(spec["seed"])
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    arm = models.load_arm(TASKS[task], torque_limits=[0.3, 0.3] if task == "balance" else None)
+    q_goal = np.zeros(2) if task == "balance" else arm.reference_q
+    x_goal = np.r_[q_goal, np.zeros(arm.nv)]
+    rng = np.random.default_rng([seed, 1])
+    x0 = x_goal + np.r_[(0.1 if task == "balance" else 0.05) * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
+    block, x_ref = _controller(name, arm, x_goal)
+    out = dict(spec)
+    try:
+        loop = build_closed_loop(arm, block, x_ref=x_ref, faults=faults_at(level, arm, seed), log_period=0.005)
+        trace = simulate(loop, x0=x0, duration=float(spec.get("duration", 2.0)))
+    except SimulationError as exc:
+        out.update(success=False, blew_up=str(exc)[:200], worst_error_rad=float("inf"), final_error_rad=float("inf"),
+                   plant_torque_violations=0, commanded_torque_violations=0)
+        return out
+    err = np.abs(trace.x[:, : arm.nq] - q_goal)
+    final = float(np.max(err[-1]))
+    tol = 0.05
+    out.update(
+        success=bool(final < tol and np.max(np.abs(trace.x[-1, arm.nq :])) < 0.1),
+        blew_up="",
+        worst_error_rad=float(np.max(err)),
+        final_error_rad=final,
+        plant_torque_violations=int(np.sum(np.abs(trace.u) > arm.torque_limits * (1 + 1e-9))),
+        commanded_torque_violations=int(np.sum(np.abs(trace.u_cmd) > arm.torque_limits * (1 + 1e-9))),
+    )
+    return out
+
+
+def campaign_specs(tasks, controllers, levels, runs_per_level: int, seed: int, duration: float) -> list[dict]:
+    """Every run of a campaign, each with its own seed (derived from ``seed``)."""
+    specs = []
+    for task in tasks:
+        for name in controllers:
+            for level in levels:
+                for r in range(runs_per_level):
+                    specs.append({"task": task, "controller": name, "level": float(level),
+                                  "seed": int(seed * 1_000_003 + len(specs)), "duration": float(duration)})
+    return specs
