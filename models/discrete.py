@@ -88,6 +88,10 @@ class DiscreteDynamicsBase:
     def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
         us = self._check_us(us)
         N = len(us)
+        if N == 0:
+            from models.errors import ShapeError
+
+            raise ShapeError(f"us: expected at least one control (N >= 1), got shape {us.shape}")
         xs = np.asarray(xs, dtype=float)
         if xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1):
             raise_shape = f"xs: expected ({N + 1}, {self.nx}) or ({N}, {self.nx}), got {xs.shape}"
@@ -211,6 +215,7 @@ class ArmDynamics(DiscreteDynamicsBase):
             and us.dtype == np.float64
             and us.ndim == 2
             and us.shape[1] == self.nu
+            and us.shape[0] > 0
             and xs.ndim == 2
             and xs.shape[1] == self.nx
             and xs.shape[0] in (len(us), len(us) + 1)

@@ -253,3 +253,14 @@ def test_every_script_explains_itself(script):
     out = run_script(script, "--help", timeout=120)
     assert out.returncode == 0, out.stderr
     assert "usage:" in out.stdout and len(out.stdout) > 200
+
+
+@pytest.mark.drake
+def test_robustness_campaign_serial_smoke(tmp_path):
+    out = run_script("robustness.py", "--serial", "--tasks", "balance", "--controllers", "PD", "MPC", "--levels", "0",
+                     "0.5", "--runs", "1", "--duration", "0.5", "--md", str(tmp_path / "r.md"), "--json",
+                     str(tmp_path / "r.json"), "--plot", str(tmp_path / "r.png"), "--no-progress")
+    assert out.returncode == 0, out.stderr
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert len(r["runs"]) == 4 and all(run["plant_torque_violations"] == 0 for run in r["runs"])
+    assert "| balance / MPC |" in (tmp_path / "r.md").read_text()

@@ -1,0 +1,90 @@
+"""Fault blocks, blow-up handling, and Dask campaigns equal to serial runs."""
+
+import numpy as np
+import pytest
+
+import models
+from models.errors import SimulationError
+from stack.pid import PID
+from systems.campaign import campaign_specs, run_one
+from systems.controllers import PIDController
+from systems.diagram import build_closed_loop, simulate
+from systems.faults import Faults, MeasurementNoise, SampleAndHold
+
+pytestmark = pytest.mark.drake
+
+
+def test_measurement_noise_is_seeded_and_has_the_stated_spread():
+    block = MeasurementNoise(3, [0.1, 0.2, 0.0], seed=5, period=0.01)
+    samples = np.array([block.noise(0.01 * k) for k in range(4000)])
+    np.testing.assert_allclose(samples.std(axis=0), [0.1, 0.2, 0.0], rtol=0.05, atol=1e-12)
+    np.testing.assert_array_equal(block.noise(0.123), MeasurementNoise(3, [0.1, 0.2, 0.0], 5, 0.01).noise(0.123))
+    assert not np.array_equal(block.noise(0.5), MeasurementNoise(3, [0.1, 0.2, 0.0], 6, 0.01).noise(0.5))
+    # Within one period the noise is held.
+    np.testing.assert_array_equal(block.noise(0.0201), block.noise(0.0299))
+
+
+def _step(block, context, t, u):
+    context.SetTime(t)
+    block.get_input_port(0).FixValue(context, u)
+    context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+    return block.get_output_port(0).Eval(context).copy()
+
+
+def test_actuator_delay_outputs_the_sample_d_periods_ago():
+    block = SampleAndHold(2, 0.01, delay_steps=3)
+    context = block.CreateDefaultContext()
+    outs = [_step(block, context, 0.01 * k, [k, -k]) for k in range(8)]
+    np.testing.assert_array_equal([o[0] for o in outs], [0, 0, 0, 0, 1, 2, 3, 4])
+
+
+def test_sensor_dropout_holds_the_last_sample():
+    block = SampleAndHold(1, 0.01, dropout_probability=0.5, seed=3)
+    context = block.CreateDefaultContext()
+    outs = np.array([_step(block, context, 0.01 * k, [float(k)])[0] for k in range(200)])
+    held = np.sum(np.diff(outs) == 0)
+    assert 60 < held < 140, f"{held} of 199 samples held at p = 0.5"
+    assert np.all(np.diff(outs) >= 0)  # a held value is an earlier sample, never invented
+
+
+def test_faults_reject_bad_values():
+    with pytest.raises(ValueError, match=r"dropout_probability: expected in \[0, 1\), got 1.5"):
+        Faults(dropout_probability=1.5)
+    with pytest.raises(ValueError, match="delay_steps: expected an integer >= 0, got -1"):
+        Faults(delay_steps=-1)
+    with pytest.raises(ValueError, match="noise_std: expected finite values >= 0"):
+        Faults(noise_std=-0.1)
+
+
+def test_friction_in_the_plant_slows_a_free_swing():
+    arm = models.load_arm("double_pendulum")
+    speeds = {}
+    for f in (0.0, 0.05):
+        block = PIDController(PID.for_arm(arm, 0.01, kp=0.0, kd=0.0, gravity_compensation=False))
+        trace = simulate(build_closed_loop(arm, block, x_ref=np.zeros(4), faults=Faults(friction=f)),
+                         x0=np.array([0.5, 0.0, 0.0, 0.0]), duration=1.0)
+        speeds[f] = np.max(np.abs(trace.x[:, 2:]))
+    assert speeds[0.05] < 0.9 * speeds[0.0]
+
+
+def test_blown_up_simulation_names_time_controller_and_state():
+    arm = models.load_arm("double_pendulum", torque_limits=[1e6, 1e6])
+    block = PIDController(PID(2, 0.01, kp=1e5, kd=1e4, u_max=[1e6, 1e6]), name="wild_pid")
+    with pytest.raises(SimulationError, match=r"stopped at t = [0-9.]+ s under controller 'wild_pid'.*last finite state \["):
+        simulate(build_closed_loop(arm, block, x_ref=np.zeros(4)), x0=np.array([0.1, 0, 0, 0]), duration=5.0)
+
+
+@pytest.mark.slow
+def test_dask_campaign_equals_serial_run_by_run():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness", path)
+    robustness = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(robustness)
+    specs = campaign_specs(["balance"], ["PD", "LQR"], [0.0, 0.5], 1, seed=3, duration=0.5)
+    parallel = robustness.run_campaign(specs, workers=2, progress=False)
+    serial = [run_one(s) for s in specs]
+    assert parallel == serial
+    assert all(r["plant_torque_violations"] == 0 for r in serial)
