@@ -8,6 +8,7 @@ exact Jacobians, the interface every solver in ``stack`` is written against.
 from models.arm import Arm, load_arm, with_scaled_link
 from models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
 from models.linear import LinearDynamics
+from models.unicycle import Unicycle
 from models.errors import (
     ArmstackError,
     LimitError,
@@ -43,6 +44,7 @@ __all__ = [
     "SolverError",
     "SpecError",
     "URDFError",
+    "Unicycle",
     "UnknownNameError",
     "WeightError",
     "load_arm",

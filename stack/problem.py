@@ -258,3 +258,20 @@ def state_goal_problem(arm, x0, x_goal, *, dt: float = 0.01, N: int = 100) -> Pr
     return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, us_init,
                    settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
                    goal={"type": "state", "target": x_goal.tolist()}, arm=arm, name=f"{arm.name}_state_goal")
+
+
+def unicycle_problem(unicycle, x0, goal, *, N: int = 80) -> Problem:
+    """Drive a ``models.Unicycle`` from x0 to the goal pose [x, y, theta]:
+    running 0.1·½|u|² + 0.1·½|p - p_g|², terminal 1e3·½|x_N - goal|²
+    (heading weighted 0.1), within the speed and turn-rate bounds."""
+    from stack.costs import ControlCost, StateCost
+
+    x0, goal = np.asarray(x0, dtype=float), np.asarray(goal, dtype=float)
+    running = CostSum([ControlCost(2, None, 0.1, name="u_reg"),
+                       StateCost(3, goal, 0.1, [1.0, 1.0, 0.0], "progress")], scale=unicycle.dt)
+    terminal = CostSum([StateCost(3, goal, 1e3, [1.0, 1.0, 0.1], "goal")])
+    # A small forward push: at v = 0 the unicycle's linearisation cannot move sideways.
+    us_init = np.tile([0.1 * unicycle.v_max, 0.0], (N, 1))
+    return Problem(unicycle, x0, N, running, terminal, unicycle.u_lower, unicycle.u_upper, us_init,
+                   settings={"maxiter": 200, "th_stop": 1e-8, "reg_init": 1e-9},
+                   goal={"type": "state", "target": goal.tolist()}, name="unicycle_drive")

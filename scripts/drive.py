@@ -1,0 +1,134 @@
+"""The seed's mobile-robot example: a unicycle driven to a goal, by the
+proportional drive-to-goal controller, by iLQR (planned, tracked with TVLQR)
+and by MPC (OSQP, linear time-varying about its previous solution), all with
+|v| <= --v-max and |omega| <= --omega-max, on a Drake plant LeafSystem.
+
+From --starts seeded start poses (plus one facing exactly away from the
+goal), each controller drives to --goal; writes a replay of the first start
+(one box per controller) to --html, the paths of all runs to --plot and the
+metrics (final distance, time to arrive, max |v|, |omega|) to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from models import Unicycle
+from stack.drive import DriveToGoal
+from stack.ilqr import solve
+from stack.lqr import tvlqr
+from stack.mpc import MPC
+from stack.problem import unicycle_problem
+from systems.controllers import MPCController, TrackingController
+from systems.report import atomic_write, task_outputs, update_index, write_json
+from systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
+
+
+class GoalMPC(MPCController):
+    """MPC regulating to a fixed goal pose, relinearised about its previous solution."""
+
+    def __init__(self, mpc, goal):
+        super().__init__(mpc, period=mpc.dyn.dt, name="mpc")
+        self._xs_ref = np.tile(goal, (mpc.N + 1, 1))
+        self._us_ref = np.zeros((mpc.N, 2))
+
+    def compute(self, t, x, x_ref, memory):
+        u, info = self.mpc.control(x, self._xs_ref, self._us_ref)
+        self.log.append((t, info))
+        return u, memory
+
+
+def controllers(unicycle, x0, goal, args):
+    drive = DriveToGoal(tuple(goal[:2]), k_r=1.0, k_theta=3.0, v_max=args.v_max, omega_max=args.omega_max)
+    problem = unicycle_problem(unicycle, x0, goal, N=int(round(args.duration * 0.8 / unicycle.dt)))
+    plan = solve(problem)
+    policy = tvlqr(unicycle, plan.xs, plan.us, np.diag([10.0, 10.0, 1.0]) * unicycle.dt, 0.1 * np.eye(2) * unicycle.dt,
+                   np.diag([100.0, 100.0, 1.0]))
+    mpc = MPC(unicycle, N=40, Q=np.diag([10.0, 10.0, 0.01]), R=0.1 * np.eye(2), P=np.diag([1e3, 1e3, 1.0]),
+              mode="ltv", linearize_about="previous", x_goal=goal)
+    return {"proportional": DriveController(drive, period=unicycle.dt),
+            "iLQR + TVLQR": TrackingController(policy), "MPC": GoalMPC(mpc, goal)}, plan
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--goal", type=float, nargs=3, default=(1.5, 1.0, 0.0), help="goal pose x y theta")
+    parser.add_argument("--starts", type=int, default=4, help="seeded random start poses")
+    parser.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run")
+    parser.add_argument("--v-max", type=float, default=1.0)
+    parser.add_argument("--omega-max", type=float, default=2.0)
+    parser.add_argument("--html", default="out/drive.html")
+    parser.add_argument("--plot", default="out/drive.png")
+    parser.add_argument("--json", default="out/drive.json")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.starts < 0 or args.duration <= 0 or args.v_max <= 0 or args.omega_max <= 0:
+        parser.error("--starts >= 0, --duration, --v-max, --omega-max > 0")
+    outputs = task_outputs(parser, args)
+    unicycle = Unicycle(0.05, v_max=args.v_max, omega_max=args.omega_max)
+    goal = np.asarray(args.goal, dtype=float)
+    rng = np.random.default_rng(args.seed)
+    # One start facing exactly away from the goal, then seeded random ones.
+    away = np.arctan2(-goal[1], -goal[0])
+    starts = [np.array([0.0, 0.0, away])] + [np.r_[rng.uniform(-1.5, 1.5, 2), rng.uniform(-np.pi, np.pi)]
+                                              for _ in range(args.starts)]
+    results, first_runs, paths = [], {}, {}
+    for i, x0 in enumerate(starts):
+        blocks, plan = controllers(unicycle, x0, goal, args)
+        for name, block in blocks.items():
+            tr = simulate_unicycle(block, x0=x0, duration=args.duration, unicycle=unicycle)
+            dist = np.hypot(*(tr.x[:, :2] - goal[:2]).T)
+            arrived = np.nonzero(dist < 0.05)[0]
+            results.append({"start": x0, "controller": name, "final_distance_m": float(dist[-1]),
+                            "time_to_arrive_s": float(tr.t[arrived[0]]) if len(arrived) else None,
+                            "max_abs_v": float(np.max(np.abs(tr.u[:, 0]))),
+                            "max_abs_omega": float(np.max(np.abs(tr.u[:, 1]))),
+                            "within_limits": bool(np.all(np.abs(tr.u_cmd) <= unicycle.u_upper + 1e-9))})
+            paths.setdefault(name, []).append(tr.x[:, :2])
+            if i == 0:
+                first_runs[name] = tr
+    summary = {"task": "drive", "goal": goal, "v_max": args.v_max, "omega_max": args.omega_max,
+               "runs": results, "outputs": outputs}
+    if "html" in outputs:
+        write_unicycle_replay(outputs["html"], first_runs, goal)
+    if "plot" in outputs:
+        _plot(outputs["plot"], paths, starts, goal)
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    for name in paths:
+        rs = [r for r in results if r["controller"] == name]
+        print(f"{name:14s} worst final distance {max(r['final_distance_m'] for r in rs):.4f} m over {len(rs)} "
+              f"starts, limits respected: {all(r['within_limits'] for r in rs)}")
+    update_index(outputs.values())
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
+
+
+def _plot(path, paths, starts, goal):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for (name, ps), c in zip(paths.items(), ["tab:blue", "tab:orange", "tab:green"]):
+        for j, p in enumerate(ps):
+            ax.plot(p[:, 0], p[:, 1], color=c, label=name if j == 0 else None)
+    for x0 in starts:
+        ax.arrow(x0[0], x0[1], 0.15 * np.cos(x0[2]), 0.15 * np.sin(x0[2]), head_width=0.05, color="k")
+    ax.plot(goal[0], goal[1], "r*", ms=15, label="goal")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("unicycle drive-to-goal: paths of the three controllers from the same starts")
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
+    finally:
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
