@@ -34,6 +34,11 @@ class TorquePulse:
     duration: float
     tau: tuple[float, ...]
 
+    @classmethod
+    def steady(cls, tau, start: float = 0.0) -> TorquePulse:
+        """A steady load ``tau`` [nv] (N·m) from ``start`` on."""
+        return cls(float(start), 1e9, tuple(float(t) for t in tau))
+
 
 @dataclass
 class ClosedLoop:

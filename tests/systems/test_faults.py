@@ -88,3 +88,19 @@ def test_dask_campaign_equals_serial_run_by_run():
     serial = [run_one(s) for s in specs]
     assert parallel == serial
     assert all(r["plant_torque_violations"] == 0 for r in serial)
+
+
+def test_steady_load_gives_pd_its_static_error():
+    """PD without integral under a steady load settles at e = tau / Kp."""
+    arm = models.load_arm("double_pendulum")
+    from stack.pid import gains_for_bandwidth
+
+    kp, _, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=20.0)
+    block = PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd))
+    from systems.diagram import TorquePulse
+
+    load = TorquePulse.steady([0.02, -0.01])
+    trace = simulate(build_closed_loop(arm, block, x_ref=np.zeros(4), faults=Faults(disturbances=(load,))),
+                     x0=np.zeros(4), duration=3.0)
+    # At rest, with exact gravity compensation: K_p (0 - q) + tau_load = 0.
+    np.testing.assert_allclose(trace.x[-1, :2] * kp, [0.02, -0.01], rtol=1e-3)
