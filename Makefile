@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.armstack-installed
 
-.PHONY: demo test install browser bench crocoddyl-venv clean
+.PHONY: demo test install browser bench lint crocoddyl-venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -43,6 +43,9 @@ crocoddyl-venv:
 	test -x .venv-crocoddyl/bin/python || $(PYTHON) -m venv .venv-crocoddyl
 	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
 	  "example-robot-data-loaders==5.0.0" numpy
+
+lint: install
+	$(PY) -m ruff check models stack systems scripts tests
 
 clean:
 	rm -rf out .pytest_cache

@@ -21,7 +21,6 @@ markdown table to --md, all numbers to --json and bar charts to --plot.
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial

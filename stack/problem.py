@@ -18,7 +18,6 @@ import numpy as np
 
 import models
 from models.errors import ArmstackError, SpecError
-from stack._checks import expect_finite
 from stack.costs import CostSum, make_cost
 
 
@@ -184,15 +183,6 @@ def load_problem(spec) -> Problem:
         arm=arm,
         name=spec.get("name", "problem"),
     )
-
-
-def check_trajectory(problem: Problem, xs=None, us=None):
-    """Shapes of a candidate trajectory for ``problem``."""
-    if us is not None:
-        us = expect_finite(np.asarray(us, dtype=float), "us")
-        if us.shape != (problem.N, problem.nu):
-            raise models.ShapeError(f"us: expected ({problem.N}, {problem.nu}), got {us.shape}")
-    return xs, us
 
 
 def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None) -> Problem:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, Saturation
 
 from models._validate import expect_positive, expect_vector

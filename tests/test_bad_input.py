@@ -2,7 +2,6 @@
 exception whose message names the bad value and what was expected; scripts
 exit with a usage error, no traceback and no output file."""
 
-import copy
 import json
 import subprocess
 import sys

@@ -2,7 +2,6 @@
 outputs, and every controller's torque stays inside the limits."""
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -4,7 +4,6 @@ on the Drake plant that converge within the torque limits."""
 import numpy as np
 import pytest
 
-import models
 from stack.mpc import MPC
 from systems.controllers import MPCController
 from systems.diagram import build_closed_loop, simulate
