@@ -46,7 +46,7 @@ def region_of_attraction(arm, stabiliser, *, half_width, n, duration, rng, progr
     step = axis[1] - axis[0] if n > 1 else half_width
     starts = np.array([(a, b) for a in axis for b in axis]) + rng.uniform(-0.25, 0.25, (n * n, 2)) * step
     ok = np.zeros(len(starts), dtype=bool)
-    for i, q0 in enumerate(tqdm(starts, desc="region of attraction", disable=not progress, leave=False)):
+    for i, q0 in enumerate(tqdm(starts, desc="region of attraction", disable=None if progress else True, leave=False)):
         trace = simulate(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration)
         xf = trace.x[-1]
         ok[i] = np.all(np.abs(xf[:2]) < 0.05) and np.all(np.abs(xf[2:]) < 0.1)

@@ -267,7 +267,7 @@ def main(argv=None) -> dict:
         "pendulum": lambda: task_pendulum(not args.no_progress),
     }
     results = {}
-    for task in tqdm(args.tasks, desc="compare", disable=args.no_progress):
+    for task in tqdm(args.tasks, desc="compare", disable=True if args.no_progress else None):
         label = f"{task} ({'double_pendulum' if task == 'pendulum' else arm.name})"
         results[label] = runners[task]()
     table = markdown(results)

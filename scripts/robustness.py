@@ -31,7 +31,7 @@ from systems.report import atomic_write, task_outputs, update_index, write_json
 def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = False, progress: bool = True):
     """Results of ``run_one`` for every spec, in spec order."""
     if serial:
-        return [run_one(s) for s in tqdm(specs, desc="runs", disable=not progress)]
+        return [run_one(s) for s in tqdm(specs, desc="runs", disable=None if progress else True)]
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -45,7 +45,7 @@ def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = Fals
         futures = client.map(run_one, specs, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         results = [None] * len(specs)
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs", disable=not progress):
+        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs", disable=None if progress else True):
             results[index[fut.key]] = fut.result()
         return results
     finally:

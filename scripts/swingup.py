@@ -81,7 +81,7 @@ def main(argv=None) -> dict:
     # 1. Plan, within a margin of the limits so that the feedback has authority left.
     planning_arm = models.load_arm("double_pendulum", torque_limits=[args.plan_margin * args.torque_limit] * 2)
     problem = swingup_problem(planning_arm, N=args.horizon)
-    bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=args.no_progress, leave=False)
+    bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
     plan = solve(problem, maxiter=args.maxiter,
                  callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
     bar.close()

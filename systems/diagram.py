@@ -273,7 +273,8 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             from tqdm import tqdm
 
             steps = 50
-            with tqdm(total=steps, desc=f"simulating {duration:g} s", leave=False) as bar:
+            # disable=None: a bar on a terminal only, not in logs.
+            with tqdm(total=steps, desc=f"simulating {duration:g} s", leave=False, disable=None) as bar:
                 for i in range(1, steps + 1):
                     simulator.AdvanceTo(duration * i / steps)
                     bar.update(1)
