@@ -8,3 +8,34 @@ Conventions, shared by every public API:
   python-control).  iLQR works with ``du = k + K dx`` inside and converts at its
   boundary.
 """
+
+from stack.drive import DriveToGoal, wrap_angle
+from stack.ilqr import ILQRResult, solve
+from stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
+from stack.mpc import MPC, MPCInfo
+from stack.pid import PID, PIDState, gains_for_bandwidth
+from stack.problem import Problem, load_problem, reach_problem, state_goal_problem, swingup_problem, unicycle_problem
+
+__all__ = [
+    "MPC",
+    "PID",
+    "DriveToGoal",
+    "ILQRResult",
+    "MPCInfo",
+    "PIDState",
+    "Problem",
+    "Stabiliser",
+    "TrackingPolicy",
+    "dlqr",
+    "finite_horizon",
+    "gains_for_bandwidth",
+    "load_problem",
+    "lqr",
+    "reach_problem",
+    "solve",
+    "state_goal_problem",
+    "swingup_problem",
+    "tvlqr",
+    "unicycle_problem",
+    "wrap_angle",
+]

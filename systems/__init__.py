@@ -13,8 +13,23 @@ from systems.plant import (
     strip_for_drake,
 )
 
+from systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
+from systems.diagram import ClosedLoop, TorquePulse, Trace, build_closed_loop, simulate
+from systems.faults import Faults
+
 __all__ = [
     "MESHCAT_MESH_SUFFIXES",
+    "ClosedLoop",
+    "Faults",
+    "LQRController",
+    "MPCController",
+    "PIDController",
+    "SampledController",
+    "TorquePulse",
+    "Trace",
+    "TrackingController",
+    "build_closed_loop",
+    "simulate",
     "ArmPlant",
     "add_arm_plant",
     "arm_dof_indices",
