@@ -43,6 +43,7 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
         "wall_time_s": float(np.median(times)),
         "goal_error": problem.goal_error(result.xs),
         "max_abs_u_over_limit": problem.max_abs_u_over_limit(result.us),
+        "first_stop": result.history[0]["stop"] if result.history else None,
     }
     out = {"armstack_ilqr": ours}
     if crocoddyl_python is not None:

@@ -118,6 +118,8 @@ def main(argv=None):
     for _ in range(args.repeats):
         xs0, us0 = initial_guess(spec, problem, model)
         solver = crocoddyl.SolverBoxFDDP(problem)
+        logger = crocoddyl.CallbackLogger()
+        solver.setCallbacks([logger])
         solver.th_stop = s.get("th_stop", 1e-9)
         t0 = time.perf_counter()
         # The initial guess is a rollout, hence feasible (as in the README reference runs).
@@ -140,6 +142,8 @@ def main(argv=None):
         "wall_time_s": float(np.median(times)),
         "goal_error": err,
         "max_abs_u": float(np.max(np.abs(us))),
+        # Expected decrease of the first full step: equal backward passes give equal values.
+        "first_stop": float(logger.stops[0]) if len(logger.stops) else None,
     }
     if args.evaluate:
         sol = np.load(args.evaluate)
