@@ -3,7 +3,8 @@
 For an arm (default UR5) regulated to its reference posture from a perturbed
 start (closed loop on the discrete model), times every ``MPC.control`` call
 (LTI: vector updates only; LTV: matrix values too) and reports the median
-and p99 next to the OSQP solve time OSQP itself measured in the same calls.
+and p99 next to the OSQP solve + polish time OSQP itself measured in the same
+calls.
 Prints one JSON object; ``overhead_ratio`` = step time / OSQP solve time.
 """
 
@@ -31,7 +32,8 @@ def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:
     wall, osqp_t, iters = [], [], []
     for _ in range(steps):
         t0 = time.perf_counter()
-        u, info = mpc.control(x, xs_ref, us_ref)
+        # LTI regulates to its goal (vector updates only); LTV is given the window.
+        u, info = mpc.control(x) if mode == "lti" else mpc.control(x, xs_ref, us_ref)
         wall.append(time.perf_counter() - t0)
         osqp_t.append(info.solve_time_s)
         iters.append(info.iterations)

@@ -56,7 +56,7 @@ class MPCInfo:
     Attributes:
         status: OSQP status string ("solved", "primal infeasible", ...).
         iterations: OSQP iterations.
-        solve_time_s: OSQP solve time (s).
+        solve_time_s: OSQP solve + polish time (s), as OSQP measures it.
         fallback: True when the output is the clipped-LQR fallback.
         bound_active: some torque is at its bound.
         objective: QP objective (nan on failure).
@@ -126,6 +126,7 @@ class MPC:
         self._build()
         self._z_prev = None
         self._prev_lin = None
+        self._lti_vectors = None
 
     # ------------------------------------------------------------- building
     def _build(self):
@@ -252,6 +253,7 @@ class MPC:
         """
         N, nx, nu = self.N, self.nx, self.nu
         x = expect_vector(x, nx, "x")
+        regulate = xs_ref is None and us_ref is None
         xs_ref = np.tile(self.x_goal, (N + 1, 1)) if xs_ref is None else np.asarray(xs_ref, dtype=float)
         us_ref = np.tile(self.u_goal, (N, 1)) if us_ref is None else np.asarray(us_ref, dtype=float)
         if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
@@ -270,8 +272,18 @@ class MPC:
             self._set_AB(fxs, fus)
             self._solver.update(Ax=self._coo_vals[self._csc_from_coo])
             self._lin = (xbar, ubar, c)
-        q, l, u = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
-        self._solver.update(q=q, l=l, u=u)
+        if self.mode == "lti" and regulate:
+            # Regulating to the goal: only the initial-state rows change.
+            if self._lti_vectors is None:
+                self._lti_vectors = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
+                self._solver.update(q=self._lti_vectors[0])
+            _, l, u = self._lti_vectors
+            l[:nx] = u[:nx] = x - xbar[0]
+            self._solver.update(l=l, u=u)
+        else:
+            q, l, u = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
+            self._solver.update(q=q, l=l, u=u)
+            self._lti_vectors = None
         if self._z_prev is not None:
             self._solver.warm_start(x=self._shift(self._z_prev))
         res = self._solver.solve(raise_error=False)
@@ -288,7 +300,9 @@ class MPC:
         u_cmd = np.clip(u_cmd, self.u_lower, self.u_upper)
         active = bool(np.any(u_cmd <= self.u_lower + 1e-6 * (1 + abs(self.u_lower)))
                       or np.any(u_cmd >= self.u_upper - 1e-6 * (1 + abs(self.u_upper))))
-        info = MPCInfo(status=status, iterations=int(res.info.iter), solve_time_s=float(res.info.solve_time),
+        # OSQP's solve time excludes solution polishing; report both together.
+        solver_time = float(res.info.solve_time) + float(getattr(res.info, "polish_time", 0.0) or 0.0)
+        info = MPCInfo(status=status, iterations=int(res.info.iter), solve_time_s=solver_time,
                        fallback=not ok, bound_active=active,
                        objective=float(res.info.obj_val) if ok else float("nan"))
         return u_cmd, info
