@@ -202,7 +202,8 @@ class TrackingPolicy:
     Attributes:
         xs: [N+1, nx] nominal states, us: [N, nu] nominal controls,
         Ks: [N, nu, nx] gains, dt: step (s), u_lower/u_upper: [nu] bounds.
-        After the horizon the policy holds xs[N] with the last gain and us[N-1].
+        Past the horizon the last knot's policy (xs[N-1], us[N-1], Ks[N-1])
+        holds; hand over to a stabiliser to hold the final state properly.
     """
 
     xs: np.ndarray
@@ -223,8 +224,7 @@ class TrackingPolicy:
         """u at knot k (clipped into the bounds) for measured state x [nx]."""
         x = expect_vector(x, self.xs.shape[1], "x")
         k = int(min(max(k, 0), self.horizon - 1))
-        x_nom = self.xs[k] if k < self.horizon else self.xs[-1]
-        u = self.us[k] - self.Ks[k] @ (x - x_nom)
+        u = self.us[k] - self.Ks[k] @ (x - self.xs[k])
         return np.clip(u, self.u_lower, self.u_upper)
 
 
