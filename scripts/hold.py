@@ -23,7 +23,7 @@ import numpy as np
 from stack.pid import PID, gains_for_bandwidth
 from systems.controllers import PIDController
 from systems.diagram import TorquePulse
-from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
+from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 
 
@@ -94,19 +94,12 @@ def main(argv=None) -> dict:
         "runs": results,
         "outputs": outputs,
     }
-    if "plot" in outputs:
-        plot_runs(outputs["plot"], runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
-                  title=f"{arm.name}: holding a pose (PD/PID block at {1 / args.period:g} Hz on the Drake plant)",
-                  positions="error")
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    for label, m in results.items():
-        print(f"{label:34s} steady-state error {m['steady_state_error_rad']:.2e} rad, "
-              f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    title = f"{arm.name}: holding a pose (PD/PID block at {1 / args.period:g} Hz on the Drake plant)"
+    lines = [f"{label:34s} steady-state error {m['steady_state_error_rad']:.2e} rad, "
+             f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %"
+             for label, m in results.items()]
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+        path, runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title, positions="error"))
 
 
 def _slice(trace, mask):

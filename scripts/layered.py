@@ -22,7 +22,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
 from systems.controllers import MPCController, PIDController
 from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
+from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from systems.tasks import load_arm_or_exit
 
 
@@ -87,18 +87,11 @@ def main(argv=None) -> dict:
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
                         "wall_time_s": plan.wall_time_s},
                "runs": results, "outputs": outputs}
-    if "plot" in outputs:
-        plot_runs(outputs["plot"], traces, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
-                  title=f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone; dashed: iLQR plan")
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    for label, r in results.items():
-        print(f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
-              f"max |u|/limit {r['max_u_over_limit']:.2f}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone; dashed: iLQR plan"
+    lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
+             f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+        path, traces, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ from stack.mpc import MPC
 from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
 from systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from systems.report import add_task_arguments, plot_runs, task_outputs, update_index, write_json
+from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
 
 
@@ -85,19 +85,12 @@ def main(argv=None) -> dict:
         "metrics": m,
         "outputs": outputs,
     }
-    if "plot" in outputs:
-        plot_runs(outputs["plot"], {"PD + g(q) reach": trace}, joint_names=arm.joint_names,
-                  torque_limits=arm.torque_limits,
-                  title=f"{arm.name}: joint-space reach (PD block at {1 / args.period:g} Hz on the Drake plant)")
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    print(f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
-          f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
-          f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    title = f"{arm.name}: joint-space reach (PD block at {1 / args.period:g} Hz on the Drake plant)"
+    line = (f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
+            f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
+            f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
+    return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
+        path, {"PD + g(q) reach": trace}, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
 
 
 def mpc_reach(arm, args, outputs) -> dict:
@@ -132,19 +125,13 @@ def mpc_reach(arm, args, outputs) -> dict:
     summary = {"task": "reach", "controller": "mpc vs clipped lqr", "robot": arm.name, "seed": args.seed,
                "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": dt,
                "unclipped_lqr_max_u_over_limit_at_start": unclipped, "runs": results, "outputs": outputs}
-    if "plot" in outputs:
-        plot_runs(outputs["plot"], runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
-                  title=f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR (100 Hz, Drake plant)")
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    print(f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start")
-    for label, m in results.items():
-        print(f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
-              f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    lines = [f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start"]
+    lines += [f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
+              f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}"
+              for label, m in results.items()]
+    title = f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR (100 Hz, Drake plant)"
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+        path, runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
 
 
 def ilqr_reach(arm, args, outputs) -> dict:
@@ -185,19 +172,13 @@ def ilqr_reach(arm, args, outputs) -> dict:
         "metrics": m,
         "outputs": outputs,
     }
-    if "plot" in outputs:
-        plot_runs(outputs["plot"], {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names,
-                  torque_limits=arm.torque_limits,
-                  title=f"{arm.name}: end-effector reach, iLQR plan + TVLQR tracking on the Drake plant")
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    print(f"{arm.name} iLQR reach: plan {'converged' if plan.converged else 'NOT converged'} in {plan.iterations} "
-          f"iterations ({plan.wall_time_s:.2f} s); end-effector error on the plant "
-          f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    line = (f"{arm.name} iLQR reach: plan {'converged' if plan.converged else 'NOT converged'} in "
+            f"{plan.iterations} iterations ({plan.wall_time_s:.2f} s); end-effector error on the plant "
+            f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
+    title = f"{arm.name}: end-effector reach, iLQR plan + TVLQR tracking on the Drake plant"
+    return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
+        path, {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
+        title=title))
 
 
 if __name__ == "__main__":

@@ -137,3 +137,19 @@ def update_index(paths) -> Path | None:
             "<h1>armstack outputs</h1><p>Replays open offline (self-contained Meshcat HTML).</p><ul>"
             + "\n".join(rows) + "</ul></body></html>\n")
     return atomic_write_text(folder / "index.html", page)
+
+
+def finish_task(outputs: dict, summary: dict, *, plot=None, lines=()) -> dict:
+    """The end of every task: write the plot (``plot(path)``) and the JSON
+    summary where requested, print the result lines, refresh ``index.html``
+    and print where everything went.  Returns ``summary``."""
+    if plot is not None and "plot" in outputs:
+        plot(outputs["plot"])
+    if "json" in outputs:
+        write_json(outputs["json"], summary)
+    for line in lines:
+        print(line)
+    update_index(outputs.values())
+    for kind, path in outputs.items():
+        print(f"wrote {kind}: {path}")
+    return summary
