@@ -29,7 +29,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.mpc import MPC
 from systems.controllers import LQRController, MPCController, PIDController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, task_outputs, update_index, write_json
+from systems.report import add_task_arguments, atomic_write, finish_task, task_outputs
 from stack import metrics
 from systems.tasks import load_arm_or_exit, run_loop
 
@@ -114,20 +114,13 @@ def main(argv=None) -> dict:
         },
         "outputs": outputs,
     }
-    if "plot" in outputs:
-        _plot(outputs["plot"], starts, ok, pulse_results, summary)
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
-    print(f"double pendulum upright: {100 * ok.mean():.1f} % of {len(starts)} starts stabilised "
-          f"(|q0| <= {args.half_width} rad, limits {dp.torque_limits.tolist()} N·m)")
-    for name, res in summary["arm_pulse"].items():
-        for label, r in res["runs"].items():
-            print(f"{name:6s} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
-                  f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    lines = [f"double pendulum upright: {100 * ok.mean():.1f} % of {len(starts)} starts stabilised "
+             f"(|q0| <= {args.half_width} rad, limits {dp.torque_limits.tolist()} N·m)"]
+    lines += [f"{name:6s} {label:10s}: peak deviation {r['peak_deviation_rad']:.3f} rad, "
+              f"final error {r['final_error_rad']:.1e} rad, max |u|/limit {r['max_u_over_limit']:.2f}"
+              for name, res in summary["arm_pulse"].items() for label, r in res["runs"].items()]
+    return finish_task(outputs, summary, lines=lines,
+                       plot=lambda path: _plot(path, starts, ok, pulse_results, summary))
 
 
 def arm_pulse(arm, pulse_fraction: float) -> dict:

@@ -22,7 +22,7 @@ from stack.lqr import tvlqr
 from stack.mpc import MPC
 from stack.problem import unicycle_problem
 from systems.controllers import MPCController, TrackingController
-from systems.report import atomic_write, task_outputs, update_index, write_json
+from systems.report import atomic_write, finish_task, task_outputs
 from systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
 
 
@@ -93,18 +93,12 @@ def main(argv=None) -> dict:
                "runs": results, "outputs": outputs}
     if "html" in outputs:
         write_unicycle_replay(outputs["html"], first_runs, goal)
-    if "plot" in outputs:
-        _plot(outputs["plot"], paths, starts, goal)
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
+    lines = []
     for name in paths:
         rs = [r for r in results if r["controller"] == name]
-        print(f"{name:14s} worst final distance {max(r['final_distance_m'] for r in rs):.4f} m over {len(rs)} "
-              f"starts, limits respected: {all(r['within_limits'] for r in rs)}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+        lines.append(f"{name:14s} worst final distance {max(r['final_distance_m'] for r in rs):.4f} m over "
+                     f"{len(rs)} starts, limits respected: {all(r['within_limits'] for r in rs)}")
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, paths, starts, goal))
 
 
 def _plot(path, paths, starts, goal):

@@ -36,7 +36,7 @@ from stack.mpc import MPC
 from stack.problem import swingup_problem
 from systems.controllers import MPCController, TrackingController
 from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, task_outputs, update_index, write_json
+from systems.report import add_task_arguments, atomic_write, finish_task, task_outputs
 from systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
@@ -143,20 +143,13 @@ def main(argv=None) -> dict:
         "simulation_wall_time_s": sim_wall,
         "outputs": outputs,
     }
-    if "plot" in outputs:
-        _plot(outputs["plot"], plan, runs, arm, T)
-    if "json" in outputs:
-        write_json(outputs["json"], summary)
     p = summary["plan"]
-    print(f"iLQR: {'converged' if p['converged'] else 'NOT converged'} in {p['iterations']} iterations, "
-          f"cost {p['cost']:.4f}, {p['wall_time_s']:.2f} s")
-    for label, r in results.items():
-        print(f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
-              f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}")
-    update_index(outputs.values())
-    for kind, path in outputs.items():
-        print(f"wrote {kind}: {path}")
-    return summary
+    lines = [f"iLQR: {'converged' if p['converged'] else 'NOT converged'} in {p['iterations']} iterations, "
+             f"cost {p['cost']:.4f}, {p['wall_time_s']:.2f} s"]
+    lines += [f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
+              f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}"
+              for label, r in results.items()]
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, plan, runs, arm, T))
 
 
 def _plot(path, plan, runs, arm, T):
