@@ -29,7 +29,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.mpc import MPC
 from systems.controllers import LQRController, MPCController, PIDController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, finish_task, task_outputs
+from systems.report import add_task_arguments, finish_task, save_figure, task_outputs
 from stack import metrics
 from systems.tasks import load_arm_or_exit, run_loop
 
@@ -184,10 +184,7 @@ def _plot(path, starts, ok, pulse_results, summary):
         ax.legend()
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    try:
-        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))
-    finally:
-        plt.close(fig)
+    save_figure(path, fig, dpi=90)
 
 
 if __name__ == "__main__":

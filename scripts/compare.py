@@ -36,7 +36,7 @@ from stack.problem import reach_problem, state_goal_problem, swingup_problem
 from systems.controllers import LQRController, MPCController, PIDController, TrackingController
 from systems.diagram import TorquePulse, build_closed_loop, simulate
 from systems.files import atomic_write_text
-from systems.report import atomic_write, task_outputs, update_index, write_json
+from systems.report import save_figure, task_outputs, update_index, write_json
 from systems.tasks import load_arm_or_exit
 
 DT_PLAN = 0.01
@@ -310,10 +310,7 @@ def _plot(path, results):
                 ax.set_title(task, fontsize=9)
     fig.suptitle("green: success, red: failure")
     fig.tight_layout()
-    try:
-        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
-    finally:
-        plt.close(fig)
+    save_figure(path, fig, dpi=80)
 
 
 if __name__ == "__main__":

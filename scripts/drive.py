@@ -22,7 +22,7 @@ from stack.lqr import tvlqr
 from stack.mpc import MPC
 from stack.problem import unicycle_problem
 from systems.controllers import MPCController, TrackingController
-from systems.report import atomic_write, finish_task, task_outputs
+from systems.report import finish_task, save_figure, task_outputs
 from systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
 
 
@@ -118,10 +118,7 @@ def _plot(path, paths, starts, goal):
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title("unicycle drive-to-goal: paths of the three controllers from the same starts")
-    try:
-        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
-    finally:
-        plt.close(fig)
+    save_figure(path, fig, dpi=80)
 
 
 if __name__ == "__main__":

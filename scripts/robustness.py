@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_one
 from systems.files import atomic_write_text, check_writable
-from systems.report import atomic_write, task_outputs, update_index, write_json
+from systems.report import save_figure, task_outputs, update_index, write_json
 
 
 def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = False, progress: bool = True):
@@ -150,10 +150,7 @@ def _plot(path, summary, levels):
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    try:
-        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
-    finally:
-        plt.close(fig)
+    save_figure(path, fig, dpi=80)
 
 
 if __name__ == "__main__":

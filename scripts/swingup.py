@@ -36,7 +36,7 @@ from stack.mpc import MPC
 from stack.problem import swingup_problem
 from systems.controllers import MPCController, TrackingController
 from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, atomic_write, finish_task, task_outputs
+from systems.report import add_task_arguments, finish_task, save_figure, task_outputs
 from systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
@@ -184,10 +184,7 @@ def _plot(path, plan, runs, arm, T):
         ax_u.set_xlabel("t (s)")
         ax_q.legend(fontsize=7)
     fig.tight_layout()
-    try:
-        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
-    finally:
-        plt.close(fig)
+    save_figure(path, fig, dpi=80)
 
 
 if __name__ == "__main__":

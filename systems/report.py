@@ -63,6 +63,16 @@ def write_json(path, obj) -> Path:
     return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2))
 
 
+def save_figure(path, fig, *, dpi: int = 80) -> Path:
+    """Write a matplotlib figure as PNG atomically, then close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi))
+    finally:
+        plt.close(fig)
+
+
 def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, positions: str = "absolute") -> Path:
     """Joint positions vs reference and torques vs limits, one column per run.
 
@@ -106,10 +116,7 @@ def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, posit
     fig.suptitle(title)
     fig.tight_layout()
 
-    try:
-        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90))
-    finally:
-        plt.close(fig)
+    return save_figure(path, fig, dpi=90)
 
 
 def update_index(paths) -> Path | None:
