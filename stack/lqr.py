@@ -94,6 +94,17 @@ def check_stabilizable(A, B, *, discrete: bool) -> None:
             )
 
 
+def _checked_problem(A, B, Q, R, *, discrete: bool):
+    """(A, B, Q, R) of an infinite-horizon LQR, checked: shapes, finiteness,
+    Q PSD, R PD (symmetrised), (A, B) stabilisable."""
+    A, B = _check_AB(A, B)
+    nx, nu = B.shape
+    Q = check_weight(Q, nx, "Q", definite=False)
+    R = check_weight(R, nu, "R", definite=True)
+    check_stabilizable(A, B, discrete=discrete)
+    return A, B, Q, R
+
+
 # ------------------------------------------------------------- regulators
 def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     """Infinite-horizon discrete LQR.
@@ -107,11 +118,7 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     Raises:
         ShapeError, WeightError, NotStabilizableError, SolverError.
     """
-    A, B = _check_AB(A, B)
-    nx, nu = B.shape
-    Q = check_weight(Q, nx, "Q", definite=False)
-    R = check_weight(R, nu, "R", definite=True)
-    check_stabilizable(A, B, discrete=True)
+    A, B, Q, R = _checked_problem(A, B, Q, R, discrete=True)
     try:
         S = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
@@ -122,11 +129,7 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
 
 def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     """Infinite-horizon continuous LQR: (K [nu, nx], S [nx, nx]), u = -K x."""
-    A, B = _check_AB(A, B)
-    nx, nu = B.shape
-    Q = check_weight(Q, nx, "Q", definite=False)
-    R = check_weight(R, nu, "R", definite=True)
-    check_stabilizable(A, B, discrete=False)
+    A, B, Q, R = _checked_problem(A, B, Q, R, discrete=False)
     try:
         S = scipy.linalg.solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
