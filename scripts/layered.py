@@ -23,7 +23,7 @@ from stack.problem import reach_problem
 from systems.controllers import MPCController, PIDController
 from systems.diagram import build_closed_loop, simulate
 from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from systems.tasks import load_arm_or_exit
+from systems.tasks import load_arm_or_exit, with_plan_reference
 
 
 def main(argv=None) -> dict:
@@ -68,12 +68,9 @@ def main(argv=None) -> dict:
         simulate(build_closed_loop(arm, direct, log_period=0.001), x0=problem.x0, duration=duration), {"mpc": direct})
 
     results, traces = {}, {}
-    k_plan = lambda t: np.minimum(np.floor(t / dt + 1e-9).astype(int), problem.N)  # noqa: E731
     for label, (tr, blocks) in layers.items():
-        plan_q = plan.xs[k_plan(tr.t), : arm.nq]
-        from dataclasses import replace
-
-        traces[label] = replace(tr, x_ref=plan.xs[k_plan(tr.t)])
+        traces[label] = with_plan_reference(tr, plan.xs, dt)
+        plan_q = traces[label].x_ref[:, : arm.nq]
         results[label] = {
             "ee_error_m": float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target)),
             "tracking_rms_rad": float(np.sqrt(np.mean((tr.x[:, : arm.nq] - plan_q) ** 2))),

@@ -33,7 +33,7 @@ from stack.pid import PID, gains_for_bandwidth
 from stack.problem import reach_problem
 from systems.controllers import LQRController, MPCController, PIDController, TrackingController
 from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from systems.tasks import load_arm_or_exit, run_loop, trace_metrics
+from systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
 
 
 def main(argv=None) -> dict:
@@ -149,11 +149,7 @@ def ilqr_reach(arm, args, outputs) -> dict:
     trace, _ = run_loop(arm, TrackingController(policy), x0=problem.x0, duration=N * dt + hold,
                         html=outputs.get("html"))
     p_final = arm.frame_position(trace.x[-1, : arm.nq])
-    # The plan as the reference of the plot and metrics: x_ref(t) = xs[k(t)].
-    k = np.minimum(np.floor(trace.t / dt + 1e-9).astype(int), N)
-    from dataclasses import replace
-
-    trace = replace(trace, x_ref=plan.xs[k])
+    trace = with_plan_reference(trace, plan.xs, dt)  # the plan as the reference of plot and metrics
     m = trace_metrics(trace, arm, band=args.band, q0=q0)
     summary = {
         "task": "reach",

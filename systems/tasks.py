@@ -66,3 +66,12 @@ def load_arm_or_exit(parser, name: str):
 def perturbed_start(arm, q_goal, rng, scale: float) -> np.ndarray:
     """x0 = [q_goal + scale * N(0, 1), 0], seeded."""
     return np.concatenate((q_goal + scale * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
+
+
+def with_plan_reference(trace, xs, dt: float):
+    """The trace with the plan as its reference: x_ref(t) = xs[k(t)],
+    k = floor(t / dt), held at the last knot past the plan's end."""
+    from dataclasses import replace
+
+    k = np.minimum(np.floor(trace.t / dt + 1e-9).astype(int), len(xs) - 1)
+    return replace(trace, x_ref=np.asarray(xs)[k])
