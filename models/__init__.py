@@ -5,11 +5,11 @@ derivatives); ``Arm.discretize`` gives a ``DiscreteDynamics`` x+ = f(x, u) with
 exact Jacobians, the interface every solver in ``stack`` is written against.
 """
 
-from models.arm import Arm, load_arm, with_scaled_link
-from models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
-from models.linear import LinearDynamics
-from models.unicycle import Unicycle
-from models.errors import (
+from armstack.models.arm import Arm, load_arm, with_scaled_link
+from armstack.models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
+from armstack.models.linear import LinearDynamics
+from armstack.models.unicycle import Unicycle
+from armstack.models.errors import (
     ArmstackError,
     LimitError,
     NonFiniteError,
@@ -23,7 +23,7 @@ from models.errors import (
     URDFError,
     WeightError,
 )
-from models.registry import ARMS, ArmSpec, registered_names
+from armstack.models.registry import ARMS, ArmSpec, registered_names
 
 __all__ = [
     "ARMS",

@@ -11,7 +11,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from models.errors import NonFiniteError, ShapeError, UnknownNameError
+from armstack.models.errors import NonFiniteError, ShapeError, UnknownNameError
 
 
 def expect_shape(a, shape: tuple[int, ...], name: str) -> np.ndarray:

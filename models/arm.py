@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from models import registry, urdf
-from models._validate import expect_vector
-from models.errors import LimitError, URDFError, UnknownNameError
+from armstack.models import registry, urdf
+from armstack.models._validate import expect_vector
+from armstack.models.errors import LimitError, URDFError, UnknownNameError
 
 
 class Arm:
@@ -188,7 +188,7 @@ class Arm:
     # ------------------------------------------------------------- discretising
     def discretize(self, dt: float, integrator: str = "semi_implicit_euler"):
         """x+ = f(x, u) with x = [q, v], u = tau; see ``models.discrete``."""
-        from models.discrete import ArmDynamics
+        from armstack.models.discrete import ArmDynamics
 
         return ArmDynamics(self, dt, integrator)
 

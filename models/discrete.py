@@ -23,8 +23,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from models import _kernels
-from models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
+from armstack.models import _kernels
+from armstack.models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
 
 INTEGRATORS = ("semi_implicit_euler", "rk4")
 
@@ -89,13 +89,13 @@ class DiscreteDynamicsBase:
         us = self._check_us(us)
         N = len(us)
         if N == 0:
-            from models.errors import ShapeError
+            from armstack.models.errors import ShapeError
 
             raise ShapeError(f"us: expected at least one control (N >= 1), got shape {us.shape}")
         xs = np.asarray(xs, dtype=float)
         if xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1):
             raise_shape = f"xs: expected ({N + 1}, {self.nx}) or ({N}, {self.nx}), got {xs.shape}"
-            from models.errors import ShapeError
+            from armstack.models.errors import ShapeError
 
             raise ShapeError(raise_shape)
         expect_finite(xs[:N], "xs")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from models._validate import expect_finite, expect_positive, expect_shape
-from models.discrete import DiscreteDynamicsBase
+from armstack.models._validate import expect_finite, expect_positive, expect_shape
+from armstack.models.discrete import DiscreteDynamicsBase
 
 
 class LinearDynamics(DiscreteDynamicsBase):

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from models._validate import expect_positive
-from models.discrete import DiscreteDynamicsBase
+from armstack.models._validate import expect_positive
+from armstack.models.discrete import DiscreteDynamicsBase
 
 
 class Unicycle(DiscreteDynamicsBase):

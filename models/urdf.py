@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from models.errors import URDFError, UnknownNameError
+from armstack.models.errors import URDFError, UnknownNameError
 
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 UNSUPPORTED_TYPES = ("floating", "planar")

@@ -23,15 +23,15 @@ import argparse
 import numpy as np
 from tqdm import tqdm
 
-import models
-from stack.lqr import Stabiliser
-from stack.pid import PID, gains_for_bandwidth
-from stack.mpc import MPC
-from systems.controllers import LQRController, MPCController, PIDController
-from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.report import add_task_arguments, finish_task, save_figure, task_outputs
-from stack import metrics
-from systems.tasks import load_arm_or_exit, run_loop
+from armstack import models
+from armstack.stack.lqr import Stabiliser
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.stack.mpc import MPC
+from armstack.systems.controllers import LQRController, MPCController, PIDController
+from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.stack import metrics
+from armstack.systems.tasks import load_arm_or_exit, run_loop
 
 
 def pendulum_stabiliser(arm, dt):

@@ -1,4 +1,4 @@
-"""Benchmark armstack's iLQR against Crocoddyl on the shared problem specs.
+"""Benchmark armstack's iLQR against Crocoddyl on problem specs (default: every spec shipped in problems/).
 
 For each spec: armstack's box-iLQR (median wall time of --repeats solves,
 iterations, cost, goal error) and, in the same run, Crocoddyl 3.2.1's
@@ -20,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from models.errors import ArmstackError
-from stack.ilqr import solve
-from stack.problem import load_problem
+from armstack.models.errors import ArmstackError
+from armstack.problems import spec_names, spec_path
+from armstack.stack.ilqr import solve
+from armstack.stack.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_SPECS = sorted((ROOT.parent / "shared" / "problems").glob("*.json"))
+DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
 DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
 
 
@@ -79,7 +80,7 @@ def main(argv=None) -> dict:
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     if not args.specs:
-        parser.error("no problem specs given and none found beside the checkout")
+        parser.error("no problem specs given and none shipped in problems/")
     croc = args.crocoddyl_python or (DEFAULT_CROCODDYL if DEFAULT_CROCODDYL.exists() else None)
     if croc is not None and not Path(croc).exists():
         parser.error(f"--crocoddyl-python: {str(croc)!r} does not exist")

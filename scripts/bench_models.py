@@ -18,9 +18,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-import models
-
-
+from armstack import models
 def _time_per_call(fn, inner: int) -> float:
     t0 = time.perf_counter()
     for _ in range(inner):

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-import models
-from stack.mpc import MPC
+from armstack import models
+from armstack.stack.mpc import MPC
 
 
 def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:

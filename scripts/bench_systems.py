@@ -25,11 +25,11 @@ from pydrake.systems.controllers import InverseDynamics, PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, Saturation
 
-import models
-from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import PIDController
-from systems.diagram import build_closed_loop
-from systems.plant import add_arm_plant, make_arm_plant
+from armstack import models
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems.controllers import PIDController
+from armstack.systems.diagram import build_closed_loop
+from armstack.systems.plant import add_arm_plant, make_arm_plant
 
 
 def drake_loop(arm, kp, kd, x_ref, time_step, period):

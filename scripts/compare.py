@@ -26,18 +26,18 @@ import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 from tqdm import tqdm
 
-import models
-from stack import metrics
-from stack.ilqr import solve
-from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
-from stack.mpc import MPC
-from stack.pid import PID, gains_for_bandwidth
-from stack.problem import reach_problem, state_goal_problem, swingup_problem
-from systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.files import atomic_write_text
-from systems.report import save_figure, task_outputs, update_index, write_json
-from systems.tasks import load_arm_or_exit
+from armstack import models
+from armstack.stack import metrics
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
+from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
+from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.files import atomic_write_text
+from armstack.systems.report import save_figure, task_outputs, update_index, write_json
+from armstack.systems.tasks import load_arm_or_exit
 
 DT_PLAN = 0.01
 CONTROLLERS = ("PD", "PID", "LQR", "iLQR+TVLQR", "MPC")
@@ -255,7 +255,7 @@ def main(argv=None) -> dict:
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
     if args.md:
-        from systems.files import check_writable
+        from armstack.systems.files import check_writable
 
         check_writable(args.md)
     rng = np.random.default_rng(args.seed)

@@ -3,7 +3,7 @@
 Runs in a separate environment with ``crocoddyl==3.2.1 pin==4.0.0
 libpinocchio==4.0.0`` (Crocoddyl 3.2.1 gives wrong answers with newer
 Pinocchio); ``scripts/bench_ilqr.py`` creates it and calls this file there.
-Builds exactly the problem of the spec (see ../shared/problems/README.md):
+Builds exactly the problem of the spec (see problems/README.md):
 DifferentialActionModelFreeFwdDynamics inside IntegratedActionModelEuler,
 CostModelResidual with (weighted) quadratic activations, SolverBoxFDDP.
 

@@ -16,9 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-import models
-
-
+from armstack import models
 def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:
     dyn = arm.discretize(dt)
     q = arm.reference_q

@@ -15,15 +15,15 @@ import argparse
 
 import numpy as np
 
-from models import Unicycle
-from stack.drive import DriveToGoal
-from stack.ilqr import solve
-from stack.lqr import tvlqr
-from stack.mpc import MPC
-from stack.problem import unicycle_problem
-from systems.controllers import MPCController, TrackingController
-from systems.report import finish_task, save_figure, task_outputs
-from systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
+from armstack.models import Unicycle
+from armstack.stack.drive import DriveToGoal
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import tvlqr
+from armstack.stack.mpc import MPC
+from armstack.stack.problem import unicycle_problem
+from armstack.systems.controllers import MPCController, TrackingController
+from armstack.systems.report import finish_task, save_figure, task_outputs
+from armstack.systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
 
 
 class GoalMPC(MPCController):

@@ -20,11 +20,11 @@ import argparse
 
 import numpy as np
 
-from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import PIDController
-from systems.diagram import TorquePulse
-from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems.controllers import PIDController
+from armstack.systems.diagram import TorquePulse
+from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 
 
 def main(argv=None) -> dict:

@@ -16,14 +16,14 @@ import argparse
 
 import numpy as np
 
-from stack.ilqr import solve
-from stack.mpc import MPC
-from stack.pid import PID, gains_for_bandwidth
-from stack.problem import reach_problem
-from systems.controllers import MPCController, PIDController
-from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from systems.tasks import load_arm_or_exit, with_plan_reference
+from armstack.stack.ilqr import solve
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.stack.problem import reach_problem
+from armstack.systems.controllers import MPCController, PIDController
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.systems.tasks import load_arm_or_exit, with_plan_reference
 
 
 def main(argv=None) -> dict:
@@ -54,7 +54,7 @@ def main(argv=None) -> dict:
     layers = {}
     meshcat = None
     if "html" in outputs:
-        from systems.replay import frame_camera, make_meshcat
+        from armstack.systems.replay import frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)

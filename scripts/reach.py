@@ -13,7 +13,7 @@ side from the same start; the JSON and plot compare them.
 
 --planner ilqr: end-effector reach.  iLQR plans a --duration-long motion of
 the end effector to its start position plus --ee-offset (m) within the torque
-limits (costs as in ../shared/problems/ur5_reach.json), and a 100 Hz tracking
+limits (costs as in problems/ur5_reach.json), and a 100 Hz tracking
 block executes it with TVLQR feedback along the plan.
 
 Writes the replay to --html, the plot (q vs reference, torques vs limits) to
@@ -26,14 +26,14 @@ import argparse
 
 import numpy as np
 
-from stack.ilqr import solve
-from stack.lqr import Stabiliser, tvlqr
-from stack.mpc import MPC
-from stack.pid import PID, gains_for_bandwidth
-from stack.problem import reach_problem
-from systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import Stabiliser, tvlqr
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.stack.problem import reach_problem
+from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
+from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
 
 
 def main(argv=None) -> dict:

@@ -23,9 +23,9 @@ import argparse
 import numpy as np
 from tqdm import tqdm
 
-from systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_one
-from systems.files import atomic_write_text, check_writable
-from systems.report import save_figure, task_outputs, update_index, write_json
+from armstack.systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_one
+from armstack.systems.files import atomic_write_text, check_writable
+from armstack.systems.report import save_figure, task_outputs, update_index, write_json
 
 
 def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = False, progress: bool = True):

@@ -1,4 +1,4 @@
-"""Solve a problem spec (../shared/problems/*.json format) and report.
+"""Solve a problem spec (the format of problems/README.md) and report.
 
     python scripts/solve.py SPEC [--solver ilqr] [--json] [--save out/sol.npz]
 
@@ -16,20 +16,21 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from models.errors import ArmstackError
-from stack.ilqr import solve as ilqr_solve
-from stack.problem import load_problem
-from systems.files import atomic_write, check_writable
-from systems.report import _jsonable
+from armstack.models.errors import ArmstackError
+from armstack.problems import spec_path
+from armstack.stack.ilqr import solve as ilqr_solve
+from armstack.stack.problem import load_problem
+from armstack.systems.files import atomic_write, check_writable
+from armstack.systems.report import _jsonable
 
 SOLVERS = ("ilqr",)
-DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "shared" / "problems" / "pendulum_swingup.json"
+DEFAULT_SPEC = spec_path("pendulum_swingup")
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("spec", nargs="?", default=str(DEFAULT_SPEC),
-                        help=f"problem spec JSON file (default {DEFAULT_SPEC.name} of the shared problems)")
+                        help=f"problem spec JSON file (default {DEFAULT_SPEC.name} of the shipped problems/)")
     parser.add_argument("--solver", default="ilqr", choices=SOLVERS, help="solver (default ilqr)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--maxiter", type=int, default=None, help="override solver_settings.maxiter")

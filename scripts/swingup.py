@@ -29,15 +29,15 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-import models
-from stack.ilqr import solve
-from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
-from stack.mpc import MPC
-from stack.problem import swingup_problem
-from systems.controllers import MPCController, TrackingController
-from systems.diagram import build_closed_loop, simulate
-from systems.report import add_task_arguments, finish_task, save_figure, task_outputs
-from systems.tasks import run_loop
+from armstack import models
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.mpc import MPC
+from armstack.stack.problem import swingup_problem
+from armstack.systems.controllers import MPCController, TrackingController
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 

@@ -9,12 +9,12 @@ Conventions, shared by every public API:
   boundary.
 """
 
-from stack.drive import DriveToGoal, wrap_angle
-from stack.ilqr import ILQRResult, solve
-from stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
-from stack.mpc import MPC, MPCInfo
-from stack.pid import PID, PIDState, gains_for_bandwidth
-from stack.problem import Problem, load_problem, reach_problem, state_goal_problem, swingup_problem, unicycle_problem
+from armstack.stack.drive import DriveToGoal, wrap_angle
+from armstack.stack.ilqr import ILQRResult, solve
+from armstack.stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
+from armstack.stack.mpc import MPC, MPCInfo
+from armstack.stack.pid import PID, PIDState, gains_for_bandwidth
+from armstack.stack.problem import Problem, load_problem, reach_problem, state_goal_problem, swingup_problem, unicycle_problem
 
 __all__ = [
     "MPC",

@@ -1,6 +1,6 @@
 """Argument checks for ``stack`` (re-exported from ``models._validate``)."""
 
-from models._validate import (  # noqa: F401
+from armstack.models._validate import (  # noqa: F401
     expect_finite,
     expect_matrix,
     expect_option,
@@ -12,7 +12,7 @@ from models._validate import (  # noqa: F401
 
 import numpy as np
 
-from models.errors import ShapeError
+from armstack.models.errors import ShapeError
 
 
 def gain_vector(value, n: int, name: str, *, allow_zero: bool = True) -> np.ndarray:

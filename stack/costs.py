@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from models.errors import ShapeError, UnknownNameError
-from stack._checks import expect_finite
+from armstack.models.errors import ShapeError, UnknownNameError
+from armstack.stack._checks import expect_finite
 
 COST_TYPES = ("state", "control", "control_gravity", "frame_translation")
 
@@ -205,7 +205,7 @@ class CostSum:
 
 
 def make_cost(arm, spec: dict, nx: int, nu: int) -> CostTerm:
-    """One cost term from its problem-spec description (see ../shared/problems)."""
+    """One cost term from its problem-spec description (see problems/README.md)."""
     kind = spec.get("type")
     name = spec.get("name", kind)
     weight = spec.get("weight", 1.0)

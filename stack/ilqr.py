@@ -43,8 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stack import _ilqr_kernels as _kernels
-from stack._checks import expect_shape
+from armstack.stack import _ilqr_kernels as _kernels
+from armstack.stack._checks import expect_shape
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
-from stack._checks import expect_finite, expect_positive, expect_shape, expect_vector
+from armstack.models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
+from armstack.stack._checks import expect_finite, expect_positive, expect_shape, expect_vector
 
 
 # ------------------------------------------------------------------ checks

@@ -41,9 +41,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from models.errors import ShapeError
-from stack._checks import expect_option, expect_positive, expect_positive_int, expect_vector
-from stack.lqr import check_weight, dlqr
+from armstack.models.errors import ShapeError
+from armstack.stack._checks import expect_option, expect_positive, expect_positive_int, expect_vector
+from armstack.stack.lqr import check_weight, dlqr
 
 MODES = ("lti", "ltv")
 LINEARIZE_ABOUT = ("reference", "previous")

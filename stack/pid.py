@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stack._checks import expect_option, expect_positive, expect_vector, gain_vector
+from armstack.stack._checks import expect_option, expect_positive, expect_vector, gain_vector
 
 ANTI_WINDUP = ("none", "clamp", "back_calculation")
 DERIVATIVE = ("velocity", "difference")
@@ -202,7 +202,7 @@ def _limit_vector(value, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     arr = np.full(n, float(arr)) if arr.ndim == 0 else arr
     if arr.shape != (n,):
-        from models.errors import ShapeError
+        from armstack.models.errors import ShapeError
 
         raise ShapeError(f"u_max: expected a scalar or shape ({n},), got {arr.shape}")
     bad = np.isnan(arr) | (arr <= 0)

@@ -5,7 +5,7 @@
 
 with f a ``DiscreteDynamics`` and l, l_N sums of ``stack.costs`` terms.  A
 problem is built in code or loaded from a problem-spec JSON in the format of
-``../shared/problems/README.md`` (``load_problem``).
+``problems/README.md`` (``load_problem``).
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-import models
-from models.errors import ArmstackError, SpecError
-from stack.costs import CostSum, make_cost
+from armstack import models
+from armstack.models.errors import ArmstackError, SpecError
+from armstack.stack.costs import CostSum, make_cost
 
 
 @dataclass
@@ -186,11 +186,11 @@ def load_problem(spec) -> Problem:
 
 
 def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None) -> Problem:
-    """The double-pendulum swing-up of ``../shared/problems/pendulum_swingup``:
+    """The double-pendulum swing-up of ``problems/pendulum_swingup.json``:
     from hanging at rest to upright at rest (q = 0), torque bounds = the arm's
     limits; running cost 0.1·½|u|² + 0.01·½|x - x_g|²_a, terminal
     1e4·½|x_N - x_g|²_a with a = [1, 1, 0.1, 0.1] per joint pair."""
-    from stack.costs import ControlCost, StateCost
+    from armstack.stack.costs import ControlCost, StateCost
 
     dyn = arm.discretize(dt)
     nx, nu = dyn.nx, dyn.nu
@@ -205,11 +205,11 @@ def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None
 
 
 def reach_problem(arm, target, *, q0=None, dt: float = 0.01, N: int = 100, frame: str | None = None) -> Problem:
-    """An end-effector reach as ``../shared/problems/ur5_reach``: move ``frame``
+    """An end-effector reach as ``problems/ur5_reach.json``: move ``frame``
     (default the ee frame) to ``target`` [3] (m), from rest at q0 to rest;
     running 10·½|p - target|² + 0.1·½|x|²_a (a = 0.1 on q, 1 on v) +
     1e-3·½|u - g(q)|², terminal 1e4·½|p - target|² + 10·½|v|²."""
-    from stack.costs import ControlGravityCost, FrameTranslationCost, StateCost
+    from armstack.stack.costs import ControlGravityCost, FrameTranslationCost, StateCost
 
     dyn = arm.discretize(dt)
     nx = dyn.nx
@@ -235,7 +235,7 @@ def state_goal_problem(arm, x0, x_goal, *, dt: float = 0.01, N: int = 100) -> Pr
     """Joint-space reach of an arm: from x0 to x_goal, torques regularised
     about gravity compensation: running 1e-3·½|u - g(q)|² + 0.01·½|x - x_g|²_a,
     terminal 1e4·½|x_N - x_g|²_a, a = 1 on q, 0.1 on v."""
-    from stack.costs import ControlGravityCost, StateCost
+    from armstack.stack.costs import ControlGravityCost, StateCost
 
     dyn = arm.discretize(dt)
     nx = dyn.nx
@@ -254,7 +254,7 @@ def unicycle_problem(unicycle, x0, goal, *, N: int = 80) -> Problem:
     """Drive a ``models.Unicycle`` from x0 to the goal pose [x, y, theta]:
     running 0.1·½|u|² + 0.1·½|p - p_g|², terminal 1e3·½|x_N - goal|²
     (heading weighted 0.1), within the speed and turn-rate bounds."""
-    from stack.costs import ControlCost, StateCost
+    from armstack.stack.costs import ControlCost, StateCost
 
     x0, goal = np.asarray(x0, dtype=float), np.asarray(goal, dtype=float)
     running = CostSum([ControlCost(2, None, 0.1, name="u_reg"),

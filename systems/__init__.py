@@ -1,6 +1,6 @@
 """armstack.systems: Drake systems around the arm (plant, controller blocks, diagrams)."""
 
-from systems.plant import (
+from armstack.systems.plant import (
     MESHCAT_MESH_SUFFIXES,
     ArmPlant,
     add_arm_plant,
@@ -13,9 +13,9 @@ from systems.plant import (
     strip_for_drake,
 )
 
-from systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
-from systems.diagram import ClosedLoop, TorquePulse, Trace, build_closed_loop, simulate
-from systems.faults import Faults
+from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
+from armstack.systems.diagram import ClosedLoop, TorquePulse, Trace, build_closed_loop, simulate
+from armstack.systems.faults import Faults
 
 __all__ = [
     "MESHCAT_MESH_SUFFIXES",

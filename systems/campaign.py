@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 
-import models
-from models.errors import SimulationError
-from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
-from stack.mpc import MPC
-from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.faults import Faults
+from armstack import models
+from armstack.models.errors import SimulationError
+from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
+from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.faults import Faults
 
 CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
 TASKS = {"hold": "ur5", "balance": "double_pendulum"}

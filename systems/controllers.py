@@ -15,7 +15,7 @@ import time
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from stack.pid import PID, PIDState
+from armstack.stack.pid import PID, PIDState
 
 
 class SampledController(LeafSystem):

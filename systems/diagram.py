@@ -21,9 +21,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from models._validate import expect_positive, expect_vector
-from models.errors import SimulationError
-from systems.plant import add_arm_plant
+from armstack.models._validate import expect_positive, expect_vector
+from armstack.models.errors import SimulationError
+from armstack.systems.plant import add_arm_plant
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def build_closed_loop(
     measured = plant.get_state_output_port(handles.model_instance)
     torque = controller.get_torque_output_port()
     if faults is not None:
-        from systems.faults import MeasurementNoise, SampleAndHold
+        from armstack.systems.faults import MeasurementNoise, SampleAndHold
 
         if np.any(faults.noise_std):
             noise = builder.AddSystem(MeasurementNoise(nx, faults.noise_std, faults.noise_seed, faults.noise_period))
@@ -200,7 +200,7 @@ def build_closed_loop(
 
     visualizer = None
     if meshcat is not None:
-        from systems.replay import add_meshcat_visualizer
+        from armstack.systems.replay import add_meshcat_visualizer
 
         visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
     diagram = builder.Build()
@@ -241,7 +241,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
     duration = expect_positive(duration, "duration")
     if html is not None:
-        from systems.files import check_writable
+        from armstack.systems.files import check_writable
 
         if loop.visualizer is None:
             raise ValueError("html replay requested but the loop was built without meshcat")
@@ -251,7 +251,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
     loop.plant.SetPositionsAndVelocities(plant_context, x0)
     if loop.visualizer is not None and html is not None:
-        from systems.replay import start_recording
+        from armstack.systems.replay import start_recording
 
         start_recording(loop.visualizer)
     from pydrake.systems.framework import EventStatus
@@ -294,7 +294,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             f"last finite state {trace.x[k - 1] if k else x0}"
         )
     if html is not None:
-        from systems.replay import write_replay
+        from armstack.systems.replay import write_replay
 
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace

@@ -11,7 +11,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from models.errors import OutputPathError
+from armstack.models.errors import OutputPathError
 
 
 def check_writable(path: str | Path) -> Path:

@@ -45,8 +45,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from models import registry, urdf
-from models.errors import URDFError
+from armstack.models import registry, urdf
+from armstack.models.errors import URDFError
 
 # Bump when the rewriting or conversion changes, so stale cache entries are ignored.
 _CACHE_VERSION = "3"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from systems.files import atomic_write_text, check_writable
+from armstack.systems.files import atomic_write_text, check_writable
 
 # Meshcat's default camera (three.js PerspectiveCamera in meshcat's index.js) has a
 # 75 degree vertical field of view; a sphere of radius r fits in it at distance

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from models.errors import OutputPathError
-from systems.files import atomic_write, atomic_write_text, check_writable
+from armstack.models.errors import OutputPathError
+from armstack.systems.files import atomic_write, atomic_write_text, check_writable
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5") -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-import models
-from stack import metrics
-from systems.diagram import build_closed_loop, simulate
+from armstack import models
+from armstack.stack import metrics
+from armstack.systems.diagram import build_closed_loop, simulate
 
 
 def run_loop(
@@ -29,7 +29,7 @@ def run_loop(
     return ``(trace, loop)``."""
     meshcat = None
     if html:
-        from systems.replay import frame_camera, make_meshcat
+        from armstack.systems.replay import frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)

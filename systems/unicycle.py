@@ -12,10 +12,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, Saturation
 
-from models._validate import expect_positive, expect_vector
-from models.unicycle import Unicycle
-from systems.controllers import SampledController
-from systems.diagram import Trace
+from armstack.models._validate import expect_positive, expect_vector
+from armstack.models.unicycle import Unicycle
+from armstack.systems.controllers import SampledController
+from armstack.systems.diagram import Trace
 
 
 class UnicyclePlant(LeafSystem):
@@ -96,8 +96,8 @@ def write_unicycle_replay(path, runs: dict, goal, *, fps: int = 20):
     from pydrake.geometry import Box, MeshcatAnimation, Rgba, Sphere
     from pydrake.math import RigidTransform, RotationMatrix
 
-    from systems.files import atomic_write_text, check_writable
-    from systems.replay import make_meshcat
+    from armstack.systems.files import atomic_write_text, check_writable
+    from armstack.systems.replay import make_meshcat
 
     check_writable(path)
     meshcat = make_meshcat()

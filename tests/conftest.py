@@ -11,6 +11,5 @@ def rng():
 @pytest.fixture(scope="session")
 def arms():
     """Every registered arm, loaded once per session."""
-    import models
-
+    from armstack import models
     return {name: models.load_arm(name) for name in models.registered_names()}

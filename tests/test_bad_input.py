@@ -10,19 +10,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import models
-from models import (LimitError, NonFiniteError, NotStabilizableError, ShapeError, SpecError, UnknownNameError,
+from armstack import models
+from armstack.models import (LimitError, NonFiniteError, NotStabilizableError, ShapeError, SpecError, UnknownNameError,
                     URDFError, WeightError)
-from models.errors import ArmstackError, OutputPathError
-from stack.costs import FrameTranslationCost, StateCost
-from stack.ilqr import solve
-from stack.lqr import Stabiliser, dlqr, finite_horizon, lqr
-from stack.mpc import MPC
-from stack.pid import PID
-from stack.problem import load_problem
+from armstack.models.errors import ArmstackError, OutputPathError
+from armstack.stack.costs import FrameTranslationCost, StateCost
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID
+from armstack.problems import spec_path
+from armstack.stack.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEC = ROOT.parent / "shared" / "problems" / "ur5_reach.json"
+SPEC = spec_path("ur5_reach")
 UR5 = models.load_arm("ur5")
 DYN = UR5.discretize(0.01)
 
@@ -98,9 +99,9 @@ def test_there_are_at_least_thirty_cases():
 
 @pytest.mark.drake
 def test_systems_bad_input(tmp_path):
-    from systems.diagram import TorquePulse, build_closed_loop, simulate
-    from systems.controllers import PIDController
-    from systems.files import check_writable
+    from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+    from armstack.systems.controllers import PIDController
+    from armstack.systems.files import check_writable
 
     block = PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1))
     with pytest.raises(ValueError, match="needs x_ref or reference"):

@@ -5,10 +5,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import models
-from stack.lqr import Stabiliser
-from stack.mpc import MPC
-from stack.pid import PID, gains_for_bandwidth
+from armstack import models
+from armstack.stack.lqr import Stabiliser
+from armstack.stack.mpc import MPC
+from armstack.stack.pid import PID, gains_for_bandwidth
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -4,8 +4,7 @@ derivatives against central finite differences."""
 import numpy as np
 import pytest
 
-import models
-
+from armstack import models
 ARM_NAMES = models.registered_names()
 EPS = np.finfo(float).eps
 

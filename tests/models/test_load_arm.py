@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-import models
-from models import LimitError, NonFiniteError, ShapeError, UnknownNameError, URDFError
-from models.registry import robots_dir
+from armstack import models
+from armstack.models import LimitError, NonFiniteError, ShapeError, UnknownNameError, URDFError
+from armstack.models.registry import robots_dir
 
 
 def test_registry_has_curated_arms():

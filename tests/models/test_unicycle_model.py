@@ -4,8 +4,8 @@ DiscreteDynamics interface, bounds."""
 import numpy as np
 import pytest
 
-import models
-from models import Unicycle
+from armstack import models
+from armstack.models import Unicycle
 
 
 def test_jacobians_match_finite_differences(rng):

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from armstack.problems import SPEC_DIR
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -121,7 +123,7 @@ def test_balance_pins_its_key_numbers(tmp_path):
     assert "<script" in html and len(html) > 1_000_000  # viewer + embedded scene and animation
 
 
-PROBLEMS = ROOT.parent / "shared" / "problems"
+PROBLEMS = SPEC_DIR
 
 
 def test_solve_prints_the_promised_json():

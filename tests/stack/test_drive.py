@@ -4,11 +4,11 @@ driving the unicycle."""
 import numpy as np
 import pytest
 
-from models import Unicycle
-from stack.drive import DriveToGoal, wrap_angle
-from stack.ilqr import solve
-from stack.mpc import MPC
-from stack.problem import unicycle_problem
+from armstack.models import Unicycle
+from armstack.stack.drive import DriveToGoal, wrap_angle
+from armstack.stack.ilqr import solve
+from armstack.stack.mpc import MPC
+from armstack.stack.problem import unicycle_problem
 
 GOAL = np.array([1.0, 0.5])
 

@@ -4,22 +4,22 @@ and failure reporting."""
 
 import copy
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import models
-from models import SpecError, UnknownNameError
-from stack.costs import ControlCost, ControlGravityCost, CostSum, FrameTranslationCost, StateCost
-from stack.ilqr import box_qp, solve
-from stack.lqr import finite_horizon
-from stack.problem import Problem, load_problem
+from armstack import models
+from armstack.models import SpecError, UnknownNameError
+from armstack.stack.costs import ControlCost, ControlGravityCost, CostSum, FrameTranslationCost, StateCost
+from armstack.stack.ilqr import box_qp, solve
+from armstack.stack.lqr import finite_horizon
+from armstack.problems import SPEC_DIR
+from armstack.stack.problem import Problem, load_problem
 
-# The benchmark problem specs live in shared/, beside the checkout.
-PROBLEMS = Path(os.environ.get("ARMSTACK_PROBLEMS", Path(__file__).resolve().parents[3] / "shared" / "problems"))
-# Crocoddyl 3.2.1 SolverBoxFDDP on this machine kind (../shared/problems/README.md).
+# The problem specs armstack ships (problems/), and Crocoddyl 3.2.1
+# SolverBoxFDDP's results on them (problems/README.md).
+PROBLEMS = SPEC_DIR
 REFERENCE = {"ur5_reach": 0.245723, "pendulum_swingup": 0.497263}
 EPS = np.finfo(float).eps
 

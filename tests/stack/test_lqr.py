@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import models
-from models import LimitError, NotStabilizableError, ShapeError, WeightError
-from stack.lqr import Stabiliser, check_weight, dlqr, finite_horizon, lqr, tvlqr
+from armstack import models
+from armstack.models import LimitError, NotStabilizableError, ShapeError, WeightError
+from armstack.stack.lqr import Stabiliser, check_weight, dlqr, finite_horizon, lqr, tvlqr
 
 
 def test_double_integrator_closed_form():

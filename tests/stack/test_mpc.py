@@ -4,10 +4,10 @@ bounds, soft joint limits, LTV tracking, and the fallback on solver failure."""
 import numpy as np
 import pytest
 
-import models
-from models import ShapeError, UnknownNameError
-from stack.lqr import finite_horizon
-from stack.mpc import MPC
+from armstack import models
+from armstack.models import ShapeError, UnknownNameError
+from armstack.stack.lqr import finite_horizon
+from armstack.stack.mpc import MPC
 
 
 @pytest.fixture(scope="module")

@@ -18,9 +18,9 @@ def test_stack_imports_with_pydrake_blocked():
                 return None
 
         sys.meta_path.insert(0, BlockPydrake())
-        import stack, models
+        from armstack import stack, models
         import pkgutil, importlib
-        for mod in pkgutil.walk_packages(stack.__path__, "stack."):
+        for mod in pkgutil.walk_packages(stack.__path__, "armstack.stack."):
             importlib.import_module(mod.name)
         arm = models.load_arm("double_pendulum")
         arm.discretize(0.01).derivatives([0.1, 0.2, 0, 0], [0, 0])

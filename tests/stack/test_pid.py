@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-import models
-from models import ShapeError, UnknownNameError
-from stack.pid import PID, PIDState, gains_for_bandwidth
+from armstack import models
+from armstack.models import ShapeError, UnknownNameError
+from armstack.stack.pid import PID, PIDState, gains_for_bandwidth
 
 
 def run_unit_mass(pid, x0, x_ref, steps, load=0.0):

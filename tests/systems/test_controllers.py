@@ -4,11 +4,11 @@ in closed loops on the Drake plant."""
 import numpy as np
 import pytest
 
-import models
-from stack.pid import PID, gains_for_bandwidth
-from systems.controllers import PIDController
-from systems.diagram import TorquePulse, build_closed_loop, simulate
-from systems.plant import make_arm_plant
+from armstack import models
+from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems.controllers import PIDController
+from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.plant import make_arm_plant
 
 pytestmark = pytest.mark.drake
 

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-import models
-from models.errors import SimulationError
-from stack.pid import PID
-from systems.campaign import campaign_specs, run_one
-from systems.controllers import PIDController
-from systems.diagram import build_closed_loop, simulate
-from systems.faults import Faults, MeasurementNoise, SampleAndHold
+from armstack import models
+from armstack.models.errors import SimulationError
+from armstack.stack.pid import PID
+from armstack.systems.campaign import campaign_specs, run_one
+from armstack.systems.controllers import PIDController
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.faults import Faults, MeasurementNoise, SampleAndHold
 
 pytestmark = pytest.mark.drake
 
@@ -93,11 +93,11 @@ def test_dask_campaign_equals_serial_run_by_run():
 def test_steady_load_gives_pd_its_static_error():
     """PD without integral under a steady load settles at e = tau / Kp."""
     arm = models.load_arm("double_pendulum")
-    from stack.pid import gains_for_bandwidth
+    from armstack.stack.pid import gains_for_bandwidth
 
     kp, _, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=20.0)
     block = PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd))
-    from systems.diagram import TorquePulse
+    from armstack.systems.diagram import TorquePulse
 
     load = TorquePulse.steady([0.02, -0.01])
     trace = simulate(build_closed_loop(arm, block, x_ref=np.zeros(4), faults=Faults(disturbances=(load,))),

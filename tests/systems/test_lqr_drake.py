@@ -4,11 +4,11 @@ on the Drake plant."""
 import numpy as np
 import pytest
 
-import models
-from stack.lqr import Stabiliser, dlqr, lqr
-from systems.controllers import LQRController
-from systems.diagram import build_closed_loop, simulate
-from systems.plant import make_arm_plant
+from armstack import models
+from armstack.stack.lqr import Stabiliser, dlqr, lqr
+from armstack.systems.controllers import LQRController
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.plant import make_arm_plant
 
 pytestmark = pytest.mark.drake
 

@@ -4,9 +4,9 @@ on the Drake plant that converge within the torque limits."""
 import numpy as np
 import pytest
 
-from stack.mpc import MPC
-from systems.controllers import MPCController
-from systems.diagram import build_closed_loop, simulate
+from armstack.stack.mpc import MPC
+from armstack.systems.controllers import MPCController
+from armstack.systems.diagram import build_closed_loop, simulate
 
 pytestmark = pytest.mark.drake
 

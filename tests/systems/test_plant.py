@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import models
-from models.errors import URDFError
-from systems.plant import add_arm_plant, arm_dof_indices, drake_urdf, make_arm_plant
+from armstack import models
+from armstack.models.errors import URDFError
+from armstack.systems.plant import add_arm_plant, arm_dof_indices, drake_urdf, make_arm_plant
 
 pytestmark = pytest.mark.drake
 

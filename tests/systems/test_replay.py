@@ -13,12 +13,12 @@ from urllib.parse import urlparse
 import numpy as np
 import pytest
 
-import models
-import systems.files as files
-import systems.replay as replay
-from models.errors import OutputPathError
-from systems.plant import add_arm_plant
-from systems.replay import (
+from armstack import models
+import armstack.systems.files as files
+import armstack.systems.replay as replay
+from armstack.models.errors import OutputPathError
+from armstack.systems.plant import add_arm_plant
+from armstack.systems.replay import (
     add_meshcat_visualizer,
     atomic_write_text,
     camera_pose,

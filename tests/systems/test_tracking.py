@@ -4,12 +4,12 @@ the stabiliser, and an iLQR plan tracked on the Drake plant."""
 import numpy as np
 import pytest
 
-import models
-from stack.ilqr import solve
-from stack.lqr import Stabiliser, TrackingPolicy, tvlqr
-from stack.problem import reach_problem
-from systems.controllers import TrackingController
-from systems.diagram import build_closed_loop, simulate
+from armstack import models
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.problem import reach_problem
+from armstack.systems.controllers import TrackingController
+from armstack.systems.diagram import build_closed_loop, simulate
 
 pytestmark = pytest.mark.drake
 
@@ -70,7 +70,7 @@ def test_open_loop_drifts_and_feedback_arrives_with_model_mismatch(arms):
     second link is 10 % heavier than the controller's model (short swing)."""
     arm = models.load_arm("double_pendulum", torque_limits=[1.5, 1.5])
     heavy = models.with_scaled_link(arm, "link2", 1.1)
-    from stack.problem import swingup_problem
+    from armstack.stack.problem import swingup_problem
 
     # Plan within 80 % of the limits: the feedback needs authority left.
     problem = swingup_problem(models.load_arm("double_pendulum", torque_limits=[1.2, 1.2]), N=120,

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from models import Unicycle
-from stack.drive import DriveToGoal
-from systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
+from armstack.models import Unicycle
+from armstack.stack.drive import DriveToGoal
+from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
 
 pytestmark = pytest.mark.drake
 
