@@ -12,10 +12,21 @@ The subpackages live in the repository's top-level folders ``models/``,
 """
 
 from importlib.metadata import PackageNotFoundError, version as _version
+from pathlib import Path as _Path
+
+# In a source checkout the subpackages are this folder's siblings.  Make them
+# importable from the checkout itself too (a source tree on PYTHONPATH, or
+# ``python -m pytest`` at the repository root, which puts this folder ahead of
+# an installed copy); an installed armstack has no pyproject.toml beside it.
+_root = _Path(__file__).resolve().parent.parent
+if (_root / "pyproject.toml").is_file() and (_root / "stack" / "__init__.py").is_file():
+    __path__.append(str(_root))
 
 try:
     __version__ = _version("armstack")
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
+
+del _Path, _root
 
 __all__ = ["__version__"]

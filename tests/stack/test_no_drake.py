@@ -34,3 +34,16 @@ def test_stack_imports_with_pydrake_blocked():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "blocked-ok" in out.stdout
+
+
+def test_import_armstack_is_light_and_versioned():
+    import tomllib
+    from pathlib import Path
+
+    code = "import sys, armstack; print(armstack.__version__, 'pydrake' in sys.modules, 'pinocchio' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    version, drake, pin = out.stdout.split()
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())
+    assert version == pyproject["project"]["version"]
+    assert (drake, pin) == ("False", "False"), out.stdout

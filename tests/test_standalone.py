@@ -1,0 +1,49 @@
+"""The project runs on its own: a copy of the repository with no ``shared/``
+folder beside it solves its shipped problem specs and passes the tests that
+read them, importing ``armstack`` from the copy."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# The tests that read the shipped specs: the spec solves and checks of the
+# iLQR suite, the bad-spec cases, and solve.py / bench_ilqr.py.
+SPEC_TESTS = [
+    "tests/stack/test_ilqr.py",
+    "tests/scripts/test_scripts.py::test_solve_prints_the_promised_json",
+    "tests/scripts/test_scripts.py::test_bench_ilqr_without_crocoddyl",
+]
+
+
+def _copy_repo(dest: Path) -> Path:
+    """The tracked files of the checkout (as the working tree has them), copied to ``dest/repo``."""
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    repo = dest / "repo"
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file():
+            (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+            (repo / rel).write_bytes(src.read_bytes())
+    return repo
+
+
+@pytest.mark.slow
+def test_copy_without_shared_runs_its_spec_tests(tmp_path):
+    repo = _copy_repo(tmp_path)
+    assert not (repo.parent / "shared").exists()
+    env = dict(os.environ, PYTHONPATH=str(repo), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    probe = "import armstack.problems as p, armstack.stack as s; print(p.SPEC_DIR, s.__file__)"
+    where = subprocess.run([sys.executable, "-c", probe], cwd=repo, env=env, capture_output=True, text=True,
+                           check=True).stdout.strip()
+    spec_dir, stack_init = map(Path, where.split())
+    assert spec_dir == repo / "problems" and stack_init == repo / "stack" / "__init__.py", where
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *SPEC_TESTS],
+                         cwd=repo, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+    assert " passed" in out.stdout and "error" not in out.stdout.splitlines()[-1], out.stdout[-1000:]
