@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from armstack.models import registry, urdf
+from armstack.models import registry
+from armstack.models import urdf as urdf_mod
 from armstack.models._validate import expect_vector
 from armstack.models.errors import LimitError, URDFError, UnknownNameError
 
@@ -34,12 +35,13 @@ class Arm:
     Use ``load_arm`` to make one.
 
     Attributes:
-        name: registry name, or the URDF file's stem.
+        name: the robot name it was loaded by, or the URDF file's stem.
         urdf_path: the URDF file the arm was loaded from.
         model: the Pinocchio model (locked joints removed).
         nq, nv, nu: dimensions (nu = nv: full actuation).
         joint_names: names of the movable joints, in q order.
-        locked_joints: joint name -> value of the joints welded at load time.
+        locked_joints: joint name -> value of the joints welded at load time (those
+            requested and those locked to resolve mimic couplings).
         torque_limits: [nu] symmetric limits |tau_i| <= torque_limits[i] (N·m).
         position_lower, position_upper: [nq] position limits (inf where none).
         velocity_limits: [nv] |v_i| limits (inf where none).
@@ -75,7 +77,7 @@ class Arm:
         hi = np.array(model.upperPositionLimit, dtype=float)
         # lower >= upper (the double pendulum's 0/0) and the UNBOUNDED marker of
         # continuous joints both mean "no position limit".
-        none = (lo >= hi) | (np.abs(lo) >= urdf.UNBOUNDED) | (np.abs(hi) >= urdf.UNBOUNDED)
+        none = (lo >= hi) | (np.abs(lo) >= urdf_mod.UNBOUNDED) | (np.abs(hi) >= urdf_mod.UNBOUNDED)
         self.position_lower = np.where(none, -np.inf, lo)
         self.position_upper = np.where(none, np.inf, hi)
         vel = np.array(model.velocityLimit, dtype=float)
@@ -196,75 +198,182 @@ class Arm:
         """tau clipped into [-torque_limits, torque_limits]."""
         return np.clip(tau, -self.torque_limits, self.torque_limits)
 
+    def with_torque_limits(self, torque_limits, source: str = "override") -> "Arm":
+        """The same arm with other torque limits, without loading it again.
+
+        The Pinocchio model is shared (it is never modified); the new arm has
+        its own ``data``.
+
+        Args:
+            torque_limits: [nu] limits (N·m), or one number for every joint.
+            source: recorded as ``torque_limit_source``.
+
+        Raises:
+            LimitError: wrong length, negative, zero or NaN.
+        """
+        limits = _check_torque_limits(self.model, torque_limits, source, self.urdf_path)
+        return Arm(
+            name=self.name,
+            urdf_path=self.urdf_path,
+            model=self.model,
+            locked_joints=self.locked_joints,
+            torque_limits=limits,
+            torque_limit_source=source,
+            ee_frame=self.ee_frame,
+            reference_q=self.reference_q,
+        )
+
 
 def _looks_like_path(s: str) -> bool:
     return s.endswith(".urdf") or "/" in s or "\\" in s or Path(s).exists()
 
 
+# Substrings of the frame names example-robot-data's arms give their end
+# effector (kinova "j2s6s200_end_effector", UR "tool0", xArm "link_eef", ...).
+_EE_HINTS = ("end_effector", "tcp", "tool", "eef", "ee_link", "grasp")
+
+
+class _Source:
+    """Where an arm comes from: its URDF, SRDF and curated metadata (if any)."""
+
+    def __init__(self, name, path, *, spec=None, srdf=None, posture=None, curated=False):
+        self.name, self.path, self.spec = name, Path(path), spec
+        self.srdf, self.posture, self.curated = srdf, posture, curated
+
+
+def _source(name_or_urdf_path, urdf_override) -> _Source:
+    key = str(name_or_urdf_path)
+    by_name = not isinstance(name_or_urdf_path, Path)
+    spec = registry.ARMS.get(key) if by_name else None
+    erd = registry.erd_robots().get(key) if by_name and spec is None else None
+    if spec is not None:
+        robots = registry.robots_dir()
+        src = _Source(spec.name, robots / spec.urdf, spec=spec, srdf=robots / spec.srdf if spec.srdf else None,
+                      posture=spec.posture, curated=True)
+    elif erd is not None:
+        if erd.free_flyer:
+            raise URDFError(
+                f"robot {key!r} has a floating base: example-robot-data's {erd.loader.__name__} adds a "
+                "free-flyer root joint (free_flyer = True), and armstack arms are fixed-base; "
+                f"fixed-base robots: {', '.join(registry.erd_fixed_base_names())}"
+            )
+        if erd.urdf is None:
+            raise URDFError(f"robot {key!r} is described by an SDF file ({erd.loader.sdf_filename!r}); "
+                            "armstack reads URDF")
+        try:
+            path = erd.urdf_path()
+        except OSError as exc:
+            raise URDFError(f"robot {key!r}: example-robot-data has no file {erd.urdf!r}") from exc
+        src = _Source(key, path, srdf=erd.srdf_path(), posture=erd.posture)
+    elif _looks_like_path(key):
+        if urdf_override is not None:
+            raise URDFError(f"urdf={str(urdf_override)!r} needs a robot name, got the path {key!r}")
+        return _Source(Path(key).stem, Path(key))
+    else:
+        raise UnknownNameError(
+            f"unknown arm {key!r}; known arms: {', '.join(registry.registered_names())}; "
+            f"example-robot-data fixed-base robots: {', '.join(registry.erd_fixed_base_names())} "
+            "(or pass a path to a .urdf file)"
+        )
+    if urdf_override is not None:
+        if not registry.urdf_agrees(src.name, urdf_override):
+            raise URDFError(
+                f"robot {src.name!r} and URDF {str(urdf_override)!r} disagree: {src.name!r} is "
+                f"{registry.name_urdf(src.name)!r} in example-robot-data's robots folder (a copy "
+                "keeps its file name)"
+            )
+        path = Path(urdf_override)
+        if not path.is_absolute() and not path.exists() and (registry.robots_dir() / path).is_file():
+            path = registry.robots_dir() / path
+        src.path = path
+    return src
+
+
 def load_arm(
     name_or_urdf_path: str | Path,
     *,
+    urdf: str | Path | None = None,
     locked_joints: dict[str, float] | None = None,
     torque_limits=None,
     ee_frame: str | None = None,
 ) -> Arm:
-    """Load a registered arm (``models.ARMS``) or any fixed-base URDF.
+    """Load an arm by name, or any fixed-base URDF.
+
+    Names are the curated arms (``models.ARMS``: "ur5", "panda", ...) and every
+    fixed-base robot of example-robot-data's loader list ("kinova",
+    "talos_arm", ...; see ``models.registry``).  A curated arm brings its
+    metadata; another example-robot-data robot gets defaults: the URDF effort
+    limits, the first frame named like an end effector ("end_effector",
+    "tcp", "tool", ...) or else the last frame, and its loader's SRDF
+    reference posture when it has one.
+
+    Mimic couplings are resolved by locking (``models.urdf.mimic_locks``): a
+    joint that mimics another is welded with its leader, and the joints so
+    locked are listed in ``Arm.locked_joints`` with the requested ones.
+
+    Inertia is checked at load: a moving link whose inertia no rigid body can
+    have (``models.urdf.check_inertials``), a joint whose subtree carries no
+    inertia, or a mass matrix that is not positive definite at the reference
+    posture (``check_inertia``) is a ``URDFError`` naming the link.
 
     Args:
-        name_or_urdf_path: a registry name ("ur5", "panda", ...) or a URDF path.
+        name_or_urdf_path: a robot name or a URDF path (a ``Path`` is always a path).
+        urdf: with a robot name, a URDF file to load in place of the name's own
+            (a copy or an edit of it, with the same file name, e.g.
+            ``ur5_robot.urdf`` for "ur5"); the name's metadata is kept.
+            A relative path is looked up from the working folder, then in
+            example-robot-data's robots folder.
         locked_joints: joint name -> value to weld; default the registry's
-            (Panda fingers, Z1 gripper), none for a plain URDF.
-        torque_limits: [nu] torque limits (N·m) overriding the URDF's; default
-            the registry's curated limits, else the URDF effort limits.
-        ee_frame: end-effector frame; default the registry's, else the last
-            frame of the URDF.
+            (Panda fingers, Z1 gripper), none otherwise.
+        torque_limits: [nu] torque limits (N·m), or one number for every joint,
+            overriding the URDF's; default the registry's curated limits, else
+            the URDF effort limits.
+        ee_frame: end-effector frame; default as above.
 
     Raises:
         UnknownNameError: unknown arm name, locked joint or frame.
-        URDFError: missing or malformed file, no movable joint, unsupported joints.
+        URDFError: missing or malformed file, floating-base robot, a name and a
+            URDF that disagree, no movable joint, unsupported joints, a mimic of
+            a missing joint, a moving link with a physically invalid inertia, a
+            joint that moves no inertia, a mass matrix that is not positive
+            definite.
         LimitError: torque limits of the wrong length, negative, zero or NaN.
     """
-    key = str(name_or_urdf_path)
-    spec = registry.ARMS.get(key) if not isinstance(name_or_urdf_path, Path) else None
-    if spec is not None:
-        path = registry.robots_dir() / spec.urdf
-        name = spec.name
-    elif _looks_like_path(key):
-        path = Path(key)
-        name = path.stem
-    else:
-        raise UnknownNameError(
-            f"unknown arm {key!r}; known arms: {', '.join(registry.registered_names())} "
-            "(or pass a path to a .urdf file)"
-        )
-    root = urdf.read_urdf(path)
-    urdf.check_arm_urdf(root, repr(str(path)))
+    src = _source(name_or_urdf_path, urdf)
+    spec, path = src.spec, src.path
+    root = urdf_mod.read_urdf(path)
+    where = repr(str(path))
+    urdf_mod.check_arm_urdf(root, where)
     locked = dict(spec.locked_joints if (spec and locked_joints is None) else (locked_joints or {}))
     for jname, val in locked.items():
         if not np.isfinite(val):
             raise LimitError(f"locked joint {jname!r}: expected a finite value, got {val!r}")
-    full_root = urdf.normalized(root)
-    reduced_root = urdf.normalized(root, locked)
+    posture = _posture(src, root)
+    locked = urdf_mod.mimic_locks(root, locked, posture, where)
+    reduced_root = urdf_mod.normalized(root, locked)
     try:
-        model = pin.buildModelFromXML(urdf.to_string(reduced_root))
+        model = pin.buildModelFromXML(urdf_mod.to_string(reduced_root))
     except (RuntimeError, ValueError) as exc:
         raise URDFError(f"Pinocchio could not build a model from {str(path)!r}: {exc}") from exc
     if model.nq != model.nv:  # pragma: no cover - guarded by check_arm_urdf
         raise URDFError(f"{str(path)!r}: expected 1-dof joints only (nq == nv)")
 
+    ref = _reference_q(model, posture)
+    urdf_mod.check_inertials(reduced_root, where)
+    check_inertia(model, ref, urdf_mod.child_links(reduced_root), where)
+
     source = "urdf"
     if torque_limits is None and spec is not None and spec.torque_limits is not None:
-        torque_limits, source = spec.torque_limits, f"armstack registry ({name})"
+        torque_limits, source = spec.torque_limits, f"armstack registry ({src.name})"
     elif torque_limits is not None:
         source = "override"
     limits = _check_torque_limits(
         model, model.effortLimit if torque_limits is None else torque_limits, source, path
     )
 
-    frame = ee_frame or (spec.ee_frame if spec else model.frames[len(model.frames) - 1].name)
-    ref = _reference_q(spec, model, full_root, locked)
+    frame = ee_frame or (spec.ee_frame if spec else _default_ee_frame(model))
     return Arm(
-        name=name,
+        name=src.name,
         urdf_path=path,
         model=model,
         locked_joints=locked,
@@ -278,7 +387,10 @@ def load_arm(
 def _check_torque_limits(model: pin.Model, limits, source: str, path: Path) -> np.ndarray:
     names = [model.names[i] for i in range(1, model.njoints)]
     try:
-        arr = np.asarray(limits, dtype=float).reshape(-1) if np.ndim(limits) <= 1 else None
+        if np.ndim(limits) == 0:  # one number for every joint
+            arr = np.full(model.nv, float(limits))
+        else:
+            arr = np.asarray(limits, dtype=float).reshape(-1) if np.ndim(limits) == 1 else None
     except (TypeError, ValueError):
         arr = None
     if arr is None or arr.shape != (model.nv,):
@@ -299,27 +411,118 @@ def _check_torque_limits(model: pin.Model, limits, source: str, path: Path) -> n
     return arr
 
 
-def _reference_q(spec, model: pin.Model, full_root, locked) -> np.ndarray:
-    names = [model.names[i] for i in range(1, model.njoints)]
+def _posture(src: _Source, root) -> dict[str, float] | None:
+    """Joint name -> value of the source's reference posture: the registry's
+    explicit one, else its SRDF posture (read on the model without locks), or None."""
+    spec = src.spec
     if spec is not None and spec.reference_q is not None:
-        return np.array(spec.reference_q, dtype=float)
-    if spec is not None and spec.srdf and spec.posture:
-        full = pin.buildModelFromXML(urdf.to_string(full_root))
-        pin.loadReferenceConfigurations(full, str(registry.robots_dir() / spec.srdf), False)
-        q_full = full.referenceConfigurations[spec.posture]
-        by_name = {}
-        for jid in range(1, full.njoints):
-            by_name[full.names[jid]] = q_full[full.joints[jid].idx_q]
-        return np.array([by_name[n] for n in names], dtype=float)
-    # Neutral posture, moved inside the position limits where needed.
+        # Curated postures list the joints of the curated arm (its locks applied), in q order.
+        names = [n for n in urdf_mod.movable_joint_names(root) if n not in spec.locked_joints]
+        if len(names) != len(spec.reference_q):  # pragma: no cover - registry consistency
+            raise URDFError(f"registry arm {spec.name!r}: reference_q has {len(spec.reference_q)} values "
+                            f"for {len(names)} joints")
+        return dict(zip(names, map(float, spec.reference_q)))
+    if src.srdf is None or not src.posture:
+        return None
+    full = pin.buildModelFromXML(urdf_mod.to_string(urdf_mod.normalized(root)))
+    try:
+        pin.loadReferenceConfigurations(full, str(src.srdf), False)
+    except (RuntimeError, ValueError) as exc:
+        raise URDFError(f"cannot read the reference postures of {str(src.srdf)!r}: {exc}") from exc
+    configs = {e.key(): np.array(e.data(), dtype=float) for e in full.referenceConfigurations}
+    if src.posture not in configs:
+        if src.curated:
+            raise URDFError(f"{str(src.srdf)!r} has no posture {src.posture!r}; postures: {sorted(configs)}")
+        return None  # an example-robot-data default (e.g. "half_sitting") the SRDF lacks: neutral posture
+    q_full = configs[src.posture]
+    return {full.names[j]: float(q_full[full.joints[j].idx_q]) for j in range(1, full.njoints)}
+
+
+def _reference_q(model: pin.Model, posture: dict[str, float] | None) -> np.ndarray:
+    """[nq] the posture's values by joint name; joints it lacks (or every joint,
+    without a posture) at the neutral posture moved inside their position limits."""
+    names = [model.names[i] for i in range(1, model.njoints)]
     q = pin.neutral(model)
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     ok = lo < hi
     q[ok] = np.clip(q[ok], lo[ok], hi[ok])
+    if posture is not None:
+        q = np.array([posture.get(n, q[i]) for i, n in enumerate(names)], dtype=float)
     return np.array(q, dtype=float)
 
 
-__all__ = ["Arm", "load_arm"]
+def _default_ee_frame(model: pin.Model) -> str:
+    """The first body frame named like an end effector, else the last frame."""
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY and any(h in f.name.lower() for h in _EE_HINTS):
+            return f.name
+    return model.frames[len(model.frames) - 1].name
+
+
+def check_inertia(model: pin.Model, q, child_links: dict[str, str] | None = None, source: str = "model") -> None:
+    """Check that every joint moves some inertia and M(q) is positive definite.
+
+    Pinocchio's ABA divides by D_i = S_i^T I^A_i S_i, the articulated inertia
+    of joint i's subtree about its axis; D_i > 0 for every i exactly when
+    M(q) is positive definite.  Two checks, both from one CRBA at q:
+
+    - a joint whose subtree (its child link and every link it carries) has
+      no mass and no rotational inertia about the axis, i.e. M_ii = 0 (links
+      without ``<inertial>``, or with mass 0), names that child link;
+    - otherwise a failed Cholesky factorisation of M(q) names the child link
+      of the joint at the first non-positive pivot (e.g. an inertia tensor
+      that is not positive definite).
+
+    Args:
+        model: a Pinocchio model with 1-dof joints.
+        q: [nq] the posture to check at (the reference posture).
+        child_links: joint name -> URDF child link (default: the joint's first body frame).
+        source: names the file in messages.
+
+    Raises:
+        URDFError: naming the link, its joint and what is wrong.
+    """
+    from scipy.linalg import lapack
+
+    data = model.createData()
+    M = pin.crba(model, data, np.asarray(q, dtype=float))
+    M = np.triu(M) + np.triu(M, 1).T
+
+    def link_of(j: int) -> str:
+        name = model.names[j]
+        if child_links and name in child_links:
+            return child_links[name]
+        for f in model.frames:
+            if f.type == pin.FrameType.BODY and f.parentJoint == j:
+                return f.name
+        return name
+
+    diag = np.diag(M)
+    tiny = np.finfo(float).eps * max(1.0, float(np.max(np.abs(diag), initial=0.0)))
+    for j in range(1, model.njoints):
+        i = model.joints[j].idx_v
+        if not (diag[i] > tiny):
+            mass = sum(model.inertias[k].mass for k in model.subtrees[j])
+            what = ("neither it nor any link it carries has a mass (no <inertial>, or mass 0)"
+                    if mass <= 0 else f"its subtree's mass ({mass:g} kg) lies on the joint axis, "
+                    "with no rotational inertia about it")
+            raise URDFError(
+                f"{source}: link {link_of(j)!r} moves with joint {model.names[j]!r} but carries no "
+                f"inertia: {what}, so M(q) is singular and forward dynamics (ABA) is undefined; "
+                f"give {link_of(j)!r} an <inertial>, or lock {model.names[j]!r}"
+            )
+    _, info = lapack.dpotrf(M, lower=True)
+    if info > 0:
+        j = next(j for j in range(1, model.njoints) if model.joints[j].idx_v == info - 1)
+        raise URDFError(
+            f"{source}: the mass matrix M(q) is not positive definite at the reference posture: "
+            f"the pivot of joint {model.names[j]!r} (link {link_of(j)!r}) is not positive; check the "
+            f"<inertial> of {link_of(j)!r} and the links it carries (masses > 0, inertia tensors "
+            "positive definite)"
+        )
+
+
+__all__ = ["Arm", "check_inertia", "load_arm"]
 
 
 def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> Arm:
@@ -334,8 +537,8 @@ def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> A
 
     if not (np.isfinite(factor) and factor > 0):
         raise ValueError(f"factor: expected a finite number > 0, got {factor!r}")
-    root = urdf.scaled_link_inertia(urdf.read_urdf(arm.urdf_path), link, float(factor))
-    text = urdf.to_string(root)
+    root = urdf_mod.scaled_link_inertia(urdf_mod.read_urdf(arm.urdf_path), link, float(factor))
+    text = urdf_mod.to_string(root)
     folder = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "armstack" / "variants"
     folder.mkdir(parents=True, exist_ok=True)
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]

@@ -56,3 +56,15 @@ class WeightError(ArmstackError, ValueError):
 
 class NotStabilizableError(ArmstackError, ValueError):
     """(A, B) has an unstable mode that the input cannot reach."""
+
+
+class DTypeError(ArmstackError, ValueError):
+    """An array has the wrong element type: complex where real numbers are required."""
+
+
+class ParameterError(ArmstackError, ValueError):
+    """A scalar setting (a time step, a start time, a duration) is outside its range."""
+
+
+class SchedulerError(ArmstackError, ConnectionError):
+    """A Dask scheduler cannot be reached: a malformed address, a closed port, or no answer in time."""

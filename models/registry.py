@@ -1,9 +1,19 @@
-"""Curated arms from example-robot-data, with the metadata their URDFs lack.
+"""Which robots ``load_arm`` knows by name, and where their files are.
 
-Each entry names the URDF (and SRDF, for a reference posture) inside the
-example-robot-data package, the end-effector frame, the joints to lock, and
-torque limits where the URDF has none.  Any other URDF path is loaded with the
-same machinery; these are simply the arms armstack is tested on.
+Two sources of names:
+
+- ``ARMS``: curated arms, with the metadata their URDFs lack (end-effector
+  frame, joints to lock, a reference posture, torque limits where the URDF has
+  none).  These are the arms armstack is tested and tuned on.
+- example-robot-data's own loader list (``example_robot_data.robots_loader.ROBOTS``):
+  every fixed-base robot there is accepted by name too.  Its URDF and SRDF are
+  found from the loader class (``path``, ``urdf_subpath``, ``urdf_filename``,
+  ``srdf_subpath``, ``srdf_filename``, ``ref_posture``) through the package's
+  ``getModelPath``, never from a list kept here; robots the loader builds
+  with a free-flyer root joint (``free_flyer = True``: legged robots,
+  humanoids, drones, mobile bases) are refused, as armstack arms are fixed-base.
+
+Any other URDF path is loaded with the same machinery.
 """
 
 from __future__ import annotations
@@ -112,10 +122,116 @@ def robots_dir() -> Path:
 
 
 def registered_names() -> list[str]:
-    """Names accepted by ``load_arm``, sorted."""
+    """Names of the curated arms (``ARMS``), sorted."""
     return sorted(ARMS)
 
 
 def reference_posture(spec: ArmSpec) -> np.ndarray | None:
     """The explicit reference posture of a spec, if it has one."""
     return None if spec.reference_q is None else np.array(spec.reference_q, dtype=float)
+
+
+# ------------------------------------------------------- example-robot-data
+@dataclass(frozen=True)
+class ErdRobot:
+    """An example-robot-data robot, as its loader class describes it.
+
+    Attributes:
+        name: the loader's key in ``example_robot_data.robots_loader.ROBOTS``.
+        loader: the loader class.
+        urdf: its URDF inside the ``robots`` folder (``path/urdf_subpath/urdf_filename``),
+            or None for a robot described by an SDF file.
+        srdf: its SRDF inside ``robots`` (``path/srdf_subpath/srdf_filename``), or None.
+        posture: the loader's ``ref_posture`` (an SRDF group state), or None.
+        free_flyer: the loader adds a free-flyer root joint (a floating base).
+    """
+
+    name: str
+    loader: type
+    urdf: str | None
+    srdf: str | None
+    posture: str | None
+    free_flyer: bool
+
+    @property
+    def fixed_base(self) -> bool:
+        """True when the loader builds the robot on a fixed base from a URDF."""
+        return not self.free_flyer and self.urdf is not None
+
+    def urdf_path(self) -> Path:
+        """Absolute path of the URDF, found as the loader finds it (``getModelPath``)."""
+        return _model_file(self.urdf)
+
+    def srdf_path(self) -> Path | None:
+        """Absolute path of the SRDF, or None when the loader has none (or it is missing)."""
+        if self.srdf is None:
+            return None
+        try:
+            return _model_file(self.srdf)
+        except OSError:
+            return None
+
+
+def _model_file(subpath: str) -> Path:
+    import example_robot_data
+
+    return (Path(example_robot_data.getModelPath(subpath)) / subpath).resolve()
+
+
+def _join(*parts: str) -> str:
+    return "/".join(p.strip("/") for p in parts if p)
+
+
+_ERD: dict[str, ErdRobot] | None = None
+
+
+def erd_robots() -> dict[str, ErdRobot]:
+    """Every robot example-robot-data's loader list names, by name (read once)."""
+    global _ERD
+    if _ERD is None:
+        from example_robot_data.robots_loader import ROBOTS
+
+        robots = {}
+        for name, loader in ROBOTS.items():
+            urdf = _join(loader.path, loader.urdf_subpath, loader.urdf_filename) if loader.urdf_filename else None
+            srdf = _join(loader.path, loader.srdf_subpath, loader.srdf_filename) if loader.srdf_filename else None
+            robots[name] = ErdRobot(
+                name=name,
+                loader=loader,
+                urdf=urdf,
+                srdf=srdf,
+                posture=(loader.ref_posture or None) if srdf else None,
+                free_flyer=bool(loader.free_flyer),
+            )
+        _ERD = robots
+    return _ERD
+
+
+def erd_fixed_base_names() -> list[str]:
+    """Names of the fixed-base URDF robots of example-robot-data, sorted."""
+    return sorted(name for name, robot in erd_robots().items() if robot.fixed_base)
+
+
+def known_names() -> list[str]:
+    """Every name ``load_arm`` accepts: the curated arms and example-robot-data's
+    fixed-base robots, sorted."""
+    return sorted(set(ARMS) | set(erd_fixed_base_names()))
+
+
+def name_urdf(name: str) -> str | None:
+    """The URDF a robot name stands for, inside the ``robots`` folder (None if unknown)."""
+    if name in ARMS:
+        return ARMS[name].urdf
+    robot = erd_robots().get(name)
+    return None if robot is None else robot.urdf
+
+
+def urdf_agrees(name: str, urdf_path: str | Path) -> bool:
+    """Whether ``urdf_path`` is the URDF of robot ``name``, or a copy of it.
+
+    A copy or an edit keeps the file's name, so the file names are compared:
+    for "ur5" (``ur_description/urdf/ur5_robot.urdf``) any ``.../ur5_robot.urdf``
+    agrees, and ``ur5_gripper.urdf`` does not.
+    """
+    own = name_urdf(name)
+    return own is not None and Path(own).name == Path(urdf_path).name

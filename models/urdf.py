@@ -6,6 +6,23 @@ here read a URDF with precise errors, map ``continuous`` joints to unbounded
 ``revolute`` ones (the same convention Drake uses), and weld locked joints at
 their values by folding the joint motion into the fixed joint's origin, so that
 Pinocchio and Drake are handed the same mechanism.
+
+Mimic joints: ``<mimic joint="leader" multiplier="m" offset="c"/>`` means
+q = m·q_leader + c.  armstack models every joint as an independent, actuated
+1-dof joint (Pinocchio is asked for no mimic joints, so ``nq == nv``), which a
+mimic coupling is not.  ``mimic_locks`` therefore resolves every coupling by
+locking:
+
+- a ``<mimic>`` on a fixed joint (in the file, or welded by a lock) constrains
+  nothing and is dropped (``normalized``);
+- a joint that mimics a locked (or fixed) joint is locked at its mimic value;
+- a joint that mimics a free joint is locked together with its leader, the
+  leader at its reference value (the Panda's second finger with the first);
+- a ``<mimic>`` naming a joint the robot does not have is a ``URDFError``
+  unless the joint carrying it is locked.
+
+The locks are returned to the caller (``models.Arm.locked_joints``), so that
+the Drake plant welds exactly the same joints.
 """
 
 from __future__ import annotations
@@ -86,9 +103,111 @@ def _axis(joint: ET.Element) -> np.ndarray:
     return axis / np.linalg.norm(axis)
 
 
+def child_links(root: ET.Element) -> dict[str, str]:
+    """Joint name -> name of its child link."""
+    out = {}
+    for j in joints(root):
+        child = j.find("child")
+        if child is not None:
+            out[j.get("name")] = child.get("link")
+    return out
+
+
+def mimic(joint: ET.Element) -> tuple[str, float, float] | None:
+    """``(leader, multiplier, offset)`` of a joint's ``<mimic>``, or None.
+
+    Raises:
+        URDFError: a <mimic> without a leader, or with a non-numeric factor.
+    """
+    m = joint.find("mimic")
+    if m is None:
+        return None
+    leader = m.get("joint")
+    try:
+        multiplier, offset = float(m.get("multiplier", "1")), float(m.get("offset", "0"))
+    except ValueError as exc:
+        raise URDFError(f"joint {joint.get('name')!r}: malformed <mimic>: {exc}") from exc
+    if not leader:
+        raise URDFError(f"joint {joint.get('name')!r}: <mimic> names no joint")
+    return leader.strip(), multiplier, offset
+
+
+def default_position(joint: ET.Element) -> float:
+    """0 moved inside the joint's position limits, where it has some (rad or m)."""
+    lim = joint.find("limit")
+    if lim is None or joint.get("type") == "continuous":
+        return 0.0
+    lo, hi = float(lim.get("lower", "0")), float(lim.get("upper", "0"))
+    return float(np.clip(0.0, lo, hi)) if lo < hi else 0.0
+
+
+def mimic_locks(root: ET.Element, locked: dict[str, float] | None = None, reference=None,
+                source: str = "URDF") -> dict[str, float]:
+    """The locks that resolve every mimic coupling of the robot (see module docstring).
+
+    Args:
+        root: the ``<robot>`` element.
+        locked: joint name -> value of the joints locked by request.
+        reference: joint name -> reference value (rad or m) at which a leader
+            is locked with its followers; joints it lacks use ``default_position``.
+        source: names the file in error messages.
+
+    Returns:
+        ``locked`` plus the joints locked to resolve mimic couplings.
+
+    Raises:
+        URDFError: a free joint mimics a joint the robot does not have, or
+            mimic couplings form a cycle.
+    """
+    locked = dict(locked or {})
+    reference = dict(reference or {})
+    by_name = {j.get("name"): j for j in joints(root)}
+    followers = {}
+    for j in joints(root):
+        coupling = mimic(j) if j.get("type") in MOVABLE_TYPES else None
+        if coupling is not None:
+            followers[j.get("name")] = coupling
+    for name, (leader, _, _) in followers.items():
+        if name not in locked and leader not in by_name:
+            raise URDFError(
+                f"{source}: joint {name!r} mimics {leader!r}, which is not a joint of the robot; "
+                f"lock it (locked_joints={{{name!r}: value}}) or fix its <mimic>"
+            )
+
+    def propagate() -> None:
+        changed = True
+        while changed:
+            changed = False
+            for name, (leader, mult, offset) in followers.items():
+                if name in locked:
+                    continue
+                if leader in locked:
+                    locked[name] = mult * float(locked[leader]) + offset
+                    changed = True
+                elif by_name[leader].get("type") not in MOVABLE_TYPES:  # a fixed leader sits at 0
+                    locked[name] = offset
+                    changed = True
+
+    propagate()
+    for name in list(followers):
+        if name in locked:
+            continue
+        top, seen = name, {name}
+        while top in followers and top not in locked:
+            top = followers[top][0]
+            if top in seen:
+                raise URDFError(f"{source}: mimic joints form a cycle through {sorted(seen)!r}")
+            seen.add(top)
+        if top not in locked:
+            locked[top] = float(reference.get(top, default_position(by_name[top])))
+        propagate()
+    return locked
+
+
 def normalized(root: ET.Element, locked: dict[str, float] | None = None) -> ET.Element:
     """Return a copy of the robot with continuous joints made unbounded revolute
-    joints and each joint in ``locked`` welded at its value.
+    joints and each joint in ``locked`` welded at its value; ``<mimic>``
+    elements left on fixed joints, or naming a fixed joint, are dropped.
 
     Args:
         root: the ``<robot>`` element (not modified).
@@ -116,6 +235,11 @@ def normalized(root: ET.Element, locked: dict[str, float] | None = None) -> ET.E
                 lim = ET.SubElement(j, "limit", effort="0", velocity="0")
             lim.set("lower", f"{-UNBOUNDED:g}")
             lim.set("upper", f"{UNBOUNDED:g}")
+    fixed = {j.get("name") for j in joints(root) if j.get("type") not in MOVABLE_TYPES}
+    for j in joints(root):
+        for m in j.findall("mimic"):
+            if j.get("name") in fixed or (m.get("joint") or "").strip() in fixed:
+                j.remove(m)
     return root
 
 
@@ -136,6 +260,67 @@ def _weld(joint: ET.Element, value: float) -> None:
     o = ET.SubElement(joint, "origin")
     o.set("xyz", " ".join(repr(float(c)) for c in xyz))
     o.set("rpy", " ".join(repr(float(c)) for c in R.as_euler("xyz")))
+
+
+def moving_links(root: ET.Element) -> list[str]:
+    """Links that move with some 1-dof joint (every link below one), in file order."""
+    children: dict[str, list[str]] = {}
+    for j in joints(root):
+        parent, child = j.find("parent"), j.find("child")
+        if parent is not None and child is not None:
+            children.setdefault(parent.get("link"), []).append(child.get("link"))
+    moving: set[str] = set()
+    stack = [j.find("child").get("link") for j in joints(root)
+             if j.get("type") in MOVABLE_TYPES and j.find("child") is not None]
+    while stack:
+        link = stack.pop()
+        if link not in moving:
+            moving.add(link)
+            stack.extend(children.get(link, []))
+    return [el.get("name") for el in root.findall("link") if el.get("name") in moving]
+
+
+def check_inertials(root: ET.Element, source: str = "URDF") -> None:
+    """Reject a moving link whose ``<inertial>`` no rigid body can have.
+
+    A mass must be finite and >= 0, and the rotational inertia about the centre
+    of mass must have principal moments that are >= 0 and satisfy the triangle
+    inequality (I1 + I2 >= I3), the test Drake's parser applies (here with a
+    tolerance of 16 machine epsilons of the trace).  Drake replaces an inertia
+    that fails it, so the simulated plant would not be the Pinocchio model.  Links
+    that do not move (welded to the base) do not enter the dynamics and are
+    not checked.
+
+    Raises:
+        URDFError: naming the link and the offending values.
+    """
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    by_name = {el.get("name"): el for el in root.findall("link")}
+    for name in moving_links(root):
+        inertial = by_name[name].find("inertial") if name in by_name else None
+        if inertial is None:
+            continue
+        try:
+            m_el, i_el = inertial.find("mass"), inertial.find("inertia")
+            mass = float(m_el.get("value")) if m_el is not None else 0.0
+            c = {k: float(i_el.get(k, "0")) if i_el is not None else 0.0 for k in keys}
+        except (TypeError, ValueError) as exc:
+            raise URDFError(f"{source}: link {name!r}: malformed <inertial>: {exc}") from exc
+        if not np.isfinite(mass) or mass < 0:
+            raise URDFError(f"{source}: link {name!r}: expected a mass >= 0 kg, got {mass!r}")
+        inertia = np.array([[c["ixx"], c["ixy"], c["ixz"]], [c["ixy"], c["iyy"], c["iyz"]],
+                            [c["ixz"], c["iyz"], c["izz"]]])
+        if not np.all(np.isfinite(inertia)):
+            raise URDFError(f"{source}: link {name!r}: expected a finite <inertia>, got {c}")
+        moments = np.sort(np.linalg.eigvalsh(inertia))
+        tol = 16 * np.finfo(float).eps * max(float(np.trace(inertia)), np.finfo(float).tiny)
+        if moments[0] < -tol or moments[0] + moments[1] < moments[2] - tol:
+            why = "one is negative" if moments[0] < -tol else "I1 + I2 < I3 (the triangle inequality fails)"
+            raise URDFError(
+                f"{source}: link {name!r}: its <inertia> is not physically valid: principal moments "
+                f"{', '.join(f'{x:.6g}' for x in moments)} kg·m², {why}; no rigid body has it, and Drake "
+                f"would replace it, so the plant would differ from the model: fix the <inertia> of {name!r}"
+            )
 
 
 def to_string(root: ET.Element) -> str:

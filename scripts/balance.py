@@ -27,6 +27,7 @@ from armstack import models
 from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.mpc import MPC
+from armstack.systems import cli
 from armstack.systems.controllers import LQRController, MPCController, PIDController
 from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
 from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
@@ -57,19 +58,20 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "balance", robot=None)
     parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], help="arms for the LQR-vs-PD pulse test")
-    parser.add_argument("--grid", type=int, default=15, help="grid points per angle for the region of attraction")
-    parser.add_argument("--half-width", type=float, default=1.2, help="grid half-width (rad)")
-    parser.add_argument("--duration", type=float, default=4.0, help="simulated seconds per balance run")
-    parser.add_argument("--torque-limit", type=float, default=0.3,
+    parser.add_argument("--grid", type=cli.int_range(1), default=15,
+                        help="grid points per angle for the region of attraction")
+    # Angles wrap at pi: a wider grid covers the same postures twice.
+    parser.add_argument("--half-width", type=cli.positive_float(np.pi), default=1.2,
+                        help="grid half-width (rad, at most pi)")
+    parser.add_argument("--duration", type=cli.positive_float(), default=4.0,
+                        help="simulated seconds per balance run")
+    parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3,
                         help="double-pendulum torque limit (N·m); the default 0.3 is below the largest static "
                              "holding torque (0.75 N·m), so saturation bounds the region of attraction")
-    parser.add_argument("--pulse", type=float, default=0.3, help="arm pulse as a fraction of its torque limits")
+    parser.add_argument("--pulse", type=cli.fraction(), default=0.3,
+                        help="arm pulse as a fraction (0..1) of its torque limits")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    if args.grid < 1 or args.half_width <= 0 or args.duration <= 0:
-        parser.error("--grid must be >= 1, --half-width and --duration > 0")
-    if not args.torque_limit > 0:
-        parser.error(f"--torque-limit: expected > 0, got {args.torque_limit}")
     for name in args.robots:
         load_arm_or_exit(parser, name)
     outputs = task_outputs(parser, args)

@@ -24,6 +24,7 @@ from armstack.models.errors import ArmstackError
 from armstack.problems import spec_names, spec_path
 from armstack.stack.ilqr import solve
 from armstack.stack.problem import load_problem
+from armstack.systems import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
@@ -73,12 +74,11 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("specs", nargs="*", type=Path, default=DEFAULT_SPECS, help="problem spec files")
-    parser.add_argument("--repeats", type=int, default=5, help="solves per solver (median wall time)")
+    parser.add_argument("--repeats", type=cli.int_range(1), default=5,
+                        help="solves per solver (median wall time)")
     parser.add_argument("--crocoddyl-python", type=Path, default=None,
                         help=f"python of the Crocoddyl environment (default {DEFAULT_CROCODDYL} if present)")
     args = parser.parse_args(argv)
-    if args.repeats < 1:
-        parser.error("--repeats must be >= 1")
     if not args.specs:
         parser.error("no problem specs given and none shipped in problems/")
     croc = args.crocoddyl_python or (DEFAULT_CROCODDYL if DEFAULT_CROCODDYL.exists() else None)

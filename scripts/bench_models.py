@@ -19,6 +19,9 @@ import numpy as np
 import pinocchio as pin
 
 from armstack import models
+from armstack.systems import cli
+
+
 def _time_per_call(fn, inner: int) -> float:
     t0 = time.perf_counter()
     for _ in range(inner):
@@ -77,13 +80,13 @@ def bench_arm(name: str, *, horizon: int, rounds: int, inner: int, seed: int) ->
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], help="arms to benchmark")
-    parser.add_argument("--horizon", type=int, default=100, help="knots in the derivatives_along trajectory")
-    parser.add_argument("--rounds", type=int, default=15, help="interleaved timing rounds (median taken)")
-    parser.add_argument("--inner", type=int, default=2000, help="calls per timing sample")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--horizon", type=cli.int_range(1), default=100,
+                        help="knots in the derivatives_along trajectory")
+    parser.add_argument("--rounds", type=cli.int_range(1), default=15,
+                        help="interleaved timing rounds (median taken)")
+    parser.add_argument("--inner", type=cli.int_range(1), default=2000, help="calls per timing sample")
+    parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
-    if args.horizon < 1 or args.rounds < 1 or args.inner < 1:
-        parser.error("--horizon, --rounds and --inner must be >= 1")
     for name in args.robots:
         if name not in models.ARMS:
             parser.error(f"unknown robot {name!r}; known: {', '.join(models.registered_names())}")

@@ -18,6 +18,7 @@ import numpy as np
 
 from armstack import models
 from armstack.stack.mpc import MPC
+from armstack.systems import cli
 
 
 def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:
@@ -54,12 +55,11 @@ def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="ur5")
-    parser.add_argument("--horizon", type=int, default=20)
-    parser.add_argument("--steps", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="MPC horizon (steps)")
+    parser.add_argument("--steps", type=cli.int_range(1), default=200,
+                        help="closed-loop steps timed per mode")
+    parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
-    if args.horizon < 1 or args.steps < 1:
-        parser.error("--horizon and --steps must be >= 1")
     try:
         arm = models.load_arm(args.robot)
     except models.ArmstackError as exc:

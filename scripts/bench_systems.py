@@ -27,6 +27,7 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 
 from armstack import models
 from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems import cli
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop
 from armstack.systems.plant import add_arm_plant, make_arm_plant
@@ -70,14 +71,14 @@ def run(diagram, plant, x0, duration) -> tuple[float, np.ndarray]:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="ur5")
-    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
-    parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
-    parser.add_argument("--time-step", type=float, default=0.001, help="plant step (s); 0 for continuous")
-    parser.add_argument("--repeats", type=int, default=5, help="runs of each loop (median taken)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=cli.positive_float(), default=5.0, help="simulated seconds")
+    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
+    parser.add_argument("--time-step", type=cli.finite_float(0), default=0.001,
+                        help="plant step (s); 0 for continuous")
+    parser.add_argument("--repeats", type=cli.int_range(1), default=5,
+                        help="runs of each loop (median taken)")
+    parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
-    if args.duration <= 0 or args.period <= 0 or args.time_step < 0 or args.repeats < 1:
-        parser.error("--duration, --period must be > 0, --time-step >= 0, --repeats >= 1")
     try:
         arm = models.load_arm(args.robot)
     except models.ArmstackError as exc:

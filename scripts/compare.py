@@ -33,6 +33,7 @@ from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
+from armstack.systems import cli
 from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
 from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
 from armstack.systems.files import atomic_write_text
@@ -241,11 +242,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--robot", default="ur5", help="arm for the arm tasks")
     parser.add_argument("--tasks", nargs="+", default=["hold_pulse", "joint_reach", "ee_reach", "sine_tracking",
                                                         "pendulum"], help="tasks to run")
-    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2))
+    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
+                        help="ee_reach: end-effector goal relative to its start (m)")
     parser.add_argument("--md", default="out/compare.md", help="markdown table ('' for none)")
     parser.add_argument("--json", default="out/compare.json", help="metrics ('' for none)")
     parser.add_argument("--plot", default="out/compare.png", help="bar charts ('' for none)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=cli.seed, default=0)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     known = ("hold_pulse", "joint_reach", "ee_reach", "sine_tracking", "pendulum")
@@ -255,9 +257,13 @@ def main(argv=None) -> dict:
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
     if args.md:
+        from armstack.models.errors import OutputPathError
         from armstack.systems.files import check_writable
 
-        check_writable(args.md)
+        try:
+            check_writable(args.md)
+        except OutputPathError as exc:
+            parser.error(str(exc))
     rng = np.random.default_rng(args.seed)
     runners = {
         "hold_pulse": lambda: task_hold_pulse(arm, rng),

@@ -5,11 +5,16 @@ libpinocchio==4.0.0`` (Crocoddyl 3.2.1 gives wrong answers with newer
 Pinocchio); ``scripts/bench_ilqr.py`` creates it and calls this file there.
 Builds exactly the problem of the spec (see problems/README.md):
 DifferentialActionModelFreeFwdDynamics inside IntegratedActionModelEuler,
-CostModelResidual with (weighted) quadratic activations, SolverBoxFDDP.
+CostModelResidual with (weighted) quadratic activations, SolverBoxFDDP
+(single thread). The model is built from the spec's ``robot.urdf`` when given
+(checked, as armstack does, to be the URDF of example-robot-data's loader
+``robot.name`` or a copy of it with the same file name), with
+continuous joints read as unbounded revolute joints (q = angle, nq == nv, as
+armstack loads them), else taken from the loader; no armature.
 
     python scripts/crocoddyl_reference.py SPEC [--repeats 10] [--evaluate sol.npz] [--save ref.npz]
 
-Prints one JSON object: solver, iterations, cost, median wall_time_s,
+Prints one JSON object: solver, converged, iterations, cost, median wall_time_s,
 goal_error, and with --evaluate, the cost Crocoddyl assigns to a given
 trajectory (xs, us) of another solver.
 """
@@ -17,10 +22,20 @@ trajectory (xs, us) of another solver.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+# The option types of every script, loaded by file path: armstack itself is not
+# installed in Crocoddyl's environment (and systems/cli.py needs only argparse).
+_CLI_PATH = Path(__file__).resolve().parents[1] / "systems" / "cli.py"
+_spec = importlib.util.spec_from_file_location("_armstack_cli", _CLI_PATH)
+cli = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cli)
 
 # Imported in main(): this file runs in Crocoddyl's own environment, and
 # --help works without it.
@@ -36,19 +51,99 @@ def _import_reference_stack():
     crocoddyl, example_robot_data, pin = _crocoddyl, _erd, _pin
 
 
-def build(spec):
-    robot = example_robot_data.load(spec["robot"]["name"])
-    model = robot.model
-    locked = spec["robot"].get("locked_joints") or []
+# A URDF limit this large means "unbounded" (armstack's models/urdf.py writes
+# continuous joints as revolute joints with it).
+UNBOUNDED = 1e9
+
+
+def _loader_urdf(name):
+    """(robots folder, URDF path inside it) of example-robot-data's loader ``name``."""
+    from example_robot_data.robots_loader import ROBOTS, getModelPath
+
+    if name not in ROBOTS:
+        raise ValueError(f"robot.name {name!r} is not an example-robot-data robot")
+    loader = ROBOTS[name]
+    if not loader.urdf_filename:
+        raise ValueError(f"robot.name {name!r}: example-robot-data loads it from an SDF file, not a URDF")
+    sub = str(Path(loader.path) / loader.urdf_subpath / loader.urdf_filename)
+    return Path(getModelPath(sub)).resolve(), sub
+
+
+def _urdf_path(robot, spec_dir):
+    """The file the spec's ``robot.urdf`` names (absolute, or relative to the
+    spec file's folder, else to example-robot-data's robots folder, as
+    armstack resolves it), checked to be the URDF that the loader
+    ``robot.name`` reads or a copy of it: the same file name, armstack's rule."""
+    robots, loader_sub = _loader_urdf(robot["name"])
+    rel = Path(robot["urdf"])
+    if rel.is_absolute():
+        candidates = [rel]
+    else:
+        candidates = ([Path(spec_dir) / rel] if spec_dir is not None else []) + [robots / rel]
+    path = next((c.resolve() for c in candidates if c.is_file()), None)
+    if path is None:
+        raise ValueError(f"robot.urdf {robot['urdf']!r} not found (looked at "
+                         f"{', '.join(repr(str(c)) for c in candidates)})")
+    if path.name != Path(loader_sub).name:
+        raise ValueError(f"robot.urdf {robot['urdf']!r} is not the URDF of example_robot_data.load("
+                         f"{robot['name']!r}) ({loader_sub!r}) or a copy of it")
+    return path
+
+
+def _angle_coordinates(urdf_text):
+    """The URDF with continuous joints written as revolute joints with limits
+    of +-UNBOUNDED, as armstack loads them: q is the joint angle (nq == nv)
+    instead of Pinocchio's (cos, sin) pair."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(urdf_text)
+    for j in root.iter("joint"):
+        if j.get("type") == "continuous":
+            j.set("type", "revolute")
+            lim = j.find("limit")
+            if lim is None:
+                lim = ET.SubElement(j, "limit", effort="0", velocity="0")
+            lim.set("lower", f"{-UNBOUNDED:g}")
+            lim.set("upper", f"{UNBOUNDED:g}")
+    return ET.tostring(root, encoding="unicode")
+
+
+def robot_model(spec, spec_dir=None):
+    """The Pinocchio model of the spec's robot: built from ``robot.urdf`` when
+    given (meshes are not needed for dynamics), else example-robot-data's
+    loader ``robot.name``; locked joints removed; no armature (the loader
+    reads rotor inertias from some SRDFs, e.g. Talos', which the spec format
+    does not have); the spec's gravity."""
+    robot = spec["robot"]
+    if robot.get("urdf"):
+        path = _urdf_path(robot, spec_dir)
+        model = pin.buildModelFromXML(_angle_coordinates(path.read_text()))
+    else:
+        model = example_robot_data.load(robot["name"]).model
+    locked = robot.get("locked_joints") or []
     if locked:
         q_ref = pin.neutral(model)
         ids = []
         for j in locked:
+            if not model.existJointName(j["name"]):
+                raise ValueError(f"locked joint {j['name']!r} is not a joint of {robot['name']!r}")
             jid = model.getJointId(j["name"])
             ids.append(jid)
             q_ref[model.joints[jid].idx_q] = j["value"]
         model = pin.buildReducedModel(model, ids, q_ref)
-    model.gravity.linear = np.array(spec["robot"].get("gravity", [0, 0, -9.81]))
+    if model.nq != model.nv:
+        raise ValueError(f"robot {robot['name']!r}: nq = {model.nq} != nv = {model.nv} (continuous joints?); "
+                         "give robot.urdf, whose continuous joints are read as angles")
+    names = [model.names[i] for i in range(1, model.njoints)]
+    if robot.get("joint_names") is not None and list(robot["joint_names"]) != names:
+        raise ValueError(f"robot.joint_names {robot['joint_names']} do not match the model's {names}")
+    model.armature = np.zeros(model.nv)
+    model.gravity.linear = np.array(robot.get("gravity", [0, 0, -9.81]))
+    return model
+
+
+def build(spec, spec_dir=None):
+    model = robot_model(spec, spec_dir)
     state = crocoddyl.StateMultibody(model)
     actuation = crocoddyl.ActuationModelFull(state)
     nu = actuation.nu
@@ -64,6 +159,8 @@ def build(spec):
             elif kind == "control_gravity":
                 res = crocoddyl.ResidualModelControlGrav(state, nu)
             elif kind == "frame_translation":
+                if not model.existFrame(t["frame"]):
+                    raise ValueError(f"cost {t.get('name', kind)!r}: no frame {t['frame']!r} in the model")
                 res = crocoddyl.ResidualModelFrameTranslation(state, model.getFrameId(t["frame"]),
                                                               np.array(t["target"]), nu)
             else:
@@ -87,6 +184,8 @@ def build(spec):
     terminal = iam(costs(spec["cost"]["terminal"]), 0.0)
     x0 = np.array(spec["x0"])
     problem = crocoddyl.ShootingProblem(x0, [running] * N, terminal)
+    # Single thread, as armstack's solver (Crocoddyl's default is one thread per core).
+    problem.nthreads = 1
     return problem, model, state
 
 
@@ -106,15 +205,15 @@ def initial_guess(spec, problem, model):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("spec")
-    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--repeats", type=cli.int_range(1), default=10, help="solves (median wall time)")
     parser.add_argument("--evaluate", default="", help=".npz with xs, us to evaluate Crocoddyl's cost of")
     parser.add_argument("--save", default="", help="write Crocoddyl's xs, us to this .npz")
     args = parser.parse_args(argv)
     _import_reference_stack()
     spec = json.load(open(args.spec))
     s = spec.get("solver_settings", {})
-    problem, model, _ = build(spec)
-    times, solver = [], None
+    problem, model, _ = build(spec, Path(args.spec).resolve().parent)
+    times, solver, converged = [], None, False
     for _ in range(args.repeats):
         xs0, us0 = initial_guess(spec, problem, model)
         solver = crocoddyl.SolverBoxFDDP(problem)
@@ -123,7 +222,7 @@ def main(argv=None):
         solver.th_stop = s.get("th_stop", 1e-9)
         t0 = time.perf_counter()
         # The initial guess is a rollout, hence feasible (as in the README reference runs).
-        solver.solve(xs0, us0, s.get("maxiter", 100), True, s.get("reg_init", 1e-9))
+        converged = solver.solve(xs0, us0, s.get("maxiter", 100), True, s.get("reg_init", 1e-9))
         times.append(time.perf_counter() - t0)
     xs, us = np.array(solver.xs), np.array(solver.us)
     goal = spec.get("goal", {})
@@ -137,7 +236,10 @@ def main(argv=None):
         "solver": "crocoddyl.SolverBoxFDDP",
         "crocoddyl": crocoddyl.__version__,
         "pinocchio": pin.__version__,
-        "iterations": int(solver.iter),
+        "converged": bool(converged),
+        # Iterations run (backward passes), counted as armstack counts them:
+        # solver.iter is the 0-based index of the last one when it converges.
+        "iterations": len(logger.stops),
         "cost": float(solver.cost),
         "wall_time_s": float(np.median(times)),
         "goal_error": err,

@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from armstack import models
+from armstack.systems import cli
+from armstack.systems.files import atomic_write_text, check_writable
+
+
 def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:
     dyn = arm.discretize(dt)
     q = arm.reference_q
@@ -54,31 +55,21 @@ def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:
     }
 
 
-def write_json_atomic(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="ur5", help=f"arm name ({', '.join(models.registered_names())}) or URDF path")
-    parser.add_argument("--dt", type=float, default=0.01, help="time step of the discretised dynamics (s)")
+    parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
+                        help="time step of the discretised dynamics (s)")
     parser.add_argument("--json", default="out/demo.json", help="where to write the summary")
-    parser.add_argument("--repeats", type=int, default=2000, help="calls per timing")
+    parser.add_argument("--repeats", type=cli.int_range(1), default=2000, help="calls per timing")
     args = parser.parse_args(argv)
     try:
+        check_writable(args.json)
         arm = models.load_arm(args.robot)
         summary = summarise(arm, args.dt, args.repeats)
     except models.ArmstackError as exc:
         parser.error(str(exc))
-    write_json_atomic(Path(args.json), summary)
+    atomic_write_text(args.json, json.dumps(summary, indent=2))
     print(f"{arm!r}: nq={arm.nq} nv={arm.nv} nu={arm.nu}, ee frame {arm.ee_frame!r}")
     for name, lim, g in zip(arm.joint_names, arm.torque_limits, summary["gravity_torque_at_reference_Nm"]):
         print(f"  {name:24s} |tau| <= {lim:7.2f} N·m   g(q_ref) = {g:+8.3f} N·m")

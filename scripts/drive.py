@@ -21,6 +21,7 @@ from armstack.stack.ilqr import solve
 from armstack.stack.lqr import tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.problem import unicycle_problem
+from armstack.systems import cli
 from armstack.systems.controllers import MPCController, TrackingController
 from armstack.systems.report import finish_task, save_figure, task_outputs
 from armstack.systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
@@ -54,18 +55,19 @@ def controllers(unicycle, x0, goal, args):
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--goal", type=float, nargs=3, default=(1.5, 1.0, 0.0), help="goal pose x y theta")
-    parser.add_argument("--starts", type=int, default=4, help="seeded random start poses")
-    parser.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run")
-    parser.add_argument("--v-max", type=float, default=1.0)
-    parser.add_argument("--omega-max", type=float, default=2.0)
+    parser.add_argument("--goal", type=cli.finite_float(), nargs=3, default=(1.5, 1.0, 0.0),
+                        help="goal pose x y theta (m, m, rad)")
+    parser.add_argument("--starts", type=cli.int_range(0), default=4,
+                        help="seeded random start poses besides the one facing away from the goal")
+    parser.add_argument("--duration", type=cli.positive_float(), default=8.0,
+                        help="simulated seconds per run")
+    parser.add_argument("--v-max", type=cli.positive_float(), default=1.0, help="speed limit (m/s)")
+    parser.add_argument("--omega-max", type=cli.positive_float(), default=2.0, help="turn-rate limit (rad/s)")
     parser.add_argument("--html", default="out/drive.html")
     parser.add_argument("--plot", default="out/drive.png")
     parser.add_argument("--json", default="out/drive.json")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
-    if args.starts < 0 or args.duration <= 0 or args.v_max <= 0 or args.omega_max <= 0:
-        parser.error("--starts >= 0, --duration, --v-max, --omega-max > 0")
     outputs = task_outputs(parser, args)
     unicycle = Unicycle(0.05, v_max=args.v_max, omega_max=args.omega_max)
     goal = np.asarray(args.goal, dtype=float)

@@ -21,6 +21,7 @@ import argparse
 import numpy as np
 
 from armstack.stack.pid import PID, gains_for_bandwidth
+from armstack.systems import cli
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import TorquePulse
 from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
@@ -30,19 +31,25 @@ from armstack.systems.tasks import load_arm_or_exit, perturbed_start, run_loop, 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "hold")
-    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
-    parser.add_argument("--pulse", type=float, default=0.3, help="pulse size as a fraction of the torque limits")
-    parser.add_argument("--pulse-start", type=float, default=1.0, help="pulse start (s)")
-    parser.add_argument("--pulse-duration", type=float, default=0.1, help="pulse length (s)")
-    parser.add_argument("--payload", type=float, default=2.0, help="unmodelled payload mass at the end effector (kg)")
-    parser.add_argument("--omega", type=float, default=30.0, help="PD bandwidth (rad/s)")
-    parser.add_argument("--ki-ratio", type=float, default=0.3, help="PID: Ki = ki_ratio * omega * Kp")
-    parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
+    parser.add_argument("--duration", type=cli.positive_float(), default=3.0,
+                        help="simulated seconds per run")
+    parser.add_argument("--pulse", type=cli.fraction(), default=0.3,
+                        help="pulse size as a fraction (0..1) of the torque limits")
+    # After t = 0: settling and overshoot are measured on the samples before the pulse.
+    parser.add_argument("--pulse-start", type=cli.positive_float(), default=1.0, help="pulse start (s), > 0")
+    parser.add_argument("--pulse-duration", type=cli.positive_float(), default=0.1, help="pulse length (s)")
+    parser.add_argument("--payload", type=cli.positive_float(), default=2.0,
+                        help="unmodelled payload mass at the end effector (kg)")
+    parser.add_argument("--omega", type=cli.positive_float(), default=30.0, help="PD bandwidth (rad/s)")
+    # Per joint, M s^3 + Kd s^2 + Kp s + Ki is stable iff Ki M < Kp Kd (Routh-Hurwitz),
+    # that is ki_ratio < 2 zeta, and gains_for_bandwidth uses zeta = 1.
+    parser.add_argument("--ki-ratio", type=cli.finite_float(0, 2, max_inclusive=False), default=0.3,
+                        help="PID: Ki = ki_ratio * omega * Kp, in [0, 2) (stable below 2)")
+    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
     args = parser.parse_args(argv)
-    if args.duration <= 0 or args.period <= 0 or args.payload <= 0 or args.pulse < 0:
-        parser.error("--duration, --period and --payload must be > 0 and --pulse >= 0")
     if not args.pulse_start + args.pulse_duration < args.duration:
-        parser.error("the pulse must end before --duration")
+        parser.error(f"--pulse-start + --pulse-duration: expected < --duration ({args.duration:g} s), "
+                     f"got {args.pulse_start + args.pulse_duration:g} s")
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
 

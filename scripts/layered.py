@@ -20,6 +20,7 @@ from armstack.stack.ilqr import solve
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem
+from armstack.systems import cli
 from armstack.systems.controllers import MPCController, PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
@@ -29,14 +30,15 @@ from armstack.systems.tasks import load_arm_or_exit, with_plan_reference
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "layered")
-    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2), help="goal offset (m)")
-    parser.add_argument("--duration", type=float, default=1.0, help="plan duration (s)")
-    parser.add_argument("--hold", type=float, default=0.5, help="seconds simulated after the plan")
-    parser.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps of 0.01 s)")
-    parser.add_argument("--pd-omega", type=float, default=40.0, help="inner PD bandwidth (rad/s)")
+    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
+                        help="goal offset (m)")
+    parser.add_argument("--duration", type=cli.positive_float(), default=1.0, help="plan duration (s)")
+    parser.add_argument("--hold", type=cli.finite_float(0), default=0.5,
+                        help="seconds simulated after the plan")
+    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="MPC horizon (steps of 0.01 s)")
+    parser.add_argument("--pd-omega", type=cli.positive_float(), default=40.0,
+                        help="inner PD bandwidth (rad/s)")
     args = parser.parse_args(argv)
-    if args.duration <= 0 or args.hold < 0 or args.horizon < 1 or args.pd_omega <= 0:
-        parser.error("--duration > 0, --hold >= 0, --horizon >= 1, --pd-omega > 0")
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
     target = arm.frame_position(arm.reference_q) + np.asarray(args.ee_offset)

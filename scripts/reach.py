@@ -31,6 +31,7 @@ from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem
+from armstack.systems import cli
 from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
 from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from armstack.systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
@@ -39,22 +40,21 @@ from armstack.systems.tasks import load_arm_or_exit, run_loop, trace_metrics, wi
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "reach")
-    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds")
-    parser.add_argument("--offset", type=float, default=0.5, help="largest joint offset of the goal (rad)")
-    parser.add_argument("--omega", type=float, default=15.0, help="PD bandwidth (rad/s)")
-    parser.add_argument("--zeta", type=float, default=1.0, help="PD damping ratio")
-    parser.add_argument("--period", type=float, default=0.001, help="controller period (s)")
-    parser.add_argument("--band", type=float, default=0.01, help="settling band (rad)")
+    parser.add_argument("--duration", type=cli.positive_float(), default=3.0, help="simulated seconds")
+    parser.add_argument("--offset", type=cli.finite_float(0), default=0.5,
+                        help="largest joint offset of the goal (rad)")
+    parser.add_argument("--omega", type=cli.positive_float(), default=15.0, help="PD bandwidth (rad/s)")
+    parser.add_argument("--zeta", type=cli.positive_float(), default=1.0, help="PD damping ratio")
+    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
+    parser.add_argument("--band", type=cli.positive_float(), default=0.01, help="settling band (rad)")
     parser.add_argument("--planner", choices=("none", "ilqr"), default="none",
                         help="ilqr: plan an end-effector reach and track it")
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
                         help="pd: joint-space PD; mpc: MPC vs clipped LQR")
-    parser.add_argument("--horizon", type=int, default=20, help="mpc: horizon (steps of 0.01 s)")
-    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2),
+    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="mpc: horizon (steps of 0.01 s)")
+    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
-    if min(args.duration, args.period, args.omega, args.zeta, args.band) <= 0 or args.offset < 0:
-        parser.error("--duration, --period, --omega, --zeta, --band must be > 0 and --offset >= 0")
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
 

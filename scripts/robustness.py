@@ -21,37 +21,12 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from tqdm import tqdm
 
-from armstack.systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_one
+from armstack.models.errors import OutputPathError, SchedulerError
+from armstack.systems import cli
+from armstack.systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
 from armstack.systems.files import atomic_write_text, check_writable
 from armstack.systems.report import save_figure, task_outputs, update_index, write_json
-
-
-def run_campaign(specs, *, scheduler=None, workers: int = 2, serial: bool = False, progress: bool = True):
-    """Results of ``run_one`` for every spec, in spec order."""
-    if serial:
-        return [run_one(s) for s in tqdm(specs, desc="runs", disable=None if progress else True)]
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    try:
-        futures = client.map(run_one, specs, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results = [None] * len(specs)
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs", disable=None if progress else True):
-            results[index[fut.key]] = fut.result()
-        return results
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def summarise(results, levels):
@@ -95,27 +70,35 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
-    parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0])
-    parser.add_argument("--runs", type=int, default=4, help="runs per (task, controller, level)")
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--levels", type=cli.fraction(), nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0],
+                        help="fault levels, each in [0, 1]")
+    parser.add_argument("--runs", type=cli.int_range(1), default=4, help="runs per (task, controller, level)")
+    parser.add_argument("--duration", type=cli.positive_float(), default=2.0,
+                        help="simulated seconds per run")
+    parser.add_argument("--seed", type=cli.seed, default=0)
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: embedded local cluster)")
-    parser.add_argument("--workers", type=int, default=2, help="local cluster worker processes")
+    parser.add_argument("--scheduler-timeout", type=cli.positive_float(), default=5.0,
+                        help="seconds to wait for --scheduler to answer (default 5)")
+    parser.add_argument("--workers", type=cli.int_range(1), default=2, help="local cluster worker processes")
     parser.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     parser.add_argument("--md", default="out/robustness.md")
     parser.add_argument("--json", default="out/robustness.json")
     parser.add_argument("--plot", default="out/robustness.png")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    if args.runs < 1 or args.workers < 1 or args.duration <= 0 or any(not 0 <= lv <= 1 for lv in args.levels):
-        parser.error("--runs, --workers >= 1, --duration > 0, levels in [0, 1]")
     outputs = task_outputs(parser, args)
     if args.md:
-        check_writable(args.md)
+        try:
+            check_writable(args.md)
+        except OutputPathError as exc:
+            parser.error(str(exc))
     levels = sorted(set(args.levels))
     specs = campaign_specs(args.tasks, args.controllers, levels, args.runs, args.seed, args.duration)
-    results = run_campaign(specs, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
-                           progress=not args.no_progress)
+    try:
+        results = run_campaign(specs, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
+                               progress=not args.no_progress, timeout=args.scheduler_timeout)
+    except SchedulerError as exc:
+        parser.error(f"--scheduler: {exc}")
     summary = summarise(results, levels)
     table = markdown(summary, levels)
     if args.md:

@@ -34,6 +34,7 @@ from armstack.stack.ilqr import solve
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.problem import swingup_problem
+from armstack.systems import cli
 from armstack.systems.controllers import MPCController, TrackingController
 from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
@@ -58,22 +59,23 @@ def outcome(trace, limits) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "swingup", robot=None)
-    parser.add_argument("--torque-limit", type=float, default=0.3, help="|u_i| limit (N·m)")
-    parser.add_argument("--horizon", type=int, default=300, help="plan knots (dt = 0.01 s)")
-    parser.add_argument("--plan-margin", type=float, default=0.9,
+    parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
+    parser.add_argument("--horizon", type=cli.int_range(10), default=300,
+                        help="plan knots (dt = 0.01 s), >= 10")
+    parser.add_argument("--plan-margin", type=cli.fraction(min_inclusive=False), default=0.9,
                         help="plan within this fraction of the torque limit, leaving the rest to the feedback")
-    parser.add_argument("--hold", type=float, default=2.0, help="seconds simulated after the plan ends")
-    parser.add_argument("--heavier", type=float, default=1.1, help="mass factor of link2 in the mismatched plant")
-    parser.add_argument("--maxiter", type=int, default=500, help="iLQR iteration limit")
+    parser.add_argument("--hold", type=cli.finite_float(0), default=2.0,
+                        help="seconds simulated after the plan ends")
+    # A mismatch, not another robot: up to ten times the modelled mass.
+    parser.add_argument("--heavier", type=cli.positive_float(10), default=1.1,
+                        help="mass factor of link2 in the mismatched plant, in (0, 10]")
+    parser.add_argument("--maxiter", type=cli.int_range(1), default=500, help="iLQR iteration limit")
     parser.add_argument("--tracker", choices=("tvlqr", "mpc"), default="tvlqr",
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
-    parser.add_argument("--mpc-horizon", type=int, default=20, help="mpc tracker horizon (steps)")
+    parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
+                        help="mpc tracker horizon (steps)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    if not args.torque_limit > 0 or args.horizon < 10 or args.hold < 0 or not args.heavier > 0 or args.maxiter < 1 \
-            or not 0 < args.plan_margin <= 1:
-        parser.error("--torque-limit > 0, --horizon >= 10, --hold >= 0, --heavier > 0, --maxiter >= 1, "
-                     "0 < --plan-margin <= 1")
     outputs = task_outputs(parser, args)
     arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
     heavy = models.with_scaled_link(arm, "link2", args.heavier)

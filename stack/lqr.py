@@ -11,6 +11,10 @@ Discrete time, x+ = A x + B u, cost sum_k (x_k' Q x_k + u_k' R u_k) (+ x_N' Qf x
 Continuous time (``lqr``), xdot = A x + B u, cost integral of x'Qx + u'Ru:
     0 = SA + A'S - S B R^-1 B' S + Q,  K = R^-1 B' S.
 
+Q must be PSD up to the rounding of printed data (negative eigenvalues down to
+-1e-3 ||Q||_2 are clipped to 0, see ``check_weight``), R positive definite;
+complex matrices are refused.
+
 All return the gain in the convention u = -K x (about an operating point:
 u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
 (``solve_discrete_are``, ``solve_continuous_are``).
@@ -28,19 +32,41 @@ import numpy as np
 import scipy.linalg
 
 from armstack.models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
-from armstack.stack._checks import expect_finite, expect_positive, expect_shape, expect_vector
+from armstack.stack._checks import expect_finite, expect_positive, expect_real, expect_shape, expect_vector
 
 
 # ------------------------------------------------------------------ checks
+# A semidefinite weight may have negative eigenvalues down to -PSD_RTOL * ||M||_2:
+# they are rounding, not indefiniteness, and are clipped to 0 (see check_weight).
+PSD_RTOL = 1e-3
+
+
 def _matrix(M, shape, name) -> np.ndarray:
-    return expect_finite(expect_shape(M, shape, name), name)
+    return expect_finite(expect_shape(expect_real(M, name), shape, name), name)
 
 
 def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
     """``M`` as a finite, symmetric, PSD (or PD) [n, n] matrix.
 
+    A semidefinite weight (``definite=False``) may have negative eigenvalues
+    down to -``PSD_RTOL``·‖M‖₂ = -1e-3·‖M‖₂.  Those are the rounding of printed
+    data, not indefiniteness: three-decimal data with ‖M‖ of order 1 carry an
+    error of up to 5e-4 per entry, a symmetric error matrix E of such entries
+    (of random sign) has ‖E‖₂ ≈ 2·5e-4·sqrt(n/3) ≈ 1e-3 for n = 4, and by
+    Weyl's inequality every eigenvalue moves by at most ‖E‖₂.  The CAREX
+    benchmark 3 (Benner, Laub & Mehrmann 1995; in scipy's Riccati tests) has
+    such a Q, eigenvalue -5.1e-4 at ‖Q‖₂ = 6.5.  Such an ``M`` is returned
+    clipped onto the PSD cone, V max(Λ, 0) V' (the nearest PSD matrix in the
+    Frobenius norm); a clearly indefinite one is refused.  A definite weight
+    (``definite=True``, for R) gets no such tolerance: its smallest
+    eigenvalue must be > 1e-12·max(1, ‖M‖₂).
+
+    Complex input is refused, even with a zero imaginary part (``DTypeError``):
+    the weights are real, and a complex array would lose its imaginary part
+    silently in the conversion to float; pass ``M.real`` to mean that.
+
     Raises:
-        ShapeError, NonFiniteError, WeightError naming the matrix.
+        ShapeError, DTypeError, NonFiniteError, WeightError naming the matrix.
     """
     M = _matrix(M, (n, n), name)
     asym = np.max(np.abs(M - M.T)) if n else 0.0
@@ -49,22 +75,31 @@ def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
         raise WeightError(f"{name}: expected a symmetric matrix, but {name}[{i},{j}] = {float(M[i, j])!r} "
                           f"!= {name}[{j},{i}] = {float(M[j, i])!r}")
     M = 0.5 * (M + M.T)
-    eig = np.linalg.eigvalsh(M) if n else np.zeros(0)
-    tol = 1e-12 * max(1.0, np.max(np.abs(eig), initial=0.0))
-    lo = float(eig.min()) if n else 0.0
-    if definite and lo <= tol:
-        raise WeightError(f"{name}: expected a positive definite matrix, smallest eigenvalue {lo:.3g}")
-    if not definite and lo < -tol:
-        raise WeightError(f"{name}: expected a positive semidefinite matrix, smallest eigenvalue {lo:.3g}")
+    if not n:
+        return M
+    eig, vecs = np.linalg.eigh(M)
+    norm = float(np.max(np.abs(eig)))
+    lo = float(eig[0])
+    if definite:
+        if lo <= 1e-12 * max(1.0, norm):
+            raise WeightError(f"{name}: expected a positive definite matrix, smallest eigenvalue {lo:.3g}")
+        return M
+    tol = PSD_RTOL * norm
+    if lo < -tol:
+        raise WeightError(f"{name}: expected a positive semidefinite matrix, smallest eigenvalue {lo:.3g} "
+                          f"(below the rounding tolerance -{PSD_RTOL:g}·‖{name}‖₂ = {-tol:.3g})")
+    if lo < 0:
+        M = (vecs * np.maximum(eig, 0.0)) @ vecs.T
+        M = 0.5 * (M + M.T)
     return M
 
 
 def _check_AB(A, B):
-    A = np.asarray(A, dtype=float)
+    A = np.asarray(expect_real(A, "A"), dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ShapeError(f"A: expected a square matrix, got {A.shape}")
     n = A.shape[0]
-    B = np.asarray(B, dtype=float)
+    B = np.asarray(expect_real(B, "B"), dtype=float)
     if B.ndim != 2 or B.shape[0] != n:
         raise ShapeError(f"B: expected ({n}, nu), got {B.shape}")
     return _matrix(A, (n, n), "A"), _matrix(B, B.shape, "B")
@@ -116,7 +151,8 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
         (K [nu, nx], S [nx, nx]) with u = -K x.
 
     Raises:
-        ShapeError, WeightError, NotStabilizableError, SolverError.
+        ShapeError, DTypeError (complex input), NonFiniteError, WeightError,
+        NotStabilizableError, SolverError.
     """
     A, B, Q, R = _checked_problem(A, B, Q, R, discrete=True)
     try:
@@ -140,7 +176,7 @@ def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
 
 def _stack(M, N, shape, name):
     """A single matrix broadcast to [N, *shape], or a checked [N, *shape] stack."""
-    M = np.asarray(M, dtype=float)
+    M = np.asarray(expect_real(M, name), dtype=float)
     if M.shape == shape:
         return np.broadcast_to(M, (N, *shape))
     if M.shape != (N, *shape):
@@ -161,7 +197,7 @@ def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndar
         sum_{k<N} x'Q_k x + u'R_k u + x_N' Qf x_N, and x_k' Ss[k] x_k is the
         cost-to-go.
     """
-    As_arr, Bs_arr = np.asarray(As, dtype=float), np.asarray(Bs, dtype=float)
+    As_arr, Bs_arr = np.asarray(expect_real(As, "As"), dtype=float), np.asarray(expect_real(Bs, "Bs"), dtype=float)
     if N is None:
         for M in (As_arr, Bs_arr, np.asarray(Qs), np.asarray(Rs)):
             if M.ndim == 3:
@@ -177,12 +213,15 @@ def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndar
     Bs_arr = _stack(Bs_arr, N, (nx, nu), "Bs")
     Qs_arr = _stack(Qs, N, (nx, nx), "Qs")
     Rs_arr = _stack(Rs, N, (nu, nu), "Rs")
+    checked = []
     for name, stack_, n, definite in (("Qs", Qs_arr, nx, False), ("Rs", Rs_arr, nu, True)):
+        # The checked (symmetrised, rounding-clipped) weights are the ones used.
         if stack_.strides[0] == 0:
-            check_weight(stack_[0], n, name, definite=definite)
+            checked.append(np.broadcast_to(check_weight(stack_[0], n, name, definite=definite), stack_.shape))
         else:
-            for k in range(N):
-                check_weight(stack_[k], n, f"{name}[{k}]", definite=definite)
+            checked.append(np.stack([check_weight(stack_[k], n, f"{name}[{k}]", definite=definite)
+                                     for k in range(N)]))
+    Qs_arr, Rs_arr = checked
     Qf = check_weight(Qf, nx, "Qf", definite=False)
     Ks = np.empty((N, nu, nx))
     Ss = np.empty((N + 1, nx, nx))

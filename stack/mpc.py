@@ -27,10 +27,21 @@ bounds, then with joint limits 2 N nx soft-limit rows and N nx slack bounds.
 (LTI) or also ``Ax=`` through a precomputed map from the (A_k, B_k) blocks to
 CSC positions (LTV), and warm-starts OSQP from the shifted previous solution.
 
-If OSQP does not report ``solved`` (infeasible, iteration limit, NaN), the
+If OSQP does not report ``solved`` (infeasible, iteration limit, NaN), or
+rejects a step's data (``update`` of a bound pair with l > u -- which is what a
+state with |x| >= 1e30, OSQP's infinity, produces -- or of non-finite numbers,
+in which case OSQP would keep, and solve, the previous step's problem), the
 output falls back to clipped LQR, u = clip(ubar_0 - K (x - xbar_0)) with K the
-infinite-horizon gain of the first stage, and the step's ``MPCInfo`` says so.
-The torque is always clipped into its bounds.
+infinite-horizon gain of the first stage, and the step's ``MPCInfo`` says so
+(``fallback=True``, ``status`` names the reason).  The torque is always
+clipped into its bounds.
+
+Bounds are checked when the controller is built: torque bounds (the
+dynamics' ``u_lower``/``u_upper``) and state limits (``x_lower``/``x_upper``)
+are numbers with lower <= upper, where -inf as a lower or +inf as an upper
+bound means "no bound on that side" (e.g. unlimited joint velocities, or a
+linear model without torque limits); NaN and infinities on the wrong side are
+refused with a ``LimitError``.
 """
 
 from __future__ import annotations
@@ -41,12 +52,47 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from armstack.models.errors import ShapeError
-from armstack.stack._checks import expect_option, expect_positive, expect_positive_int, expect_vector
+from armstack.models.errors import ShapeError, SolverError
+from armstack.stack._checks import (expect_bounds, expect_option, expect_positive, expect_positive_int,
+                                    expect_vector)
 from armstack.stack.lqr import check_weight, dlqr
 
 MODES = ("lti", "ltv")
 LINEARIZE_ABOUT = ("reference", "previous")
+# OSQP's infinity: bounds beyond it are clipped to it (osqp.OSQP.update, OSQP_INFTY).
+OSQP_INFTY = 1e30
+_OSQP_ERRORS = tuple(e for e in (getattr(osqp, "OSQPException", None),) if e is not None)
+
+
+def _bad_vectors(q, l, u, row_name=lambda i: f"row {i}"):  # noqa: E741
+    """Why OSQP would refuse the vectors q, l, u (any may be None), or None.
+
+    OSQP clips l to >= -OSQP_INFTY and u to <= OSQP_INFTY, then requires
+    l <= u row by row; a NaN bound or cost entry is refused here as well (OSQP
+    would take it and iterate on NaN).
+    """
+    if q is not None and not np.all(np.isfinite(q)):
+        i = int(np.argmax(~np.isfinite(q)))
+        return f"non-finite cost vector entry q[{i}] = {float(q[i])!r}"
+    for name, v in (("l", l), ("u", u)):
+        if v is not None and np.any(np.isnan(v)):
+            i = int(np.argmax(np.isnan(v)))
+            return f"NaN bound {name}[{i}] ({row_name(i)})"
+    if l is not None and u is not None:
+        lc, uc = np.maximum(l, -OSQP_INFTY), np.minimum(u, OSQP_INFTY)
+        crossed = lc > uc
+        if crossed.any():
+            i = int(np.argmax(crossed))
+            li, ui = float(l[i]), float(u[i])
+            if li == ui:
+                detail = f"l[{i}] = u[{i}] = {li:.6g} lies beyond OSQP's infinity {OSQP_INFTY:g}"
+            elif li <= ui:
+                detail = (f"l[{i}] = {li:.6g}, u[{i}] = {ui:.6g}: clipped to OSQP's infinity "
+                          f"{OSQP_INFTY:g}, u falls below l")
+            else:
+                detail = f"l[{i}] = {li:.6g} > u[{i}] = {ui:.6g}"
+            return f"{detail} ({row_name(i)})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -54,7 +100,9 @@ class MPCInfo:
     """Diagnostics of one MPC step.
 
     Attributes:
-        status: OSQP status string ("solved", "primal infeasible", ...).
+        status: OSQP status string ("solved", "primal infeasible", ...), or
+            "update rejected: ..." naming the data OSQP would not take (the QP
+            was then not solved).
         iterations: OSQP iterations.
         solve_time_s: OSQP solve + polish time (s), as OSQP measures it.
         fallback: True when the output is the clipped-LQR fallback.
@@ -85,8 +133,15 @@ class MPC:
             "previous" (the shifted previous solution).
         x_lower, x_upper: [nx] optional state limits (joint positions and
             velocities); soft with slack penalties rho (quadratic) and rho1 (L1)
-            unless ``soft_limits=False``.
+            unless ``soft_limits=False``.  -inf / +inf entries mean no limit.
         osqp_settings: overrides of the OSQP settings.
+
+    Raises:
+        ShapeError: wrong sizes.  LimitError: a NaN bound, +inf as a lower or
+            -inf as an upper bound, or lower > upper (torque bounds of
+            ``dynamics`` or state limits), naming the entry.  WeightError,
+            NotStabilizableError, SolverError: from the weights and the LQR
+            terminal cost, or OSQP refusing the QP at setup.
     """
 
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, mode: str = "lti",
@@ -100,10 +155,13 @@ class MPC:
         self.linearize_about = expect_option(linearize_about, LINEARIZE_ABOUT, "linearize_about")
         self.Q = check_weight(Q, nx, "Q", definite=False)
         self.R = check_weight(R, nu, "R", definite=True)
-        self.u_lower = np.asarray(dynamics.u_lower, dtype=float)
-        self.u_upper = np.asarray(dynamics.u_upper, dtype=float)
+        self.u_lower, self.u_upper = expect_bounds(dynamics.u_lower, dynamics.u_upper, nu, ("u_lower", "u_upper"))
         self.x_goal = np.zeros(nx) if x_goal is None else expect_vector(x_goal, nx, "x_goal")
         self.u_goal = np.zeros(nu) if u_goal is None else expect_vector(u_goal, nu, "u_goal")
+        self.has_limits = x_lower is not None or x_upper is not None
+        x_lower = np.full(nx, -np.inf) if x_lower is None else x_lower
+        x_upper = np.full(nx, np.inf) if x_upper is None else x_upper
+        self.x_lower, self.x_upper = expect_bounds(x_lower, x_upper, nx, ("x_lower", "x_upper"))
         A, B = dynamics.derivatives(self.x_goal, self.u_goal)
         self._A0, self._B0 = A, B
         if P is None:
@@ -111,11 +169,6 @@ class MPC:
         else:
             self._K_goal = None
         self.P = check_weight(P, nx, "P", definite=False)
-        self.has_limits = x_lower is not None or x_upper is not None
-        self.x_lower = np.full(nx, -np.inf) if x_lower is None else np.asarray(x_lower, dtype=float)
-        self.x_upper = np.full(nx, np.inf) if x_upper is None else np.asarray(x_upper, dtype=float)
-        if self.x_lower.shape != (nx,) or self.x_upper.shape != (nx,):
-            raise ShapeError(f"x_lower/x_upper: expected ({nx},), got {self.x_lower.shape}/{self.x_upper.shape}")
         self.soft = bool(soft_limits)
         self.rho = expect_positive(rho, "rho")
         self.rho1 = expect_positive(rho1, "rho1", allow_zero=True)
@@ -202,7 +255,14 @@ class MPC:
         self._Amat.data[:] = self._coo_vals[self._csc_from_coo]
         q, l, u = self._vectors(self.x_goal, xbar, ubar, np.zeros((N, nx)), xbar, ubar)
         self._solver = osqp.OSQP()
-        self._solver.setup(self._Pmat, q, self._Amat, l, u, **self._settings)
+        bad = _bad_vectors(q, l, u, row_name=self._row_name)
+        if bad is None:
+            try:
+                self._solver.setup(self._Pmat, q, self._Amat, l, u, **self._settings)
+            except (*_OSQP_ERRORS, ValueError) as exc:  # OSQP's data validation, with an exit code
+                bad = f"OSQP setup failed ({type(exc).__name__} {exc})"
+        if bad is not None:
+            raise SolverError(f"MPC: OSQP refused the QP at the goal x_goal = {self.x_goal.tolist()}: {bad}")
         self._lin = (xbar, ubar, np.zeros((N, nx)))
 
     def _set_AB(self, As, Bs):
@@ -249,7 +309,9 @@ class MPC:
             us_ref: [N, nu] reference torques (default ``u_goal``).
 
         Returns:
-            (u [nu] within the bounds, ``MPCInfo``).
+            (u [nu] within the bounds, ``MPCInfo``).  Unless OSQP took the
+            step's data and reported ``solved``, u is the clipped-LQR fallback
+            and ``info.fallback`` is True.
         """
         N, nx, nu = self.N, self.nx, self.nu
         x = expect_vector(x, nx, "x")
@@ -259,6 +321,7 @@ class MPC:
         if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
             raise ShapeError(f"reference: expected xs_ref ({N + 1}, {nx}) and us_ref ({N}, {nu}), "
                              f"got {xs_ref.shape} and {us_ref.shape}")
+        rejected = None  # why OSQP did not take this step's data, if it did not
         if self.mode == "lti":
             xbar, ubar, c = self._lin
         else:
@@ -270,25 +333,35 @@ class MPC:
             nxt = np.array([self.dyn.step(xk, uk) for xk, uk in zip(xbar[:N], ubar)])
             c = nxt - xbar[1:]
             self._set_AB(fxs, fus)
-            self._solver.update(Ax=self._coo_vals[self._csc_from_coo])
+            rejected = self._update(Ax=self._coo_vals[self._csc_from_coo])
             self._lin = (xbar, ubar, c)
-        if self.mode == "lti" and regulate:
+        if rejected is None and self.mode == "lti" and regulate:
             # Regulating to the goal: only the initial-state rows change.
             if self._lti_vectors is None:
-                self._lti_vectors = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
-                self._solver.update(q=self._lti_vectors[0])
-            _, l, u = self._lti_vectors
-            l[:nx] = u[:nx] = x - xbar[0]
-            self._solver.update(l=l, u=u)
-        else:
+                vectors = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
+                rejected = self._update(q=vectors[0])
+                self._lti_vectors = vectors if rejected is None else None
+            if rejected is None:
+                _, l, u = self._lti_vectors
+                l[:nx] = u[:nx] = x - xbar[0]
+                rejected = self._update(l=l, u=u)
+        elif rejected is None:
             q, l, u = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
-            self._solver.update(q=q, l=l, u=u)
             self._lti_vectors = None
-        if self._z_prev is not None:
-            self._solver.warm_start(x=self._shift(self._z_prev))
-        res = self._solver.solve(raise_error=False)
-        status = res.info.status
-        ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
+            rejected = self._update(q=q, l=l, u=u)
+        if rejected is not None:
+            # OSQP kept (part of) an earlier problem: never solve or report it.
+            # The next step sends every vector again.
+            self._lti_vectors = None
+            res, status, ok = None, f"update rejected: {rejected}", False
+        else:
+            if self._z_prev is not None:
+                code = self._solver.warm_start(x=self._shift(self._z_prev))
+                if code not in (None, 0):  # a refused warm start only costs iterations
+                    self._z_prev = None
+            res = self._solver.solve(raise_error=False)
+            status = res.info.status
+            ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
         if ok:
             du0 = res.x[self.nX : self.nX + nu]
             u_cmd = ubar[0] + du0
@@ -298,14 +371,61 @@ class MPC:
             u_cmd = self._fallback(x, xbar[0], ubar[0])
             self._z_prev = None
         u_cmd = np.clip(u_cmd, self.u_lower, self.u_upper)
-        active = bool(np.any(u_cmd <= self.u_lower + 1e-6 * (1 + abs(self.u_lower)))
-                      or np.any(u_cmd >= self.u_upper - 1e-6 * (1 + abs(self.u_upper))))
-        # OSQP's solve time excludes solution polishing; report both together.
-        solver_time = float(res.info.solve_time) + float(getattr(res.info, "polish_time", 0.0) or 0.0)
-        info = MPCInfo(status=status, iterations=int(res.info.iter), solve_time_s=solver_time,
-                       fallback=not ok, bound_active=active,
-                       objective=float(res.info.obj_val) if ok else float("nan"))
+        active = self._at_bound(u_cmd)
+        if res is None:
+            iterations, solver_time, objective = 0, 0.0, float("nan")
+        else:
+            iterations = int(res.info.iter)
+            # OSQP's solve time excludes solution polishing; report both together.
+            solver_time = float(res.info.solve_time) + float(getattr(res.info, "polish_time", 0.0) or 0.0)
+            objective = float(res.info.obj_val) if ok else float("nan")
+        info = MPCInfo(status=status, iterations=iterations, solve_time_s=solver_time, fallback=not ok,
+                       bound_active=active, objective=objective)
         return u_cmd, info
+
+    def _at_bound(self, u) -> bool:
+        """Some torque is at a (finite) bound, within 1e-6 relative."""
+        has_lo, has_hi = np.isfinite(self.u_lower), np.isfinite(self.u_upper)
+        lo, hi = np.where(has_lo, self.u_lower, 0.0), np.where(has_hi, self.u_upper, 0.0)
+        at_lo = has_lo & (u <= lo + 1e-6 * (1 + np.abs(lo)))
+        at_hi = has_hi & (u >= hi - 1e-6 * (1 + np.abs(hi)))
+        return bool(np.any(at_lo) or np.any(at_hi))
+
+    def _update(self, **data) -> str | None:
+        """``OSQP.update(**data)``; None if OSQP took the data, else why not.
+
+        osqp 1.x's ``update`` returns None and only prints OSQP's exit flag
+        ("ERROR in osqp_update_data_vec: Problem data validation."), keeping
+        the previous data: the data are therefore validated here first, as
+        OSQP validates them (bounds clipped to +-OSQP_INFTY, then l <= u),
+        and a raised error or a non-zero returned exit flag is also a refusal.
+        """
+        bad = _bad_vectors(data.get("q"), data.get("l"), data.get("u"), row_name=self._row_name)
+        if bad is None and "Ax" in data and not np.all(np.isfinite(data["Ax"])):
+            i = int(np.argmax(~np.isfinite(data["Ax"])))
+            bad = f"non-finite dynamics Jacobian entry {float(data['Ax'][i])!r} (A data position {i})"
+        if bad is not None:
+            return bad
+        try:
+            code = self._solver.update(**data)
+        except (*_OSQP_ERRORS, ValueError, TypeError) as exc:
+            return f"OSQP update raised {type(exc).__name__}: {exc}"
+        if code not in (None, 0):
+            return f"OSQP update returned exit flag {code!r}"
+        return None
+
+    def _row_name(self, i: int) -> str:
+        """What constraint row i of the QP is, for messages."""
+        N, nx, nu = self.N, self.nx, self.nu
+        if i < nx:
+            return f"row {i}: initial state x[{i}]"
+        if i < (N + 1) * nx:
+            k, j = divmod(i - nx, nx)
+            return f"row {i}: dynamics of step {k}, state {j}"
+        if i < self._row_x:
+            k, j = divmod(i - self._row_u, nu)
+            return f"row {i}: torque bound of step {k}, joint {j}"
+        return f"row {i}: state limit"
 
     def _fallback(self, x, xbar0, ubar0):
         """Clipped LQR about the first stage."""
@@ -317,7 +437,12 @@ class MPC:
                 K = np.zeros((self.nu, self.nx))
         else:
             K = self._K_goal
-        return np.clip(ubar0 - K @ (x - xbar0), self.u_lower, self.u_upper)
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = ubar0 - K @ (x - xbar0)
+        # A state far beyond any model (|x| near the float limit) can overflow to
+        # inf - inf; such a torque is undefined, so it falls back to ubar0.
+        u = np.where(np.isnan(u), ubar0, u)
+        return np.clip(u, self.u_lower, self.u_upper)
 
     def _shift(self, z):
         """Warm start: the previous solution advanced by one step."""

@@ -69,9 +69,18 @@ class Problem:
         return float(self.running.values(xs[: self.N], us).sum() + self.terminal.values(xs[self.N :], None).sum())
 
     def goal_error(self, xs) -> float:
-        """Error of the final state under the spec's goal definition."""
+        """Error of the final state x_N = xs[-1] under the spec's goal definition:
+        |p_frame(q_N) - target| (m) for a frame translation, |x_N - target|
+        for a state goal.
+
+        Returns nan when there is no goal or x_N is not finite (a diverged
+        rollout has no goal error); a report writes nan as null.
+        """
+        xs = np.asarray(xs, dtype=float)
+        if not self.goal or xs.ndim != 2 or len(xs) == 0:
+            return float("nan")
         xN = xs[-1]
-        if not self.goal:
+        if not np.all(np.isfinite(xN)):
             return float("nan")
         if self.goal.get("type") == "frame_translation":
             p = self.arm.frame_position(xN[: self.arm.nq], self.goal["frame"])
@@ -79,7 +88,14 @@ class Problem:
         return float(np.linalg.norm(xN - np.asarray(self.goal["target"], dtype=float)))
 
     def max_abs_u_over_limit(self, us) -> float:
-        """max over k, i of how far |u| exceeds the bounds (0 when within)."""
+        """max over k, i of how far u exceeds its bounds (0 when within), in
+        the units of u; nan when us holds a non-finite entry (NaN would
+        otherwise compare as "within")."""
+        us = np.asarray(us, dtype=float)
+        if us.size == 0:
+            return 0.0
+        if not np.all(np.isfinite(us)):
+            return float("nan")
         over = np.maximum(us - self.u_upper, self.u_lower - us)
         return float(max(0.0, np.max(over)))
 
@@ -106,14 +122,82 @@ def _vector(spec, path, n) -> np.ndarray:
     return arr
 
 
+def _spec_urdf(value, spec_dir: Path | None) -> Path:
+    """The file a spec's ``robot.urdf`` names: an absolute path, or a path
+    relative to the spec file's folder, else to example-robot-data's robots folder."""
+    if not isinstance(value, str) or not value.strip():
+        raise SpecError(f"problem spec: robot.urdf: expected a path to a .urdf file, got {value!r}")
+    path = Path(value)
+    if path.is_absolute():
+        candidates = [path]
+    else:
+        candidates = ([spec_dir / path] if spec_dir is not None else []) + [models.registry.robots_dir() / path]
+    for cand in candidates:
+        if cand.is_file():
+            return cand
+    looked = ", ".join(repr(str(c)) for c in candidates)
+    raise SpecError(f"problem spec: robot.urdf {value!r} not found (looked at {looked})")
+
+
+def _load_spec_arm(robot: dict, spec_dir: Path | None):
+    """The arm a spec's ``robot`` entry names, loaded once, with no torque
+    limits yet (the spec's control bounds give them)."""
+    if not isinstance(robot, dict):
+        raise SpecError(f"problem spec: robot: expected an object, got {robot!r}")
+    name, urdf = robot.get("name"), robot.get("urdf")
+    if name is None and urdf is None:
+        raise SpecError("problem spec: missing field 'robot.name'")
+    if name is not None and not isinstance(name, str):
+        raise SpecError(f"problem spec: robot.name: expected an example-robot-data name, got {name!r}")
+    locked = None
+    if robot.get("locked_joints") is not None:
+        entries = robot["locked_joints"]
+        try:
+            locked = {str(j["name"]): float(j["value"]) for j in entries}
+        except (TypeError, KeyError, ValueError) as exc:
+            raise SpecError(f"problem spec: robot.locked_joints: expected a list of {{name, value}}, "
+                            f"got {entries!r}") from exc
+    urdf_path = None if urdf is None else _spec_urdf(urdf, spec_dir)
+    if name is not None and urdf_path is not None and name in models.registry.known_names() \
+            and not models.registry.urdf_agrees(name, urdf_path):
+        raise SpecError(
+            f"problem spec: robot.name {name!r} and robot.urdf {urdf!r} disagree: example-robot-data's "
+            f"{name!r} is {models.registry.name_urdf(name)!r} (a copy keeps its file name)"
+        )
+    # One load, unbounded: the torque limits are derived from control_bounds.
+    if name is not None:
+        arm = models.load_arm(name, urdf=urdf_path, locked_joints=locked, torque_limits=np.inf)
+    else:
+        arm = models.load_arm(urdf_path, locked_joints=locked, torque_limits=np.inf)
+    names = robot.get("joint_names")
+    if names is not None and list(names) != list(arm.joint_names):
+        missing = [n for n in arm.joint_names if n not in names]
+        extra = [n for n in names if n not in arm.joint_names]
+        detail = (f"; missing {missing}" if missing else "") + (f"; not joints of the model {extra}" if extra else "")
+        raise SpecError(f"problem spec: robot.joint_names {list(names)} do not match the arm's "
+                        f"{list(arm.joint_names)} (q order){detail or '; same joints, other order'}")
+    return arm
+
+
 def load_problem(spec) -> Problem:
     """Build a ``Problem`` from a problem-spec JSON file, its text, or a dict.
 
+    The robot is ``robot.name`` (a curated arm or any fixed-base
+    example-robot-data robot, see ``models.load_arm``), loaded from
+    ``robot.urdf`` when given: a path relative to the spec file's folder, or
+    else to example-robot-data's robots folder, which must be the name's URDF
+    or a copy of it (same file name).  ``robot.locked_joints`` (when present)
+    replaces the arm's default locks; ``joint_names`` and ``gravity`` are
+    checked against the model.  The arm's torque limits
+    are ``max(|lower|, |upper|)`` of ``control_bounds``.
+
     Raises:
-        SpecError: missing fields, wrong lengths, unknown cost types, frames,
-            joints or integrators, N or dt out of range; the message names the
-            field.
+        SpecError: missing fields, wrong lengths, unknown or floating-base
+            robots, a name and a URDF that disagree, unknown cost types,
+            frames, joints or integrators, N or dt out of range; the message
+            names the field.
     """
+    spec_dir = None
     if isinstance(spec, (str, Path)) and not str(spec).lstrip().startswith("{"):
         path = Path(spec)
         if not path.is_file():
@@ -122,29 +206,24 @@ def load_problem(spec) -> Problem:
             spec = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise SpecError(f"problem spec {str(path)!r} is not valid JSON: {exc}") from exc
+        spec_dir = path.resolve().parent
     elif isinstance(spec, str):
         spec = json.loads(spec)
     if not isinstance(spec, dict):
         raise SpecError(f"problem spec: expected a JSON object, got {type(spec).__name__}")
     robot = _get(spec, "robot")
-    locked = {j["name"]: float(j["value"]) for j in robot.get("locked_joints") or []}
     dt = _get(spec, "dynamics.dt")
     N = _get(spec, "dynamics.N")
     if isinstance(N, bool) or not isinstance(N, int) or N < 1:
         raise SpecError(f"problem spec: dynamics.N: expected an integer >= 1, got {N!r}")
     try:
-        name = _get(spec, "robot.name")
-        # Bounds are given by the spec; load with them so the arm's limits agree.
-        arm0 = models.load_arm(name, locked_joints=locked)
+        arm0 = _load_spec_arm(robot, spec_dir)
         lower = _vector(spec, "control_bounds.lower", arm0.nu)
         upper = _vector(spec, "control_bounds.upper", arm0.nu)
         if np.any(lower >= upper):
             i = int(np.argmax(lower >= upper))
             raise SpecError(f"problem spec: control_bounds: lower[{i}] = {lower[i]} >= upper[{i}] = {upper[i]}")
-        arm = models.load_arm(name, locked_joints=locked, torque_limits=np.maximum(np.abs(lower), np.abs(upper)))
-        names = robot.get("joint_names")
-        if names is not None and list(names) != list(arm.joint_names):
-            raise SpecError(f"problem spec: robot.joint_names {names} do not match the arm's {list(arm.joint_names)}")
+        arm = arm0.with_torque_limits(np.maximum(np.abs(lower), np.abs(upper)), source="problem spec control_bounds")
         gravity = robot.get("gravity")
         if gravity is not None and not np.allclose(gravity, arm.gravity_vector):
             raise SpecError(f"problem spec: robot.gravity {gravity} differs from the model's {arm.gravity_vector.tolist()}")

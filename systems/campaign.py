@@ -1,13 +1,15 @@
 """Monte-Carlo robustness runs: one closed loop per (task, controller, fault
 level, seed), a pure function of its description so that it gives the same
-result wherever it runs (a Dask worker or this process)."""
+result wherever it runs (a Dask worker or this process); ``run_campaign`` runs
+them all, on a Dask cluster or serially."""
 
 from __future__ import annotations
 
 import numpy as np
+from tqdm import tqdm
 
 from armstack import models
-from armstack.models.errors import SimulationError
+from armstack.models.errors import SchedulerError, SimulationError
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
@@ -105,3 +107,65 @@ def campaign_specs(tasks, controllers, levels, runs_per_level: int, seed: int, d
                     specs.append({"task": task, "controller": name, "level": float(level),
                                   "seed": int(seed * 1_000_003 + len(specs)), "duration": float(duration)})
     return specs
+
+
+def connect(scheduler: str, *, timeout: float = 5.0):
+    """A Dask ``distributed.Client`` of the scheduler at ``scheduler``.
+
+    Args:
+        scheduler: its address, e.g. ``"tcp://10.0.0.5:8786"``.
+        timeout: seconds to wait for it to answer.
+
+    Raises:
+        SchedulerError: the address is malformed, or nothing answers there
+            within ``timeout`` (a closed port is retried until then).
+    """
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=timeout)
+    except ValueError as exc:  # Dask's own address parsing: no port, unknown scheme
+        raise SchedulerError(f"Dask scheduler {scheduler!r}: not a scheduler address ({exc})") from None
+    except (OSError, TimeoutError) as exc:  # refused connections are retried until the timeout
+        raise SchedulerError(f"Dask scheduler {scheduler!r}: no answer within {timeout:g} s ({exc})") from None
+
+
+def run_campaign(specs, *, scheduler: str | None = None, workers: int = 2, serial: bool = False,
+                 progress: bool = True, timeout: float = 5.0) -> list[dict]:
+    """Results of ``run_one`` for every spec, in spec order.
+
+    Args:
+        specs: run descriptions (``campaign_specs``).
+        scheduler: address of a running Dask scheduler; None starts a local
+            cluster of ``workers`` processes on 127.0.0.1.
+        workers: local cluster worker processes.
+        serial: run in this process, without Dask.
+        progress: show a progress bar.
+        timeout: seconds to wait for ``scheduler`` to answer.
+
+    Raises:
+        SchedulerError: ``scheduler`` cannot be reached (see ``connect``).
+    """
+    if serial:
+        return [run_one(s) for s in tqdm(specs, desc="runs", disable=None if progress else True)]
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        client = connect(scheduler, timeout=timeout)
+    try:
+        futures = client.map(run_one, specs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results = [None] * len(specs)
+        done = as_completed(futures)
+        for fut in tqdm(done, total=len(futures), desc="runs", disable=None if progress else True):
+            results[index[fut.key]] = fut.result()
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -21,23 +21,61 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from armstack.models._validate import expect_positive, expect_vector
-from armstack.models.errors import SimulationError
-from armstack.systems.plant import add_arm_plant
+from armstack.models._validate import expect_finite, expect_positive, expect_vector
+from armstack.models.errors import ParameterError, ShapeError, SimulationError
+from armstack.systems.plant import add_arm_plant, check_time_step
 
 
 @dataclass(frozen=True)
 class TorquePulse:
-    """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration)."""
+    """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration).
+
+    Checked when made: ``start`` a finite time >= 0 (s), ``duration`` > 0 (s;
+    ``inf`` for a load that never ends), ``tau`` a non-empty sequence of finite
+    torques, stored as a tuple of floats; its length is checked against the
+    plant's nv when the pulse is wired (``build_closed_loop``).
+
+    Raises:
+        ParameterError: a bad start or duration.  ShapeError, NonFiniteError:
+            a bad tau.  (Each names the field and its value.)
+    """
 
     start: float
     duration: float
     tau: tuple[float, ...]
 
+    def __post_init__(self):
+        start = _pulse_number(self.start, "start")
+        duration = _pulse_number(self.duration, "duration")
+        if not (np.isfinite(start) and start >= 0):
+            raise ParameterError(f"TorquePulse.start: expected a finite time >= 0 (s), got {self.start!r}")
+        if not duration > 0:  # NaN fails too
+            raise ParameterError(f"TorquePulse.duration: expected a time > 0 (s; inf for no end), "
+                                 f"got {self.duration!r}")
+        try:
+            tau = np.asarray(self.tau, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"TorquePulse.tau: expected a sequence of torques (N·m), got {self.tau!r}") from exc
+        if tau.ndim != 1 or tau.size == 0:
+            raise ShapeError(f"TorquePulse.tau: expected a non-empty sequence of torques (N·m), got shape {tau.shape}")
+        expect_finite(tau, "TorquePulse.tau")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "tau", tuple(float(t) for t in tau))
+
     @classmethod
     def steady(cls, tau, start: float = 0.0) -> TorquePulse:
         """A steady load ``tau`` [nv] (N·m) from ``start`` on."""
-        return cls(float(start), 1e9, tuple(float(t) for t in tau))
+        return cls(start, 1e9, tuple(tau))
+
+
+def _pulse_number(value, field: str) -> float:
+    if isinstance(value, bool):
+        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}") from exc
 
 
 @dataclass
@@ -78,15 +116,20 @@ class Trace:
 
 
 def _pulses_source(pulses, nv):
-    """A zero-order-hold trajectory of the summed pulses [nv]."""
-    edges = sorted({0.0} | {p.start for p in pulses} | {p.start + p.duration for p in pulses})
+    """A zero-order-hold trajectory of the summed pulses [nv].
+
+    Pulse edges are rounded to the nanosecond, since Drake wants breaks at
+    least 2.2e-16 s apart (a pulse shorter than 0.5 ns vanishes); a pulse
+    without end (duration inf) adds no break."""
+    spans = [(round(p.start, 9), round(p.start + p.duration, 9), np.asarray(p.tau, dtype=float)) for p in pulses]
+    edges = sorted({0.0} | {a for a, _, _ in spans} | {b for _, b, _ in spans if np.isfinite(b)})
     breaks = edges + [edges[-1] + 1.0]
     values = []
     for t in breaks:
         tau = np.zeros(nv)
-        for p in pulses:
-            if p.start <= t < p.start + p.duration:
-                tau += np.asarray(p.tau, dtype=float)
+        for a, b, pulse_tau in spans:
+            if a <= t < b:
+                tau += pulse_tau
         values.append(tau)
     return PiecewisePolynomial.ZeroOrderHold(breaks, np.array(values).T)
 
@@ -113,7 +156,7 @@ def build_closed_loop(
         controller: a ``systems.controllers.SampledController`` block.
         plant_arm: the simulated arm, if it differs from the controller's
             (default ``arm``); its torque limits saturate the plant input.
-        time_step: plant time step (s); 0 for a continuous plant.
+        time_step: plant time step (s); 0 for a continuous plant, else finite > 0.
         x_ref: [nx] constant desired state, for controllers with a
             ``desired_state`` port.
         reference: a ``PiecewisePolynomial`` [nx] desired-state trajectory
@@ -129,13 +172,23 @@ def build_closed_loop(
             and ``torque`` (as feedforward) outputs.
         faults: a ``systems.faults.Faults``: measurement noise, sensor
             dropout, actuator delay, plant friction, payload, disturbances.
+
+    Raises:
+        ParameterError: a negative or non-finite ``time_step``.
+        ShapeError: a disturbance whose tau is not [nv] of the plant arm
+            (TypeError: a disturbance that is not a ``TorquePulse``).
     """
+    time_step = check_time_step(time_step)  # before Drake, which aborts on a negative step
     plant_arm = arm if plant_arm is None else plant_arm
     nx, nu = arm.nq + arm.nv, arm.nu
-    builder = DiagramBuilder()
     if faults is not None:
         payload = faults.payload if faults.payload is not None else payload
         disturbances = tuple(disturbances) + tuple(faults.disturbances)
+    for p in disturbances:
+        if not isinstance(p, TorquePulse):
+            raise TypeError(f"disturbances: expected TorquePulse entries, got {p!r}")
+        expect_vector(p.tau, plant_arm.nv, "TorquePulse.tau")
+    builder = DiagramBuilder()
     handles = add_arm_plant(builder, plant_arm, time_step=time_step, payload=payload,
                             friction=None if faults is None or not np.any(faults.friction) else faults.friction)
     plant = handles.plant
@@ -183,8 +236,6 @@ def build_closed_loop(
         ref_port = src.get_output_port()
         builder.Connect(ref_port, controller.get_desired_state_input_port())
     if disturbances:
-        for p in disturbances:
-            expect_vector(p.tau, plant_arm.nv, "TorquePulse.tau")
         dist = builder.AddNamedSystem("disturbance", TrajectorySource(_pulses_source(disturbances, plant_arm.nv)))
         builder.Connect(dist.get_output_port(), plant.get_applied_generalized_force_input_port())
 

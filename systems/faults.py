@@ -17,6 +17,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from armstack.models.errors import ParameterError
+
+
+def _floats(value) -> np.ndarray | None:
+    """``value`` as a float array, or None if it is not numeric."""
+    if isinstance(value, bool):
+        return None
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
 
 def _sample_rng(seed: int, k: int) -> np.random.Generator:
     """The generator of sample k of a seeded stream (independent of call order)."""
@@ -49,16 +61,36 @@ class Faults:
     disturbances: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
+        """Check every field before any of it reaches Drake.
+
+        Raises:
+            ParameterError: a field out of its range, named with its value.
+            TypeError: a disturbance that is not a ``TorquePulse`` (each pulse
+                checks its own fields when made).
+        """
+        from armstack.systems.diagram import TorquePulse
+
         if not (0.0 <= self.dropout_probability < 1.0):
-            raise ValueError(f"dropout_probability: expected in [0, 1), got {self.dropout_probability!r}")
-        if isinstance(self.delay_steps, bool) or int(self.delay_steps) != self.delay_steps or self.delay_steps < 0:
-            raise ValueError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
-        if np.any(np.asarray(self.noise_std) < 0) or not np.all(np.isfinite(self.noise_std)):
-            raise ValueError(f"noise_std: expected finite values >= 0, got {self.noise_std!r}")
-        if np.any(np.asarray(self.friction) < 0) or not np.all(np.isfinite(self.friction)):
-            raise ValueError(f"friction: expected finite values >= 0, got {self.friction!r}")
-        if not self.noise_period > 0:
-            raise ValueError(f"noise_period: expected > 0, got {self.noise_period!r}")
+            raise ParameterError(f"dropout_probability: expected in [0, 1), got {self.dropout_probability!r}")
+        if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer, float))
+                or not np.isfinite(self.delay_steps) or int(self.delay_steps) != self.delay_steps
+                or self.delay_steps < 0):
+            raise ParameterError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
+        if isinstance(self.noise_seed, bool) or not isinstance(self.noise_seed, (int, np.integer)):
+            raise ParameterError(f"noise_seed: expected an integer, got {self.noise_seed!r}")
+        for name in ("noise_std", "friction"):
+            value = getattr(self, name)
+            arr = _floats(value)
+            if arr is None or arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ParameterError(f"{name}: expected finite values >= 0 (a scalar or a vector), got {value!r}")
+        period = _floats(self.noise_period)
+        if period is None or period.ndim != 0 or not (np.isfinite(period) and period > 0):
+            raise ParameterError(f"noise_period: expected a finite period > 0 (s), got {self.noise_period!r}")
+        disturbances = tuple(self.disturbances)
+        for p in disturbances:
+            if not isinstance(p, TorquePulse):
+                raise TypeError(f"disturbances: expected TorquePulse entries, got {p!r}")
+        object.__setattr__(self, "disturbances", disturbances)
 
 
 class MeasurementNoise(LeafSystem):

@@ -16,6 +16,14 @@ draws:
 
 - continuous joints become unbounded revolute joints and locked joints are
   welded at their values (``models.urdf.normalized``, as for Pinocchio);
+  ``arm.locked_joints`` includes the joints locked to resolve mimic couplings,
+  and every <mimic> left is dropped, so Drake adds no coupler constraint the
+  Pinocchio model lacks;
+- <joint> elements are written in Pinocchio's traversal order: Drake numbers
+  the dofs of a tree depth first, children in the order their joints are
+  declared, while Pinocchio's URDF parser visits children in its own order;
+  with the joints reordered, both number the dofs alike and x = [q, v] means
+  the same on both sides for tree-shaped robots (Baxter, Tiago, hands) too;
 - <collision> elements are dropped (no contact is simulated), and so are
   <transmission> elements (actuators are added here, one per movable joint,
   with ``arm.torque_limits`` as effort limits, so none is duplicated);
@@ -47,9 +55,12 @@ import numpy as np
 
 from armstack.models import registry, urdf
 from armstack.models.errors import URDFError
+from armstack.systems.files import sigterm_as_exit
 
-# Bump when the rewriting or conversion changes, so stale cache entries are ignored.
+# Bump when the rewriting or conversion changes, so stale cache entries are ignored
+# (_CACHE_VERSION keys meshes and URDFs, _URDF_VERSION the URDF rewriting alone).
 _CACHE_VERSION = "3"
+_URDF_VERSION = "2"  # 2: joints in Pinocchio's order, <mimic> dropped
 # Mesh formats Drake's Meshcat draws as they are.
 MESHCAT_MESH_SUFFIXES = (".obj", ".gltf")
 # trimesh's colour for geometry that has none (STL): treated as "no colour".
@@ -71,16 +82,18 @@ def default_cache_dir() -> Path:
 
 # --------------------------------------------------------------------- files
 def _atomic_write(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``
+    (removed again on any exception, Ctrl-C and SIGTERM included)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with sigterm_as_exit():
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data.encode() if isinstance(data, str) else data)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
 
 def _file_key(*paths: Path, extra: str = "") -> str:
@@ -275,7 +288,8 @@ def _rgba_material(rgba: str) -> ET.Element:
 
 
 def strip_for_drake(root: ET.Element, *, keep_damping: bool = False) -> ET.Element:
-    """Drop <collision>, <transmission>, joint <dynamics> and <safety_controller> (in place).
+    """Drop <collision>, <transmission>, joint <dynamics>, <safety_controller>
+    and <mimic> (in place).
 
     With ``keep_damping`` the viscous ``damping`` attribute of <dynamics> is
     kept and its other attributes (friction, ...) are dropped.
@@ -291,6 +305,10 @@ def strip_for_drake(root: ET.Element, *, keep_damping: bool = False) -> ET.Eleme
     for joint in root.findall("joint"):
         # Drake warns that it ignores <safety_controller>; armstack uses the arm's limits.
         for extra in joint.findall("safety_controller"):
+            joint.remove(extra)
+        # armstack joints are independent (mimic couplings are locked at load); a
+        # <mimic> would become a coupler constraint the Pinocchio model lacks.
+        for extra in joint.findall("mimic"):
             joint.remove(extra)
         for dyn in joint.findall("dynamics"):
             damping = dyn.get("damping")
@@ -336,6 +354,32 @@ def _rewrite_visuals(root: ET.Element, urdf_path: Path, mesh_dir: Path) -> None:
                 link.insert(index + k, new)
 
 
+def order_joints_like(root: ET.Element, model) -> ET.Element:
+    """Reorder the <joint> elements of ``root`` (in place) into the order in
+    which Pinocchio's ``model`` visits them (its joint and fixed-joint frames);
+    joints the model does not list keep their place after the others.
+
+    Returns:
+        ``root``.
+    """
+    import pinocchio as pin
+
+    rank: dict[str, int] = {}
+    for i, frame in enumerate(model.frames):
+        if frame.type in (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT):
+            rank.setdefault(frame.name, i)
+    elements = root.findall("joint")
+    if not elements:
+        return root
+    first = list(root).index(elements[0])
+    for j in elements:
+        root.remove(j)
+    ordered = sorted(elements, key=lambda j: rank.get(j.get("name"), len(model.frames)))  # stable
+    for k, j in enumerate(ordered):
+        root.insert(first + k, j)
+    return root
+
+
 def mesh_filenames(root: ET.Element) -> list[str]:
     """Every <mesh filename> of the robot (visual and collision), in file order."""
     return [m.get("filename", "") for m in root.iter("mesh")]
@@ -369,7 +413,7 @@ def drake_urdf(
     if not src.is_file():
         raise URDFError(f"URDF file not found: {str(src)!r}")
     locked = json.dumps(sorted((k, float(v)) for k, v in arm.locked_joints.items()))
-    key = _file_key(src, extra=f"|{locked}|{keep_damping}|{visuals}")
+    key = _file_key(src, extra=f"|{locked}|{keep_damping}|{visuals}|urdf{_URDF_VERSION}")
     out = cache / "urdf" / f"{arm.name}-{key}.urdf"
     if out.is_file():
         try:
@@ -379,6 +423,7 @@ def drake_urdf(
             pass  # damaged cache entry: write it again
     root = urdf.normalized(urdf.read_urdf(src), arm.locked_joints)
     strip_for_drake(root, keep_damping=keep_damping)
+    order_joints_like(root, arm.model)
     if visuals:
         _rewrite_visuals(root, src, cache / "meshes")
     else:
@@ -493,6 +538,27 @@ def arm_dof_indices(plant, arm, model_instance=None) -> tuple[np.ndarray, np.nda
     )
 
 
+def check_time_step(time_step) -> float:
+    """``time_step`` as a float: 0 (a continuous plant) or a finite step > 0 (s).
+
+    Checked before Drake sees it: MultibodyPlant aborts the process on a
+    negative step.
+
+    Raises:
+        ParameterError: "time_step: expected a finite number >= 0 ..., got -1.0".
+    """
+    from armstack.models.errors import ParameterError
+
+    try:
+        value = float(time_step) if not isinstance(time_step, (bool, str, bytes)) else None
+    except (TypeError, ValueError):
+        value = None
+    if value is None or not np.isfinite(value) or value < 0:
+        raise ParameterError(f"time_step: expected a finite number >= 0 (0 for a continuous plant), "
+                             f"got {time_step!r}")
+    return value
+
+
 def add_arm_plant(
     builder,
     arm,
@@ -525,9 +591,11 @@ def add_arm_plant(
 
     Raises:
         URDFError: the URDF or a mesh cannot be prepared or parsed.
+        ParameterError: ``time_step`` negative or not finite.
     """
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
+    time_step = check_time_step(time_step)
     path = drake_urdf(arm, cache_dir=cache_dir)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
     plant.set_name("plant")
@@ -558,6 +626,7 @@ def make_arm_plant(
     """
     from pydrake.multibody.plant import MultibodyPlant
 
+    time_step = check_time_step(time_step)
     path = drake_urdf(arm, cache_dir=cache_dir, visuals=False)
     plant = MultibodyPlant(time_step)
     plant.set_name("plant")
@@ -571,11 +640,13 @@ __all__ = [
     "ArmPlant",
     "add_arm_plant",
     "arm_dof_indices",
+    "check_time_step",
     "convert_mesh",
     "decimate",
     "default_cache_dir",
     "drake_urdf",
     "make_arm_plant",
+    "order_joints_like",
     "resolve_mesh_filename",
     "strip_for_drake",
 ]

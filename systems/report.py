@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from armstack.models.errors import OutputPathError
+from armstack.systems import cli
 from armstack.systems.files import atomic_write, atomic_write_text, check_writable
 
 
@@ -26,7 +27,7 @@ def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str
     parser.add_argument("--html", default=f"out/{name}.html", help="Meshcat replay path ('' for none)")
     parser.add_argument("--plot", default=f"out/{name}.png", help="plot path ('' for none)")
     parser.add_argument("--json", default=f"out/{name}.json", help="metrics path ('' for none)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--seed", type=cli.seed, default=0, help="seed of every random choice (integer >= 0)")
 
 
 def task_outputs(parser: argparse.ArgumentParser, args) -> dict:

@@ -8,6 +8,7 @@ import pytest
 
 from armstack import models
 from armstack.models import LimitError, NonFiniteError, ShapeError, UnknownNameError, URDFError
+from armstack.models import registry
 from armstack.models.registry import robots_dir
 
 
@@ -198,3 +199,213 @@ def test_bad_discrete_inputs(arms):
         dyn.rollout(np.zeros(12), np.zeros((3, 5)))
     with pytest.raises(ShapeError, match=r"xs: expected \(4, 12\) or \(3, 12\), got \(2, 12\)"):
         dyn.derivatives_along(np.zeros((2, 12)), np.zeros((3, 6)))
+
+
+# --------------------------------------------------- example-robot-data names
+def test_every_fixed_base_loader_is_a_known_name():
+    from example_robot_data.robots_loader import ROBOTS
+
+    fixed = registry.erd_fixed_base_names()
+    assert fixed == sorted(n for n, L in ROBOTS.items() if not L.free_flyer and L.urdf_filename)
+    assert {"kinova", "talos_arm", "ur5", "panda"} <= set(fixed)
+    assert not {"go1", "talos", "anymal", "solo12"} & set(fixed)
+    assert set(registry.known_names()) == set(fixed) | set(registry.registered_names())
+
+
+@pytest.mark.parametrize("name", models.registered_names())
+def test_curated_urdf_is_the_loaders(name):
+    """The registry's curated arms use the URDF their example-robot-data loader uses."""
+    robot = registry.erd_robots()[name]
+    assert robot.urdf == models.ARMS[name].urdf
+    assert robot.urdf_path() == (robots_dir() / models.ARMS[name].urdf).resolve()
+
+
+def test_kinova_loads_with_loader_defaults():
+    kinova = models.load_arm("kinova")
+    assert (kinova.nq, kinova.nv, kinova.nu) == (6, 6, 6)  # continuous joints become revolute: nq == nv
+    assert kinova.ee_frame == "j2s6s200_end_effector"
+    assert kinova.torque_limit_source == "urdf" and np.all(kinova.torque_limits > 0)
+    # KinovaLoader: srdf kinova.srdf, ref_posture "arm_up".
+    np.testing.assert_allclose(kinova.reference_q, [1.5707, 2.618, -1.5707, 3.1415, 2.618, 0.0])
+    assert np.all(np.isfinite(kinova.forward_dynamics(kinova.reference_q, np.zeros(6), np.zeros(6))))
+
+
+def test_talos_arm_drops_mimic_of_fixed_joints():
+    """talos_left_arm.urdf has <mimic> on fixed gripper joints: they constrain
+    nothing, so the arm is its 6 arm joints and the gripper joint."""
+    talos = models.load_arm("talos_arm")
+    assert talos.nq == 7 and talos.joint_names[-1] == "gripper_left_joint"
+    assert talos.locked_joints == {}
+    # TalosArmLoader reads the "half_sitting" posture of talos.srdf.
+    np.testing.assert_allclose(talos.reference_q[:3], [0.173046, -0.0002, -0.525366])
+    assert np.all(np.linalg.eigvalsh(talos.mass_matrix(talos.reference_q)) > 0)
+
+
+def test_floating_base_name_refused():
+    with pytest.raises(URDFError, match=r"robot 'go1' has a floating base.*free_flyer = True.*fixed-base robots: .*kinova"):
+        models.load_arm("go1")
+
+
+def test_unknown_arm_lists_example_robot_data_names():
+    with pytest.raises(UnknownNameError, match=r"unknown arm 'kinova3'.*example-robot-data fixed-base robots: .*kinova.*talos_arm"):
+        models.load_arm("kinova3")
+
+
+def test_urdf_override_agrees_with_name(tmp_path):
+    src = robots_dir() / "ur_description/urdf/ur5_robot.urdf"
+    copy = tmp_path / "ur5_robot.urdf"
+    copy.write_text(src.read_text().replace('<mass value="3.7"/>', '<mass value="5.7"/>', 1))
+    heavy = models.load_arm("ur5", urdf=copy)
+    ur5 = models.load_arm("ur5")
+    assert heavy.urdf_path == copy and heavy.ee_frame == "tool0"  # the name's metadata is kept
+    np.testing.assert_array_equal(heavy.reference_q, ur5.reference_q)
+    assert heavy.model.inertias[1].mass == pytest.approx(ur5.model.inertias[1].mass + 2.0)
+    with pytest.raises(URDFError, match=r"robot 'ur5' and URDF '.*ur5_gripper.urdf' disagree: 'ur5' is "
+                                        r"'ur_description/urdf/ur5_robot.urdf'"):
+        models.load_arm("ur5", urdf="ur_description/urdf/ur5_gripper.urdf")
+
+
+def test_scalar_torque_limit_and_with_torque_limits():
+    ur5 = models.load_arm("ur5", torque_limits=7.0)
+    np.testing.assert_array_equal(ur5.torque_limits, [7.0] * 6)
+    other = ur5.with_torque_limits([1, 2, 3, 4, 5, 6], source="test")
+    assert other.model is ur5.model and other.data is not ur5.data
+    np.testing.assert_array_equal(other.torque_limits, [1, 2, 3, 4, 5, 6])
+    assert other.torque_limit_source == "test"
+    np.testing.assert_array_equal(ur5.torque_limits, [7.0] * 6)
+    with pytest.raises(LimitError, match="expected 6 values"):
+        ur5.with_torque_limits([1, 2])
+
+
+# -------------------------------------------------------------- small URDFs
+_INERTIA = '<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>'
+
+
+def _link(name, mass=1.0, inertia=_INERTIA, com="0 0 -0.3"):
+    if mass is None:
+        return f'<link name="{name}"/>'
+    return (f'<link name="{name}"><inertial><origin xyz="{com}"/><mass value="{mass}"/>{inertia}'
+            "</inertial></link>")
+
+
+def _joint(name, parent, child, jtype="revolute", axis="1 0 0", xyz="0 0 -0.3", extra=""):
+    limit = '<limit lower="-3" upper="3" effort="10" velocity="2"/>' if jtype != "fixed" else ""
+    return (f'<joint name="{name}" type="{jtype}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}"/><axis xyz="{axis}"/>{limit}{extra}</joint>')
+
+
+def _write(tmp_path, *elements, name="arm"):
+    path = tmp_path / f"{name}.urdf"
+    path.write_text(f'<robot name="{name}"><link name="base"/>' + "".join(elements) + "</robot>")
+    return path
+
+
+def test_mimic_joint_locked_with_its_leader(tmp_path):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"),
+                  _link("l2"), _joint("j2", "l1", "l2"),
+                  _link("l3"), _joint("j3", "l1", "l3", extra='<mimic joint="j2" multiplier="-2" offset="0.1"/>'))
+    arm = models.load_arm(path)
+    # j3 mimics j2: both are locked, j2 at its reference (0), j3 at -2 * 0 + 0.1.
+    assert arm.joint_names == ("j1",)
+    assert arm.locked_joints == {"j2": 0.0, "j3": pytest.approx(0.1)}
+    # Locking the leader locks the follower at its mimic value.
+    arm = models.load_arm(path, locked_joints={"j2": 0.5})
+    assert arm.locked_joints == {"j2": 0.5, "j3": pytest.approx(-0.9)}
+    # The same mechanism as welding both by hand.
+    by_hand = models.load_arm(_write(tmp_path, _link("l1"), _joint("j1", "base", "l1"),
+                                     _link("l2"), _joint("j2", "l1", "l2"), _link("l3"),
+                                     _joint("j3", "l1", "l3"), name="plain"),
+                              locked_joints={"j2": 0.5, "j3": -0.9})
+    q = np.array([0.7])
+    np.testing.assert_allclose(arm.mass_matrix(q), by_hand.mass_matrix(q), rtol=1e-12)
+    np.testing.assert_allclose(arm.gravity(q), by_hand.gravity(q), rtol=1e-12)
+
+
+def test_mimic_of_missing_joint(tmp_path):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"),
+                  _link("l2"), _joint("j2", "l1", "l2", extra='<mimic joint="nope"/>'))
+    with pytest.raises(URDFError, match=r"joint 'j2' mimics 'nope', which is not a joint of the robot; lock it"):
+        models.load_arm(path)
+    assert models.load_arm(path, locked_joints={"j2": 0.0}).joint_names == ("j1",)
+
+
+def test_mimic_of_fixed_joint_is_dropped(tmp_path):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"),
+                  _link("l2"), _joint("f", "l1", "l2", jtype="fixed", extra='<mimic joint="j1"/>'))
+    arm = models.load_arm(path)
+    assert arm.joint_names == ("j1",) and arm.locked_joints == {}
+
+
+@pytest.mark.parametrize(
+    "l2, why",
+    [
+        (_link("l2", mass=None), "neither it nor any link it carries has a mass"),
+        (_link("l2", mass=0.0, inertia='<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/>'),
+         "neither it nor any link it carries has a mass"),
+    ],
+    ids=["no inertial", "zero mass"],
+)
+def test_link_without_inertia_named(tmp_path, l2, why):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"), l2, _joint("j2", "l1", "l2"))
+    with pytest.raises(URDFError, match=rf"link 'l2' moves with joint 'j2' but carries no inertia: {why}"):
+        models.load_arm(path)
+
+
+def test_massless_link_carrying_mass_is_fine(tmp_path):
+    """A link without <inertial> is fine when the links it carries have mass:
+    the joint's subtree has inertia and ABA is defined."""
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"), _link("l2", mass=None),
+                  _joint("j2", "l1", "l2"), _link("l3"), _joint("f", "l2", "l3", jtype="fixed"))
+    arm = models.load_arm(path)
+    assert np.all(np.isfinite(arm.forward_dynamics([0.1, 0.2], [0, 0], [0, 0])))
+
+
+def test_point_mass_on_the_joint_axis(tmp_path):
+    """A point mass (no rotational inertia) on the axis of the revolute joint
+    that carries it: M_jj = 0 although the link has a mass."""
+    zero = '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/>'
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"),
+                  _link("l2", mass=0.5, inertia=zero, com="0.2 0 0"), _joint("j2", "l1", "l2", axis="1 0 0"))
+    with pytest.raises(URDFError, match=r"link 'l2' moves with joint 'j2' but carries no inertia: its subtree's "
+                                        r"mass \(0.5 kg\) lies on the joint axis"):
+        models.load_arm(path)
+
+
+def test_singular_mass_matrix_names_the_link(tmp_path):
+    """Two prismatic joints along the same axis, the first carrying no mass of
+    its own: each diagonal entry of M is 1 kg but M = [[1, 1], [1, 1]] is singular."""
+    path = _write(tmp_path, _link("l1", mass=None), _joint("p1", "base", "l1", jtype="prismatic"),
+                  _link("l2"), _joint("p2", "l1", "l2", jtype="prismatic"))
+    with pytest.raises(URDFError, match=r"M\(q\) is not positive definite at the reference posture: the pivot "
+                                        r"of joint 'p2' \(link 'l2'\) is not positive"):
+        models.load_arm(path)
+
+
+@pytest.mark.parametrize(
+    "inertia, why",
+    [
+        ('<inertia ixx="-0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>', "one is negative"),
+        ('<inertia ixx="0.01" iyy="0.01" izz="0.05" ixy="0" ixz="0" iyz="0"/>', r"I1 \+ I2 < I3"),
+    ],
+    ids=["negative moment", "triangle inequality"],
+)
+def test_physically_invalid_inertia_named(tmp_path, inertia, why):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"), _link("l2", inertia=inertia),
+                  _joint("j2", "l1", "l2"))
+    with pytest.raises(URDFError, match=rf"link 'l2': its <inertia> is not physically valid: .*{why}"):
+        models.load_arm(path)
+
+
+def test_negative_mass_named(tmp_path):
+    path = _write(tmp_path, _link("l1"), _joint("j1", "base", "l1"), _link("l2", mass=-1.0),
+                  _joint("j2", "l1", "l2"))
+    with pytest.raises(URDFError, match=r"link 'l2': expected a mass >= 0 kg, got -1.0"):
+        models.load_arm(path)
+
+
+def test_invalid_inertia_of_a_fixed_link_is_not_checked(tmp_path):
+    """A link welded to the base never moves: its inertia is not in M(q)."""
+    bad = '<inertia ixx="-0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>'
+    path = _write(tmp_path, _link("b2", inertia=bad), _joint("f", "base", "b2", jtype="fixed"),
+                  _link("l1"), _joint("j1", "b2", "l1"))
+    assert models.load_arm(path).nq == 1

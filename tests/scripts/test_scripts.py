@@ -143,6 +143,32 @@ def test_solve_rejects_bad_input(args, match):
     assert out.returncode == 2 and match in out.stderr and "Traceback" not in out.stderr
 
 
+def _diverging_spec(tmp_path, name):
+    """A shipped spec with dt = 2 s (the double pendulum) or 5 s (the ur5):
+    the initial rollout blows up to inf/NaN."""
+    spec = json.loads((PROBLEMS / f"{name}.json").read_text())
+    spec["dynamics"]["dt"] = {"pendulum_swingup": 2.0, "ur5_reach": 5.0}[name]
+    path = tmp_path / f"{name}_diverging.json"
+    path.write_text(json.dumps(spec))
+    return path
+
+
+@pytest.mark.parametrize("name", ["pendulum_swingup", "ur5_reach"])  # a state goal and a frame goal
+def test_solve_of_a_diverging_rollout_fails_with_a_json_result(tmp_path, name):
+    path = _diverging_spec(tmp_path, name)
+    out = run_script("solve.py", str(path), "--json")
+    assert out.returncode == 1, out.stderr
+    assert "Traceback" not in out.stderr and "NaN" not in out.stdout and "Infinity" not in out.stdout
+    report = json.loads(out.stdout)
+    assert report["converged"] is False and report["goal_error"] is None and report["cost"] is None
+    assert report["finite_trajectory"] is False
+    assert report["reason"] == "no finite trajectory: initial rollout has a non-finite cost"
+    # The summary line says the same, with the same status.
+    out = run_script("solve.py", str(path))
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "did not converge (no finite trajectory" in out.stdout and "goal error n/a" in out.stdout
+
+
 @pytest.mark.drake
 @pytest.mark.slow
 def test_swingup_pins_its_key_numbers(tmp_path):

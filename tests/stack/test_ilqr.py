@@ -4,7 +4,6 @@ and failure reporting."""
 
 import copy
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

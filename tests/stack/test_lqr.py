@@ -164,3 +164,106 @@ def test_check_weight_accepts_psd_singular():
     with pytest.raises(ValueError, match="N: expected an integer >= 1, got 0"):
         finite_horizon(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2), N=0)
     assert isinstance(scipy.linalg.solve_discrete_are, object)
+
+
+# ------------------------------------ rounded weights and complex input
+# CAREX example 3 (Benner, Laub & Mehrmann, "A collection of benchmark examples
+# for the numerical solution of algebraic Riccati equations I: continuous-time
+# case", 1995; scipy's solve_continuous_are tests): Q is printed with three
+# decimals and has an eigenvalue -5.1e-4 (||Q||_2 = 6.5).
+CAREX3_A = np.array([[0, 1, 0, 0], [0, -1.89, 0.39, -5.53], [0, -0.034, -2.98, 2.43],
+                     [0.034, -0.0011, -0.99, -0.21]])
+CAREX3_B = np.array([[0, 0], [0.36, -1.6], [-0.95, -0.032], [0.03, 0]])
+CAREX3_Q = np.array([[2.313, 2.727, 0.688, 0.023], [2.727, 4.271, 1.148, 0.323],
+                     [0.688, 1.148, 0.313, 0.102], [0.023, 0.323, 0.102, 0.083]])
+
+
+def _zoh(A, B, dt):
+    """Exact zero-order-hold discretisation (A_d, B_d) of xdot = A x + B u."""
+    nx, nu = B.shape
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((nu, nx + nu))]]) * dt)
+    return M[:nx, :nx], M[:nx, nx:]
+
+
+def test_rounded_q_is_accepted_and_clipped():
+    lo = np.linalg.eigvalsh(CAREX3_Q)[0]
+    assert -6e-4 < lo < -5e-4, "the benchmark's Q is slightly indefinite"
+    Qc = check_weight(CAREX3_Q, 4, "Q", definite=False)
+    assert np.linalg.eigvalsh(Qc)[0] >= -1e-15
+    assert np.max(np.abs(Qc - CAREX3_Q)) < 5e-4, "clipping stays within the rounding of the data"
+    np.testing.assert_allclose(Qc, Qc.T, rtol=0, atol=0)
+
+
+def test_rounded_q_solves_like_scipy():
+    """lqr / dlqr on CAREX 3: the gains of scipy's Riccati solvers on the
+    unclipped Q, up to the effect of the rounding-level clip."""
+    R = np.eye(2)
+    K, S = lqr(CAREX3_A, CAREX3_B, CAREX3_Q, R)
+    S_scipy = scipy.linalg.solve_continuous_are(CAREX3_A, CAREX3_B, CAREX3_Q, R)
+    np.testing.assert_allclose(K, CAREX3_B.T @ S_scipy, rtol=1e-3, atol=1e-4)
+    assert np.all(np.linalg.eigvals(CAREX3_A - CAREX3_B @ K).real < 0)
+    Ad, Bd = _zoh(CAREX3_A, CAREX3_B, 0.1)
+    Kd, Sd = dlqr(Ad, Bd, CAREX3_Q, R)
+    Sd_scipy = scipy.linalg.solve_discrete_are(Ad, Bd, CAREX3_Q, R)
+    Kd_scipy = np.linalg.solve(R + Bd.T @ Sd_scipy @ Bd, Bd.T @ Sd_scipy @ Ad)
+    np.testing.assert_allclose(Kd, Kd_scipy, rtol=1e-3, atol=1e-4)
+    # The clipped Q is what the regulators use: the same gains exactly.
+    Qc = check_weight(CAREX3_Q, 4, "Q", definite=False)
+    np.testing.assert_array_equal(dlqr(Ad, Bd, Qc, R)[0], Kd)
+    Ks, _ = finite_horizon(Ad, Bd, CAREX3_Q, R, Qc, N=3)
+    np.testing.assert_array_equal(Ks, finite_horizon(Ad, Bd, Qc, R, Qc, N=3)[0])
+
+
+@pytest.mark.drake
+def test_rounded_q_gains_equal_drake():
+    """Drake's LinearQuadraticRegulator solves CAREX 3 as given; its
+    DiscreteTimeLinearQuadraticRegulator requires a PSD Q (LDLT), which the
+    clipped Q is."""
+    from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator, LinearQuadraticRegulator
+
+    R = np.eye(2)
+    K, S = lqr(CAREX3_A, CAREX3_B, CAREX3_Q, R)
+    K_drake, _ = LinearQuadraticRegulator(CAREX3_A, CAREX3_B, CAREX3_Q, R)
+    np.testing.assert_allclose(K, K_drake, rtol=1e-3, atol=1e-4)
+    Qc = check_weight(CAREX3_Q, 4, "Q", definite=False)
+    K_drake, S_drake = LinearQuadraticRegulator(CAREX3_A, CAREX3_B, Qc, R)
+    np.testing.assert_allclose(K, K_drake, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(S, S_drake, rtol=1e-8, atol=1e-10)
+    Ad, Bd = _zoh(CAREX3_A, CAREX3_B, 0.1)
+    Kd, Sd = dlqr(Ad, Bd, CAREX3_Q, R)
+    Kd_drake, Sd_drake = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Qc, R)
+    np.testing.assert_allclose(Kd, Kd_drake, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(Sd, Sd_drake, rtol=1e-8, atol=1e-10)
+
+
+def test_clearly_indefinite_q_is_still_refused():
+    Q = CAREX3_Q.copy()
+    Q[3, 3] -= 0.05  # smallest eigenvalue -0.044 = -7e-3 ||Q||_2, far beyond rounding
+    with pytest.raises(WeightError, match=r"Q: expected a positive semidefinite matrix, smallest eigenvalue -0.0\d+ "
+                                          r"\(below the rounding tolerance -0.001·‖Q‖₂ = -0.00649\)"):
+        lqr(CAREX3_A, CAREX3_B, Q, np.eye(2))
+    # R gets no rounding tolerance: it must be positive definite.
+    with pytest.raises(WeightError, match="R: expected a positive definite matrix, smallest eigenvalue -1e-05"):
+        lqr(CAREX3_A, CAREX3_B, CAREX3_Q, np.diag([1.0, -1e-5]))
+
+
+@pytest.mark.parametrize("name", ["A", "B", "Q", "R"])
+def test_complex_input_is_refused(name):
+    args = {"A": CAREX3_A, "B": CAREX3_B, "Q": np.eye(4), "R": np.eye(2)}
+    args[name] = args[name] + 1e-3j * np.ones_like(args[name])
+    with pytest.raises(models.errors.DTypeError, match=rf"{name}: expected real numbers, got dtype complex128 "
+                                                       r"with largest imaginary part 0.001"):
+        lqr(**args)
+    with pytest.raises(models.errors.DTypeError, match=rf"{name}: expected real numbers"):
+        dlqr(**args)
+    # A zero imaginary part is refused too: pass M.real to mean the real part.
+    args[name] = args[name].real.astype(complex)
+    with pytest.raises(models.errors.DTypeError, match=rf"{name}: .* largest imaginary part 0.0; pass {name}.real"):
+        lqr(**args)
+
+
+def test_complex_input_to_finite_horizon_is_refused():
+    with pytest.raises(models.errors.DTypeError, match="As: expected real numbers"):
+        finite_horizon(np.eye(2) + 0j, np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2), N=3)
+    with pytest.raises(models.errors.DTypeError, match="Qf: expected real numbers"):
+        finite_horizon(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2) * (1 + 1j), N=3)

@@ -132,3 +132,107 @@ def test_ltv_about_the_shifted_previous_solution_converges(ur5_mpc):
         assert info.status == "solved" and np.all(np.abs(u) <= arm.torque_limits)
         x = dyn.step(x, u)
     assert np.max(np.abs(x - x_g)) < 1e-4
+
+
+# ------------------------------------------------- limits and rejected data
+@pytest.mark.parametrize("mode", ["lti", "ltv"])
+def test_state_beyond_osqp_infinity_takes_the_fallback(ur5_mpc, mode):
+    """|x| >= 1e31: OSQP clips the bounds to its infinity 1e30 and rejects the
+    update (l > u), keeping the previous problem.  The step must not report
+    that stale problem's solution as solved."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+    ref = {} if mode == "lti" else {"xs_ref": np.tile(x_g, (11, 1)), "us_ref": np.tile(u_g, (10, 1))}
+    x_near = x_g + np.r_[0.01 * np.ones(6), np.zeros(6)]
+    u_before, info = mpc.control(x_near, **ref)
+    assert info.status == "solved"
+    x_far = x_g.copy()
+    x_far[0] = 1e31
+    u, info = mpc.control(x_far, **ref)
+    assert info.fallback and info.status != "solved", info
+    assert info.status.startswith("update rejected") and "1e+31" in info.status and "initial state" in info.status
+    assert info.iterations == 0 and np.isnan(info.objective)
+    assert np.all(np.abs(u) <= arm.torque_limits), u
+    assert not np.allclose(u, u_before), "the previous step's plan was returned"
+    lim = arm.torque_limits
+    np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x_far - x_g), -lim, lim))  # clipped LQR
+    # The next ordinary step is solved afresh, the same as from a clean start.
+    u_again, info = mpc.control(x_near, **ref)
+    assert info.status == "solved" and not info.fallback
+    np.testing.assert_allclose(u_again, u_before, rtol=1e-5, atol=1e-6)
+
+
+def test_an_update_osqp_refuses_is_never_reported_solved(ur5_mpc):
+    """However OSQP signals a refused update (a non-zero exit flag, an
+    exception), the step falls back instead of solving the previous data."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    x = x_g + np.r_[0.01 * np.ones(6), np.zeros(6)]
+    for refuse, said in ((lambda **data: 1, "exit flag 1"), (_raise_value_error, "ValueError")):
+        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
+        mpc.control(x)
+        mpc._solver.update = refuse
+        u, info = mpc.control(x)
+        assert info.fallback and info.status.startswith("update rejected") and said in info.status, info
+        np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits, arm.torque_limits))
+
+
+def _raise_value_error(**data):
+    raise ValueError("7")
+
+
+def test_limits_are_checked_when_built(ur5_mpc):
+    from armstack.models import LimitError
+    from armstack.models.linear import LinearDynamics
+
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    lo = np.r_[arm.reference_q - 0.1, -np.inf * np.ones(6)]
+    hi = np.r_[arm.reference_q + 0.1, np.inf * np.ones(6)]
+    bad = lo.copy()
+    bad[3] = np.nan
+    with pytest.raises(LimitError, match=r"x_lower\[3\]: expected a number \(or -inf for no lower bound\), got nan"):
+        MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g, x_lower=bad, x_upper=hi)
+    bad = hi.copy()
+    bad[0] = lo[0] - 1.0
+    with pytest.raises(LimitError, match=rf"x_lower\[0\] = {float(lo[0])!r} > x_upper\[0\] = {float(bad[0])!r}"):
+        MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g, x_lower=lo, x_upper=bad)
+    bad = lo.copy()
+    bad[7] = np.inf
+    with pytest.raises(LimitError, match=r"x_lower\[7\]: .* got inf"):
+        MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g, x_lower=bad, x_upper=hi)
+    with pytest.raises(ShapeError, match=r"x_upper: expected \(12,\), got \(6,\)"):
+        MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g, x_lower=lo, x_upper=hi[:6])
+    # Torque bounds come from the dynamics.
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]])
+    with pytest.raises(LimitError, match=r"u_upper\[0\]: expected a number \(or inf for no upper bound\), got nan"):
+        MPC(LinearDynamics(A, B, 0.1, [-1.0], [np.nan]), N=5, Q=np.eye(2), R=np.eye(1))
+    with pytest.raises(LimitError, match=r"u_lower\[0\] = 2.0 > u_upper\[0\] = 1.0"):
+        MPC(LinearDynamics(A, B, 0.1, [2.0], [1.0]), N=5, Q=np.eye(2), R=np.eye(1))
+    with pytest.raises(LimitError, match=r"u_upper\[0\]: .* got -inf"):
+        MPC(LinearDynamics(A, B, 0.1, [-np.inf], [-np.inf]), N=5, Q=np.eye(2), R=np.eye(1))
+
+
+def test_unbounded_torque_means_no_bound(rng):
+    """-inf/inf torque bounds (a linear model without limits) are "no bound":
+    the MPC then equals finite-horizon LQR however large the state."""
+    from armstack.models.linear import LinearDynamics
+
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]])
+    dyn = LinearDynamics(A, B, 0.1)
+    mpc = MPC(dyn, N=20, Q=np.eye(2), R=np.eye(1))
+    Ks, _ = finite_horizon(A, B, np.eye(2), np.eye(1), mpc.P, N=20)
+    x = 100.0 * rng.standard_normal(2)
+    u, info = mpc.control(x)
+    assert info.status == "solved" and not info.bound_active
+    np.testing.assert_allclose(u, -Ks[0] @ x, rtol=1e-5)
+
+
+def test_a_qp_osqp_would_refuse_at_setup_is_an_error():
+    """Hard limits 1e31 away from the goal cross once OSQP clips them to its
+    infinity: the controller is not built, instead of failing every step."""
+    from armstack.models import SolverError
+    from armstack.models.linear import LinearDynamics
+
+    dyn = LinearDynamics([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], 0.1, [-1.0], [1.0])
+    with pytest.raises(SolverError, match=r"OSQP refused the QP at the goal x_goal = \[1e\+31, 0.0\]: .*state limit"):
+        MPC(dyn, N=5, Q=np.eye(2), R=np.eye(1), x_goal=[1e31, 0.0], x_lower=[-1.0, -np.inf], x_upper=[1.0, np.inf],
+            soft_limits=False)

@@ -1,5 +1,7 @@
 """Fault blocks, blow-up handling, and Dask campaigns equal to serial runs."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,89 @@ def test_steady_load_gives_pd_its_static_error():
                      x0=np.zeros(4), duration=3.0)
     # At rest, with exact gravity compensation: K_p (0 - q) + tau_load = 0.
     np.testing.assert_allclose(trace.x[-1, :2] * kp, [0.02, -0.01], rtol=1e-3)
+
+
+# ------------------------------- bad pulses and time steps never reach Drake
+# Drake aborts the process on these (a failed C++ condition: SystemExit, which
+# `except Exception` does not catch), or ignored them (a negative duration).
+@pytest.mark.parametrize("kwargs, match", [
+    ({"start": float("nan")}, "TorquePulse.start: expected a finite time >= 0 (s), got nan"),
+    ({"start": -0.1}, "TorquePulse.start: expected a finite time >= 0 (s), got -0.1"),
+    ({"start": float("inf")}, "TorquePulse.start: expected a finite time >= 0 (s), got inf"),
+    ({"duration": -0.5}, "TorquePulse.duration: expected a time > 0 (s; inf for no end), got -0.5"),
+    ({"duration": 0.0}, "TorquePulse.duration: expected a time > 0 (s; inf for no end), got 0.0"),
+    ({"duration": float("nan")}, "TorquePulse.duration: expected a time > 0 (s; inf for no end), got nan"),
+    ({"start": "soon"}, "TorquePulse.start: expected a number of seconds, got 'soon'"),
+])
+def test_torque_pulse_checks_its_times(kwargs, match):
+    from armstack.models.errors import ParameterError
+    from armstack.systems.diagram import TorquePulse
+
+    fields = {"start": 0.1, "duration": 0.1, "tau": (1.0, 2.0)} | kwargs
+    with pytest.raises(ParameterError, match=re.escape(match)):
+        TorquePulse(**fields)
+
+
+def test_torque_pulse_checks_its_torque():
+    from armstack.models.errors import NonFiniteError, ShapeError
+    from armstack.systems.diagram import TorquePulse
+
+    with pytest.raises(NonFiniteError, match=r"TorquePulse.tau: expected finite values, got nan at index 1"):
+        TorquePulse(0.1, 0.1, (1.0, float("nan")))
+    with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected a non-empty sequence .* got shape \(0,\)"):
+        TorquePulse(0.1, 0.1, ())
+    with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected a non-empty sequence .* got shape \(2, 1\)"):
+        TorquePulse(0.1, 0.1, ((1.0,), (2.0,)))
+    pulse = TorquePulse(np.float64(0.5), 1, np.array([1, -2]))
+    assert pulse == TorquePulse(0.5, 1.0, (1.0, -2.0)) and type(pulse.tau[0]) is float
+    # The plant's nv is known once it is wired.
+    arm = models.load_arm("double_pendulum")
+    block = PIDController(PID.for_arm(arm, 0.01, kp=1.0, kd=0.1))
+    with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected \(2,\), got \(3,\)"):
+        build_closed_loop(arm, block, x_ref=np.zeros(4), disturbances=[TorquePulse(0.1, 0.1, (1.0, 2.0, 3.0))])
+
+
+def test_pulse_without_end_is_a_steady_load():
+    from armstack.systems.diagram import TorquePulse, _pulses_source
+
+    forever = _pulses_source([TorquePulse(0.2, float("inf"), (1.0, -1.0))], 2)
+    steady = _pulses_source([TorquePulse.steady((1.0, -1.0), start=0.2)], 2)
+    for t in (0.0, 0.1, 0.2, 5.0, 1e6):
+        np.testing.assert_array_equal(forever.value(t).ravel(), steady.value(t).ravel())
+    np.testing.assert_array_equal(forever.value(7.0).ravel(), [1.0, -1.0])
+    # Edges closer than Drake's minimum break spacing (2.2e-16 s) are rounded
+    # to the nanosecond instead of failing in the binding; a 1e-17 s pulse vanishes.
+    tiny = _pulses_source([TorquePulse(0.1, 1e-17, (1.0, 1.0)), TorquePulse(0.3, 0.2, (1.0, 2.0))], 2)
+    for t, tau in ((0.1, [0.0, 0.0]), (0.35, [1.0, 2.0]), (0.5, [0.0, 0.0])):
+        np.testing.assert_array_equal(tiny.value(t).ravel(), tau)
+
+
+@pytest.mark.parametrize("time_step", [-1e-3, float("nan"), float("inf"), "0.001"])
+def test_time_step_is_checked_before_drake(time_step):
+    from pydrake.systems.framework import DiagramBuilder
+
+    from armstack.models.errors import ParameterError
+    from armstack.systems.plant import add_arm_plant, make_arm_plant
+
+    arm = models.load_arm("double_pendulum")
+    block = PIDController(PID.for_arm(arm, 0.01, kp=1.0, kd=0.1))
+    match = re.escape(f"time_step: expected a finite number >= 0 (0 for a continuous plant), got {time_step!r}")
+    with pytest.raises(ParameterError, match=match):
+        build_closed_loop(arm, block, x_ref=np.zeros(4), time_step=time_step)
+    with pytest.raises(ParameterError, match=match):
+        add_arm_plant(DiagramBuilder(), arm, time_step=time_step)
+    with pytest.raises(ParameterError, match=match):
+        make_arm_plant(arm, time_step=time_step)
+
+
+def test_faults_check_their_disturbances_and_period():
+    from armstack.models.errors import ParameterError
+
+    with pytest.raises(TypeError, match=r"disturbances: expected TorquePulse entries, got \(0.1, 0.1, \(1.0, 2.0\)\)"):
+        Faults(disturbances=((0.1, 0.1, (1.0, 2.0)),))
+    with pytest.raises(ParameterError, match=r"noise_period: expected a finite period > 0 \(s\), got inf"):
+        Faults(noise_period=float("inf"))
+    with pytest.raises(ParameterError, match=r"noise_seed: expected an integer, got 1.5"):
+        Faults(noise_seed=1.5)
+    with pytest.raises(ParameterError, match=r"friction: expected finite values >= 0 .*got nan"):
+        Faults(friction=float("nan"))

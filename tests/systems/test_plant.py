@@ -1,5 +1,6 @@
 """The Drake plant built from an arm's URDF has the arm's dynamics, limits and meshes."""
 
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -7,7 +8,8 @@ import numpy as np
 import pytest
 
 from armstack import models
-from armstack.models.errors import URDFError
+from armstack.models import registry, urdf
+from armstack.models.errors import LimitError, URDFError
 from armstack.systems.plant import add_arm_plant, arm_dof_indices, drake_urdf, make_arm_plant
 
 pytestmark = pytest.mark.drake
@@ -170,3 +172,104 @@ def test_plain_urdf_is_welded_and_unbounded(tmp_path):
     assert plant.num_positions() == 1 and plant.num_actuators() == 1
     assert plant.GetPositionUpperLimits()[0] == np.inf
     assert plant.get_joint_actuator(plant.GetJointActuatorIndices()[0]).effort_limit() == 5.0
+
+
+# --------------------------------------- every fixed-base example-robot-data robot
+ERD_NAMES = registry.erd_fixed_base_names()  # from the package's loader list, free_flyer ones left out
+
+
+def _locks_for(robot) -> dict[str, float]:
+    """Joints to lock so that ``robot`` is an armstack arm, derived from its URDF:
+    a joint whose <mimic> names a joint the robot lacks (alex_psyonic_hands'
+    fingers), and a joint whose child link and everything it carries have no
+    mass (bravo7_gripper's fingers).  Each is locked at 0 moved inside its
+    limits.  Every other joint stays free (mimic couplings are locked by
+    ``load_arm`` itself)."""
+    root = urdf.read_urdf(robot.urdf_path())
+    names = {j.get("name") for j in urdf.joints(root)}
+    children: dict[str, list[str]] = {}
+    for j in urdf.joints(root):
+        children.setdefault(j.find("parent").get("link"), []).append(j.find("child").get("link"))
+    mass = {}
+    for link in root.findall("link"):
+        m = link.find("inertial/mass")
+        mass[link.get("name")] = 0.0 if m is None else float(m.get("value"))
+
+    def subtree_mass(link):
+        return mass.get(link, 0.0) + sum(subtree_mass(c) for c in children.get(link, []))
+
+    locks = {}
+    for j in urdf.joints(root):
+        if j.get("type") not in urdf.MOVABLE_TYPES:
+            continue
+        coupling = urdf.mimic(j)
+        if (coupling is not None and coupling[0] not in names) or subtree_mass(j.find("child").get("link")) == 0:
+            locks[j.get("name")] = urdf.default_position(j)
+    return locks
+
+
+@pytest.mark.parametrize("name", ERD_NAMES)
+def test_every_fixed_base_robot_matches_drake(name, rng, cache_dir):
+    """Each fixed-base robot of example-robot-data loads and its Drake plant has
+    Pinocchio's M(q) and g(q) at a seeded random q.  The one refusal allowed
+    is a moving link whose inertia is physically impossible, and then Drake
+    must indeed have replaced that inertia (the plant could not match)."""
+    robot = registry.erd_robots()[name]
+    locks = _locks_for(robot)
+    if name in models.ARMS:
+        locks = {**models.ARMS[name].locked_joints, **locks}
+    try:
+        try:
+            arm = models.load_arm(name, locked_joints=locks)
+        except LimitError:  # the URDF gives no effort limits (0): any positive limit builds the plant
+            arm = models.load_arm(name, locked_joints=locks, torque_limits=1.0)
+    except URDFError as exc:
+        match = re.search(r"link '([^']+)': its <inertia> is not physically valid", str(exc))
+        assert match, f"{name}: refused for another reason: {exc}"
+        _assert_drake_replaces_inertia(robot, match.group(1))
+        return
+    plant = make_arm_plant(arm, cache_dir=cache_dir)
+    assert plant.num_positions() == arm.nq and plant.num_actuators() == arm.nu
+    context = plant.CreateDefaultContext()
+    (q, _), = _random_states(arm, rng, n=1)
+    plant.SetPositions(context, q)
+    at = f"{name} at q={q.round(3).tolist()}"
+    _close(plant.CalcMassMatrix(context), arm.mass_matrix(q), f"M(q), {at}")
+    _close(-plant.CalcGravityGeneralizedForces(context), arm.gravity(q), f"g(q), {at}")
+
+
+def _assert_drake_replaces_inertia(robot, link):
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    root = urdf.read_urdf(robot.urdf_path())
+    el = next(e for e in root.findall("link") if e.get("name") == link)
+    inertia = el.find("inertial/inertia")
+    ixx, iyy, izz = (float(inertia.get(k)) for k in ("ixx", "iyy", "izz"))
+    for j in root.findall("joint"):
+        for m in j.findall("mimic"):
+            j.remove(m)  # Drake refuses dangling mimics; the inertia is what is checked here
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModelsFromString(urdf.to_string(root), "urdf")
+    body = plant.GetBodyByName(link)
+    I = body.default_spatial_inertia().Shift(body.default_spatial_inertia().get_com()).CalcRotationalInertia()
+    drake = np.diag(I.CopyToFullMatrix3())
+    assert not np.allclose(drake, [ixx, iyy, izz], rtol=1e-6), f"{robot.name}: Drake kept {link!r}'s inertia"
+
+
+def test_tree_robot_dof_order_matches(cache_dir):
+    """Baxter is a tree (head, two arms): Drake numbers dofs depth first in
+    joint declaration order, Pinocchio in its own order; the rewritten URDF
+    lists joints in Pinocchio's order, so the dofs line up."""
+    arm = models.load_arm("baxter")
+    q_idx, v_idx = arm_dof_indices(make_arm_plant(arm, cache_dir=cache_dir), arm)
+    np.testing.assert_array_equal(q_idx, np.arange(arm.nq))
+    np.testing.assert_array_equal(v_idx, np.arange(arm.nv))
+
+
+def test_talos_arm_plant_has_no_mimic(cache_dir):
+    arm = models.load_arm("talos_arm")
+    root = ET.parse(drake_urdf(arm, cache_dir=cache_dir, visuals=False)).getroot()
+    assert not list(root.iter("mimic"))
+    plant = make_arm_plant(arm, cache_dir=cache_dir)
+    assert plant.num_positions() == 7 and plant.num_constraints() == 0
