@@ -245,11 +245,13 @@ def test_bench_mpc_prints_ratios():
 
 
 @pytest.mark.drake
-def test_readme_example_runs():
+def test_readme_example_runs(tmp_path):
     text = (ROOT / "README.md").read_text()
     start = text.index("## Using the blocks in your own Drake diagram")
     block = text[text.index("```python", start) + len("```python") : text.index("```", text.index("```python", start) + 9)]
-    exec(compile(block, "README.md", "exec"), {})
+    # Run as a user would, outside the checkout: only the installed armstack is importable.
+    out = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
 
 
 @pytest.mark.drake
