@@ -20,12 +20,24 @@ SPEC_TESTS = [
 ]
 
 
+# Left out when the checkout is not a git repository (then git cannot say what is tracked).
+_UNTRACKED = {".git", ".venv", ".venv-crocoddyl", "out", "__pycache__", ".pytest_cache", ".hypothesis", "build"}
+
+
+def _source_files() -> list[str]:
+    """The checkout's files (as the working tree has them), relative to its root."""
+    listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                            capture_output=True)
+    if listed.returncode == 0:
+        return [rel for rel in listed.stdout.decode().split("\0") if rel]
+    return [str(p.relative_to(ROOT)) for p in ROOT.rglob("*")
+            if p.is_file() and not _UNTRACKED & set(p.relative_to(ROOT).parts)]
+
+
 def _copy_repo(dest: Path) -> Path:
-    """The tracked files of the checkout (as the working tree has them), copied to ``dest/repo``."""
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.decode().split("\0")
+    """The checkout's source files copied to ``dest/repo``."""
     repo = dest / "repo"
-    for rel in filter(None, files):
+    for rel in _source_files():
         src = ROOT / rel
         if src.is_file():
             (repo / rel).parent.mkdir(parents=True, exist_ok=True)
