@@ -170,13 +170,6 @@ class Arm:
         pin.framesForwardKinematics(self.model, self.data, self._q(q))
         return self.data.oMf[fid].translation.copy()
 
-    def frame_pose(self, q, frame: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(R_WF [3, 3], p_WF [3]): world pose of ``frame`` at q."""
-        fid = self.frame_id(frame)
-        pin.framesForwardKinematics(self.model, self.data, self._q(q))
-        X_WF = self.data.oMf[fid]
-        return X_WF.rotation.copy(), X_WF.translation.copy()
-
     def frame_jacobian(self, q, frame: str | None = None) -> np.ndarray:
         """J [6, nv]: spatial Jacobian of ``frame`` at q, rows [linear; angular],
         expressed in a frame at the frame's origin aligned with the world
@@ -193,10 +186,6 @@ class Arm:
         from armstack.models.discrete import ArmDynamics
 
         return ArmDynamics(self, dt, integrator)
-
-    def clip_torque(self, tau) -> np.ndarray:
-        """tau clipped into [-torque_limits, torque_limits]."""
-        return np.clip(tau, -self.torque_limits, self.torque_limits)
 
     def with_torque_limits(self, torque_limits, source: str = "override") -> "Arm":
         """The same arm with other torque limits, without loading it again.
@@ -222,6 +211,34 @@ class Arm:
             ee_frame=self.ee_frame,
             reference_q=self.reference_q,
         )
+
+    def frame_positions(self, q) -> np.ndarray:
+        """p_WF [len(frame_names), 3]: world position of every frame at q (m),
+        in ``frame_names`` order (one forward kinematics pass)."""
+        pin.framesForwardKinematics(self.model, self.data, self._q(q))
+        return np.array([self.data.oMf[self._frame_ids[n]].translation for n in self._frame_ids])
+
+    def body_origins_and_coms(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of each moving body's origin and centre of mass at q.
+
+        The body of joint i is everything joint i moves directly: its child
+        link and the links welded to it (Pinocchio merges their inertias).
+
+        Returns:
+            (p_WJ [nv, 3], p_WC [nv, 3]) in q order (m): the joint's origin and
+            the body's centre of mass.
+        """
+        pin.forwardKinematics(self.model, self.data, self._q(q))
+        joints = range(1, self.model.njoints)
+        p_WJ = np.array([self.data.oMi[i].translation for i in joints])
+        p_WC = np.array([self.data.oMi[i].act(self.model.inertias[i].lever) for i in joints])
+        return p_WJ, p_WC
+
+    def equilibrium(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """The equilibrium at posture q: (x_g [nx] = [q, 0], u_g [nu] = g(q), the
+        gravity torque that holds it, N·m), the operating point of LQR and MPC."""
+        q = self._q(q)
+        return np.concatenate((q, np.zeros(self.nv))), self.gravity(q)
 
 
 def _looks_like_path(s: str) -> bool:
@@ -532,22 +549,18 @@ def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> A
     torque limits, ee frame and reference posture are kept.
     """
     import hashlib
-    import os
-    import tempfile
+
+    from armstack.models.files import atomic_write_text
 
     if not (np.isfinite(factor) and factor > 0):
         raise ValueError(f"factor: expected a finite number > 0, got {factor!r}")
     root = urdf_mod.scaled_link_inertia(urdf_mod.read_urdf(arm.urdf_path), link, float(factor))
     text = urdf_mod.to_string(root)
     folder = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "armstack" / "variants"
-    folder.mkdir(parents=True, exist_ok=True)
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     path = folder / f"{arm.name}_{link}_x{factor:g}_{digest}.urdf"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        atomic_write_text(path, text)
     variant = load_arm(path, locked_joints=arm.locked_joints, torque_limits=arm.torque_limits, ee_frame=arm.ee_frame)
     variant.name = f"{arm.name} ({link} x{factor:g})"
     variant.reference_q = arm.reference_q

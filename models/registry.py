@@ -21,8 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class ArmSpec:
@@ -124,11 +122,6 @@ def robots_dir() -> Path:
 def registered_names() -> list[str]:
     """Names of the curated arms (``ARMS``), sorted."""
     return sorted(ARMS)
-
-
-def reference_posture(spec: ArmSpec) -> np.ndarray | None:
-    """The explicit reference posture of a spec, if it has one."""
-    return None if spec.reference_q is None else np.array(spec.reference_q, dtype=float)
 
 
 # ------------------------------------------------------- example-robot-data

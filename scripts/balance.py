@@ -29,15 +29,17 @@ from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.mpc import MPC
 from armstack.systems import cli
 from armstack.systems.controllers import LQRController, MPCController, PIDController
-from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
 from armstack.stack import metrics
+from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.tasks import load_arm_or_exit, run_loop
 
 
 def pendulum_stabiliser(arm, dt):
-    Q = np.diag([10.0, 10.0, 1.0, 1.0])
-    return Stabiliser(arm, [0.0, 0.0], Q, np.eye(2), dt=dt)
+    """LQR about upright, designed on the pendulum discretised at dt (its period)."""
+    x_up, u_up = arm.equilibrium(np.zeros(arm.nq))
+    return Stabiliser(arm.discretize(dt), x_up, u_up, np.diag([10.0, 10.0, 1.0, 1.0]), np.eye(2))
 
 
 def region_of_attraction(arm, stabiliser, *, half_width, n, duration, rng, progress=True):
@@ -105,7 +107,7 @@ def main(argv=None) -> dict:
             "failed_starts": starts[~ok],
             "replay_start_q": demo_q0,
             "replay_final_state": dp_trace.x[-1],
-            "replay_max_u_over_limit": float(np.max(np.abs(dp_trace.u_cmd) / dp.torque_limits)),
+            "replay_max_u_over_limit": float(np.max(np.abs(dp_trace.u_cmd) / dp_trace.torque_limits)),
         },
         "arm_pulse": {
             name: {
@@ -129,19 +131,21 @@ def arm_pulse(arm, pulse_fraction: float) -> dict:
     """LQR (1 kHz), PD + gravity (1 kHz) and torque-limited MPC (100 Hz) hold
     the arm's reference posture; the same pulse hits each.  Returns
     {"pulse": ..., "runs": {label: figures and trace}}."""
-    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    x_ref, u_ref = arm.equilibrium(arm.reference_q)
     Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
-    stabiliser = Stabiliser(arm, arm.reference_q, Q, 0.01 * np.eye(arm.nu), dt=0.001)
+    R = 0.01 * np.eye(arm.nu)
+    stabiliser = Stabiliser(arm.discretize(0.001), x_ref, u_ref, Q, R)
     kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
     signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
     pulse = TorquePulse(0.5, 0.1, tuple(pulse_fraction * arm.torque_limits * signs))
-    mpc = MPC(arm.discretize(0.01), N=20, Q=Q, R=0.01 * np.eye(arm.nu), x_goal=x_ref, u_goal=arm.gravity(arm.reference_q))
+    mpc = MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_ref, u_goal=u_ref)
     blocks = {"LQR": (LQRController(stabiliser), None),
               "PD + g(q)": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_ref),
               "MPC (100 Hz)": (MPCController(mpc), None)}
+    scenario = PlantScenario(disturbances=(pulse,))
     runs = {}
     for label, (block, ref) in blocks.items():
-        loop = build_closed_loop(arm, block, x_ref=ref, disturbances=[pulse], log_period=0.001)
+        loop = build_closed_loop(arm, block, scenario=scenario, reference=ref, log_period=0.001)
         trace = simulate(loop, x0=x_ref, duration=2.0)
         dev = np.max(np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1)
         out = np.nonzero(dev > 1e-3)[0]
@@ -151,8 +155,8 @@ def arm_pulse(arm, pulse_fraction: float) -> dict:
             "peak_deviation_rad": float(dev.max()),
             "recovery_time_s": float(trace.t[out[-1] + 1] - (pulse.start + pulse.duration)) if recovered else None,
             "final_error_rad": float(dev[-1]),
-            "max_u_over_limit": metrics.max_torque_ratio(trace.u_cmd, arm.torque_limits),
-            "saturated_fraction": metrics.saturated_fraction(trace.u_cmd, arm.torque_limits),
+            "max_u_over_limit": metrics.max_torque_ratio(trace.u_cmd, trace.torque_limits),
+            "saturated_fraction": metrics.saturated_fraction(trace.u_cmd, trace.torque_limits),
             "effort": metrics.effort(trace.t, trace.u_cmd),
         }
     return {"pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau}, "runs": runs,

@@ -23,8 +23,7 @@ from armstack.systems import cli
 
 def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:
     dyn = arm.discretize(0.01)
-    x_g = np.r_[arm.reference_q, np.zeros(arm.nv)]
-    u_g = arm.gravity(arm.reference_q)
+    x_g, u_g = arm.equilibrium(arm.reference_q)
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
     mpc = MPC(dyn, N=N, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=u_g, mode=mode)
     rng = np.random.default_rng(seed)

@@ -31,6 +31,7 @@ from armstack.systems import cli
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop
 from armstack.systems.plant import add_arm_plant, make_arm_plant
+from armstack.systems.scenario import PlantScenario
 
 
 def drake_loop(arm, kp, kd, x_ref, time_step, period):
@@ -53,9 +54,8 @@ def drake_loop(arm, kp, kd, x_ref, time_step, period):
     builder.Connect(sat.get_output_port(), plant.get_actuation_input_port(handles.model_instance))
     for port in (state, add.get_output_port(), sat.get_output_port()):
         LogVectorOutput(port, builder, period)
-    diagram = builder.Build()
-    diagram._model_plant = model_plant  # InverseDynamics holds a raw pointer: keep its plant alive
-    return diagram, plant
+    # InverseDynamics holds a raw pointer to model_plant: the caller keeps it alive.
+    return builder.Build(), plant, model_plant
 
 
 def run(diagram, plant, x0, duration) -> tuple[float, np.ndarray]:
@@ -88,10 +88,9 @@ def main(argv=None) -> dict:
     x0 = x_ref + np.concatenate((0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
     kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
 
-    ours = build_closed_loop(
-        arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd)), x_ref=x_ref, time_step=args.time_step
-    )
-    theirs = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)
+    ours = build_closed_loop(arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd)), reference=x_ref,
+                             scenario=PlantScenario(time_step=args.time_step))
+    *theirs, model_plant = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)  # model_plant: kept alive
     walls = {"armstack": [], "drake_cpp": []}
     finals = {}
     for _ in range(args.repeats):

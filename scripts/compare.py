@@ -21,23 +21,24 @@ markdown table to --md, all numbers to --json and bar charts to --plot.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
-from pydrake.trajectories import PiecewisePolynomial
 from tqdm import tqdm
 
 from armstack import models
 from armstack.stack import metrics
 from armstack.stack.ilqr import solve
-from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
 from armstack.systems import cli
 from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.files import atomic_write_text
 from armstack.systems.report import save_figure, task_outputs, update_index, write_json
+from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.tasks import load_arm_or_exit
 
 DT_PLAN = 0.01
@@ -48,23 +49,23 @@ def _weights(arm, qw=1e3, vw=1.0):
     return np.diag(np.r_[qw * np.ones(arm.nq), vw * np.ones(arm.nv)])
 
 
-def _plan_policy(arm, plan, dt=DT_PLAN):
+def _plan_policy(arm, dyn, xs, us):
+    """TVLQR along the plan (xs, us) at the plan's dt."""
     Q = _weights(arm)
-    return tvlqr(arm.discretize(dt), plan.xs, plan.us, Q * dt, 1e-3 * np.eye(arm.nu) * dt, 10 * Q)
+    return tvlqr(dyn, xs, us, Q * dyn.dt, 1e-3 * np.eye(arm.nu) * dyn.dt, 10 * Q)
 
 
 def _goal_controllers(arm, x_goal, *, pid_ratio=0.3, omega=30.0):
-    """PD, PID, LQR and MPC blocks regulating to x_goal."""
-    q_goal = x_goal[: arm.nq]
-    kp, ki, kd = gains_for_bandwidth(arm, q_goal, omega=omega, ki_ratio=pid_ratio)
+    """PD, PID, LQR and MPC blocks regulating to x_goal, each with the reference it needs."""
+    x_g, u_g = arm.equilibrium(x_goal[: arm.nq])
+    kp, ki, kd = gains_for_bandwidth(arm, x_g[: arm.nq], omega=omega, ki_ratio=pid_ratio)
     Q = _weights(arm)
     R = 1e-3 * np.eye(arm.nu)
     return {
-        "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_goal),
-        "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), x_goal),
-        "LQR": (LQRController(Stabiliser(arm, q_goal, Q, R, dt=0.001)), None),
-        "MPC": (MPCController(MPC(arm.discretize(DT_PLAN), N=20, Q=Q, R=R, x_goal=x_goal,
-                                  u_goal=arm.gravity(q_goal))), None),
+        "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_g),
+        "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), x_g),
+        "LQR": (LQRController(Stabiliser(arm.discretize(0.001), x_g, u_g, Q, R)), None),
+        "MPC": (MPCController(MPC(arm.discretize(DT_PLAN), N=20, Q=Q, R=R, x_goal=x_g, u_goal=u_g)), None),
     }
 
 
@@ -72,11 +73,11 @@ def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
     nq = arm.nq
     q = trace.x[:, :nq]
     q_ref = np.broadcast_to(q_ref, q.shape)
-    m = metrics.summary(trace.t, q, q_ref, trace.u_cmd, arm.torque_limits, band=band)
+    m = metrics.summary(trace.t, q, q_ref, trace.u_cmd, trace.torque_limits, band=band)
     times = 1e3 * np.asarray(block.compute_times)
     m.update(
         rms_tracking_error_rad=float(np.sqrt(np.mean((q - q_ref) ** 2))),
-        torque_violations=int(np.sum(np.abs(trace.u_cmd) > arm.torque_limits * (1 + 1e-9))),
+        torque_violations=int(np.sum(np.abs(trace.u_cmd) > trace.torque_limits * (1 + 1e-9))),
         compute_ms_median=float(np.median(times)) if len(times) else float("nan"),
         compute_ms_p99=float(np.percentile(times, 99)) if len(times) else float("nan"),
         success=bool(success(trace)),
@@ -84,36 +85,26 @@ def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
     return m
 
 
-def _run(arm, block, *, x0, duration, x_ref=None, reference=None, disturbances=(), plant_arm=None):
-    loop = build_closed_loop(arm, block, x_ref=x_ref, reference=reference, disturbances=disturbances,
-                             plant_arm=plant_arm, log_period=0.001)
+def _run(arm, block, *, x0, duration, reference=None, scenario=PlantScenario()):
+    loop = build_closed_loop(arm, block, scenario=scenario, reference=reference, log_period=0.001)
     return simulate(loop, x0=x0, duration=duration)
 
 
 def task_hold_pulse(arm, rng):
-    x_goal = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    x_goal, u_goal = arm.equilibrium(arm.reference_q)
     signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
     pulse = TorquePulse(0.5, 0.1, tuple(0.3 * arm.torque_limits * signs))
     blocks = _goal_controllers(arm, x_goal)
+    # TVLQR about a trivial plan: stay put.
     N = 200
-    hold_plan = TrackingPolicy(np.tile(x_goal, (N + 1, 1)), np.tile(arm.gravity(arm.reference_q), (N, 1)),
-                               np.zeros((N, arm.nu, arm.nq + arm.nv)), DT_PLAN, -arm.torque_limits, arm.torque_limits)
-
-    class _Plan:  # a trivial "plan": stay put
-        xs, us = hold_plan.xs, hold_plan.us
-
-    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, _Plan), period=0.001), None)
+    hold = _plan_policy(arm, arm.discretize(DT_PLAN), np.tile(x_goal, (N + 1, 1)), np.tile(u_goal, (N, 1)))
+    blocks["iLQR+TVLQR"] = (TrackingController(hold, period=0.001), None)
     out = {}
     for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x_goal, x_ref=ref, duration=2.0, disturbances=[pulse])
+        tr = _run(arm, block, x0=x_goal, reference=ref, duration=2.0, scenario=PlantScenario(disturbances=(pulse,)))
         out[name] = _figures(tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-3,
                              success=lambda t: np.max(np.abs(t.x[-1, : arm.nq] - x_goal[: arm.nq])) < 1e-3)
     return out
-
-
-def _state_goal_plan(arm, x0, x_goal, N):
-    problem = state_goal_problem(arm, x0, x_goal, N=N)
-    return problem, solve(problem)
 
 
 def task_joint_reach(arm, rng):
@@ -121,11 +112,12 @@ def task_joint_reach(arm, rng):
     q_goal = np.clip(q0 + 0.8 * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
     x0, x_goal = np.r_[q0, np.zeros(arm.nv)], np.r_[q_goal, np.zeros(arm.nv)]
     blocks = _goal_controllers(arm, x_goal)
-    _, plan = _state_goal_plan(arm, x0, x_goal, 100)
-    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, plan)), None)
+    dyn = arm.discretize(DT_PLAN)
+    plan = solve(state_goal_problem(dyn, x0, x_goal, N=100))
+    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, dyn, plan.xs, plan.us)), None)
     out = {}
     for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, x_ref=ref, duration=2.0)
+        tr = _run(arm, block, x0=x0, reference=ref, duration=2.0)
         out[name] = _figures(tr, arm, block, q_ref=q_goal, band=1e-2,
                              success=lambda t: np.max(np.abs(t.x[-1, : arm.nq] - q_goal)) < 1e-2)
     return out
@@ -133,26 +125,28 @@ def task_joint_reach(arm, rng):
 
 def task_ee_reach(arm, rng, offset):
     target = arm.frame_position(arm.reference_q) + np.asarray(offset)
-    problem = reach_problem(arm, target, N=100)
+    dyn = arm.discretize(DT_PLAN)
+    problem = reach_problem(dyn, target, N=100)
     plan = solve(problem)
     x0 = problem.x0
     x_goal = np.r_[plan.xs[-1, : arm.nq], np.zeros(arm.nv)]
     blocks = _goal_controllers(arm, x_goal)
-    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, plan)), None)
+    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, dyn, plan.xs, plan.us)), None)
     Q = _weights(arm)
-    blocks["MPC"] = (MPCController(MPC(arm.discretize(DT_PLAN), N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q,
-                                       mode="ltv"), reference=(plan.xs, plan.us)), None)
+    blocks["MPC"] = (MPCController(MPC(dyn, N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv"),
+                                   reference=(plan.xs, plan.us)), None)
     out = {}
     ee_ok = lambda t: np.linalg.norm(arm.frame_position(t.x[-1, : arm.nq]) - target) < 5e-3  # noqa: E731
     for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, x_ref=ref, duration=1.5)
+        tr = _run(arm, block, x0=x0, reference=ref, duration=1.5)
         out[name] = _figures(tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-2, success=ee_ok)
         out[name]["ee_error_m"] = float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target))
     return out
 
 
 def task_sine_tracking(arm, rng):
-    T, dt = 3.0, DT_PLAN
+    T, dyn = 3.0, arm.discretize(DT_PLAN)
+    dt = dyn.dt
     t = np.arange(0, T + 0.5 + dt, dt)
     amp = np.zeros(arm.nq)
     amp[:2] = 0.3
@@ -161,15 +155,14 @@ def task_sine_tracking(arm, rng):
     a_ref = np.outer(-4 * np.sin(2 * t), amp)
     xs = np.c_[q_ref, v_ref]
     us = np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(q_ref, v_ref, a_ref)])[:-1]
-    reference = PiecewisePolynomial.FirstOrderHold(t, xs.T)
+    reference = (xs, dt)  # knots at t = k dt, linearly interpolated
     kp, ki, kd = gains_for_bandwidth(arm, omega=30.0, ki_ratio=0.3)
     Q = _weights(arm)
     blocks = {
         "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), reference),
         "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), reference),
-        "LQR": (TrackingController(tvlqr(arm.discretize(dt), xs, us, Q * dt, 1e-3 * np.eye(arm.nu) * dt, 10 * Q)),
-                None),
-        "MPC": (MPCController(MPC(arm.discretize(dt), N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv"),
+        "LQR": (TrackingController(tvlqr(dyn, xs, us, Q * dt, 1e-3 * np.eye(arm.nu) * dt, 10 * Q)), None),
+        "MPC": (MPCController(MPC(dyn, N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv"),
                               reference=(xs, us)), None),
     }
     out = {}
@@ -185,29 +178,30 @@ def task_sine_tracking(arm, rng):
 
 def task_pendulum(progress):
     arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
-    upright = np.zeros(4)
+    dyn = arm.discretize(DT_PLAN)
+    upright, u_up = arm.equilibrium(np.zeros(2))
     Q, R = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2)
     kp, ki, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=15.0, ki_ratio=0.3)
     blocks = {
         "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), upright),
         "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), upright),
-        "LQR": (LQRController(Stabiliser(arm, [0.0, 0.0], Q, R, dt=0.01)), None),
-        "MPC": (MPCController(MPC(arm.discretize(DT_PLAN), N=30, Q=Q, R=R, x_goal=upright)), None),
+        "LQR": (LQRController(Stabiliser(dyn, upright, u_up, Q, R)), None),
+        # Regulates to upright about u = 0 (the pendulum's gravity torque there is ~6e-6 N·m).
+        "MPC": (MPCController(MPC(dyn, N=30, Q=Q, R=R, x_goal=upright)), None),
     }
     up_ok = lambda t: np.all(np.abs(t.x[-1, :2]) < 0.05) and np.all(np.abs(t.x[-1, 2:]) < 0.1)  # noqa: E731
     out = {}
     x0 = np.array([0.3, -0.3, 0.0, 0.0])
     for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, x_ref=ref, duration=4.0)
+        tr = _run(arm, block, x0=x0, reference=ref, duration=4.0)
         out[f"balance: {name}"] = _figures(tr, arm, block, q_ref=np.zeros(2), band=0.05, success=up_ok)
-    planning = models.load_arm("double_pendulum", torque_limits=[0.27, 0.27])
-    problem = swingup_problem(planning, N=300)
+    # Plan within 0.27 N·m (90 % of the limit), leaving the feedback room.
+    problem = replace(swingup_problem(dyn, N=300), u_lower=np.full(2, -0.27), u_upper=np.full(2, 0.27))
     plan = solve(problem)
-    policy = tvlqr(arm.discretize(DT_PLAN), plan.xs, plan.us, 10 * Q * DT_PLAN, R * DT_PLAN, 100 * Q)
+    policy = tvlqr(dyn, plan.xs, plan.us, 10 * Q * dyn.dt, R * dyn.dt, 100 * Q)
     swing = {
-        "iLQR+TVLQR": TrackingController(policy, catch=Stabiliser(arm, [0.0, 0.0], Q, R, dt=0.01), catch_level=50.0),
-        "MPC": MPCController(MPC(arm.discretize(DT_PLAN), N=20, Q=Q, R=R, P=10 * Q, mode="ltv"),
-                             reference=(plan.xs, plan.us)),
+        "iLQR+TVLQR": TrackingController(policy, catch=Stabiliser(dyn, upright, u_up, Q, R), catch_level=50.0),
+        "MPC": MPCController(MPC(dyn, N=20, Q=Q, R=R, P=10 * Q, mode="ltv"), reference=(plan.xs, plan.us)),
     }
     for name, block in swing.items():
         tr = _run(arm, block, x0=problem.x0, duration=5.0)

@@ -23,7 +23,7 @@ import numpy as np
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.systems import cli
 from armstack.systems.controllers import PIDController
-from armstack.systems.diagram import TorquePulse
+from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from armstack.systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 
@@ -62,18 +62,19 @@ def main(argv=None) -> dict:
     pid = PID.for_arm(arm, args.period, kp=kp, ki=ki, kd=kd, anti_windup="clamp")
     signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
     pulse = TorquePulse(args.pulse_start, args.pulse_duration, tuple(args.pulse * arm.torque_limits * signs))
-    payload = (args.payload, (0.0, 0.0, 0.0))
+    pulsed = PlantScenario(disturbances=(pulse,))
+    loaded = PlantScenario(payload=(args.payload, (0.0, 0.0, 0.0)))
 
     runs, results = {}, {}
     runs["PD + g(q), torque pulse"], _ = run_loop(
-        arm, PIDController(pd), x0=x0, x_ref=x_ref, duration=args.duration, disturbances=[pulse],
+        arm, PIDController(pd), x0=x0, reference=x_ref, duration=args.duration, scenario=pulsed,
         html=outputs.get("html"),
     )
     runs[f"PD + g(q), {args.payload:g} kg payload"], _ = run_loop(
-        arm, PIDController(pd), x0=x0, x_ref=x_ref, duration=args.duration, payload=payload
+        arm, PIDController(pd), x0=x0, reference=x_ref, duration=args.duration, scenario=loaded
     )
     runs[f"PID + g(q), {args.payload:g} kg payload"], _ = run_loop(
-        arm, PIDController(pid), x0=x0, x_ref=x_ref, duration=args.duration, payload=payload
+        arm, PIDController(pid), x0=x0, reference=x_ref, duration=args.duration, scenario=loaded
     )
     for label, tr in runs.items():
         m = trace_metrics(tr, arm)
@@ -106,7 +107,7 @@ def main(argv=None) -> dict:
              f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %"
              for label, m in results.items()]
     return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
-        path, runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title, positions="error"))
+        path, runs, joint_names=arm.joint_names, title=title, positions="error"))
 
 
 def _slice(trace, mask):

@@ -42,13 +42,14 @@ def main(argv=None) -> dict:
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
     target = arm.frame_position(arm.reference_q) + np.asarray(args.ee_offset)
-    dt = 0.01
-    problem = reach_problem(arm, target, dt=dt, N=max(10, int(round(args.duration / dt))))
+    dyn = arm.discretize(0.01)
+    dt = dyn.dt
+    problem = reach_problem(dyn, target, N=max(10, int(round(args.duration / dt))))
     plan = solve(problem)
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
 
     def mpc_block():
-        mpc = MPC(arm.discretize(dt), N=args.horizon, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv")
+        mpc = MPC(dyn, N=args.horizon, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv")
         return MPCController(mpc, reference=(plan.xs, plan.us))
 
     kp, _, kd = gains_for_bandwidth(arm, omega=args.pd_omega)
@@ -76,7 +77,7 @@ def main(argv=None) -> dict:
         results[label] = {
             "ee_error_m": float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target)),
             "tracking_rms_rad": float(np.sqrt(np.mean((tr.x[:, : arm.nq] - plan_q) ** 2))),
-            "max_u_over_limit": float(np.max(np.abs(tr.u_cmd) / arm.torque_limits)),
+            "max_u_over_limit": float(np.max(np.abs(tr.u_cmd) / tr.torque_limits)),
             "compute_ms_per_step": {
                 name: {"median": 1e3 * float(np.median(b.compute_times)),
                        "p99": 1e3 * float(np.percentile(b.compute_times, 99)), "steps": len(b.compute_times)}
@@ -90,7 +91,7 @@ def main(argv=None) -> dict:
     lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
              f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
     return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
-        path, traces, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
+        path, traces, joint_names=arm.joint_names, title=title))
 
 
 if __name__ == "__main__":

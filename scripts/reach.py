@@ -36,6 +36,8 @@ from armstack.systems.controllers import LQRController, MPCController, PIDContro
 from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from armstack.systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
 
+DT = 0.01  # s: step of the MPC and of the iLQR plan (100 Hz)
+
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -51,7 +53,7 @@ def main(argv=None) -> dict:
                         help="ilqr: plan an end-effector reach and track it")
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
                         help="pd: joint-space PD; mpc: MPC vs clipped LQR")
-    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="mpc: horizon (steps of 0.01 s)")
+    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
@@ -70,7 +72,7 @@ def main(argv=None) -> dict:
     x_goal = np.concatenate((q_goal, np.zeros(arm.nv)))
     kp, _, kd = gains_for_bandwidth(arm, q_goal, omega=args.omega, zeta=args.zeta)
     pd = PID.for_arm(arm, args.period, kp=kp, kd=kd)
-    trace, _ = run_loop(arm, PIDController(pd), x0=x0, x_ref=x_goal, duration=args.duration,
+    trace, _ = run_loop(arm, PIDController(pd), x0=x0, reference=x_goal, duration=args.duration,
                         html=outputs.get("html"))
     m = trace_metrics(trace, arm, band=args.band, q0=q0)
     summary = {
@@ -90,7 +92,7 @@ def main(argv=None) -> dict:
             f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
             f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
     return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
-        path, {"PD + g(q) reach": trace}, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
+        path, {"PD + g(q) reach": trace}, joint_names=arm.joint_names, title=title))
 
 
 def mpc_reach(arm, args, outputs) -> dict:
@@ -98,14 +100,14 @@ def mpc_reach(arm, args, outputs) -> dict:
     rng = np.random.default_rng(args.seed)
     q0 = arm.reference_q.copy()
     q_goal = np.clip(q0 + args.offset * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
-    x0, x_goal = np.r_[q0, np.zeros(arm.nv)], np.r_[q_goal, np.zeros(arm.nv)]
-    u_goal = arm.gravity(q_goal)
-    dt = 0.01
+    x0 = np.r_[q0, np.zeros(arm.nv)]
+    x_goal, u_goal = arm.equilibrium(q_goal)
+    dyn = arm.discretize(DT)
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
     R = 1e-3 * np.eye(arm.nu)
-    mpc = MPC(arm.discretize(dt), N=args.horizon, Q=Q, R=R, x_goal=x_goal, u_goal=u_goal)
-    lqr = Stabiliser(arm, q_goal, Q, R, dt=dt)
-    unclipped = float(np.max(np.abs(lqr.control(x0, clip=False)) / arm.torque_limits))
+    mpc = MPC(dyn, N=args.horizon, Q=Q, R=R, x_goal=x_goal, u_goal=u_goal)
+    lqr = Stabiliser(dyn, x_goal, u_goal, Q, R)
+    unclipped = float(np.max(np.abs(lqr.control(x0, clip=False)) / lqr.u_upper))
     blocks = {"MPC (OSQP, hard torque bounds)": MPCController(mpc), "clipped LQR": LQRController(lqr)}
     runs, results = {}, {}
     for label, block in blocks.items():
@@ -123,7 +125,7 @@ def mpc_reach(arm, args, outputs) -> dict:
                 fallback_steps=int(sum(i.fallback for _, i in block.log)),
                 bound_active_fraction=float(np.mean([i.bound_active for _, i in block.log])))
     summary = {"task": "reach", "controller": "mpc vs clipped lqr", "robot": arm.name, "seed": args.seed,
-               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": dt,
+               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": dyn.dt,
                "unclipped_lqr_max_u_over_limit_at_start": unclipped, "runs": results, "outputs": outputs}
     lines = [f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start"]
     lines += [f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
@@ -131,7 +133,7 @@ def mpc_reach(arm, args, outputs) -> dict:
               for label, m in results.items()]
     title = f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR (100 Hz, Drake plant)"
     return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
-        path, runs, joint_names=arm.joint_names, torque_limits=arm.torque_limits, title=title))
+        path, runs, joint_names=arm.joint_names, title=title))
 
 
 def ilqr_reach(arm, args, outputs) -> dict:
@@ -139,12 +141,13 @@ def ilqr_reach(arm, args, outputs) -> dict:
     q0 = arm.reference_q.copy()
     p_start = arm.frame_position(q0)
     target = p_start + np.asarray(args.ee_offset)
-    dt = 0.01
+    dyn = arm.discretize(DT)
+    dt = dyn.dt
     N = max(10, int(round(args.duration / dt)))
-    problem = reach_problem(arm, target, q0=q0, dt=dt, N=N)
+    problem = reach_problem(dyn, target, q0=q0, N=N)
     plan = solve(problem)
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
-    policy = tvlqr(problem.dynamics, plan.xs, plan.us, Q * dt, 1e-2 * np.eye(arm.nu) * dt, 10 * Q)
+    policy = tvlqr(dyn, plan.xs, plan.us, Q * dt, 1e-2 * np.eye(arm.nu) * dt, 10 * Q)
     hold = 0.5
     trace, _ = run_loop(arm, TrackingController(policy), x0=problem.x0, duration=N * dt + hold,
                         html=outputs.get("html"))
@@ -173,8 +176,7 @@ def ilqr_reach(arm, args, outputs) -> dict:
             f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
     title = f"{arm.name}: end-effector reach, iLQR plan + TVLQR tracking on the Drake plant"
     return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
-        path, {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names, torque_limits=arm.torque_limits,
-        title=title))
+        path, {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names, title=title))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ For each task (hold: UR5 holds its pose; balance: double pendulum upright,
 0.3 N·m) and controller (PD, LQR, iLQR+TVLQR, MPC), --runs closed loops per
 fault level (0 = none .. 1 = severe: measurement noise, sensor dropout,
 actuator delay, plant friction, unmodelled payload, a torque pulse, all
-scaled together; see ``systems.campaign.faults_at``), each with a randomised
+scaled together; see ``systems.campaign.scenario_at``), each with a randomised
 initial state and its own seed.
 
 The runs go to a Dask distributed cluster: an embedded local one by default

@@ -25,7 +25,7 @@ from armstack.stack.ilqr import solve as ilqr_solve
 from armstack.stack.problem import load_problem
 from armstack.systems import cli
 from armstack.systems.files import atomic_write, check_writable
-from armstack.systems.report import _jsonable
+from armstack.systems.report import jsonable as _jsonable
 
 SOLVERS = ("ilqr",)
 DEFAULT_SPEC = spec_path("pendulum_swingup")

@@ -3,8 +3,9 @@ Drake plant, the LQR stabiliser catches it upright.
 
 The torque limit (--torque-limit, 0.3 N·m) is below the static holding torque
 (0.75 N·m at joint 1), so the plan must pump energy.  iLQR (box-constrained)
-plans hanging -> upright over --horizon knots of dt = 0.01 s; the plan is
-executed on the continuous Drake MultibodyPlant by a 100 Hz tracking block,
+plans hanging -> upright over --horizon knots of --dt (0.01 s); the plan is
+executed on the continuous Drake MultibodyPlant by a tracking block at the
+plan's rate (100 Hz),
 u = u_k - K_k (x - x_k) with TVLQR gains along the plan, which hands over to
 the LQR stabiliser about upright inside its basin.  The plan keeps
 --plan-margin (90 %) of the limit, so the feedback has torque left to correct
@@ -25,26 +26,28 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
 
 from armstack import models
 from armstack.stack.ilqr import solve
-from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.problem import swingup_problem
 from armstack.systems import cli
 from armstack.systems.controllers import MPCController, TrackingController
 from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.systems.scenario import PlantScenario
 from armstack.systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 
 
-def outcome(trace, limits) -> dict:
-    xf = trace.x[-1]
+def outcome(trace) -> dict:
+    xf, limits = trace.x[-1], trace.torque_limits
     nq = len(xf) // 2
     return {
         "final_state": xf,
@@ -60,8 +63,10 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_task_arguments(parser, "swingup", robot=None)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
+    parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
+                        help="step of the plan, the tracker and the stabiliser (s)")
     parser.add_argument("--horizon", type=cli.int_range(10), default=300,
-                        help="plan knots (dt = 0.01 s), >= 10")
+                        help="plan knots (of --dt each), >= 10")
     parser.add_argument("--plan-margin", type=cli.fraction(min_inclusive=False), default=0.9,
                         help="plan within this fraction of the torque limit, leaving the rest to the feedback")
     parser.add_argument("--hold", type=cli.finite_float(0), default=2.0,
@@ -79,28 +84,29 @@ def main(argv=None) -> dict:
     outputs = task_outputs(parser, args)
     arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
     heavy = models.with_scaled_link(arm, "link2", args.heavier)
+    dyn = arm.discretize(args.dt)
+    dt = dyn.dt
 
     # 1. Plan, within a margin of the limits so that the feedback has authority left.
-    planning_arm = models.load_arm("double_pendulum", torque_limits=[args.plan_margin * args.torque_limit] * 2)
-    problem = swingup_problem(planning_arm, N=args.horizon)
+    problem = swingup_problem(dyn, N=args.horizon)
+    problem = replace(problem, u_lower=args.plan_margin * dyn.u_lower, u_upper=args.plan_margin * dyn.u_upper)
     bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
     plan = solve(problem, maxiter=args.maxiter,
                  callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
     bar.close()
-    dt, T = problem.dt, problem.N * problem.dt
+    T = problem.N * dt
 
     # 2. Feedback: TVLQR along the plan, LQR stabiliser upright.
     Q, R = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2)
-    policy = tvlqr(arm.discretize(dt), plan.xs, plan.us, 10 * Q * dt, R * dt, 100 * Q)
-    catch = Stabiliser(arm, [0.0, 0.0], Q, R, dt=dt)
-    open_loop = TrackingPolicy(plan.xs, plan.us, np.zeros_like(policy.Ks), dt, policy.u_lower, policy.u_upper)
+    policy = tvlqr(dyn, plan.xs, plan.us, 10 * Q * dt, R * dt, 100 * Q)
+    catch = Stabiliser(dyn, *arm.equilibrium([0.0, 0.0]), Q, R)
+    open_loop = replace(policy, Ks=np.zeros_like(policy.Ks))
     duration = T + args.hold
     x0 = problem.x0
 
     def tracker():
         if args.tracker == "mpc":
-            Qm = np.diag([10.0, 10.0, 1.0, 1.0])
-            mpc = MPC(arm.discretize(dt), N=args.mpc_horizon, Q=Qm, R=R, P=10 * Qm, mode="ltv")
+            mpc = MPC(dyn, N=args.mpc_horizon, Q=Q, R=R, P=10 * Q, mode="ltv")
             return MPCController(mpc, reference=(plan.xs, plan.us))
         return TrackingController(policy, catch=catch, catch_level=50.0)
 
@@ -109,15 +115,16 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"),
                                                 progress=not args.no_progress)
-    for label, ctrl, plant_arm in [
-        (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop), heavy),
-        (f"feedback ({name}), link2 x{args.heavier:g}", tracker(), heavy),
+    mismatched = PlantScenario(plant_arm=heavy)
+    for label, ctrl in [
+        (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop)),
+        (f"feedback ({name}), link2 x{args.heavier:g}", tracker()),
     ]:
-        runs[label] = simulate(build_closed_loop(arm, ctrl, plant_arm=plant_arm), x0=x0, duration=duration,
+        runs[label] = simulate(build_closed_loop(arm, ctrl, scenario=mismatched), x0=x0, duration=duration,
                                progress=not args.no_progress)
     sim_wall = time.perf_counter() - t0
     for label, tr in runs.items():
-        results[label] = outcome(tr, arm.torque_limits)
+        results[label] = outcome(tr)
 
     summary = {
         "task": "swingup",
@@ -128,7 +135,7 @@ def main(argv=None) -> dict:
         "plan": {
             "solver": "ilqr",
             "horizon": problem.N,
-            "planned_torque_limit_Nm": planning_arm.torque_limits,
+            "planned_torque_limit_Nm": problem.u_upper,
             "converged": plan.converged,
             "reason": plan.reason,
             "iterations": plan.iterations,
@@ -151,10 +158,10 @@ def main(argv=None) -> dict:
     lines += [f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
               f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}"
               for label, r in results.items()]
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, plan, runs, arm, T))
+    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, plan, runs, dt, T))
 
 
-def _plot(path, plan, runs, arm, T):
+def _plot(path, plan, runs, dt, T):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,8 +180,8 @@ def _plot(path, plan, runs, arm, T):
             ax_c.axis("off")
         for i in range(2):
             ax_q.plot(tr.t, tr.x[:, i], label=f"q{i + 1}")
-            ax_u.plot(tr.t, tr.u_cmd[:, i] / arm.torque_limits[i], label=f"u{i + 1}")
-        t_plan = np.arange(len(plan.xs)) * 0.01
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], label=f"u{i + 1}")
+        t_plan = np.arange(len(plan.xs)) * dt
         ax_q.plot(t_plan, plan.xs[:, 0], "k--", lw=0.8, label="plan")
         ax_q.plot(t_plan, plan.xs[:, 1], "k--", lw=0.8)
         ax_q.axvline(T, color="grey", lw=0.6)

@@ -19,8 +19,8 @@ All return the gain in the convention u = -K x (about an operating point:
 u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
 (``solve_discrete_are``, ``solve_continuous_are``).
 
-``Stabiliser`` is LQR about an arm equilibrium (q_g, v = 0) with the gravity
-torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
+``Stabiliser`` is LQR about an equilibrium (x_g, u_g) -- for an arm (q_g, v = 0)
+with the gravity torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
 about a nominal trajectory (xs, us).
 """
 
@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 
 from armstack.models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
-from armstack.stack._checks import expect_finite, expect_positive, expect_real, expect_shape, expect_vector
+from armstack.stack._checks import expect_finite, expect_real, expect_shape, expect_vector
 
 
 # ------------------------------------------------------------------ checks
@@ -287,52 +287,53 @@ def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
 
 
 class Stabiliser:
-    """LQR about an arm equilibrium x_g = (q_goal, 0), with the gravity torque
-    u_g = g(q_goal) as feed-forward:  u = u_g - K (x - x_g).
+    """LQR about an equilibrium (x_g, u_g) of a discretised model, with u_g (for
+    an arm the gravity torque g(q_g), see ``Arm.equilibrium``) as feed-forward:
+    u = u_g - K (x - x_g).
 
-    The discretised arm (step ``dt``) is linearised at (x_g, u_g) with its
-    exact Jacobians and K comes from ``dlqr``; with ``continuous=True``, the
-    continuous linearisation and ``lqr`` are used instead.
+    The dynamics are linearised at (x_g, u_g) with their exact Jacobians and K
+    comes from ``dlqr``; with ``continuous=True``, the continuous linearisation
+    (``dynamics.continuous_derivatives``) and ``lqr`` are used instead.  The
+    controller's period is ``dynamics.dt``, its torque bounds the dynamics'
+    ``u_lower``/``u_upper``.
 
     Args:
-        arm: the controller's ``models.Arm``.
-        q_goal: [nq] equilibrium posture (rad).
+        dynamics: the controller's model, e.g. ``arm.discretize(dt)``.
+        x_goal: [nx] equilibrium state.
+        u_goal: [nu] torque that holds it (N·m).
         Q: [nx, nx] state weight (default identity), R: [nu, nu] (default I).
-        dt: controller period (s).
         continuous: design on the continuous-time model.
-        integrator: discretisation used for the design.
 
     Raises:
-        LimitError: the gravity torque at the goal exceeds a torque limit
-            (the joint is named).
+        LimitError: u_goal is beyond a torque bound (the joint is named).
     """
 
-    def __init__(self, arm, q_goal, Q=None, R=None, *, dt: float, continuous: bool = False,
-                 integrator: str = "semi_implicit_euler"):
-        self.arm = arm
-        self.dt = expect_positive(dt, "dt")
-        q_goal = expect_vector(q_goal, arm.nq, "q_goal")
-        nx, nu = arm.nq + arm.nv, arm.nu
-        self.x_goal = np.concatenate((q_goal, np.zeros(arm.nv)))
-        self.u_goal = arm.gravity(q_goal)
-        over = np.abs(self.u_goal) > arm.torque_limits
+    def __init__(self, dynamics, x_goal, u_goal, Q=None, R=None, *, continuous: bool = False):
+        self.dynamics = dynamics
+        self.dt = dynamics.dt
+        nx, nu = dynamics.nx, dynamics.nu
+        self.x_goal = expect_vector(x_goal, nx, "x_goal").copy()
+        self.u_goal = expect_vector(u_goal, nu, "u_goal").copy()
+        self.u_lower = np.asarray(dynamics.u_lower, dtype=float)
+        self.u_upper = np.asarray(dynamics.u_upper, dtype=float)
+        over = (self.u_goal > self.u_upper) | (self.u_goal < self.u_lower)
         if over.any():
             i = int(np.argmax(over))
+            names = getattr(getattr(dynamics, "arm", None), "joint_names", None)
+            joint = f"joint {names[i]!r}" if names is not None else f"input {i}"
             raise LimitError(
-                f"goal posture needs gravity torque {self.u_goal[i]:.4g} N·m at joint {arm.joint_names[i]!r}, "
-                f"beyond its limit {arm.torque_limits[i]:.4g} N·m: the arm cannot be held there"
+                f"u_goal: the goal needs a holding torque of {self.u_goal[i]:.4g} N·m at {joint}, outside "
+                f"its bounds [{self.u_lower[i]:.4g}, {self.u_upper[i]:.4g}] N·m: it cannot be held there"
             )
         self.Q = np.eye(nx) if Q is None else check_weight(Q, nx, "Q", definite=False)
         self.R = np.eye(nu) if R is None else check_weight(R, nu, "R", definite=True)
-        self.dynamics = arm.discretize(self.dt, integrator)
         self.continuous = continuous
         if continuous:
-            self.A, self.B = self.dynamics.continuous_derivatives(self.x_goal, self.u_goal)
+            self.A, self.B = dynamics.continuous_derivatives(self.x_goal, self.u_goal)
             self.K, self.S = lqr(self.A, self.B, self.Q, self.R)
         else:
-            self.A, self.B = self.dynamics.derivatives(self.x_goal, self.u_goal)
+            self.A, self.B = dynamics.derivatives(self.x_goal, self.u_goal)
             self.K, self.S = dlqr(self.A, self.B, self.Q, self.R)
-        self.u_lower, self.u_upper = -arm.torque_limits, arm.torque_limits
 
     def control(self, x, *, clip: bool = True) -> np.ndarray:
         """u = u_g - K (x - x_g) [nu], clipped into the torque limits unless clip=False."""

@@ -127,7 +127,8 @@ class MPC:
         Q: [nx, nx] PSD, R: [nu, nu] PD stage weights; P: [nx, nx] terminal
             weight (default: the LQR cost-to-go S at the goal).
         x_goal: [nx] goal / linearisation state of the LTI mode.
-        u_goal: [nu] torque at the goal (default 0; e.g. ``arm.gravity(q_goal)``).
+        u_goal: [nu] torque at the goal (default 0); for an arm both come from
+            ``x_goal, u_goal = arm.equilibrium(q_goal)`` (u_goal = g(q_goal)).
         mode: "lti" (linearise once at the goal) or "ltv" (every step).
         linearize_about: LTV only: "reference" (the reference window) or
             "previous" (the shifted previous solution).
@@ -193,66 +194,48 @@ class MPC:
         if self.nS:
             blocks.append(self.rho * sp.eye(self.nS))
         self._Pmat = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
-        # Constraints in COO, dynamics blocks first (their values change in LTV).
-        rows, cols, vals = [], [], []
-        self._AB_slots = []  # (k, "A"|"B") -> slice into the COO value list
-        r0 = 0
-        # initial state: I dx_0
-        for i in range(nx):
-            rows.append(r0 + i), cols.append(i), vals.append(1.0)
-        eq_dyn = nx
-        ix, iy = np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij")
-        iu_r, iu_c = np.meshgrid(np.arange(nx), np.arange(nu), indexing="ij")
-        self._dyn_A_pos, self._dyn_B_pos = [], []
-        for k in range(N):
-            row = eq_dyn + k * nx
-            start = len(vals)
-            rows.extend((row + ix).ravel()), cols.extend((k * nx + iy).ravel()), vals.extend(np.ones(nx * nx))
-            self._dyn_A_pos.append(np.arange(start, start + nx * nx))
-            start = len(vals)
-            rows.extend((row + iu_r).ravel()), cols.extend((self.nX + k * nu + iu_c).ravel())
-            vals.extend(np.ones(nx * nu))
-            self._dyn_B_pos.append(np.arange(start, start + nx * nu))
-            for i in range(nx):  # -dx_{k+1}
-                rows.append(row + i), cols.append((k + 1) * nx + i), vals.append(-1.0)
-        n_eq = (N + 1) * nx
-        r = n_eq
-        for k in range(N):  # torque bounds on du_k
-            for i in range(nu):
-                rows.append(r + k * nu + i), cols.append(self.nX + k * nu + i), vals.append(1.0)
-        r += N * nu
+        # Constraints, by blocks (as OSQP's MPC example).  Every entry of the
+        # (A_k, B_k) blocks is structural (built from ones), so that the
+        # pattern stays fixed whatever values the Jacobians take; their values
+        # are written in place through the CSC positions found below.
+        #   rows (N+1) nx:  I dx_0 = x - xbar_0;  A_k dx_k + B_k du_k - dx_{k+1} = -c_k
+        #   rows N nu:      du_k within the torque bounds
+        #   with limits:    dx_k + s_k >= .., dx_k - s_k <= .. (2 N nx rows), s >= 0 (N nx)
+        #                   (hard limits: one block of N nx rows on dx_k)
+        Ax = (sp.kron(sp.diags(np.r_[1.0, -np.ones(N)]), sp.eye(nx))
+              + sp.kron(sp.eye(N + 1, k=-1), np.ones((nx, nx))))
+        Bu = sp.kron(sp.vstack([sp.csr_matrix((1, N)), sp.eye(N)]), np.ones((nx, nu)))
+        rows = [sp.hstack([Ax, Bu, sp.csr_matrix((self.nX, self.nS))]),
+                sp.hstack([sp.csr_matrix((self.nU, self.nX)), sp.eye(self.nU), sp.csr_matrix((self.nU, self.nS))])]
+        n_eq = self.nX
         self._row_u = n_eq
-        self._row_x = r
+        self._row_x = n_eq + self.nU
         if self.has_limits:
-            for k in range(1, N + 1):
-                for i in range(nx):
-                    rows.append(r + (k - 1) * nx + i), cols.append(k * nx + i), vals.append(1.0)
-                    if self.nS:
-                        rows.append(r + (k - 1) * nx + i), cols.append(self.nX + self.nU + (k - 1) * nx + i)
-                        vals.append(1.0)
-            r += N * nx
+            Xk = sp.hstack([sp.csr_matrix((N * nx, nx)), sp.eye(N * nx), sp.csr_matrix((N * nx, self.nU))])
             if self.nS:
-                # dx_k - s_k <= x_upper - xbar_k as a second row block
-                for k in range(1, N + 1):
-                    for i in range(nx):
-                        rows.append(r + (k - 1) * nx + i), cols.append(k * nx + i), vals.append(1.0)
-                        rows.append(r + (k - 1) * nx + i), cols.append(self.nX + self.nU + (k - 1) * nx + i)
-                        vals.append(-1.0)
-                r += N * nx
-                for j in range(self.nS):  # s >= 0
-                    rows.append(r + j), cols.append(self.nX + self.nU + j), vals.append(1.0)
-                r += self.nS
-        self.n_con = r
-        self._coo_vals = np.array(vals, dtype=float)
-        marker = sp.coo_matrix((np.arange(1, len(vals) + 1, dtype=float), (rows, cols)), shape=(r, nz)).tocsc()
-        self._csc_from_coo = marker.data.astype(np.int64) - 1  # CSC position -> COO entry
-        self._Amat = sp.csc_matrix((np.ones(len(vals)), marker.indices, marker.indptr), shape=(r, nz))
+                S = sp.eye(self.nS)
+                rows += [sp.hstack([Xk, S]), sp.hstack([Xk, -S]),
+                         sp.hstack([sp.csr_matrix((self.nS, self.nX + self.nU)), S])]
+            else:
+                rows.append(Xk)
+        self._Amat = sp.vstack(rows, format="csc")
+        self._Amat.sort_indices()
+        self.n_con = self._Amat.shape[0]
+        # CSC data positions of the entries of A_k [N, nx*nx] and B_k [N, nx*nu]
+        # (row-major within each block): the in-place map of the LTV update.
+        # The CSC entries sorted by (column, row) have the keys col * n_con + row.
+        cols = np.repeat(np.arange(nz), np.diff(self._Amat.indptr))
+        keys = cols * self.n_con + self._Amat.indices
+        row = nx + np.arange(N)[:, None, None] * nx + np.arange(nx)[None, :, None]  # [N, nx, 1]
+        col_A = np.arange(N)[:, None, None] * nx + np.arange(nx)[None, None, :]  # [N, 1, nx]
+        col_B = self.nX + np.arange(N)[:, None, None] * nu + np.arange(nu)[None, None, :]  # [N, 1, nu]
+        self._A_pos = np.searchsorted(keys, col_A * self.n_con + row).reshape(N, nx * nx)
+        self._B_pos = np.searchsorted(keys, col_B * self.n_con + row).reshape(N, nx * nu)
         # Initial linearisation: the goal, for every stage.
         xbar = np.tile(self.x_goal, (N + 1, 1))
         ubar = np.tile(self.u_goal, (N, 1))
         As, Bs = np.broadcast_to(self._A0, (N, nx, nx)), np.broadcast_to(self._B0, (N, nx, nu))
         self._set_AB(As, Bs)
-        self._Amat.data[:] = self._coo_vals[self._csc_from_coo]
         q, l, u = self._vectors(self.x_goal, xbar, ubar, np.zeros((N, nx)), xbar, ubar)
         self._solver = osqp.OSQP()
         bad = _bad_vectors(q, l, u, row_name=self._row_name)
@@ -266,9 +249,10 @@ class MPC:
         self._lin = (xbar, ubar, np.zeros((N, nx)))
 
     def _set_AB(self, As, Bs):
-        for k in range(self.N):
-            self._coo_vals[self._dyn_A_pos[k]] = As[k].ravel()
-            self._coo_vals[self._dyn_B_pos[k]] = Bs[k].ravel()
+        """Write A_k [N, nx, nx] and B_k [N, nx, nu] into the constraint matrix's CSC data."""
+        data = self._Amat.data
+        data[self._A_pos] = np.reshape(As, (self.N, -1))
+        data[self._B_pos] = np.reshape(Bs, (self.N, -1))
 
     def _vectors(self, x, xbar, ubar, c, xs_ref, us_ref):
         """q, l, u for measured x, linearisation (xbar, ubar, defects c) and
@@ -333,7 +317,7 @@ class MPC:
             nxt = np.array([self.dyn.step(xk, uk) for xk, uk in zip(xbar[:N], ubar)])
             c = nxt - xbar[1:]
             self._set_AB(fxs, fus)
-            rejected = self._update(Ax=self._coo_vals[self._csc_from_coo])
+            rejected = self._update(Ax=self._Amat.data)
             self._lin = (xbar, ubar, c)
         if rejected is None and self.mode == "lti" and regulate:
             # Regulating to the goal: only the initial-state rows change.
@@ -470,8 +454,3 @@ class MPC:
         dx = self._z_prev[: self.nX].reshape(self.N + 1, self.nx)
         xb = self._prev_lin[0] if self._prev_lin is not None else xbar
         return xb[min(k, self.N)] + dx[min(k, self.N)]
-
-    def reset(self) -> None:
-        """Forget the warm start (e.g. between runs)."""
-        self._z_prev = None
-        self._prev_lin = None

@@ -264,14 +264,31 @@ def load_problem(spec) -> Problem:
     )
 
 
-def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None) -> Problem:
+def _arm_of(dynamics, builder: str):
+    """The ``models.Arm`` of discretised arm dynamics (``arm.discretize(dt)``)."""
+    arm = getattr(dynamics, "arm", None)
+    if arm is None or not hasattr(dynamics, "step"):
+        raise TypeError(f"{builder}: expected the discretised dynamics of an arm (arm.discretize(dt)), "
+                        f"got {dynamics!r}")
+    return arm
+
+
+def swingup_problem(dyn, *, N: int = 200, q_goal=None, x0=None) -> Problem:
     """The double-pendulum swing-up of ``problems/pendulum_swingup.json``:
-    from hanging at rest to upright at rest (q = 0), torque bounds = the arm's
-    limits; running cost 0.1·½|u|² + 0.01·½|x - x_g|²_a, terminal
-    1e4·½|x_N - x_g|²_a with a = [1, 1, 0.1, 0.1] per joint pair."""
+    from hanging at rest to upright at rest (q = 0), torque bounds = the
+    dynamics' (``dataclasses.replace`` the problem's ``u_lower``/``u_upper`` to
+    plan within other bounds); running cost 0.1·½|u|² + 0.01·½|x - x_g|²_a,
+    terminal 1e4·½|x_N - x_g|²_a with a = [1, 1, 0.1, 0.1] per joint pair.
+
+    Args:
+        dyn: the arm's discretised dynamics, ``arm.discretize(dt)`` (its dt is the problem's).
+        N: horizon (knots).
+        q_goal: [nq] goal posture (default upright, 0).
+        x0: [nx] initial state (default hanging at rest).
+    """
     from armstack.stack.costs import ControlCost, StateCost
 
-    dyn = arm.discretize(dt)
+    arm, dt = _arm_of(dyn, "swingup_problem"), dyn.dt
     nx, nu = dyn.nx, dyn.nu
     x_goal = np.zeros(nx) if q_goal is None else np.concatenate((q_goal, np.zeros(arm.nv)))
     x0 = np.concatenate(([np.pi], np.zeros(nx - 1))) if x0 is None else np.asarray(x0, dtype=float)
@@ -283,14 +300,23 @@ def swingup_problem(arm, *, dt: float = 0.01, N: int = 200, q_goal=None, x0=None
                    goal={"type": "state", "target": x_goal.tolist()}, arm=arm, name=f"{arm.name}_swingup")
 
 
-def reach_problem(arm, target, *, q0=None, dt: float = 0.01, N: int = 100, frame: str | None = None) -> Problem:
+def reach_problem(dyn, target, *, q0=None, N: int = 100, frame: str | None = None) -> Problem:
     """An end-effector reach as ``problems/ur5_reach.json``: move ``frame``
     (default the ee frame) to ``target`` [3] (m), from rest at q0 to rest;
     running 10·½|p - target|² + 0.1·½|x|²_a (a = 0.1 on q, 1 on v) +
-    1e-3·½|u - g(q)|², terminal 1e4·½|p - target|² + 10·½|v|²."""
+    1e-3·½|u - g(q)|², terminal 1e4·½|p - target|² + 10·½|v|²; torque bounds
+    the dynamics'.
+
+    Args:
+        dyn: the arm's discretised dynamics, ``arm.discretize(dt)``.
+        target: [3] goal position of ``frame`` (m).
+        q0: [nq] start posture (default the arm's reference posture).
+        N: horizon (knots).
+        frame: the frame to move (default the arm's ee frame).
+    """
     from armstack.stack.costs import ControlGravityCost, FrameTranslationCost, StateCost
 
-    dyn = arm.discretize(dt)
+    arm, dt = _arm_of(dyn, "reach_problem"), dyn.dt
     nx = dyn.nx
     frame = arm.ee_frame if frame is None else frame
     q0 = arm.reference_q if q0 is None else np.asarray(q0, dtype=float)
@@ -310,13 +336,20 @@ def reach_problem(arm, target, *, q0=None, dt: float = 0.01, N: int = 100, frame
                    arm=arm, name=f"{arm.name}_reach")
 
 
-def state_goal_problem(arm, x0, x_goal, *, dt: float = 0.01, N: int = 100) -> Problem:
+def state_goal_problem(dyn, x0, x_goal, *, N: int = 100) -> Problem:
     """Joint-space reach of an arm: from x0 to x_goal, torques regularised
     about gravity compensation: running 1e-3·½|u - g(q)|² + 0.01·½|x - x_g|²_a,
-    terminal 1e4·½|x_N - x_g|²_a, a = 1 on q, 0.1 on v."""
+    terminal 1e4·½|x_N - x_g|²_a, a = 1 on q, 0.1 on v; torque bounds the
+    dynamics'.
+
+    Args:
+        dyn: the arm's discretised dynamics, ``arm.discretize(dt)``.
+        x0, x_goal: [nx] start and goal states.
+        N: horizon (knots).
+    """
     from armstack.stack.costs import ControlGravityCost, StateCost
 
-    dyn = arm.discretize(dt)
+    arm, dt = _arm_of(dyn, "state_goal_problem"), dyn.dt
     nx = dyn.nx
     x0, x_goal = np.asarray(x0, dtype=float), np.asarray(x_goal, dtype=float)
     a = np.concatenate((np.ones(arm.nq), 0.1 * np.ones(arm.nv)))

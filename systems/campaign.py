@@ -1,7 +1,8 @@
 """Monte-Carlo robustness runs: one closed loop per (task, controller, fault
 level, seed), a pure function of its description so that it gives the same
-result wherever it runs (a Dask worker or this process); ``run_campaign`` runs
-them all, on a Dask cluster or serially."""
+result wherever it runs (a Dask worker or this process); each run's spec maps
+to a ``PlantScenario`` (``scenario_at``); ``run_campaign`` runs them all, on a
+Dask cluster or serially."""
 
 from __future__ import annotations
 
@@ -10,34 +11,36 @@ from tqdm import tqdm
 
 from armstack import models
 from armstack.models.errors import SchedulerError, SimulationError
-from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
+from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
-from armstack.systems.faults import Faults
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.scenario import PlantScenario, TorquePulse
 
 CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
 TASKS = {"hold": "ur5", "balance": "double_pendulum"}
 
 
-def faults_at(level: float, arm, seed: int) -> Faults:
-    """Fault level 0 (none) .. 1 (severe): noise 1e-3 rad / 1e-2 rad/s, 20 %
-    dropout, 2 samples of delay, 2 N·m·s/rad friction (0.02 on the
-    pendulum), a payload of 2 kg (arms) and a torque pulse of 30 % of the
-    limits, all scaled by level."""
+def scenario_at(level: float, arm, seed: int) -> PlantScenario:
+    """The plant scenario of fault level 0 (none) .. 1 (severe): noise 1e-3 rad /
+    1e-2 rad/s, 20 % dropout, 2 samples of delay, 2 N·m·s/rad friction (0.02
+    on the pendulum), a payload of 2 kg (arms) and a torque pulse of 30 % of
+    the limits, all scaled by level; noise and dropout streams seeded by ``seed``."""
     nq = arm.nq
     std = level * np.r_[1e-3 * np.ones(nq), 1e-2 * np.ones(arm.nv)]
     signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
     pulse = TorquePulse(0.5, 0.1, tuple(level * 0.3 * arm.torque_limits * signs))
     payload = (2.0 * level, (0.0, 0.0, 0.0)) if level > 0 and arm.name != "double_pendulum" else None
-    return Faults(noise_std=tuple(std), noise_seed=seed, dropout_probability=0.2 * level,
-                  delay_steps=int(round(2 * level)), friction=(0.02 if arm.name == "double_pendulum" else 2.0) * level,
-                  payload=payload, disturbances=(pulse,) if level > 0 else ())
+    return PlantScenario(noise_std=tuple(std), noise_seed=seed, dropout_probability=0.2 * level,
+                         delay_steps=int(round(2 * level)),
+                         friction=(0.02 if arm.name == "double_pendulum" else 2.0) * level,
+                         payload=payload, disturbances=(pulse,) if level > 0 else ())
 
 
 def _controller(name: str, arm, x_goal):
-    q_goal = x_goal[: arm.nq]
+    """The block ``name`` holding x_goal, and the reference it needs (or None)."""
+    x_g, u_g = arm.equilibrium(x_goal[: arm.nq])
     if arm.name == "double_pendulum":
         Q, R, dt = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2), 0.01
         omega = 15.0
@@ -45,18 +48,16 @@ def _controller(name: str, arm, x_goal):
         Q, R, dt = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)]), 1e-2 * np.eye(arm.nu), 0.001
         omega = 30.0
     if name == "PD":
-        kp, _, kd = gains_for_bandwidth(arm, q_goal, omega=omega)
-        return PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_goal
+        kp, _, kd = gains_for_bandwidth(arm, x_g[: arm.nq], omega=omega)
+        return PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_g
     if name == "LQR":
-        return LQRController(Stabiliser(arm, q_goal, Q, R, dt=dt)), None
+        return LQRController(Stabiliser(arm.discretize(dt), x_g, u_g, Q, R)), None
     if name == "MPC":
-        return MPCController(MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_goal, u_goal=arm.gravity(q_goal))), None
+        return MPCController(MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_g, u_goal=u_g)), None
     if name == "iLQR+TVLQR":
-        N = 300
-        xs, us = np.tile(x_goal, (N + 1, 1)), np.tile(arm.gravity(q_goal), (N, 1))
-        policy = tvlqr(arm.discretize(0.01), xs, us, Q * 0.01, R * 0.01, 10 * Q)
-        return TrackingController(TrackingPolicy(xs, us, policy.Ks, 0.01, policy.u_lower, policy.u_upper),
-                                  period=dt), None
+        N, dyn = 300, arm.discretize(0.01)
+        policy = tvlqr(dyn, np.tile(x_g, (N + 1, 1)), np.tile(u_g, (N, 1)), Q * dyn.dt, R * dyn.dt, 10 * Q)
+        return TrackingController(policy, period=dt), None
     raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
 
 
@@ -77,7 +78,8 @@ def run_one(spec: dict) -> dict:
     block, x_ref = _controller(name, arm, x_goal)
     out = dict(spec)
     try:
-        loop = build_closed_loop(arm, block, x_ref=x_ref, faults=faults_at(level, arm, seed), log_period=0.005)
+        loop = build_closed_loop(arm, block, scenario=scenario_at(level, arm, seed), reference=x_ref,
+                                 log_period=0.005)
         trace = simulate(loop, x0=x0, duration=float(spec.get("duration", 2.0)))
     except SimulationError as exc:
         out.update(success=False, blew_up=str(exc)[:200], worst_error_rad=float("inf"), final_error_rad=float("inf"),

@@ -15,6 +15,7 @@ import time
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from armstack.models.errors import ParameterError
 from armstack.stack.pid import PID, PIDState
 
 
@@ -80,6 +81,12 @@ class SampledController(LeafSystem):
         if self._memory_len:
             discrete_state.set_value(self._memory_index, memory)
 
+    @property
+    def needs_reference(self) -> bool:
+        """Whether the block has a ``desired_state`` input that a closed loop must
+        feed (with a reference, or from an outer block)."""
+        return self._desired_port is not None
+
     def get_state_input_port(self):
         return self._state_port
 
@@ -105,16 +112,25 @@ class PIDController(SampledController):
         output_ports:
         - torque
 
+    The block samples at the PID's own period ``pid.dt``, the step its
+    integral and difference derivative use.
+
     Args:
-        pid: the algorithm (gains, limits, anti-windup, gravity model).
-        period: sample period (s); default ``pid.dt``.
+        pid: the algorithm (gains, limits, anti-windup, gravity model, period).
+        period: optional, must equal ``pid.dt`` (s) if given.
         feedforward: declare a ``feedforward`` torque input, added before
             saturation (the inner loop of a layered stack).
+
+    Raises:
+        ParameterError: ``period`` differs from ``pid.dt``.
     """
 
     def __init__(self, pid: PID, *, period: float | None = None, feedforward: bool = False, name: str = "pid"):
+        if period is not None and period != pid.dt:
+            raise ParameterError(f"period: expected the PID's own period pid.dt = {pid.dt!r} s (its integral "
+                                 f"and derivative use it), got {period!r}; make the PID with that dt instead")
         self.pid = pid
-        super().__init__(2 * pid.n, pid.n, pid.dt if period is None else period, has_desired_state=True,
+        super().__init__(2 * pid.n, pid.n, pid.dt, has_desired_state=True,
                          extra_inputs={"feedforward": pid.n} if feedforward else None)
         self.set_name(name)
 
@@ -124,6 +140,12 @@ class PIDController(SampledController):
     def compute(self, t, x, x_ref, memory, feedforward=None):
         u, state = self.pid.update(PIDState.from_vector(memory), x, x_ref, u_ff=feedforward)
         return u, state.to_vector()
+
+    def get_feedforward_input_port(self):
+        """The ``feedforward`` torque input (blocks made with ``feedforward=True``)."""
+        if "feedforward" not in self._extra_ports:
+            raise ValueError(f"{self.get_name()!r} has no feedforward input port (make it with feedforward=True)")
+        return self._extra_ports["feedforward"]
 
 
 class LQRController(SampledController):

@@ -7,7 +7,10 @@ returns a trace.
                        └──────────────── state ─────────┴──────────────────┘
 
 The controller sees only the measured state port; its model is its own. The
-plant saturates the applied torque at the plant arm's limits.
+plant saturates the applied torque at the plant arm's limits.  Everything
+about the simulated world (plant arm, time step, payload, friction,
+disturbances, sensor and actuator faults) comes in as one
+``systems.scenario.PlantScenario``.
 """
 
 from __future__ import annotations
@@ -19,63 +22,15 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
-from pydrake.trajectories import PiecewisePolynomial
+from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
 from armstack.models._validate import expect_finite, expect_positive, expect_vector
 from armstack.models.errors import ParameterError, ShapeError, SimulationError
-from armstack.systems.plant import add_arm_plant, check_time_step
+from armstack.systems.plant import add_arm_plant
+from armstack.systems.scenario import PlantScenario, TorquePulse
 
-
-@dataclass(frozen=True)
-class TorquePulse:
-    """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration).
-
-    Checked when made: ``start`` a finite time >= 0 (s), ``duration`` > 0 (s;
-    ``inf`` for a load that never ends), ``tau`` a non-empty sequence of finite
-    torques, stored as a tuple of floats; its length is checked against the
-    plant's nv when the pulse is wired (``build_closed_loop``).
-
-    Raises:
-        ParameterError: a bad start or duration.  ShapeError, NonFiniteError:
-            a bad tau.  (Each names the field and its value.)
-    """
-
-    start: float
-    duration: float
-    tau: tuple[float, ...]
-
-    def __post_init__(self):
-        start = _pulse_number(self.start, "start")
-        duration = _pulse_number(self.duration, "duration")
-        if not (np.isfinite(start) and start >= 0):
-            raise ParameterError(f"TorquePulse.start: expected a finite time >= 0 (s), got {self.start!r}")
-        if not duration > 0:  # NaN fails too
-            raise ParameterError(f"TorquePulse.duration: expected a time > 0 (s; inf for no end), "
-                                 f"got {self.duration!r}")
-        try:
-            tau = np.asarray(self.tau, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"TorquePulse.tau: expected a sequence of torques (N·m), got {self.tau!r}") from exc
-        if tau.ndim != 1 or tau.size == 0:
-            raise ShapeError(f"TorquePulse.tau: expected a non-empty sequence of torques (N·m), got shape {tau.shape}")
-        expect_finite(tau, "TorquePulse.tau")
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "duration", duration)
-        object.__setattr__(self, "tau", tuple(float(t) for t in tau))
-
-    @classmethod
-    def steady(cls, tau, start: float = 0.0) -> TorquePulse:
-        """A steady load ``tau`` [nv] (N·m) from ``start`` on."""
-        return cls(start, 1e9, tuple(tau))
-
-
-def _pulse_number(value, field: str) -> float:
-    if isinstance(value, bool):
-        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}") from exc
+__all__ = ["ClosedLoop", "PlantScenario", "TorquePulse", "Trace", "build_closed_loop", "pulses_trajectory",
+           "reference_source", "simulate"]
 
 
 @dataclass
@@ -92,6 +47,7 @@ class ClosedLoop:
     visualizer: object | None = None
     meshcat: object | None = None
     extras: dict = field(default_factory=dict)
+    scenario: PlantScenario | None = None
 
 
 @dataclass(frozen=True)
@@ -114,9 +70,31 @@ class Trace:
     x_ref: np.ndarray
     torque_limits: np.ndarray
 
+    @classmethod
+    def from_logs(cls, loggers: dict, context, torque_limits) -> Trace:
+        """The trace of a finished run from its ``VectorLogSink`` s.
 
-def _pulses_source(pulses, nv):
-    """A zero-order-hold trajectory of the summed pulses [nv].
+        Args:
+            loggers: "x", "u_cmd", "u" and optionally "x_ref" -> the logger
+                (``LogVectorOutput``) of that signal; all log at one period.
+            context: the simulator's root context.
+            torque_limits: [nu] the plant's limits (N·m).
+        """
+        logs = {k: lg.FindLog(context) for k, lg in loggers.items()}
+        t = logs["x"].sample_times().copy()
+        n = len(t)
+
+        def data(key):
+            return logs[key].data().T[:n].copy()
+
+        x = data("x")
+        return cls(t=t, x=x, u_cmd=data("u_cmd"), u=data("u"),
+                   x_ref=data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan),
+                   torque_limits=np.array(torque_limits, dtype=float))
+
+
+def pulses_trajectory(pulses, nv: int) -> PiecewisePolynomial:
+    """A zero-order-hold trajectory [nv] of the summed torque pulses (N·m).
 
     Pulse edges are rounded to the nanosecond, since Drake wants breaks at
     least 2.2e-16 s apart (a pulse shorter than 0.5 ns vanishes); a pulse
@@ -134,86 +112,128 @@ def _pulses_source(pulses, nv):
     return PiecewisePolynomial.ZeroOrderHold(breaks, np.array(values).T)
 
 
+def reference_source(reference, nx: int):
+    """A Drake source block of a desired state.
+
+    Args:
+        reference: one of
+            - [nx] a constant desired state;
+            - a pydrake ``Trajectory`` [nx] (e.g. a ``PiecewisePolynomial``);
+            - (xs [M+1, nx], dt): knots xs[k] at t = k dt (s), linearly
+              interpolated (first-order hold), held at xs[M] past the end.
+        nx: the state size.
+
+    Returns:
+        a ``ConstantVectorSource`` or a ``TrajectorySource``.
+
+    Raises:
+        ShapeError, NonFiniteError: a reference of the wrong size, or non-finite.
+        ParameterError: a non-positive dt.
+    """
+    if isinstance(reference, Trajectory):
+        if (reference.rows(), reference.cols()) != (nx, 1):
+            raise ShapeError(f"reference: expected a trajectory of shape ({nx}, 1), "
+                             f"got ({reference.rows()}, {reference.cols()})")
+        return TrajectorySource(reference)
+    if isinstance(reference, tuple) and len(reference) == 2 and np.ndim(reference[0]) == 2:
+        xs, dt = reference
+        xs = expect_finite(np.asarray(xs, dtype=float), "reference xs")
+        if xs.shape[1] != nx or len(xs) < 1:
+            raise ShapeError(f"reference xs: expected knots of shape (M+1, {nx}), got {xs.shape}")
+        try:
+            dt = expect_positive(dt, "reference dt")
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        xs = np.vstack((xs, xs)) if len(xs) == 1 else xs  # one knot: a constant
+        return TrajectorySource(PiecewisePolynomial.FirstOrderHold(np.arange(len(xs)) * dt, xs.T))
+    return ConstantVectorSource(expect_vector(reference, nx, "reference"))
+
+
 def build_closed_loop(
     arm,
     controller,
     *,
-    plant_arm=None,
-    time_step: float = 0.0,
-    x_ref=None,
+    scenario: PlantScenario = PlantScenario(),
     reference=None,
-    disturbances=(),
-    payload=None,
+    outer=None,
     meshcat=None,
     log_period: float | None = None,
-    outer=None,
-    faults=None,
 ) -> ClosedLoop:
-    """Wire plant + controller block (+ reference, disturbance, visualiser, loggers).
+    """Wire plant + controller block (+ reference, faults, disturbances,
+    visualiser, loggers).
 
     Args:
         arm: the controller's arm (``models.Arm``): sizes the ports.
         controller: a ``systems.controllers.SampledController`` block.
-        plant_arm: the simulated arm, if it differs from the controller's
-            (default ``arm``); its torque limits saturate the plant input.
-        time_step: plant time step (s); 0 for a continuous plant, else finite > 0.
-        x_ref: [nx] constant desired state, for controllers with a
-            ``desired_state`` port.
-        reference: a ``PiecewisePolynomial`` [nx] desired-state trajectory
-            (instead of ``x_ref``).
-        disturbances: ``TorquePulse`` s added to the plant's generalized forces.
-        payload: (mass kg, [3] offset in the ee frame) added to the plant arm's
-            end effector (the controller's model does not know it).
+        scenario: the simulated world (``systems.scenario.PlantScenario``):
+            the plant arm (default ``arm``) whose torque limits saturate the
+            plant input, its time step, payload, friction, disturbances, and
+            the measurement noise, sensor dropout and actuator delay between
+            plant and controller.
+        reference: the desired state of a controller that needs one
+            (``controller.needs_reference``): a [nx] vector, a pydrake
+            ``Trajectory`` or (xs, dt) knots (see ``reference_source``).
+            Refused for a controller that has no ``desired_state`` input.
+        outer: a layered stack's upper block (e.g. an ``MPCController``):
+            it sees the measured state and drives ``controller`` (e.g. a PID
+            block with ``feedforward=True``) through its ``desired_state``
+            and ``torque`` (as feedforward) outputs; then no ``reference``.
         meshcat: a ``Meshcat`` to visualise (and record) in.
         log_period: logging period (s); default the controller's period.
-        outer: a layered stack's upper block (e.g. an ``MPCController``):
-            it sees the plant state and drives ``controller`` (e.g. a PID
-            block with ``feedforward=True``) through its ``desired_state``
-            and ``torque`` (as feedforward) outputs.
-        faults: a ``systems.faults.Faults``: measurement noise, sensor
-            dropout, actuator delay, plant friction, payload, disturbances.
 
     Raises:
-        ParameterError: a negative or non-finite ``time_step``.
-        ShapeError: a disturbance whose tau is not [nv] of the plant arm
-            (TypeError: a disturbance that is not a ``TorquePulse``).
+        ParameterError: a controller that needs a reference and got none, or
+            a reference for one that takes none.
+        ShapeError: a disturbance whose tau is not [nv] of the plant arm, a
+            plant arm whose size differs from ``arm``, a reference of the
+            wrong size.
+        TypeError: a scenario that is not a ``PlantScenario``.
     """
-    time_step = check_time_step(time_step)  # before Drake, which aborts on a negative step
-    plant_arm = arm if plant_arm is None else plant_arm
+    if not isinstance(scenario, PlantScenario):
+        raise TypeError(f"scenario: expected a PlantScenario, got {scenario!r}")
+    plant_arm = arm if scenario.plant_arm is None else scenario.plant_arm
+    if (plant_arm.nq, plant_arm.nv) != (arm.nq, arm.nv):
+        raise ShapeError(f"scenario.plant_arm: expected an arm of nq = {arm.nq}, nv = {arm.nv} like the "
+                         f"controller's {arm.name!r}, got {plant_arm.name!r} (nq = {plant_arm.nq}, nv = {plant_arm.nv})")
     nx, nu = arm.nq + arm.nv, arm.nu
-    if faults is not None:
-        payload = faults.payload if faults.payload is not None else payload
-        disturbances = tuple(disturbances) + tuple(faults.disturbances)
+    name = controller.get_name()
+    if outer is not None and reference is not None:
+        raise ParameterError(f"reference: {name!r} is driven by the outer block {outer.get_name()!r}; "
+                             f"expected no reference, got {reference!r}")
+    if outer is None and controller.needs_reference and reference is None:
+        raise ParameterError(f"controller {name!r} needs a reference (a desired state [nx], a trajectory "
+                             f"or (xs, dt)), got none")
+    if outer is None and not controller.needs_reference and reference is not None:
+        raise ParameterError(f"reference: controller {name!r} has no desired_state input; expected none, "
+                             f"got {reference!r}")
+    disturbances = scenario.disturbances
     for p in disturbances:
-        if not isinstance(p, TorquePulse):
-            raise TypeError(f"disturbances: expected TorquePulse entries, got {p!r}")
         expect_vector(p.tau, plant_arm.nv, "TorquePulse.tau")
     builder = DiagramBuilder()
-    handles = add_arm_plant(builder, plant_arm, time_step=time_step, payload=payload,
-                            friction=None if faults is None or not np.any(faults.friction) else faults.friction)
+    handles = add_arm_plant(builder, plant_arm, time_step=scenario.time_step, payload=scenario.payload,
+                            friction=scenario.friction if np.any(scenario.friction) else None)
     plant = handles.plant
     builder.AddSystem(controller)
     lim = plant_arm.torque_limits
     sat = builder.AddNamedSystem("saturation", Saturation(-lim, lim))
     measured = plant.get_state_output_port(handles.model_instance)
     torque = controller.get_torque_output_port()
-    if faults is not None:
-        from armstack.systems.faults import MeasurementNoise, SampleAndHold
+    from armstack.systems.faults import MeasurementNoise, SampleAndHold
 
-        if np.any(faults.noise_std):
-            noise = builder.AddSystem(MeasurementNoise(nx, faults.noise_std, faults.noise_seed, faults.noise_period))
-            builder.Connect(measured, noise.get_input_port())
-            measured = noise.get_output_port()
-        if faults.dropout_probability > 0:
-            drop = builder.AddSystem(SampleAndHold(nx, controller.period, dropout_probability=faults.dropout_probability,
-                                                   seed=faults.noise_seed, name="sensor_dropout"))
-            builder.Connect(measured, drop.get_input_port())
-            measured = drop.get_output_port()
-        if faults.delay_steps:
-            delay = builder.AddSystem(SampleAndHold(nu, controller.period, delay_steps=faults.delay_steps,
-                                                    name="actuator_delay"))
-            builder.Connect(torque, delay.get_input_port())
-            torque = delay.get_output_port()
+    if np.any(scenario.noise_std):
+        noise = builder.AddSystem(MeasurementNoise(nx, scenario.noise_std, scenario.noise_seed, scenario.noise_period))
+        builder.Connect(measured, noise.get_input_port())
+        measured = noise.get_output_port()
+    if scenario.dropout_probability > 0:
+        drop = builder.AddSystem(SampleAndHold(nx, controller.period, dropout_probability=scenario.dropout_probability,
+                                               seed=scenario.noise_seed, name="sensor_dropout"))
+        builder.Connect(measured, drop.get_input_port())
+        measured = drop.get_output_port()
+    if scenario.delay_steps:
+        delay = builder.AddSystem(SampleAndHold(nu, controller.period, delay_steps=scenario.delay_steps,
+                                                name="actuator_delay"))
+        builder.Connect(torque, delay.get_input_port())
+        torque = delay.get_output_port()
     builder.Connect(measured, controller.get_state_input_port())
     builder.Connect(torque, sat.get_input_port())
     builder.Connect(sat.get_output_port(), plant.get_actuation_input_port(handles.model_instance))
@@ -224,19 +244,14 @@ def build_closed_loop(
         builder.AddSystem(outer)
         builder.Connect(measured, outer.get_state_input_port())
         builder.Connect(outer.get_desired_state_output_port(), controller.get_desired_state_input_port())
-        builder.Connect(outer.get_torque_output_port(), controller.GetInputPort("feedforward"))
+        builder.Connect(outer.get_torque_output_port(), controller.get_feedforward_input_port())
         ref_port = outer.get_desired_state_output_port()
-    elif controller._desired_port is not None:
-        if reference is not None:
-            src = builder.AddNamedSystem("reference", TrajectorySource(reference))
-        else:
-            if x_ref is None:
-                raise ValueError(f"controller {controller.get_name()!r} needs x_ref or reference")
-            src = builder.AddNamedSystem("reference", ConstantVectorSource(expect_vector(x_ref, nx, "x_ref")))
+    elif controller.needs_reference:
+        src = builder.AddNamedSystem("reference", reference_source(reference, nx))
         ref_port = src.get_output_port()
         builder.Connect(ref_port, controller.get_desired_state_input_port())
     if disturbances:
-        dist = builder.AddNamedSystem("disturbance", TrajectorySource(_pulses_source(disturbances, plant_arm.nv)))
+        dist = builder.AddNamedSystem("disturbance", TrajectorySource(pulses_trajectory(disturbances, plant_arm.nv)))
         builder.Connect(dist.get_output_port(), plant.get_applied_generalized_force_input_port())
 
     loggers = {
@@ -246,8 +261,8 @@ def build_closed_loop(
     }
     if ref_port is not None:
         loggers["x_ref"] = LogVectorOutput(ref_port, builder, period)
-    for name, logger in loggers.items():
-        logger.set_name(f"log_{name}")
+    for key, logger in loggers.items():
+        logger.set_name(f"log_{key}")
 
     visualizer = None
     if meshcat is not None:
@@ -255,7 +270,7 @@ def build_closed_loop(
 
         visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
     diagram = builder.Build()
-    diagram.set_name(f"closed_loop_{arm.name}_{controller.get_name()}" + (f"_{outer.get_name()}" if outer else ""))
+    diagram.set_name(f"closed_loop_{arm.name}_{name}" + (f"_{outer.get_name()}" if outer else ""))
     return ClosedLoop(
         diagram=diagram,
         plant=plant,
@@ -267,6 +282,7 @@ def build_closed_loop(
         loggers=loggers,
         visualizer=visualizer,
         meshcat=meshcat,
+        scenario=scenario,
     )
 
 
@@ -337,7 +353,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             f"controller {loop.controller.get_name()!r}: the state became non-finite or ran away "
             f"(|v| > {RUNAWAY_SPEED:g} rad/s); last finite state {np.array2string(last_good['x'], precision=4)}"
         ) from exc
-    trace = _trace(loop, context)
+    trace = Trace.from_logs(loop.loggers, context, loop.plant_arm.torque_limits)
     if not np.all(np.isfinite(trace.x)):
         k = int(np.argmax(~np.all(np.isfinite(trace.x), axis=1)))
         raise SimulationError(
@@ -350,23 +366,3 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace
 
-
-def _trace(loop: ClosedLoop, context) -> Trace:
-    logs = {k: lg.FindLog(context) for k, lg in loop.loggers.items()}
-    t = logs["x"].sample_times()
-    n = len(t)
-
-    def data(key):
-        d = logs[key].data().T
-        return d[:n]
-
-    x = data("x")
-    x_ref = data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan)
-    return Trace(
-        t=t.copy(),
-        x=x.copy(),
-        u_cmd=data("u_cmd").copy(),
-        u=data("u").copy(),
-        x_ref=x_ref.copy(),
-        torque_limits=np.array(loop.plant_arm.torque_limits),
-    )

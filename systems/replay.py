@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armstack.systems.files import atomic_write_text, check_writable
+from armstack.models.files import atomic_write_text, check_writable
 
 # Meshcat's default camera (three.js PerspectiveCamera in meshcat's index.js) has a
 # 75 degree vertical field of view; a sphere of radius r fits in it at distance
@@ -88,22 +88,14 @@ def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: flo
 def _posture_points(arm, q) -> np.ndarray:
     """[n, 3] world points (m) that outline ``arm`` at ``q``.
 
-    The world origin, every Pinocchio frame, and for each body its centre of
+    The world origin, every frame of the arm, and for each body its centre of
     mass c and the point 2 c - o opposite its joint origin o: frames sit at the
     joints, so a last link (a pendulum's, a tool) reaches past every frame, to
     about twice its centre of mass.
     """
-    import pinocchio as pin
-
-    model = arm.model
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
-    points = [np.zeros(3)] + [arm.frame_position(q, name) for name in arm.frame_names]
-    for i in range(1, model.njoints):
-        X_WJ = data.oMi[i]
-        p_WC = X_WJ.act(model.inertias[i].lever)
-        points += [p_WC, 2.0 * p_WC - X_WJ.translation]
-    return np.array(points)
+    p_WJ, p_WC = arm.body_origins_and_coms(q)
+    far = np.stack([p_WC, 2.0 * p_WC - p_WJ], axis=1).reshape(-1, 3)  # c_1, 2c_1 - o_1, c_2, ...
+    return np.vstack([np.zeros((1, 3)), arm.frame_positions(q), far])
 
 
 def camera_pose(arm) -> tuple[np.ndarray, np.ndarray]:

@@ -42,13 +42,16 @@ def task_outputs(parser: argparse.ArgumentParser, args) -> dict:
     return outputs
 
 
-def _jsonable(obj):
+def jsonable(obj):
+    """``obj`` with numpy arrays, scalars and tuples turned into plain JSON
+    values (lists, floats, ints, bools), dict keys into strings, and
+    non-finite floats into None (JSON null)."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return v if math.isfinite(v) else None
@@ -61,7 +64,7 @@ def _jsonable(obj):
 
 def write_json(path, obj) -> Path:
     """Atomically write ``obj`` as JSON (numpy converted; inf/NaN -> null)."""
-    return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2))
+    return atomic_write_text(path, json.dumps(jsonable(obj), indent=2))
 
 
 def save_figure(path, fig, *, dpi: int = 80) -> Path:
@@ -74,14 +77,14 @@ def save_figure(path, fig, *, dpi: int = 80) -> Path:
         plt.close(fig)
 
 
-def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, positions: str = "absolute") -> Path:
+def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "absolute") -> Path:
     """Joint positions vs reference and torques vs limits, one column per run.
 
     Args:
         path: PNG path.
-        runs: label -> ``systems.diagram.Trace``.
+        runs: label -> ``systems.diagram.Trace``; torques are drawn as a
+            fraction of each trace's ``torque_limits`` (the plant's).
         joint_names: [n] labels.
-        torque_limits: [nu] limits drawn as dashed lines (N·m).
         title: figure title.
         positions: "absolute" plots q and q_ref; "error" plots q - q_ref
             (mrad), for tasks that hold a pose.
@@ -104,7 +107,7 @@ def plot_runs(path, runs: dict, *, joint_names, torque_limits, title: str, posit
                 ax_q.plot(tr.t, tr.x[:, i], color=c, label=joint_names[i])
                 if np.isfinite(tr.x_ref[:, i]).any():
                     ax_q.plot(tr.t, tr.x_ref[:, i], color=c, ls="--", lw=0.8)
-            ax_u.plot(tr.t, tr.u_cmd[:, i] / torque_limits[i], color=c)
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], color=c)
         ax_u.axhline(1.0, color="k", ls="--", lw=0.8)
         ax_u.axhline(-1.0, color="k", ls="--", lw=0.8)
         ax_q.set_title(label)

@@ -8,42 +8,20 @@ import numpy as np
 from armstack import models
 from armstack.stack import metrics
 from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.scenario import PlantScenario
 
 
-def run_loop(
-    arm,
-    controller,
-    *,
-    x0,
-    duration: float,
-    x_ref=None,
-    reference=None,
-    plant_arm=None,
-    disturbances=(),
-    payload=None,
-    html=None,
-    time_step: float = 0.0,
-    progress: bool = False,
-):
-    """Build the loop, run it (recording a replay to ``html`` if given) and
-    return ``(trace, loop)``."""
+def run_loop(arm, controller, *, x0, duration: float, scenario: PlantScenario = PlantScenario(), reference=None,
+             html=None, progress: bool = False):
+    """Build the loop (``build_closed_loop``), run it (recording a replay to
+    ``html`` if given) and return ``(trace, loop)``."""
     meshcat = None
     if html:
         from armstack.systems.replay import frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)
-    loop = build_closed_loop(
-        arm,
-        controller,
-        plant_arm=plant_arm,
-        time_step=time_step,
-        x_ref=x_ref,
-        reference=reference,
-        disturbances=disturbances,
-        payload=payload,
-        meshcat=meshcat,
-    )
+    loop = build_closed_loop(arm, controller, scenario=scenario, reference=reference, meshcat=meshcat)
     trace = simulate(loop, x0=x0, duration=duration, html=html or None, progress=progress)
     return trace, loop
 

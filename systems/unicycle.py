@@ -82,12 +82,7 @@ def simulate_unicycle(controller, *, x0, duration: float, unicycle: Unicycle, lo
     context = simulator.get_mutable_context()
     plant.GetMyMutableContextFromRoot(context).SetContinuousState(x0)
     simulator.AdvanceTo(duration)
-    data = {k: lg.FindLog(context) for k, lg in logs.items()}
-    t = data["x"].sample_times().copy()
-    n = len(t)
-    return Trace(t=t, x=data["x"].data().T[:n].copy(), u_cmd=data["u_cmd"].data().T[:n].copy(),
-                 u=data["u"].data().T[:n].copy(), x_ref=np.full((n, 3), np.nan),
-                 torque_limits=unicycle.u_upper.copy())
+    return Trace.from_logs(logs, context, unicycle.u_upper)
 
 
 def write_unicycle_replay(path, runs: dict, goal, *, fps: int = 20):

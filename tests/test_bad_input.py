@@ -34,6 +34,10 @@ UR5 = models.load_arm("ur5")
 DYN = UR5.discretize(0.01)
 
 
+def _weak_pendulum():
+    return models.load_arm("double_pendulum", torque_limits=[0.1, 0.1])
+
+
 def spec_with(edit):
     s = json.loads(SPEC.read_text())
     edit(s)
@@ -69,8 +73,8 @@ CASES = [
     ("not stabilisable", lambda: dlqr(np.diag([2.0, 0.5]), [[0.0], [1.0]], np.eye(2), np.eye(1)), NotStabilizableError, "lambda = 2"),
     ("finite horizon N=0", lambda: finite_horizon(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2), N=0),
      ValueError, "N: expected an integer >= 1"),
-    ("goal beyond torque", lambda: Stabiliser(models.load_arm("double_pendulum", torque_limits=[0.1, 0.1]),
-                                              [1.5, 0.0], dt=0.01), LimitError, "joint 'joint1'"),
+    ("goal beyond torque", lambda: Stabiliser(_weak_pendulum().discretize(0.01), *_weak_pendulum().equilibrium([1.5, 0.0])),
+     LimitError, "joint 'joint1'"),
     ("PID negative kd", lambda: PID(2, 0.01, kp=1.0, kd=[-1, 0]), ValueError, r"kd\[0\]: expected >= 0, got -1.0"),
     ("PID unknown anti-windup", lambda: PID(2, 0.01, kp=1.0, anti_windup="reset"), UnknownNameError, "'reset'"),
     ("MPC bad horizon", lambda: MPC(DYN, N=-3, Q=np.eye(12), R=np.eye(6)), ValueError, "N: expected an integer >= 1, got -3"),
@@ -105,17 +109,27 @@ def test_there_are_at_least_thirty_cases():
 
 @pytest.mark.drake
 def test_systems_bad_input(tmp_path):
-    from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
-    from armstack.systems.controllers import PIDController
+    from armstack.systems.controllers import LQRController, PIDController
+    from armstack.systems.diagram import build_closed_loop, simulate
     from armstack.systems.files import check_writable
+    from armstack.systems.scenario import PlantScenario, TorquePulse
 
     block = PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1))
-    with pytest.raises(ValueError, match="needs x_ref or reference"):
+    with pytest.raises(ParameterError, match="controller 'pid' needs a reference"):
         build_closed_loop(UR5, block)
+    with pytest.raises(ShapeError, match=r"reference: expected \(12,\), got \(6,\)"):
+        build_closed_loop(UR5, block, reference=np.zeros(6))
+    with pytest.raises(ParameterError, match="reference: controller 'lqr' has no desired_state input"):
+        build_closed_loop(UR5, LQRController(Stabiliser(DYN, *UR5.equilibrium(UR5.reference_q))), reference=np.zeros(12))
+    with pytest.raises(ParameterError, match=r"period: expected the PID's own period pid.dt = 0.001 s"):
+        PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1), period=0.002)
     block = PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1))
     with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected \(6,\)"):
-        build_closed_loop(UR5, block, x_ref=np.zeros(12), disturbances=[TorquePulse(0.1, 0.1, (1.0,))])
-    loop = build_closed_loop(UR5, PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1)), x_ref=np.zeros(12))
+        build_closed_loop(UR5, block, reference=np.zeros(12),
+                          scenario=PlantScenario(disturbances=(TorquePulse(0.1, 0.1, (1.0,)),)))
+    with pytest.raises(ParameterError, match=r"payload: expected \(mass > 0 kg, \[3\] finite offset m\), got \(-1.0"):
+        PlantScenario(payload=(-1.0, (0.0, 0.0, 0.0)))
+    loop = build_closed_loop(UR5, PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1)), reference=np.zeros(12))
     with pytest.raises(ValueError, match="duration: expected a finite number > 0"):
         simulate(loop, x0=np.zeros(12), duration=-1.0)
     with pytest.raises(ValueError, match="html replay requested but the loop was built without meshcat"):
@@ -289,6 +303,7 @@ BAD_NUMBER_CASES = [
     ("swingup.py", ["--heavier=11"], "--heavier: expected a finite number in (0, 10], got 11.0"),
     ("swingup.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
     ("swingup.py", ["--hold=inf"], "--hold: expected a finite number >= 0, got inf"),
+    ("swingup.py", ["--dt=0"], "--dt: expected a finite number > 0, got 0.0"),
 ]
 
 
@@ -389,7 +404,7 @@ def test_robustness_with_unreachable_scheduler_exits_2(tmp_path):
 # every 10 ms), saying when the temporary file exists.
 _SLOW_WRITE = r"""
 import sys, time
-from armstack.systems import files
+from armstack.models import files
 
 def slow(f, data):
     for i in range(0, len(data), 1 << 16):
@@ -405,7 +420,6 @@ print("done", flush=True)
 """
 
 
-@pytest.mark.drake
 def test_sigterm_during_atomic_write_leaves_no_temporary_file(tmp_path):
     target = tmp_path / "out" / "replay.html"
     child = subprocess.Popen([sys.executable, "-c", _SLOW_WRITE, str(target)], stdout=subprocess.PIPE,
@@ -425,9 +439,8 @@ def test_sigterm_during_atomic_write_leaves_no_temporary_file(tmp_path):
     assert list(target.parent.iterdir()) == [], f"left behind: {list(target.parent.iterdir())}"
 
 
-@pytest.mark.drake
 def test_atomic_write_restores_sigterm_and_keeps_a_programs_own_handler(tmp_path):
-    from armstack.systems.files import atomic_write
+    from armstack.models.files import atomic_write
 
     previous = signal.getsignal(signal.SIGTERM)
     try:
@@ -480,9 +493,8 @@ def _mpc_limits(lower_edit=None, upper_edit=None):
     for arr, edit in ((lo, lower_edit), (hi, upper_edit)):
         if edit is not None:
             arr[edit[0]] = edit[1]
-    x_g = np.r_[UR5.reference_q, np.zeros(6)]
-    return MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=UR5.gravity(UR5.reference_q),
-               x_lower=lo, x_upper=hi)
+    x_g, u_g = UR5.equilibrium(UR5.reference_q)
+    return MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=u_g, x_lower=lo, x_upper=hi)
 
 
 def _linear(u_lower, u_upper):
@@ -513,7 +525,7 @@ NUMERIC_CASES = [
      DTypeError, r"B: expected real numbers, .* largest imaginary part 0.5 at index \(1, 0\)"),
     ("LQR complex Q, zero imaginary part", lambda: dlqr(np.eye(2), np.eye(2), np.eye(2).astype(complex), np.eye(2)),
      DTypeError, r"Q: expected real numbers, got dtype complex128 with largest imaginary part 0.0; pass Q.real"),
-    ("LQR complex R", lambda: Stabiliser(UR5, UR5.reference_q, R=np.eye(6) * (1 + 2j), dt=0.01),
+    ("LQR complex R", lambda: Stabiliser(DYN, *UR5.equilibrium(UR5.reference_q), R=np.eye(6) * (1 + 2j)),
      DTypeError, r"R: expected real numbers, got dtype complex128 with largest imaginary part 2.0"),
 ]
 
@@ -537,8 +549,8 @@ def test_mpc_rejected_update_takes_the_fallback():
     """A state with |x| >= 1e31 makes OSQP reject the update (its infinity is
     1e30); the step reports that and returns clipped LQR within the bounds,
     not the previous step's solution."""
-    x_g = np.r_[UR5.reference_q, np.zeros(6)]
-    mpc = MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=UR5.gravity(UR5.reference_q))
+    x_g, u_g = UR5.equilibrium(UR5.reference_q)
+    mpc = MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=u_g)
     assert mpc.control(x_g + 0.01)[1].status == "solved"
     x = x_g.copy()
     x[3] = -1e31
@@ -592,16 +604,14 @@ def test_torque_pulse_bad_times(label, make, match):
 
 @pytest.mark.drake
 def test_torque_pulse_bad_torque_and_plant_time_step():
-    from armstack.systems.controllers import PIDController
-    from armstack.systems.diagram import TorquePulse, build_closed_loop
     from armstack.systems.plant import make_arm_plant
+    from armstack.systems.scenario import PlantScenario, TorquePulse
 
     with pytest.raises(NonFiniteError, match=r"TorquePulse.tau: expected finite values, got inf at index 2"):
         TorquePulse(0.1, 0.1, (0.0, 0.0, np.inf, 0.0, 0.0, 0.0))
-    block = PIDController(PID.for_arm(UR5, 0.001, kp=1.0, kd=0.1))
     for bad in (-0.001, float("nan")):
         with pytest.raises(ParameterError, match=rf"time_step: expected a finite number >= 0 .*got {bad!r}"):
-            build_closed_loop(UR5, block, x_ref=np.zeros(12), time_step=bad)
+            PlantScenario(time_step=bad)
         with pytest.raises(ParameterError, match=rf"time_step: .*got {bad!r}"):
             make_arm_plant(UR5, time_step=bad)
 

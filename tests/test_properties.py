@@ -55,8 +55,11 @@ def test_pid_output_within_limits(sample):
         assert np.all(np.abs(u) <= arm.torque_limits)
 
 
-STABILISERS = {name: Stabiliser(arm, arm.reference_q if name != "double_pendulum" else np.zeros(2), dt=0.01)
-               for name, arm in ARMS.items()}
+def _goal(arm):
+    return arm.equilibrium(arm.reference_q if arm.name != "double_pendulum" else np.zeros(2))
+
+
+STABILISERS = {name: Stabiliser(arm.discretize(0.01), *_goal(arm)) for name, arm in ARMS.items()}
 
 
 @SETTINGS
@@ -75,8 +78,8 @@ MPCS = {}
 def test_mpc_output_within_limits(sample):
     arm, q, v, _ = sample
     if arm.name not in MPCS:
-        q_g = arm.reference_q if arm.name != "double_pendulum" else np.zeros(2)
+        x_g, u_g = _goal(arm)
         MPCS[arm.name] = MPC(arm.discretize(0.01), N=10, Q=np.eye(arm.nq + arm.nv), R=0.01 * np.eye(arm.nu),
-                             x_goal=np.r_[q_g, np.zeros(arm.nv)], u_goal=arm.gravity(q_g))
+                             x_goal=x_g, u_goal=u_g)
     u, info = MPCS[arm.name].control(np.r_[q, v])
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= arm.torque_limits), info

@@ -73,13 +73,16 @@ def test_finite_horizon_cost_to_go_matches_rollout(rng):
 def test_stabiliser_about_arm_equilibrium(arms, name):
     arm = arms[name]
     nx = arm.nq + arm.nv
-    st = Stabiliser(arm, arm.reference_q, np.diag([100.0] * arm.nq + [1.0] * arm.nv), 0.01 * np.eye(arm.nu), dt=0.01)
-    assert st.Q.shape == (nx, nx)
+    dyn = arm.discretize(0.01)
+    x_g, u_g = arm.equilibrium(arm.reference_q)
+    np.testing.assert_array_equal(x_g, np.r_[arm.reference_q, np.zeros(arm.nv)])
+    np.testing.assert_array_equal(u_g, arm.gravity(arm.reference_q))
+    st = Stabiliser(dyn, x_g, u_g, np.diag([100.0] * arm.nq + [1.0] * arm.nv), 0.01 * np.eye(arm.nu))
+    assert st.Q.shape == (nx, nx) and st.dt == dyn.dt
     np.testing.assert_allclose(st.u_goal, arm.gravity(arm.reference_q))
     np.testing.assert_allclose(st.control(st.x_goal), st.u_goal)
     assert np.max(np.abs(st.closed_loop_eigenvalues())) < 1
     # The discrete model in closed loop converges from a small perturbation.
-    dyn = arm.discretize(0.01)
     x = st.x_goal + np.r_[0.02 * np.ones(arm.nq), np.zeros(arm.nv)]
     values = []
     for _ in range(300):
@@ -91,8 +94,9 @@ def test_stabiliser_about_arm_equilibrium(arms, name):
 
 def test_discrete_design_converges_to_continuous_as_dt_shrinks(arms):
     arm = arms["double_pendulum"]
-    K_c = Stabiliser(arm, [0.0, 0.0], dt=0.01, continuous=True).K
-    errs = [np.linalg.norm(Stabiliser(arm, [0.0, 0.0], dt=dt).K - K_c) / np.linalg.norm(K_c) for dt in (1e-3, 1e-4)]
+    up = arm.equilibrium([0.0, 0.0])
+    K_c = Stabiliser(arm.discretize(0.01), *up, continuous=True).K
+    errs = [np.linalg.norm(Stabiliser(arm.discretize(dt), *up).K - K_c) / np.linalg.norm(K_c) for dt in (1e-3, 1e-4)]
     assert errs[1] < errs[0] / 3 and errs[1] < 0.08, f"relative gain errors {errs}"
 
 
@@ -155,8 +159,10 @@ def test_not_stabilizable_names_the_mode():
 
 def test_goal_beyond_torque_limits_names_joint():
     arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
-    with pytest.raises(LimitError, match=r"gravity torque .* at joint 'joint1', beyond its limit 0.3"):
-        Stabiliser(arm, [np.pi / 2, 0.0], dt=0.01)
+    with pytest.raises(LimitError, match=r"holding torque of -0.7493 N·m at joint 'joint1', outside its bounds \[-0.3, 0.3\] N·m"):
+        Stabiliser(arm.discretize(0.01), *arm.equilibrium([np.pi / 2, 0.0]))
+    # The bounds are the dynamics': the same goal within wider ones is fine.
+    Stabiliser(arm.with_torque_limits([1.0, 1.0]).discretize(0.01), *arm.equilibrium([np.pi / 2, 0.0]))
 
 
 def test_check_weight_accepts_psd_singular():

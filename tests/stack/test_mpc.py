@@ -14,8 +14,7 @@ from armstack.stack.mpc import MPC
 def ur5_mpc():
     arm = models.load_arm("ur5")
     dyn = arm.discretize(0.01)
-    x_g = np.r_[arm.reference_q, np.zeros(6)]
-    u_g = arm.gravity(arm.reference_q)
+    x_g, u_g = arm.equilibrium(arm.reference_q)
     Q, R = np.diag(np.r_[100 * np.ones(6), np.ones(6)]), 0.01 * np.eye(6)
     return arm, dyn, x_g, u_g, Q, R
 
@@ -82,8 +81,8 @@ def test_soft_joint_limits_keep_the_prediction_inside(ur5_mpc):
     arm, dyn, x_g, u_g, Q, R = ur5_mpc
     lo = np.r_[arm.reference_q - 0.05, -np.inf * np.ones(6)]
     hi = np.r_[arm.reference_q + 0.05, np.inf * np.ones(6)]
-    goal = x_g + np.r_[0.3, np.zeros(11)]  # beyond the upper limit of joint 1
-    mpc = MPC(dyn, N=20, Q=Q, R=R, x_goal=goal, u_goal=arm.gravity(goal[:6]), x_lower=lo, x_upper=hi)
+    goal, u_goal = arm.equilibrium(x_g[:6] + np.r_[0.3, np.zeros(5)])  # beyond the upper limit of joint 1
+    mpc = MPC(dyn, N=20, Q=Q, R=R, x_goal=goal, u_goal=u_goal, x_lower=lo, x_upper=hi)
     x = x_g.copy()
     for _ in range(150):
         u, info = mpc.control(x)
@@ -236,3 +235,47 @@ def test_a_qp_osqp_would_refuse_at_setup_is_an_error():
     with pytest.raises(SolverError, match=r"OSQP refused the QP at the goal x_goal = \[1e\+31, 0.0\]: .*state limit"):
         MPC(dyn, N=5, Q=np.eye(2), R=np.eye(1), x_goal=[1e31, 0.0], x_lower=[-1.0, -np.inf], x_upper=[1.0, np.inf],
             soft_limits=False)
+
+
+@pytest.mark.parametrize("limits", [None, "soft", "hard"])
+def test_constraint_matrix_layout_and_in_place_ltv_update(ur5_mpc, rng, limits):
+    """The block layout of the QP's constraint matrix (dynamics rows, torque
+    rows, soft-limit rows): every A_k, B_k entry is structural, and an LTV
+    step writes the Jacobians of its window into their blocks in place."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    N, nx, nu = 4, 12, 6
+    kw = {}
+    if limits is not None:
+        kw = dict(x_lower=np.r_[arm.reference_q - 1.0, -np.inf * np.ones(6)],
+                  x_upper=np.r_[arm.reference_q + 1.0, np.inf * np.ones(6)], soft_limits=limits == "soft")
+    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", **kw)
+    nnz = mpc._Amat.nnz
+    xs = x_g + 0.1 * rng.standard_normal((N + 1, nx))
+    us = np.tile(u_g, (N, 1)) + rng.standard_normal((N, nu))
+    mpc.control(xs[0], xs, us)
+    assert mpc._Amat.nnz == nnz, "the sparsity pattern is fixed"
+    M = mpc._Amat.toarray()
+    fxs, fus = dyn.derivatives_along(xs, us)
+    nX = (N + 1) * nx
+    expected = np.zeros_like(M)
+    expected[:nx, :nx] = np.eye(nx)
+    for k in range(N):
+        r = nx + k * nx
+        expected[r : r + nx, k * nx : (k + 1) * nx] = fxs[k]
+        expected[r : r + nx, (k + 1) * nx : (k + 2) * nx] = -np.eye(nx)
+        expected[r : r + nx, nX + k * nu : nX + (k + 1) * nu] = fus[k]
+    expected[nX : nX + N * nu, nX : nX + N * nu] = np.eye(N * nu)
+    r, nS = nX + N * nu, (N * nx if limits == "soft" else 0)
+    if limits is not None:
+        rows = [(1.0, 1.0), (1.0, -1.0)] if nS else [(1.0, 0.0)]
+        for sx, ss in rows:
+            expected[r : r + N * nx, nx:nX] = sx * np.eye(N * nx)
+            if nS:
+                expected[r : r + N * nx, nX + N * nu :] = ss * np.eye(nS)
+            r += N * nx
+        if nS:
+            expected[r : r + nS, nX + N * nu :] = np.eye(nS)
+            r += nS
+    assert M.shape == (r, nX + N * nu + nS)
+    np.testing.assert_array_equal(M, expected)
+    assert nnz == (N + 1) * nx + N * (nx * nx + nx * nu) + N * nu + (5 * nS if nS else (N * nx if limits else 0))

@@ -7,7 +7,8 @@ import pytest
 from armstack import models
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.systems.controllers import PIDController
-from armstack.systems.diagram import TorquePulse, build_closed_loop, simulate
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.plant import make_arm_plant
 
 pytestmark = pytest.mark.drake
@@ -87,7 +88,8 @@ def test_pd_gravity_holds_pose(arms, rng, name):
     x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
     x0 = x_ref + np.r_[0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)]
     pulse = TorquePulse(0.3, 0.05, tuple(0.2 * arm.torque_limits))
-    trace = simulate(build_closed_loop(arm, block, x_ref=x_ref, disturbances=[pulse]), x0=x0, duration=1.5)
+    trace = simulate(build_closed_loop(arm, block, reference=x_ref, scenario=PlantScenario(disturbances=(pulse,))),
+                     x0=x0, duration=1.5)
     err = np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq])
     assert err[trace.t > 0.3].max() > 1e-2, "the pulse should knock the arm away"
     assert err[-1].max() < 1e-3, f"{name}: final error {err[-1].max():.2e} rad"
@@ -101,7 +103,7 @@ def test_pid_removes_payload_error_on_plant(arms):
     finals = {}
     for label, gains in {"pd": dict(kp=kp, kd=kd), "pid": dict(kp=kp, ki=ki, kd=kd)}.items():
         block = PIDController(PID.for_arm(arm, 0.001, **gains))
-        loop = build_closed_loop(arm, block, x_ref=x_ref, payload=(2.0, (0, 0, 0)))
+        loop = build_closed_loop(arm, block, reference=x_ref, scenario=PlantScenario(payload=(2.0, (0, 0, 0))))
         trace = simulate(loop, x0=x_ref, duration=2.0)
         finals[label] = np.abs(trace.x[-1, :6] - x_ref[:6]).max()
     assert finals["pd"] > 5e-3, f"PD should sag under the unmodelled payload, error {finals['pd']:.2e}"
@@ -118,7 +120,7 @@ def test_anti_windup_on_plant_shortens_recovery():
     settle, duration = {}, 5.0
     for scheme in ("none", "clamp", "back_calculation"):
         block = PIDController(PID.for_arm(arm, 0.002, kp=kp, ki=ki, kd=kd, anti_windup=scheme))
-        trace = simulate(build_closed_loop(arm, block, x_ref=x_goal), x0=np.zeros(4), duration=duration)
+        trace = simulate(build_closed_loop(arm, block, reference=x_goal), x0=np.zeros(4), duration=duration)
         err = np.abs(trace.x[:, :2] - x_goal[:2]).max(axis=1)
         outside = np.nonzero(err > 0.01)[0]
         settle[scheme] = trace.t[outside[-1] + 1] if outside[-1] + 1 < len(trace.t) else np.inf
@@ -130,7 +132,7 @@ def test_anti_windup_on_plant_shortens_recovery():
 def test_commanded_torque_is_piecewise_constant(arms):
     arm = arms["double_pendulum"]
     block = PIDController(PID.for_arm(arm, 0.01, kp=5.0, kd=1.0))
-    loop = build_closed_loop(arm, block, x_ref=np.zeros(4), log_period=0.001)
+    loop = build_closed_loop(arm, block, reference=np.zeros(4), log_period=0.001)
     trace = simulate(loop, x0=np.array([0.3, 0.0, 0.0, 0.0]), duration=0.1)
     # Samples at 1 kHz, controller at 100 Hz: the torque changes only every 10 samples.
     changes = np.nonzero(np.any(np.diff(trace.u_cmd, axis=0) != 0, axis=1))[0] + 1

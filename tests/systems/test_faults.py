@@ -11,7 +11,8 @@ from armstack.stack.pid import PID
 from armstack.systems.campaign import campaign_specs, run_one
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.faults import Faults, MeasurementNoise, SampleAndHold
+from armstack.systems.faults import MeasurementNoise, SampleAndHold
+from armstack.systems.scenario import PlantScenario
 
 pytestmark = pytest.mark.drake
 
@@ -49,13 +50,13 @@ def test_sensor_dropout_holds_the_last_sample():
     assert np.all(np.diff(outs) >= 0)  # a held value is an earlier sample, never invented
 
 
-def test_faults_reject_bad_values():
+def test_scenario_rejects_bad_fault_values():
     with pytest.raises(ValueError, match=r"dropout_probability: expected in \[0, 1\), got 1.5"):
-        Faults(dropout_probability=1.5)
+        PlantScenario(dropout_probability=1.5)
     with pytest.raises(ValueError, match="delay_steps: expected an integer >= 0, got -1"):
-        Faults(delay_steps=-1)
+        PlantScenario(delay_steps=-1)
     with pytest.raises(ValueError, match="noise_std: expected finite values >= 0"):
-        Faults(noise_std=-0.1)
+        PlantScenario(noise_std=-0.1)
 
 
 def test_friction_in_the_plant_slows_a_free_swing():
@@ -63,7 +64,7 @@ def test_friction_in_the_plant_slows_a_free_swing():
     speeds = {}
     for f in (0.0, 0.05):
         block = PIDController(PID.for_arm(arm, 0.01, kp=0.0, kd=0.0, gravity_compensation=False))
-        trace = simulate(build_closed_loop(arm, block, x_ref=np.zeros(4), faults=Faults(friction=f)),
+        trace = simulate(build_closed_loop(arm, block, reference=np.zeros(4), scenario=PlantScenario(friction=f)),
                          x0=np.array([0.5, 0.0, 0.0, 0.0]), duration=1.0)
         speeds[f] = np.max(np.abs(trace.x[:, 2:]))
     assert speeds[0.05] < 0.9 * speeds[0.0]
@@ -73,7 +74,7 @@ def test_blown_up_simulation_names_time_controller_and_state():
     arm = models.load_arm("double_pendulum", torque_limits=[1e6, 1e6])
     block = PIDController(PID(2, 0.01, kp=1e5, kd=1e4, u_max=[1e6, 1e6]), name="wild_pid")
     with pytest.raises(SimulationError, match=r"stopped at t = [0-9.]+ s under controller 'wild_pid'.*last finite state \["):
-        simulate(build_closed_loop(arm, block, x_ref=np.zeros(4)), x0=np.array([0.1, 0, 0, 0]), duration=5.0)
+        simulate(build_closed_loop(arm, block, reference=np.zeros(4)), x0=np.array([0.1, 0, 0, 0]), duration=5.0)
 
 
 @pytest.mark.slow
@@ -99,10 +100,10 @@ def test_steady_load_gives_pd_its_static_error():
 
     kp, _, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=20.0)
     block = PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd))
-    from armstack.systems.diagram import TorquePulse
+    from armstack.systems.scenario import TorquePulse
 
     load = TorquePulse.steady([0.02, -0.01])
-    trace = simulate(build_closed_loop(arm, block, x_ref=np.zeros(4), faults=Faults(disturbances=(load,))),
+    trace = simulate(build_closed_loop(arm, block, reference=np.zeros(4), scenario=PlantScenario(disturbances=(load,))),
                      x0=np.zeros(4), duration=3.0)
     # At rest, with exact gravity compensation: K_p (0 - q) + tau_load = 0.
     np.testing.assert_allclose(trace.x[-1, :2] * kp, [0.02, -0.01], rtol=1e-3)
@@ -145,20 +146,21 @@ def test_torque_pulse_checks_its_torque():
     arm = models.load_arm("double_pendulum")
     block = PIDController(PID.for_arm(arm, 0.01, kp=1.0, kd=0.1))
     with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected \(2,\), got \(3,\)"):
-        build_closed_loop(arm, block, x_ref=np.zeros(4), disturbances=[TorquePulse(0.1, 0.1, (1.0, 2.0, 3.0))])
+        build_closed_loop(arm, block, reference=np.zeros(4),
+                          scenario=PlantScenario(disturbances=[TorquePulse(0.1, 0.1, (1.0, 2.0, 3.0))]))
 
 
 def test_pulse_without_end_is_a_steady_load():
-    from armstack.systems.diagram import TorquePulse, _pulses_source
+    from armstack.systems.diagram import TorquePulse, pulses_trajectory
 
-    forever = _pulses_source([TorquePulse(0.2, float("inf"), (1.0, -1.0))], 2)
-    steady = _pulses_source([TorquePulse.steady((1.0, -1.0), start=0.2)], 2)
+    forever = pulses_trajectory([TorquePulse(0.2, float("inf"), (1.0, -1.0))], 2)
+    steady = pulses_trajectory([TorquePulse.steady((1.0, -1.0), start=0.2)], 2)
     for t in (0.0, 0.1, 0.2, 5.0, 1e6):
         np.testing.assert_array_equal(forever.value(t).ravel(), steady.value(t).ravel())
     np.testing.assert_array_equal(forever.value(7.0).ravel(), [1.0, -1.0])
     # Edges closer than Drake's minimum break spacing (2.2e-16 s) are rounded
     # to the nanosecond instead of failing in the binding; a 1e-17 s pulse vanishes.
-    tiny = _pulses_source([TorquePulse(0.1, 1e-17, (1.0, 1.0)), TorquePulse(0.3, 0.2, (1.0, 2.0))], 2)
+    tiny = pulses_trajectory([TorquePulse(0.1, 1e-17, (1.0, 1.0)), TorquePulse(0.3, 0.2, (1.0, 2.0))], 2)
     for t, tau in ((0.1, [0.0, 0.0]), (0.35, [1.0, 2.0]), (0.5, [0.0, 0.0])):
         np.testing.assert_array_equal(tiny.value(t).ravel(), tau)
 
@@ -171,24 +173,23 @@ def test_time_step_is_checked_before_drake(time_step):
     from armstack.systems.plant import add_arm_plant, make_arm_plant
 
     arm = models.load_arm("double_pendulum")
-    block = PIDController(PID.for_arm(arm, 0.01, kp=1.0, kd=0.1))
     match = re.escape(f"time_step: expected a finite number >= 0 (0 for a continuous plant), got {time_step!r}")
     with pytest.raises(ParameterError, match=match):
-        build_closed_loop(arm, block, x_ref=np.zeros(4), time_step=time_step)
+        PlantScenario(time_step=time_step)
     with pytest.raises(ParameterError, match=match):
         add_arm_plant(DiagramBuilder(), arm, time_step=time_step)
     with pytest.raises(ParameterError, match=match):
         make_arm_plant(arm, time_step=time_step)
 
 
-def test_faults_check_their_disturbances_and_period():
+def test_scenario_checks_its_disturbances_and_period():
     from armstack.models.errors import ParameterError
 
     with pytest.raises(TypeError, match=r"disturbances: expected TorquePulse entries, got \(0.1, 0.1, \(1.0, 2.0\)\)"):
-        Faults(disturbances=((0.1, 0.1, (1.0, 2.0)),))
+        PlantScenario(disturbances=((0.1, 0.1, (1.0, 2.0)),))
     with pytest.raises(ParameterError, match=r"noise_period: expected a finite period > 0 \(s\), got inf"):
-        Faults(noise_period=float("inf"))
+        PlantScenario(noise_period=float("inf"))
     with pytest.raises(ParameterError, match=r"noise_seed: expected an integer, got 1.5"):
-        Faults(noise_seed=1.5)
+        PlantScenario(noise_seed=1.5)
     with pytest.raises(ParameterError, match=r"friction: expected finite values >= 0 .*got nan"):
-        Faults(friction=float("nan"))
+        PlantScenario(friction=float("nan"))

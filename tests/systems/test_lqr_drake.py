@@ -25,7 +25,7 @@ def test_gains_equal_drake_regulators(arms, name):
     nx = arm.nq + arm.nv
     Q = np.diag(np.r_[10.0 * np.ones(arm.nq), np.ones(arm.nv)])
     R = 0.1 * np.eye(arm.nu)
-    st = Stabiliser(arm, arm.reference_q, Q, R, dt=0.01)
+    st = Stabiliser(arm.discretize(0.01), *arm.equilibrium(arm.reference_q), Q, R)
     K_drake, S_drake = DiscreteTimeLinearQuadraticRegulator(st.A, st.B, Q, R)
     K, S = dlqr(st.A, st.B, Q, R)
     assert rel(K, K_drake) < 1e-8 and rel(S, S_drake) < 1e-8
@@ -44,8 +44,7 @@ def test_linearisation_equals_drake_linearize(arms, name):
     arm = arms[name]
     plant = make_arm_plant(arm)
     context = plant.CreateDefaultContext()
-    x_g = np.r_[arm.reference_q, np.zeros(arm.nv)]
-    u_g = arm.gravity(arm.reference_q)
+    x_g, u_g = arm.equilibrium(arm.reference_q)
     plant.SetPositionsAndVelocities(context, x_g)
     plant.get_actuation_input_port().FixValue(context, u_g)
     lin = Linearize(
@@ -61,7 +60,7 @@ def test_linearisation_equals_drake_linearize(arms, name):
 
 def test_block_output_without_simulator(arms):
     arm = arms["ur5"]
-    st = Stabiliser(arm, arm.reference_q, dt=0.01)
+    st = Stabiliser(arm.discretize(0.01), *arm.equilibrium(arm.reference_q))
     block = LQRController(st)
     assert block.num_input_ports() == 1 and block.get_input_port(0).get_name() == "state"
     context = block.CreateDefaultContext()
@@ -80,7 +79,7 @@ def test_lqr_converges_on_plant(arms, rng, name, q_goal):
     arm = arms[name]
     q_goal = arm.reference_q if q_goal is None else np.array(q_goal)
     Q = np.diag(np.r_[100.0 * np.ones(arm.nq), np.ones(arm.nv)])
-    st = Stabiliser(arm, q_goal, Q, 0.01 * np.eye(arm.nu), dt=0.005)
+    st = Stabiliser(arm.discretize(0.005), *arm.equilibrium(q_goal), Q, 0.01 * np.eye(arm.nu))
     x0 = st.x_goal + np.r_[0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)]
     trace = simulate(build_closed_loop(arm, LQRController(st)), x0=x0, duration=3.0)
     err = np.max(np.abs(trace.x[-1] - st.x_goal))

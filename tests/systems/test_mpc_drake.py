@@ -12,9 +12,9 @@ pytestmark = pytest.mark.drake
 
 
 def make(arm, q_goal, N=15):
-    x_g = np.r_[q_goal, np.zeros(arm.nv)]
+    x_g, u_g = arm.equilibrium(q_goal)
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
-    return MPC(arm.discretize(0.01), N=N, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=arm.gravity(q_goal))
+    return MPC(arm.discretize(0.01), N=N, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=u_g)
 
 
 def test_block_ports_and_diagnostics(arms):

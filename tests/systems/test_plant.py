@@ -10,7 +10,8 @@ import pytest
 from armstack import models
 from armstack.models import registry, urdf
 from armstack.models.errors import LimitError, URDFError
-from armstack.systems.plant import add_arm_plant, arm_dof_indices, drake_urdf, make_arm_plant
+from armstack.systems.plant import add_arm_plant, arm_dof_indices, make_arm_plant
+from armstack.systems.urdf_for_drake import drake_urdf
 
 pytestmark = pytest.mark.drake
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from armstack import models
-import armstack.systems.files as files
+import armstack.models.files as files
 import armstack.systems.replay as replay
 from armstack.models.errors import OutputPathError
 from armstack.systems.plant import add_arm_plant

@@ -1,6 +1,8 @@
 """The trajectory-tracking block: output without a simulator, hand-over to
 the stabiliser, and an iLQR plan tracked on the Drake plant."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
 from armstack.stack.problem import reach_problem
 from armstack.systems.controllers import TrackingController
 from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.scenario import PlantScenario
 
 pytestmark = pytest.mark.drake
 
@@ -34,7 +37,7 @@ def test_block_applies_the_policy_of_the_current_knot(rng):
 
 def test_block_hands_over_to_the_stabiliser_and_stays(arms):
     arm = arms["double_pendulum"]
-    catch = Stabiliser(arm, [0.0, 0.0], dt=0.01)
+    catch = Stabiliser(arm.discretize(0.01), *arm.equilibrium([0.0, 0.0]))
     N = 10
     policy = TrackingPolicy(np.zeros((N + 1, 4)), np.full((N, 2), 0.5), np.zeros((N, 2, 4)), 0.01, -2 * np.ones(2), 2 * np.ones(2))
     block = TrackingController(policy, catch=catch, catch_level=1.0)
@@ -54,7 +57,7 @@ def test_block_hands_over_to_the_stabiliser_and_stays(arms):
 def test_ilqr_reach_tracked_on_the_plant(arms, name):
     arm = arms[name]
     target = arm.frame_position(arm.reference_q) + [-0.1, 0.1, 0.1]
-    problem = reach_problem(arm, target, N=60)
+    problem = reach_problem(arm.discretize(0.01), target, N=60)
     plan = solve(problem)
     assert plan.converged, plan.reason
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
@@ -73,15 +76,18 @@ def test_open_loop_drifts_and_feedback_arrives_with_model_mismatch(arms):
     from armstack.stack.problem import swingup_problem
 
     # Plan within 80 % of the limits: the feedback needs authority left.
-    problem = swingup_problem(models.load_arm("double_pendulum", torque_limits=[1.2, 1.2]), N=120,
-                              x0=[0.8, 0.0, 0.0, 0.0])
+    dyn = arm.discretize(0.01)
+    problem = replace(swingup_problem(dyn, N=120, x0=[0.8, 0.0, 0.0, 0.0]), u_lower=0.8 * dyn.u_lower,
+                      u_upper=0.8 * dyn.u_upper)
     plan = solve(problem, maxiter=200)
     assert plan.converged, plan.reason
-    policy = tvlqr(arm.discretize(0.01), plan.xs, plan.us, np.diag([100, 100, 10, 10.0]) * 0.01, 1e-3 * np.eye(2), 1e3 * np.eye(4))
+    assert np.all(np.abs(plan.us) <= 1.2 + 1e-12)
+    policy = tvlqr(dyn, plan.xs, plan.us, np.diag([100, 100, 10, 10.0]) * 0.01, 1e-3 * np.eye(2), 1e3 * np.eye(4))
     open_loop = TrackingPolicy(plan.xs, plan.us, np.zeros_like(policy.Ks), 0.01, policy.u_lower, policy.u_upper)
     finals = {}
     for label, pol in {"open": open_loop, "feedback": policy}.items():
-        trace = simulate(build_closed_loop(arm, TrackingController(pol), plant_arm=heavy), x0=problem.x0, duration=1.5)
+        trace = simulate(build_closed_loop(arm, TrackingController(pol), scenario=PlantScenario(plant_arm=heavy)),
+                         x0=problem.x0, duration=1.5)
         finals[label] = np.max(np.abs(trace.x[-1, :2]))
     assert finals["open"] > 0.2, f"open loop should drift: {finals}"
     assert finals["feedback"] < 0.02, f"feedback should arrive: {finals}"

@@ -1,0 +1,187 @@
+"""The scenario of a closed-loop run: everything about the simulated world that
+the controller does not choose, in one frozen, checked object.
+
+``PlantScenario`` says which arm is simulated (by default the controller's
+own), its plant time step, what the controller's model does not know (a
+payload at the end effector, viscous joint friction), the external torques
+that hit it (``TorquePulse`` s) and the sensor and actuator faults between
+plant and controller.  ``systems.diagram.build_closed_loop`` turns it into
+the diagram::
+
+    plant state --[MeasurementNoise]--[SensorDropout]--> controller
+    controller --[ActuatorDelay]--> saturation --> plant (+ disturbances)
+
+All randomness is seeded and a function of the sample index only, so a run is
+reproducible wherever it executes.  The checks run when the scenario is made,
+before anything reaches Drake.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armstack.models._validate import expect_finite
+from armstack.models.errors import ParameterError, ShapeError
+
+
+@dataclass(frozen=True)
+class TorquePulse:
+    """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration).
+
+    Checked when made: ``start`` a finite time >= 0 (s), ``duration`` > 0 (s;
+    ``inf`` for a load that never ends), ``tau`` a non-empty sequence of finite
+    torques, stored as a tuple of floats; its length is checked against the
+    plant's nv when the pulse is wired (``build_closed_loop``).
+
+    Raises:
+        ParameterError: a bad start or duration.  ShapeError, NonFiniteError:
+            a bad tau.  (Each names the field and its value.)
+    """
+
+    start: float
+    duration: float
+    tau: tuple[float, ...]
+
+    def __post_init__(self):
+        start = _pulse_number(self.start, "start")
+        duration = _pulse_number(self.duration, "duration")
+        if not (np.isfinite(start) and start >= 0):
+            raise ParameterError(f"TorquePulse.start: expected a finite time >= 0 (s), got {self.start!r}")
+        if not duration > 0:  # NaN fails too
+            raise ParameterError(f"TorquePulse.duration: expected a time > 0 (s; inf for no end), "
+                                 f"got {self.duration!r}")
+        try:
+            tau = np.asarray(self.tau, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"TorquePulse.tau: expected a sequence of torques (N·m), got {self.tau!r}") from exc
+        if tau.ndim != 1 or tau.size == 0:
+            raise ShapeError(f"TorquePulse.tau: expected a non-empty sequence of torques (N·m), got shape {tau.shape}")
+        expect_finite(tau, "TorquePulse.tau")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "tau", tuple(float(t) for t in tau))
+
+    @classmethod
+    def steady(cls, tau, start: float = 0.0) -> TorquePulse:
+        """A steady load ``tau`` [nv] (N·m) from ``start`` on."""
+        return cls(start, 1e9, tuple(tau))
+
+
+def _pulse_number(value, field: str) -> float:
+    if isinstance(value, bool):
+        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}") from exc
+
+
+def _floats(value) -> np.ndarray | None:
+    """``value`` as a float array, or None if it is not numeric."""
+    if isinstance(value, bool):
+        return None
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
+def _scalar_or_tuple(arr: np.ndarray):
+    """A checked scalar as a float, a checked vector as a tuple of floats."""
+    return float(arr) if arr.ndim == 0 else tuple(float(a) for a in arr)
+
+
+@dataclass(frozen=True)
+class PlantScenario:
+    """The simulated world of one closed-loop run.
+
+    Attributes:
+        plant_arm: the simulated ``models.Arm`` when it differs from the
+            controller's (None: the controller's arm), e.g. a heavier link;
+            its torque limits saturate the plant input.
+        time_step: plant time step (s); 0 for a continuous plant.
+        payload: (mass kg, [3] offset m in the ee frame): an unmodelled point
+            mass at the plant arm's end effector, or None.
+        friction: [nv] or scalar viscous joint friction of the plant
+            (N·m·s/rad), unknown to the controller's model.
+        disturbances: ``TorquePulse`` s added to the plant's generalized
+            forces (``TorquePulse.steady`` for a steady load).
+        noise_std: [nx] or scalar std of additive Gaussian measurement noise.
+        noise_seed: seed of the noise and dropout streams.
+        noise_period: period at which the noise is resampled (s).
+        dropout_probability: probability that a sample is lost (the last
+            delivered measurement is held instead), in [0, 1).
+        delay_steps: actuator delay in controller periods, an integer >= 0.
+
+    Vectors are stored as tuples of floats, so a scenario compares and hashes
+    by value.
+
+    Raises:
+        ParameterError: a field out of its range, named with its value.
+        TypeError: a disturbance that is not a ``TorquePulse`` (each pulse
+            checks its own fields when made), or a plant_arm that is not an arm.
+    """
+
+    plant_arm: object | None = None
+    time_step: float = 0.0
+    payload: tuple | None = None
+    friction: float | tuple = 0.0
+    disturbances: tuple = ()
+    noise_std: float | tuple = 0.0
+    noise_seed: int = 0
+    noise_period: float = 0.001
+    dropout_probability: float = 0.0
+    delay_steps: int = 0
+
+    def __post_init__(self):
+        from armstack.systems.plant import check_time_step
+
+        if self.plant_arm is not None and not all(hasattr(self.plant_arm, a) for a in ("nq", "nv", "torque_limits")):
+            raise TypeError(f"plant_arm: expected a models.Arm (or None for the controller's), got {self.plant_arm!r}")
+        object.__setattr__(self, "time_step", check_time_step(self.time_step))
+        if self.payload is not None:
+            object.__setattr__(self, "payload", _check_payload(self.payload))
+        if not (0.0 <= self.dropout_probability < 1.0):
+            raise ParameterError(f"dropout_probability: expected in [0, 1), got {self.dropout_probability!r}")
+        if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer, float))
+                or not np.isfinite(self.delay_steps) or int(self.delay_steps) != self.delay_steps
+                or self.delay_steps < 0):
+            raise ParameterError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
+        object.__setattr__(self, "delay_steps", int(self.delay_steps))
+        if isinstance(self.noise_seed, bool) or not isinstance(self.noise_seed, (int, np.integer)):
+            raise ParameterError(f"noise_seed: expected an integer, got {self.noise_seed!r}")
+        object.__setattr__(self, "noise_seed", int(self.noise_seed))
+        for name in ("noise_std", "friction"):
+            value = getattr(self, name)
+            arr = _floats(value)
+            if arr is None or arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ParameterError(f"{name}: expected finite values >= 0 (a scalar or a vector), got {value!r}")
+            object.__setattr__(self, name, _scalar_or_tuple(arr))
+        period = _floats(self.noise_period)
+        if period is None or period.ndim != 0 or not (np.isfinite(period) and period > 0):
+            raise ParameterError(f"noise_period: expected a finite period > 0 (s), got {self.noise_period!r}")
+        object.__setattr__(self, "noise_period", float(period))
+        try:
+            disturbances = tuple(self.disturbances)
+        except TypeError:
+            raise TypeError(f"disturbances: expected a sequence of TorquePulse, got {self.disturbances!r}") from None
+        for p in disturbances:
+            if not isinstance(p, TorquePulse):
+                raise TypeError(f"disturbances: expected TorquePulse entries, got {p!r}")
+        object.__setattr__(self, "disturbances", disturbances)
+
+
+def _check_payload(payload) -> tuple:
+    """``payload`` as (mass float, offset tuple of 3 floats), checked."""
+    try:
+        mass, offset = payload
+        mass = _floats(mass)
+        offset = _floats(offset)
+    except (TypeError, ValueError):
+        mass = offset = None
+    if (mass is None or offset is None or mass.ndim != 0 or not (np.isfinite(mass) and mass > 0)
+            or offset.shape != (3,) or not np.all(np.isfinite(offset))):
+        raise ParameterError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    return float(mass), tuple(float(o) for o in offset)

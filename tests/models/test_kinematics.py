@@ -1,0 +1,62 @@
+"""World positions of every frame and body of an arm, against Pinocchio's own algorithms."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from armstack import models
+from armstack.models.errors import ShapeError
+
+ARM_NAMES = models.registered_names()
+
+
+def _random_q(arm, rng):
+    return arm.reference_q + 0.3 * rng.standard_normal(arm.nq)
+
+
+@pytest.mark.parametrize("name", ARM_NAMES)
+def test_frame_positions_are_every_frame_position(arms, rng, name):
+    arm = arms[name]
+    q = _random_q(arm, rng)
+    p_WF = arm.frame_positions(q)
+    assert p_WF.shape == (len(arm.frame_names), 3), f"{name}: shape {p_WF.shape}"
+    expected = np.array([arm.frame_position(q, f) for f in arm.frame_names])
+    np.testing.assert_allclose(p_WF, expected, rtol=0, atol=1e-12, err_msg=f"{name} at q={q.round(3).tolist()}")
+
+
+@pytest.mark.parametrize("name", ARM_NAMES)
+def test_body_origins_and_coms_match_pinocchio(arms, rng, name):
+    arm = arms[name]
+    model, data = arm.model, arm.model.createData()
+    q = _random_q(arm, rng)
+    p_WJ, p_WC = arm.body_origins_and_coms(q)
+    assert p_WJ.shape == p_WC.shape == (arm.nv, 3), f"{name}: shapes {p_WJ.shape}, {p_WC.shape}"
+    pin.forwardKinematics(model, data, q)
+    for i in range(1, model.njoints):
+        at = f"{name}, joint {model.names[i]!r}, q={q.round(3).tolist()}"
+        np.testing.assert_allclose(p_WJ[i - 1], data.oMi[i].translation, atol=1e-12, err_msg=at)
+        np.testing.assert_allclose(p_WC[i - 1], data.oMi[i].act(model.inertias[i].lever), atol=1e-12, err_msg=at)
+    # The mass-weighted mean of the bodies' centres of mass is the centre of mass
+    # of everything that moves, Pinocchio's centerOfMass (which leaves out the
+    # links welded to the world).
+    masses = np.array([model.inertias[i].mass for i in range(1, model.njoints)])
+    np.testing.assert_allclose(masses @ p_WC / masses.sum(), pin.centerOfMass(model, data, q), atol=1e-12,
+                               err_msg=f"{name}: centre of mass at q={q.round(3).tolist()}")
+
+
+def test_positions_do_not_alias_pinocchio_data(arms, rng):
+    arm = arms["ur5"]
+    q1, q2 = _random_q(arm, rng), _random_q(arm, rng)
+    first = [arm.frame_positions(q1), *arm.body_origins_and_coms(q1)]
+    kept = [a.copy() for a in first]
+    arm.frame_positions(q2)
+    arm.body_origins_and_coms(q2)
+    for a, k in zip(first, kept):
+        np.testing.assert_array_equal(a, k)
+
+
+def test_positions_check_q(arms):
+    arm = arms["ur5"]
+    for method in (arm.frame_positions, arm.body_origins_and_coms):
+        with pytest.raises(ShapeError, match=r"q: expected \(6,\)"):
+            method(np.zeros(5))
