@@ -45,7 +45,7 @@ crocoddyl-venv:
 	  "example-robot-data-loaders==5.0.0" numpy
 
 lint: install
-	$(PY) -m ruff check models stack systems scripts tests
+	$(PY) -m ruff check armstack models stack systems experiments scripts tests
 
 clean:
 	rm -rf out .pytest_cache

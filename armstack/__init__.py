@@ -1,13 +1,15 @@
 """armstack: model-based control for robot arms.
 
-One package, four floors; imports go one way only::
+One package, four floors below the scripts; imports go one way only::
 
-    armstack.models   robot models (Pinocchio dynamics and derivatives, discretisation)
-    armstack.stack    control algorithms (numpy, scipy, osqp; never pydrake)
-    armstack.systems  Drake: the plant, controller blocks, diagrams, replays
+    armstack.models       robot models (Pinocchio dynamics and derivatives, discretisation)
+    armstack.stack        control algorithms (numpy, scipy, osqp; never pydrake)
+    armstack.systems      Drake: the plant, controller blocks, diagrams, replays
+    armstack.experiments  what the tasks share: the catalogue of controllers,
+                          sweeps, campaigns, reports, command-line options
 
 The subpackages live in the repository's top-level folders ``models/``,
-``stack/`` and ``systems/``; ``pyproject.toml`` maps them here.  Importing
+``stack/``, ``systems/`` and ``experiments/``; ``pyproject.toml`` maps them here.  Importing
 ``armstack`` itself is light: pydrake loads only with ``armstack.systems``.
 """
 

@@ -24,34 +24,30 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
-from armstack.stack.lqr import Stabiliser
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.stack.mpc import MPC
-from armstack.systems import cli
-from armstack.systems.controllers import LQRController, MPCController, PIDController
-from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.experiments import catalogue, cli
+from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.experiments.sweeps import run
+from armstack.experiments.tasks import load_arm_or_exit, run_loop
 from armstack.stack import metrics
-from armstack.systems.scenario import PlantScenario, TorquePulse
-from armstack.systems.tasks import load_arm_or_exit, run_loop
+from armstack.systems.controllers import LQRController
+from armstack.systems.diagram import build_closed_loop
+from armstack.systems.scenario import PlantScenario
 
-
-def pendulum_stabiliser(arm, dt):
-    """LQR about upright, designed on the pendulum discretised at dt (its period)."""
-    x_up, u_up = arm.equilibrium(np.zeros(arm.nq))
-    return Stabiliser(arm.discretize(dt), x_up, u_up, np.diag([10.0, 10.0, 1.0, 1.0]), np.eye(2))
+#: LQR weights of the balance: the pendulum's, with R = I.
+BALANCE = catalogue.Weights(q=10.0, v=1.0, r=1.0)
 
 
 def region_of_attraction(arm, stabiliser, *, half_width, n, duration, rng, progress=True):
-    """Simulate from an n x n jittered grid of angles; returns (starts [n², 2], ok [n²])."""
+    """Simulate from an n x n jittered grid of angles; returns (starts [n², 2], ok [n²]).
+
+    One loop, built once, runs every start in a fresh Context."""
     loop = build_closed_loop(arm, LQRController(stabiliser))
     axis = np.linspace(-half_width, half_width, n)
     step = axis[1] - axis[0] if n > 1 else half_width
     starts = np.array([(a, b) for a in axis for b in axis]) + rng.uniform(-0.25, 0.25, (n * n, 2)) * step
     ok = np.zeros(len(starts), dtype=bool)
     for i, q0 in enumerate(tqdm(starts, desc="region of attraction", disable=None if progress else True, leave=False)):
-        trace = simulate(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration)
-        xf = trace.x[-1]
+        xf = run(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration).x[-1]
         ok[i] = np.all(np.abs(xf[:2]) < 0.05) and np.all(np.abs(xf[2:]) < 0.1)
     return starts, ok
 
@@ -81,7 +77,7 @@ def main(argv=None) -> dict:
 
     # 1. Double pendulum region of attraction.
     dp = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
-    st = pendulum_stabiliser(dp, 0.01)
+    st = catalogue.stabiliser(dp.discretize(0.01), np.zeros(2), BALANCE)  # upright, at 100 Hz
     starts, ok = region_of_attraction(dp, st, half_width=args.half_width, n=args.grid, duration=args.duration,
                                       rng=rng, progress=not args.no_progress)
     # Replay: the stabilised start farthest from upright.
@@ -131,26 +127,19 @@ def arm_pulse(arm, pulse_fraction: float) -> dict:
     """LQR (1 kHz), PD + gravity (1 kHz) and torque-limited MPC (100 Hz) hold
     the arm's reference posture; the same pulse hits each.  Returns
     {"pulse": ..., "runs": {label: figures and trace}}."""
-    x_ref, u_ref = arm.equilibrium(arm.reference_q)
-    Q = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
-    R = 0.01 * np.eye(arm.nu)
-    stabiliser = Stabiliser(arm.discretize(0.001), x_ref, u_ref, Q, R)
-    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
-    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
-    pulse = TorquePulse(0.5, 0.1, tuple(pulse_fraction * arm.torque_limits * signs))
-    mpc = MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_ref, u_goal=u_ref)
-    blocks = {"LQR": (LQRController(stabiliser), None),
-              "PD + g(q)": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_ref),
-              "MPC (100 Hz)": (MPCController(mpc), None)}
-    scenario = PlantScenario(disturbances=(pulse,))
+    x_ref, _ = arm.equilibrium(arm.reference_q)
+    pulse = catalogue.torque_pulse(arm, pulse_fraction)
+    blocks = catalogue.blocks_for(arm, x_ref, catalogue.ARM_HOLD, names=("LQR", "PD", "MPC"))
+    labels = {"LQR": "LQR", "PD": "PD + g(q)", "MPC": "MPC (100 Hz)"}
     runs = {}
-    for label, (block, ref) in blocks.items():
-        loop = build_closed_loop(arm, block, scenario=scenario, reference=ref, log_period=0.001)
-        trace = simulate(loop, x0=x_ref, duration=2.0)
+    for name, (block, ref) in blocks.items():
+        loop = build_closed_loop(arm, block, scenario=PlantScenario(disturbances=(pulse,)), reference=ref,
+                                 log_period=0.001)
+        trace = run(loop, x0=x_ref, duration=2.0)
         dev = np.max(np.abs(trace.x[:, : arm.nq] - x_ref[: arm.nq]), axis=1)
         out = np.nonzero(dev > 1e-3)[0]
         recovered = len(out) and out[-1] + 1 < len(trace.t)
-        runs[label] = {
+        runs[labels[name]] = {
             "trace": trace,
             "peak_deviation_rad": float(dev.max()),
             "recovery_time_s": float(trace.t[out[-1] + 1] - (pulse.start + pulse.duration)) if recovered else None,

@@ -24,7 +24,7 @@ from armstack.models.errors import ArmstackError
 from armstack.problems import spec_names, spec_path
 from armstack.stack.ilqr import solve
 from armstack.stack.problem import load_problem
-from armstack.systems import cli
+from armstack.experiments import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SPECS = [spec_path(name) for name in spec_names()]

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from armstack import models
-from armstack.systems import cli
+from armstack.experiments import cli
 
 
 def _time_per_call(fn, inner: int) -> float:

@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 from armstack import models
+from armstack.experiments import cli
 from armstack.stack.mpc import MPC
-from armstack.systems import cli
 
 
 def run(arm, mode: str, N: int, steps: int, seed: int) -> dict:

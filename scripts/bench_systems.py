@@ -26,8 +26,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, Saturation
 
 from armstack import models
+from armstack.experiments import cli
 from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.systems import cli
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop
 from armstack.systems.plant import add_arm_plant, make_arm_plant

@@ -27,46 +27,19 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
+from armstack.experiments import catalogue, cli
+from armstack.experiments.catalogue import ARM, MOTION, PENDULUM, SWING, UPRIGHT, Entry
+from armstack.experiments.report import finish_task, save_figure, task_outputs
+from armstack.experiments.tasks import load_arm_or_exit
 from armstack.stack import metrics
 from armstack.stack.ilqr import solve
-from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
-from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
-from armstack.systems import cli
-from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
+from armstack.systems.controllers import MPCController
 from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.files import atomic_write_text
-from armstack.systems.report import save_figure, task_outputs, update_index, write_json
-from armstack.systems.scenario import PlantScenario, TorquePulse
-from armstack.systems.tasks import load_arm_or_exit
+from armstack.systems.scenario import PlantScenario
 
-DT_PLAN = 0.01
-CONTROLLERS = ("PD", "PID", "LQR", "iLQR+TVLQR", "MPC")
-
-
-def _weights(arm, qw=1e3, vw=1.0):
-    return np.diag(np.r_[qw * np.ones(arm.nq), vw * np.ones(arm.nv)])
-
-
-def _plan_policy(arm, dyn, xs, us):
-    """TVLQR along the plan (xs, us) at the plan's dt."""
-    Q = _weights(arm)
-    return tvlqr(dyn, xs, us, Q * dyn.dt, 1e-3 * np.eye(arm.nu) * dyn.dt, 10 * Q)
-
-
-def _goal_controllers(arm, x_goal, *, pid_ratio=0.3, omega=30.0):
-    """PD, PID, LQR and MPC blocks regulating to x_goal, each with the reference it needs."""
-    x_g, u_g = arm.equilibrium(x_goal[: arm.nq])
-    kp, ki, kd = gains_for_bandwidth(arm, x_g[: arm.nq], omega=omega, ki_ratio=pid_ratio)
-    Q = _weights(arm)
-    R = 1e-3 * np.eye(arm.nu)
-    return {
-        "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_g),
-        "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), x_g),
-        "LQR": (LQRController(Stabiliser(arm.discretize(0.001), x_g, u_g, Q, R)), None),
-        "MPC": (MPCController(MPC(arm.discretize(DT_PLAN), N=20, Q=Q, R=R, x_goal=x_g, u_goal=u_g)), None),
-    }
+DT_PLAN = ARM.mpc_dt  # s: step of the iLQR plans and the MPC (100 Hz)
 
 
 def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
@@ -74,7 +47,7 @@ def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
     q = trace.x[:, :nq]
     q_ref = np.broadcast_to(q_ref, q.shape)
     m = metrics.summary(trace.t, q, q_ref, trace.u_cmd, trace.torque_limits, band=band)
-    times = 1e3 * np.asarray(block.compute_times)
+    times = 1e3 * trace.compute_time[block.get_name()]
     m.update(
         rms_tracking_error_rad=float(np.sqrt(np.mean((q - q_ref) ** 2))),
         torque_violations=int(np.sum(np.abs(trace.u_cmd) > trace.torque_limits * (1 + 1e-9))),
@@ -85,42 +58,33 @@ def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
     return m
 
 
-def _run(arm, block, *, x0, duration, reference=None, scenario=PlantScenario()):
-    loop = build_closed_loop(arm, block, scenario=scenario, reference=reference, log_period=0.001)
-    return simulate(loop, x0=x0, duration=duration)
+def _runs(arm, blocks, *, x0, duration, figures, scenario=PlantScenario()) -> dict:
+    """Each block's closed loop (built once, run once) from x0; figures(trace, block) per name."""
+    out = {}
+    for name, (block, reference) in blocks.items():
+        loop = build_closed_loop(arm, block, scenario=scenario, reference=reference, log_period=0.001)
+        out[name] = figures(simulate(loop, x0=x0, duration=duration), block)
+    return out
 
 
 def task_hold_pulse(arm, rng):
-    x_goal, u_goal = arm.equilibrium(arm.reference_q)
-    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
-    pulse = TorquePulse(0.5, 0.1, tuple(0.3 * arm.torque_limits * signs))
-    blocks = _goal_controllers(arm, x_goal)
-    # TVLQR about a trivial plan: stay put.
-    N = 200
-    hold = _plan_policy(arm, arm.discretize(DT_PLAN), np.tile(x_goal, (N + 1, 1)), np.tile(u_goal, (N, 1)))
-    blocks["iLQR+TVLQR"] = (TrackingController(hold, period=0.001), None)
-    out = {}
-    for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x_goal, reference=ref, duration=2.0, scenario=PlantScenario(disturbances=(pulse,)))
-        out[name] = _figures(tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-3,
-                             success=lambda t: np.max(np.abs(t.x[-1, : arm.nq] - x_goal[: arm.nq])) < 1e-3)
-    return out
+    x_goal, _ = arm.equilibrium(arm.reference_q)
+    pulsed = PlantScenario(disturbances=(catalogue.torque_pulse(arm, 0.3),))
+    blocks = catalogue.blocks_for(arm, x_goal, ARM)  # TVLQR without a plan: it holds x_goal
+    ok = lambda t: np.max(np.abs(t.x[-1, : arm.nq] - x_goal[: arm.nq])) < 1e-3  # noqa: E731
+    return _runs(arm, blocks, x0=x_goal, duration=2.0, scenario=pulsed, figures=lambda tr, block: _figures(
+        tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-3, success=ok))
 
 
 def task_joint_reach(arm, rng):
     q0 = arm.reference_q
     q_goal = np.clip(q0 + 0.8 * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
     x0, x_goal = np.r_[q0, np.zeros(arm.nv)], np.r_[q_goal, np.zeros(arm.nv)]
-    blocks = _goal_controllers(arm, x_goal)
-    dyn = arm.discretize(DT_PLAN)
-    plan = solve(state_goal_problem(dyn, x0, x_goal, N=100))
-    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, dyn, plan.xs, plan.us)), None)
-    out = {}
-    for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, reference=ref, duration=2.0)
-        out[name] = _figures(tr, arm, block, q_ref=q_goal, band=1e-2,
-                             success=lambda t: np.max(np.abs(t.x[-1, : arm.nq] - q_goal)) < 1e-2)
-    return out
+    plan = solve(state_goal_problem(arm.discretize(DT_PLAN), x0, x_goal, N=100))
+    blocks = catalogue.blocks_for(arm, x_goal, ARM, plan=(plan.xs, plan.us))
+    ok = lambda t: np.max(np.abs(t.x[-1, : arm.nq] - q_goal)) < 1e-2  # noqa: E731
+    return _runs(arm, blocks, x0=x0, duration=2.0, figures=lambda tr, block: _figures(
+        tr, arm, block, q_ref=q_goal, band=1e-2, success=ok))
 
 
 def task_ee_reach(arm, rng, offset):
@@ -128,20 +92,16 @@ def task_ee_reach(arm, rng, offset):
     dyn = arm.discretize(DT_PLAN)
     problem = reach_problem(dyn, target, N=100)
     plan = solve(problem)
-    x0 = problem.x0
-    x_goal = np.r_[plan.xs[-1, : arm.nq], np.zeros(arm.nv)]
-    blocks = _goal_controllers(arm, x_goal)
-    blocks["iLQR+TVLQR"] = (TrackingController(_plan_policy(arm, dyn, plan.xs, plan.us)), None)
-    Q = _weights(arm)
-    blocks["MPC"] = (MPCController(MPC(dyn, N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv"),
-                                   reference=(plan.xs, plan.us)), None)
-    out = {}
-    ee_ok = lambda t: np.linalg.norm(arm.frame_position(t.x[-1, : arm.nq]) - target) < 5e-3  # noqa: E731
-    for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, reference=ref, duration=1.5)
-        out[name] = _figures(tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-2, success=ee_ok)
-        out[name]["ee_error_m"] = float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target))
-    return out
+    x_goal = np.r_[plan.xs[-1, : arm.nq], np.zeros(arm.nv)]  # the regulators go to the plan's end
+    blocks = catalogue.blocks_for(arm, x_goal, ARM, plan=(plan.xs, plan.us))
+    blocks["MPC"] = Entry(catalogue.mpc_tracker(dyn, (plan.xs, plan.us), MOTION), None)  # MPC tracks the plan
+
+    def figures(tr, block):
+        ee_error = float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target))
+        m = _figures(tr, arm, block, q_ref=x_goal[: arm.nq], band=1e-2, success=lambda _: ee_error < 5e-3)
+        return {**m, "ee_error_m": ee_error}
+
+    return _runs(arm, blocks, x0=problem.x0, duration=1.5, figures=figures)
 
 
 def task_sine_tracking(arm, rng):
@@ -156,22 +116,19 @@ def task_sine_tracking(arm, rng):
     xs = np.c_[q_ref, v_ref]
     us = np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(q_ref, v_ref, a_ref)])[:-1]
     reference = (xs, dt)  # knots at t = k dt, linearly interpolated
-    kp, ki, kd = gains_for_bandwidth(arm, omega=30.0, ki_ratio=0.3)
-    Q = _weights(arm)
     blocks = {
-        "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), reference),
-        "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), reference),
-        "LQR": (TrackingController(tvlqr(dyn, xs, us, Q * dt, 1e-3 * np.eye(arm.nu) * dt, 10 * Q)), None),
-        "MPC": (MPCController(MPC(dyn, N=20, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv"),
-                              reference=(xs, us)), None),
+        "PD": Entry(catalogue.pid_block(arm, omega=ARM.omega), reference),
+        "PID": Entry(catalogue.pid_block(arm, omega=ARM.omega, ki_ratio=ARM.ki_ratio), reference),
+        "LQR": Entry(catalogue.tvlqr_tracker(dyn, xs, us, MOTION), None),  # with inverse-dynamics feedforward
+        "MPC": Entry(catalogue.mpc_tracker(dyn, (xs, us), MOTION), None),
     }
-    out = {}
-    for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=xs[0], reference=ref, duration=T)
+
+    def figures(tr, block):
         k = np.minimum(np.round(tr.t / dt).astype(int), len(t) - 1)
-        fig = _figures(tr, arm, block, q_ref=q_ref[k], band=1e-2,
-                       success=lambda tr_: np.sqrt(np.mean((tr_.x[:, : arm.nq] - q_ref[k]) ** 2)) < 0.01)
-        out[name] = fig
+        return _figures(tr, arm, block, q_ref=q_ref[k], band=1e-2,
+                        success=lambda tr_: np.sqrt(np.mean((tr_.x[:, : arm.nq] - q_ref[k]) ** 2)) < 0.01)
+
+    out = _runs(arm, blocks, x0=xs[0], duration=T, figures=figures)
     out["LQR"]["note"] = "time-varying LQR about the reference, inverse-dynamics feedforward"
     return out
 
@@ -179,34 +136,28 @@ def task_sine_tracking(arm, rng):
 def task_pendulum(progress):
     arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
     dyn = arm.discretize(DT_PLAN)
-    upright, u_up = arm.equilibrium(np.zeros(2))
-    Q, R = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2)
-    kp, ki, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=15.0, ki_ratio=0.3)
-    blocks = {
-        "PD": (PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), upright),
-        "PID": (PIDController(PID.for_arm(arm, 0.001, kp=kp, ki=ki, kd=kd)), upright),
-        "LQR": (LQRController(Stabiliser(dyn, upright, u_up, Q, R)), None),
-        # Regulates to upright about u = 0 (the pendulum's gravity torque there is ~6e-6 N·m).
-        "MPC": (MPCController(MPC(dyn, N=30, Q=Q, R=R, x_goal=upright)), None),
-    }
+    upright, _ = arm.equilibrium(np.zeros(2))
+    blocks = catalogue.blocks_for(arm, upright, PENDULUM, names=("PD", "PID", "LQR"))
+    # Regulates to upright about u = 0 (the pendulum's gravity torque there is ~6e-6 N·m).
+    mpc = MPC(dyn, N=30, Q=UPRIGHT.Q(arm), R=UPRIGHT.R(arm), x_goal=upright)
+    blocks["MPC"] = Entry(MPCController(mpc), None)
     up_ok = lambda t: np.all(np.abs(t.x[-1, :2]) < 0.05) and np.all(np.abs(t.x[-1, 2:]) < 0.1)  # noqa: E731
-    out = {}
-    x0 = np.array([0.3, -0.3, 0.0, 0.0])
-    for name, (block, ref) in blocks.items():
-        tr = _run(arm, block, x0=x0, reference=ref, duration=4.0)
-        out[f"balance: {name}"] = _figures(tr, arm, block, q_ref=np.zeros(2), band=0.05, success=up_ok)
+
+    def figures(tr, block):
+        return _figures(tr, arm, block, q_ref=np.zeros(2), band=0.05, success=up_ok)
+
+    balance = _runs(arm, blocks, x0=np.array([0.3, -0.3, 0.0, 0.0]), duration=4.0, figures=figures)
     # Plan within 0.27 N·m (90 % of the limit), leaving the feedback room.
     problem = replace(swingup_problem(dyn, N=300), u_lower=np.full(2, -0.27), u_upper=np.full(2, 0.27))
     plan = solve(problem)
-    policy = tvlqr(dyn, plan.xs, plan.us, 10 * Q * dyn.dt, R * dyn.dt, 100 * Q)
+    catch = catalogue.stabiliser(dyn, np.zeros(2), UPRIGHT)
     swing = {
-        "iLQR+TVLQR": TrackingController(policy, catch=Stabiliser(dyn, upright, u_up, Q, R), catch_level=50.0),
-        "MPC": MPCController(MPC(dyn, N=20, Q=Q, R=R, P=10 * Q, mode="ltv"), reference=(plan.xs, plan.us)),
+        "iLQR+TVLQR": Entry(catalogue.tvlqr_tracker(dyn, plan.xs, plan.us, SWING, catch=catch, catch_level=50.0),
+                            None),
+        "MPC": Entry(catalogue.mpc_tracker(dyn, (plan.xs, plan.us), UPRIGHT), None),
     }
-    for name, block in swing.items():
-        tr = _run(arm, block, x0=problem.x0, duration=5.0)
-        out[f"swing-up: {name}"] = _figures(tr, arm, block, q_ref=np.zeros(2), band=0.05, success=up_ok)
-    return out
+    swingup = _runs(arm, swing, x0=problem.x0, duration=5.0, figures=figures)
+    return {**{f"balance: {k}": v for k, v in balance.items()}, **{f"swing-up: {k}": v for k, v in swingup.items()}}
 
 
 def markdown(results) -> str:
@@ -250,14 +201,6 @@ def main(argv=None) -> dict:
             parser.error(f"unknown task {t!r}; expected some of {', '.join(known)}")
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args)
-    if args.md:
-        from armstack.models.errors import OutputPathError
-        from armstack.systems.files import check_writable
-
-        try:
-            check_writable(args.md)
-        except OutputPathError as exc:
-            parser.error(str(exc))
     rng = np.random.default_rng(args.seed)
     runners = {
         "hold_pulse": lambda: task_hold_pulse(arm, rng),
@@ -271,16 +214,8 @@ def main(argv=None) -> dict:
         label = f"{task} ({'double_pendulum' if task == 'pendulum' else arm.name})"
         results[label] = runners[task]()
     table = markdown(results)
-    if args.md:
-        atomic_write_text(args.md, "# Controller comparison\n" + table)
-    if "json" in outputs:
-        write_json(outputs["json"], {"robot": arm.name, "seed": args.seed, "results": results})
-    if "plot" in outputs:
-        _plot(outputs["plot"], results)
-    print(table)
-    update_index([*outputs.values(), args.md])
-    for kind, path in {**outputs, **({"md": args.md} if args.md else {})}.items():
-        print(f"wrote {kind}: {path}")
+    finish_task(outputs, {"robot": arm.name, "seed": args.seed, "results": results}, lines=[table],
+                table="# Controller comparison\n" + table, plot=lambda path: _plot(path, results))
     return results
 
 

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 # The option types of every script, loaded by file path: armstack itself is not
-# installed in Crocoddyl's environment (and systems/cli.py needs only argparse).
-_CLI_PATH = Path(__file__).resolve().parents[1] / "systems" / "cli.py"
+# installed in Crocoddyl's environment (and experiments/cli.py needs only argparse).
+_CLI_PATH = Path(__file__).resolve().parents[1] / "experiments" / "cli.py"
 _spec = importlib.util.spec_from_file_location("_armstack_cli", _CLI_PATH)
 cli = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(cli)

@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from armstack import models
-from armstack.systems import cli
-from armstack.systems.files import atomic_write_text, check_writable
+from armstack.experiments import cli
+from armstack.models.files import atomic_write_text, check_writable
 
 
 def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:

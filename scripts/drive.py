@@ -15,15 +15,15 @@ import argparse
 
 import numpy as np
 
+from armstack.experiments import cli
+from armstack.experiments.report import finish_task, save_figure, task_outputs
 from armstack.models import Unicycle
 from armstack.stack.drive import DriveToGoal
 from armstack.stack.ilqr import solve
 from armstack.stack.lqr import tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.problem import unicycle_problem
-from armstack.systems import cli
 from armstack.systems.controllers import MPCController, TrackingController
-from armstack.systems.report import finish_task, save_figure, task_outputs
 from armstack.systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
 
 
@@ -35,10 +35,8 @@ class GoalMPC(MPCController):
         self._xs_ref = np.tile(goal, (mpc.N + 1, 1))
         self._us_ref = np.zeros((mpc.N, 2))
 
-    def compute(self, t, x, x_ref, memory):
-        u, info = self.mpc.control(x, self._xs_ref, self._us_ref)
-        self.log.append((t, info))
-        return u, memory
+    def reference_window(self, t):
+        return self._xs_ref, self._us_ref
 
 
 def controllers(unicycle, x0, goal, args):

@@ -20,12 +20,10 @@ import argparse
 
 import numpy as np
 
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.systems import cli
-from armstack.systems.controllers import PIDController
-from armstack.systems.scenario import PlantScenario, TorquePulse
-from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from armstack.systems.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
+from armstack.experiments import catalogue, cli
+from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.experiments.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
+from armstack.systems.scenario import PlantScenario
 
 
 def main(argv=None) -> dict:
@@ -57,25 +55,20 @@ def main(argv=None) -> dict:
     q_goal = arm.reference_q.copy()
     x_ref = np.concatenate((q_goal, np.zeros(arm.nv)))
     x0 = perturbed_start(arm, q_goal, rng, 0.02)
-    kp, ki, kd = gains_for_bandwidth(arm, omega=args.omega, ki_ratio=args.ki_ratio)
-    pd = PID.for_arm(arm, args.period, kp=kp, kd=kd)
-    pid = PID.for_arm(arm, args.period, kp=kp, ki=ki, kd=kd, anti_windup="clamp")
-    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
-    pulse = TorquePulse(args.pulse_start, args.pulse_duration, tuple(args.pulse * arm.torque_limits * signs))
+    def pd():  # one block per diagram
+        return catalogue.pid_block(arm, omega=args.omega, period=args.period)
+
+    pid = catalogue.pid_block(arm, omega=args.omega, ki_ratio=args.ki_ratio, period=args.period, anti_windup="clamp")
+    pulse = catalogue.torque_pulse(arm, args.pulse, start=args.pulse_start, duration=args.pulse_duration)
     pulsed = PlantScenario(disturbances=(pulse,))
     loaded = PlantScenario(payload=(args.payload, (0.0, 0.0, 0.0)))
 
     runs, results = {}, {}
-    runs["PD + g(q), torque pulse"], _ = run_loop(
-        arm, PIDController(pd), x0=x0, reference=x_ref, duration=args.duration, scenario=pulsed,
-        html=outputs.get("html"),
-    )
-    runs[f"PD + g(q), {args.payload:g} kg payload"], _ = run_loop(
-        arm, PIDController(pd), x0=x0, reference=x_ref, duration=args.duration, scenario=loaded
-    )
-    runs[f"PID + g(q), {args.payload:g} kg payload"], _ = run_loop(
-        arm, PIDController(pid), x0=x0, reference=x_ref, duration=args.duration, scenario=loaded
-    )
+    for label, block, scenario in [("PD + g(q), torque pulse", pd(), pulsed),
+                                   (f"PD + g(q), {args.payload:g} kg payload", pd(), loaded),
+                                   (f"PID + g(q), {args.payload:g} kg payload", pid, loaded)]:
+        runs[label], _ = run_loop(arm, block, x0=x0, reference=x_ref, duration=args.duration, scenario=scenario,
+                                  html=outputs.get("html") if scenario is pulsed else None)
     for label, tr in runs.items():
         m = trace_metrics(tr, arm)
         after = tr.t >= args.pulse_start + args.pulse_duration
@@ -96,7 +89,7 @@ def main(argv=None) -> dict:
         "robot": arm.name,
         "seed": args.seed,
         "controller_period_s": args.period,
-        "gains": {"kp": kp, "ki": ki, "kd": kd},
+        "gains": {"kp": pid.pid.kp, "ki": pid.pid.ki, "kd": pid.pid.kd},
         "pulse": {"start_s": pulse.start, "duration_s": pulse.duration, "tau_Nm": pulse.tau},
         "payload_kg": args.payload,
         "runs": results,

@@ -16,15 +16,14 @@ import argparse
 
 import numpy as np
 
+from armstack.experiments import catalogue, cli
+from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.experiments.tasks import load_arm_or_exit, with_plan_reference
 from armstack.stack.ilqr import solve
-from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem
-from armstack.systems import cli
-from armstack.systems.controllers import MPCController, PIDController
+from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from armstack.systems.tasks import load_arm_or_exit, with_plan_reference
 
 
 def main(argv=None) -> dict:
@@ -46,11 +45,9 @@ def main(argv=None) -> dict:
     dt = dyn.dt
     problem = reach_problem(dyn, target, N=max(10, int(round(args.duration / dt))))
     plan = solve(problem)
-    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
 
-    def mpc_block():
-        mpc = MPC(dyn, N=args.horizon, Q=Q, R=1e-3 * np.eye(arm.nu), P=10 * Q, mode="ltv")
-        return MPCController(mpc, reference=(plan.xs, plan.us))
+    def mpc_block():  # one block per diagram
+        return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.MOTION, N=args.horizon)
 
     kp, _, kd = gains_for_bandwidth(arm, omega=args.pd_omega)
     duration = problem.N * dt + args.hold
@@ -79,9 +76,9 @@ def main(argv=None) -> dict:
             "tracking_rms_rad": float(np.sqrt(np.mean((tr.x[:, : arm.nq] - plan_q) ** 2))),
             "max_u_over_limit": float(np.max(np.abs(tr.u_cmd) / tr.torque_limits)),
             "compute_ms_per_step": {
-                name: {"median": 1e3 * float(np.median(b.compute_times)),
-                       "p99": 1e3 * float(np.percentile(b.compute_times, 99)), "steps": len(b.compute_times)}
-                for name, b in blocks.items()},
+                name: {"median": 1e3 * float(np.median(times)), "p99": 1e3 * float(np.percentile(times, 99)),
+                       "steps": len(times)}
+                for name, times in ((name, tr.compute_time[b.get_name()]) for name, b in blocks.items())},
         }
     summary = {"task": "layered", "robot": arm.name, "ee_target_m": target,
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,

@@ -23,18 +23,16 @@ Writes the replay to --html, the plot (q vs reference, torques vs limits) to
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
+from armstack.experiments import catalogue, cli
+from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.experiments.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
 from armstack.stack.ilqr import solve
-from armstack.stack.lqr import Stabiliser, tvlqr
-from armstack.stack.mpc import MPC
-from armstack.stack.pid import PID, gains_for_bandwidth
 from armstack.stack.problem import reach_problem
-from armstack.systems import cli
-from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from armstack.systems.report import add_task_arguments, finish_task, plot_runs, task_outputs
-from armstack.systems.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
+from armstack.systems.controllers import MPCController
 
 DT = 0.01  # s: step of the MPC and of the iLQR plan (100 Hz)
 
@@ -70,10 +68,8 @@ def main(argv=None) -> dict:
     q_goal = np.clip(q_goal, arm.position_lower, arm.position_upper)
     x0 = np.concatenate((q0, np.zeros(arm.nv)))
     x_goal = np.concatenate((q_goal, np.zeros(arm.nv)))
-    kp, _, kd = gains_for_bandwidth(arm, q_goal, omega=args.omega, zeta=args.zeta)
-    pd = PID.for_arm(arm, args.period, kp=kp, kd=kd)
-    trace, _ = run_loop(arm, PIDController(pd), x0=x0, reference=x_goal, duration=args.duration,
-                        html=outputs.get("html"))
+    pd = catalogue.pid_block(arm, q_goal, omega=args.omega, zeta=args.zeta, period=args.period)
+    trace, _ = run_loop(arm, pd, x0=x0, reference=x_goal, duration=args.duration, html=outputs.get("html"))
     m = trace_metrics(trace, arm, band=args.band, q0=q0)
     summary = {
         "task": "reach",
@@ -83,7 +79,7 @@ def main(argv=None) -> dict:
         "q0": q0,
         "q_goal": q_goal,
         "controller_period_s": args.period,
-        "gains": {"kp": kp, "kd": kd},
+        "gains": {"kp": pd.pid.kp, "kd": pd.pid.kd},
         "metrics": m,
         "outputs": outputs,
     }
@@ -101,31 +97,27 @@ def mpc_reach(arm, args, outputs) -> dict:
     q0 = arm.reference_q.copy()
     q_goal = np.clip(q0 + args.offset * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
     x0 = np.r_[q0, np.zeros(arm.nv)]
-    x_goal, u_goal = arm.equilibrium(q_goal)
-    dyn = arm.discretize(DT)
-    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), np.ones(arm.nv)])
-    R = 1e-3 * np.eye(arm.nu)
-    mpc = MPC(dyn, N=args.horizon, Q=Q, R=R, x_goal=x_goal, u_goal=u_goal)
-    lqr = Stabiliser(dyn, x_goal, u_goal, Q, R)
-    unclipped = float(np.max(np.abs(lqr.control(x0, clip=False)) / lqr.u_upper))
-    blocks = {"MPC (OSQP, hard torque bounds)": MPCController(mpc), "clipped LQR": LQRController(lqr)}
+    x_goal, _ = arm.equilibrium(q_goal)
+    tuning = replace(catalogue.ARM, lqr_dt=DT, mpc_dt=DT, mpc_horizon=args.horizon)  # both at 100 Hz
+    mpc, lqr = (e.block for e in catalogue.blocks_for(arm, x_goal, tuning, names=("MPC", "LQR")).values())
+    unclipped = float(np.max(np.abs(lqr.stabiliser.control(x0, clip=False)) / lqr.stabiliser.u_upper))
+    blocks = {"MPC (OSQP, hard torque bounds)": mpc, "clipped LQR": lqr}
     runs, results = {}, {}
     for label, block in blocks.items():
         trace, _ = run_loop(arm, block, x0=x0, duration=args.duration,
                             html=outputs.get("html") if label.startswith("MPC") else None)
-        from dataclasses import replace
-
         trace = replace(trace, x_ref=np.tile(x_goal, (len(trace.t), 1)))
         runs[label] = trace
         results[label] = trace_metrics(trace, arm, band=args.band, q0=q0)
-        if isinstance(block, MPCController):
-            solve_ms = 1e3 * np.array([i.solve_time_s for _, i in block.log])
+        if isinstance(block, MPCController):  # its diagnostics, one row per sample
+            diag = dict(zip(MPCController.DIAGNOSTICS, trace.diagnostics[block.get_name()].T))
+            solve_ms = 1e3 * diag["solve_time_s"]
             results[label].update(
                 osqp_solve_ms_median=float(np.median(solve_ms)), osqp_solve_ms_p99=float(np.percentile(solve_ms, 99)),
-                fallback_steps=int(sum(i.fallback for _, i in block.log)),
-                bound_active_fraction=float(np.mean([i.bound_active for _, i in block.log])))
+                fallback_steps=int(np.sum(diag["fallback"])),
+                bound_active_fraction=float(np.mean(diag["bound_active"])))
     summary = {"task": "reach", "controller": "mpc vs clipped lqr", "robot": arm.name, "seed": args.seed,
-               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": dyn.dt,
+               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": DT,
                "unclipped_lqr_max_u_over_limit_at_start": unclipped, "runs": results, "outputs": outputs}
     lines = [f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start"]
     lines += [f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
@@ -146,11 +138,9 @@ def ilqr_reach(arm, args, outputs) -> dict:
     N = max(10, int(round(args.duration / dt)))
     problem = reach_problem(dyn, target, q0=q0, N=N)
     plan = solve(problem)
-    Q = np.diag(np.r_[1e3 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
-    policy = tvlqr(dyn, plan.xs, plan.us, Q * dt, 1e-2 * np.eye(arm.nu) * dt, 10 * Q)
+    tracker = catalogue.tvlqr_tracker(dyn, plan.xs, plan.us, catalogue.Weights(q=1e3, v=10.0, r=1e-2))
     hold = 0.5
-    trace, _ = run_loop(arm, TrackingController(policy), x0=problem.x0, duration=N * dt + hold,
-                        html=outputs.get("html"))
+    trace, _ = run_loop(arm, tracker, x0=problem.x0, duration=N * dt + hold, html=outputs.get("html"))
     p_final = arm.frame_position(trace.x[-1, : arm.nq])
     trace = with_plan_reference(trace, plan.xs, dt)  # the plan as the reference of plot and metrics
     m = trace_metrics(trace, arm, band=args.band, q0=q0)

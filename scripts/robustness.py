@@ -4,8 +4,9 @@ For each task (hold: UR5 holds its pose; balance: double pendulum upright,
 0.3 N·m) and controller (PD, LQR, iLQR+TVLQR, MPC), --runs closed loops per
 fault level (0 = none .. 1 = severe: measurement noise, sensor dropout,
 actuator delay, plant friction, unmodelled payload, a torque pulse, all
-scaled together; see ``systems.campaign.scenario_at``), each with a randomised
-initial state and its own seed.
+scaled together; see ``experiments.campaign.scenario_at``), each with a randomised
+initial state and its own seed.  The runs of a cell share one closed loop, built
+once per worker process; each run gets a fresh Context with its own seed.
 
 The runs go to a Dask distributed cluster: an embedded local one by default
 (--workers processes on this machine, scheduler on 127.0.0.1), or the one at
@@ -22,11 +23,10 @@ import argparse
 
 import numpy as np
 
-from armstack.models.errors import OutputPathError, SchedulerError
-from armstack.systems import cli
-from armstack.systems.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
-from armstack.systems.files import atomic_write_text, check_writable
-from armstack.systems.report import save_figure, task_outputs, update_index, write_json
+from armstack.experiments import cli
+from armstack.experiments.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
+from armstack.experiments.report import finish_task, save_figure, task_outputs
+from armstack.models.errors import SchedulerError
 
 
 def summarise(results, levels):
@@ -87,11 +87,6 @@ def main(argv=None) -> dict:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args)
-    if args.md:
-        try:
-            check_writable(args.md)
-        except OutputPathError as exc:
-            parser.error(str(exc))
     levels = sorted(set(args.levels))
     specs = campaign_specs(args.tasks, args.controllers, levels, args.runs, args.seed, args.duration)
     try:
@@ -101,16 +96,8 @@ def main(argv=None) -> dict:
         parser.error(f"--scheduler: {exc}")
     summary = summarise(results, levels)
     table = markdown(summary, levels)
-    if args.md:
-        atomic_write_text(args.md, "# Robustness campaign\n\n" + table)
-    if "json" in outputs:
-        write_json(outputs["json"], {"levels": levels, "summary": summary, "runs": results})
-    if "plot" in outputs:
-        _plot(outputs["plot"], summary, levels)
-    print(table)
-    update_index([*outputs.values(), args.md])
-    for kind, path in {**outputs, **({"md": args.md} if args.md else {})}.items():
-        print(f"wrote {kind}: {path}")
+    finish_task(outputs, {"levels": levels, "summary": summary, "runs": results}, lines=[table],
+                table="# Robustness campaign\n\n" + table, plot=lambda path: _plot(path, summary, levels))
     return {"summary": summary, "runs": results}
 
 

@@ -23,9 +23,9 @@ from armstack.models.errors import ArmstackError
 from armstack.problems import spec_path
 from armstack.stack.ilqr import solve as ilqr_solve
 from armstack.stack.problem import load_problem
-from armstack.systems import cli
+from armstack.experiments import cli
 from armstack.systems.files import atomic_write, check_writable
-from armstack.systems.report import jsonable as _jsonable
+from armstack.experiments.report import jsonable as _jsonable
 
 SOLVERS = ("ilqr",)
 DEFAULT_SPEC = spec_path("pendulum_swingup")

@@ -32,16 +32,14 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
+from armstack.experiments import catalogue, cli
+from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.experiments.tasks import run_loop
 from armstack.stack.ilqr import solve
-from armstack.stack.lqr import Stabiliser, tvlqr
-from armstack.stack.mpc import MPC
 from armstack.stack.problem import swingup_problem
-from armstack.systems import cli
-from armstack.systems.controllers import MPCController, TrackingController
+from armstack.systems.controllers import TrackingController
 from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.report import add_task_arguments, finish_task, save_figure, task_outputs
 from armstack.systems.scenario import PlantScenario
-from armstack.systems.tasks import run_loop
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 
@@ -97,17 +95,15 @@ def main(argv=None) -> dict:
     T = problem.N * dt
 
     # 2. Feedback: TVLQR along the plan, LQR stabiliser upright.
-    Q, R = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2)
-    policy = tvlqr(dyn, plan.xs, plan.us, 10 * Q * dt, R * dt, 100 * Q)
-    catch = Stabiliser(dyn, *arm.equilibrium([0.0, 0.0]), Q, R)
+    policy = catalogue.tvlqr_policy(dyn, plan.xs, plan.us, catalogue.SWING)
+    catch = catalogue.stabiliser(dyn, np.zeros(2), catalogue.UPRIGHT)
     open_loop = replace(policy, Ks=np.zeros_like(policy.Ks))
     duration = T + args.hold
     x0 = problem.x0
 
     def tracker():
         if args.tracker == "mpc":
-            mpc = MPC(dyn, N=args.mpc_horizon, Q=Q, R=R, P=10 * Q, mode="ltv")
-            return MPCController(mpc, reference=(plan.xs, plan.us))
+            return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.UPRIGHT, N=args.mpc_horizon)
         return TrackingController(policy, catch=catch, catch_level=50.0)
 
     name = "MPC tracking" if args.tracker == "mpc" else "TVLQR + LQR catch"

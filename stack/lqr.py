@@ -22,16 +22,39 @@ u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
 ``Stabiliser`` is LQR about an equilibrium (x_g, u_g) -- for an arm (q_g, v = 0)
 with the gravity torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
 about a nominal trajectory (xs, us).
+
+Sampling check (``sampling_check``).  A stabiliser of a continuous arm runs as a
+sampled-data loop: the torque u_k = u_g - K (x_k - x_g) is held for dt.  About
+the goal that loop is, exactly, dx_{k+1} = (Phi - Gamma K) dx_k with the
+zero-order-hold discretisation of the continuous linearisation xdot = A_c x + B_c u,
+
+    Phi = exp(A_c dt),   Gamma = int_0^dt exp(A_c s) ds B_c,
+
+while the design sees its own discrete model (semi-implicit Euler: its
+Jacobians A, B, which match Phi, Gamma only to first order in dt |lambda|).
+Two rules follow:
+
+- refuse (``ParameterError``) when the sampled loop diverges,
+  rho(Phi - Gamma K) >= 1, whatever the design's eigenvalues claim;
+- warn (``CoarseSamplingWarning``) when dt max|lambda(A_c)| > ``MAX_DT_LAMBDA`` = 1:
+  a sample then spans more than one time constant of the fastest open-loop
+  mode, where exp(z) = 1 + z + z^2/2 + ... is no longer dominated by the
+  first-order term the Euler model keeps (|z|^2/2 > |z|/2), so the design's
+  eigenvalues no longer describe the plant (e.g. a pendulum at dt = 0.5 s:
+  design 0.61, the sampled loop 0.99).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+
 import numpy as np
 import scipy.linalg
 
-from armstack.models.errors import LimitError, NotStabilizableError, ShapeError, SolverError, WeightError
+from armstack.models.errors import (LimitError, NotStabilizableError, ParameterError, ShapeError, SolverError,
+                                    WeightError)
 from armstack.stack._checks import expect_finite, expect_real, expect_shape, expect_vector
 
 
@@ -286,6 +309,53 @@ def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
                           np.asarray(dynamics.u_lower, float), np.asarray(dynamics.u_upper, float))
 
 
+# dt max|lambda(A_c)| above which the design model no longer describes the
+# plant's fastest open-loop mode (see the module docstring).
+MAX_DT_LAMBDA = 1.0
+
+
+class CoarseSamplingWarning(UserWarning):
+    """The sample period is coarse for the plant's fastest mode: the design's
+    eigenvalues do not describe the sampled loop."""
+
+
+def zoh(A_c, B_c, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation (Phi [nx, nx], Gamma [nx, nu]) of
+    xdot = A_c x + B_c u over dt (s): Phi = exp(A_c dt), Gamma = int_0^dt exp(A_c s) ds B_c."""
+    A_c, B_c = np.asarray(A_c, dtype=float), np.asarray(B_c, dtype=float)
+    nx, nu = B_c.shape
+    M = np.zeros((nx + nu, nx + nu))
+    M[:nx, :nx], M[:nx, nx:] = A_c, B_c
+    E = scipy.linalg.expm(M * dt)
+    return E[:nx, :nx], E[:nx, nx:]
+
+
+@dataclass(frozen=True)
+class SamplingCheck:
+    """How a gain K, held for dt, acts on a continuous linearisation (A_c, B_c).
+
+    Attributes:
+        dt: the sample period (s).
+        sampled_radius: spectral radius of Phi - Gamma K (``zoh``): < 1 iff
+            the sampled loop converges.
+        open_loop_rate: max |lambda(A_c)| (1/s), the fastest open-loop mode.
+        dt_lambda: dt * open_loop_rate (coarse above ``MAX_DT_LAMBDA``).
+    """
+
+    dt: float
+    sampled_radius: float
+    open_loop_rate: float
+    dt_lambda: float
+
+
+def sampling_check(A_c, B_c, K, dt: float) -> SamplingCheck:
+    """The ``SamplingCheck`` of the gain K [nu, nx] held for dt on xdot = A_c x + B_c u."""
+    Phi, Gamma = zoh(A_c, B_c, dt)
+    radius = float(np.max(np.abs(np.linalg.eigvals(Phi - Gamma @ K))))
+    rate = float(np.max(np.abs(np.linalg.eigvals(A_c))))
+    return SamplingCheck(dt=float(dt), sampled_radius=radius, open_loop_rate=rate, dt_lambda=float(dt) * rate)
+
+
 class Stabiliser:
     """LQR about an equilibrium (x_g, u_g) of a discretised model, with u_g (for
     an arm the gravity torque g(q_g), see ``Arm.equilibrium``) as feed-forward:
@@ -297,18 +367,30 @@ class Stabiliser:
     controller's period is ``dynamics.dt``, its torque bounds the dynamics'
     ``u_lower``/``u_upper``.
 
+    For a model with a continuous linearisation (an arm) the gain is checked
+    as it will run, held for dt on the continuous plant (``sampling_check``,
+    the rules in the module docstring): ``self.sampling`` holds the result.
+
     Args:
         dynamics: the controller's model, e.g. ``arm.discretize(dt)``.
         x_goal: [nx] equilibrium state.
         u_goal: [nu] torque that holds it (N·m).
         Q: [nx, nx] state weight (default identity), R: [nu, nu] (default I).
         continuous: design on the continuous-time model.
+        check_sampling: False skips the check (a loop closed on the discrete
+            model itself, which the design describes exactly).
 
     Raises:
         LimitError: u_goal is beyond a torque bound (the joint is named).
+        ParameterError: dt is too coarse: the gain held for dt makes the
+            continuous plant diverge, rho(Phi - Gamma K) >= 1.
+
+    Warns:
+        CoarseSamplingWarning: dt max|lambda(A_c)| > ``MAX_DT_LAMBDA``.
     """
 
-    def __init__(self, dynamics, x_goal, u_goal, Q=None, R=None, *, continuous: bool = False):
+    def __init__(self, dynamics, x_goal, u_goal, Q=None, R=None, *, continuous: bool = False,
+                 check_sampling: bool = True):
         self.dynamics = dynamics
         self.dt = dynamics.dt
         nx, nu = dynamics.nx, dynamics.nu
@@ -334,6 +416,31 @@ class Stabiliser:
         else:
             self.A, self.B = dynamics.derivatives(self.x_goal, self.u_goal)
             self.K, self.S = dlqr(self.A, self.B, self.Q, self.R)
+        self.sampling = self._check_sampling() if check_sampling else None
+
+    def _check_sampling(self) -> SamplingCheck | None:
+        """Apply the sampling rules (module docstring) to K held for dt on the
+        continuous linearisation at the goal; None for a model without one."""
+        linearise = getattr(self.dynamics, "continuous_derivatives", None)
+        if linearise is None:
+            return None
+        A_c, B_c = (self.A, self.B) if self.continuous else linearise(self.x_goal, self.u_goal)
+        check = sampling_check(A_c, B_c, self.K, self.dt)
+        design = float(np.max(np.abs(np.linalg.eigvals(self.A - self.B @ self.K)))) if not self.continuous else None
+        claim = f"the design claims {design:.4g}" if design is not None else "designed in continuous time"
+        if not check.sampled_radius < 1.0:
+            raise ParameterError(
+                f"dt: {self.dt!r} s is too coarse for this LQR: held for dt on the arm's continuous "
+                f"linearisation, u = u_g - K (x - x_g) diverges (spectral radius of the sampled loop "
+                f"{check.sampled_radius:.4g} >= 1, {claim}; fastest open-loop mode {check.open_loop_rate:.4g} 1/s, "
+                f"dt·|lambda| = {check.dt_lambda:.3g}); expected dt <= {MAX_DT_LAMBDA / check.open_loop_rate:.3g} s")
+        if check.dt_lambda > MAX_DT_LAMBDA:
+            warnings.warn(
+                f"dt = {self.dt!r} s is coarse for the fastest open-loop mode ({check.open_loop_rate:.4g} 1/s, "
+                f"dt·|lambda| = {check.dt_lambda:.3g} > {MAX_DT_LAMBDA:g}): the sampled loop's spectral radius is "
+                f"{check.sampled_radius:.4g} ({claim}); sample at dt <= "
+                f"{MAX_DT_LAMBDA / check.open_loop_rate:.3g} s", CoarseSamplingWarning, stacklevel=3)
+        return check
 
     def control(self, x, *, clip: bool = True) -> np.ndarray:
         """u = u_g - K (x - x_g) [nu], clipped into the torque limits unless clip=False."""

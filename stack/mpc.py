@@ -27,6 +27,20 @@ bounds, then with joint limits 2 N nx soft-limit rows and N nx slack bounds.
 (LTI) or also ``Ax=`` through a precomputed map from the (A_k, B_k) blocks to
 CSC positions (LTV), and warm-starts OSQP from the shifted previous solution.
 
+What a run carries from one step to the next -- the previous primal and
+dual solution, the linearisation trajectory, OSQP's step size rho (adaptive
+rho changes it) and whether the last step was solved -- is an ``MPCMemory``,
+and the OSQP solver an ``MPCWorkspace``; the ``MPC`` holds the problem
+(model, weights, bounds, QP pattern), which never changes after it is built.
+``MPC.update(memory, x, ...) -> (u, info, memory)`` is the step as a function
+of the memory; ``MPC.control(x, ...)`` is a convenience that runs one run at a
+time on a default memory and workspace of the object's (``reset`` starts it
+afresh) -- the Drake block never uses them.  A workspace
+follows the memory it last produced; handed any other memory (another run's,
+an earlier one, a copy) it is set up again from the problem and loaded with
+that memory's rho and dual solution, so a run never sees another's solver
+state.
+
 If OSQP does not report ``solved`` (infeasible, iteration limit, NaN), or
 rejects a step's data (``update`` of a bound pair with l > u -- which is what a
 state with |x| >= 1e30, OSQP's infinity, produces -- or of non-finite numbers,
@@ -178,9 +192,7 @@ class MPC:
         settings.update(osqp_settings or {})
         self._settings = settings
         self._build()
-        self._z_prev = None
-        self._prev_lin = None
-        self._lti_vectors = None
+        self._memory = self.initial_memory()
 
     # ------------------------------------------------------------- building
     def _build(self):
@@ -231,26 +243,64 @@ class MPC:
         col_B = self.nX + np.arange(N)[:, None, None] * nu + np.arange(nu)[None, None, :]  # [N, 1, nu]
         self._A_pos = np.searchsorted(keys, col_A * self.n_con + row).reshape(N, nx * nx)
         self._B_pos = np.searchsorted(keys, col_B * self.n_con + row).reshape(N, nx * nu)
-        # Initial linearisation: the goal, for every stage.
-        xbar = np.tile(self.x_goal, (N + 1, 1))
-        ubar = np.tile(self.u_goal, (N, 1))
+        # Initial linearisation: the goal, for every stage.  The template
+        # matrix keeps the goal's (A, B) blocks; every workspace copies it.
+        self._xbar0 = np.tile(self.x_goal, (N + 1, 1))
+        self._ubar0 = np.tile(self.u_goal, (N, 1))
         As, Bs = np.broadcast_to(self._A0, (N, nx, nx)), np.broadcast_to(self._B0, (N, nx, nu))
-        self._set_AB(As, Bs)
-        q, l, u = self._vectors(self.x_goal, xbar, ubar, np.zeros((N, nx)), xbar, ubar)
-        self._solver = osqp.OSQP()
-        bad = _bad_vectors(q, l, u, row_name=self._row_name)
+        self._set_AB(self._Amat.data, As, Bs)
+        self._setup_vectors = self._vectors(self.x_goal, self._xbar0, self._ubar0, np.zeros((N, nx)),
+                                            self._xbar0, self._ubar0)
+        bad = _bad_vectors(*self._setup_vectors, row_name=self._row_name)
         if bad is None:
             try:
-                self._solver.setup(self._Pmat, q, self._Amat, l, u, **self._settings)
+                self._workspace = self.make_workspace()
             except (*_OSQP_ERRORS, ValueError) as exc:  # OSQP's data validation, with an exit code
                 bad = f"OSQP setup failed ({type(exc).__name__} {exc})"
         if bad is not None:
             raise SolverError(f"MPC: OSQP refused the QP at the goal x_goal = {self.x_goal.tolist()}: {bad}")
-        self._lin = (xbar, ubar, np.zeros((N, nx)))
+        self._rho0 = float(self._workspace.solver._solver.get_settings().rho)
+        # Sizes of the packed memory: [solved, rho | z | y | xbar | ubar].
+        self.memory_size = 2 + nz + self.n_con + self.nX + self.nU
 
-    def _set_AB(self, As, Bs):
-        """Write A_k [N, nx, nx] and B_k [N, nx, nu] into the constraint matrix's CSC data."""
-        data = self._Amat.data
+    def make_workspace(self) -> MPCWorkspace:
+        """A new OSQP workspace for this problem, set up at the goal (a cold start)."""
+        return MPCWorkspace(self)
+
+    def initial_memory(self) -> MPCMemory:
+        """The memory of a run before its first step: nothing solved, OSQP's
+        initial rho, linearised at the goal."""
+        return MPCMemory(solved=False, rho=self._rho0, z=np.zeros(self.nz), y=np.zeros(self.n_con),
+                         xbar=self._xbar0, ubar=self._ubar0)
+
+    def pack_memory(self, memory: MPCMemory) -> np.ndarray:
+        """``memory`` as one vector [memory_size], for a Drake discrete state."""
+        return np.concatenate(([float(memory.solved), memory.rho], memory.z, memory.y, memory.xbar.ravel(),
+                               memory.ubar.ravel()))
+
+    def unpack_memory(self, v) -> MPCMemory:
+        """The ``MPCMemory`` packed in ``v`` [memory_size] (see ``pack_memory``)."""
+        v = np.array(v, dtype=float)
+        if v.shape != (self.memory_size,):
+            raise ShapeError(f"memory: expected ({self.memory_size},), got {v.shape}")
+        a = 2
+        z, a = v[a : a + self.nz], a + self.nz
+        y, a = v[a : a + self.n_con], a + self.n_con
+        xbar, a = v[a : a + self.nX].reshape(self.N + 1, self.nx), a + self.nX
+        ubar = v[a : a + self.nU].reshape(self.N, self.nu)
+        return MPCMemory(solved=bool(v[0] > 0.5), rho=float(v[1]), z=z, y=y, xbar=xbar, ubar=ubar)
+
+    def reset(self) -> None:
+        """Start ``control`` afresh (a new run: no previous solution)."""
+        self._memory = self.initial_memory()
+
+    @property
+    def memory(self) -> MPCMemory:
+        """The memory of ``control`` 's run."""
+        return self._memory
+
+    def _set_AB(self, data, As, Bs):
+        """Write A_k [N, nx, nx] and B_k [N, nx, nu] into CSC data of the constraint matrix."""
         data[self._A_pos] = np.reshape(As, (self.N, -1))
         data[self._B_pos] = np.reshape(Bs, (self.N, -1))
 
@@ -285,7 +335,7 @@ class MPC:
 
     # ---------------------------------------------------------------- control
     def control(self, x, xs_ref=None, us_ref=None) -> tuple[np.ndarray, MPCInfo]:
-        """One MPC step.
+        """One MPC step of this object's own run (see ``update``; ``reset`` starts a new run).
 
         Args:
             x: [nx] measured state.
@@ -293,67 +343,90 @@ class MPC:
             us_ref: [N, nu] reference torques (default ``u_goal``).
 
         Returns:
-            (u [nu] within the bounds, ``MPCInfo``).  Unless OSQP took the
-            step's data and reported ``solved``, u is the clipped-LQR fallback
-            and ``info.fallback`` is True.
+            (u [nu] within the bounds, ``MPCInfo``).
+        """
+        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref, workspace=self._workspace)
+        return u, info
+
+    def update(self, memory: MPCMemory, x, xs_ref=None, us_ref=None, *,
+               workspace: MPCWorkspace | None = None) -> tuple[np.ndarray, MPCInfo, MPCMemory]:
+        """One MPC step from ``memory``: the step as a function of a run's memory.
+
+        Args:
+            memory: the run's ``MPCMemory`` (``initial_memory()`` for its first step).
+            x: [nx] measured state.
+            xs_ref: [N+1, nx] reference window (default the goal).
+            us_ref: [N, nu] reference torques (default ``u_goal``).
+            workspace: the run's ``MPCWorkspace`` (``make_workspace()``); by
+                default a new one.  A workspace that did not produce
+                ``memory`` is set up again and loaded from it.
+
+        Returns:
+            (u [nu] within the bounds, ``MPCInfo``, the memory after the step).
+            Unless OSQP took the step's data and reported ``solved``, u is the
+            clipped-LQR fallback and ``info.fallback`` is True.
         """
         N, nx, nu = self.N, self.nx, self.nu
         x = expect_vector(x, nx, "x")
         regulate = xs_ref is None and us_ref is None
-        xs_ref = np.tile(self.x_goal, (N + 1, 1)) if xs_ref is None else np.asarray(xs_ref, dtype=float)
-        us_ref = np.tile(self.u_goal, (N, 1)) if us_ref is None else np.asarray(us_ref, dtype=float)
+        xs_ref = self._xbar0 if xs_ref is None else np.asarray(xs_ref, dtype=float)
+        us_ref = self._ubar0 if us_ref is None else np.asarray(us_ref, dtype=float)
         if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
             raise ShapeError(f"reference: expected xs_ref ({N + 1}, {nx}) and us_ref ({N}, {nu}), "
                              f"got {xs_ref.shape} and {us_ref.shape}")
+        ws = self.make_workspace() if workspace is None else workspace
+        ws.follow(memory)
+        ws.memory = _STEPPING  # until this step stores its memory: a step that raises leaves it to be set up again
         rejected = None  # why OSQP did not take this step's data, if it did not
         if self.mode == "lti":
-            xbar, ubar, c = self._lin
+            xbar, ubar, c = self._xbar0, self._ubar0, None
         else:
-            if self.linearize_about == "previous" and self._z_prev is not None:
-                xbar, ubar = self._shifted_previous()
+            if self.linearize_about == "previous" and memory.solved:
+                xbar, ubar = self._shifted_previous(memory)
             else:
-                xbar, ubar = xs_ref, us_ref
+                xbar, ubar = np.array(xs_ref), np.array(us_ref)  # kept in the memory: a copy
             fxs, fus = self.dyn.derivatives_along(xbar, ubar)
             nxt = np.array([self.dyn.step(xk, uk) for xk, uk in zip(xbar[:N], ubar)])
             c = nxt - xbar[1:]
-            self._set_AB(fxs, fus)
-            rejected = self._update(Ax=self._Amat.data)
-            self._lin = (xbar, ubar, c)
+            self._set_AB(ws.A_data, fxs, fus)
+            rejected = ws.update(Ax=ws.A_data)
         if rejected is None and self.mode == "lti" and regulate:
             # Regulating to the goal: only the initial-state rows change.
-            if self._lti_vectors is None:
-                vectors = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
-                rejected = self._update(q=vectors[0])
-                self._lti_vectors = vectors if rejected is None else None
+            if ws.lti_vectors is None:
+                q, l, u = self._setup_vectors
+                vectors = (q, l.copy(), u.copy())
+                rejected = ws.update(q=q)
+                ws.lti_vectors = vectors if rejected is None else None
             if rejected is None:
-                _, l, u = self._lti_vectors
+                _, l, u = ws.lti_vectors
                 l[:nx] = u[:nx] = x - xbar[0]
-                rejected = self._update(l=l, u=u)
+                rejected = ws.update(l=l, u=u)
         elif rejected is None:
-            q, l, u = self._vectors(x, xbar, ubar, c, xs_ref, us_ref)
-            self._lti_vectors = None
-            rejected = self._update(q=q, l=l, u=u)
+            q, l, u = self._vectors(x, xbar, ubar, np.zeros((N, nx)) if c is None else c, xs_ref, us_ref)
+            ws.lti_vectors = None
+            rejected = ws.update(q=q, l=l, u=u)
         if rejected is not None:
             # OSQP kept (part of) an earlier problem: never solve or report it.
             # The next step sends every vector again.
-            self._lti_vectors = None
+            ws.lti_vectors = None
             res, status, ok = None, f"update rejected: {rejected}", False
         else:
-            if self._z_prev is not None:
-                code = self._solver.warm_start(x=self._shift(self._z_prev))
-                if code not in (None, 0):  # a refused warm start only costs iterations
-                    self._z_prev = None
-            res = self._solver.solve(raise_error=False)
+            if memory.solved:
+                ws.solver.warm_start(x=self._shift(memory.z))  # a refused warm start only costs iterations
+            res = ws.solver.solve(raise_error=False)
             status = res.info.status
             ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
+        rho = memory.rho
+        if res is not None and res.info.rho_updates:
+            rho = float(ws.solver._solver.get_settings().rho)
         if ok:
             du0 = res.x[self.nX : self.nX + nu]
             u_cmd = ubar[0] + du0
-            self._z_prev = res.x.copy()
-            self._prev_lin = (xbar.copy(), ubar.copy())
+            new = MPCMemory(solved=True, rho=rho, z=np.array(res.x), y=np.array(res.y), xbar=xbar, ubar=ubar)
         else:
             u_cmd = self._fallback(x, xbar[0], ubar[0])
-            self._z_prev = None
+            new = MPCMemory(solved=False, rho=rho, z=memory.z, y=memory.y, xbar=xbar, ubar=ubar)
+        ws.memory = new
         u_cmd = np.clip(u_cmd, self.u_lower, self.u_upper)
         active = self._at_bound(u_cmd)
         if res is None:
@@ -365,7 +438,7 @@ class MPC:
             objective = float(res.info.obj_val) if ok else float("nan")
         info = MPCInfo(status=status, iterations=iterations, solve_time_s=solver_time, fallback=not ok,
                        bound_active=active, objective=objective)
-        return u_cmd, info
+        return u_cmd, info, new
 
     def _at_bound(self, u) -> bool:
         """Some torque is at a (finite) bound, within 1e-6 relative."""
@@ -374,29 +447,6 @@ class MPC:
         at_lo = has_lo & (u <= lo + 1e-6 * (1 + np.abs(lo)))
         at_hi = has_hi & (u >= hi - 1e-6 * (1 + np.abs(hi)))
         return bool(np.any(at_lo) or np.any(at_hi))
-
-    def _update(self, **data) -> str | None:
-        """``OSQP.update(**data)``; None if OSQP took the data, else why not.
-
-        osqp 1.x's ``update`` returns None and only prints OSQP's exit flag
-        ("ERROR in osqp_update_data_vec: Problem data validation."), keeping
-        the previous data: the data are therefore validated here first, as
-        OSQP validates them (bounds clipped to +-OSQP_INFTY, then l <= u),
-        and a raised error or a non-zero returned exit flag is also a refusal.
-        """
-        bad = _bad_vectors(data.get("q"), data.get("l"), data.get("u"), row_name=self._row_name)
-        if bad is None and "Ax" in data and not np.all(np.isfinite(data["Ax"])):
-            i = int(np.argmax(~np.isfinite(data["Ax"])))
-            bad = f"non-finite dynamics Jacobian entry {float(data['Ax'][i])!r} (A data position {i})"
-        if bad is not None:
-            return bad
-        try:
-            code = self._solver.update(**data)
-        except (*_OSQP_ERRORS, ValueError, TypeError) as exc:
-            return f"OSQP update raised {type(exc).__name__}: {exc}"
-        if code not in (None, 0):
-            return f"OSQP update returned exit flag {code!r}"
-        return None
 
     def _row_name(self, i: int) -> str:
         """What constraint row i of the QP is, for messages."""
@@ -439,18 +489,124 @@ class MPC:
             parts.append(np.vstack((S[1:], S[-1:])).ravel())
         return np.concatenate(parts)
 
-    def _shifted_previous(self):
-        xbar_prev, ubar_prev = self._prev_lin
+    def _shifted_previous(self, memory):
+        """The previous solution (xbar + dx, ubar + du) advanced by one step."""
         N, nx, nu = self.N, self.nx, self.nu
-        X = xbar_prev + self._z_prev[: self.nX].reshape(N + 1, nx)
-        U = ubar_prev + self._z_prev[self.nX : self.nX + self.nU].reshape(N, nu)
+        X = memory.xbar + memory.z[: self.nX].reshape(N + 1, nx)
+        U = memory.ubar + memory.z[self.nX : self.nX + self.nU].reshape(N, nu)
         return np.vstack((X[1:], X[-1:])), np.clip(np.vstack((U[1:], U[-1:])), self.u_lower, self.u_upper)
 
-    def predicted_state(self, k: int = 1) -> np.ndarray:
-        """x_k [nx] of the last solved plan (the linearisation point before any)."""
-        xbar = self._lin[0]
-        if self._z_prev is None:
-            return xbar[min(k, self.N)].copy()
-        dx = self._z_prev[: self.nX].reshape(self.N + 1, self.nx)
-        xb = self._prev_lin[0] if self._prev_lin is not None else xbar
-        return xb[min(k, self.N)] + dx[min(k, self.N)]
+    def predicted_state(self, k: int = 1, memory: MPCMemory | None = None) -> np.ndarray:
+        """x_k [nx] of the plan in ``memory`` (default ``control`` 's run): the
+        last solved plan, or the linearisation point when the last step was not solved."""
+        memory = self._memory if memory is None else memory
+        k = min(k, self.N)
+        if not memory.solved:
+            return memory.xbar[k].copy()
+        return memory.xbar[k] + memory.z[k * self.nx : (k + 1) * self.nx]
+
+
+@dataclass(frozen=True, eq=False)
+class MPCMemory:
+    """What one run of an ``MPC`` carries from one step to the next.
+
+    Attributes:
+        solved: the last step was solved: ``z`` and ``y`` are its solution
+            (False before the first step and after a fallback).
+        rho: OSQP's ADMM step size after the last solve (adaptive rho changes it).
+        z: [nz] primal solution of the last solved step, in the layout of the
+            decision vector (deviations from ``xbar``, ``ubar``).
+        y: [n_con] its dual solution (one multiplier per constraint row).
+        xbar: [N+1, nx], ubar: [N, nu]: the last step's linearisation trajectory.
+    """
+
+    solved: bool
+    rho: float
+    z: np.ndarray
+    y: np.ndarray
+    xbar: np.ndarray
+    ubar: np.ndarray
+
+
+class MPCWorkspace:
+    """The OSQP solver of one run of an ``MPC``: scratch, rebuilt from an
+    ``MPCMemory`` whenever it did not produce that memory itself.
+
+    Attributes:
+        solver: the ``osqp.OSQP`` object, set up with the MPC's QP.
+        A_data: [nnz] values of its constraint matrix (the LTV steps write
+            their Jacobians here).
+        lti_vectors: the (q, l, u) loaded for LTI regulation, or None.
+        memory: the ``MPCMemory`` this solver's state belongs to (None: set up, never solved).
+    """
+
+    def __init__(self, mpc: MPC):
+        self._mpc = mpc
+        self._setup()
+
+    def _setup(self):
+        mpc = self._mpc
+        self.A_data = mpc._Amat.data.copy()
+        A = sp.csc_matrix((self.A_data, mpc._Amat.indices, mpc._Amat.indptr), shape=mpc._Amat.shape)
+        self.solver = osqp.OSQP()
+        self.solver.setup(mpc._Pmat, *mpc._setup_vectors[:1], A, *mpc._setup_vectors[1:], **mpc._settings)
+        self.lti_vectors = None
+        self.memory = None
+
+    def follow(self, memory: MPCMemory) -> None:
+        """Make the solver's state that of the run whose memory is ``memory``.
+
+        Nothing to do when this workspace produced ``memory`` (or an equal
+        one), or is fresh and ``memory`` has nothing solved at OSQP's initial
+        rho.  Otherwise the solver is set up again from the problem and given
+        the memory's rho and dual solution (the primal one is each step's
+        warm start).
+        """
+        mine = self.memory
+        if mine is memory or (isinstance(mine, MPCMemory) and _same_memory(mine, memory)):
+            return
+        if mine is None and not memory.solved and memory.rho == self._mpc._rho0:
+            return
+        if mine is not None:
+            self._setup()
+        if memory.rho != self._mpc._rho0:
+            self.solver.update_settings(rho=memory.rho)
+        if memory.solved:
+            self.solver.warm_start(y=memory.y)
+        self.memory = memory
+
+    def constraint_matrix(self) -> sp.csc_matrix:
+        """The constraint matrix with the values this workspace holds (a copy)."""
+        A = self._mpc._Amat
+        return sp.csc_matrix((self.A_data.copy(), A.indices, A.indptr), shape=A.shape)
+
+    def update(self, **data) -> str | None:
+        """``OSQP.update(**data)``; None if OSQP took the data, else why not.
+
+        osqp 1.x's ``update`` returns None and only prints OSQP's exit flag
+        ("ERROR in osqp_update_data_vec: Problem data validation."), keeping
+        the previous data: the data are therefore validated here first, as
+        OSQP validates them (bounds clipped to +-OSQP_INFTY, then l <= u),
+        and a raised error or a non-zero returned exit flag is also a refusal.
+        """
+        bad = _bad_vectors(data.get("q"), data.get("l"), data.get("u"), row_name=self._mpc._row_name)
+        if bad is None and "Ax" in data and not np.all(np.isfinite(data["Ax"])):
+            i = int(np.argmax(~np.isfinite(data["Ax"])))
+            bad = f"non-finite dynamics Jacobian entry {float(data['Ax'][i])!r} (A data position {i})"
+        if bad is not None:
+            return bad
+        try:
+            code = self.solver.update(**data)
+        except (*_OSQP_ERRORS, ValueError, TypeError) as exc:
+            return f"OSQP update raised {type(exc).__name__}: {exc}"
+        if code not in (None, 0):
+            return f"OSQP update returned exit flag {code!r}"
+        return None
+
+
+_STEPPING = object()  # MPCWorkspace.memory during a step (it follows no memory)
+
+
+def _same_memory(a: MPCMemory, b: MPCMemory) -> bool:
+    return (a.solved == b.solved and a.rho == b.rho and np.array_equal(a.z, b.z) and np.array_equal(a.y, b.y)
+            and np.array_equal(a.xbar, b.xbar) and np.array_equal(a.ubar, b.ubar))

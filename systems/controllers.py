@@ -6,6 +6,17 @@ torque between samples (zero-order hold: the torque is discrete state, output
 through a state output port, so evaluating the output never re-runs the
 controller).  The algorithm lives in ``stack``; these blocks only move vectors
 between ports, Context and the algorithm.
+
+Everything a block remembers from one sample to the next lives in its Context,
+never in the block: the held torque, the controller's memory (PID integrator
+and previous sample, the tracker's hand-over flag, the MPC's previous primal
+and dual solution, linearisation and OSQP rho), the wall time of the last
+sample (``compute_time`` output) and the MPC's step diagnostics.  One block
+therefore serves any number of Contexts -- Simulators run side by side, a loop
+run again -- and a Context reset to its defaults starts a clean run.  The one
+object that is not a vector, the MPC's OSQP workspace, is a per-Context
+scratch (``ContextScratch`` in abstract state): copies of a Context get an
+empty one, which the next sample sets up again from the memory in the state.
 """
 
 from __future__ import annotations
@@ -13,10 +24,46 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from armstack.models.errors import ParameterError
 from armstack.stack.pid import PID, PIDState
+
+
+class ContextScratch:
+    """Holder of a per-Context scratch object (e.g. a solver workspace), kept in
+    a Context's abstract state.
+
+    pydrake copies an abstract value holding a Python object with
+    ``copy.deepcopy`` whenever it makes a Context, clones one or sets one to
+    its defaults; every copy of a holder is empty (``value`` None), so no two
+    Contexts share a scratch object and a reset Context starts without one.
+    The block that owns it fills it on first use, from the Context's state.
+    """
+
+    __slots__ = ("value",)
+
+    def __init__(self):
+        self.value = None
+
+    def __copy__(self):
+        return ContextScratch()
+
+    def __deepcopy__(self, memo):
+        return ContextScratch()
+
+
+def _check_period(period) -> float:
+    """``period`` as a float: a finite sample period > 0 (s), checked before Drake
+    sees it (a periodic event or logger with period <= 0 would stop the process)."""
+    try:
+        value = float(period) if not isinstance(period, (bool, str, bytes)) else None
+    except (TypeError, ValueError):
+        value = None
+    if value is None or not (np.isfinite(value) and value > 0):
+        raise ParameterError(f"period: expected a finite sample period > 0 (s), got {period!r}")
+    return value
 
 
 class SampledController(LeafSystem):
@@ -30,11 +77,14 @@ class SampledController(LeafSystem):
         - desired_state (when ``has_desired_state``)
         output_ports:
         - torque
+        - compute_time
 
     Subclasses implement ``initial_memory() -> [m]`` and
     ``compute(t, x, x_ref, memory, **extra_inputs) -> (u [nu], memory [m])``.  The memory is
     the controller's own state (integrators, previous samples), kept in the
-    Context as a second discrete-state group.
+    Context as a second discrete-state group.  ``compute_time`` holds the wall
+    time (s) the last sample's computation took (NaN before the first sample);
+    ``build_closed_loop`` logs it into ``Trace.compute_time``.
 
     Args:
         nx: length of the ``state`` (and ``desired_state``) ports.
@@ -42,12 +92,15 @@ class SampledController(LeafSystem):
         period: sample period (s).
         has_desired_state: declare the ``desired_state`` input port.
         u_initial: [nu] torque held before the first sample (default 0).
+
+    Raises:
+        ParameterError: a period that is not a finite number > 0.
     """
 
     def __init__(self, nx: int, nu: int, period: float, *, has_desired_state: bool, u_initial=None,
                  extra_inputs: dict | None = None):
         super().__init__()
-        self.nx, self.nu, self.period = nx, nu, float(period)
+        self.nx, self.nu, self.period = nx, nu, _check_period(period)
         self._state_port = self.DeclareVectorInputPort("state", nx)
         self._desired_port = self.DeclareVectorInputPort("desired_state", nx) if has_desired_state else None
         self._extra_ports = {name: self.DeclareVectorInputPort(name, size)
@@ -58,10 +111,10 @@ class SampledController(LeafSystem):
         # A zero-length group is not allowed; keep one dummy entry.
         self._memory_len = len(memory)
         self._memory_index = self.DeclareDiscreteState(memory if len(memory) else np.zeros(1))
-        self.DeclareStateOutputPort("torque", self._torque_index)
+        self._compute_time_index = self.DeclareDiscreteState(np.full(1, np.nan))
+        self._torque_port = self.DeclareStateOutputPort("torque", self._torque_index)
+        self._compute_time_port = self.DeclareStateOutputPort("compute_time", self._compute_time_index)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        # Wall time of each sample's computation (s), for benchmarks and reports.
-        self.compute_times: list[float] = []
 
     def initial_memory(self) -> np.ndarray:
         return np.zeros(0)
@@ -69,17 +122,23 @@ class SampledController(LeafSystem):
     def compute(self, t: float, x: np.ndarray, x_ref: np.ndarray | None, memory: np.ndarray):
         raise NotImplementedError
 
+    def _sample(self, context, discrete_state, t, x, x_ref, memory, extras):
+        """One sample: (u [nu], memory [m]).  Blocks with more state than the
+        memory vector override this and write their other groups into
+        ``discrete_state``."""
+        return self.compute(t, x, x_ref, memory, **extras)
+
     def _update(self, context, discrete_state):
         t0 = time.perf_counter()
         x = self._state_port.Eval(context)
         x_ref = self._desired_port.Eval(context) if self._desired_port is not None else None
         memory = context.get_discrete_state(self._memory_index).get_value()[: self._memory_len]
         extras = {name: port.Eval(context) for name, port in self._extra_ports.items()}
-        u, memory = self.compute(context.get_time(), x, x_ref, memory, **extras)
-        self.compute_times.append(time.perf_counter() - t0)
+        u, memory = self._sample(context, discrete_state, context.get_time(), x, x_ref, memory, extras)
         discrete_state.set_value(self._torque_index, u)
         if self._memory_len:
             discrete_state.set_value(self._memory_index, memory)
+        discrete_state.set_value(self._compute_time_index, [time.perf_counter() - t0])
 
     @property
     def needs_reference(self) -> bool:
@@ -96,7 +155,11 @@ class SampledController(LeafSystem):
         return self._desired_port
 
     def get_torque_output_port(self):
-        return self.get_output_port(0)
+        return self._torque_port
+
+    def get_compute_time_output_port(self):
+        """The ``compute_time`` output: wall time (s) of the last sample, NaN before the first."""
+        return self._compute_time_port
 
 
 class PIDController(SampledController):
@@ -111,6 +174,7 @@ class PIDController(SampledController):
         - feedforward (with ``feedforward=True``)
         output_ports:
         - torque
+        - compute_time
 
     The block samples at the PID's own period ``pid.dt``, the step its
     integral and difference derivative use.
@@ -159,6 +223,7 @@ class LQRController(SampledController):
         - state
         output_ports:
         - torque
+        - compute_time
 
     Args:
         stabiliser: the algorithm (goal, gain, gravity feed-forward).
@@ -187,6 +252,7 @@ class TrackingController(SampledController):
         - state
         output_ports:
         - torque
+        - compute_time
 
     At sample time t (plan knot k = floor((t - t_start) / dt)):
     ``u = us[k] - Ks[k] (x - xs[k])`` clipped into the bounds
@@ -241,25 +307,34 @@ class MPCController(SampledController):
         - state
         output_ports:
         - torque
+        - compute_time
         - diagnostics
         - desired_state
 
     Regulates to the MPC's goal, or, with a ``reference`` (xs [M+1, nx],
     us [M, nu] at the MPC's dt), tracks it over a moving window (knot
-    k = floor(t / dt); past its end the window repeats the last knot).  The
-    ``diagnostics`` port holds, for the last sample, [solved (1/0), OSQP
-    iterations, solve time (s), fallback used (1/0), a torque at its bound (1/0)];
-    ``desired_state`` the state the MPC predicts one sample ahead, so that the
-    block can drive a faster joint-level PD (``torque`` as its feedforward).
+    k = floor(t / dt); past its end the window repeats the last knot;
+    subclasses may override ``reference_window``).  The ``diagnostics`` port
+    holds, for the last sample, [solved (1/0), OSQP iterations, solve time (s),
+    fallback used (1/0), a torque at its bound (1/0)] (``DIAGNOSTICS`` names
+    them; NaN before the first sample); ``desired_state`` the state the MPC
+    predicts one sample ahead, so that the block can drive a faster
+    joint-level PD (``torque`` as its feedforward).
 
-    The OSQP workspace (and its warm start) lives in the ``MPC`` object: one
-    block per simulation at a time.
+    The run's ``stack.mpc.MPCMemory`` (previous primal and dual solution,
+    linearisation, OSQP rho, whether the last step was solved) is the block's
+    memory in the Context's discrete state; the OSQP workspace is a
+    per-Context ``ContextScratch``, set up on a Context's first sample and
+    again whenever the state it finds is not the one it left (a cloned,
+    reset or edited Context).  The ``MPC`` object is only read.
 
     Args:
         mpc: the algorithm.
         period: sample period (s); default the model's dt.
         reference: optional (xs, us) trajectory to track.
     """
+
+    DIAGNOSTICS = ("solved", "iterations", "solve_time_s", "fallback", "bound_active")
 
     def __init__(self, mpc, *, period=None, reference=None, name: str = "mpc"):
         self.mpc = mpc
@@ -270,22 +345,22 @@ class MPCController(SampledController):
         super().__init__(mpc.nx, mpc.nu, mpc.dyn.dt if period is None else period, has_desired_state=False,
                          u_initial=np.clip(mpc.u_goal if reference is None else self.reference[1][0],
                                            mpc.u_lower, mpc.u_upper))
-        self._diag_index = self.DeclareDiscreteState(np.zeros(5))
+        self._diag_index = self.DeclareDiscreteState(np.full(len(self.DIAGNOSTICS), np.nan))
         x_init = mpc.x_goal if reference is None else self.reference[0][0]
         self._setpoint_index = self.DeclareDiscreteState(np.asarray(x_init, dtype=float))
-        self.DeclareStateOutputPort("diagnostics", self._diag_index)
-        self.DeclareStateOutputPort("desired_state", self._setpoint_index)
+        self._scratch_index = self.DeclareAbstractState(AbstractValue.Make(ContextScratch()))
+        self._diagnostics_port = self.DeclareStateOutputPort("diagnostics", self._diag_index)
+        self._setpoint_port = self.DeclareStateOutputPort("desired_state", self._setpoint_index)
         self.set_name(name)
-        self.log: list = []
 
-    def _update(self, context, discrete_state):
-        super()._update(context, discrete_state)
-        info = self.log[-1][1]
-        discrete_state.set_value(self._diag_index, np.array(
-            [info.status == "solved", info.iterations, info.solve_time_s, info.fallback, info.bound_active], float))
-        discrete_state.set_value(self._setpoint_index, self.mpc.predicted_state(1))
+    def initial_memory(self) -> np.ndarray:
+        return self.mpc.pack_memory(self.mpc.initial_memory())
 
-    def _window(self, t):
+    def reference_window(self, t: float):
+        """(xs_ref [N+1, nx], us_ref [N, nu]) the MPC tracks at sample time t
+        (s), or None to regulate to its goal."""
+        if self.reference is None:
+            return None
         xs, us = self.reference
         N, M = self.mpc.N, len(us)
         k = int(np.floor(t / self.mpc.dyn.dt + 1e-9))
@@ -293,16 +368,40 @@ class MPCController(SampledController):
         iu = np.minimum(np.arange(k, k + N), M - 1)
         return xs[ix], us[iu]
 
-    def compute(self, t, x, x_ref, memory):
-        if self.reference is None:
-            u, info = self.mpc.control(x)
+    def _sample(self, context, discrete_state, t, x, x_ref, memory, extras):
+        scratch = context.get_abstract_state(self._scratch_index).get_value()
+        if scratch.value is None:
+            scratch.value = _MPCScratch(self.mpc.make_workspace())
+        work = scratch.value
+        # The memory object this workspace left, while the state still holds it.
+        if work.vector is not None and np.array_equal(work.vector, memory):
+            state = work.memory
         else:
-            u, info = self.mpc.control(x, *self._window(t))
-        self.log.append((t, info))
-        return u, memory
+            state = self.mpc.unpack_memory(memory)
+        window = self.reference_window(t)
+        u, info, state = self.mpc.update(state, x, *(() if window is None else window), workspace=work.workspace)
+        work.memory, work.vector = state, self.mpc.pack_memory(state)
+        discrete_state.set_value(self._diag_index, np.array(
+            [info.status == "solved", info.iterations, info.solve_time_s, info.fallback, info.bound_active], float))
+        discrete_state.set_value(self._setpoint_index, self.mpc.predicted_state(1, state))
+        return u, work.vector
+
+    def memory(self, context):
+        """The run's ``stack.mpc.MPCMemory`` in ``context`` (the block's own Context)."""
+        return self.mpc.unpack_memory(context.get_discrete_state(self._memory_index).get_value())
 
     def get_diagnostics_output_port(self):
-        return self.get_output_port(1)
+        return self._diagnostics_port
 
     def get_desired_state_output_port(self):
-        return self.get_output_port(2)
+        return self._setpoint_port
+
+
+class _MPCScratch:
+    """An MPC block's per-Context scratch: the OSQP workspace, and the memory
+    (object and packed vector) its last sample wrote."""
+
+    __slots__ = ("memory", "vector", "workspace")
+
+    def __init__(self, workspace):
+        self.workspace, self.memory, self.vector = workspace, None, None

@@ -11,6 +11,12 @@ plant saturates the applied torque at the plant arm's limits.  Everything
 about the simulated world (plant arm, time step, payload, friction,
 disturbances, sensor and actuator faults) comes in as one
 ``systems.scenario.PlantScenario``.
+
+Build a loop once and run it many times: pydrake 1.51 never frees a Diagram
+holding a Python LeafSystem (every armstack block is one), so a loop built
+per run stays in memory, about 1 MiB each (Drake issues #22515, #23161,
+#23930).  ``simulate`` gives every call a new Simulator and Context on the
+same diagram; ``experiments.sweeps`` runs sweeps that way.
 """
 
 from __future__ import annotations
@@ -26,11 +32,13 @@ from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
 from armstack.models._validate import expect_finite, expect_positive, expect_vector
 from armstack.models.errors import ParameterError, ShapeError, SimulationError
+from armstack.systems.builder import build_diagram
 from armstack.systems.plant import add_arm_plant
 from armstack.systems.scenario import PlantScenario, TorquePulse
 
-__all__ = ["ClosedLoop", "PlantScenario", "TorquePulse", "Trace", "build_closed_loop", "pulses_trajectory",
-           "reference_source", "simulate"]
+__all__ = ["RUNAWAY_SPEED", "RUNAWAY_TURNS_PAST_LIMIT", "RUNAWAY_TURNS_UNBOUNDED", "ClosedLoop", "PlantScenario",
+           "TorquePulse", "Trace", "build_closed_loop", "log_samples", "pulses_trajectory", "reference_source",
+           "runaway", "runaway_bounds", "simulate"]
 
 
 @dataclass
@@ -48,6 +56,7 @@ class ClosedLoop:
     meshcat: object | None = None
     extras: dict = field(default_factory=dict)
     scenario: PlantScenario | None = None
+    sample_loggers: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -61,6 +70,11 @@ class Trace:
         u: [T, nu] torque applied to the plant after saturation (N·m).
         x_ref: [T, nx] desired state (NaN where the loop has none).
         torque_limits: [nu] the plant's limits (N·m).
+        compute_time: block name -> [K] wall time (s) of each of the K
+            samples the block took in the run, in order (its
+            ``compute_time`` output, logged at the block's own period).
+        diagnostics: block name -> [K, 5] the MPC block's ``diagnostics``
+            for each sample (columns ``MPCController.DIAGNOSTICS``).
     """
 
     t: np.ndarray
@@ -69,9 +83,11 @@ class Trace:
     u: np.ndarray
     x_ref: np.ndarray
     torque_limits: np.ndarray
+    compute_time: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
 
     @classmethod
-    def from_logs(cls, loggers: dict, context, torque_limits) -> Trace:
+    def from_logs(cls, loggers: dict, context, torque_limits, samples: dict | None = None) -> Trace:
         """The trace of a finished run from its ``VectorLogSink`` s.
 
         Args:
@@ -79,6 +95,9 @@ class Trace:
                 (``LogVectorOutput``) of that signal; all log at one period.
             context: the simulator's root context.
             torque_limits: [nu] the plant's limits (N·m).
+            samples: block name -> {"compute_time": logger[, "diagnostics":
+                logger]} of a block's per-sample outputs, each logged at the
+                block's own period (``log_samples``).
         """
         logs = {k: lg.FindLog(context) for k, lg in loggers.items()}
         t = logs["x"].sample_times().copy()
@@ -88,9 +107,39 @@ class Trace:
             return logs[key].data().T[:n].copy()
 
         x = data("x")
+        compute_time, diagnostics = {}, {}
+        for block, block_loggers in (samples or {}).items():
+            times = block_loggers["compute_time"].FindLog(context).data()[0]
+            # A log at t = k T holds sample k - 1 (Drake publishes before the
+            # update at the same time); the entry at t = 0 precedes any sample.
+            taken = np.isfinite(times)
+            compute_time[block] = times[taken].copy()
+            if "diagnostics" in block_loggers:
+                diagnostics[block] = block_loggers["diagnostics"].FindLog(context).data().T[taken].copy()
         return cls(t=t, x=x, u_cmd=data("u_cmd"), u=data("u"),
                    x_ref=data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan),
-                   torque_limits=np.array(torque_limits, dtype=float))
+                   torque_limits=np.array(torque_limits, dtype=float),
+                   compute_time=compute_time, diagnostics=diagnostics)
+
+
+def log_samples(builder, block) -> dict:
+    """Loggers of a controller block's per-sample outputs, at the block's own period.
+
+    Args:
+        builder: the ``DiagramBuilder`` holding ``block``.
+        block: a ``SampledController`` (``compute_time`` output; an MPC block
+            also has ``diagnostics``).
+
+    Returns:
+        {"compute_time": logger[, "diagnostics": logger]}, for ``Trace.from_logs``.
+    """
+    name = block.get_name()
+    out = {"compute_time": LogVectorOutput(block.get_compute_time_output_port(), builder, block.period)}
+    if hasattr(block, "get_diagnostics_output_port"):
+        out["diagnostics"] = LogVectorOutput(block.get_diagnostics_output_port(), builder, block.period)
+    for key, logger in out.items():
+        logger.set_name(f"log_{name}_{key}")
+    return out
 
 
 def pulses_trajectory(pulses, nv: int) -> PiecewisePolynomial:
@@ -178,15 +227,22 @@ def build_closed_loop(
             it sees the measured state and drives ``controller`` (e.g. a PID
             block with ``feedforward=True``) through its ``desired_state``
             and ``torque`` (as feedforward) outputs; then no ``reference``.
-        meshcat: a ``Meshcat`` to visualise (and record) in.
+        meshcat: a ``Meshcat`` to visualise and record in
+            (``replay.add_replay_recorder``): the camera is framed on the
+            plant arm and recording starts, so that any run of the diagram
+            can be written with ``replay.write_replay`` (``simulate`` starts
+            a new recording for each run).
         log_period: logging period (s); default the controller's period.
+            Each block's ``compute_time`` (and an MPC's ``diagnostics``) is
+            logged at the block's own period (``Trace.compute_time``).
 
     Raises:
         ParameterError: a controller that needs a reference and got none, or
-            a reference for one that takes none.
+            a reference for one that takes none; a controller and an outer
+            block of one name; a block already in another diagram.
         ShapeError: a disturbance whose tau is not [nv] of the plant arm, a
-            plant arm whose size differs from ``arm``, a reference of the
-            wrong size.
+            plant arm whose size differs from ``arm``, a controller whose
+            ports do not fit the arm, a reference of the wrong size.
         TypeError: a scenario that is not a ``PlantScenario``.
     """
     if not isinstance(scenario, PlantScenario):
@@ -197,6 +253,13 @@ def build_closed_loop(
                          f"controller's {arm.name!r}, got {plant_arm.name!r} (nq = {plant_arm.nq}, nv = {plant_arm.nv})")
     nx, nu = arm.nq + arm.nv, arm.nu
     name = controller.get_name()
+    for role, block in (("controller", controller), ("outer", outer)):
+        if block is not None and (getattr(block, "nx", nx), getattr(block, "nu", nu)) != (nx, nu):
+            raise ShapeError(f"{role} {block.get_name()!r}: expected a block for {arm.name!r} (state [{nx}], "
+                             f"torque [{nu}]), got state [{block.nx}], torque [{block.nu}]")
+    if outer is not None and outer.get_name() == name:
+        raise ParameterError(f"outer: the outer block and the controller are both named {name!r}; expected "
+                             f"two names (e.g. name='mpc' and name='pd')")
     if outer is not None and reference is not None:
         raise ParameterError(f"reference: {name!r} is driven by the outer block {outer.get_name()!r}; "
                              f"expected no reference, got {reference!r}")
@@ -263,14 +326,15 @@ def build_closed_loop(
         loggers["x_ref"] = LogVectorOutput(ref_port, builder, period)
     for key, logger in loggers.items():
         logger.set_name(f"log_{key}")
+    sample_loggers = {block.get_name(): log_samples(builder, block) for block in (controller, outer)
+                      if block is not None and hasattr(block, "get_compute_time_output_port")}
 
     visualizer = None
     if meshcat is not None:
-        from armstack.systems.replay import add_meshcat_visualizer
+        from armstack.systems.replay import add_replay_recorder
 
-        visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
-    diagram = builder.Build()
-    diagram.set_name(f"closed_loop_{arm.name}_{name}" + (f"_{outer.get_name()}" if outer else ""))
+        visualizer = add_replay_recorder(builder, handles.scene_graph, meshcat, arm=plant_arm)
+    diagram = build_diagram(builder, name=f"closed_loop_{arm.name}_{name}" + (f"_{outer.get_name()}" if outer else ""))
     return ClosedLoop(
         diagram=diagram,
         plant=plant,
@@ -283,26 +347,85 @@ def build_closed_loop(
         visualizer=visualizer,
         meshcat=meshcat,
         scenario=scenario,
+        sample_loggers=sample_loggers,
     )
 
 
+# A run "ran away" -- diverged, rather than moved -- when its state leaves every
+# plausible range (``simulate``, ``runaway``):
 RUNAWAY_SPEED = 1e3  # rad/s: a joint this fast is a blow-up, not motion
+# Positions: a joint more than this many turns beyond a finite limit (a real arm
+# would have hit its stop; a continuous plant does not enforce limits) ...
+RUNAWAY_TURNS_PAST_LIMIT = 2
+# ... or, on an unbounded side (a continuous joint, the double pendulum), more
+# than this many turns from zero.  An unbounded joint may legitimately spin (an
+# open-loop swing-up on a mismatched pendulum turns ~30 times in 6 s at 500 rad/s);
+# 1000 turns (6283 rad) takes over 6 s even at RUNAWAY_SPEED: a divergence.
+RUNAWAY_TURNS_UNBOUNDED = 1000
+
+
+def runaway_bounds(arm) -> tuple[np.ndarray, np.ndarray]:
+    """([nq], [nq]) the positions (rad) beyond which ``simulate`` calls a run
+    runaway: ``RUNAWAY_TURNS_PAST_LIMIT`` turns past each finite limit, and
+    ``RUNAWAY_TURNS_UNBOUNDED`` turns from zero on an unbounded side."""
+    turn = 2 * np.pi
+    lo = np.asarray(arm.position_lower, dtype=float)
+    hi = np.asarray(arm.position_upper, dtype=float)
+    lo = np.where(np.isfinite(lo), lo - RUNAWAY_TURNS_PAST_LIMIT * turn, -RUNAWAY_TURNS_UNBOUNDED * turn)
+    hi = np.where(np.isfinite(hi), hi + RUNAWAY_TURNS_PAST_LIMIT * turn, RUNAWAY_TURNS_UNBOUNDED * turn)
+    return lo, hi
+
+
+def runaway(arm, x) -> str | None:
+    """Why the state x = [q, v] of ``arm`` is no plausible state (non-finite, a
+    joint faster than ``RUNAWAY_SPEED``, or beyond ``runaway_bounds``), or None."""
+    nq = arm.nq
+    if not np.all(np.isfinite(x)):
+        i = int(np.argmax(~np.isfinite(x)))
+        return f"the state became non-finite (x[{i}] = {float(x[i])!r})"
+    v = np.abs(x[nq:])
+    if v.size and np.max(v) > RUNAWAY_SPEED:
+        i = int(np.argmax(v))
+        return (f"joint {arm.joint_names[i]!r} ran away at |v| = {v[i]:.4g} rad/s "
+                f"(> {RUNAWAY_SPEED:g} rad/s)")
+    lo, hi = runaway_bounds(arm)
+    out = (x[:nq] < lo) | (x[:nq] > hi)
+    if out.any():
+        i = int(np.argmax(out))
+        limit = arm.position_lower[i] if x[i] < lo[i] else arm.position_upper[i]
+        why = (f"{RUNAWAY_TURNS_PAST_LIMIT} turns past its limit {limit:.4g} rad" if np.isfinite(limit)
+               else f"{RUNAWAY_TURNS_UNBOUNDED} turns from zero (no limit on that side)")
+        return (f"joint {arm.joint_names[i]!r} ran away to q = {x[i]:.4g} rad, beyond the plausible range "
+                f"[{lo[i]:.4g}, {hi[i]:.4g}] rad ({why})")
+    return None
 
 
 def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None,
-             progress: bool = False) -> Trace:
+             progress: bool = False, context=None) -> Trace:
     """Run the loop from x0 for ``duration`` seconds and return its trace.
+
+    Every call runs in a new Simulator on ``loop.diagram``: one built loop
+    serves any number of runs (see the module docstring on why a sweep
+    should reuse its loops).  A loop with a visualiser records each run
+    afresh (the recording holds the last run).
 
     Args:
         x0: [nx] initial plant state [q, v].
         duration: simulated time (s).
         html: write a Meshcat static-HTML replay here (needs ``meshcat``).
         progress: show a progress bar over simulated time.
+        context: a fresh Context of ``loop.diagram`` (at t = 0) to run in,
+            with per-run parameters already set (e.g. a noise seed); default
+            a new default Context.  The plant state in it is set to x0.
 
     Raises:
-        SimulationError: the state became non-finite or ran away (a joint
-            faster than ``RUNAWAY_SPEED``); the message names the time, the
-            controller and the last finite state.  The run stops there.
+        ParameterError: a ``context`` of another system, or not at t = 0.
+        SimulationError: the run ran away (``runaway``: a non-finite state,
+            a joint faster than ``RUNAWAY_SPEED``, or beyond
+            ``runaway_bounds``); the message names the time, the controller,
+            the reason and the last plausible state.  The run stops there.
+        Exception: an error raised inside a block (a controller's own bug or
+            refusal) passes through with its type and message.
     """
     arm = loop.plant_arm
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
@@ -313,29 +436,42 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         if loop.visualizer is None:
             raise ValueError("html replay requested but the loop was built without meshcat")
         check_writable(html)
-    simulator = Simulator(loop.diagram)
+    if context is not None:
+        try:
+            loop.diagram.ValidateContext(context)
+        except RuntimeError as exc:
+            raise ParameterError(f"context: expected a Context of {loop.diagram.get_name()!r} "
+                                 f"(loop.diagram.CreateDefaultContext()), got another system's") from exc
+        if context.get_time() != 0.0:
+            raise ParameterError(f"context: expected a fresh Context at t = 0 s, got one at t = "
+                                 f"{context.get_time()!r} s (reset it with loop.diagram.SetDefaultContext(context) "
+                                 f"and context.SetTime(0.0))")
+    simulator = Simulator(loop.diagram) if context is None else Simulator(loop.diagram, context)
     context = simulator.get_mutable_context()
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
     loop.plant.SetPositionsAndVelocities(plant_context, x0)
-    if loop.visualizer is not None and html is not None:
+    if loop.visualizer is not None:
         from armstack.systems.replay import start_recording
 
+        loop.visualizer.DeleteRecording()
         start_recording(loop.visualizer)
     from pydrake.systems.framework import EventStatus
 
     last_good = {"t": 0.0, "x": x0.copy()}
-    nq = arm.nq
+    failure = {}
 
     def monitor(root_context):
         x = loop.plant.GetPositionsAndVelocities(loop.plant.GetMyContextFromRoot(root_context))
-        if not np.all(np.isfinite(x)) or np.max(np.abs(x[nq:])) > RUNAWAY_SPEED:
-            return EventStatus.Failed(loop.plant, "state non-finite or running away")
+        why = runaway(arm, x)
+        if why is not None:
+            failure.update(t=root_context.get_time(), why=why)
+            return EventStatus.Failed(loop.plant, why)
         last_good["t"], last_good["x"] = root_context.get_time(), x.copy()
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
     try:
+        simulator.Initialize()
         if progress:
             from tqdm import tqdm
 
@@ -348,12 +484,14 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         else:
             simulator.AdvanceTo(duration)
     except RuntimeError as exc:
+        if not failure:
+            raise  # not a runaway: a block's own error, with its type and message
         raise SimulationError(
-            f"simulation of {loop.diagram.get_name()!r} stopped at t = {last_good['t']:.4f} s under "
-            f"controller {loop.controller.get_name()!r}: the state became non-finite or ran away "
-            f"(|v| > {RUNAWAY_SPEED:g} rad/s); last finite state {np.array2string(last_good['x'], precision=4)}"
+            f"simulation of {loop.diagram.get_name()!r} ran away at t = {failure['t']:.4f} s under controller "
+            f"{loop.controller.get_name()!r}: {failure['why']}; last plausible state (t = {last_good['t']:.4f} s) "
+            f"{np.array2string(last_good['x'], precision=4)}"
         ) from exc
-    trace = Trace.from_logs(loop.loggers, context, loop.plant_arm.torque_limits)
+    trace = Trace.from_logs(loop.loggers, context, loop.plant_arm.torque_limits, samples=loop.sample_loggers)
     if not np.all(np.isfinite(trace.x)):
         k = int(np.argmax(~np.all(np.isfinite(trace.x), axis=1)))
         raise SimulationError(
@@ -365,4 +503,3 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
 
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace
-

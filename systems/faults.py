@@ -8,13 +8,29 @@
 
 (dropout and delay are both a ``SampleAndHold``).  All randomness is seeded and
 a function of the sample index only, so a run is reproducible wherever it
-executes.
+executes.  The seed is a parameter of the block's Context (the one
+given when the block is made is its default): one built loop serves runs with
+different seeds, each setting its own (``set_seed``) in a fresh Context.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
+
+from armstack.models.errors import ParameterError
+
+
+def _check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"seed: expected an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _seed_parameter(system, seed: int) -> int:
+    """Declare ``seed`` as an abstract parameter of ``system`` (a Python int, exact at any size)."""
+    return system.DeclareAbstractParameter(Value[object](int(seed)))
 
 
 def _sample_rng(seed: int, k: int) -> np.random.Generator:
@@ -38,17 +54,25 @@ class MeasurementNoise(LeafSystem):
     def __init__(self, nx: int, std, seed: int, period: float):
         super().__init__()
         self._std = np.broadcast_to(np.asarray(std, dtype=float), (nx,)).copy()
-        self._seed, self._period = int(seed), float(period)
+        self._seed, self._period = _check_seed(seed), float(period)
+        self._seed_index = _seed_parameter(self, self._seed)
         self._in = self.DeclareVectorInputPort("state", nx)
         self.DeclareVectorOutputPort("measured_state", nx, self._calc)
         self.set_name("measurement_noise")
 
-    def noise(self, t: float) -> np.ndarray:
+    def noise(self, t: float, seed: int | None = None) -> np.ndarray:
+        """The noise [nx] added at time t (s) by the stream ``seed`` (default: the block's)."""
         k = int(np.floor(t / self._period + 1e-9))
-        return self._std * _sample_rng(self._seed, k).standard_normal(len(self._std))
+        seed = self._seed if seed is None else seed
+        return self._std * _sample_rng(seed, k).standard_normal(len(self._std))
+
+    def set_seed(self, context, seed: int) -> None:
+        """Seed the noise stream of the run in ``context`` (this block's own Context)."""
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))
 
     def _calc(self, context, output):
-        output.SetFromVector(self._in.Eval(context) + self.noise(context.get_time()))
+        seed = context.get_abstract_parameter(self._seed_index).get_value()
+        output.SetFromVector(self._in.Eval(context) + self.noise(context.get_time(), seed))
 
 
 class SampleAndHold(LeafSystem):
@@ -69,8 +93,9 @@ class SampleAndHold(LeafSystem):
     def __init__(self, n: int, period: float, *, delay_steps: int = 0, dropout_probability: float = 0.0,
                  seed: int = 0, initial=None, name: str = "sample_and_hold"):
         super().__init__()
-        self._n, self._d, self._p, self._seed = n, int(delay_steps), float(dropout_probability), int(seed) + 7919
+        self._n, self._d, self._p = n, int(delay_steps), float(dropout_probability)
         self._period = float(period)
+        self._seed_index = _seed_parameter(self, _check_seed(seed))
         init = np.zeros(n) if initial is None else np.asarray(initial, dtype=float)
         self._in = self.DeclareVectorInputPort("u", n)
         # The last d + 1 delivered samples, oldest first; the output is the oldest.
@@ -84,8 +109,14 @@ class SampleAndHold(LeafSystem):
         buf = context.get_discrete_state(self._buf).get_value().reshape(self._d + 1, self._n)
         u = self._in.Eval(context)
         k = int(np.floor(context.get_time() / self._period + 1e-9))
-        if self._p > 0 and _sample_rng(self._seed, k).random() < self._p:
+        # The dropout stream is offset from the noise stream of the same seed.
+        seed = context.get_abstract_parameter(self._seed_index).get_value() + 7919
+        if self._p > 0 and _sample_rng(seed, k).random() < self._p:
             u = buf[-1]  # lost: the last delivered sample again
         buf = np.vstack((buf[1:], u[None]))
         discrete_state.set_value(self._buf, buf.ravel())
         discrete_state.set_value(self._y, buf[0])
+
+    def set_seed(self, context, seed: int) -> None:
+        """Seed the dropout stream of the run in ``context`` (this block's own Context)."""
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))

@@ -15,6 +15,15 @@ Drake parses the arm's URDF as ``systems.urdf_for_drake.drake_urdf`` rewrites
 it (locked joints welded, joints in Pinocchio's order, no collisions, meshes
 Meshcat draws); the plant then gets the arm's limits and one actuator per
 joint with effort limit ``arm.torque_limits``.
+
+``add_arm_plant`` adds a finalized plant of one arm (and its SceneGraph) to a
+diagram, under a name of its own, so several arms can share a diagram;
+``add_arm_model`` adds the arm to a plant the caller builds (with a table,
+other robots, ...) and finalizes.  armstack's blocks connect to any such plant
+through its ports for the arm's model instance:
+
+    plant.get_state_output_port(instance)   -> controller "state"  (x = [q, v])
+    controller "torque" -> plant.get_actuation_input_port(instance)
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ class ArmPlant(NamedTuple):
     """Handles of an arm added to a DiagramBuilder.
 
     Attributes:
-        plant: the finalized ``MultibodyPlant`` (named "plant").
+        plant: the finalized ``MultibodyPlant`` (named as ``add_arm_plant`` says).
         scene_graph: its ``SceneGraph``.
         model_instance: the arm's ``ModelInstanceIndex``.
     """
@@ -51,11 +60,39 @@ def _root_link(root: ET.Element) -> str:
     return roots[0]
 
 
-def _populate(plant, arm, path: Path, *, gravity: bool, payload=None, friction=None):
-    """Parse ``path`` into ``plant``, weld it, set limits and actuators, add the
-    payload, Finalize."""
+def add_arm_model(plant, arm, *, cache_dir: str | Path | None = None, visuals: bool = True, payload=None,
+                  friction=None, X_WB=None):
+    """Parse ``arm`` into a MultibodyPlant that is not finalized yet.
+
+    The arm's URDF as ``drake_urdf`` rewrites it, its root link welded to the
+    world (at ``X_WB``), its joints given the arm's position and velocity
+    limits and one actuator each (effort limit ``arm.torque_limits``, N·m).
+    The caller adds whatever else the plant holds and calls ``Finalize()``;
+    the arm's state port ``plant.get_state_output_port(instance)`` then
+    carries x = [q, v] in armstack's order (``check_arm_dofs`` checks it) and
+    ``plant.get_actuation_input_port(instance)`` takes u [nu].
+
+    Args:
+        plant: a ``MultibodyPlant``, not finalized.
+        arm: a ``models.Arm``.
+        cache_dir: see ``drake_urdf``.
+        visuals: keep the URDF's visual geometry.
+        payload: (mass kg, [3] offset m in the ee frame): a point mass welded
+            to the end effector, unknown to the arm's own model.
+        friction: scalar or [nv] viscous joint friction (N·m·s/rad).
+        X_WB: pose of the arm's root link in the world (a ``RigidTransform``;
+            default identity).
+
+    Returns:
+        The arm's ``ModelInstanceIndex``.
+
+    Raises:
+        URDFError: the URDF or a mesh cannot be prepared or parsed.
+    """
+    from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
 
+    path = drake_urdf(arm, cache_dir=cache_dir, visuals=visuals)
     parser = Parser(plant)
     parser.SetAutoRenaming(True)
     try:
@@ -64,7 +101,8 @@ def _populate(plant, arm, path: Path, *, gravity: bool, payload=None, friction=N
         raise URDFError(f"Drake could not parse {str(path)!r} (from {str(arm.urdf_path)!r}): {exc}") from exc
     root_link = _root_link(ET.parse(path).getroot())
     if root_link != "world":  # Drake takes a link named "world" to be the world body
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root_link, instance))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root_link, instance),
+                         RigidTransform() if X_WB is None else X_WB)
     for i, name in enumerate(arm.joint_names):
         joint = plant.GetJointByName(name, instance)
         # The arm's limits, not the URDF's: "0 0" or +-1e9 there mean "none".
@@ -75,17 +113,34 @@ def _populate(plant, arm, path: Path, *, gravity: bool, payload=None, friction=N
             joint.set_default_damping(float(np.broadcast_to(friction, (arm.nv,))[i]))
     if payload is not None:
         _add_payload(plant, arm, instance, payload)
-    g = arm.gravity_vector if gravity else np.zeros(3)
-    plant.mutable_gravity_field().set_gravity_vector(g)
-    plant.Finalize()
+    return instance
+
+
+def check_arm_dofs(plant, arm, instance) -> None:
+    """Check that the finalized ``plant`` numbers the arm's dofs as armstack does
+    (within its model instance, the joints in ``arm.joint_names`` order).
+
+    Raises:
+        URDFError: Drake's joint order differs from armstack's.
+    """
     q_idx, v_idx = arm_dof_indices(plant, arm, instance)
-    if not (np.array_equal(q_idx, np.arange(arm.nq)) and np.array_equal(v_idx, np.arange(arm.nv))):
+    q0, v0 = q_idx.min(initial=0), v_idx.min(initial=0)
+    if not (np.array_equal(q_idx - q0, np.arange(arm.nq)) and np.array_equal(v_idx - v0, np.arange(arm.nv))):
         # Drake orders dofs by its own tree traversal; for the serial arms armstack
         # supports this matches Pinocchio's, so x = [q, v] passes through unchanged.
         raise URDFError(
-            f"{arm.name}: Drake's joint order {q_idx.tolist()} differs from armstack's "
+            f"{arm.name}: Drake's joint order {(q_idx - q0).tolist()} differs from armstack's "
             f"{list(arm.joint_names)}"
         )
+
+
+def _populate(plant, arm, *, gravity: bool, cache_dir=None, visuals: bool = True, payload=None, friction=None):
+    """The arm alone in ``plant``: added, gravity set, finalized, dofs checked."""
+    instance = add_arm_model(plant, arm, cache_dir=cache_dir, visuals=visuals, payload=payload, friction=friction)
+    g = arm.gravity_vector if gravity else np.zeros(3)
+    plant.mutable_gravity_field().set_gravity_vector(g)
+    plant.Finalize()
+    check_arm_dofs(plant, arm, instance)
     return instance
 
 
@@ -157,6 +212,7 @@ def add_arm_plant(
     builder,
     arm,
     *,
+    name: str | None = None,
     time_step: float = 0.0,
     gravity: bool = True,
     cache_dir: str | Path | None = None,
@@ -167,11 +223,17 @@ def add_arm_plant(
 
     The plant has the arm welded to the world, one actuator per joint in
     ``arm.joint_names`` order with effort limit ``arm.torque_limits`` (N·m), the
-    arm's position and velocity limits, and state x = [q, v] in armstack order.
+    arm's position and velocity limits, and state x = [q, v] in armstack order
+    (see ``add_arm_model``).  Each call adds its own plant and SceneGraph, so
+    several arms can share a diagram.
 
     Args:
         builder: a ``DiagramBuilder``.
         arm: a ``models.Arm``.
+        name: the plant's name in the diagram; its SceneGraph is named
+            ``f"{name}_scene_graph"``.  Default: "plant" (and "scene_graph")
+            for the builder's first arm, then ``f"{arm.name}_plant"`` (then
+            ``..._2``, ``..._3``): unique in ``builder``.
         time_step: 0 for a continuous plant, else the discrete step (s).
         gravity: ``False`` zeroes the gravity field (m/s²).
         cache_dir: see ``drake_urdf``.
@@ -185,15 +247,23 @@ def add_arm_plant(
 
     Raises:
         URDFError: the URDF or a mesh cannot be prepared or parsed.
-        ParameterError: ``time_step`` negative or not finite.
+        ParameterError: ``time_step`` negative or not finite; ``name`` empty or
+            already taken in ``builder``.
     """
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
+    from armstack.systems.builder import check_free_name, unique_name
+
     time_step = check_time_step(time_step)
-    path = drake_urdf(arm, cache_dir=cache_dir)
+    if name is None:
+        name = unique_name(builder, "plant", f"{arm.name}_plant")
+    check_free_name(builder, name, "add_arm_plant name")
+    graph_name = "scene_graph" if name == "plant" else f"{name}_scene_graph"
+    check_free_name(builder, graph_name, "add_arm_plant name (for its SceneGraph)")
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
-    plant.set_name("plant")
-    instance = _populate(plant, arm, path, gravity=gravity, payload=payload, friction=friction)
+    plant.set_name(name)
+    scene_graph.set_name(graph_name)
+    instance = _populate(plant, arm, gravity=gravity, cache_dir=cache_dir, payload=payload, friction=friction)
     return ArmPlant(plant, scene_graph, instance)
 
 
@@ -221,17 +291,18 @@ def make_arm_plant(
     from pydrake.multibody.plant import MultibodyPlant
 
     time_step = check_time_step(time_step)
-    path = drake_urdf(arm, cache_dir=cache_dir, visuals=False)
     plant = MultibodyPlant(time_step)
     plant.set_name("plant")
-    _populate(plant, arm, path, gravity=gravity, payload=payload)
+    _populate(plant, arm, gravity=gravity, cache_dir=cache_dir, visuals=False, payload=payload)
     return plant
 
 
 __all__ = [
     "ArmPlant",
+    "add_arm_model",
     "add_arm_plant",
     "arm_dof_indices",
+    "check_arm_dofs",
     "check_time_step",
     "make_arm_plant",
 ]

@@ -6,6 +6,18 @@ and afterwards the recording is stopped, published as the scene's animation,
 and ``Meshcat.StaticHtml()`` (the scene, the animation and the viewer's
 JavaScript in one file, loading nothing from the network) is written to disk.
 
+``systems.diagram.build_closed_loop(..., meshcat=...)`` does all of it: it
+frames the camera on the arm and starts recording, and ``simulate(...,
+html=PATH)`` writes the replay.  In a diagram of one's own, one call before
+``Build()`` and one after the simulation suffice::
+
+    visualizer = add_replay_recorder(builder, scene_graph, meshcat, arm=arm)
+    ...; simulator.AdvanceTo(T); write_replay(meshcat, visualizer, "run.html")
+
+``write_replay`` refuses (``SimulationError``) a recording without frames --
+recording never started, or nothing simulated -- instead of writing a replay
+that does not move.
+
 The file is written atomically: to a temporary file in the target folder, then
 renamed over the target, so a crash or Ctrl-C never leaves a partial replay.
 ``check_writable`` tells up front, before any expensive simulation, whether the
@@ -17,10 +29,13 @@ free port in 7000-7999.
 
 from __future__ import annotations
 
+import base64
+import re
 from pathlib import Path
 
 import numpy as np
 
+from armstack.models.errors import SimulationError
 from armstack.models.files import atomic_write_text, check_writable
 
 # Meshcat's default camera (three.js PerspectiveCamera in meshcat's index.js) has a
@@ -61,11 +76,12 @@ def make_meshcat(*, port: int | None = None):
         drake_logger.setLevel(level)
 
 
-def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: float = 1 / 64):
-    """Add a ``MeshcatVisualizer`` named "visualizer" drawing ``scene_graph``.
+def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: float = 1 / 64,
+                           name: str | None = None):
+    """Add a ``MeshcatVisualizer`` drawing ``scene_graph``.
 
     It draws the illustration geometry (the URDF visuals) under the Meshcat
-    path ``/drake/visualizer``.
+    path ``/drake/{name}``.
 
     Args:
         builder: a ``DiagramBuilder`` that holds ``scene_graph``.
@@ -73,15 +89,46 @@ def add_meshcat_visualizer(builder, scene_graph, meshcat, *, publish_period: flo
         meshcat: the ``Meshcat`` to draw in (see ``make_meshcat``).
         publish_period: seconds of simulated time between published frames;
             the recording has one frame per period.
+        name: the visualizer's name in the diagram; default "visualizer",
+            then "visualizer_2", ...: unique in ``builder`` (one per SceneGraph
+            of a diagram with several arms).
 
     Returns:
         The ``MeshcatVisualizer``.
+
+    Raises:
+        ParameterError: ``name`` empty or already taken in ``builder``.
     """
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 
-    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period)
+    from armstack.systems.builder import check_free_name, unique_name
+
+    name = check_free_name(builder, unique_name(builder, "visualizer") if name is None else name,
+                           "add_meshcat_visualizer name")
+    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period, prefix=name)
     visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
-    visualizer.set_name("visualizer")
+    visualizer.set_name(name)
+    return visualizer
+
+
+def add_replay_recorder(builder, scene_graph, meshcat, *, arm=None, publish_period: float = 1 / 64,
+                        name: str | None = None):
+    """A visualiser that records: ``add_meshcat_visualizer``, the camera framed
+    on ``arm`` (``frame_camera``), and ``start_recording``.
+
+    After simulating, ``write_replay(meshcat, visualizer, path)`` writes the replay.
+
+    Args:
+        builder, scene_graph, meshcat, publish_period, name: as for ``add_meshcat_visualizer``.
+        arm: the ``models.Arm`` to frame (None: keep Meshcat's camera).
+
+    Returns:
+        The recording ``MeshcatVisualizer``.
+    """
+    visualizer = add_meshcat_visualizer(builder, scene_graph, meshcat, publish_period=publish_period, name=name)
+    if arm is not None:
+        frame_camera(meshcat, arm)
+    start_recording(visualizer)
     return visualizer
 
 
@@ -149,6 +196,24 @@ def start_recording(visualizer) -> None:
     visualizer.StartRecording(set_transforms_while_recording=True)
 
 
+def recorded_frames(html: str) -> int:
+    """How many frames the animation in a Meshcat ``StaticHtml()`` page has (0: none).
+
+    The page carries each scene command as a base64 msgpack blob; the
+    "set_animation" one holds a track per animated property, each a list of
+    {"time", "value"} keys, one per frame: frames = keys / tracks.
+    """
+    for blob in re.findall(r"base64,([A-Za-z0-9+/=]+)", html):
+        try:
+            raw = base64.b64decode(blob, validate=True)
+        except ValueError:
+            continue
+        if b"\xa4type\xadset_animation" in raw[:32]:
+            tracks = raw.count(b"\xa4keys")
+            return raw.count(b"\xa4time") // tracks if tracks else 0
+    return 0
+
+
 def write_replay(meshcat, visualizer, path: str | Path) -> Path:
     """Stop recording, publish the recording, and write the HTML replay to ``path``.
 
@@ -163,20 +228,30 @@ def write_replay(meshcat, visualizer, path: str | Path) -> Path:
     Raises:
         OutputPathError: ``path`` cannot be written; checked before anything is
             stopped or published.
+        SimulationError: the recording has no frames (``start_recording`` was
+            not called before simulating, or nothing was simulated); nothing
+            is written.
     """
     path = check_writable(path)
     visualizer.StopRecording()
     visualizer.PublishRecording()
-    return atomic_write_text(path, meshcat.StaticHtml())
+    html = meshcat.StaticHtml()
+    if not recorded_frames(html):
+        raise SimulationError(f"write_replay: the recording has no frames, so {str(path)!r} would not move; "
+                              f"expected start_recording(visualizer) before simulating (build_closed_loop("
+                              f"meshcat=...) starts it) and a simulation in between")
+    return atomic_write_text(path, html)
 
 
 __all__ = [
     "add_meshcat_visualizer",
+    "add_replay_recorder",
     "atomic_write_text",
     "camera_pose",
     "check_writable",
     "frame_camera",
     "make_meshcat",
+    "recorded_frames",
     "start_recording",
     "write_replay",
 ]

@@ -14,8 +14,9 @@ from pydrake.systems.primitives import LogVectorOutput, Saturation
 
 from armstack.models._validate import expect_positive, expect_vector
 from armstack.models.unicycle import Unicycle
+from armstack.systems.builder import build_diagram
 from armstack.systems.controllers import SampledController
-from armstack.systems.diagram import Trace
+from armstack.systems.diagram import Trace, log_samples
 
 
 class UnicyclePlant(LeafSystem):
@@ -52,6 +53,7 @@ class DriveController(SampledController):
         - state
         output_ports:
         - torque
+        - compute_time
     """
 
     def __init__(self, drive, *, period: float = 0.05, name: str = "drive_to_goal"):
@@ -65,7 +67,8 @@ class DriveController(SampledController):
 
 def simulate_unicycle(controller, *, x0, duration: float, unicycle: Unicycle, log_period: float = 0.05) -> Trace:
     """Run a controller block on the unicycle plant; the control is saturated
-    at the unicycle's bounds.  Returns a ``Trace`` (u as [v, omega])."""
+    at the unicycle's bounds.  Returns a ``Trace`` (u as [v, omega]; the
+    block's ``compute_time`` and, for an MPC block, ``diagnostics`` per sample)."""
     x0 = expect_vector(x0, 3, "x0")
     duration = expect_positive(duration, "duration")
     builder = DiagramBuilder()
@@ -77,12 +80,13 @@ def simulate_unicycle(controller, *, x0, duration: float, unicycle: Unicycle, lo
     builder.Connect(sat.get_output_port(), plant.get_input_port())
     logs = {k: LogVectorOutput(p, builder, log_period) for k, p in
             {"x": plant.get_output_port(), "u_cmd": controller.get_torque_output_port(), "u": sat.get_output_port()}.items()}
-    diagram = builder.Build()
+    samples = {controller.get_name(): log_samples(builder, controller)}
+    diagram = build_diagram(builder, name=f"unicycle_{controller.get_name()}")
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant.GetMyMutableContextFromRoot(context).SetContinuousState(x0)
     simulator.AdvanceTo(duration)
-    return Trace.from_logs(logs, context, unicycle.u_upper)
+    return Trace.from_logs(logs, context, unicycle.u_upper, samples=samples)
 
 
 def write_unicycle_replay(path, runs: dict, goal, *, fps: int = 20):

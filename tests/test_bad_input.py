@@ -163,7 +163,7 @@ def test_scripts_reject_bad_arguments_cleanly(tmp_path, script, args, match):
 
 # ---------------------------------------------------------------------------
 # Numeric command-line options of the scripts.  Every one is checked while
-# argparse parses it (armstack.systems.cli): NaN, infinities, non-numbers and
+# argparse parses it (armstack.experiments.cli): NaN, infinities, non-numbers and
 # out-of-range values are usage errors (exit 2) that name the option, with no
 # traceback and nothing written.  An unreachable --scheduler fails within
 # seconds; SIGTERM during an atomic write leaves no temporary file.
@@ -246,7 +246,7 @@ def test_every_numeric_option_rejects_nan_at_parse_time(script, tmp_path, monkey
     a usage error that names it."""
     options = _numeric_options(_parser_of(script))
     bare = [a.option_strings for a in _parser_of(script)._actions if a.type in (int, float)]
-    assert not bare, f"{script}: options {bare} use a bare int/float type; use armstack.systems.cli"
+    assert not bare, f"{script}: options {bare} use a bare int/float type; use armstack.experiments.cli"
     for option, nargs in options:
         values = ["nan"] * (nargs if isinstance(nargs, int) else 1)
         err = _usage_error(script, [option, *values], tmp_path, monkeypatch, capsys)
@@ -349,7 +349,7 @@ def test_bad_number_exits_2_without_traceback(script, args, option, tmp_path):
 
 @pytest.mark.drake
 def test_option_types_describe_their_range():
-    from armstack.systems import cli
+    from armstack.experiments import cli
 
     cases = [(cli.positive_float(), "0", "expected a finite number > 0, got 0.0"),
              (cli.finite_float(-1, 1, min_inclusive=False), "-1", "expected a finite number in (-1, 1], got -1.0"),
@@ -373,7 +373,7 @@ def _closed_port() -> int:
 @pytest.mark.drake
 def test_unreachable_scheduler_is_a_typed_error_within_seconds():
     from armstack.models.errors import SchedulerError
-    from armstack.systems.campaign import campaign_specs, run_campaign
+    from armstack.experiments.campaign import campaign_specs, run_campaign
 
     specs = campaign_specs(["balance"], ["PD"], [0.0], 1, seed=0, duration=0.1)
     address = f"tcp://127.0.0.1:{_closed_port()}"

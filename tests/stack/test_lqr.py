@@ -95,7 +95,8 @@ def test_stabiliser_about_arm_equilibrium(arms, name):
 def test_discrete_design_converges_to_continuous_as_dt_shrinks(arms):
     arm = arms["double_pendulum"]
     up = arm.equilibrium([0.0, 0.0])
-    K_c = Stabiliser(arm.discretize(0.01), *up, continuous=True).K
+    # The continuous design as a reference gain only: held for 10 ms it would not hold the pendulum.
+    K_c = Stabiliser(arm.discretize(0.01), *up, continuous=True, check_sampling=False).K
     errs = [np.linalg.norm(Stabiliser(arm.discretize(dt), *up).K - K_c) / np.linalg.norm(K_c) for dt in (1e-3, 1e-4)]
     assert errs[1] < errs[0] / 3 and errs[1] < 0.08, f"relative gain errors {errs}"
 
@@ -273,3 +274,55 @@ def test_complex_input_to_finite_horizon_is_refused():
         finite_horizon(np.eye(2) + 0j, np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2), N=3)
     with pytest.raises(models.errors.DTypeError, match="Qf: expected real numbers"):
         finite_horizon(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1), np.eye(2) * (1 + 1j), N=3)
+
+
+# ------------------------------------------------------------ sampling check
+def test_zoh_of_the_double_integrator_is_its_closed_form():
+    from armstack.stack.lqr import zoh
+
+    dt = 0.3
+    Phi, Gamma = zoh([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], dt)
+    np.testing.assert_allclose(Phi, [[1.0, dt], [0.0, 1.0]], atol=1e-15)
+    np.testing.assert_allclose(Gamma, [[dt**2 / 2], [dt]], atol=1e-15)
+
+
+def test_a_finely_sampled_design_is_what_the_plant_sees():
+    """At dt = 1 ms the design's closed-loop radius is the sampled loop's."""
+    arm = models.load_arm("ur5")
+    st = Stabiliser(arm.discretize(0.001), *arm.equilibrium(arm.reference_q))
+    design = np.max(np.abs(st.closed_loop_eigenvalues()))
+    assert st.sampling.dt_lambda < 0.01
+    assert abs(st.sampling.sampled_radius - design) < 1e-4, (st.sampling, design)
+
+
+def test_a_gain_that_diverges_once_held_for_dt_is_refused():
+    """UR5 at dt = 0.5 s: the design claims radius 0.73, the gain held for
+    0.5 s on the continuous arm has radius 2.0 (the loop ends tens of rad off)."""
+    from armstack.models.errors import ParameterError
+
+    arm = models.load_arm("ur5")
+    goal = arm.equilibrium(arm.reference_q)
+    with pytest.raises(ParameterError, match=r"dt: 0.5 s is too coarse for this LQR: .*spectral radius of the "
+                                             r"sampled loop 1\.99[0-9]* >= 1, the design claims 0\.73"):
+        Stabiliser(arm.discretize(0.5), *goal)
+    st = Stabiliser(arm.discretize(0.5), *goal, check_sampling=False)  # on the discrete model itself: fine
+    assert st.sampling is None and np.max(np.abs(st.closed_loop_eigenvalues())) < 0.74
+
+
+def test_a_coarse_dt_for_the_fastest_mode_warns():
+    """The upright double pendulum (fastest mode 19.9 1/s) at dt = 0.5 s: the
+    sampled loop still converges, at radius 0.99, not the design's 0.61."""
+    import warnings
+
+    from armstack.stack.lqr import MAX_DT_LAMBDA, CoarseSamplingWarning
+
+    arm = models.load_arm("double_pendulum")
+    up = arm.equilibrium([np.pi, 0.0])
+    with pytest.warns(CoarseSamplingWarning, match=r"dt = 0.5 s is coarse .* dt·\|lambda\| = 9\.9[0-9]* > 1.*"
+                                                   r"radius is 0\.99[0-9]* \(the design claims 0\.60"):
+        st = Stabiliser(arm.discretize(0.5), *up)
+    assert st.sampling.dt_lambda > MAX_DT_LAMBDA and 0.99 < st.sampling.sampled_radius < 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fine = Stabiliser(arm.discretize(0.5 / MAX_DT_LAMBDA / 20), *up)  # dt |lambda| = 0.5
+    assert fine.sampling.dt_lambda < MAX_DT_LAMBDA

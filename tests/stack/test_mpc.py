@@ -169,7 +169,7 @@ def test_an_update_osqp_refuses_is_never_reported_solved(ur5_mpc):
     for refuse, said in ((lambda **data: 1, "exit flag 1"), (_raise_value_error, "ValueError")):
         mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
         mpc.control(x)
-        mpc._solver.update = refuse
+        mpc._workspace.solver.update = refuse
         u, info = mpc.control(x)
         assert info.fallback and info.status.startswith("update rejected") and said in info.status, info
         np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits, arm.torque_limits))
@@ -249,12 +249,13 @@ def test_constraint_matrix_layout_and_in_place_ltv_update(ur5_mpc, rng, limits):
         kw = dict(x_lower=np.r_[arm.reference_q - 1.0, -np.inf * np.ones(6)],
                   x_upper=np.r_[arm.reference_q + 1.0, np.inf * np.ones(6)], soft_limits=limits == "soft")
     mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", **kw)
-    nnz = mpc._Amat.nnz
+    ws = mpc.make_workspace()
+    nnz = ws.constraint_matrix().nnz
     xs = x_g + 0.1 * rng.standard_normal((N + 1, nx))
     us = np.tile(u_g, (N, 1)) + rng.standard_normal((N, nu))
-    mpc.control(xs[0], xs, us)
-    assert mpc._Amat.nnz == nnz, "the sparsity pattern is fixed"
-    M = mpc._Amat.toarray()
+    mpc.update(mpc.initial_memory(), xs[0], xs, us, workspace=ws)
+    assert ws.constraint_matrix().nnz == nnz, "the sparsity pattern is fixed"
+    M = ws.constraint_matrix().toarray()
     fxs, fus = dyn.derivatives_along(xs, us)
     nX = (N + 1) * nx
     expected = np.zeros_like(M)
@@ -279,3 +280,97 @@ def test_constraint_matrix_layout_and_in_place_ltv_update(ur5_mpc, rng, limits):
     assert M.shape == (r, nX + N * nu + nS)
     np.testing.assert_array_equal(M, expected)
     assert nnz == (N + 1) * nx + N * (nx * nx + nx * nu) + N * nu + (5 * nS if nS else (N * nx if limits else 0))
+
+
+# ------------------------------------------------------ memory and workspace
+def _closed_loop(mpc, dyn, x, steps, xs_ref, us_ref, *, memory=None, workspace=None):
+    """(us [steps, nu], iterations [steps], memory) of ``steps`` MPC steps on the model."""
+    us, iters = [], []
+    memory = mpc.initial_memory() if memory is None else memory
+    workspace = mpc.make_workspace() if workspace is None else workspace
+    for _ in range(steps):
+        u, info, memory = mpc.update(memory, x, xs_ref, us_ref, workspace=workspace)
+        us.append(u)
+        iters.append(info.iterations)
+        x = dyn.step(x, u)
+    return np.array(us), np.array(iters), memory
+
+
+def test_two_runs_interleaved_each_with_its_workspace_equal_fresh_runs(ur5_mpc):
+    """The step is a function of the memory: two runs of one MPC, stepped
+    alternately, each give what a fresh MPC gives, bit for bit."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    kw = dict(N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    xs_ref, us_ref = np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))
+    starts = [x_g + np.r_[0.3 * np.ones(6), np.zeros(6)], x_g + np.r_[-0.2 * np.ones(6), 0.5 * np.ones(6)]]
+    fresh = [_closed_loop(MPC(dyn, **kw), dyn, x, 30, xs_ref, us_ref)[0] for x in starts]
+    mpc = MPC(dyn, **kw)
+    runs = [{"x": x, "memory": mpc.initial_memory(), "workspace": mpc.make_workspace(), "us": []} for x in starts]
+    for _ in range(30):
+        for run in runs:
+            u, _, run["memory"] = mpc.update(run["memory"], run["x"], xs_ref, us_ref, workspace=run["workspace"])
+            run["us"].append(u)
+            run["x"] = dyn.step(run["x"], u)
+    for run, expected in zip(runs, fresh):
+        np.testing.assert_array_equal(np.array(run["us"]), expected)
+
+
+def test_control_after_reset_equals_a_fresh_mpc(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    kw = dict(N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    xs_ref, us_ref = np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))
+    x0 = x_g + np.r_[0.3 * np.ones(6), np.zeros(6)]
+
+    def run(mpc):
+        x, us = x0.copy(), []
+        for _ in range(20):
+            u, _ = mpc.control(x, xs_ref, us_ref)
+            us.append(u)
+            x = dyn.step(x, u)
+        return np.array(us)
+
+    mpc = MPC(dyn, **kw)
+    first = run(mpc)
+    assert mpc.memory.solved
+    mpc.reset()
+    assert not mpc.memory.solved
+    np.testing.assert_array_equal(run(mpc), first)
+    np.testing.assert_array_equal(run(MPC(dyn, **kw)), first)
+
+
+def test_memory_packs_into_one_vector_and_back(ur5_mpc):
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=5, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    _, _, memory = _closed_loop(mpc, dyn, x_g + 0.1, 3, np.tile(x_g, (6, 1)), np.tile(u_g, (5, 1)))
+    v = mpc.pack_memory(memory)
+    assert v.shape == (mpc.memory_size,) == (2 + mpc.nz + mpc.n_con + 6 * 12 + 5 * 6,)
+    back = mpc.unpack_memory(v)
+    assert back.solved and back.rho == memory.rho
+    for name in ("z", "y", "xbar", "ubar"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(memory, name), err_msg=name)
+    with pytest.raises(ShapeError, match=rf"memory: expected \({mpc.memory_size},\), got \(3,\)"):
+        mpc.unpack_memory(np.zeros(3))
+
+
+def test_a_workspace_handed_another_runs_memory_is_set_up_from_it(ur5_mpc):
+    """OSQP's adaptive rho is part of the memory.  A workspace that did not
+    produce the memory it is given is set up again, with that memory's rho
+    and dual solution: the run goes on as in its own workspace (to OSQP's
+    tolerance), never from the other run's solver state."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    mpc = MPC(dyn, N=10, Q=1e3 * Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    xs_ref, us_ref = np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))
+    x0 = x_g + np.r_[0.4 * np.ones(6), np.zeros(6)]
+    us, _, memory = _closed_loop(mpc, dyn, x0, 40, xs_ref, us_ref)
+    assert memory.rho != mpc.initial_memory().rho, "adaptive rho should have moved in this run"
+    # Stop after 20 steps, continue in a workspace that served another run.
+    half = _closed_loop(mpc, dyn, x0, 20, xs_ref, us_ref)[2]
+    x = x0.copy()
+    for u in us[:20]:
+        x = dyn.step(x, u)
+    other = mpc.make_workspace()
+    _closed_loop(mpc, dyn, x_g - 0.3, 5, xs_ref, us_ref, workspace=other)
+    other.follow(half)
+    assert other.memory is half and other.solver._solver.get_settings().rho == half.rho
+    rest, _, _ = _closed_loop(mpc, dyn, x, 20, xs_ref, us_ref, memory=half, workspace=other)
+    np.testing.assert_allclose(rest, us[20:], rtol=0, atol=1e-4 * np.max(arm.torque_limits))

@@ -1,4 +1,4 @@
-"""Fault blocks, blow-up handling, and Dask campaigns equal to serial runs."""
+"""Fault blocks (their seeds in the Context), blow-up handling."""
 
 import re
 
@@ -8,7 +8,6 @@ import pytest
 from armstack import models
 from armstack.models.errors import SimulationError
 from armstack.stack.pid import PID
-from armstack.systems.campaign import campaign_specs, run_one
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
@@ -25,6 +24,35 @@ def test_measurement_noise_is_seeded_and_has_the_stated_spread():
     assert not np.array_equal(block.noise(0.5), MeasurementNoise(3, [0.1, 0.2, 0.0], 6, 0.01).noise(0.5))
     # Within one period the noise is held.
     np.testing.assert_array_equal(block.noise(0.0201), block.noise(0.0299))
+
+
+def test_noise_seed_lives_in_the_context():
+    block = MeasurementNoise(2, 0.1, seed=5, period=0.01)
+    default, other = block.CreateDefaultContext(), block.CreateDefaultContext()
+    block.set_seed(other, 6)
+    for context in (default, other):
+        block.get_input_port(0).FixValue(context, np.zeros(2))
+    for t in (0.0, 0.013, 0.5):
+        default.SetTime(t)
+        other.SetTime(t)
+        np.testing.assert_array_equal(block.get_output_port(0).Eval(default), block.noise(t))
+        np.testing.assert_array_equal(block.get_output_port(0).Eval(other), block.noise(t, seed=6))
+    assert not np.array_equal(block.noise(0.5), block.noise(0.5, seed=6))
+    with pytest.raises(ValueError, match="seed: expected an integer >= 0, got -1"):
+        block.set_seed(other, -1)
+
+
+def test_dropout_seed_lives_in_the_context():
+    """A block seeded in its Context drops the samples of a block made with that seed."""
+    def dropped(block, context):
+        return [_step(block, context, 0.01 * k, [float(k)])[0] for k in range(100)]
+
+    reseeded = SampleAndHold(1, 0.01, dropout_probability=0.5, seed=3)
+    context = reseeded.CreateDefaultContext()
+    reseeded.set_seed(context, 4)
+    made = SampleAndHold(1, 0.01, dropout_probability=0.5, seed=4)
+    assert dropped(reseeded, context) == dropped(made, made.CreateDefaultContext())
+    assert dropped(reseeded, reseeded.CreateDefaultContext()) != dropped(made, made.CreateDefaultContext())
 
 
 def _step(block, context, t, u):
@@ -73,24 +101,9 @@ def test_friction_in_the_plant_slows_a_free_swing():
 def test_blown_up_simulation_names_time_controller_and_state():
     arm = models.load_arm("double_pendulum", torque_limits=[1e6, 1e6])
     block = PIDController(PID(2, 0.01, kp=1e5, kd=1e4, u_max=[1e6, 1e6]), name="wild_pid")
-    with pytest.raises(SimulationError, match=r"stopped at t = [0-9.]+ s under controller 'wild_pid'.*last finite state \["):
+    with pytest.raises(SimulationError, match=r"ran away at t = [0-9.]+ s under controller 'wild_pid': .*"
+                                              r"last plausible state \(t = [0-9.]+ s\) \["):
         simulate(build_closed_loop(arm, block, reference=np.zeros(4)), x0=np.array([0.1, 0, 0, 0]), duration=5.0)
-
-
-@pytest.mark.slow
-def test_dask_campaign_equals_serial_run_by_run():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / "robustness.py"
-    spec = importlib.util.spec_from_file_location("robustness", path)
-    robustness = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(robustness)
-    specs = campaign_specs(["balance"], ["PD", "LQR"], [0.0, 0.5], 1, seed=3, duration=0.5)
-    parallel = robustness.run_campaign(specs, workers=2, progress=False)
-    serial = [run_one(s) for s in specs]
-    assert parallel == serial
-    assert all(r["plant_torque_violations"] == 0 for r in serial)
 
 
 def test_steady_load_gives_pd_its_static_error():

@@ -21,14 +21,17 @@ def test_block_ports_and_diagnostics(arms):
     arm = arms["ur5"]
     mpc = make(arm, arm.reference_q)
     block = MPCController(mpc)
-    assert block.get_output_port(0).get_name() == "torque"
-    assert block.get_output_port(1).get_name() == "diagnostics"
+    names = [block.get_output_port(i).get_name() for i in range(block.num_output_ports())]
+    assert names == ["torque", "compute_time", "diagnostics", "desired_state"]
+    assert block.get_diagnostics_output_port().get_name() == "diagnostics"
     context = block.CreateDefaultContext()
+    assert np.all(np.isnan(block.get_diagnostics_output_port().Eval(context))), "no sample yet"
     x = np.r_[arm.reference_q + 0.5, np.zeros(6)]
-    block.get_input_port(0).FixValue(context, x)
+    block.get_state_input_port().FixValue(context, x)
     context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
-    u = block.get_output_port(0).Eval(context)
-    solved, iters, solve_time, fallback, active = block.get_output_port(1).Eval(context)
+    u = block.get_torque_output_port().Eval(context)
+    assert block.get_compute_time_output_port().Eval(context)[0] > 0
+    solved, iters, solve_time, fallback, active = block.get_diagnostics_output_port().Eval(context)
     assert solved == 1 and iters > 0 and solve_time > 0 and fallback == 0 and active == 1
     assert np.all(np.abs(u) <= arm.torque_limits)
 
@@ -42,5 +45,8 @@ def test_mpc_reaches_within_limits_on_plant(arms, rng, name):
     trace = simulate(build_closed_loop(arm, block), x0=np.r_[arm.reference_q, np.zeros(arm.nv)], duration=2.0)
     assert np.max(np.abs(trace.x[-1, : arm.nq] - q_goal)) < 1e-3
     assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9), "MPC must never command beyond the limits"
-    assert any(info.bound_active for _, info in block.log), "the reach should use the full torque"
-    assert not any(info.fallback for _, info in block.log)
+    diagnostics = trace.diagnostics["mpc"]  # one row per sample: 2 s at 100 Hz
+    assert diagnostics.shape == (200, 5) and trace.compute_time["mpc"].shape == (200,)
+    solved, _, _, fallback, bound_active = diagnostics.T
+    assert np.any(bound_active == 1), "the reach should use the full torque"
+    assert np.all(solved == 1) and not np.any(fallback)

@@ -148,9 +148,18 @@ class _FakeVisualizer:
         self.calls.append("PublishRecording")
 
 
+def _animated_page(body="x" * 100_000, frames=3):
+    """A page shaped as Meshcat's ``StaticHtml``: a "set_animation" command (as
+    a base64 msgpack blob) with one track of ``frames`` keys."""
+    import base64
+
+    command = b"\x83\xa4type\xadset_animation\xaaanimations\x91" + b"\xa4keys" + b"\x82\xa4time\x00" * frames
+    return f'<html>{body}<script>fetch("data:application/octet-binary;base64,{base64.b64encode(command).decode()}")</script></html>'
+
+
 class _FakeMeshcat:
-    def __init__(self, html="<html>" + "x" * 100_000 + "</html>"):
-        self.html = html
+    def __init__(self, html=None):
+        self.html = _animated_page() if html is None else html
 
     def StaticHtml(self):
         return self.html
@@ -158,9 +167,10 @@ class _FakeMeshcat:
 
 def test_write_replay_stops_publishes_and_creates_folders(tmp_path):
     visualizer = _FakeVisualizer()
-    path = write_replay(_FakeMeshcat("<html>ok</html>"), visualizer, tmp_path / "a" / "b" / "r.html")
+    page = _animated_page("ok")
+    path = write_replay(_FakeMeshcat(page), visualizer, tmp_path / "a" / "b" / "r.html")
     assert visualizer.calls == ["StopRecording", "PublishRecording"]
-    assert path == tmp_path / "a" / "b" / "r.html" and path.read_text() == "<html>ok</html>"
+    assert path == tmp_path / "a" / "b" / "r.html" and path.read_text() == page
     assert sorted(p.name for p in path.parent.iterdir()) == ["r.html"], "temporary file left"
     assert path.stat().st_mode & 0o777 == 0o644
 
@@ -242,6 +252,117 @@ def test_replay_is_small_and_self_contained(name, arms, meshcat, tmp_path, cache
     commands = b"".join(base64.b64decode(c) for c in re.findall(r'"data:[^;"]*;base64,([^"]*)"', html))
     assert b"set_animation" in commands, f"{name}: no recorded animation"
     assert b"/drake/visualizer/" in commands and commands.count(b"meshfile") >= 2, f"{name}: no arm meshes"
+
+
+# ------------------------------------------------------- replays without a recipe
+def _falling_loop(arm, meshcat):
+    """The arm under a zero-gain PD (it falls), built with ``meshcat``."""
+    from armstack.stack.pid import PID
+    from armstack.systems.controllers import PIDController
+    from armstack.systems.diagram import build_closed_loop
+
+    block = PIDController(PID.for_arm(arm, 0.01, kp=0.0, kd=0.0, gravity_compensation=False))
+    return build_closed_loop(arm, block, reference=np.zeros(arm.nq + arm.nv), meshcat=meshcat)
+
+
+def _camera_target(html):
+    msgpack = pytest.importorskip("msgpack")
+    for blob in re.findall(r"base64,([A-Za-z0-9+/=]+)", html):
+        raw = base64.b64decode(blob)
+        if b"set_target" in raw[:32]:
+            return np.array(msgpack.unpackb(raw, strict_map_key=False)["value"])
+    return None
+
+
+def test_closed_loop_with_meshcat_frames_the_arm_and_records_each_run(arms, tmp_path):
+    from armstack.systems.diagram import simulate
+    from armstack.systems.replay import recorded_frames
+
+    arm = arms["double_pendulum"]
+    meshcat = make_meshcat()  # a fresh scene: no camera target yet
+    assert _camera_target(meshcat.StaticHtml()) is None
+    loop = _falling_loop(arm, meshcat)
+    _, p_WT = camera_pose(arm)
+    # Meshcat's scene is y-up: the target (x, y, z) of Drake's z-up world is sent as (x, z, -y).
+    np.testing.assert_allclose(_camera_target(meshcat.StaticHtml()), [p_WT[0], p_WT[2], -p_WT[1]])
+    x0 = np.r_[0.3, 0.0, 0.0, 0.0]
+    frames = []
+    for k, duration in enumerate((2 * DURATION, DURATION)):  # a long run, then a short one
+        simulate(loop, x0=x0, duration=duration, html=tmp_path / f"run{k}.html")
+        frames.append(recorded_frames((tmp_path / f"run{k}.html").read_text()))
+    assert frames[0] >= 2 * DURATION * 64 and DURATION * 64 <= frames[1] < frames[0], (
+        f"frames per replay {frames}: each replay should hold its own run only")
+
+
+def test_a_built_loop_records_under_a_users_own_simulator(arms, tmp_path):
+    from pydrake.systems.analysis import Simulator
+
+    from armstack.systems.replay import recorded_frames
+
+    arm = arms["double_pendulum"]
+    meshcat = make_meshcat()
+    loop = _falling_loop(arm, meshcat)
+    simulator = Simulator(loop.diagram)
+    loop.plant.SetPositions(loop.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), [0.3, 0.0])
+    simulator.AdvanceTo(DURATION)
+    path = write_replay(meshcat, loop.visualizer, tmp_path / "own.html")
+    assert recorded_frames(path.read_text()) >= DURATION * 64
+
+
+def _own_diagram(arm, meshcat, cache_dir, *, recorder):
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from armstack.systems.replay import add_replay_recorder
+
+    builder = DiagramBuilder()
+    handles = add_arm_plant(builder, arm, cache_dir=cache_dir)
+    if recorder:
+        visualizer = add_replay_recorder(builder, handles.scene_graph, meshcat, arm=arm)
+    else:
+        visualizer = add_meshcat_visualizer(builder, handles.scene_graph, meshcat)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    plant_context = handles.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    handles.plant.get_actuation_input_port().FixValue(plant_context, np.zeros(arm.nu))
+    handles.plant.SetPositions(plant_context, arm.reference_q + 0.1)
+    simulator.AdvanceTo(DURATION)
+    return visualizer
+
+
+def test_a_users_own_diagram_records_with_one_call_before_build(arms, tmp_path, cache_dir):
+    from armstack.systems.replay import recorded_frames
+
+    arm = arms["double_pendulum"]
+    meshcat = make_meshcat()
+    visualizer = _own_diagram(arm, meshcat, cache_dir, recorder=True)
+    path = write_replay(meshcat, visualizer, tmp_path / "two_lines.html")
+    assert recorded_frames(path.read_text()) >= DURATION * 64
+    assert _camera_target(path.read_text()) is not None
+
+
+def test_write_replay_refuses_a_recording_without_frames(arms, tmp_path, cache_dir):
+    from armstack.models.errors import SimulationError
+
+    arm = arms["double_pendulum"]
+    meshcat = make_meshcat()
+    visualizer = _own_diagram(arm, meshcat, cache_dir, recorder=False)  # never started recording
+    path = tmp_path / "still.html"
+    with pytest.raises(SimulationError, match=r"write_replay: the recording has no frames, so .*still\.html.* "
+                                              r"expected start_recording\(visualizer\) before simulating"):
+        write_replay(meshcat, visualizer, path)
+    assert not path.exists()
+
+
+def test_visualizers_of_two_scene_graphs_get_their_own_names(arms, cache_dir, meshcat):
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    first = add_arm_plant(builder, arms["double_pendulum"], cache_dir=cache_dir)
+    second = add_arm_plant(builder, arms["double_pendulum"], cache_dir=cache_dir)
+    names = [add_meshcat_visualizer(builder, h.scene_graph, meshcat).get_name() for h in (first, second)]
+    assert names == ["visualizer", "visualizer_2"]
+    builder.Build()
 
 
 # ------------------------------------------------------------------ Chromium

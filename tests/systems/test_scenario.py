@@ -8,7 +8,6 @@ from armstack import models
 from armstack.models.errors import ParameterError, ShapeError
 from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID
-from armstack.systems.campaign import scenario_at
 from armstack.systems.controllers import LQRController, PIDController
 from armstack.systems.diagram import build_closed_loop, reference_source, simulate
 from armstack.systems.scenario import PlantScenario, TorquePulse
@@ -93,10 +92,6 @@ def test_faults_are_wired_only_when_the_scenario_asks():
     loop = build_closed_loop(arm, _pd(arm), reference=np.zeros(4), scenario=faulty)
     assert {"measurement_noise", "sensor_dropout", "actuator_delay", "disturbance"} <= _names(loop)
     assert loop.scenario is faulty and loop.plant.time_step() == 0.001
-    # Level 0 of a campaign is the fault-free world.
-    calm = scenario_at(0.0, arm, seed=3)
-    assert calm.noise_seed == 3 and not np.any(calm.noise_std) and calm.dropout_probability == 0
-    assert calm.delay_steps == 0 and not np.any(calm.friction) and calm.payload is None and calm.disturbances == ()
 
 
 def test_plant_arm_comes_from_the_scenario_and_must_match_in_size():

@@ -1,5 +1,9 @@
-"""Shared pieces of the scripted arm tasks: loading, building and running a
-closed loop with optional replay, and collecting its metrics."""
+"""Shared pieces of the scripted arm tasks: loading an arm, building and
+running one closed loop with an optional replay, and collecting its metrics.
+
+A task that runs the same loop many times (a grid of starts, seeds) builds it
+once and runs it with ``experiments.sweeps.run``.
+"""
 
 from __future__ import annotations
 

@@ -3,6 +3,9 @@
 Every task writes ``out/NAME.html`` (Meshcat replay), ``out/NAME.png`` (plot)
 and ``out/NAME.json`` (metrics) by default; each path can be changed or turned
 off, and every path is checked for writability before anything runs.
+
+Nothing here loads pydrake: matplotlib is imported when a plot is drawn, and
+traces are read through their fields (``systems.diagram.Trace``).
 """
 
 from __future__ import annotations
@@ -14,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from armstack.experiments import cli
 from armstack.models.errors import OutputPathError
-from armstack.systems import cli
-from armstack.systems.files import atomic_write, atomic_write_text, check_writable
+from armstack.models.files import atomic_write, atomic_write_text, check_writable
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5") -> None:
@@ -31,9 +34,10 @@ def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str
 
 
 def task_outputs(parser: argparse.ArgumentParser, args) -> dict:
-    """The requested outputs {"html"|"plot"|"json": path}, each checked for
-    writability up front; a bad path is a usage error (exit 2, no traceback)."""
-    outputs = {k: getattr(args, k) for k in ("html", "plot", "json") if getattr(args, k, "")}
+    """The requested outputs {"html"|"plot"|"json"|"md": path} (those of the
+    task's options that are set), each checked for writability up front; a
+    bad path is a usage error (exit 2, no traceback)."""
+    outputs = {k: getattr(args, k) for k in ("html", "plot", "json", "md") if getattr(args, k, "")}
     for path in outputs.values():
         try:
             check_writable(path)
@@ -150,14 +154,17 @@ def update_index(paths) -> Path | None:
     return atomic_write_text(folder / "index.html", page)
 
 
-def finish_task(outputs: dict, summary: dict, *, plot=None, lines=()) -> dict:
-    """The end of every task: write the plot (``plot(path)``) and the JSON
-    summary where requested, print the result lines, refresh ``index.html``
-    and print where everything went.  Returns ``summary``."""
+def finish_task(outputs: dict, summary: dict, *, plot=None, lines=(), table: str | None = None) -> dict:
+    """The end of every task: write the plot (``plot(path)``), the JSON
+    summary and the markdown ``table`` where requested, print the result
+    lines, refresh ``index.html`` and print where everything went.  Returns
+    ``summary``."""
     if plot is not None and "plot" in outputs:
         plot(outputs["plot"])
     if "json" in outputs:
         write_json(outputs["json"], summary)
+    if table is not None and "md" in outputs:
+        atomic_write_text(outputs["md"], table)
     for line in lines:
         print(line)
     update_index(outputs.values())

@@ -12,7 +12,8 @@ are not passed through ``type=``; they are the script's own choice.
 
 The module itself needs only ``argparse`` and ``math`` (no pydrake, no numpy):
 ``scripts/crocoddyl_reference.py`` loads it by file path in Crocoddyl's own
-environment, where armstack is not installed.
+environment, where armstack is not installed, and scripts that never build a
+Drake diagram (``bench_models.py``, ``solve.py``) use it without loading pydrake.
 """
 
 from __future__ import annotations

@@ -1,25 +1,36 @@
 """Monte-Carlo robustness runs: one closed loop per (task, controller, fault
-level, seed), a pure function of its description so that it gives the same
-result wherever it runs (a Dask worker or this process); each run's spec maps
-to a ``PlantScenario`` (``scenario_at``); ``run_campaign`` runs them all, on a
-Dask cluster or serially."""
+level) cell, run once per seed.
+
+A run is a pure function of its description (``campaign_specs``): the same
+result wherever it runs, a Dask worker or this process.  Each run's spec maps
+to a ``PlantScenario`` (``scenario_at``); the runs of a cell share everything
+but their seed and start, so the cell's loop is built once per process
+(``cell_loop``) and each run gets a fresh Context with its own noise seed
+(``experiments.sweeps``: pydrake 1.51 never frees a discarded loop, so a loop
+per run would grow the process by about 1 MiB a run).  ``run_campaign`` runs
+the cells on a Dask cluster, one task per cell (or per ``batch`` runs of
+it), or serially; the results come back in spec order.
+"""
 
 from __future__ import annotations
+
+from functools import cache
 
 import numpy as np
 from tqdm import tqdm
 
 from armstack import models
-from armstack.models.errors import SchedulerError, SimulationError
-from armstack.stack.lqr import Stabiliser, tvlqr
-from armstack.stack.mpc import MPC
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.scenario import PlantScenario, TorquePulse
+from armstack.experiments import catalogue
+from armstack.experiments.sweeps import run
+from armstack.models.errors import SchedulerError, SimulationError, UnknownNameError
+from armstack.systems.diagram import build_closed_loop
+from armstack.systems.scenario import PlantScenario
 
 CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
 TASKS = {"hold": "ur5", "balance": "double_pendulum"}
+#: The catalogue's tuning of each task.
+TUNINGS = {"hold": catalogue.ARM_HOLD, "balance": catalogue.PENDULUM}
+LOG_PERIOD = 0.005  # s
 
 
 def scenario_at(level: float, arm, seed: int) -> PlantScenario:
@@ -29,8 +40,7 @@ def scenario_at(level: float, arm, seed: int) -> PlantScenario:
     the limits, all scaled by level; noise and dropout streams seeded by ``seed``."""
     nq = arm.nq
     std = level * np.r_[1e-3 * np.ones(nq), 1e-2 * np.ones(arm.nv)]
-    signs = np.where(np.arange(arm.nv) % 2 == 0, 1.0, -1.0)
-    pulse = TorquePulse(0.5, 0.1, tuple(level * 0.3 * arm.torque_limits * signs))
+    pulse = catalogue.torque_pulse(arm, level * 0.3)
     payload = (2.0 * level, (0.0, 0.0, 0.0)) if level > 0 and arm.name != "double_pendulum" else None
     return PlantScenario(noise_std=tuple(std), noise_seed=seed, dropout_probability=0.2 * level,
                          delay_steps=int(round(2 * level)),
@@ -38,27 +48,39 @@ def scenario_at(level: float, arm, seed: int) -> PlantScenario:
                          payload=payload, disturbances=(pulse,) if level > 0 else ())
 
 
-def _controller(name: str, arm, x_goal):
-    """The block ``name`` holding x_goal, and the reference it needs (or None)."""
-    x_g, u_g = arm.equilibrium(x_goal[: arm.nq])
-    if arm.name == "double_pendulum":
-        Q, R, dt = np.diag([10.0, 10.0, 1.0, 1.0]), 0.1 * np.eye(2), 0.01
-        omega = 15.0
-    else:
-        Q, R, dt = np.diag(np.r_[1e4 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)]), 1e-2 * np.eye(arm.nu), 0.001
-        omega = 30.0
-    if name == "PD":
-        kp, _, kd = gains_for_bandwidth(arm, x_g[: arm.nq], omega=omega)
-        return PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd)), x_g
-    if name == "LQR":
-        return LQRController(Stabiliser(arm.discretize(dt), x_g, u_g, Q, R)), None
-    if name == "MPC":
-        return MPCController(MPC(arm.discretize(0.01), N=20, Q=Q, R=R, x_goal=x_g, u_goal=u_g)), None
-    if name == "iLQR+TVLQR":
-        N, dyn = 300, arm.discretize(0.01)
-        policy = tvlqr(dyn, np.tile(x_g, (N + 1, 1)), np.tile(u_g, (N, 1)), Q * dyn.dt, R * dyn.dt, 10 * Q)
-        return TrackingController(policy, period=dt), None
-    raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+def _check(task: str, controller: str) -> None:
+    if task not in TASKS:
+        raise UnknownNameError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    if controller not in CONTROLLERS:
+        raise UnknownNameError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")
+
+
+@cache
+def task_arm(task: str):
+    """The arm of ``task`` (the pendulum with 0.3 N·m limits), loaded once per process."""
+    return models.load_arm(TASKS[task], torque_limits=[0.3, 0.3] if task == "balance" else None)
+
+
+def task_goal(task: str) -> np.ndarray:
+    """[nx] the state ``task`` holds: upright for the pendulum, the arm's reference posture."""
+    arm = task_arm(task)
+    q_goal = np.zeros(2) if task == "balance" else arm.reference_q
+    return np.r_[q_goal, np.zeros(arm.nv)]
+
+
+@cache
+def cell_loop(task: str, controller: str, level: float):
+    """The closed loop of a campaign cell, built once per process and kept
+    (a discarded loop would not be freed).  Its noise seed is set per run."""
+    _check(task, controller)
+    arm = task_arm(task)
+    block, reference = catalogue.blocks_for(arm, task_goal(task), TUNINGS[task], names=(controller,))[controller]
+    return build_closed_loop(arm, block, scenario=scenario_at(level, arm, seed=0), reference=reference,
+                             log_period=LOG_PERIOD)
+
+
+def _cell(spec: dict) -> tuple:
+    return spec["task"], spec["controller"], float(spec["level"])
 
 
 def run_one(spec: dict) -> dict:
@@ -67,20 +89,17 @@ def run_one(spec: dict) -> dict:
     Returns a dict of plain floats/bools: success, worst and final error,
     torque-limit violations at the plant, blow-up message (if any).
     """
-    task, name, level, seed = spec["task"], spec["controller"], float(spec["level"]), int(spec["seed"])
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
-    arm = models.load_arm(TASKS[task], torque_limits=[0.3, 0.3] if task == "balance" else None)
-    q_goal = np.zeros(2) if task == "balance" else arm.reference_q
-    x_goal = np.r_[q_goal, np.zeros(arm.nv)]
+    task, name, level = _cell(spec)
+    seed = int(spec["seed"])
+    _check(task, name)
+    arm, x_goal = task_arm(task), task_goal(task)
+    q_goal = x_goal[: arm.nq]
     rng = np.random.default_rng([seed, 1])
     x0 = x_goal + np.r_[(0.1 if task == "balance" else 0.05) * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
-    block, x_ref = _controller(name, arm, x_goal)
+    loop = cell_loop(task, name, level)
     out = dict(spec)
     try:
-        loop = build_closed_loop(arm, block, scenario=scenario_at(level, arm, seed), reference=x_ref,
-                                 log_period=0.005)
-        trace = simulate(loop, x0=x0, duration=float(spec.get("duration", 2.0)))
+        trace = run(loop, x0=x0, duration=float(spec.get("duration", 2.0)), noise_seed=seed)
     except SimulationError as exc:
         out.update(success=False, blew_up=str(exc)[:200], worst_error_rad=float("inf"), final_error_rad=float("inf"),
                    plant_torque_violations=0, commanded_torque_violations=0)
@@ -99,6 +118,11 @@ def run_one(spec: dict) -> dict:
     return out
 
 
+def run_batch(specs) -> list[dict]:
+    """``run_one`` of each spec, in order, in this process (one Dask task)."""
+    return [run_one(s) for s in specs]
+
+
 def campaign_specs(tasks, controllers, levels, runs_per_level: int, seed: int, duration: float) -> list[dict]:
     """Every run of a campaign, each with its own seed (derived from ``seed``)."""
     specs = []
@@ -109,6 +133,16 @@ def campaign_specs(tasks, controllers, levels, runs_per_level: int, seed: int, d
                     specs.append({"task": task, "controller": name, "level": float(level),
                                   "seed": int(seed * 1_000_003 + len(specs)), "duration": float(duration)})
     return specs
+
+
+def batches(specs, batch: int | None = None) -> list[list[int]]:
+    """The indices of ``specs`` grouped by cell (first appearance order), in
+    chunks of at most ``batch`` runs (None: a whole cell per chunk)."""
+    cells: dict = {}
+    for i, spec in enumerate(specs):
+        cells.setdefault(_cell(spec), []).append(i)
+    size = batch or max((len(v) for v in cells.values()), default=1)
+    return [idx[k : k + size] for idx in cells.values() for k in range(0, len(idx), size)]
 
 
 def connect(scheduler: str, *, timeout: float = 5.0):
@@ -133,23 +167,35 @@ def connect(scheduler: str, *, timeout: float = 5.0):
 
 
 def run_campaign(specs, *, scheduler: str | None = None, workers: int = 2, serial: bool = False,
-                 progress: bool = True, timeout: float = 5.0) -> list[dict]:
+                 progress: bool = True, timeout: float = 5.0, batch: int | None = None) -> list[dict]:
     """Results of ``run_one`` for every spec, in spec order.
 
     Args:
         specs: run descriptions (``campaign_specs``).
         scheduler: address of a running Dask scheduler; None starts a local
-            cluster of ``workers`` processes on 127.0.0.1.
+            cluster of ``workers`` processes on 127.0.0.1 (they exit, and
+            give back the memory of their loops, when the campaign ends).
         workers: local cluster worker processes.
         serial: run in this process, without Dask.
-        progress: show a progress bar.
+        progress: show a progress bar (over runs).
         timeout: seconds to wait for ``scheduler`` to answer.
+        batch: runs per Dask task (None: one task per cell); each task builds
+            its cell's loop at most once per worker process.
 
     Raises:
         SchedulerError: ``scheduler`` cannot be reached (see ``connect``).
     """
+    specs = list(specs)
+    groups = batches(specs, batch)
+    results = [None] * len(specs)
+    bar = tqdm(total=len(specs), desc="runs", disable=None if progress else True)
     if serial:
-        return [run_one(s) for s in tqdm(specs, desc="runs", disable=None if progress else True)]
+        for idx in groups:
+            for i, r in zip(idx, run_batch([specs[i] for i in idx])):
+                results[i] = r
+            bar.update(len(idx))
+        bar.close()
+        return results
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -160,14 +206,16 @@ def run_campaign(specs, *, scheduler: str | None = None, workers: int = 2, seria
     else:
         client = connect(scheduler, timeout=timeout)
     try:
-        futures = client.map(run_one, specs, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results = [None] * len(specs)
-        done = as_completed(futures)
-        for fut in tqdm(done, total=len(futures), desc="runs", disable=None if progress else True):
-            results[index[fut.key]] = fut.result()
+        futures = [client.submit(run_batch, [specs[i] for i in idx], pure=False) for idx in groups]
+        index = {f.key: idx for f, idx in zip(futures, groups)}
+        for fut in as_completed(futures):
+            idx = index[fut.key]
+            for i, r in zip(idx, fut.result()):
+                results[i] = r
+            bar.update(len(idx))
         return results
     finally:
+        bar.close()
         client.close()
         if cluster is not None:
             cluster.close()
