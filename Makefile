@@ -1,12 +1,13 @@
 # armstack: two commands set up everything on a fresh machine.
-#   make demo   create .venv if missing, install, run the default task -> out/
+#   make demo   create .venv if missing, install, summarise the UR5 model, run the
+#               double-pendulum swing-up -> out/ (see out/index.html)
 #   make test   same venv, run the whole test suite
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.armstack-installed
 
-.PHONY: demo test install browser bench lint crocoddyl-venv clean
+.PHONY: demo test install browser bench lint readme crocoddyl-venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -26,6 +27,7 @@ browser:
 	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
 
 demo: install
+	$(PY) scripts/demo.py
 	$(PY) scripts/swingup.py
 
 test: install browser
@@ -43,6 +45,13 @@ crocoddyl-venv:
 	test -x .venv-crocoddyl/bin/python || $(PYTHON) -m venv .venv-crocoddyl
 	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
 	  "example-robot-data-loaders==5.0.0" numpy
+
+# Regenerate the README's comparison tables and docs/compare.png, and the
+# swing-up plot, at the committed seeds and options (rerun after solver changes;
+# tests/scripts/test_readme.py checks the tables against the scripts).
+readme: install
+	$(PY) scripts/compare.py --readme --no-progress
+	$(PY) scripts/swingup.py --no-progress --html "" --json "" --plot docs/swingup_plot.png
 
 lint: install
 	$(PY) -m ruff check armstack models stack systems experiments scripts tests

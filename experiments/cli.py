@@ -22,7 +22,7 @@ import argparse
 import math
 from dataclasses import dataclass
 
-__all__ = ["NumberArg", "finite_float", "fraction", "int_range", "positive_float", "seed"]
+__all__ = ["HelpFormatter", "NumberArg", "finite_float", "fraction", "int_range", "positive_float", "seed"]
 
 
 def _g(x) -> str:
@@ -98,3 +98,8 @@ def int_range(lo: int | None = None, hi: int | None = None) -> NumberArg:
 
 #: A random seed: numpy's ``default_rng`` takes any integer >= 0.
 seed = int_range(0)
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help with the module docstring kept as written and every option's
+    default shown: ``ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)``."""

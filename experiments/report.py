@@ -1,8 +1,11 @@
 """Outputs of scripted tasks: argument plumbing, atomic JSON, plots.
 
-Every task writes ``out/NAME.html`` (Meshcat replay), ``out/NAME.png`` (plot)
-and ``out/NAME.json`` (metrics) by default; each path can be changed or turned
-off, and every path is checked for writability before anything runs.
+Every task writes ``out/TASK_ROBOT_VARIANT.html`` (Meshcat replay), ``.png``
+(plot) and ``.json`` (metrics) by default; each path can be changed or turned
+off, every path is checked for writability before anything runs, and two
+outputs of one run may not share a path.  Every task ends in ``finish_task``,
+which states its success criterion, records ``reached`` beside the solvers'
+``converged`` and exits with status 1 when the goal was missed.
 
 Nothing here loads pydrake: matplotlib is imported when a plot is drawn, and
 traces are read through their fields (``systems.diagram.Trace``).
@@ -22,27 +25,83 @@ from armstack.models.errors import OutputPathError
 from armstack.models.files import atomic_write, atomic_write_text, check_writable
 
 
-def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5") -> None:
-    """The options every task shares: --robot (unless robot is None), --html,
-    --plot, --json, --seed."""
+#: Marks an ``index.html`` as written by armstack; any other index is left alone.
+INDEX_MARK = '<meta name="generator" content="armstack">'
+
+_EXT = {"html": "html", "plot": "png", "json": "json", "md": "md"}
+_WHAT = {"html": "Meshcat replay", "plot": "plot", "json": "metrics", "md": "markdown table"}
+
+
+def add_output_arguments(parser: argparse.ArgumentParser, kinds=("html", "plot", "json")) -> None:
+    """--html/--plot/--json/--md (those in ``kinds``).  The default 'auto' is
+    ``out/TASK_ROBOT_VARIANT.EXT`` (see ``task_outputs``); '' writes none."""
+    for kind in kinds:
+        parser.add_argument(f"--{kind}", default="auto",
+                            help=f"{_WHAT[kind]} path; 'auto': out/TASK_ROBOT_VARIANT.{_EXT[kind]}, '' for none")
+
+
+def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5",
+                       kinds=("html", "plot", "json")) -> None:
+    """The options every task shares: --robot (unless robot is None), the
+    output paths (``add_output_arguments``) and --seed."""
     if robot is not None:
-        parser.add_argument("--robot", default=robot, help=f"arm to use (default {robot})")
-    parser.add_argument("--html", default=f"out/{name}.html", help="Meshcat replay path ('' for none)")
-    parser.add_argument("--plot", default=f"out/{name}.png", help="plot path ('' for none)")
-    parser.add_argument("--json", default=f"out/{name}.json", help="metrics path ('' for none)")
+        parser.add_argument("--robot", default=robot, help="arm to use (example-robot-data name or URDF path)")
+    add_output_arguments(parser, kinds)
     parser.add_argument("--seed", type=cli.seed, default=0, help="seed of every random choice (integer >= 0)")
 
 
-def task_outputs(parser: argparse.ArgumentParser, args) -> dict:
-    """The requested outputs {"html"|"plot"|"json"|"md": path} (those of the
-    task's options that are set), each checked for writability up front; a
-    bad path is a usage error (exit 2, no traceback)."""
-    outputs = {k: getattr(args, k) for k in ("html", "plot", "json", "md") if getattr(args, k, "")}
-    for path in outputs.values():
+class Outputs(dict):
+    """{"html"|"plot"|"json"|"md": path} of one run, with the run's ``task``
+    name and its ``options`` (the parsed arguments other than the paths)."""
+
+    task: str = ""
+    options: dict = {}
+
+
+def output_stem(task: str, *parts) -> str:
+    """``task_part1_part2`` with empty parts left out and path separators and
+    spaces replaced: ``output_stem("reach", "panda", "mpc") == "reach_panda_mpc"``."""
+    clean = [str(p).replace("/", "-").replace(" ", "-").replace("+", "") for p in parts if p]
+    return "_".join([task, *clean])
+
+
+def task_outputs(parser: argparse.ArgumentParser, args, *, task: str | None = None, variant=()) -> Outputs:
+    """The requested outputs (those of the task's options that are set).
+
+    'auto' becomes ``out/TASK_ROBOT_VARIANT.EXT``: the task, the arm (an
+    ``args.robot`` given as a URDF path contributes its file stem) and the
+    ``variant`` parts (controller, planner, ...), so variants of one task
+    never overwrite each other.  Every path is checked for writability up
+    front; two outputs on one path, or an output on an ``index.html``, are
+    usage errors (exit 2, no traceback, nothing written).
+    """
+    task = task or Path(parser.prog).stem
+    robot = getattr(args, "robot", None)
+    if robot:
+        robot = Path(robot).stem if robot.endswith(".urdf") else robot
+    variant = (variant,) if isinstance(variant, str) else tuple(variant)
+    stem = output_stem(task, robot, *variant)
+    outputs = Outputs()
+    for kind in ("html", "plot", "json", "md"):
+        path = getattr(args, kind, "")
+        if path == "auto":
+            path = f"out/{stem}.{_EXT[kind]}"
+        if path:
+            outputs[kind] = path
+    seen = {}
+    for kind, path in outputs.items():
+        if Path(path).name == "index.html":
+            parser.error(f"--{kind} {path!r}: index.html is the output folder's index; expected another name")
+        key = Path(path).resolve()
+        if key in seen:
+            parser.error(f"--{seen[key]} and --{kind} both write {path!r}; expected different paths")
+        seen[key] = kind
         try:
             check_writable(path)
         except OutputPathError as exc:
             parser.error(str(exc))
+    outputs.task = task
+    outputs.options = {k: v for k, v in vars(args).items() if k not in _EXT}
     return outputs
 
 
@@ -127,10 +186,25 @@ def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "ab
     return save_figure(path, fig, dpi=90)
 
 
+def _run_of(path: Path):
+    """(task, options, written) of a metrics file written by ``finish_task``, or None."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("task"), str):
+        return None
+    return data["task"], data.get("options") or {}, data.get("reached")
+
+
 def update_index(paths) -> Path | None:
     """Rewrite ``index.html`` in the folder of ``paths`` (the outputs of the
-    run that just finished) linking every replay, plot, table and metrics file
-    there, newest first, plots shown as thumbnails."""
+    run that just finished): the runs there grouped by task, newest first,
+    each with its options, its outcome and links to its replay, plot, table
+    and metrics (plots as thumbnails), then any other files.
+
+    An ``index.html`` that armstack did not write (no ``INDEX_MARK``) is
+    never replaced: returns None and says so."""
     import html
     import time
 
@@ -138,27 +212,78 @@ def update_index(paths) -> Path | None:
     if not paths:
         return None
     folder = paths[0].parent
-    files = sorted((p for p in folder.iterdir() if p.suffix in (".html", ".png", ".json", ".md")
-                    and p.name != "index.html" and not p.name.startswith(".")),
-                   key=lambda p: p.stat().st_mtime, reverse=True)
-    rows = []
+    index = folder / "index.html"
+    if index.exists():
+        try:
+            ours = INDEX_MARK in index.read_text(errors="replace")
+        except OSError:
+            ours = False
+        if not ours:
+            print(f"left {index} alone: it was not written by armstack")
+            return None
+    files = [p for p in folder.iterdir() if p.suffix in (".html", ".png", ".json", ".md")
+             and p.name != "index.html" and not p.name.startswith(".")]
+    by_stem = {}
     for p in files:
-        when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(p.stat().st_mtime))
-        name = html.escape(p.name)
-        thumb = f'<br><a href="{name}"><img src="{name}" width="360"></a>' if p.suffix == ".png" else ""
-        kind = {".html": "replay", ".png": "plot", ".json": "metrics", ".md": "table"}[p.suffix]
-        rows.append(f'<li><a href="{name}">{name}</a> <small>({kind}, {when})</small>{thumb}</li>')
-    page = ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>armstack outputs</title></head><body>"
-            "<h1>armstack outputs</h1><p>Replays open offline (self-contained Meshcat HTML).</p><ul>"
-            + "\n".join(rows) + "</ul></body></html>\n")
-    return atomic_write_text(folder / "index.html", page)
+        by_stem.setdefault(p.stem, []).append(p)
+    tasks, other = {}, []
+    for stem, group in by_stem.items():
+        meta = next((r for r in (_run_of(p) for p in group if p.suffix == ".json") if r), None)
+        newest = max(p.stat().st_mtime for p in group)
+        if meta is None:
+            other += group
+            continue
+        tasks.setdefault(meta[0], []).append((newest, stem, meta, sorted(group, key=lambda p: p.suffix)))
+    kinds = {".html": "replay", ".png": "plot", ".json": "metrics", ".md": "table"}
+
+    def when(t):
+        return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+
+    body = []
+    for task, runs in sorted(tasks.items(), key=lambda kv: -max(r[0] for r in kv[1])):
+        body.append(f"<h2>{html.escape(task)}</h2><ul>")
+        for newest, stem, (_, options, reached), group in sorted(runs, key=lambda r: -r[0]):
+            opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items()
+                            if v not in (None, False, "") and k != "no_progress")
+            outcome = {True: "reached", False: "missed"}.get(reached, "")
+            links = " · ".join(f'<a href="{html.escape(p.name)}">{kinds[p.suffix]}</a>' for p in group)
+            thumbs = "".join(f'<br><a href="{html.escape(p.name)}"><img src="{html.escape(p.name)}" width="360"></a>'
+                             for p in group if p.suffix == ".png")
+            body.append(f"<li><b>{html.escape(stem)}</b> <small>({when(newest)}{', ' + outcome if outcome else ''})"
+                        f"</small> {links}<br><code>{html.escape(opts)}</code>{thumbs}</li>")
+        body.append("</ul>")
+    if other:
+        body.append("<h2>other files</h2><ul>")
+        for p in sorted(other, key=lambda p: -p.stat().st_mtime):
+            body.append(f'<li><a href="{html.escape(p.name)}">{html.escape(p.name)}</a> '
+                        f'<small>({when(p.stat().st_mtime)})</small></li>')
+        body.append("</ul>")
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'>{INDEX_MARK}<title>armstack outputs</title></head>"
+            "<body><h1>armstack outputs</h1><p>Runs grouped by task, newest first.  Replays open offline "
+            "(self-contained Meshcat HTML).</p>" + "\n".join(body) + "</body></html>\n")
+    return atomic_write_text(index, page)
 
 
-def finish_task(outputs: dict, summary: dict, *, plot=None, lines=(), table: str | None = None) -> dict:
-    """The end of every task: write the plot (``plot(path)``), the JSON
-    summary and the markdown ``table`` where requested, print the result
-    lines, refresh ``index.html`` and print where everything went.  Returns
-    ``summary``."""
+def torque_ok(max_u_over_limit: float, *, tol: float = 1e-9) -> bool:
+    """Whether a max |u|/limit ratio respects the limits (finite and <= 1)."""
+    return bool(np.isfinite(max_u_over_limit) and max_u_over_limit <= 1.0 + tol)
+
+
+def finish_task(outputs: dict, summary: dict, *, reached: bool, criterion: str, plot=None, lines=(),
+                table: str | None = None) -> dict:
+    """The end of every task: record whether it ``reached`` its goal against
+    the stated ``criterion`` (in the summary as ``reached`` and
+    ``criterion``, beside any solver's ``converged``), write the plot
+    (``plot(path)``), the JSON summary and the markdown ``table`` where
+    requested, print the result lines, refresh ``index.html``, print where
+    everything went and, last, whether the goal was met.
+
+    Returns ``summary`` when the goal was reached; otherwise, once everything
+    is written, exits with status 1 (usage errors exit 2, from argparse)."""
+    summary["reached"] = bool(reached)
+    summary["criterion"] = criterion
+    if getattr(outputs, "options", None) is not None:
+        summary.setdefault("options", outputs.options)
     if plot is not None and "plot" in outputs:
         plot(outputs["plot"])
     if "json" in outputs:
@@ -170,4 +295,7 @@ def finish_task(outputs: dict, summary: dict, *, plot=None, lines=(), table: str
     update_index(outputs.values())
     for kind, path in outputs.items():
         print(f"wrote {kind}: {path}")
+    print(f"{'goal reached' if reached else 'goal missed'}: {criterion}", flush=True)
+    if not reached:
+        raise SystemExit(1)
     return summary

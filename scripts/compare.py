@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -29,8 +30,9 @@ from tqdm import tqdm
 from armstack import models
 from armstack.experiments import catalogue, cli
 from armstack.experiments.catalogue import ARM, MOTION, PENDULUM, SWING, UPRIGHT, Entry
-from armstack.experiments.report import finish_task, save_figure, task_outputs
+from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
 from armstack.experiments.tasks import load_arm_or_exit
+from armstack.models.files import atomic_write_text
 from armstack.stack import metrics
 from armstack.stack.ilqr import solve
 from armstack.stack.mpc import MPC
@@ -40,6 +42,21 @@ from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.scenario import PlantScenario
 
 DT_PLAN = ARM.mpc_dt  # s: step of the iLQR plans and the MPC (100 Hz)
+README = Path(__file__).resolve().parents[1] / "README.md"
+README_BEGIN, README_END = "<!-- compare.py --readme: begin -->", "<!-- compare.py --readme: end -->"
+TASKS = ("hold_pulse", "joint_reach", "ee_reach", "sine_tracking", "pendulum")
+
+
+def readme_block(text: str) -> str:
+    """The tables between the README markers."""
+    return text[text.index(README_BEGIN) + len(README_BEGIN) : text.index(README_END)].strip()
+
+
+def update_readme(table: str, path=README) -> None:
+    """Replace the tables between the README markers by ``table``."""
+    text = Path(path).read_text()
+    i, j = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    atomic_write_text(path, text[:i] + "\n" + table.strip() + "\n" + text[j:])
 
 
 def _figures(trace, arm, block, *, q_ref, band, success) -> dict:
@@ -183,24 +200,30 @@ def markdown(results) -> str:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robot", default="ur5", help="arm for the arm tasks")
-    parser.add_argument("--tasks", nargs="+", default=["hold_pulse", "joint_reach", "ee_reach", "sine_tracking",
-                                                        "pendulum"], help="tasks to run")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
+    parser.add_argument("--robot", default="ur5", help="arm for the arm tasks (the pendulum task uses its own)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="tasks to run")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ee_reach: end-effector goal relative to its start (m)")
-    parser.add_argument("--md", default="out/compare.md", help="markdown table ('' for none)")
-    parser.add_argument("--json", default="out/compare.json", help="metrics ('' for none)")
-    parser.add_argument("--plot", default="out/compare.png", help="bar charts ('' for none)")
-    parser.add_argument("--seed", type=cli.seed, default=0)
-    parser.add_argument("--no-progress", action="store_true")
+    add_output_arguments(parser, ("md", "json", "plot"))
+    parser.add_argument("--seed", type=cli.seed, default=0, help="seed of the joint-reach goal")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--readme", action="store_true",
+                        help="regenerate the README's tables (between its markers) and docs/compare.png at the "
+                             "committed options: every task, ur5, seed 0, the default --ee-offset")
     args = parser.parse_args(argv)
-    known = ("hold_pulse", "joint_reach", "ee_reach", "sine_tracking", "pendulum")
+    known = TASKS
+    if args.readme:
+        if (list(args.tasks) != list(TASKS) or args.robot != "ur5" or args.seed != 0
+                or tuple(args.ee_offset) != (-0.2, 0.2, 0.2)):
+            parser.error("--readme regenerates the committed tables: expected the default --tasks, --robot, "
+                         "--seed and --ee-offset")
+        args.plot = "docs/compare.png"
     for t in args.tasks:
         if t not in known:
             parser.error(f"unknown task {t!r}; expected some of {', '.join(known)}")
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant="all")
     rng = np.random.default_rng(args.seed)
     runners = {
         "hold_pulse": lambda: task_hold_pulse(arm, rng),
@@ -214,7 +237,14 @@ def main(argv=None) -> dict:
         label = f"{task} ({'double_pendulum' if task == 'pendulum' else arm.name})"
         results[label] = runners[task]()
     table = markdown(results)
-    finish_task(outputs, {"robot": arm.name, "seed": args.seed, "results": results}, lines=[table],
+    if args.readme:
+        update_readme(table)
+        print(f"wrote README tables: {README}")
+    failed = [f"{task}: {name}" for task, runs in results.items() for name, m in runs.items() if not m["success"]]
+    criterion = ("every controller meets its task's criterion (column ok)" if not failed else
+                 "every controller meets its task's criterion (column ok); failed: " + ", ".join(failed))
+    finish_task(outputs, {"task": "compare", "robot": arm.name, "seed": args.seed, "results": results},
+                reached=not failed, criterion=criterion, lines=[table],
                 table="# Controller comparison\n" + table, plot=lambda path: _plot(path, results))
     return results
 
@@ -237,8 +267,13 @@ def _plot(path, results):
             ax.bar(range(len(names)), vals, color=colors)
             ax.set_xticks(range(len(names)))
             ax.set_xticklabels(names, rotation=60, ha="right", fontsize=7)
-            if log:
+            finite = [v for v in vals if v is not None and np.isfinite(v) and v > 0]
+            # Log only where the values span a decade or more: a truncated log
+            # axis makes 1.1e-3 look ten times 7e-4.
+            if log and finite and max(finite) / min(finite) >= 10:
                 ax.set_yscale("log")
+            else:
+                ax.set_ylim(bottom=0)
             if col == 0:
                 ax.set_ylabel(label)
             if row == 0:

@@ -1,8 +1,9 @@
-"""Default armstack task: load an arm and summarise its model.
+"""The first step of ``make demo`` (the swing-up, ``scripts/swingup.py``, is
+the second): load an arm and summarise its model.
 
 Prints the arm's dimensions, joint, position, velocity and torque limits, the
 gravity torque at its reference posture, and the cost of one discrete step and
-one Jacobian evaluation; writes the same summary to ``out/demo.json``.
+one Jacobian evaluation; writes the same summary to ``out/demo_ROBOT.json``.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -56,13 +58,15 @@ def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("--robot", default="ur5", help=f"arm name ({', '.join(models.registered_names())}) or URDF path")
     parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
                         help="time step of the discretised dynamics (s)")
-    parser.add_argument("--json", default="out/demo.json", help="where to write the summary")
+    parser.add_argument("--json", default="auto", help="where to write the summary; 'auto': out/demo_ROBOT.json")
     parser.add_argument("--repeats", type=cli.int_range(1), default=2000, help="calls per timing")
     args = parser.parse_args(argv)
+    if args.json == "auto":
+        args.json = f"out/demo_{Path(args.robot).stem}.json"
     try:
         check_writable(args.json)
         arm = models.load_arm(args.robot)

@@ -7,6 +7,9 @@ From --starts seeded start poses (plus one facing exactly away from the
 goal), each controller drives to --goal; writes a replay of the first start
 (one box per controller) to --html, the paths of all runs to --plot and the
 metrics (final distance, time to arrive, max |v|, |omega|) to --json.
+Reached when every controller ends within 0.05 m of the goal from every
+start, within the speed limits; otherwise the last line says "goal missed"
+and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import argparse
 import numpy as np
 
 from armstack.experiments import cli
-from armstack.experiments.report import finish_task, save_figure, task_outputs
+from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
 from armstack.models import Unicycle
 from armstack.stack.drive import DriveToGoal
 from armstack.stack.ilqr import solve
@@ -25,6 +28,9 @@ from armstack.stack.mpc import MPC
 from armstack.stack.problem import unicycle_problem
 from armstack.systems.controllers import MPCController, TrackingController
 from armstack.systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
+
+
+ARRIVE_M = 0.05  # m: distance at which the unicycle has arrived
 
 
 class GoalMPC(MPCController):
@@ -52,7 +58,7 @@ def controllers(unicycle, x0, goal, args):
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("--goal", type=cli.finite_float(), nargs=3, default=(1.5, 1.0, 0.0),
                         help="goal pose x y theta (m, m, rad)")
     parser.add_argument("--starts", type=cli.int_range(0), default=4,
@@ -61,12 +67,10 @@ def main(argv=None) -> dict:
                         help="simulated seconds per run")
     parser.add_argument("--v-max", type=cli.positive_float(), default=1.0, help="speed limit (m/s)")
     parser.add_argument("--omega-max", type=cli.positive_float(), default=2.0, help="turn-rate limit (rad/s)")
-    parser.add_argument("--html", default="out/drive.html")
-    parser.add_argument("--plot", default="out/drive.png")
-    parser.add_argument("--json", default="out/drive.json")
-    parser.add_argument("--seed", type=cli.seed, default=0)
+    add_output_arguments(parser)
+    parser.add_argument("--seed", type=cli.seed, default=0, help="seed of the random start poses")
     args = parser.parse_args(argv)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant=("unicycle", "all"))
     unicycle = Unicycle(0.05, v_max=args.v_max, omega_max=args.omega_max)
     goal = np.asarray(args.goal, dtype=float)
     rng = np.random.default_rng(args.seed)
@@ -80,7 +84,7 @@ def main(argv=None) -> dict:
         for name, block in blocks.items():
             tr = simulate_unicycle(block, x0=x0, duration=args.duration, unicycle=unicycle)
             dist = np.hypot(*(tr.x[:, :2] - goal[:2]).T)
-            arrived = np.nonzero(dist < 0.05)[0]
+            arrived = np.nonzero(dist < ARRIVE_M)[0]
             results.append({"start": x0, "controller": name, "final_distance_m": float(dist[-1]),
                             "time_to_arrive_s": float(tr.t[arrived[0]]) if len(arrived) else None,
                             "max_abs_v": float(np.max(np.abs(tr.u[:, 0]))),
@@ -98,7 +102,10 @@ def main(argv=None) -> dict:
         rs = [r for r in results if r["controller"] == name]
         lines.append(f"{name:14s} worst final distance {max(r['final_distance_m'] for r in rs):.4f} m over "
                      f"{len(rs)} starts, limits respected: {all(r['within_limits'] for r in rs)}")
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, paths, starts, goal))
+    reached = all(r["final_distance_m"] < ARRIVE_M and r["within_limits"] for r in results)
+    criterion = f"every controller from every start ends within {ARRIVE_M:g} m of the goal, within |v|, |omega| limits"
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines,
+                       plot=lambda path: _plot(path, paths, starts, goal))
 
 
 def _plot(path, paths, starts, goal):
@@ -108,16 +115,17 @@ def _plot(path, paths, starts, goal):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 6))
-    for (name, ps), c in zip(paths.items(), ["tab:blue", "tab:orange", "tab:green"]):
+    styles = [dict(color="tab:blue", ls="-"), dict(color="tab:orange", ls="--"), dict(color="tab:green", ls=":")]
+    for (name, ps), style in zip(paths.items(), styles):
         for j, p in enumerate(ps):
-            ax.plot(p[:, 0], p[:, 1], color=c, label=name if j == 0 else None)
+            ax.plot(p[:, 0], p[:, 1], lw=1.8, label=name if j == 0 else None, **style)
     for x0 in starts:
         ax.arrow(x0[0], x0[1], 0.15 * np.cos(x0[2]), 0.15 * np.sin(x0[2]), head_width=0.05, color="k")
     ax.plot(goal[0], goal[1], "r*", ms=15, label="goal")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("unicycle drive-to-goal: paths of the three controllers from the same starts")
+    ax.set_title("unicycle drive-to-goal:\npaths of the three controllers from the same starts", fontsize=10)
     save_figure(path, fig, dpi=80)
 
 

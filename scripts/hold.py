@@ -12,6 +12,11 @@ hold, torques saturated at the arm's limits) around a Drake MultibodyPlant:
 Writes the replay of the pulse run to --html, a plot of all runs to --plot and
 the metrics (settling time, overshoot, steady-state error, max |u|/limit,
 saturated fraction) to --json.
+
+Reached when the pulse run returns within 1e-3 rad of the pose and the PID
+run under the payload ends within 1e-3 rad (the PD payload run's sag is the
+lesson, not a failure), with |u| <= limit throughout; otherwise the last line
+says "goal missed" and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -21,13 +26,16 @@ import argparse
 import numpy as np
 
 from armstack.experiments import catalogue, cli
-from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
 from armstack.systems.scenario import PlantScenario
 
 
+HOLD_TOL = 1e-3  # rad: final joint error of a held pose
+
+
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "hold")
     parser.add_argument("--duration", type=cli.positive_float(), default=3.0,
                         help="simulated seconds per run")
@@ -49,7 +57,7 @@ def main(argv=None) -> dict:
         parser.error(f"--pulse-start + --pulse-duration: expected < --duration ({args.duration:g} s), "
                      f"got {args.pulse_start + args.pulse_duration:g} s")
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant="pd")
 
     rng = np.random.default_rng(args.seed)
     q_goal = arm.reference_q.copy()
@@ -99,7 +107,12 @@ def main(argv=None) -> dict:
     lines = [f"{label:34s} steady-state error {m['steady_state_error_rad']:.2e} rad, "
              f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %"
              for label, m in results.items()]
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+    pulse_run, _, pid_run = results.values()
+    reached = (pulse_run["final_error_rad"] < HOLD_TOL and pid_run["final_error_rad"] < HOLD_TOL
+               and all(torque_ok(m["max_u_over_limit"]) for m in results.values()))
+    criterion = (f"pulse run and PID payload run end within {HOLD_TOL:g} rad of the pose, "
+                 "|u| <= limit throughout")
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(
         path, runs, joint_names=arm.joint_names, title=title, positions="error"))
 
 

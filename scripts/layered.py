@@ -27,7 +27,7 @@ from armstack.systems.diagram import build_closed_loop, simulate
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "layered")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="goal offset (m)")
@@ -39,7 +39,7 @@ def main(argv=None) -> dict:
                         help="inner PD bandwidth (rad/s)")
     args = parser.parse_args(argv)
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant="ilqr_mpc_pd")
     target = arm.frame_position(arm.reference_q) + np.asarray(args.ee_offset)
     dyn = arm.discretize(0.01)
     dt = dyn.dt
@@ -84,10 +84,12 @@ def main(argv=None) -> dict:
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
                         "wall_time_s": plan.wall_time_s},
                "runs": results, "outputs": outputs}
-    title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone; dashed: iLQR plan"
+    title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone\ndashed: iLQR plan"
     lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
              f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+    reached = all(r["ee_error_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0 + 1e-9 for r in results.values())
+    criterion = "both runs: end effector within 5 mm of the target, |u| <= limit throughout"
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(
         path, traces, joint_names=arm.joint_names, title=title))
 
 

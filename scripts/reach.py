@@ -1,12 +1,12 @@
 """Reach a goal on the Drake plant.
 
---planner pd (default): joint-space reach with joint-level PD + gravity
+Default (--planner none --controller pd): joint-space reach with joint-level PD + gravity
 compensation.  The goal is the arm's reference posture moved by a seeded
 offset on every joint (--offset rad at most); the PD block (1 kHz, zero-order
 hold) sees it as a step in its desired state, so large offsets saturate the
 torques at the arm's limits.
 
---controller mpc: a fast joint-space reach (--offset rad, goal weight high)
+--controller mpc (with --planner none): a fast joint-space reach (--offset rad, goal weight high)
 where unconstrained LQR would command several times the torque limits: the
 torque-limited MPC (OSQP, 100 Hz, hard bounds) and clipped LQR run side by
 side from the same start; the JSON and plot compare them.
@@ -14,7 +14,13 @@ side from the same start; the JSON and plot compare them.
 --planner ilqr: end-effector reach.  iLQR plans a --duration-long motion of
 the end effector to its start position plus --ee-offset (m) within the torque
 limits (costs as in problems/ur5_reach.json), and a 100 Hz tracking
-block executes it with TVLQR feedback along the plan.
+block executes it with TVLQR feedback along the plan; --controller is then
+not used (giving --controller mpc with it is refused).
+
+Reached when the final joint error is below --band (PD; MPC run of
+--controller mpc) or the end effector ends within 5 mm of its target
+(--planner ilqr), with |u| <= limit throughout; otherwise the last line says
+"goal missed" and the exit status is 1.
 
 Writes the replay to --html, the plot (q vs reference, torques vs limits) to
 --plot and the metrics to --json.
@@ -28,17 +34,18 @@ from dataclasses import replace
 import numpy as np
 
 from armstack.experiments import catalogue, cli
-from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
+from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
 from armstack.stack.ilqr import solve
 from armstack.stack.problem import reach_problem
 from armstack.systems.controllers import MPCController
 
 DT = 0.01  # s: step of the MPC and of the iLQR plan (100 Hz)
+EE_TOL = 5e-3  # m: end-effector goal tolerance of --planner ilqr
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "reach")
     parser.add_argument("--duration", type=cli.positive_float(), default=3.0, help="simulated seconds")
     parser.add_argument("--offset", type=cli.finite_float(0), default=0.5,
@@ -48,15 +55,19 @@ def main(argv=None) -> dict:
     parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
     parser.add_argument("--band", type=cli.positive_float(), default=0.01, help="settling band (rad)")
     parser.add_argument("--planner", choices=("none", "ilqr"), default="none",
-                        help="ilqr: plan an end-effector reach and track it")
+                        help="none: joint-space reach by --controller; ilqr: plan an end-effector reach "
+                             "and track it with TVLQR")
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
-                        help="pd: joint-space PD; mpc: MPC vs clipped LQR")
+                        help="with --planner none: pd, joint-space PD + gravity; mpc, MPC vs clipped LQR")
     parser.add_argument("--horizon", type=cli.int_range(1), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
+    if args.planner == "ilqr" and args.controller != "pd":
+        parser.error(f"--planner ilqr tracks its plan with TVLQR; --controller {args.controller!r} "
+                     "applies only with --planner none")
     arm = load_arm_or_exit(parser, args.robot)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant="ilqr" if args.planner == "ilqr" else args.controller)
 
     if args.planner == "ilqr":
         return ilqr_reach(arm, args, outputs)
@@ -84,10 +95,12 @@ def main(argv=None) -> dict:
         "outputs": outputs,
     }
     title = f"{arm.name}: joint-space reach (PD block at {1 / args.period:g} Hz on the Drake plant)"
+    reached = m["final_error_rad"] < args.band and torque_ok(m["max_u_over_limit"])
+    criterion = f"final joint error < {args.band:g} rad (--band), |u| <= limit throughout"
     line = (f"{arm.name} reach: settling time {m['settling_time_s']:.3f} s (band {args.band} rad), "
             f"overshoot {m['overshoot_percent']:.1f} %, final error {m['final_error_rad']:.2e} rad, "
             f"max |u|/limit {m['max_u_over_limit']:.2f}, saturated {100 * m['saturated_fraction']:.1f} %")
-    return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=[line], plot=lambda path: plot_runs(
         path, {"PD + g(q) reach": trace}, joint_names=arm.joint_names, title=title))
 
 
@@ -123,8 +136,11 @@ def mpc_reach(arm, args, outputs) -> dict:
     lines += [f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
               f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}"
               for label, m in results.items()]
-    title = f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR (100 Hz, Drake plant)"
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: plot_runs(
+    title = f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR\n(100 Hz, Drake plant)"
+    m = results["MPC (OSQP, hard torque bounds)"]
+    reached = m["final_error_rad"] < args.band and torque_ok(m["max_u_over_limit"])
+    criterion = f"MPC run: final joint error < {args.band:g} rad (--band), |u| <= limit throughout"
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(
         path, runs, joint_names=arm.joint_names, title=title))
 
 
@@ -153,7 +169,7 @@ def ilqr_reach(arm, args, outputs) -> dict:
         "ee_target_m": target,
         "plan": {"converged": plan.converged, "reason": plan.reason, "iterations": plan.iterations,
                  "cost": plan.cost, "wall_time_s": plan.wall_time_s, "goal_error_m": problem.goal_error(plan.xs),
-                 "max_abs_u_over_limit": problem.max_abs_u_over_limit(plan.us)},
+                 "max_u_over_limit": problem.max_u_over_limit(plan.us)},
         "ee_error_on_plant_m": float(np.linalg.norm(p_final - target)),
         "final_speed_rad_s": float(np.max(np.abs(trace.x[-1, arm.nq :]))),
         "max_u_over_limit": m["max_u_over_limit"],
@@ -161,11 +177,13 @@ def ilqr_reach(arm, args, outputs) -> dict:
         "metrics": m,
         "outputs": outputs,
     }
-    line = (f"{arm.name} iLQR reach: plan {'converged' if plan.converged else 'NOT converged'} in "
+    line = (f"{arm.name} iLQR reach: solver {'converged' if plan.converged else 'did NOT converge'} in "
             f"{plan.iterations} iterations ({plan.wall_time_s:.2f} s); end-effector error on the plant "
             f"{1e3 * summary['ee_error_on_plant_m']:.1f} mm, max |u|/limit {m['max_u_over_limit']:.2f}")
-    title = f"{arm.name}: end-effector reach, iLQR plan + TVLQR tracking on the Drake plant"
-    return finish_task(outputs, summary, lines=[line], plot=lambda path: plot_runs(
+    title = f"{arm.name}: end-effector reach,\niLQR plan + TVLQR tracking on the Drake plant"
+    reached = summary["ee_error_on_plant_m"] < EE_TOL and torque_ok(m["max_u_over_limit"])
+    criterion = f"end effector within {1e3 * EE_TOL:g} mm of its target at the end, |u| <= limit throughout"
+    return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=[line], plot=lambda path: plot_runs(
         path, {"iLQR plan tracked by TVLQR": trace}, joint_names=arm.joint_names, title=title))
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from armstack.experiments import cli
 from armstack.experiments.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
-from armstack.experiments.report import finish_task, save_figure, task_outputs
+from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
 from armstack.models.errors import SchedulerError
 
 
@@ -67,26 +67,25 @@ def markdown(summary, levels) -> str:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS))
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS), help="campaign tasks")
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=list(CONTROLLERS),
+                        help="controllers to compare")
     parser.add_argument("--levels", type=cli.fraction(), nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0],
                         help="fault levels, each in [0, 1]")
     parser.add_argument("--runs", type=cli.int_range(1), default=4, help="runs per (task, controller, level)")
     parser.add_argument("--duration", type=cli.positive_float(), default=2.0,
                         help="simulated seconds per run")
-    parser.add_argument("--seed", type=cli.seed, default=0)
+    parser.add_argument("--seed", type=cli.seed, default=0, help="base seed of the runs")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: embedded local cluster)")
     parser.add_argument("--scheduler-timeout", type=cli.positive_float(), default=5.0,
-                        help="seconds to wait for --scheduler to answer (default 5)")
+                        help="seconds to wait for --scheduler to answer")
     parser.add_argument("--workers", type=cli.int_range(1), default=2, help="local cluster worker processes")
     parser.add_argument("--serial", action="store_true", help="run in this process, without Dask")
-    parser.add_argument("--md", default="out/robustness.md")
-    parser.add_argument("--json", default="out/robustness.json")
-    parser.add_argument("--plot", default="out/robustness.png")
-    parser.add_argument("--no-progress", action="store_true")
+    add_output_arguments(parser, ("md", "json", "plot"))
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant="campaign")
     levels = sorted(set(args.levels))
     specs = campaign_specs(args.tasks, args.controllers, levels, args.runs, args.seed, args.duration)
     try:
@@ -96,7 +95,12 @@ def main(argv=None) -> dict:
         parser.error(f"--scheduler: {exc}")
     summary = summarise(results, levels)
     table = markdown(summary, levels)
-    finish_task(outputs, {"levels": levels, "summary": summary, "runs": results}, lines=[table],
+    lowest = f"{levels[0]:g}"
+    failed = [key for key, s in summary.items() if s["success_by_level"][lowest] != 1.0]
+    criterion = (f"every controller succeeds in every run at the lowest fault level ({lowest}); higher levels "
+                 "are measured, not required" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    finish_task(outputs, {"task": "robustness", "levels": levels, "summary": summary, "runs": results},
+                reached=not failed, criterion=criterion, lines=[table],
                 table="# Robustness campaign\n\n" + table, plot=lambda path: _plot(path, summary, levels))
     return {"summary": summary, "runs": results}
 
@@ -109,13 +113,20 @@ def _plot(path, summary, levels):
 
     tasks = sorted({s["task"] for s in summary.values()})
     fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
+    # Success rates often coincide: colour, dash, marker and a small vertical
+    # offset per controller keep every line visible; the legend names each.
+    styles = [("tab:blue", "-", "o"), ("tab:orange", "--", "s"), ("tab:green", ":", "^"), ("tab:red", "-.", "v")]
     for ax, task in zip(axes[0], tasks):
-        for key, s in summary.items():
-            if s["task"] == task:
-                ax.plot(levels, [s["success_by_level"][f"{lv:g}"] for lv in levels], "o-", label=s["controller"])
+        rows = [s for s in summary.values() if s["task"] == task]
+        for j, s in enumerate(rows):
+            c, ls, mk = styles[j % len(styles)]
+            shift = 0.015 * (j - (len(rows) - 1) / 2)
+            ys = [np.nan if s["success_by_level"][f"{lv:g}"] is None else s["success_by_level"][f"{lv:g}"] + shift
+                  for lv in levels]
+            ax.plot(levels, ys, color=c, ls=ls, marker=mk, ms=6, label=s["controller"])
         ax.set_title(task)
         ax.set_xlabel("fault level")
-        ax.set_ylabel("success rate")
+        ax.set_ylabel("success rate (lines offset slightly to stay apart)")
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
         ax.legend()

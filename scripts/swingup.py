@@ -9,12 +9,16 @@ plan's rate (100 Hz),
 u = u_k - K_k (x - x_k) with TVLQR gains along the plan, which hands over to
 the LQR stabiliser about upright inside its basin.  The plan keeps
 --plan-margin (90 %) of the limit, so the feedback has torque left to correct
-with.  Success: within 0.05 rad
-of upright and |v| < 0.1 rad/s at the end, torques within limits throughout.
+with.  The task is reached when the nominal run and the feedback run on the
+mismatched plant end within 0.05 rad of upright with |v| < 0.1 rad/s, torques
+within limits throughout; otherwise the last line says "goal missed" and the
+exit status is 1.  The plan's "converged" (iLQR stopped at a stationary
+point) is reported apart from whether the plan itself ends upright.
 
 The seed's open-loop lesson is run on a plant whose second link is 10 %
-heavier than the controller's model: the plan's torques alone (open loop)
-miss the top; with its feedback gains the same plan still arrives.
+heavier than the controller's model: the plan's torques alone (open loop,
+stopped and judged at the plan's end) miss the top; with its feedback gains
+the same plan still arrives.
 
 Writes the replay of the nominal run to --html, a plot (iLQR cost per
 iteration, q and torques vs limits for each run) to --plot, metrics to --json.
@@ -33,7 +37,7 @@ from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
-from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs
+from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
 from armstack.experiments.tasks import run_loop
 from armstack.stack.ilqr import solve
 from armstack.stack.problem import swingup_problem
@@ -44,21 +48,34 @@ from armstack.systems.scenario import PlantScenario
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 
 
+CRITERION = (f"upright: |q_i| < {UPRIGHT_TOL_Q} rad and |v_i| < {UPRIGHT_TOL_V} rad/s at the end, "
+             "|u| <= limit throughout, for the nominal run and the feedback run on the mismatched plant")
+
+
+def upright(xf) -> bool:
+    """Whether the state xf [4] is within the upright band."""
+    nq = len(xf) // 2
+    return bool(np.all(np.abs(xf[:nq]) < UPRIGHT_TOL_Q) and np.all(np.abs(xf[nq:]) < UPRIGHT_TOL_V))
+
+
 def outcome(trace) -> dict:
+    """Final-state figures of a run, judged at its last sample."""
     xf, limits = trace.x[-1], trace.torque_limits
     nq = len(xf) // 2
+    ratio = float(np.max(np.abs(trace.u_cmd) / limits))
     return {
+        "final_time_s": float(trace.t[-1]),
         "final_state": xf,
         "final_angle_error_rad": float(np.max(np.abs(xf[:nq]))),
         "final_speed_rad_s": float(np.max(np.abs(xf[nq:]))),
-        "success": bool(np.all(np.abs(xf[:nq]) < UPRIGHT_TOL_Q) and np.all(np.abs(xf[nq:]) < UPRIGHT_TOL_V)),
-        "max_u_over_limit": float(np.max(np.abs(trace.u_cmd) / limits)),
+        "reached": upright(xf) and torque_ok(ratio),
+        "max_u_over_limit": ratio,
         "max_applied_u_over_limit": float(np.max(np.abs(trace.u) / limits)),
     }
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "swingup", robot=None)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
     parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
@@ -77,9 +94,9 @@ def main(argv=None) -> dict:
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
     parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
                         help="mpc tracker horizon (steps)")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    outputs = task_outputs(parser, args)
+    outputs = task_outputs(parser, args, variant=("double_pendulum", args.tracker))
     arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
     heavy = models.with_scaled_link(arm, "link2", args.heavier)
     dyn = arm.discretize(args.dt)
@@ -112,11 +129,14 @@ def main(argv=None) -> dict:
     runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"),
                                                 progress=not args.no_progress)
     mismatched = PlantScenario(plant_arm=heavy)
-    for label, ctrl in [
-        (f"open loop, link2 x{args.heavier:g}", TrackingController(open_loop)),
-        (f"feedback ({name}), link2 x{args.heavier:g}", tracker()),
+    # The open-loop run stops at the plan's end and is judged there: past it
+    # there is no plan to apply (holding its last torque would only spin the
+    # pendulum up).
+    for label, ctrl, length in [
+        (f"open loop (plan ends at {T:g} s), link2 x{args.heavier:g}", TrackingController(open_loop), T),
+        (f"feedback ({name}), link2 x{args.heavier:g}", tracker(), duration),
     ]:
-        runs[label] = simulate(build_closed_loop(arm, ctrl, scenario=mismatched), x0=x0, duration=duration,
+        runs[label] = simulate(build_closed_loop(arm, ctrl, scenario=mismatched), x0=x0, duration=length,
                                progress=not args.no_progress)
     sim_wall = time.perf_counter() - t0
     for label, tr in runs.items():
@@ -138,23 +158,28 @@ def main(argv=None) -> dict:
             "cost": plan.cost,
             "wall_time_s": plan.wall_time_s,
             "goal_error": problem.goal_error(plan.xs),
-            "max_abs_u_over_limit": problem.max_abs_u_over_limit(plan.us),
+            "reached": upright(plan.xs[-1]) and torque_ok(problem.max_u_over_limit(plan.us)),
+            "max_u_over_limit": problem.max_u_over_limit(plan.us),
         },
         "runs": results,
         "open_loop_vs_feedback_final_error_rad": {
-            "open_loop": results[f"open loop, link2 x{args.heavier:g}"]["final_angle_error_rad"],
+            "open_loop": results[f"open loop (plan ends at {T:g} s), link2 x{args.heavier:g}"][
+                "final_angle_error_rad"],
             "feedback": results[f"feedback ({name}), link2 x{args.heavier:g}"]["final_angle_error_rad"],
         },
         "simulation_wall_time_s": sim_wall,
         "outputs": outputs,
     }
     p = summary["plan"]
-    lines = [f"iLQR: {'converged' if p['converged'] else 'NOT converged'} in {p['iterations']} iterations, "
-             f"cost {p['cost']:.4f}, {p['wall_time_s']:.2f} s"]
-    lines += [f"{label:34s} {'upright' if r['success'] else 'missed '}: |q| {r['final_angle_error_rad']:.3f} rad, "
-              f"|v| {r['final_speed_rad_s']:.3f} rad/s, max |u|/limit {r['max_u_over_limit']:.2f}"
-              for label, r in results.items()]
-    return finish_task(outputs, summary, lines=lines, plot=lambda path: _plot(path, plan, runs, dt, T))
+    lines = [f"iLQR plan: solver {'converged' if p['converged'] else 'did NOT converge'} in {p['iterations']} "
+             f"iterations, cost {p['cost']:.4f}, {p['wall_time_s']:.2f} s; the plan "
+             f"{'ends upright' if p['reached'] else 'MISSES upright'} (|x_N - upright| {p['goal_error']:.3f})"]
+    lines += [f"{label:44s} {'upright' if r['reached'] else 'missed '} at t = {r['final_time_s']:.2f} s: "
+              f"|q| {r['final_angle_error_rad']:.3f} rad, |v| {r['final_speed_rad_s']:.3f} rad/s, "
+              f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
+    feedback = [r for label, r in results.items() if not label.startswith("open loop")]
+    return finish_task(outputs, summary, reached=all(r["reached"] for r in feedback), criterion=CRITERION,
+                       lines=lines, plot=lambda path: _plot(path, plan, runs, dt, T))
 
 
 def _plot(path, plan, runs, dt, T):

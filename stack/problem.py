@@ -99,6 +99,21 @@ class Problem:
         over = np.maximum(us - self.u_upper, self.u_lower - us)
         return float(max(0.0, np.max(over)))
 
+    def max_u_over_limit(self, us) -> float:
+        """max over k, i of u / u_upper (u > 0) or u / u_lower (u < 0): the
+        ratio every task reports as "max |u|/limit" (<= 1 within the bounds;
+        bounds of the sign's side at 0 or infinite count as no limit); nan
+        when us holds a non-finite entry."""
+        us = np.asarray(us, dtype=float)
+        if us.size == 0:
+            return 0.0
+        if not np.all(np.isfinite(us)):
+            return float("nan")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(us >= 0, us / self.u_upper, us / self.u_lower)
+        ratio = np.where(np.isfinite(ratio), ratio, 0.0)
+        return float(max(0.0, np.max(ratio)))
+
 
 def _get(spec: dict, path: str):
     node = spec

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from armstack.problems import SPEC_DIR
@@ -112,7 +113,17 @@ def test_balance_pins_its_key_numbers(tmp_path):
                      "--plot", str(tmp_path / "b.png"), "--json", str(path), "--no-progress")
     assert out.returncode == 0, out.stderr
     result = json.loads(path.read_text())
-    assert result["double_pendulum"]["fraction_stabilised"] == 1.0  # small angles, all caught
+    dp = result["double_pendulum"]
+    # Within 0.3 rad some corners (0.3 N·m) swing through a full turn before
+    # coming back: they do not count as stabilised.
+    assert 0 < dp["fraction_stabilised"] < 1
+    assert max(dp["max_excursion_rad"]) > dp["neighbourhood_rad"]
+    # The sublevel-set estimate: every start below the level is stabilised, and it is the largest such level.
+    S = np.asarray(dp["S"])
+    value = lambda q: float(np.r_[q, 0, 0] @ S @ np.r_[q, 0, 0])  # noqa: E731
+    assert min(value(q) for q in dp["failed_starts"]) == pytest.approx(dp["sublevel_level"])
+    assert all(value(q) >= dp["sublevel_level"] for q in dp["failed_starts"])
+    assert 0 < dp["fraction_inside_sublevel_set"] <= dp["fraction_stabilised"]
     runs = result["arm_pulse"]["ur5"]["runs"]
     lqr, pd, mpc = runs["LQR"], runs["PD + g(q)"], runs["MPC (100 Hz)"]
     assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3 and mpc["final_error_rad"] < 1e-3
@@ -179,10 +190,13 @@ def test_swingup_pins_its_key_numbers(tmp_path):
                      "--json", str(path), "--no-progress", timeout=600)
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
-    assert r["plan"]["converged"] and r["plan"]["max_abs_u_over_limit"] == 0.0
+    assert r["plan"]["converged"] and r["plan"]["reached"] and r["plan"]["max_u_over_limit"] <= 1.0 + 1e-9  # of the planned (90 %) bounds
+    assert r["reached"] and "upright" in r["criterion"]
     nominal, open_loop, feedback = r["runs"].values()
-    assert nominal["success"] and feedback["success"]
-    assert not open_loop["success"] and open_loop["final_angle_error_rad"] > 1.0
+    assert nominal["reached"] and feedback["reached"]
+    # The open loop is judged at the plan's end, not after holding its last torque.
+    assert not open_loop["reached"] and open_loop["final_time_s"] == pytest.approx(3.0, abs=0.02)
+    assert open_loop["final_angle_error_rad"] > 0.05
     for run in r["runs"].values():
         assert run["max_applied_u_over_limit"] <= 1.0 + 1e-9
     assert r["static_holding_torque_joint1_Nm"] > r["torque_limits_Nm"][0]
@@ -232,7 +246,7 @@ def test_swingup_with_mpc_tracker(tmp_path):
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
     nominal, open_loop, feedback = r["runs"].values()
-    assert nominal["success"] and feedback["success"] and not open_loop["success"]
+    assert nominal["reached"] and feedback["reached"] and not open_loop["reached"]
     assert nominal["max_u_over_limit"] <= 1.0 + 1e-9
 
 
@@ -294,3 +308,47 @@ def test_robustness_campaign_serial_smoke(tmp_path):
     r = json.loads((tmp_path / "r.json").read_text())
     assert len(r["runs"]) == 4 and all(run["plant_torque_violations"] == 0 for run in r["runs"])
     assert "| balance / MPC |" in (tmp_path / "r.md").read_text()
+
+
+@pytest.mark.drake
+def test_swingup_that_misses_says_so_and_exits_1(tmp_path):
+    """0.018 N·m cannot lift the pendulum: iLQR may stop (converged) but the
+    task missed, and says so on its last line with status 1."""
+    path = tmp_path / "s.json"
+    out = run_script("swingup.py", "--torque-limit", "0.018", "--horizon", "50", "--maxiter", "20", "--hold", "0.1",
+                     "--html", "", "--plot", "", "--json", str(path), "--no-progress")
+    assert out.returncode == 1, out.stderr
+    last = out.stdout.strip().splitlines()[-1]
+    assert last.startswith("goal missed:") and "0.05 rad" in last
+    assert "Traceback" not in out.stderr
+    r = json.loads(path.read_text())  # everything is still written
+    assert r["reached"] is False and r["plan"]["reached"] is False and isinstance(r["plan"]["converged"], bool)
+    assert all(not run["reached"] for run in r["runs"].values())
+
+
+@pytest.mark.drake
+def test_task_that_reaches_says_so_and_exits_0(tmp_path):
+    out = run_script("reach.py", "--duration", "1.5", "--html", "", "--plot", "", "--json", str(tmp_path / "r.json"))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].startswith("goal reached: final joint error <")
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["reached"] is True and r["options"]["robot"] == "ur5"
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--planner", "ilqr", "--controller", "mpc"], "--controller 'mpc' applies only with --planner none"),
+    (["--html", "{d}/x.out", "--json", "{d}/x.out"], "--html and --json both write"),
+    (["--plot", "{d}/index.html"], "index.html is the output folder's index"),
+])
+def test_reach_refuses_conflicting_options_before_writing(tmp_path, args, match):
+    args = [a.format(d=tmp_path) for a in args]
+    out = run_script("reach.py", *args, timeout=120)
+    assert out.returncode == 2 and match in out.stderr and "Traceback" not in out.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help_shows_defaults_and_the_real_choices():
+    out = run_script("reach.py", "--help", timeout=120)
+    assert "(default: 0.5)" in out.stdout and "pd (default)" not in out.stdout
+    assert "--planner {none,ilqr}" in out.stdout
+    assert "LQR vs PD vs MPC" in run_script("balance.py", "--help", timeout=120).stdout
