@@ -64,7 +64,15 @@ def _factor_free(H, free):
 
 @numba.njit(cache=True)
 def box_qp(H, g, lower, upper, x0, maxiter=100, th_grad=1e-5, accept=0.1):
-    """See ``stack.ilqr.box_qp``.  Returns (x, free, idx, L, ok)."""
+    """See ``stack.ilqr.box_qp``.  Returns (x, free, idx, L, ok).
+
+    As Crocoddyl's BoxQP (src/core/solvers/box-qp.cpp): every iteration takes
+    the projected Newton step on the free variables first, and only then
+    stops if the gradient of the free variables (at the point the step was
+    taken from) was below th_grad; a small gradient alone never returns the
+    warm start (with running costs scaled by a 1 ms step, ||g|| is below
+    1e-5 far from the minimiser).
+    """
     n = len(g)
     x = np.minimum(np.maximum(x0, lower), upper)
     free = np.ones(n, dtype=np.bool_)
@@ -75,23 +83,24 @@ def box_qp(H, g, lower, upper, x0, maxiter=100, th_grad=1e-5, accept=0.1):
     for _ in range(maxiter):
         grad = g + H @ x
         nfree = 0
-        gmax = 0.0
         for i in range(n):
             free[i] = not ((x[i] == lower[i] and grad[i] > 0) or (x[i] == upper[i] and grad[i] < 0))
             nfree += free[i]
-            gmax = max(gmax, abs(grad[i]))
-        done = nfree == 0 or gmax <= th_grad
-        if nfree > 0 and (not have or np.any(free != factored)):
+        if nfree == 0:
+            idx = np.zeros(0, dtype=np.int64)
+            L = np.zeros((0, 0))
+            break
+        if not have or np.any(free != factored):
             idx, L, ok = _factor_free(H, free)
             if not ok:
                 return x, free, idx, L, False
             factored[:] = free
             have = True
-        if done:
-            break
         gf = np.empty((len(idx), 1))
+        gmax = 0.0
         for a in range(len(idx)):
             gf[a, 0] = grad[idx[a]]
+            gmax = max(gmax, abs(grad[idx[a]]))
         sf = _chol_solve(L, gf)
         step = np.zeros(n)
         for a in range(len(idx)):
@@ -107,7 +116,7 @@ def box_qp(H, g, lower, upper, x0, maxiter=100, th_grad=1e-5, accept=0.1):
                 accepted = True
                 break
             alpha *= 0.5
-        if not accepted:
+        if gmax <= th_grad or not accepted:
             break
     return x, free, idx, L, True
 

@@ -82,9 +82,11 @@ def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5,
     Each iteration classifies the variables as clamped (at a bound with the
     gradient pushing outwards) or free, takes the Newton step on the free ones
     and backtracks along its projection (alpha = 1, 1/2, ..., 1/512) until the
-    decrease is at least ``accept`` times the first-order one.  It stops when
-    the gradient is below ``th_grad``, nothing is free, no step is accepted,
-    or after ``maxiter`` iterations.
+    decrease is at least ``accept`` times the first-order one.  The step comes
+    first: it stops after a step taken where the free variables' gradient was
+    below ``th_grad`` (as Crocoddyl's BoxQP), when nothing is free, when no
+    step is accepted, or after ``maxiter`` iterations; so a tiny gradient
+    (costs scaled by a small dt) never returns the warm start unchanged.
 
     Args:
         H: [n, n] symmetric, g: [n], lower/upper: [n] (may be -inf/inf), x0: [n]

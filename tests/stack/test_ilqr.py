@@ -3,6 +3,7 @@ cost, bounds, the shipped problem specs against Crocoddyl's reference costs,
 and failure reporting."""
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -65,6 +66,72 @@ def test_box_qp_matches_brute_force(rng):
         grid = np.stack(np.meshgrid(*[np.linspace(l, h, 41) for l, h in zip(lo, hi)]), -1).reshape(-1, 3)
         f = 0.5 * np.einsum("ki,ij,kj->k", grid, H, grid) + grid @ g
         assert 0.5 * x @ H @ x + g @ x <= f.min() + 1e-9 * max(1, abs(f.min()))
+
+
+def test_box_qp_takes_its_newton_step_when_the_gradient_is_tiny(rng):
+    """Running costs scaled by dt = 1 ms (talos_arm_reach) make Quu and Qu
+    tiny: the gradient at the warm start is below th_grad = 1e-5 although the
+    minimiser is far from it.  The QP takes its Newton step before testing
+    the gradient (as Crocoddyl's BoxQP), so it does not return the warm start."""
+    n = 4
+    M = rng.standard_normal((n, n))
+    H = 1e-6 * (M @ M.T + np.eye(n))
+    x_star = rng.uniform(-3, 3, n)
+    g = -H @ x_star
+    assert np.max(np.abs(g)) < 1e-5 and np.max(np.abs(x_star)) > 1.0
+    x, free, ok = box_qp(H, g, -10 * np.ones(n), 10 * np.ones(n), np.zeros(n))
+    assert ok and free.all()
+    np.testing.assert_allclose(x, x_star, rtol=1e-9, atol=1e-12)
+    # An active bound: with a diagonal H one projected Newton step is exact.
+    h = 1e-6 * rng.uniform(0.5, 2.0, n)
+    lo, hi = -np.ones(n), np.ones(n)
+    x_star = np.array([3.0, -0.5, 0.2, -2.0])
+    x, free, ok = box_qp(np.diag(h), -h * x_star, lo, hi, np.zeros(n))
+    assert ok
+    np.testing.assert_allclose(x, np.clip(x_star, lo, hi), rtol=1e-12, atol=1e-15)
+
+
+def riccati_first_pass(problem, reg):
+    """A plain numpy DDP backward pass (no bounds) at the initial guess:
+    (k [N, nu], K [N, nu, nx] in du = k + K dx, d1 + d2 / 2)."""
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    us = problem.us_init
+    xs = problem.dynamics.rollout(problem.x0, us)
+    fxs, fus = problem.dynamics.derivatives_along(xs, us)
+    dr = problem.running.derivatives(xs[:N], us, nx, nu)
+    dT = problem.terminal.derivatives(xs[N:], None, nx, nu)
+    Vx, Vxx = dT.lx[0], dT.lxx[0] + reg * np.eye(nx)
+    ks, Ks, d1, d2 = np.zeros((N, nu)), np.zeros((N, nu, nx)), 0.0, 0.0
+    for k in range(N - 1, -1, -1):
+        fx, fu = fxs[k], fus[k]
+        Qx, Qu = dr.lx[k] + fx.T @ Vx, dr.lu[k] + fu.T @ Vx
+        Qxx = dr.lxx[k] + fx.T @ Vxx @ fx
+        Quu = dr.luu[k] + fu.T @ Vxx @ fu + reg * np.eye(nu)
+        Qux = dr.lux[k] + fu.T @ Vxx @ fx
+        ks[k], Ks[k] = -np.linalg.solve(Quu, Qu), -np.linalg.solve(Quu, Qux)
+        Vx = Qx + Ks[k].T @ Qu
+        Vxx = Qxx + Qux.T @ Ks[k]
+        Vxx = 0.5 * (Vxx + Vxx.T) + reg * np.eye(nx)
+        d1 -= Qu @ ks[k]
+        d2 -= ks[k] @ Quu @ ks[k]
+    return ks, Ks, d1 + 0.5 * d2
+
+
+def test_first_backward_pass_with_inactive_bounds_is_the_riccati_step():
+    """talos_arm_reach with bounds too wide to matter: the first backward pass
+    of the box-DDP equals the unconstrained Riccati recursion at every knot
+    (its gradients are below the QP's th_grad at many of them)."""
+    problem = load_problem(PROBLEMS / "talos_arm_reach.json")
+    wide = 1e4 * np.ones(problem.nu)
+    problem = dataclasses.replace(problem, u_lower=-wide, u_upper=wide)
+    reg = problem.settings["reg_init"]
+    ks, Ks, expected = riccati_first_pass(problem, reg)
+    assert np.sum(np.max(np.abs(ks), axis=1) > 0.0) == problem.N
+    result = solve(problem, maxiter=1)
+    scale = np.max(np.abs(ks))
+    np.testing.assert_allclose(result.ks, ks, rtol=1e-7, atol=1e-9 * scale)
+    np.testing.assert_allclose(result.Ks, -Ks, rtol=1e-7, atol=1e-9 * np.max(np.abs(Ks)))
+    np.testing.assert_allclose(result.history[0]["expected_decrease"], expected, rtol=1e-9)
 
 
 def central_diff(f, x):
