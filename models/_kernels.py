@@ -95,3 +95,113 @@ def sie_jacobians_along(da_dq, da_dv, da_du, dt, xs, us):
         for i in range(us.shape[1]):
             s += us[k, i]
     return fxs, fus, math.isfinite(s)
+
+
+# ------------------------------------------------------------------------------------------
+# Knot kernels of the fused trajectory passes (``ArmDynamics.rollout_policy``/``linearize``):
+# one call per knot, after the Pinocchio calls of that knot, on views of Pinocchio's data.
+@numba.njit(cache=True)
+def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lower, upper, dt):
+    """Finish knot k and start knot k+1 of a policy rollout.
+
+    For k >= 0, with ddq = ABA(q_k, v_k, u_k), g = g(q_k) and (Rt, t) the
+    parent joint's placement of the first tracked frame (Rt = R^T): stores
+    p[k] = R offset + t (if p has rows) and gs[k] = g (if gs has rows), and
+    integrates x_{k+1} = semi-implicit Euler(x_k, ddq).  Then, if k+1 < N,
+    u_{k+1} = clip(us_ff[k+1] + Ks[k+1] (x_{k+1} - xs_ref[k+1]), lower, upper).
+
+    Returns:
+        False if x_{k+1} or u_{k+1} is not finite.
+    """
+    N, nu, nx = us.shape[0], us.shape[1], xs.shape[1]
+    n = nx // 2
+    if k >= 0:
+        if p.shape[0] > 0:
+            for i in range(3):
+                s = t[i]
+                for j in range(3):
+                    s += Rt[j, i] * offset[j]
+                p[k, i] = s
+        if gs.shape[0] > 0:
+            for i in range(n):
+                gs[k, i] = g[i]
+        s = 0.0
+        for i in range(n):
+            v_next = xs[k, n + i] + dt * ddq[i]
+            q_next = xs[k, i] + dt * v_next
+            xs[k + 1, n + i] = v_next
+            xs[k + 1, i] = q_next
+            s += q_next + v_next
+        if not math.isfinite(s):
+            return False
+    k1 = k + 1
+    if k1 < N:
+        for i in range(nu):
+            s = us_ff[k1, i]
+            for j in range(nx):
+                s += Ks[k1, i, j] * (xs[k1, j] - xs_ref[k1, j])
+            if not math.isfinite(s):
+                return False
+            us[k1, i] = min(max(s, lower[i]), upper[i])
+    return True
+
+
+@numba.njit(cache=True)
+def frame_point(Rt, t, offset, out):
+    """out [3] = R offset + t, the world position of a point fixed in a joint
+    frame placed at (R, t) (Rt = R^T)."""
+    for i in range(3):
+        s = t[i]
+        for j in range(3):
+            s += Rt[j, i] * offset[j]
+        out[i] = s
+
+
+@numba.njit(cache=True)
+def frame_jacobian(JT, p, support, out):
+    """out [3, nv] = dp/dq of a point p moving with a frame, from the joint
+    Jacobians J = JT^T [6, nv] (Pinocchio's data.J: each column the joint's
+    spatial motion [v; w] in the world frame at the world origin): column c
+    is v_c + w_c x p on the joints that carry the frame (support), 0 elsewhere."""
+    nv = JT.shape[0]
+    for c in range(nv):
+        if support[c]:
+            w0, w1, w2 = JT[c, 3], JT[c, 4], JT[c, 5]
+            out[0, c] = JT[c, 0] + w1 * p[2] - w2 * p[1]
+            out[1, c] = JT[c, 1] + w2 * p[0] - w0 * p[2]
+            out[2, c] = JT[c, 2] + w0 * p[1] - w1 * p[0]
+        else:
+            out[0, c] = 0.0
+            out[1, c] = 0.0
+            out[2, c] = 0.0
+
+
+@numba.njit(cache=True)
+def derivative_knot(k, da_dq, da_dv, da_du, dg, JT, p, support, fxs, fus, Jf, dgs, dt):
+    """Knot k of a linearisation, after computeABADerivatives (and the gravity
+    derivatives dg) at knot k: fxs[k], fus[k] as ``sie_jacobians``; the first
+    tracked frame's Jacobian Jf[k] at its position p[k] (if Jf has rows);
+    dgs[k] = dg (if dgs has rows)."""
+    n = da_dq.shape[0]
+    fx = fxs[k]
+    fu = fus[k]
+    for i in range(n):
+        for j in range(n):
+            a = dt * da_dq[i, j]
+            b = dt * da_dv[i, j]
+            c = dt * da_du[i, j]
+            if i == j:
+                b += 1.0
+            fx[n + i, j] = a
+            fx[n + i, n + j] = b
+            fu[n + i, j] = c
+            fx[i, j] = dt * a
+            fx[i, n + j] = dt * b
+            fu[i, j] = dt * c
+        fx[i, i] += 1.0
+    if Jf.shape[0] > 0:
+        frame_jacobian(JT, p[k], support, Jf[k])
+    if dgs.shape[0] > 0:
+        for i in range(n):
+            for j in range(n):
+                dgs[k, i, j] = dg[i, j]

@@ -187,6 +187,36 @@ class Arm:
         )
         return J.copy()
 
+    def gravity_and_derivative(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """(g(q) [nv] (N·m), dg/dq [nv, nv]), the analytic derivative
+        (``computeGeneralizedGravityDerivatives``)."""
+        q = self._q(q)
+        dg = pin.computeGeneralizedGravityDerivatives(self.model, self.data, q)
+        return self.data.g.copy(), np.array(dg, dtype=float)
+
+    def frame_translation_and_jacobian(self, q, frame: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(p_WF [3] (m), dp_WF/dq [3, nv]) of ``frame`` (default: ee frame):
+        its world position and the translational rows of its
+        LOCAL_WORLD_ALIGNED Jacobian."""
+        fid = self.frame_id(frame)
+        J = pin.computeFrameJacobian(self.model, self.data, self._q(q), fid,
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        p = pin.updateFramePlacement(self.model, self.data, fid).translation
+        return np.array(p, dtype=float), np.array(J[:3], dtype=float)
+
+    def frame_anchor(self, frame: str | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+        """Where ``frame`` sits on the kinematic tree, for kernels that place it
+        from the joint placements: (parent joint id, p_JF [3] its fixed offset
+        in the parent joint's frame (m), support [nv] bool, the velocity
+        coordinates that move it)."""
+        f = self.model.frames[self.frame_id(frame)]
+        support = np.zeros(self.nv, dtype=bool)
+        for j in self.model.supports[f.parentJoint]:
+            if j > 0:
+                jm = self.model.joints[j]
+                support[jm.idx_v: jm.idx_v + jm.nv] = True
+        return int(f.parentJoint), np.array(f.placement.translation, dtype=float), support
+
     # ------------------------------------------------------------- discretising
     def discretize(self, dt: float, integrator: str = "semi_implicit_euler"):
         """x+ = f(x, u) with x = [q, v], u = tau; see ``models.discrete``."""

@@ -6,14 +6,24 @@ semi_implicit_euler (default; Crocoddyl's IntegratedActionModelEuler)::
 
     v+ = v + dt a,    q+ = q + dt v+
 
-rk4: classic 4-stage Runge-Kutta on xdot = F(x, u) = [v, a(q, v, u)], with u
-held constant over the step (zero-order hold).
+rk4 (``ArmDynamicsRK4``): classic 4-stage Runge-Kutta on xdot = F(x, u) =
+[v, a(q, v, u)], with u held constant over the step (zero-order hold).
 
 Jacobians fx = df/dx [nx, nx] and fu = df/du [nx, nu] are the exact derivatives
 of the discrete map, by the chain rule through the integrator from Pinocchio's
 analytic ABA derivatives (``computeABADerivatives``); finite differences are for
 tests only.  Trajectories are time-first: xs [N+1, nx], us [N, nu],
 fxs [N, nx, nx], fus [N, nx, nu].
+
+Trajectory optimisers roll out an affine feedback policy and linearise along
+the result many times per solve; ``rollout_policy`` and ``linearize`` do that
+on a ``Trajectory`` (the data, allocated once by ``trajectory``), together
+with what the costs read at every knot (frame positions p_WF(q_k), gravity
+torques g(q_k) and their derivatives).  For the semi-implicit Euler arm each is
+one loop over the knots with one Pinocchio pass per knot: ABA (which also
+places the joints) and the gravity torque in a rollout; the ABA derivatives
+(which also give the joint Jacobians) and the gravity derivatives in a
+linearisation, which reuses the rollout's frame positions and gravity torques.
 """
 
 from __future__ import annotations
@@ -23,8 +33,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from armstack.models import _kernels
+from armstack.models import _jit, _kernels
 from armstack.models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
+from armstack.models.errors import ShapeError
 
 INTEGRATORS = ("semi_implicit_euler", "rk4")
 
@@ -58,17 +69,71 @@ class DiscreteDynamics(Protocol):
         """(fxs [N, nx, nx], fus [N, nx, nu]) at (xs[k], us[k]), k < N."""
 
 
+class Trajectory:
+    """The data of one trajectory of a model: states, controls, Jacobians and
+    the knot quantities costs read, written in place by ``rollout_policy`` and
+    ``linearize`` of the model that made it (``model.trajectory``).
+
+    Attributes:
+        N: horizon.
+        xs: [N+1, nx] states, us: [N, nu] controls.
+        fxs: [N, nx, nx], fus: [N, nx, nu] Jacobians (after ``linearize``).
+        frames: names of the frames whose position is tracked.
+        p: [len(frames), N+1, 3] world positions p_WF(q_k) (m).
+        J: [len(frames), N+1, 3, nv] their derivatives dp_WF/dq (after ``linearize``).
+        gravity: whether g is tracked.
+        g: [N, nv] gravity torques g(q_k), k < N (N·m); [0, nv] when not tracked.
+        dg: [N, nv, nv] dg/dq (after ``linearize``).
+        finite: the last rollout stayed finite.
+        linearized: fxs, fus, J, dg belong to the current xs, us.
+    """
+
+    def __init__(self, N: int, nx: int, nu: int, nv: int, frames=(), gravity: bool = False):
+        self.N, self.frames, self.gravity = int(N), tuple(frames), bool(gravity)
+        nf = len(self.frames)
+        self.xs = np.zeros((N + 1, nx))
+        self.us = np.zeros((N, nu))
+        self.fxs = np.zeros((N, nx, nx))
+        self.fus = np.zeros((N, nx, nu))
+        self.p = np.zeros((nf, N + 1, 3))
+        self.J = np.zeros((nf, N + 1, 3, nv))
+        self.g = np.zeros((N if gravity else 0, nv))
+        self.dg = np.zeros((N if gravity else 0, nv, nv))
+        self.finite = False
+        self.linearized = False
+
+    def frame_index(self, frame: str) -> int:
+        """Row of ``frame`` in p and J."""
+        return self.frames.index(frame)
+
+    def copy_from(self, other: Trajectory) -> None:
+        """Take over another trajectory's values (same shapes)."""
+        for name in ("xs", "us", "fxs", "fus", "p", "J", "g", "dg"):
+            getattr(self, name)[...] = getattr(other, name)
+        self.finite, self.linearized = other.finite, other.linearized
+
+
+def _unfinished(traj: Trajectory, k: int) -> None:
+    """Mark a rollout that stopped at knot k as non-finite from there on."""
+    traj.xs[k + 2:] = np.nan
+    traj.us[k + 1:] = np.nan
+
+
 class DiscreteDynamicsBase:
     """Shared checks and trajectory loops for ``DiscreteDynamics`` models.
 
     Subclasses set ``nx, nu, dt, u_lower, u_upper`` and implement the unchecked
     kernels ``_step(x, u)`` and ``_derivatives(x, u)``; they may override
-    ``_derivatives_along`` with a faster batched version.
+    ``_derivatives_along`` with a faster batched version, and
+    ``rollout_policy``/``linearize`` with fused ones.  A model with an ``arm``
+    attribute can track frame positions and gravity torques in its
+    trajectories.
     """
 
     nx: int
     nu: int
     dt: float
+    arm = None
 
     def step(self, x, u) -> np.ndarray:
         return self._step(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
@@ -89,15 +154,10 @@ class DiscreteDynamicsBase:
         us = self._check_us(us)
         N = len(us)
         if N == 0:
-            from armstack.models.errors import ShapeError
-
             raise ShapeError(f"us: expected at least one control (N >= 1), got shape {us.shape}")
         xs = np.asarray(xs, dtype=float)
         if xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1):
-            raise_shape = f"xs: expected ({N + 1}, {self.nx}) or ({N}, {self.nx}), got {xs.shape}"
-            from armstack.models.errors import ShapeError
-
-            raise ShapeError(raise_shape)
+            raise ShapeError(f"xs: expected ({N + 1}, {self.nx}) or ({N}, {self.nx}), got {xs.shape}")
         expect_finite(xs[:N], "xs")
         return self._derivatives_along(xs[:N], us)
 
@@ -114,9 +174,85 @@ class DiscreteDynamicsBase:
             fxs[k], fus[k] = self._derivatives(xs[k], us[k])
         return fxs, fus
 
+    # ------------------------------------------------------------ trajectories
+    def trajectory(self, N: int, frames=(), gravity: bool = False) -> Trajectory:
+        """Data for ``rollout_policy``/``linearize`` over N knots, tracking the
+        world positions of ``frames`` and (with ``gravity``) g(q_k).
+
+        Raises:
+            UnknownNameError: a frame the arm does not have.
+            ValueError: frames or gravity asked of a model without an arm.
+        """
+        frames = tuple(frames)
+        if (frames or gravity) and self.arm is None:
+            raise ValueError(f"{self!r} has no arm: it cannot track frames {frames} or gravity torques")
+        for f in frames:
+            self.arm.frame_id(f)
+        nv = self.arm.nv if self.arm is not None else 0
+        return Trajectory(N, self.nx, self.nu, nv, frames, gravity)
+
+    def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
+        from x0 into ``out`` (xs, us and the tracked knot quantities).
+
+        Args:
+            x0: [nx]; us_ff: [N, nu]; xs_ref: [N(+1), nx]; Ks: [N, nu, nx];
+            lower, upper: [nu] (may be -inf/inf).
+
+        Returns:
+            Whether the rollout stayed finite (``out.finite``); when it did
+            not, ``out`` holds a partial rollout.
+        """
+        xs, us = out.xs, out.us
+        xs[0] = x0
+        out.linearized = False
+        out.finite = False
+        x = xs[0]
+        for k in range(out.N):
+            u = np.minimum(np.maximum(us_ff[k] + Ks[k] @ (x - xs_ref[k]), lower), upper)
+            us[k] = u
+            try:
+                x = self._step(x, u)
+            except ValueError:  # a non-finite state or control, named by the model
+                _unfinished(out, k)
+                return False
+            xs[k + 1] = x
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            return False
+        self._knot_quantities(out, derivatives=False)
+        out.finite = True
+        return True
+
+    def linearize(self, traj: Trajectory) -> None:
+        """Jacobians (and the derivatives of the tracked knot quantities) along
+        ``traj``'s rollout, written into it."""
+        traj.fxs[...], traj.fus[...] = self._derivatives_along(traj.xs[: traj.N], traj.us)
+        self._knot_quantities(traj, derivatives=True)
+        traj.linearized = True
+
+    def _knot_quantities(self, traj: Trajectory, derivatives: bool) -> None:
+        """Frame positions and gravity torques (with derivatives) from the arm, knot by knot."""
+        arm = self.arm
+        if arm is None:
+            return
+        nq = arm.nq
+        for j, frame in enumerate(traj.frames):
+            for k in range(traj.N + 1):
+                if derivatives:
+                    traj.p[j, k], traj.J[j, k] = arm.frame_translation_and_jacobian(traj.xs[k, :nq], frame)
+                else:
+                    traj.p[j, k] = arm.frame_position(traj.xs[k, :nq], frame)
+        if traj.gravity:
+            for k in range(traj.N):
+                if derivatives:
+                    traj.g[k], traj.dg[k] = arm.gravity_and_derivative(traj.xs[k, :nq])
+                else:
+                    traj.g[k] = arm.gravity(traj.xs[k, :nq])
+
 
 class ArmDynamics(DiscreteDynamicsBase):
-    """The discretised arm: x = [q, v], u = tau.
+    """The discretised arm: x = [q, v], u = tau, semi-implicit Euler
+    (``integrator="rk4"`` gives an ``ArmDynamicsRK4``).
 
     Holds its own Pinocchio ``Data`` (not shared with the ``Arm``), so one
     instance per thread.
@@ -127,10 +263,17 @@ class ArmDynamics(DiscreteDynamicsBase):
         integrator: "semi_implicit_euler" or "rk4".
     """
 
-    def __init__(self, arm, dt: float, integrator: str = "semi_implicit_euler"):
+    integrator = "semi_implicit_euler"
+
+    def __new__(cls, arm=None, dt: float = 0.01, integrator: str = "semi_implicit_euler"):
+        if cls is ArmDynamics and expect_option(integrator, INTEGRATORS, "integrator") == "rk4":
+            cls = ArmDynamicsRK4
+        return super().__new__(cls)
+
+    def __init__(self, arm, dt: float, integrator: str | None = None):
+        expect_option(self.integrator if integrator is None else integrator, (self.integrator,), "integrator")
         self.arm = arm
         self.dt = expect_positive(dt, "dt")
-        self.integrator = expect_option(integrator, INTEGRATORS, "integrator")
         self.model = arm.model
         self.data = arm.model.createData()
         n = arm.nv
@@ -142,13 +285,10 @@ class ArmDynamics(DiscreteDynamicsBase):
         self._da_dq, self._da_dv, self._da_du = self.data.ddq_dq, self.data.ddq_dv, self.data.Minv
         self._x_shape, self._u_shape = (self.nx,), (self.nu,)
         self._eye = np.eye(n)
-        if self.integrator == "rk4":
-            self._step = self._step_rk4
-            self._derivatives = self._derivatives_rk4
-            self._derivatives_along = super()._derivatives_along
-            self.step = super().step
-            self.derivatives = super().derivatives
-            self.derivatives_along = super().derivatives_along
+        # Scratch of the fused trajectory passes: one Data for ABA (and its
+        # derivatives), one for the gravity torque.
+        self._tdata = arm.model.createData()
+        self._gdata = arm.model.createData()
 
     def __repr__(self) -> str:
         return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
@@ -244,7 +384,97 @@ class ArmDynamics(DiscreteDynamicsBase):
         fxs, fus, _ = self._sie_along(xs, us)
         return fxs, fus
 
-    # -------------------------------------------------------------------- RK4
+    # ------------------------------------------------ fused trajectory passes
+    def trajectory(self, N: int, frames=(), gravity: bool = False) -> Trajectory:
+        traj = super().trajectory(N, frames, gravity)
+        n = self.nq
+        # Per-knot views, made once: the loops below pass them to Pinocchio.
+        traj._q = [traj.xs[k, :n] for k in range(N + 1)]
+        traj._v = [traj.xs[k, n:] for k in range(N + 1)]
+        traj._u = [traj.us[k] for k in range(N)]
+        # Each frame is placed from its parent joint's placement oMi (which
+        # ABA writes in the WORLD convention, and the ABA derivatives too) and
+        # its fixed offset; its Jacobian from the joint Jacobians data.J and
+        # its position.  R^T is kept: a C-ordered view of Pinocchio's rotation.
+        traj._anchors = []
+        for f in traj.frames:
+            joint, offset, support = self.arm.frame_anchor(f)
+            X = self._tdata.oMi[joint]
+            traj._anchors.append((X.rotation.T, X.translation, offset, support))
+        traj._p_rows = [[traj.p[j, k] for k in range(N + 1)] for j in range(len(traj.frames))]
+        traj._J_rows = [[traj.J[j, k] for k in range(N + 1)] for j in range(len(traj.frames))]
+        if traj.frames:  # the first frame goes through the knot kernels themselves
+            traj._first = traj._anchors[0] + (traj.p[0], traj.J[0])
+        else:
+            traj._first = (np.eye(3), np.zeros(3), np.zeros(3), np.zeros(self.nv, dtype=bool), np.zeros((0, 3)),
+                           np.zeros((0, 3, self.nv)))
+        traj._dg = np.zeros((self.nv, self.nv))
+        return traj
+
+    def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """See ``DiscreteDynamicsBase.rollout_policy``: one loop, per knot the
+        control law, ABA (placing the joints: the tracked frames' positions)
+        and the gravity torque."""
+        N, model, data, gdata = out.N, self.model, self._tdata, self._gdata
+        xs, us, g = out.xs, out.us, out.g
+        out.linearized = False
+        xs[0] = x0
+        R0, t0, o0, _, p0, _ = out._first
+        lower = np.ascontiguousarray(lower, dtype=float)
+        upper = np.ascontiguousarray(upper, dtype=float)
+        knot, point = _kernels.policy_knot, _kernels.frame_point
+        ddq, gq, dt = data.ddq, gdata.g, self.dt
+        aba, world, grav = pin.aba, pin.Convention.WORLD, pin.computeGeneralizedGravity
+        qs, vs, uvs, gravity = out._q, out._v, out._u, out.gravity
+        extra = [(a, out._p_rows[j]) for j, a in enumerate(out._anchors) if j > 0]
+        ok = knot(-1, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt)
+        k = -1
+        for k in range(N):
+            if not ok:
+                _unfinished(out, k - 1)
+                break
+            aba(model, data, qs[k], vs[k], uvs[k], world)
+            if gravity:
+                grav(model, gdata, qs[k])
+            for (R, t, o, _), rows in extra:
+                point(R, t, o, rows[k])
+            ok = knot(k, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt)
+        if not ok and k == N - 1:
+            _unfinished(out, k)
+        if ok and out.frames:
+            pin.forwardKinematics(model, data, qs[N])
+            for (R, t, o, _), rows in zip(out._anchors, out._p_rows):
+                point(R, t, o, rows[N])
+        out.finite = bool(ok)
+        return out.finite
+
+    def linearize(self, traj: Trajectory) -> None:
+        """See ``DiscreteDynamicsBase.linearize``: one loop, per knot the ABA
+        derivatives (which also give the joint Jacobians) and the gravity
+        derivatives; the frame positions and gravity torques of the rollout
+        are reused."""
+        N, model, data, gdata = traj.N, self.model, self._tdata, self._gdata
+        cabd, ggd = pin.computeABADerivatives, pin.computeGeneralizedGravityDerivatives
+        dq, dv, Minv, JT = data.ddq_dq, data.ddq_dv, data.Minv, data.J.T
+        _, _, _, s0, p0, J0 = traj._first
+        knot, jac = _kernels.derivative_knot, _kernels.frame_jacobian
+        qs, vs, uvs, gravity = traj._q, traj._v, traj._u, traj.gravity
+        dg, dgs, dt = traj._dg, traj.dg, self.dt
+        extra = [(a[3], traj._p_rows[j], traj._J_rows[j]) for j, a in enumerate(traj._anchors) if j > 0]
+        for k in range(N):
+            cabd(model, data, qs[k], vs[k], uvs[k])
+            if gravity:
+                dg = ggd(model, gdata, qs[k])
+            for s, prow, Jrow in extra:
+                jac(JT, prow[k], s, Jrow[k])
+            knot(k, dq, dv, Minv, dg, JT, p0, s0, traj.fxs, traj.fus, J0, dgs, dt)
+        if traj.frames:
+            pin.computeJointJacobians(model, data, qs[N])
+            for (_, _, _, s), prow, Jrow in zip(traj._anchors, traj._p_rows, traj._J_rows):
+                jac(JT, prow[N], s, Jrow[N])
+        traj.linearized = True
+
+    # ------------------------------------------------------ continuous model
     def _F(self, x, u):
         n = self.nq
         return np.concatenate((x[n:], pin.aba(self.model, self.data, x[:n], x[n:], u)))
@@ -262,7 +492,34 @@ class ArmDynamics(DiscreteDynamicsBase):
         F = np.concatenate((x[n:], self.data.ddq))
         return F, Fx, Fu
 
-    def _step_rk4(self, x, u):
+    def continuous_derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """(A [nx, nx], B [nx, nu]) of xdot = F(x, u) = [v, ABA(q, v, u)]."""
+        _, Fx, Fu = self._F_derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
+        return Fx, Fu
+
+
+class ArmDynamicsRK4(ArmDynamics):
+    """The arm discretised by classic RK4 (zero-order hold on u), with the
+    exact Jacobians of the RK4 map; same interface as ``ArmDynamics``.  Its
+    trajectory passes are the generic knot-by-knot ones."""
+
+    integrator = "rk4"
+
+    def step(self, x, u) -> np.ndarray:
+        return DiscreteDynamicsBase.step(self, x, u)
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        return DiscreteDynamicsBase.derivatives(self, x, u)
+
+    def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        return DiscreteDynamicsBase.derivatives_along(self, xs, us)
+
+    _derivatives_along = DiscreteDynamicsBase._derivatives_along
+    trajectory = DiscreteDynamicsBase.trajectory
+    rollout_policy = DiscreteDynamicsBase.rollout_policy
+    linearize = DiscreteDynamicsBase.linearize
+
+    def _step(self, x, u):
         h = self.dt
         k1 = self._F(x, u)
         k2 = self._F(x + 0.5 * h * k1, u)
@@ -270,7 +527,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         k4 = self._F(x + h * k3, u)
         return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    def _derivatives_rk4(self, x, u):
+    def _derivatives(self, x, u):
         h, I = self.dt, np.eye(self.nx)
         k1, A1, B1 = self._F_derivatives(x, u)
         dk1x, dk1u = A1, B1
@@ -284,8 +541,35 @@ class ArmDynamics(DiscreteDynamicsBase):
         fu = (h / 6.0) * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
         return fx, fu
 
-    # ------------------------------------------------------ continuous model
-    def continuous_derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
-        """(A [nx, nx], B [nx, nu]) of xdot = F(x, u) = [v, ABA(q, v, u)]."""
-        _, Fx, Fu = self._F_derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
-        return Fx, Fu
+
+def _warm_kernels() -> None:
+    """Call every kernel of ``models._kernels`` with the argument types the
+    code above passes (views of a Pinocchio Data included)."""
+    model = pin.buildSampleModelManipulator()
+    data, gdata = model.createData(), model.createData()
+    n, N = model.nv, 2
+    q, v, u = pin.neutral(model), np.zeros(n), np.zeros(n)
+    x = np.zeros(2 * n)
+    pin.aba(model, data, q, v, u, pin.Convention.WORLD)
+    pin.computeGeneralizedGravity(model, gdata, q)
+    pin.computeABADerivatives(model, data, q, v, u)
+    dg = pin.computeGeneralizedGravityDerivatives(model, gdata, q)
+    _kernels.sie_update(x, pin.aba(model, data, q, v, u), 0.01)
+    _kernels.sie_jacobians(data.ddq_dq, data.ddq_dv, data.Minv, 0.01, x, u)
+    A = np.zeros((N, n, n))
+    _kernels.sie_jacobians_along(A, A, A, 0.01, np.zeros((N, 2 * n)), np.zeros((N, n)))
+    X = data.oMi[model.njoints - 1]
+    xs, us, Ks = np.zeros((N + 1, 2 * n)), np.zeros((N, n)), np.zeros((N, n, 2 * n))
+    p, J, gs, dgs = np.zeros((1, N + 1, 3)), np.zeros((1, N + 1, 3, n)), np.zeros((N, n)), np.zeros((N, n, n))
+    support, lo = np.ones(n, dtype=bool), np.full(n, -np.inf)
+    for R, pk in ((X.rotation.T, p[0]), (np.eye(3), np.zeros((0, 3)))):
+        _kernels.policy_knot(0, data.ddq, gdata.g, R, X.translation, np.zeros(3), xs, us, pk, gs, xs, us, Ks, lo,
+                             -lo, 0.01)
+        _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
+    _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
+    for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):
+        _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, dgk, data.J.T, p[0], support,
+                                 np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), Jk, dgs, 0.01)
+
+
+_jit.register_warmer(_warm_kernels)

@@ -1,187 +1,327 @@
-"""Compiled (numba) backward pass of ``stack.ilqr``: the same recursion and
-box QP as documented there, without the Python overhead of ~20 small numpy
-calls per knot."""
+"""Compiled (numba) kernels of ``stack.ilqr``: the backward pass, the box QP
+and the cost sums over all knots.
+
+The backward pass is the recursion documented in ``stack.ilqr``.  It runs
+without allocating per knot: the scratch arrays are allocated once per call
+and the results written into the caller's ``ks`` and ``Ks``.  Where the
+unconstrained step -Quu^-1 Qu already lies inside the box it is the box QP's
+solution (the QP is convex), and the QP is skipped.
+
+The box QP is the projected Newton method of Tassa, Mansard & Todorov (2014)
+with the iteration rule of Crocoddyl's ``BoxQP`` (src/core/solvers/box-qp.cpp):
+the Newton step on the free variables is taken before any convergence test.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
 
+from armstack.models import _jit
+
 
 @numba.njit(cache=True)
-def _cholesky(A, L):
-    """A = L L' for a small SPD matrix; returns False if A is not PD."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
+def _chol_free(H, idx, nf, L):
+    """L[:nf, :nf] (lower) = chol(H[idx[:nf]][:, idx[:nf]]); False if not PD."""
+    for j in range(nf):
+        s = H[idx[j], idx[j]]
         for p in range(j):
             s -= L[j, p] * L[j, p]
-        if not s > 0.0 or not np.isfinite(s):
+        if not (s > 0.0) or not math.isfinite(s):
             return False
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            t = A[i, j]
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, nf):
+            t = H[idx[i], idx[j]]
             for p in range(j):
                 t -= L[i, p] * L[j, p]
-            L[i, j] = t / L[j, j]
-        for i in range(j):
-            L[i, j] = 0.0
+            L[i, j] = t / d
     return True
 
 
 @numba.njit(cache=True)
-def _chol_solve(L, b):
-    """Solve L L' x = b for b [n] or [n, m] (columns)."""
-    n = L.shape[0]
-    x = b.copy()
-    m = x.shape[1]
-    for c in range(m):
-        for i in range(n):
-            s = x[i, c]
-            for p in range(i):
-                s -= L[i, p] * x[p, c]
-            x[i, c] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = x[i, c]
-            for p in range(i + 1, n):
-                s -= L[p, i] * x[p, c]
-            x[i, c] = s / L[i, i]
-    return x
+def _chol_solve_vec(L, nf, b):
+    """b[:nf] <- (L L')^-1 b[:nf] in place."""
+    for i in range(nf):
+        s = b[i]
+        for p in range(i):
+            s -= L[i, p] * b[p]
+        b[i] = s / L[i, i]
+    for i in range(nf - 1, -1, -1):
+        s = b[i]
+        for p in range(i + 1, nf):
+            s -= L[p, i] * b[p]
+        b[i] = s / L[i, i]
 
 
 @numba.njit(cache=True)
-def _factor_free(H, free):
-    idx = np.nonzero(free)[0]
-    nf = len(idx)
-    Hff = np.empty((nf, nf))
-    for a in range(nf):
-        for b in range(nf):
-            Hff[a, b] = H[idx[a], idx[b]]
-    L = np.zeros((nf, nf))
-    ok = _cholesky(Hff, L)
-    return idx, L, ok
+def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept):
+    """min ½ x'Hx + g'x on lower <= x <= upper by projected Newton, in place:
+    Crocoddyl's ``BoxQP::solve`` (src/core/solvers/box-qp.cpp) step by step.
 
+    x [n]: warm start in, solution out.  On return free [n] is the free set
+    of the last iteration, idx[:nf] its indices and L[:nf, :nf] the Cholesky
+    factor of H on it (the feedback gains use both).  grad, step, xn [n] are
+    scratch.
 
-@numba.njit(cache=True)
-def box_qp(H, g, lower, upper, x0, maxiter=100, th_grad=1e-5, accept=0.1):
-    """See ``stack.ilqr.box_qp``.  Returns (x, free, idx, L, ok).
+    Each iteration: the gradient g + Hx; the clamped variables (at a bound,
+    the gradient pushing outwards) and the free ones; the Newton step on the
+    free ones, dx_f = -H_ff^-1 q_f with q_f their gradient; backtracking along
+    its projection, alpha = 1, 1/2, ..., 1/512, accepting the first point with
+    f(x) - f(x_new) > accept · ĝ'(x - x_new), ĝ the gradient with its free
+    entries replaced by -q_f (Crocoddyl's test: a projected step is kept
+    unless it raises the cost by more than ``accept`` of its first-order
+    decrease); then, the step taken, it returns if ||q_f||_inf <= th_grad.
 
-    As Crocoddyl's BoxQP (src/core/solvers/box-qp.cpp): every iteration takes
-    the projected Newton step on the free variables first, and only then
-    stops if the gradient of the free variables (at the point the step was
-    taken from) was below th_grad; a small gradient alone never returns the
-    warm start (with running costs scaled by a 1 ms step, ||g|| is below
-    1e-5 far from the minimiser).
+    Returns:
+        (ok, nf, iterations): ok is False if H on the free set is not positive
+        definite.
     """
-    n = len(g)
-    x = np.minimum(np.maximum(x0, lower), upper)
-    free = np.ones(n, dtype=np.bool_)
-    factored = np.zeros(n, dtype=np.bool_)
-    have = False
-    idx = np.arange(n)
-    L = np.zeros((n, n))
-    for _ in range(maxiter):
-        grad = g + H @ x
-        nfree = 0
+    n = g.shape[0]
+    for i in range(n):
+        x[i] = max(min(x[i], upper[i]), lower[i])
+    nf = 0
+    for it in range(maxiter):
         for i in range(n):
-            free[i] = not ((x[i] == lower[i] and grad[i] > 0) or (x[i] == upper[i] and grad[i] < 0))
-            nfree += free[i]
-        if nfree == 0:
-            idx = np.zeros(0, dtype=np.int64)
-            L = np.zeros((0, 0))
-            break
-        if not have or np.any(free != factored):
-            idx, L, ok = _factor_free(H, free)
-            if not ok:
-                return x, free, idx, L, False
-            factored[:] = free
-            have = True
-        gf = np.empty((len(idx), 1))
-        gmax = 0.0
-        for a in range(len(idx)):
-            gf[a, 0] = grad[idx[a]]
-            gmax = max(gmax, abs(grad[idx[a]]))
-        sf = _chol_solve(L, gf)
-        step = np.zeros(n)
-        for a in range(len(idx)):
-            step[idx[a]] = -sf[a, 0]
-        f0 = 0.5 * x @ H @ x + g @ x
+            s = g[i]
+            for j in range(n):
+                s += H[i, j] * x[j]
+            grad[i] = s
+        nf = 0
+        for i in range(n):
+            free[i] = not ((x[i] == lower[i] and grad[i] > 0.0) or (x[i] == upper[i] and grad[i] < 0.0))
+            if free[i]:
+                idx[nf] = i
+                nf += 1
+        if not _chol_free(H, idx, nf, L):
+            return False, nf, it + 1
+        qmax = 0.0
+        for a in range(nf):
+            i = idx[a]
+            s = g[i]
+            for j in range(n):
+                s += H[i, j] * x[j]
+            xn[a] = -s
+            qmax = max(qmax, abs(s))
+        _chol_solve_vec(L, nf, xn)
+        for i in range(n):
+            step[i] = 0.0
+        for a in range(nf):
+            step[idx[a]] = xn[a]
+            grad[idx[a]] = -grad[idx[a]]
+        fold = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += H[i, j] * x[j]
+            fold += 0.5 * x[i] * s + g[i] * x[i]
         alpha = 1.0
-        accepted = False
-        for _a in range(10):
-            xn = np.minimum(np.maximum(x + alpha * step, lower), upper)
-            fn = 0.5 * xn @ H @ xn + g @ xn
-            if f0 - fn > accept * (grad @ (x - xn)):
-                x = xn
-                accepted = True
+        for _ in range(10):
+            for i in range(n):
+                xn[i] = max(min(x[i] + alpha * step[i], upper[i]), lower[i])
+            fnew = 0.0
+            gd = 0.0
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += H[i, j] * xn[j]
+                fnew += 0.5 * xn[i] * s + g[i] * xn[i]
+                gd += grad[i] * (x[i] - xn[i])
+            if fold - fnew > accept * gd:
+                for i in range(n):
+                    x[i] = xn[i]
                 break
             alpha *= 0.5
-        if gmax <= th_grad or not accepted:
-            break
-    return x, free, idx, L, True
+        if qmax <= th_grad:
+            return True, nf, it + 1
+    return True, nf, maxiter
 
 
 @numba.njit(cache=True)
-def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded):
-    """Returns (ok, ks [N, nu], Ks [N, nu, nx], d1, d2); Ks in du = k + K dx."""
+def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
+    """Allocating wrapper of ``_box_qp``: returns (x, free, ok, iterations)."""
+    n = g.shape[0]
+    x = x0.copy()
+    free = np.zeros(n, dtype=np.bool_)
+    idx = np.zeros(n, dtype=np.int64)
+    L = np.zeros((n, n))
+    grad, step, xn = np.empty(n), np.empty(n), np.empty(n)
+    ok, nf, it = _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept)
+    return x, free, ok, it
+
+
+@numba.njit(cache=True)
+def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded, shortcut,
+             qp_maxiter, qp_th_grad, qp_accept, ks, Ks):
+    """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx).
+
+    Vxx is regularised by + reg I (terminal value included) and so is Quu.
+    With ``bounded`` the feedforward solves the box QP (skipped, with
+    ``shortcut``, where the unconstrained step lies inside the box: it is then
+    the QP's solution); clamped controls get no feedback and their Qu is left
+    out of d1.  The QP starts from -ks_prev[k], clipped into the box: the
+    warm start of Crocoddyl's BoxFDDP, which passes its stored feedforward
+    (k = -du in its convention u = u_ref - k) as the QP's initial point.  That
+    start lies on the far side of the previous step, so controls the previous
+    step pushed onto a bound begin the QP free; started at +ks_prev instead,
+    the solver stalls in poorer minima on pendulum_swingup and
+    talos_arm_reach (measured).
+
+    Returns:
+        (ok, d1, d2, n_qp): ok False if some Quu (or its free block) is not
+        positive definite or a gain is not finite; n_qp the number of knots
+        where the QP ran.
+    """
     N, nx, nu = fus.shape[0], fus.shape[1], fus.shape[2]
-    ks = np.zeros((N, nu))
-    Ks = np.zeros((N, nu, nx))
     Vx = Vx_N.copy()
     Vxx = Vxx_N.copy()
+    for i in range(nx):
+        Vxx[i, i] += reg
+    VF = np.empty((nx, nx))
+    VFu = np.empty((nx, nu))
+    Qx = np.empty(nx)
+    Qu = np.empty(nu)
+    Qxx = np.empty((nx, nx))
+    Quu = np.empty((nu, nu))
+    Qux = np.empty((nu, nx))
+    L = np.zeros((nu, nu))
+    idx = np.arange(nu)
+    free = np.ones(nu, dtype=np.bool_)
+    kk = np.empty(nu)
+    lo = np.empty(nu)
+    hi = np.empty(nu)
+    grad, step, xn = np.empty(nu), np.empty(nu), np.empty(nu)
+    rhs = np.empty(nu)
     d1 = 0.0
     d2 = 0.0
+    n_qp = 0
     for k in range(N - 1, -1, -1):
         fx = fxs[k]
         fu = fus[k]
-        Vxx_r = Vxx.copy()
+        # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised)
         for i in range(nx):
-            Vxx_r[i, i] += reg
-        Qx = lx[k] + fx.T @ Vx
-        Qu = lu[k] + fu.T @ Vx
-        VxxFx = Vxx_r @ fx
-        Qxx = lxx[k] + fx.T @ VxxFx
-        Quu = luu[k] + fu.T @ (Vxx_r @ fu)
+            for j in range(nx):
+                s = 0.0
+                for p in range(nx):
+                    s += Vxx[i, p] * fx[p, j]
+                VF[i, j] = s
+            for j in range(nu):
+                s = 0.0
+                for p in range(nx):
+                    s += Vxx[i, p] * fu[p, j]
+                VFu[i, j] = s
+        for i in range(nx):
+            s = lx[k, i]
+            for p in range(nx):
+                s += fx[p, i] * Vx[p]
+            Qx[i] = s
+            for j in range(i, nx):
+                s = lxx[k, i, j]
+                for p in range(nx):
+                    s += fx[p, i] * VF[p, j]
+                Qxx[i, j] = s
+        for i in range(nx):
+            for j in range(i):
+                Qxx[i, j] = Qxx[j, i]
+        for i in range(nu):
+            s = lu[k, i]
+            for p in range(nx):
+                s += fu[p, i] * Vx[p]
+            Qu[i] = s
+            for j in range(nx):
+                s = lux[k, i, j]
+                for p in range(nx):
+                    s += fu[p, i] * VF[p, j]
+                Qux[i, j] = s
+            for j in range(i, nu):
+                s = luu[k, i, j]
+                for p in range(nx):
+                    s += fu[p, i] * VFu[p, j]
+                Quu[i, j] = s
         for i in range(nu):
             Quu[i, i] += reg
-        Quu = 0.5 * (Quu + Quu.T)
-        Qux = lux[k] + fu.T @ VxxFx
-        K = np.zeros((nu, nx))
-        Qu_f = Qu.copy()
+            for j in range(i):
+                Quu[i, j] = Quu[j, i]
+        # Gains: the unconstrained step first; the box QP where it leaves the box.
+        nf = nu
+        for i in range(nu):
+            idx[i] = i
+            free[i] = True
+        if not _chol_free(Quu, idx, nu, L):
+            return False, 0.0, 0.0, n_qp
+        for i in range(nu):
+            kk[i] = -Qu[i]
+        _chol_solve_vec(L, nu, kk)
+        use_qp = False
         if bounded:
-            kk, free, idx, L, ok = box_qp(Quu, Qu, lower - us[k], upper - us[k], ks_prev[k])
-            if not ok:
-                return False, ks, Ks, 0.0, 0.0
-            nf = 0
             for i in range(nu):
-                if free[i]:
-                    nf += 1
-                else:
-                    Qu_f[i] = 0.0
-            if nf > 0:
-                rhs = np.empty((len(idx), nx))
-                for a in range(len(idx)):
-                    rhs[a] = Qux[idx[a]]
-                sol = _chol_solve(L, rhs)
-                for a in range(len(idx)):
-                    K[idx[a]] = -sol[a]
-        else:
-            L = np.zeros((nu, nu))
-            if not _cholesky(Quu, L):
-                return False, ks, Ks, 0.0, 0.0
-            rhs = np.empty((nu, nx + 1))
-            rhs[:, 0] = Qu
-            rhs[:, 1:] = Qux
-            sol = _chol_solve(L, rhs)
-            kk = -sol[:, 0]
-            K = -sol[:, 1:].copy()
-        if not (np.all(np.isfinite(kk)) and np.all(np.isfinite(K))):
-            return False, ks, Ks, 0.0, 0.0
-        ks[k] = kk
-        Ks[k] = K
-        Vx = Qx + K.T @ Qu
-        Vxx = Qxx + K.T @ (Quu @ K) + K.T @ Qux + Qux.T @ K
-        Vxx = 0.5 * (Vxx + Vxx.T)
-        d1 -= Qu_f @ kk
-        d2 -= kk @ (Quu @ kk)
-    return True, ks, Ks, d1, d2
+                lo[i] = lower[i] - us[k, i]
+                hi[i] = upper[i] - us[k, i]
+                if not shortcut or kk[i] < lo[i] or kk[i] > hi[i]:
+                    use_qp = True
+        if use_qp:
+            n_qp += 1
+            for i in range(nu):
+                kk[i] = -ks_prev[k, i]
+            ok, nf, _ = _box_qp(Quu, Qu, lo, hi, kk, free, idx, L, grad, step, xn, qp_maxiter, qp_th_grad, qp_accept)
+            if not ok:
+                return False, 0.0, 0.0, n_qp
+        K = Ks[k]
+        for i in range(nu):
+            for j in range(nx):
+                K[i, j] = 0.0
+        for j in range(nx):
+            for a in range(nf):
+                rhs[a] = -Qux[idx[a], j]
+            _chol_solve_vec(L, nf, rhs)
+            for a in range(nf):
+                K[idx[a], j] = rhs[a]
+        for i in range(nu):
+            ks[k, i] = kk[i]
+            if not math.isfinite(kk[i]):
+                return False, 0.0, 0.0, n_qp
+        # Value update (Crocoddyl's): Vx = Qx + K'Qu, Vxx = Qxx + Qux'K, symmetrised, + reg I.
+        for i in range(nu):
+            if free[i] or not use_qp:
+                d1 -= Qu[i] * kk[i]
+            s = 0.0
+            for j in range(nu):
+                s += Quu[i, j] * kk[j]
+            d2 -= kk[i] * s
+        for i in range(nx):
+            s = Qx[i]
+            for a in range(nu):
+                s += K[a, i] * Qu[a]
+            Vx[i] = s
+        for i in range(nx):
+            for j in range(i, nx):
+                s = 0.0
+                for a in range(nu):
+                    s += Qux[a, i] * K[a, j] + Qux[a, j] * K[a, i]
+                v = Qxx[i, j] + 0.5 * s
+                Vxx[i, j] = v
+                Vxx[j, i] = v
+            Vxx[i, i] += reg
+        for i in range(nx):
+            if not math.isfinite(Vx[i]):
+                return False, 0.0, 0.0, n_qp
+            for a in range(nu):
+                if not math.isfinite(K[a, i]):
+                    return False, 0.0, 0.0, n_qp
+    return True, d1, d2, n_qp
+
+
+def _warm() -> None:
+    """Call every kernel above with the argument types ``stack.ilqr`` passes."""
+    N, nx, nu = 2, 4, 2
+    H, g, lo = np.eye(nu), np.ones(nu), -np.ones(nu)
+    box_qp(H, g, lo, -lo, np.zeros(nu), 100, 1e-5, 0.1)
+    z = np.zeros
+    backward(z((N, nx, nx)), z((N, nx, nu)), z((N, nx)), z((N, nu)), z((N, nx, nx)), np.tile(H, (N, 1, 1)),
+             z((N, nu, nx)), z(nx), z((nx, nx)), z((N, nu)), lo, -lo, z((N, nu)), 1e-9, True, True, 100, 1e-5, 0.1,
+             z((N, nu)), z((N, nu, nx)))
+
+
+_jit.register_warmer(_warm)

@@ -13,10 +13,12 @@ Derivatives use the Gauss-Newton approximation of the Hessian (Rᵀ W R, the
 residual's own second derivatives dropped), exactly as Crocoddyl does, so
 both solvers see the same local model.
 
-A ``CostSum`` of running terms gives, for a trajectory xs [N(+1), nx],
-us [N, nu]: values l [N], and derivatives lx [N, nx], lu [N, nu],
-lxx [N, nx, nx], luu [N, nu, nu], lux [N, nu, nx].  Terminal terms are
-evaluated with u = None.
+The terms only weight and sum: the knot quantities g(q_k), dg/dq, p_WF(q_k)
+and dp_WF/dq come from the model (``models.Arm``, or the ``models.Trajectory``
+a rollout filled), never from Pinocchio here.  A ``CostSum`` of running terms
+gives, for a trajectory xs [N(+1), nx], us [N, nu]: values l [N], and
+derivatives lx [N, nx], lu [N, nu], lxx [N, nx, nx], luu [N, nu, nu],
+lux [N, nu, nx].  Terminal terms are evaluated with u = None.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 from armstack.models.errors import ShapeError, UnknownNameError
 from armstack.stack._checks import expect_finite
@@ -63,20 +64,93 @@ class Derivatives:
         return Derivatives(self.lx * s, self.lu * s, self.lxx * s, self.luu * s, self.lux * s)
 
 
+class Knots:
+    """What the terms read at a run of knots: xs [n, nx], us [n, nu] or None,
+    and the model's knot quantities: p[frame] [n, 3] world positions,
+    J[frame] [n, 3, nv] their derivatives, g [n, nv] gravity torques,
+    dg [n, nv, nv] their derivatives (each None where not needed)."""
+
+    __slots__ = ("xs", "us", "p", "J", "g", "dg")
+
+    def __init__(self, xs, us, p=None, J=None, g=None, dg=None):
+        self.xs, self.us, self.p, self.J, self.g, self.dg = xs, us, p or {}, J or {}, g, dg
+
+    @classmethod
+    def from_trajectory(cls, traj, terminal: bool) -> Knots:
+        """The running knots k < N (or the terminal knot N) of a
+        ``models.Trajectory``; J and dg are taken only once it is linearised."""
+        rows = slice(traj.N, traj.N + 1) if terminal else slice(0, traj.N)
+        lin = traj.linearized
+        p = {f: traj.p[j, rows] for j, f in enumerate(traj.frames)}
+        J = {f: traj.J[j, rows] for j, f in enumerate(traj.frames)} if lin else None
+        g = traj.g if (traj.gravity and not terminal) else None
+        dg = traj.dg if (traj.gravity and not terminal and lin) else None
+        return cls(traj.xs[rows], None if terminal else traj.us, p, J, g, dg)
+
+    @classmethod
+    def from_arm(cls, terms, xs, us, derivatives: bool) -> Knots:
+        """Knot quantities for ``terms`` computed by each term's arm, knot by knot."""
+        k = cls(xs, us)
+        for t in terms:
+            arm = getattr(t, "arm", None)
+            nq = arm.nq if arm is not None else 0
+            if isinstance(t, FrameTranslationCost) and t.frame not in k.p:
+                if derivatives:
+                    pj = [arm.frame_translation_and_jacobian(x[:nq], t.frame) for x in xs]
+                    k.p[t.frame] = np.array([a for a, _ in pj]).reshape(len(xs), 3)
+                    k.J[t.frame] = np.array([b for _, b in pj]).reshape(len(xs), 3, arm.nv)
+                else:
+                    k.p[t.frame] = np.array([arm.frame_position(x[:nq], t.frame) for x in xs]).reshape(len(xs), 3)
+            if isinstance(t, ControlGravityCost) and k.g is None:
+                if derivatives:
+                    gd = [arm.gravity_and_derivative(x[:nq]) for x in xs]
+                    k.g = np.array([a for a, _ in gd]).reshape(len(xs), arm.nv)
+                    k.dg = np.array([b for _, b in gd]).reshape(len(xs), arm.nv, arm.nv)
+                else:
+                    k.g = np.array([arm.gravity(x[:nq]) for x in xs]).reshape(len(xs), arm.nv)
+        return k
+
+
+def _diagonals(A):
+    """Writable view [n, m] of the diagonals of a stack A [n, m, m]."""
+    return np.einsum("kii->ki", A)
+
+
 class CostTerm:
-    """A residual cost ``weight · ½ · Σ a_j r_j²`` (subclasses define r)."""
+    """A residual cost ``weight · ½ · Σ a_j r_j²`` (subclasses define r).
+
+    Subclasses implement ``_residuals(knots)`` [n, nr] and
+    ``_add(d, knots, w, r)``, which adds the derivatives of ½ Σ w_j r_j²
+    (w = scale · weight · a) into ``d``; ``frames`` and ``gravity`` name the
+    knot quantities they read.
+    """
 
     name: str
     weight: float
     a: np.ndarray
+    frames: tuple = ()
+    gravity: bool = False
+
+    def residuals(self, xs, us=None):
+        """[n, nr] residuals at knots xs [n, nx] (us [n, nu] for control terms)."""
+        return self._residuals(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False))
 
     def values(self, xs, us) -> np.ndarray:
-        """[N] cost values."""
-        r = self.residuals(xs, us)
-        return 0.5 * self.weight * np.einsum("kj,j,kj->k", r, self.a, r)
+        """[n] cost values."""
+        return self._values(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False), 1.0)
 
     def add_derivatives(self, d: Derivatives, xs, us) -> None:
-        raise NotImplementedError
+        """Add this term's derivatives at xs [n, nx], us [n, nu] into ``d``."""
+        knots = Knots.from_arm([self], _knots_x(xs, us), us, derivatives=True)
+        self._add(d, knots, self.weight * self.a, self._residuals(knots))
+
+    def _values(self, knots: Knots, scale: float) -> np.ndarray:
+        r = self._residuals(knots)
+        return 0.5 * ((r * r) @ (scale * self.weight * self.a))
+
+
+def _knots_x(xs, us):
+    return xs if us is None else xs[: len(us)]
 
 
 class StateCost(CostTerm):
@@ -87,13 +161,15 @@ class StateCost(CostTerm):
             raise ShapeError(f"{name}: reference: expected ({nx},), got {self.reference.shape}")
         self.a = _activation(activation_weights, nx, name)
 
-    def residuals(self, xs, us):
+    def residuals(self, xs, us=None):
         return xs - self.reference
 
-    def add_derivatives(self, d, xs, us):
-        w = self.weight * self.a
-        d.lx += w * (xs - self.reference)
-        d.lxx += np.diag(w)
+    def _residuals(self, knots):
+        return knots.xs - self.reference
+
+    def _add(self, d, knots, w, r):
+        d.lx += w * r
+        _diagonals(d.lxx)[:] += w
 
 
 class ControlCost(CostTerm):
@@ -108,39 +184,36 @@ class ControlCost(CostTerm):
     def residuals(self, xs, us):
         return us - self.reference
 
-    def add_derivatives(self, d, xs, us):
-        w = self.weight * self.a
-        d.lu += w * (us - self.reference)
-        d.luu += np.diag(w)
+    def _residuals(self, knots):
+        return knots.us - self.reference
+
+    def _add(self, d, knots, w, r):
+        d.lu += w * r
+        _diagonals(d.luu)[:] += w
 
 
 class ControlGravityCost(CostTerm):
-    """r = u - g(q), g from the arm's Pinocchio model; Rq = -dg/dq."""
+    """r = u - g(q), g the arm's gravity torque; Rq = -dg/dq."""
+
+    gravity = True
 
     def __init__(self, arm, weight=1.0, activation_weights=None, name="control_gravity"):
         self.name, self.weight, self.arm = name, float(weight), arm
-        self.model, self.data = arm.model, arm.model.createData()
         self.a = _activation(activation_weights, arm.nu, name)
 
-    def _g(self, xs):
+    def _residuals(self, knots):
+        return knots.us - knots.g
+
+    def _add(self, d, knots, w, r):
         nq = self.arm.nq
-        return np.array([pin.computeGeneralizedGravity(self.model, self.data, x[:nq]) for x in xs])
-
-    def residuals(self, xs, us):
-        return us - self._g(xs[: len(us)])
-
-    def add_derivatives(self, d, xs, us):
-        nq, w = self.arm.nq, self.weight * self.a
-        for k, (x, u) in enumerate(zip(xs, us)):
-            g = pin.computeGeneralizedGravity(self.model, self.data, x[:nq]).copy()
-            dg = pin.computeGeneralizedGravityDerivatives(self.model, self.data, x[:nq])
-            wr = w * (u - g)
-            d.lu[k] += wr
-            d.lx[k, :nq] -= dg.T @ wr
-            d.luu[k] += np.diag(w)
-            Wdg = w[:, None] * dg
-            d.lxx[k, :nq, :nq] += dg.T @ Wdg
-            d.lux[k, :, :nq] -= Wdg
+        wr = w * r
+        dg = knots.dg
+        d.lu += wr
+        _diagonals(d.luu)[:] += w
+        d.lx[:, :nq] -= np.matmul(wr[:, None, :], dg)[:, 0]
+        Wdg = w[:, None] * dg
+        d.lxx[:, :nq, :nq] += np.matmul(dg.transpose(0, 2, 1), Wdg)
+        d.lux[:, :, :nq] -= Wdg
 
 
 class FrameTranslationCost(CostTerm):
@@ -151,31 +224,21 @@ class FrameTranslationCost(CostTerm):
         self.name, self.weight, self.arm = name, float(weight), arm
         self.frame_id = arm.frame_id(frame)
         self.frame = frame
+        self.frames = (frame,)
         self.target = np.asarray(target, dtype=float).reshape(-1)
         if self.target.shape != (3,):
             raise ShapeError(f"{name}: target: expected (3,), got {self.target.shape}")
         expect_finite(self.target, f"{name}: target")
-        self.model, self.data = arm.model, arm.model.createData()
         self.a = _activation(activation_weights, 3, name)
 
-    def residuals(self, xs, us=None):
-        nq, out = self.arm.nq, np.empty((len(xs), 3))
-        for k, x in enumerate(xs):
-            pin.framesForwardKinematics(self.model, self.data, x[:nq])
-            out[k] = self.data.oMf[self.frame_id].translation
-        return out - self.target
+    def _residuals(self, knots):
+        return knots.p[self.frame] - self.target
 
-    def add_derivatives(self, d, xs, us):
-        nq, w = self.arm.nq, self.weight * self.a
-        LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        for k, x in enumerate(xs):
-            q = x[:nq]
-            pin.framesForwardKinematics(self.model, self.data, q)
-            r = self.data.oMf[self.frame_id].translation - self.target
-            pin.computeJointJacobians(self.model, self.data, q)
-            J = pin.getFrameJacobian(self.model, self.data, self.frame_id, LWA)[:3]
-            d.lx[k, :nq] += J.T @ (w * r)
-            d.lxx[k, :nq, :nq] += J.T @ (w[:, None] * J)
+    def _add(self, d, knots, w, r):
+        nq = self.arm.nq
+        J = knots.J[self.frame]
+        d.lx[:, :nq] += np.matmul((w * r)[:, None, :], J)[:, 0]
+        d.lxx[:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), w[:, None] * J)
 
 
 @dataclass
@@ -186,22 +249,46 @@ class CostSum:
     terms: list = field(default_factory=list)
     scale: float = 1.0
 
+    @property
+    def frames(self) -> tuple:
+        """Frames whose positions the terms read (in order of first use)."""
+        return tuple(dict.fromkeys(f for t in self.terms for f in t.frames))
+
+    @property
+    def gravity(self) -> bool:
+        """Whether a term reads the gravity torque."""
+        return any(t.gravity for t in self.terms)
+
+    def _check(self, us):
+        if us is None:
+            for t in self.terms:
+                if isinstance(t, (ControlCost, ControlGravityCost)):
+                    raise ValueError(f"terminal cost {t.name!r}: control costs need a control")
+
     def values(self, xs, us) -> np.ndarray:
         """[N] total cost per knot (us may be None for a terminal sum)."""
+        self._check(us)
         N = len(xs) if us is None else len(us)
-        total = np.zeros(N)
-        for t in self.terms:
-            if us is None and isinstance(t, (ControlCost, ControlGravityCost)):
-                raise ValueError(f"terminal cost {t.name!r}: control costs need a control")
-            total += t.values(xs[:N], us)
-        return self.scale * total
+        return self.values_at(Knots.from_arm(self.terms, xs[:N], us, derivatives=False))
 
     def derivatives(self, xs, us, nx, nu) -> Derivatives:
+        self._check(us)
         N = len(xs) if us is None else len(us)
         d = Derivatives.zeros(N, nx, nu)
+        self.add_derivatives_at(d, Knots.from_arm(self.terms, xs[:N], us, derivatives=True))
+        return d
+
+    def values_at(self, knots: Knots) -> np.ndarray:
+        """[n] scaled cost per knot, from the knot quantities in ``knots``."""
+        total = np.zeros(len(knots.xs))
         for t in self.terms:
-            t.add_derivatives(d, xs[:N], us)
-        return d.scale(self.scale) if self.scale != 1.0 else d
+            total += t._values(knots, self.scale)
+        return total
+
+    def add_derivatives_at(self, d: Derivatives, knots: Knots) -> None:
+        """Add the scaled derivatives at ``knots`` (linearised) into ``d``."""
+        for t in self.terms:
+            t._add(d, knots, self.scale * t.weight * t.a, t._residuals(knots))
 
 
 def make_cost(arm, spec: dict, nx: int, nu: int) -> CostTerm:

@@ -8,29 +8,44 @@ Problem (``stack.problem.Problem``):
 Each iteration:
 
 1. Linearise f along the current (xs, us) (exact Jacobians fx, fu) and take the
-   cost derivatives (Gauss-Newton Hessians).
+   cost derivatives (Gauss-Newton Hessians) -- once per accepted iterate,
+   reusing the frame positions and gravity torques of the rollout that made it.
 2. Backward pass from V_N = l_N: with
        Qx  = lx + fx' Vx,          Qu  = lu + fu' Vx,
        Qxx = lxx + fx' Vxx fx,     Quu = luu + fu' Vxx fu + mu I,
        Qux = lux + fu' Vxx fx      (Vxx regularised by + mu I in all three),
    the feedforward k solves the box QP
        min_k  ½ k' Quu k + Qu' k   s.t.  u_lower - u_k <= k <= u_upper - u_k
-   (projected Newton, warm-started from the previous k), and the feedback
-   K = -Quu_ff^-1 Qux_f on the free controls (0 on the clamped ones); then
-       Vx  = Qx + K' Qu,
-       Vxx = Qxx + K' Quu K + K' Qux + Qux' K
-   (Crocoddyl's value update: the gradient of the clamped controls' feedforward
-   is not propagated).
+   (projected Newton taking its step before testing the free gradient, as
+   Crocoddyl's BoxQP; warm-started from the previous k; skipped where the
+   unconstrained step -Quu^-1 Qu already lies in the box, as it is then the
+   QP's solution), and the feedback K = -Quu_ff^-1 Qux_f on the free controls
+   (0 on the clamped ones); then
+       Vx  = Qx + K' Qu,    Vxx = Qxx + Qux' K
+   (Crocoddyl's value update; symmetrised).
 3. Forward pass: u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k)) for
    alpha = 1, 1/2, ..., 1/512; accept the first step that lowers the cost by
    at least 0.1 of the expected decrease alpha d1 + ½ alpha² d2 (by anything,
    where that is negative, as clamping can make it), with
        d1 = -sum Qu_f' k,   d2 = -sum k' Quu k  (Qu zeroed on clamped controls).
-4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step).
+   Each trial is one loop over the knots (control law, dynamics, frame
+   positions, gravity torques) and one evaluation of the cost of all knots.
+4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step),
+   after taking that iteration's step (as Crocoddyl's solvers do).
 
 Levenberg-Marquardt regularisation mu starts at reg_init and is multiplied by
 10 when the backward pass fails (Quu not positive definite) or the step is
 short, divided by 10 after a long step, within [reg_min, reg_max].
+
+Unconstrained first: with bounds, the solver first runs the same iterations
+without them (no box QP, trials not clipped) as long as its iterates stay
+near the box (every |u| within ``free_margin`` times the bounds' reach); if it
+converges with every control inside the bounds, that is a solution of the
+bounded problem too (its bounds are inactive, and the box QP's step from there
+is the same Newton step), and the solve ends there.  Otherwise it continues
+with the box QP from the best iterate that was inside the bounds.  The
+iterations of both phases count in ``iterations`` and each history record says
+its ``phase``.
 
 Inside, the policy is du = k + K dx (the seed's notation); the result reports
 the public convention u = u_ref - K_pub (x - x_ref), i.e. K_pub = -K.
@@ -43,8 +58,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armstack.models import _jit
+from armstack.models.discrete import DiscreteDynamicsBase
 from armstack.stack import _ilqr_kernels as _kernels
 from armstack.stack._checks import expect_shape
+from armstack.stack.costs import Derivatives, Knots
 
 
 @dataclass(frozen=True)
@@ -56,11 +74,12 @@ class ILQRResult:
         Ks: [N, nu, nx] feedback gains, u = us[k] - Ks[k] (x - xs[k]).
         ks: [N, nu] last feedforward step.
         cost: J(xs, us).
-        iterations: accepted and rejected iterations run.
+        iterations: iterations run (backward passes that succeeded), both phases.
         converged: stopped on the expected-decrease criterion.
         reason: why it stopped.
-        history: per iteration dicts (cost, expected_decrease, step, reg, ...).
-        wall_time_s: solve time.
+        history: per iteration dicts (iteration, phase, cost, expected_decrease,
+            stop, step, reg, cost_after, qp_knots).
+        wall_time_s: solve time (numba compilation excluded).
     """
 
     xs: np.ndarray
@@ -77,16 +96,18 @@ class ILQRResult:
 
 def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5, accept: float = 0.1):
     """min ½ x'Hx + g'x  s.t. lower <= x <= upper, by projected Newton
-    (Tassa et al. 2014, with the iteration limits of Crocoddyl's BoxQP).
+    (Tassa et al. 2014, with the iteration rule of Crocoddyl's BoxQP).
 
     Each iteration classifies the variables as clamped (at a bound with the
     gradient pushing outwards) or free, takes the Newton step on the free ones
     and backtracks along its projection (alpha = 1, 1/2, ..., 1/512) until the
-    decrease is at least ``accept`` times the first-order one.  The step comes
-    first: it stops after a step taken where the free variables' gradient was
-    below ``th_grad`` (as Crocoddyl's BoxQP), when nothing is free, when no
-    step is accepted, or after ``maxiter`` iterations; so a tiny gradient
-    (costs scaled by a small dt) never returns the warm start unchanged.
+    decrease is at least ``accept`` times the first-order one (if none does,
+    it moves along the step to the first bound).  The step comes first: it
+    stops after a step taken where the free variables' gradient was below
+    ``th_grad`` (as Crocoddyl's BoxQP), when nothing is free, when the
+    previous step was the exact Newton step and the free set is unchanged (the
+    optimum), or after ``maxiter`` iterations; so a tiny gradient (costs scaled
+    by a small dt) never returns the warm start unchanged.
 
     Args:
         H: [n, n] symmetric, g: [n], lower/upper: [n] (may be -inf/inf), x0: [n]
@@ -97,41 +118,67 @@ def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5,
         free variables is not positive definite.
     """
     f = np.ascontiguousarray
-    x, free, _, _, ok = _kernels.box_qp(f(H, dtype=float), f(g, dtype=float), f(lower, dtype=float),
-                                        f(upper, dtype=float), f(x0, dtype=float), maxiter, th_grad, accept)
+    x, free, ok, _ = _kernels.box_qp(f(H, dtype=float), f(g, dtype=float), f(lower, dtype=float),
+                                  f(upper, dtype=float), f(x0, dtype=float), int(maxiter), float(th_grad),
+                                  float(accept))
     return x, free, ok
 
 
-def _backward(problem, fxs, fus, dr, dT, us, ks_prev, reg):
-    """One backward pass (compiled, ``stack._ilqr_kernels.backward``);
-    returns (ok, ks, Ks, d1, d2)."""
-    lo, hi = np.asarray(problem.u_lower, float), np.asarray(problem.u_upper, float)
-    bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
-    return _kernels.backward(fxs, fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0],
-                             np.ascontiguousarray(us), lo, hi, ks_prev, float(reg), bounded)
+class _Protocol(DiscreteDynamicsBase):
+    """A model that has only the ``DiscreteDynamics`` protocol, behind the
+    trajectory interface (knot by knot)."""
+
+    def __init__(self, dyn, arm):
+        self.dyn, self.arm = dyn, arm
+        self.nx, self.nu, self.dt = dyn.nx, dyn.nu, dyn.dt
+
+    def _step(self, x, u):
+        return self.dyn.step(x, u)
+
+    def _derivatives_along(self, xs, us):
+        return self.dyn.derivatives_along(xs, us)
 
 
-def _forward(problem, xs, us, ks, Ks, alpha):
-    """Roll out u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k)); (None, None) if
-    the state becomes non-finite."""
-    step = problem.dynamics.step
-    lo, hi = problem.u_lower, problem.u_upper
-    xs_new = np.empty_like(xs)
-    us_new = np.empty_like(us)
-    xs_new[0] = xs[0]
-    u_ff = us + alpha * ks
-    x = xs[0]
-    for k in range(problem.N):
-        u = np.minimum(np.maximum(u_ff[k] + Ks[k] @ (x - xs[k]), lo), hi)
-        us_new[k] = u
-        try:
-            x = step(x, u)
-        except ValueError:  # a non-finite state or control, named by the model
-            return None, None
-        xs_new[k + 1] = x
-    if not np.all(np.isfinite(xs_new)):
-        return None, None
-    return xs_new, us_new
+class _Evaluator:
+    """Rollouts, costs and derivatives of one problem on reused data."""
+
+    def __init__(self, problem):
+        dyn = problem.dynamics
+        if not isinstance(dyn, DiscreteDynamicsBase):
+            dyn = _Protocol(dyn, problem.arm)
+        self.dyn, self.problem = dyn, problem
+        self.running, self.terminal = problem.running, problem.terminal
+        frames = tuple(dict.fromkeys(self.running.frames + self.terminal.frames))
+        gravity = self.running.gravity or self.terminal.gravity
+        N, nx, nu = problem.N, problem.nx, problem.nu
+        self.cur = dyn.trajectory(N, frames, gravity)
+        self.trial = dyn.trajectory(N, frames, gravity)
+        self.dr = Derivatives.zeros(N, nx, nu)
+        self.dT = Derivatives.zeros(1, nx, nu)
+        self.us_ff = np.zeros((N, nu))
+
+    def rollout(self, us_ff, xs_ref, Ks, lower, upper, out) -> float:
+        """Roll the policy out into ``out``; its cost (inf if not finite)."""
+        if not self.dyn.rollout_policy(self.problem.x0, us_ff, xs_ref, Ks, lower, upper, out):
+            return np.inf
+        J = float(self.running.values_at(Knots.from_trajectory(out, False)).sum()
+                  + self.terminal.values_at(Knots.from_trajectory(out, True)).sum())
+        return J if np.isfinite(J) else np.inf
+
+    def linearize(self, traj):
+        """Dynamics and cost derivatives along ``traj`` (into self.dr, self.dT)."""
+        self.dyn.linearize(traj)
+        for d in (self.dr, self.dT):
+            d.lx.fill(0.0)
+            d.lu.fill(0.0)
+            d.lxx.fill(0.0)
+            d.luu.fill(0.0)
+            d.lux.fill(0.0)
+        self.running.add_derivatives_at(self.dr, Knots.from_trajectory(traj, False))
+        self.terminal.add_derivatives_at(self.dT, Knots.from_trajectory(traj, True))
+
+    def swap(self):
+        self.cur, self.trial = self.trial, self.cur
 
 
 def solve(
@@ -147,16 +194,26 @@ def solve(
     accept_ratio: float = 0.1,
     step_dec: float = 0.5,
     step_inc: float = 0.01,
+    unconstrained_first: bool = True,
+    free_margin: float = 2.0,
+    th_grad: float = 1e-12,
+    qp_th_grad: float = 1e-5,
     callback=None,
 ) -> ILQRResult:
     """Solve ``problem`` by box-constrained iLQR from ``us_init``.
 
     Defaults for maxiter, th_stop and reg_init come from ``problem.settings``
-    (then 100, 1e-7, 1e-9).  ``callback(iteration, record)`` is called after
-    every iteration (e.g. a progress bar).  Never raises for a numerical
-    failure: the result says ``converged=False`` with the reason.
+    (then 100, 1e-7, 1e-9).  ``unconstrained_first`` and ``free_margin``: see
+    the module docstring; ``th_grad``: a step is taken whatever its cost when
+    |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
+    Crocoddyl's defaults).
+    ``callback(iteration, record)`` is called after every iteration (e.g. a
+    progress bar).  Never raises for a numerical failure: the result says
+    ``converged=False`` with the reason.
     """
+    _jit.warm()  # loads (or, once after install, compiles) the kernels: not solve time
     t0 = time.perf_counter()
+    compiled0 = _jit.compile_seconds()
     s = problem.settings
     maxiter = int(s.get("maxiter", 100) if maxiter is None else maxiter)
     th_stop = float(s.get("th_stop", 1e-7) if th_stop is None else th_stop)
@@ -164,51 +221,71 @@ def solve(
     reg = min(max(reg, reg_min), reg_max)
     N, nx, nu = problem.N, problem.nx, problem.nu
     us = problem.us_init if us_init is None else expect_shape(us_init, (N, nu), "us_init")
-    us = np.clip(np.asarray(us, dtype=float), problem.u_lower, problem.u_upper)
-    dyn = problem.dynamics
-    xs = dyn.rollout(problem.x0, us)
-    J = problem.cost(xs, us)
-    history = []
+    lo = np.ascontiguousarray(problem.u_lower, dtype=float)
+    hi = np.ascontiguousarray(problem.u_upper, dtype=float)
+    us = np.clip(np.asarray(us, dtype=float), lo, hi)
+    bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+    ev = _Evaluator(problem)
     ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
-    converged, reason, it = False, f"reached maxiter = {maxiter}", 0
+    ks_new, Ks_new = np.zeros((N, nu)), np.zeros((N, nu, nx))
+    J = ev.rollout(us, ev.trial.xs, Ks, lo, hi, ev.cur)
+    history = []
+
+    def result(converged, reason, it):
+        wall = time.perf_counter() - t0 - (_jit.compile_seconds() - compiled0)
+        return ILQRResult(
+            xs=ev.cur.xs.copy(), us=ev.cur.us.copy(), Ks=-Ks, ks=ks.copy(), cost=float(J), iterations=it,
+            converged=converged, reason=reason, history=tuple(history), wall_time_s=wall,
+        )
+
     if not np.isfinite(J):
-        return ILQRResult(xs, us, -Ks, ks, J, 0, False, "initial rollout has a non-finite cost", (), 0.0)
-    for it in range(1, maxiter + 1):
-        fxs, fus = dyn.derivatives_along(xs, us)
-        dr = problem.running.derivatives(xs[:N], us, nx, nu)
-        dT = problem.terminal.derivatives(xs[N:], None, nx, nu)
+        return result(False, "initial rollout has a non-finite cost", 0)
+    free = bounded and unconstrained_first
+    inf = np.full(nu, np.inf)
+    # The best iterate inside the bounds so far: where the box phase starts.
+    best_us, best_J = ev.cur.us.copy(), J
+    reach = np.maximum(np.abs(lo), np.abs(hi))
+    converged, reason, it = False, f"reached maxiter = {maxiter}", 0
+    while it < maxiter:
+        it += 1
+        if not ev.cur.linearized:
+            ev.linearize(ev.cur)
+        dr, dT = ev.dr, ev.dT
         while True:
-            ok, ks_new, Ks_new, d1, d2 = _backward(problem, fxs, fus, dr, dT, us, ks, reg)
+            ok, d1, d2, n_qp = _kernels.backward(
+                ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0], ev.cur.us,
+                lo, hi, ks, reg, bounded and not free, True, 100, qp_th_grad, 0.1, ks_new, Ks_new)
             if ok:
                 break
             reg *= 10.0
             if reg > reg_max:
+                it -= 1
                 reason = f"backward pass failed (Quu not positive definite) with regularisation > {reg_max:g}"
-                return _result(xs, us, Ks, ks, J, it, False, reason, history, t0)
-        ks, Ks = ks_new, Ks_new
+                return result(False, reason, it)
+        ks, ks_new, Ks, Ks_new = ks_new, ks, Ks_new, Ks
         stop = abs(d1 + 0.5 * d2)
-        record = {"iteration": it, "cost": J, "expected_decrease": d1 + 0.5 * d2, "stop": stop, "reg": reg}
-        if stop < th_stop:
-            record["step"] = 0.0
-            history.append(record)
-            converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
-            break
+        record = {"iteration": it, "phase": "unconstrained" if free else "box", "cost": J,
+                  "expected_decrease": d1 + 0.5 * d2, "stop": stop, "reg": reg, "qp_knots": n_qp}
         accepted = False
+        step_lo, step_hi = (-inf, inf) if free else (lo, hi)
         for alpha in alphas:
-            xs_new, us_new = _forward(problem, xs, us, ks, Ks, alpha)
-            if xs_new is None:
-                continue
-            J_new = problem.cost(xs_new, us_new)
             expected = alpha * d1 + 0.5 * alpha**2 * d2
-            # Accept a real decrease of at least accept_ratio of the predicted
-            # one; where the model predicts none (clamped controls can make
-            # the expected decrease of a long step negative), any decrease.
-            if np.isfinite(J_new) and J - J_new > accept_ratio * max(expected, 0.0) and J_new < J:
+            # Crocoddyl's acceptance: a step whose predicted decrease is
+            # negative (clamped controls can make it so) is never taken, so
+            # it is not even rolled out; otherwise the cost must fall by
+            # accept_ratio of the prediction (by anything when |d1| < th_grad).
+            if expected < 0.0:
+                continue
+            np.multiply(ks, alpha, out=ev.us_ff)
+            ev.us_ff += ev.cur.us
+            J_new = ev.rollout(ev.us_ff, ev.cur.xs, Ks, step_lo, step_hi, ev.trial)
+            if np.isfinite(J_new) and (abs(d1) < th_grad or J - J_new > accept_ratio * expected):
                 accepted = True
                 break
         record["step"] = float(alpha) if accepted else 0.0
         if accepted:
-            xs, us, J = xs_new, us_new, J_new
+            ev.swap()
+            J = J_new
             record["cost_after"] = J
             if alpha > step_dec:
                 reg = max(reg / 10.0, reg_min)
@@ -216,18 +293,33 @@ def solve(
                 reg = min(reg * 10.0, reg_max)
         else:
             reg *= 10.0
-            if reg > reg_max:
-                history.append(record)
-                reason = f"line search failed with regularisation > {reg_max:g}"
-                break
         history.append(record)
         if callback is not None:
             callback(it, record)
-    return _result(xs, us, Ks, ks, J, it, converged, reason, history, t0)
-
-
-def _result(xs, us, Ks, ks, J, it, converged, reason, history, t0):
-    return ILQRResult(
-        xs=xs, us=us, Ks=-Ks, ks=ks, cost=float(J), iterations=it, converged=converged, reason=reason,
-        history=tuple(history), wall_time_s=time.perf_counter() - t0,
-    )
+        if free:
+            inside = bool(np.all(ev.cur.us >= lo) and np.all(ev.cur.us <= hi))
+            if inside and J < best_J:
+                best_us[...], best_J = ev.cur.us, J
+            far = np.max(np.abs(ev.cur.us) / reach) > free_margin
+            done = stop < th_stop and inside
+            if (stop < th_stop and not inside) or far or (not accepted and reg > reg_max):
+                # Leave the unconstrained phase: continue with the box QP from
+                # the best iterate inside the bounds.
+                free = False
+                reg = float(s.get("reg_init", 1e-9) if reg_init is None else reg_init)
+                reg = min(max(reg, reg_min), reg_max)
+                ks.fill(0.0)
+                Ks.fill(0.0)
+                J = ev.rollout(best_us, ev.trial.xs, Ks, lo, hi, ev.cur)
+                continue
+            if done:
+                converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (bounds inactive)"
+                break
+            continue
+        if stop < th_stop:
+            converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
+            break
+        if not accepted and reg > reg_max:
+            reason = f"line search failed with regularisation > {reg_max:g}"
+            break
+    return result(converged, reason, it)

@@ -205,7 +205,9 @@ def test_cost_never_increases_and_controls_stay_in_bounds(solved, name):
     assert np.all(np.diff(costs) <= 1e-12), f"{name}: accepted iterations raised the cost"
     assert np.all(result.us >= problem.u_lower - 1e-12) and np.all(result.us <= problem.u_upper + 1e-12)
     np.testing.assert_allclose(problem.cost(result.xs, result.us), result.cost)
-    np.testing.assert_allclose(problem.dynamics.rollout(problem.x0, result.us), result.xs, atol=1e-12)
+    # The solver rolls out with its fused knot loop, the same map evaluated in
+    # another order: rounding (1e-16 a step) grows along the swing-up.
+    np.testing.assert_allclose(problem.dynamics.rollout(problem.x0, result.us), result.xs, rtol=1e-9, atol=1e-9)
     assert result.Ks.shape == (problem.N, problem.nu, problem.nx)
 
 
