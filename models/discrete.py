@@ -33,7 +33,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from armstack.models import _jit, _kernels
+from armstack.models import _jit, _kernels, _rbd_kernels
 from armstack.models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
 from armstack.models.errors import ShapeError
 
@@ -289,6 +289,9 @@ class ArmDynamics(DiscreteDynamicsBase):
         # derivatives), one for the gravity torque.
         self._tdata = arm.model.createData()
         self._gdata = arm.model.createData()
+        # The model's parameters for the compiled rollout (None: a joint it
+        # does not handle, and rollouts call Pinocchio knot by knot).
+        self._rb = _rbd_kernels.RigidBodyArrays.of(arm.model)
 
     def __repr__(self) -> str:
         return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
@@ -409,12 +412,34 @@ class ArmDynamics(DiscreteDynamicsBase):
             traj._first = (np.eye(3), np.zeros(3), np.zeros(3), np.zeros(self.nv, dtype=bool), np.zeros((0, 3)),
                            np.zeros((0, 3, self.nv)))
         traj._dg = np.zeros((self.nv, self.nv))
+        anchors = [self.arm.frame_anchor(f) for f in traj.frames]
+        traj._frame_joint = np.array([a[0] for a in anchors], dtype=np.int64)
+        traj._frame_offset = np.array([a[1] for a in anchors], dtype=float).reshape(len(anchors), 3)
         return traj
 
     def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
-        """See ``DiscreteDynamicsBase.rollout_policy``: one loop, per knot the
-        control law, ABA (placing the joints: the tracked frames' positions)
-        and the gravity torque."""
+        """See ``DiscreteDynamicsBase.rollout_policy``: one compiled loop over
+        the knots (``models._rbd_kernels.rollout_policy``): per knot the control
+        law, ABA, the gravity torque and the tracked frames' positions, from
+        the Pinocchio model's parameters; or, for a model with joints that
+        kernel does not handle, the same loop calling Pinocchio per knot."""
+        if self._rb is None:
+            return self._rollout_policy_pinocchio(x0, us_ff, xs_ref, Ks, lower, upper, out)
+        out.linearized = False
+        out.xs[0] = x0
+        n = _rbd_kernels.rollout_policy(
+            *self._rb, out._frame_joint, out._frame_offset, out.xs[0], us_ff, xs_ref, Ks,
+            np.ascontiguousarray(lower, dtype=float), np.ascontiguousarray(upper, dtype=float), self.dt,
+            out.gravity, out.xs, out.us, out.p, out.g)
+        out.finite = n == out.N
+        if not out.finite:
+            _unfinished(out, n - 1)
+        return out.finite
+
+    def _rollout_policy_pinocchio(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """``rollout_policy`` calling Pinocchio per knot: ABA in the WORLD
+        convention (which also places the joints: the tracked frames'
+        positions) and the gravity torque, then a knot kernel."""
         N, model, data, gdata = out.N, self.model, self._tdata, self._gdata
         xs, us, g = out.xs, out.us, out.g
         out.linearized = False
@@ -573,3 +598,4 @@ def _warm_kernels() -> None:
 
 
 _jit.register_warmer(_warm_kernels)
+_jit.register_warmer(_rbd_kernels._warm)

@@ -168,3 +168,159 @@ def test_discrete_dynamics_protocol(arms):
     assert (dyn.nx, dyn.nu, dyn.dt) == (12, 6, 0.01)
     np.testing.assert_array_equal(dyn.u_upper, arms["ur5"].torque_limits)
     np.testing.assert_array_equal(dyn.u_lower, -arms["ur5"].torque_limits)
+
+
+# --------------------------------------------------------------- trajectory passes
+from armstack.models import _rbd_kernels  # noqa: E402
+from armstack.models.discrete import ArmDynamics, ArmDynamicsRK4  # noqa: E402
+
+SPEC_ARMS = ARM_NAMES + ["kinova", "talos_arm"]
+
+
+@pytest.fixture(scope="module")
+def spec_arms():
+    return {name: models.load_arm(name) for name in SPEC_ARMS}
+
+
+def policy_inputs(arm, dyn, rng, N):
+    us_ff = arm.gravity(arm.reference_q) + 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
+    xs_ref = np.r_[arm.reference_q, np.zeros(arm.nv)] + 0.1 * rng.standard_normal((N + 1, dyn.nx))
+    Ks = 0.5 * rng.standard_normal((N, arm.nu, dyn.nx))
+    x0 = np.r_[arm.reference_q + 0.2 * rng.standard_normal(arm.nq), 0.5 * rng.standard_normal(arm.nv)]
+    return x0, us_ff, xs_ref, Ks
+
+
+@pytest.mark.parametrize("name", SPEC_ARMS)
+def test_rigid_body_kernels_match_pinocchio(spec_arms, rng, name):
+    """The compiled ABA, gravity torque and frame placement evaluate the same
+    Pinocchio model as Pinocchio itself."""
+    arm = spec_arms[name]
+    rb = _rbd_kernels.RigidBodyArrays.of(arm.model)
+    assert rb is not None, f"{name}: its joints are all 1-dof revolute/prismatic"
+    nj = arm.model.njoints
+    joint, offset, _ = arm.frame_anchor()
+    ws = [np.zeros(s) for s in ((nj, 6), (nj, 6), (nj, 6, 6), (nj, 6), (nj, 6), nj, nj, (nj, 6), (8, 3, 3))]
+    for _ in range(5):
+        q, v, tau = random_state(arm, rng)
+        Rl, pl = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
+        _rbd_kernels.place_all(rb.kind, rb.axis, rb.R_place, rb.p_place, q, Rl, pl)
+        qdd = np.zeros(arm.nv)
+        _rbd_kernels.aba(rb.parent, rb.kind, rb.axis, rb.inertia, rb.armature, rb.gravity, Rl, pl, v, tau, qdd, *ws)
+        a = arm.forward_dynamics(q, v, tau)
+        np.testing.assert_allclose(qdd, a, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+        g = np.zeros(arm.nv)
+        _rbd_kernels.gravity_torque(rb.parent, rb.kind, rb.axis, rb.inertia, rb.gravity, Rl, pl, g,
+                                    np.zeros((nj, 6)), np.zeros((nj, 6)))
+        np.testing.assert_allclose(g, arm.gravity(q), rtol=1e-10, atol=1e-12)
+        P = np.zeros((1, 1, 3))
+        _rbd_kernels.frame_points(rb.parent, Rl, pl, np.array([joint]), offset[None], np.zeros((nj, 3, 3)),
+                                  np.zeros((nj, 3)), P, 0)
+        np.testing.assert_allclose(P[0, 0], arm.frame_position(q), rtol=0, atol=1e-13)
+
+
+def test_unsupported_joints_keep_pinocchio():
+    """A model with a joint the kernels do not handle (a free flyer) gets no arrays."""
+    import pinocchio as pin
+
+    assert _rbd_kernels.RigidBodyArrays.of(pin.buildSampleModelHumanoid()) is None
+    assert _rbd_kernels.RigidBodyArrays.of(pin.buildSampleModelManipulator()) is not None
+
+
+@pytest.mark.parametrize("name", ["double_pendulum", "ur5", "panda", "talos_arm"])
+def test_rollout_policy_is_the_stated_rollout(spec_arms, rng, name):
+    """Compiled rollout, Pinocchio-per-knot rollout and the single-knot API
+    agree: states, clipped controls, frame positions, gravity torques."""
+    arm = spec_arms[name]
+    dyn = arm.discretize(0.01)
+    N = 12
+    x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
+    lo, hi = dyn.u_lower * 0.15, dyn.u_upper * 0.15
+    xs, us = np.empty((N + 1, dyn.nx)), np.empty((N, dyn.nu))
+    xs[0] = x0
+    for k in range(N):
+        us[k] = np.clip(us_ff[k] + Ks[k] @ (xs[k] - xs_ref[k]), lo, hi)
+        xs[k + 1] = dyn.step(xs[k], us[k])
+    frames = (arm.ee_frame, arm.frame_names[-1]) if arm.frame_names[-1] != arm.ee_frame else (arm.ee_frame,)
+    P = np.array([[arm.frame_position(x[: arm.nq], f) for x in xs] for f in frames])
+    G = np.array([arm.gravity(x[: arm.nq]) for x in xs[:N]])
+    for fused in (dyn.rollout_policy, dyn._rollout_policy_pinocchio):
+        traj = dyn.trajectory(N, frames, gravity=True)
+        assert fused(x0, us_ff, xs_ref, Ks, lo, hi, traj) and traj.finite and not traj.linearized
+        np.testing.assert_allclose(traj.xs, xs, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(traj.us, us, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(traj.p, P, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(traj.g, G, rtol=1e-9, atol=1e-9)
+    assert np.any(us == lo) or np.any(us == hi), "the bounds were exercised"
+
+
+def test_rollout_policy_reports_a_diverging_rollout(spec_arms):
+    arm = spec_arms["double_pendulum"]
+    dyn = arm.discretize(5.0)
+    N = 40
+    traj = dyn.trajectory(N, (arm.ee_frame,), gravity=True)
+    us = np.full((N, 2), 1e3)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = dyn.rollout_policy(np.array([np.pi, 0, 0, 0]), us, np.zeros((N + 1, 4)), np.zeros((N, 2, 4)),
+                                np.full(2, -np.inf), np.full(2, np.inf), traj)
+    assert not ok and not traj.finite
+    assert not np.all(np.isfinite(traj.xs[-1])), "the unfinished part of the rollout is not left finite"
+
+
+@pytest.mark.parametrize("name", ["ur5", "talos_arm"])
+def test_linearize_matches_the_single_knot_derivatives(spec_arms, rng, name):
+    """fxs, fus from the fused pass equal ``derivatives``; the frame Jacobians
+    (from the joint Jacobians and the rollout's frame positions) and dg/dq
+    match central finite differences."""
+    arm = spec_arms[name]
+    dyn = arm.discretize(0.01)
+    N = 6
+    x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
+    frames = (arm.ee_frame, arm.frame_names[3])
+    traj = dyn.trajectory(N, frames, gravity=True)
+    dyn.rollout_policy(x0, us_ff, xs_ref, Ks, dyn.u_lower, dyn.u_upper, traj)
+    dyn.linearize(traj)
+    assert traj.linearized
+    nq = arm.nq
+    for k in range(N + 1):
+        q = traj.xs[k, :nq].copy()
+        if k < N:
+            fx, fu = dyn.derivatives(traj.xs[k], traj.us[k])
+            np.testing.assert_allclose(traj.fxs[k], fx, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(traj.fus[k], fu, rtol=1e-12, atol=1e-12)
+            assert_rel_close(traj.dg[k], central_jacobian(arm.gravity, q), 1e-6, f"{name} dg/dq at knot {k}")
+        for j, f in enumerate(frames):
+            fd = central_jacobian(lambda q_: arm.frame_position(q_, f), q)
+            assert_rel_close(traj.J[j, k], fd, 1e-6, f"{name} d p_{f}/dq at knot {k}")
+
+
+def test_arm_methods_for_costs_match_finite_differences(spec_arms, rng):
+    arm = spec_arms["panda"]
+    q, _, _ = random_state(arm, rng)
+    g, dg = arm.gravity_and_derivative(q)
+    np.testing.assert_allclose(g, arm.gravity(q), rtol=1e-12, atol=1e-12)
+    assert_rel_close(dg, central_jacobian(arm.gravity, q), 1e-6, "panda dg/dq")
+    p, J = arm.frame_translation_and_jacobian(q, "panda_link5")
+    np.testing.assert_allclose(p, arm.frame_position(q, "panda_link5"), atol=1e-14)
+    assert_rel_close(J, central_jacobian(lambda q_: arm.frame_position(q_, "panda_link5"), q), 1e-6, "panda J")
+
+
+def test_rk4_is_a_subclass_with_the_generic_trajectory_passes(spec_arms, rng):
+    arm = spec_arms["panda"]
+    dyn = arm.discretize(0.01, "rk4")
+    assert type(dyn) is ArmDynamicsRK4 and isinstance(dyn, ArmDynamics) and dyn.integrator == "rk4"
+    assert type(ArmDynamics(arm, 0.01, "rk4")) is ArmDynamicsRK4
+    assert type(ArmDynamics(arm, 0.01)) is ArmDynamics and "_step" not in vars(dyn)
+    N = 5
+    x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
+    traj = dyn.trajectory(N, (arm.ee_frame,), gravity=True)
+    assert dyn.rollout_policy(x0, us_ff, xs_ref, Ks, dyn.u_lower, dyn.u_upper, traj)
+    x = x0
+    for k in range(N):
+        u = np.clip(us_ff[k] + Ks[k] @ (x - xs_ref[k]), dyn.u_lower, dyn.u_upper)
+        np.testing.assert_allclose(traj.us[k], u, rtol=1e-12, atol=1e-12)
+        x = dyn.step(x, u)
+        np.testing.assert_allclose(traj.xs[k + 1], x, rtol=1e-12, atol=1e-12)
+    dyn.linearize(traj)
+    fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
+    np.testing.assert_allclose(traj.fxs, fxs, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(traj.J[0, 2], arm.frame_jacobian(traj.xs[2, : arm.nq])[:3], atol=1e-12)
