@@ -14,7 +14,10 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
+# The numba kernels compile once, here, into numba's on-disk cache (models/ and
+# stack/ __pycache__), so no solve pays for it; when cached this takes 0.2 s.
 install: $(STAMP)
+	$(PY) -m armstack.stack._warm
 
 # Headless Chromium for the HTML replay tests (Debian package); the tests skip
 # with a message saying why when it cannot be installed.

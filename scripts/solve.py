@@ -3,29 +3,38 @@
     python scripts/solve.py SPEC [--solver ilqr] [--json] [--save out/sol.npz]
 
 Prints one JSON object with --json: solver, converged, iterations, cost,
-wall_time_s, max_abs_u_over_limit, goal_error (and reason, horizon,
-finite_trajectory, the problem name); otherwise a one-line summary.  A
-non-finite number is written as null.  Exit status: 0 when the solve produced
-a finite trajectory (converged or not), 1 when it did not (a diverged rollout:
-converged false, goal_error null, and the reason), 2 for a usage error.
+wall_time_s (the solve alone), compile_s (numba compilation in this process:
+0 when the kernels came from the on-disk cache that ``make install`` fills),
+process_s (the whole process so far, imports included), max_abs_u_over_limit,
+goal_error (and reason, horizon, finite_trajectory, the problem name);
+otherwise a one-line summary.  A non-finite number is written as null.  Exit
+status: 0 when the solve produced a finite trajectory (converged or not), 1
+when it did not (a diverged rollout: converged false, goal_error null, and
+the reason), 2 for a usage error.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
+import time
 
-import numpy as np
-from tqdm import tqdm
+_T0 = time.perf_counter()
 
-from armstack.models.errors import ArmstackError
-from armstack.problems import spec_path
-from armstack.stack.ilqr import solve as ilqr_solve
-from armstack.stack.problem import load_problem
-from armstack.systems import cli
-from armstack.systems.files import atomic_write, check_writable
-from armstack.systems.report import _jsonable
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from armstack.models import _jit  # noqa: E402
+from armstack.models.errors import ArmstackError  # noqa: E402
+from armstack.problems import spec_path  # noqa: E402
+from armstack.stack.ilqr import solve as ilqr_solve  # noqa: E402
+from armstack.stack.problem import load_problem  # noqa: E402
+from armstack.systems import cli  # noqa: E402
+from armstack.systems.files import atomic_write, check_writable  # noqa: E402
 
 SOLVERS = ("ilqr",)
 DEFAULT_SPEC = spec_path("pendulum_swingup")
@@ -67,13 +76,40 @@ def main(argv=None) -> dict:
     report = _report(args.solver, problem, result, failure)
     if args.save and result is not None:
         atomic_write(args.save, lambda f: np.savez(f, xs=result.xs, us=result.us, Ks=result.Ks))
+    report["compile_s"] = _jit.compile_seconds()
+    report["process_s"] = process_seconds()
     if args.json:
-        print(json.dumps(_jsonable(report), allow_nan=False))
+        print(json.dumps({k: _json_value(v) for k, v in report.items()}, allow_nan=False))
     else:
+        compiled = f" (+ {report['compile_s']:.1f} s compiling numba kernels)" if report["compile_s"] > 0 else ""
         print(f"{problem.name}: {args.solver} {'converged' if report['converged'] else 'did not converge'} "
               f"({report['reason']}) in {report['iterations']} iterations, cost {_num(report['cost'], '.6f')}, "
-              f"goal error {_num(report['goal_error'], '.3g')}, {report['wall_time_s']:.2f} s")
+              f"goal error {_num(report['goal_error'], '.3g')}, {report['wall_time_s']:.2f} s{compiled}")
     return report
+
+
+def process_seconds() -> float:
+    """Wall time since this process started (Linux: /proc/self/stat; else
+    since this script's first line ran)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _T0
+
+
+def _json_value(v):
+    """A report value as JSON: numpy scalars as Python ones, non-finite numbers as null."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v
 
 
 def _report(solver: str, problem, result, failure: str | None) -> dict:
