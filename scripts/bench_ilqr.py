@@ -1,12 +1,15 @@
 """Benchmark armstack's iLQR against Crocoddyl on problem specs (default: every spec shipped in problems/).
 
-For each spec: armstack's box-iLQR (median wall time of --repeats solves,
-iterations, cost, goal error) and, in the same run, Crocoddyl 3.2.1's
-SolverBoxFDDP on the same problem (``scripts/crocoddyl_reference.py``, run in
-its own environment, since Crocoddyl 3.2.1 needs ``pin==4.0.0``; create it with
-``make crocoddyl-venv`` or pass --crocoddyl-python).  Crocoddyl also evaluates
-the cost of armstack's solution, which checks that both solve the same
-problem.  Prints one JSON object with the ratios.
+For each spec (any file of the format of problems/README.md): armstack's
+box-iLQR (median warm wall time of --repeats solves, iterations, cost, goal
+error) and, in the same run, Crocoddyl 3.2.1's SolverBoxFDDP on the same
+problem (``scripts/crocoddyl_reference.py``, run in its own environment, since
+Crocoddyl 3.2.1 needs ``pin==4.0.0``; create it with ``make crocoddyl-venv`` or
+pass --crocoddyl-python).  Crocoddyl also evaluates the cost of armstack's
+solution, which checks that both solve the same problem.  Prints one JSON
+object: per problem both results, the wall-time ratio armstack / Crocoddyl and
+the relative cost difference; and a summary (every problem converged, the
+largest ratio, the largest cost excess).  A table goes to stderr.
 """
 
 from __future__ import annotations
@@ -14,12 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from armstack.models import _jit
 from armstack.models.errors import ArmstackError
 from armstack.problems import spec_names, spec_path
 from armstack.stack.ilqr import solve
@@ -33,14 +37,16 @@ DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
 
 def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
     problem = load_problem(path)
+    solve(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
     times, result = [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
         result = solve(problem)
-        times.append(time.perf_counter() - t0)
+        times.append(result.wall_time_s)
+    phases = [h.get("phase") for h in result.history]
     ours = {
         "converged": result.converged,
         "iterations": result.iterations,
+        "unconstrained_iterations": phases.count("unconstrained"),
         "cost": result.cost,
         "wall_time_s": float(np.median(times)),
         "goal_error": problem.goal_error(result.xs),
@@ -88,9 +94,40 @@ def main(argv=None) -> dict:
         results = {p.stem: bench_spec(p, args.repeats, croc) for p in args.specs}
     except ArmstackError as exc:
         parser.error(str(exc))
-    report = {"benchmark": "ilqr", "crocoddyl": str(croc) if croc else None, "problems": results}
+    report = {"benchmark": "ilqr", "crocoddyl": str(croc) if croc else None, "repeats": args.repeats,
+              "compile_s": _jit.compile_seconds(), "problems": results, "summary": _summary(results)}
+    _table(results)
     print(json.dumps(report, indent=2, default=float))
     return report
+
+
+def _summary(results: dict) -> dict:
+    ratios = {k: r["ratio_wall_time_armstack_over_crocoddyl"] for k, r in results.items()
+              if "ratio_wall_time_armstack_over_crocoddyl" in r}
+    excess = {k: r["cost_relative_difference"] for k, r in results.items() if "cost_relative_difference" in r}
+    return {
+        "all_converged": all(r["armstack_ilqr"]["converged"] for r in results.values()),
+        "max_ratio_wall_time": max(ratios.values()) if ratios else None,
+        "geometric_mean_ratio_wall_time": float(np.exp(np.mean(np.log(list(ratios.values()))))) if ratios else None,
+        "max_cost_relative_difference": max(excess.values()) if excess else None,
+    }
+
+
+def _table(results: dict) -> None:
+    """One line per problem on stderr."""
+    head = f"{'problem':<22} {'iters':>9} {'cost armstack':>14} {'cost croc':>12} {'rel':>9} " \
+           f"{'ms armstack':>12} {'ms croc':>8} {'ratio':>6}"
+    print(head, file=sys.stderr)
+    for name, r in results.items():
+        a, c = r["armstack_ilqr"], r.get("crocoddyl")
+        it = f"{a['iterations']}/{c['iterations']}" if c else f"{a['iterations']}"
+        line = f"{name:<22} {it:>9} {a['cost']:>14.7g} "
+        if c:
+            line += (f"{c['cost']:>12.7g} {r['cost_relative_difference']:>+9.1e} {1e3 * a['wall_time_s']:>12.2f} "
+                     f"{1e3 * c['wall_time_s']:>8.2f} {r['ratio_wall_time_armstack_over_crocoddyl']:>6.2f}")
+        else:
+            line += f"{'':>12} {'':>9} {1e3 * a['wall_time_s']:>12.2f}"
+        print(line + ("" if a["converged"] else "  NOT CONVERGED"), file=sys.stderr)
 
 
 if __name__ == "__main__":
