@@ -170,9 +170,11 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     talos_arm_reach (measured).
 
     Returns:
-        (ok, d1, d2, n_qp): ok False if some Quu (or its free block) is not
-        positive definite or a gain is not finite; n_qp the number of knots
-        where the QP ran.
+        (ok, d1, d2, d1_all, n_qp): ok False if some Quu (or its free block)
+        is not positive definite or a gain is not finite; d1 = -sum Qu_f'k
+        (clamped controls left out, Crocoddyl's), d1_all = -sum Qu'k (all
+        controls), d2 = -sum k'Quu k; n_qp the number of knots where the QP
+        ran.
     """
     N, nx, nu = fus.shape[0], fus.shape[1], fus.shape[2]
     Vx = Vx_N.copy()
@@ -195,6 +197,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     grad, step, xn = np.empty(nu), np.empty(nu), np.empty(nu)
     rhs = np.empty(nu)
     d1 = 0.0
+    d1_all = 0.0
     d2 = 0.0
     n_qp = 0
     for k in range(N - 1, -1, -1):
@@ -250,7 +253,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             idx[i] = i
             free[i] = True
         if not _chol_free(Quu, idx, nu, L):
-            return False, 0.0, 0.0, n_qp
+            return False, 0.0, 0.0, 0.0, n_qp
         for i in range(nu):
             kk[i] = -Qu[i]
         _chol_solve_vec(L, nu, kk)
@@ -267,7 +270,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
                 kk[i] = -ks_prev[k, i]
             ok, nf, _ = _box_qp(Quu, Qu, lo, hi, kk, free, idx, L, grad, step, xn, qp_maxiter, qp_th_grad, qp_accept)
             if not ok:
-                return False, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, 0.0, n_qp
         K = Ks[k]
         for i in range(nu):
             for j in range(nx):
@@ -281,9 +284,10 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
         for i in range(nu):
             ks[k, i] = kk[i]
             if not math.isfinite(kk[i]):
-                return False, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, 0.0, n_qp
         # Value update (Crocoddyl's): Vx = Qx + K'Qu, Vxx = Qxx + Qux'K, symmetrised, + reg I.
         for i in range(nu):
+            d1_all -= Qu[i] * kk[i]
             if free[i] or not use_qp:
                 d1 -= Qu[i] * kk[i]
             s = 0.0
@@ -306,11 +310,11 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             Vxx[i, i] += reg
         for i in range(nx):
             if not math.isfinite(Vx[i]):
-                return False, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, 0.0, n_qp
             for a in range(nu):
                 if not math.isfinite(K[a, i]):
-                    return False, 0.0, 0.0, n_qp
-    return True, d1, d2, n_qp
+                    return False, 0.0, 0.0, 0.0, n_qp
+    return True, d1, d2, d1_all, n_qp
 
 
 def _warm() -> None:

@@ -1,4 +1,5 @@
-"""iLQR / DDP with control bounds (box-DDP, Tassa, Mansard & Todorov 2014).
+"""iLQR / DDP with control bounds (box-DDP, Tassa, Mansard & Todorov 2014),
+with the rules of Crocoddyl's SolverBoxFDDP on a feasible start.
 
 Problem (``stack.problem.Problem``):
 
@@ -8,7 +9,7 @@ Problem (``stack.problem.Problem``):
 Each iteration:
 
 1. Linearise f along the current (xs, us) (exact Jacobians fx, fu) and take the
-   cost derivatives (Gauss-Newton Hessians) -- once per accepted iterate,
+   cost derivatives (Gauss-Newton Hessians): once per accepted iterate,
    reusing the frame positions and gravity torques of the rollout that made it.
 2. Backward pass from V_N = l_N: with
        Qx  = lx + fx' Vx,          Qu  = lu + fu' Vx,
@@ -16,36 +17,51 @@ Each iteration:
        Qux = lux + fu' Vxx fx      (Vxx regularised by + mu I in all three),
    the feedforward k solves the box QP
        min_k  ½ k' Quu k + Qu' k   s.t.  u_lower - u_k <= k <= u_upper - u_k
-   (projected Newton taking its step before testing the free gradient, as
-   Crocoddyl's BoxQP; warm-started from the previous k; skipped where the
-   unconstrained step -Quu^-1 Qu already lies in the box, as it is then the
-   QP's solution), and the feedback K = -Quu_ff^-1 Qux_f on the free controls
-   (0 on the clamped ones); then
+   (Crocoddyl's BoxQP: projected Newton, its step taken before the free
+   gradient is tested; started as Crocoddyl starts it, see
+   ``stack._ilqr_kernels.backward``; skipped where the unconstrained step
+   -Quu^-1 Qu lies in the box, as it is then the QP's solution), and the
+   feedback K = -Quu_ff^-1 Qux_f on the free controls (0 on the clamped
+   ones); then
        Vx  = Qx + K' Qu,    Vxx = Qxx + Qux' K
-   (Crocoddyl's value update; symmetrised).
-3. Forward pass: u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k)) for
-   alpha = 1, 1/2, ..., 1/512; accept the first step that lowers the cost by
-   at least 0.1 of the expected decrease alpha d1 + ½ alpha² d2 (by anything,
-   where that is negative, as clamping can make it), with
+   (Crocoddyl's value update; symmetrised).  The predicted decrease of a step
+   alpha is alpha d1 + ½ alpha² d2 with
        d1 = -sum Qu_f' k,   d2 = -sum k' Quu k  (Qu zeroed on clamped controls).
-   Each trial is one loop over the knots (control law, dynamics, frame
-   positions, gravity torques) and one evaluation of the cost of all knots.
+3. Forward pass: u_k = clip(us_k + alpha k_k + K_k (x_k - xs_k)) for
+   alpha = 1, 1/2, ..., 1/512, each trial one loop over the knots (control
+   law, dynamics, frame positions, gravity torques: ``rollout_policy`` of the
+   model) and one evaluation of the cost of all knots.  Crocoddyl's
+   acceptance: the first alpha whose predicted decrease is >= 0 and whose
+   real decrease is more than accept_ratio times it (any step when
+   |d1| < th_grad); an alpha with a negative prediction is skipped without a
+   rollout.
 4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step),
-   after taking that iteration's step (as Crocoddyl's solvers do).
+   after taking that iteration's step, as Crocoddyl does.
 
 Levenberg-Marquardt regularisation mu starts at reg_init and is multiplied by
 10 when the backward pass fails (Quu not positive definite) or the step is
-short, divided by 10 after a long step, within [reg_min, reg_max].
+short (alpha <= step_inc, or none accepted), divided by 10 after a full step
+(alpha > step_dec), within [reg_min, reg_max].
 
-Unconstrained first: with bounds, the solver first runs the same iterations
-without them (no box QP, trials not clipped) as long as its iterates stay
-near the box (every |u| within ``free_margin`` times the bounds' reach); if it
-converges with every control inside the bounds, that is a solution of the
-bounded problem too (its bounds are inactive, and the box QP's step from there
-is the same Newton step), and the solve ends there.  Otherwise it continues
-with the box QP from the best iterate that was inside the bounds.  The
-iterations of both phases count in ``iterations`` and each history record says
-its ``phase``.
+Phases (``history[i]["phase"]``; the iterations of every phase count in
+``iterations``; one algorithm, one result):
+
+- "unconstrained": with bounds, the solver first runs the same iterations
+  without them (no box QP, trials not clipped) while its iterates stay near
+  the box (every |u_i| within ``free_margin`` times the bound's reach).  If
+  it converges with every control inside the bounds, that is a solution of
+  the bounded problem too (the bounds are inactive there, and the box QP's
+  step from it is the same Newton step), and the solve ends.  Otherwise:
+- "box": the box-DDP above, started afresh (k = 0, mu = reg_init) from the
+  best iterate that was inside the bounds (the initial guess at worst).
+- "recovery": where Crocoddyl's rules stop (the line search fails with
+  mu > reg_max), the solve goes on once more from the current iterate with
+  mu = reg_init, predicting with every control's Qu (d1 = -sum Qu' k, the
+  decrease the QP's step promises, clamped controls included) and accepting
+  any decrease where that prediction is not positive.  Crocoddyl's d1 leaves
+  out the clamped controls, so where the QP moves controls onto their bounds
+  it can predict no decrease at all (a bounded LQ problem started from zero
+  stalls so); in the iterations Crocoddyl completes, nothing changes.
 
 Inside, the policy is du = k + K dx (the seed's notation); the result reports
 the public convention u = u_ref - K_pub (x - x_ref), i.e. K_pub = -K.
@@ -194,9 +210,9 @@ def solve(
     accept_ratio: float = 0.1,
     step_dec: float = 0.5,
     step_inc: float = 0.01,
+    th_grad: float = 1e-12,
     unconstrained_first: bool = True,
     free_margin: float = 2.0,
-    th_grad: float = 1e-12,
     qp_th_grad: float = 1e-5,
     callback=None,
 ) -> ILQRResult:
@@ -206,10 +222,9 @@ def solve(
     (then 100, 1e-7, 1e-9).  ``unconstrained_first`` and ``free_margin``: see
     the module docstring; ``th_grad``: a step is taken whatever its cost when
     |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
-    Crocoddyl's defaults).
-    ``callback(iteration, record)`` is called after every iteration (e.g. a
-    progress bar).  Never raises for a numerical failure: the result says
-    ``converged=False`` with the reason.
+    Crocoddyl's defaults).  ``callback(iteration, record)`` is called after
+    every iteration (e.g. a progress bar).  Never raises for a numerical
+    failure: the result says ``converged=False`` with the reason.
     """
     _jit.warm()  # loads (or, once after install, compiles) the kernels: not solve time
     t0 = time.perf_counter()
@@ -217,8 +232,9 @@ def solve(
     s = problem.settings
     maxiter = int(s.get("maxiter", 100) if maxiter is None else maxiter)
     th_stop = float(s.get("th_stop", 1e-7) if th_stop is None else th_stop)
-    reg = float(s.get("reg_init", 1e-9) if reg_init is None else reg_init)
-    reg = min(max(reg, reg_min), reg_max)
+    reg0 = float(s.get("reg_init", 1e-9) if reg_init is None else reg_init)
+    reg0 = min(max(reg0, reg_min), reg_max)
+    reg = reg0
     N, nx, nu = problem.N, problem.nx, problem.nu
     us = problem.us_init if us_init is None else expect_shape(us_init, (N, nu), "us_init")
     lo = np.ascontiguousarray(problem.u_lower, dtype=float)
@@ -240,8 +256,8 @@ def solve(
 
     if not np.isfinite(J):
         return result(False, "initial rollout has a non-finite cost", 0)
-    free = bounded and unconstrained_first
-    inf = np.full(nu, np.inf)
+    phase = "unconstrained" if (bounded and unconstrained_first) else "box"
+    no_bounds = np.full(nu, np.inf)
     # The best iterate inside the bounds so far: where the box phase starts.
     best_us, best_J = ev.cur.us.copy(), J
     reach = np.maximum(np.abs(lo), np.abs(hi))
@@ -252,9 +268,9 @@ def solve(
             ev.linearize(ev.cur)
         dr, dT = ev.dr, ev.dT
         while True:
-            ok, d1, d2, n_qp = _kernels.backward(
+            ok, d1, d2, d1_all, n_qp = _kernels.backward(
                 ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0], ev.cur.us,
-                lo, hi, ks, reg, bounded and not free, True, 100, qp_th_grad, 0.1, ks_new, Ks_new)
+                lo, hi, ks, reg, bounded and phase != "unconstrained", True, 100, qp_th_grad, 0.1, ks_new, Ks_new)
             if ok:
                 break
             reg *= 10.0
@@ -264,23 +280,31 @@ def solve(
                 return result(False, reason, it)
         ks, ks_new, Ks, Ks_new = ks_new, ks, Ks_new, Ks
         stop = abs(d1 + 0.5 * d2)
-        record = {"iteration": it, "phase": "unconstrained" if free else "box", "cost": J,
-                  "expected_decrease": d1 + 0.5 * d2, "stop": stop, "reg": reg, "qp_knots": n_qp}
+        record = {"iteration": it, "phase": phase, "cost": J, "expected_decrease": d1 + 0.5 * d2, "stop": stop,
+                  "reg": reg, "qp_knots": n_qp}
+        # The line search.  Box and unconstrained phases use Crocoddyl's
+        # accounting (d1 without the clamped controls' Qu) and acceptance: a
+        # step whose predicted decrease is negative is never taken, so it is
+        # not even rolled out; otherwise the cost must fall by accept_ratio of
+        # the prediction (by anything when |d1| < th_grad).  The recovery
+        # phase predicts with every control's Qu and accepts any decrease
+        # where that prediction is not positive.
+        recovery = phase == "recovery"
+        d1_ls = d1_all if recovery else d1
+        step_lo, step_hi = (-no_bounds, no_bounds) if phase == "unconstrained" else (lo, hi)
         accepted = False
-        step_lo, step_hi = (-inf, inf) if free else (lo, hi)
         for alpha in alphas:
-            expected = alpha * d1 + 0.5 * alpha**2 * d2
-            # Crocoddyl's acceptance: a step whose predicted decrease is
-            # negative (clamped controls can make it so) is never taken, so
-            # it is not even rolled out; otherwise the cost must fall by
-            # accept_ratio of the prediction (by anything when |d1| < th_grad).
-            if expected < 0.0:
+            expected = alpha * d1_ls + 0.5 * alpha**2 * d2
+            if expected < 0.0 and not recovery:
                 continue
             np.multiply(ks, alpha, out=ev.us_ff)
             ev.us_ff += ev.cur.us
             J_new = ev.rollout(ev.us_ff, ev.cur.xs, Ks, step_lo, step_hi, ev.trial)
-            if np.isfinite(J_new) and (abs(d1) < th_grad or J - J_new > accept_ratio * expected):
-                accepted = True
+            if recovery:
+                accepted = J_new < J and J - J_new > accept_ratio * max(expected, 0.0)
+            else:
+                accepted = bool(np.isfinite(J_new)) and (abs(d1) < th_grad or J - J_new > accept_ratio * expected)
+            if accepted:
                 break
         record["step"] = float(alpha) if accepted else 0.0
         if accepted:
@@ -296,30 +320,28 @@ def solve(
         history.append(record)
         if callback is not None:
             callback(it, record)
-        if free:
+        if phase == "unconstrained":
             inside = bool(np.all(ev.cur.us >= lo) and np.all(ev.cur.us <= hi))
             if inside and J < best_J:
                 best_us[...], best_J = ev.cur.us, J
+            if stop < th_stop and inside:
+                converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (bounds inactive)"
+                break
             far = np.max(np.abs(ev.cur.us) / reach) > free_margin
-            done = stop < th_stop and inside
-            if (stop < th_stop and not inside) or far or (not accepted and reg > reg_max):
-                # Leave the unconstrained phase: continue with the box QP from
-                # the best iterate inside the bounds.
-                free = False
-                reg = float(s.get("reg_init", 1e-9) if reg_init is None else reg_init)
-                reg = min(max(reg, reg_min), reg_max)
+            if stop < th_stop or far or (not accepted and reg > reg_max):
+                # The box phase starts afresh from the best iterate inside the bounds.
+                phase, reg = "box", reg0
                 ks.fill(0.0)
                 Ks.fill(0.0)
                 J = ev.rollout(best_us, ev.trial.xs, Ks, lo, hi, ev.cur)
-                continue
-            if done:
-                converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (bounds inactive)"
-                break
             continue
         if stop < th_stop:
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
             break
         if not accepted and reg > reg_max:
+            if phase == "box" and bounded:
+                phase, reg = "recovery", reg0
+                continue
             reason = f"line search failed with regularisation > {reg_max:g}"
             break
     return result(converged, reason, it)

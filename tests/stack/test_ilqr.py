@@ -18,9 +18,13 @@ from armstack.problems import SPEC_DIR
 from armstack.stack.problem import Problem, load_problem
 
 # The problem specs armstack ships (problems/), and Crocoddyl 3.2.1
-# SolverBoxFDDP's results on them (problems/README.md).
+# SolverBoxFDDP's costs on them at the specs' solver settings (problems/README.md).
 PROBLEMS = SPEC_DIR
-REFERENCE = {"ur5_reach": 0.245723, "pendulum_swingup": 0.497263}
+REFERENCE = {"ur5_reach": 0.245723, "pendulum_swingup": 0.497263, "panda_reach": 0.193877,
+             "kinova_reach": 2.861825, "talos_arm_reach": 8.34079e-05}
+# goal_error bound per spec (m, or the state norm for the swing-up)
+GOAL = {"ur5_reach": 1e-3, "pendulum_swingup": 1e-2, "panda_reach": 1e-3, "kinova_reach": 2e-2,
+        "talos_arm_reach": 1e-3}
 EPS = np.finfo(float).eps
 
 
@@ -180,6 +184,17 @@ def solved():
     return out
 
 
+@pytest.mark.parametrize("name", list(REFERENCE))
+def test_shipped_specs_converge_no_higher_than_crocoddyl(solved, name):
+    """Every shipped spec: converged, at a cost no more than 0.1 % above
+    Crocoddyl BoxFDDP's at the same settings, with the goal reached."""
+    problem, result = solved[name]
+    assert result.converged, f"{name}: {result.reason}"
+    assert result.cost <= REFERENCE[name] * (1 + 1e-3), f"{name}: cost {result.cost} vs Crocoddyl {REFERENCE[name]}"
+    assert problem.goal_error(result.xs) < GOAL[name], f"{name}: goal error {problem.goal_error(result.xs)}"
+    assert result.iterations == len(result.history) and result.wall_time_s > 0
+
+
 def test_ur5_reach_matches_crocoddyl_reference_cost(solved):
     problem, result = solved["ur5_reach"]
     assert result.converged, result.reason
@@ -189,7 +204,7 @@ def test_ur5_reach_matches_crocoddyl_reference_cost(solved):
 
 def test_pendulum_swingup_converges_at_least_as_low_as_crocoddyl(solved):
     """The swing-up has several local minima; armstack's iLQR converges to one
-    whose cost is not above Crocoddyl's reference (it is lower: 0.284)."""
+    whose cost is not above Crocoddyl's reference."""
     problem, result = solved["pendulum_swingup"]
     assert result.converged, result.reason
     assert result.cost <= REFERENCE["pendulum_swingup"] * (1 + 1e-3), result.cost
@@ -286,3 +301,71 @@ def test_spec_with_locked_joints_and_other_arm():
     result = solve(problem, maxiter=100)
     assert result.converged, result.reason
     assert problem.goal_error(result.xs) < 5e-3
+
+
+# ------------------------------------------------------- unconstrained first
+def test_unconstrained_phase_ends_where_the_bounds_are_inactive(solved):
+    """ur5_reach: the bounds are inactive at the optimum, and the unconstrained
+    iterations solve it; the box-DDP from that solution has nothing to add
+    (no QP anywhere, expected decrease below th_stop), and the box-DDP from the
+    initial guess reaches the same cost."""
+    problem, result = solved["ur5_reach"]
+    assert {h["phase"] for h in result.history} == {"unconstrained"}
+    assert result.converged and "bounds inactive" in result.reason
+    assert problem.max_abs_u_over_limit(result.us) == 0.0
+    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=1)
+    assert check.history[0]["qp_knots"] == 0 and check.history[0]["stop"] < problem.settings["th_stop"]
+    assert check.converged
+    boxed = solve(problem, unconstrained_first=False)
+    assert boxed.converged and {h["phase"] for h in boxed.history} == {"box"}
+    np.testing.assert_allclose(result.cost, boxed.cost, rtol=1e-6)
+
+
+def test_active_bounds_hand_over_to_the_box_phase(solved):
+    """pendulum_swingup: the unconstrained steps leave the box at once, and
+    the box phase restarts from the initial guess; both phases count."""
+    problem, result = solved["pendulum_swingup"]
+    phases = [h["phase"] for h in result.history]
+    assert phases[0] == "unconstrained" and phases[-1] == "box"
+    first_box = phases.index("box")
+    assert phases[first_box:] == ["box"] * (len(phases) - first_box)
+    J0 = problem.cost(problem.dynamics.rollout(problem.x0, problem.us_init), problem.us_init)
+    np.testing.assert_allclose(result.history[first_box]["cost"], J0, rtol=1e-12)
+    short = solve(problem, maxiter=3)
+    assert short.iterations == 3 and len(short.history) == 3 and not short.converged
+    assert [h["phase"] for h in short.history] == phases[:3]
+
+
+def box_lq_optimum(problem, A, B, Q, R, Qf):
+    """The bounded LQ problem as one convex QP in us [N*nu] (states eliminated),
+    solved exactly by bounded-variable least squares: us [N, nu]."""
+    from scipy.optimize import lsq_linear
+
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    F, G = np.zeros(((N + 1) * nx, nx)), np.zeros(((N + 1) * nx, N * nu))
+    F[:nx] = np.eye(nx)
+    for k in range(N):
+        F[(k + 1) * nx:(k + 2) * nx] = A @ F[k * nx:(k + 1) * nx]
+        G[(k + 1) * nx:(k + 2) * nx] = A @ G[k * nx:(k + 1) * nx]
+        G[(k + 1) * nx:(k + 2) * nx, k * nu:(k + 1) * nu] += B
+    W = np.kron(np.diag(np.r_[np.ones(N), 0.0]), Q) + np.kron(np.diag(np.r_[np.zeros(N), 1.0]), Qf)
+    H = G.T @ W @ G + np.kron(np.eye(N), R)
+    g = G.T @ W @ F @ problem.x0
+    L = np.linalg.cholesky(H)
+    bounds = (np.tile(problem.u_lower, N), np.tile(problem.u_upper, N))
+    return lsq_linear(L.T, -np.linalg.solve(L, g), bounds=bounds, method="bvls", tol=1e-15).x.reshape(N, nu)
+
+
+@pytest.mark.parametrize("bound", [0.05, 1.0])
+def test_bounded_lq_problem_reaches_the_box_qp_optimum(rng, bound):
+    """A bounded LQ problem is one convex QP: iLQR (both phases; the recovery
+    phase once Crocoddyl's accounting stalls) ends at its exact solution."""
+    problem, A, B, Q, R, Qf = lq_problem(rng, bounds=bound)
+    us_star = box_lq_optimum(problem, A, B, Q, R, Qf)
+    assert np.sum(np.abs(us_star) >= bound - 1e-12) > 5, "the bounds are active"
+    J_star = problem.cost(problem.dynamics.rollout(problem.x0, us_star), us_star)
+    for first in (True, False):
+        result = solve(problem, reg_init=1e-12, reg_min=1e-12, maxiter=400, unconstrained_first=first)
+        assert result.converged, result.reason
+        np.testing.assert_allclose(result.cost, J_star, rtol=1e-9)
+        np.testing.assert_allclose(result.us, us_star, atol=1e-6)
