@@ -429,7 +429,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         out.xs[0] = x0
         n = _rbd_kernels.rollout_policy(
             *self._rb, out._frame_joint, out._frame_offset, out.xs[0], us_ff, xs_ref, Ks,
-            np.ascontiguousarray(lower, dtype=float), np.ascontiguousarray(upper, dtype=float), self.dt,
+            np.array(lower, dtype=float), np.array(upper, dtype=float), self.dt,
             out.gravity, out.xs, out.us, out.p, out.g)
         out.finite = n == out.N
         if not out.finite:
@@ -445,8 +445,8 @@ class ArmDynamics(DiscreteDynamicsBase):
         out.linearized = False
         xs[0] = x0
         R0, t0, o0, _, p0, _ = out._first
-        lower = np.ascontiguousarray(lower, dtype=float)
-        upper = np.ascontiguousarray(upper, dtype=float)
+        lower = np.array(lower, dtype=float)
+        upper = np.array(upper, dtype=float)
         knot, point = _kernels.policy_knot, _kernels.frame_point
         ddq, gq, dt = data.ddq, gdata.g, self.dt
         aba, world, grav = pin.aba, pin.Convention.WORLD, pin.computeGeneralizedGravity

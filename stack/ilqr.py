@@ -237,8 +237,8 @@ def solve(
     reg = reg0
     N, nx, nu = problem.N, problem.nx, problem.nu
     us = problem.us_init if us_init is None else expect_shape(us_init, (N, nu), "us_init")
-    lo = np.ascontiguousarray(problem.u_lower, dtype=float)
-    hi = np.ascontiguousarray(problem.u_upper, dtype=float)
+    lo = np.array(problem.u_lower, dtype=float)  # writable copies: one kernel signature
+    hi = np.array(problem.u_upper, dtype=float)
     us = np.clip(np.asarray(us, dtype=float), lo, hi)
     bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
     ev = _Evaluator(problem)
