@@ -203,50 +203,50 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     for k in range(N - 1, -1, -1):
         fx = fxs[k]
         fu = fus[k]
-        # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised)
+        # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised); the products
+        # as row updates (axpy over contiguous rows, which the compiler vectorises).
         for i in range(nx):
             for j in range(nx):
-                s = 0.0
-                for p in range(nx):
-                    s += Vxx[i, p] * fx[p, j]
-                VF[i, j] = s
+                VF[i, j] = 0.0
             for j in range(nu):
-                s = 0.0
-                for p in range(nx):
-                    s += Vxx[i, p] * fu[p, j]
-                VFu[i, j] = s
-        for i in range(nx):
-            s = lx[k, i]
+                VFu[i, j] = 0.0
             for p in range(nx):
-                s += fx[p, i] * Vx[p]
-            Qx[i] = s
-            for j in range(i, nx):
-                s = lxx[k, i, j]
-                for p in range(nx):
-                    s += fx[p, i] * VF[p, j]
-                Qxx[i, j] = s
+                a = Vxx[i, p]
+                for j in range(nx):
+                    VF[i, j] += a * fx[p, j]
+                for j in range(nu):
+                    VFu[i, j] += a * fu[p, j]
+        # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu = lu + fu'Vx, Qux = lux + fu'VF, Quu = luu + fu'VFu
         for i in range(nx):
-            for j in range(i):
-                Qxx[i, j] = Qxx[j, i]
-        for i in range(nu):
-            s = lu[k, i]
-            for p in range(nx):
-                s += fu[p, i] * Vx[p]
-            Qu[i] = s
+            Qx[i] = lx[k, i]
             for j in range(nx):
-                s = lux[k, i, j]
-                for p in range(nx):
-                    s += fu[p, i] * VF[p, j]
-                Qux[i, j] = s
-            for j in range(i, nu):
-                s = luu[k, i, j]
-                for p in range(nx):
-                    s += fu[p, i] * VFu[p, j]
-                Quu[i, j] = s
+                Qxx[i, j] = lxx[k, i, j]
+        for i in range(nu):
+            Qu[i] = lu[k, i]
+            for j in range(nx):
+                Qux[i, j] = lux[k, i, j]
+            for j in range(nu):
+                Quu[i, j] = luu[k, i, j]
+        for p in range(nx):
+            vp = Vx[p]
+            for i in range(nx):
+                a = fx[p, i]
+                Qx[i] += a * vp
+                for j in range(nx):
+                    Qxx[i, j] += a * VF[p, j]
+            for i in range(nu):
+                a = fu[p, i]
+                Qu[i] += a * vp
+                for j in range(nx):
+                    Qux[i, j] += a * VF[p, j]
+                for j in range(nu):
+                    Quu[i, j] += a * VFu[p, j]
         for i in range(nu):
             Quu[i, i] += reg
             for j in range(i):
-                Quu[i, j] = Quu[j, i]
+                v = 0.5 * (Quu[i, j] + Quu[j, i])
+                Quu[i, j] = v
+                Quu[j, i] = v
         # Gains: the unconstrained step first; the box QP where it leaves the box.
         nf = nu
         for i in range(nu):
@@ -299,12 +299,18 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             for a in range(nu):
                 s += K[a, i] * Qu[a]
             Vx[i] = s
+        # Vxx = Qxx + Qux'K, symmetrised, + reg I
+        for i in range(nx):
+            for j in range(nx):
+                VF[i, j] = Qxx[i, j]
+        for a in range(nu):
+            for i in range(nx):
+                c = Qux[a, i]
+                for j in range(nx):
+                    VF[i, j] += c * K[a, j]
         for i in range(nx):
             for j in range(i, nx):
-                s = 0.0
-                for a in range(nu):
-                    s += Qux[a, i] * K[a, j] + Qux[a, j] * K[a, i]
-                v = Qxx[i, j] + 0.5 * s
+                v = 0.5 * (VF[i, j] + VF[j, i])
                 Vxx[i, j] = v
                 Vxx[j, i] = v
             Vxx[i, i] += reg
