@@ -177,6 +177,29 @@ def frame_jacobian(JT, p, support, out):
 
 
 @numba.njit(cache=True)
+def sie_knot(k, da_dq, da_dv, da_du, fxs, fus, dt):
+    """Knot k of a linearisation that tracks nothing else: fxs[k], fus[k] as
+    ``sie_jacobians``, from the ABA derivatives at knot k."""
+    n = da_dq.shape[0]
+    fx = fxs[k]
+    fu = fus[k]
+    for i in range(n):
+        for j in range(n):
+            a = dt * da_dq[i, j]
+            b = dt * da_dv[i, j]
+            c = dt * da_du[i, j]
+            if i == j:
+                b += 1.0
+            fx[n + i, j] = a
+            fx[n + i, n + j] = b
+            fu[n + i, j] = c
+            fx[i, j] = dt * a
+            fx[i, n + j] = dt * b
+            fu[i, j] = dt * c
+        fx[i, i] += 1.0
+
+
+@numba.njit(cache=True)
 def derivative_knot(k, da_dq, da_dv, da_du, dg, JT, p, support, fxs, fus, Jf, dgs, dt):
     """Knot k of a linearisation, after computeABADerivatives (and the gravity
     derivatives dg) at knot k: fxs[k], fus[k] as ``sie_jacobians``; the first

@@ -486,7 +486,12 @@ class ArmDynamics(DiscreteDynamicsBase):
         qs, vs, uvs, gravity = traj._q, traj._v, traj._u, traj.gravity
         dg, dgs, dt = traj._dg, traj.dg, self.dt
         extra = [(a[3], traj._p_rows[j], traj._J_rows[j]) for j, a in enumerate(traj._anchors) if j > 0]
-        for k in range(N):
+        if not (gravity or traj.frames):
+            plain, fxs, fus = _kernels.sie_knot, traj.fxs, traj.fus
+            for k in range(N):
+                cabd(model, data, qs[k], vs[k], uvs[k])
+                plain(k, dq, dv, Minv, fxs, fus, dt)
+        for k in range(N if (gravity or traj.frames) else 0):
             cabd(model, data, qs[k], vs[k], uvs[k])
             if gravity:
                 dg = ggd(model, gdata, qs[k])
@@ -592,6 +597,7 @@ def _warm_kernels() -> None:
                              -lo, 0.01)
         _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
     _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
+    _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), 0.01)
     for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):
         _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, dgk, data.J.T, p[0], support,
                                  np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), Jk, dgs, 0.01)

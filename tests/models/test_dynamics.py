@@ -280,6 +280,11 @@ def test_linearize_matches_the_single_knot_derivatives(spec_arms, rng, name):
     dyn.rollout_policy(x0, us_ff, xs_ref, Ks, dyn.u_lower, dyn.u_upper, traj)
     dyn.linearize(traj)
     assert traj.linearized
+    plain = dyn.trajectory(N)  # nothing tracked: the linearisation's lean loop
+    dyn.rollout_policy(x0, us_ff, xs_ref, Ks, dyn.u_lower, dyn.u_upper, plain)
+    dyn.linearize(plain)
+    np.testing.assert_array_equal(plain.fxs, traj.fxs)
+    np.testing.assert_array_equal(plain.fus, traj.fus)
     nq = arm.nq
     for k in range(N + 1):
         q = traj.xs[k, :nq].copy()
