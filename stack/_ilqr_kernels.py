@@ -57,7 +57,7 @@ def _chol_solve_vec(L, nf, b):
 
 
 @numba.njit(cache=True)
-def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept):
+def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept, armijo=False):
     """min ½ x'Hx + g'x on lower <= x <= upper by projected Newton, in place:
     Crocoddyl's ``BoxQP::solve`` (src/core/solvers/box-qp.cpp) step by step.
 
@@ -74,6 +74,9 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
     entries replaced by -q_f (Crocoddyl's test: a projected step is kept
     unless it raises the cost by more than ``accept`` of its first-order
     decrease); then, the step taken, it returns if ||q_f||_inf <= th_grad.
+    With ``armijo`` (the classical rule) ĝ is the gradient itself, so a step
+    must lower the cost by ``accept`` of its first-order decrease, and the
+    QP returns when no step is accepted.
 
     Returns:
         (ok, nf, iterations): ok is False if H on the free set is not positive
@@ -110,7 +113,8 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
             step[i] = 0.0
         for a in range(nf):
             step[idx[a]] = xn[a]
-            grad[idx[a]] = -grad[idx[a]]
+            if not armijo:
+                grad[idx[a]] = -grad[idx[a]]
         fold = 0.0
         for i in range(n):
             s = 0.0
@@ -118,6 +122,7 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
                 s += H[i, j] * x[j]
             fold += 0.5 * x[i] * s + g[i] * x[i]
         alpha = 1.0
+        accepted = False
         for _ in range(10):
             for i in range(n):
                 xn[i] = max(min(x[i] + alpha * step[i], upper[i]), lower[i])
@@ -132,9 +137,10 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
             if fold - fnew > accept * gd:
                 for i in range(n):
                     x[i] = xn[i]
+                accepted = True
                 break
             alpha *= 0.5
-        if qmax <= th_grad:
+        if qmax <= th_grad or (armijo and not accepted):
             return True, nf, it + 1
     return True, nf, maxiter
 
@@ -154,7 +160,7 @@ def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
 
 @numba.njit(cache=True)
 def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded, shortcut,
-             qp_maxiter, qp_th_grad, qp_accept, ks, Ks):
+             qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical=False):
     """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx).
 
     Vxx is regularised by + reg I (terminal value included) and so is Quu.
@@ -167,14 +173,15 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     start lies on the far side of the previous step, so controls the previous
     step pushed onto a bound begin the QP free; started at +ks_prev instead,
     the solver stalls in poorer minima on pendulum_swingup and
-    talos_arm_reach (measured).
+    talos_arm_reach (measured).  With ``classical`` (the rules armstack's
+    iLQR used before, after Tassa et al.): the QP starts from +ks_prev and
+    accepts its steps by the Armijo test.
 
     Returns:
-        (ok, d1, d2, d1_all, n_qp): ok False if some Quu (or its free block)
-        is not positive definite or a gain is not finite; d1 = -sum Qu_f'k
-        (clamped controls left out, Crocoddyl's), d1_all = -sum Qu'k (all
-        controls), d2 = -sum k'Quu k; n_qp the number of knots where the QP
-        ran.
+        (ok, d1, d2, n_qp): ok False if some Quu (or its free block) is not
+        positive definite or a gain is not finite; d1 = -sum Qu_f'k (clamped
+        controls left out), d2 = -sum k'Quu k; n_qp the number of knots where
+        the QP ran.
     """
     N, nx, nu = fus.shape[0], fus.shape[1], fus.shape[2]
     Vx = Vx_N.copy()
@@ -197,7 +204,6 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     grad, step, xn = np.empty(nu), np.empty(nu), np.empty(nu)
     rhs = np.empty(nu)
     d1 = 0.0
-    d1_all = 0.0
     d2 = 0.0
     n_qp = 0
     for k in range(N - 1, -1, -1):
@@ -253,7 +259,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             idx[i] = i
             free[i] = True
         if not _chol_free(Quu, idx, nu, L):
-            return False, 0.0, 0.0, 0.0, n_qp
+            return False, 0.0, 0.0, n_qp
         for i in range(nu):
             kk[i] = -Qu[i]
         _chol_solve_vec(L, nu, kk)
@@ -267,10 +273,11 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
         if use_qp:
             n_qp += 1
             for i in range(nu):
-                kk[i] = -ks_prev[k, i]
-            ok, nf, _ = _box_qp(Quu, Qu, lo, hi, kk, free, idx, L, grad, step, xn, qp_maxiter, qp_th_grad, qp_accept)
+                kk[i] = ks_prev[k, i] if classical else -ks_prev[k, i]
+            ok, nf, _ = _box_qp(Quu, Qu, lo, hi, kk, free, idx, L, grad, step, xn, qp_maxiter, qp_th_grad, qp_accept,
+                                classical)
             if not ok:
-                return False, 0.0, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, n_qp
         K = Ks[k]
         for i in range(nu):
             for j in range(nx):
@@ -284,10 +291,9 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
         for i in range(nu):
             ks[k, i] = kk[i]
             if not math.isfinite(kk[i]):
-                return False, 0.0, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, n_qp
         # Value update (Crocoddyl's): Vx = Qx + K'Qu, Vxx = Qxx + Qux'K, symmetrised, + reg I.
         for i in range(nu):
-            d1_all -= Qu[i] * kk[i]
             if free[i] or not use_qp:
                 d1 -= Qu[i] * kk[i]
             s = 0.0
@@ -316,11 +322,11 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             Vxx[i, i] += reg
         for i in range(nx):
             if not math.isfinite(Vx[i]):
-                return False, 0.0, 0.0, 0.0, n_qp
+                return False, 0.0, 0.0, n_qp
             for a in range(nu):
                 if not math.isfinite(K[a, i]):
-                    return False, 0.0, 0.0, 0.0, n_qp
-    return True, d1, d2, d1_all, n_qp
+                    return False, 0.0, 0.0, n_qp
+    return True, d1, d2, n_qp
 
 
 def _warm() -> None:
@@ -331,7 +337,7 @@ def _warm() -> None:
     z = np.zeros
     backward(z((N, nx, nx)), z((N, nx, nu)), z((N, nx)), z((N, nu)), z((N, nx, nx)), np.tile(H, (N, 1, 1)),
              z((N, nu, nx)), z(nx), z((nx, nx)), z((N, nu)), lo, -lo, z((N, nu)), 1e-9, True, True, 100, 1e-5, 0.1,
-             z((N, nu)), z((N, nu, nx)))
+             z((N, nu)), z((N, nu, nx)), False)
 
 
 _jit.register_warmer(_warm)

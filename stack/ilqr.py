@@ -54,14 +54,15 @@ Phases (``history[i]["phase"]``; the iterations of every phase count in
   step from it is the same Newton step), and the solve ends.  Otherwise:
 - "box": the box-DDP above, started afresh (k = 0, mu = reg_init) from the
   best iterate that was inside the bounds (the initial guess at worst).
-- "recovery": where Crocoddyl's rules stop (the line search fails with
-  mu > reg_max), the solve goes on once more from the current iterate with
-  mu = reg_init, predicting with every control's Qu (d1 = -sum Qu' k, the
-  decrease the QP's step promises, clamped controls included) and accepting
-  any decrease where that prediction is not positive.  Crocoddyl's d1 leaves
-  out the clamped controls, so where the QP moves controls onto their bounds
-  it can predict no decrease at all (a bounded LQ problem started from zero
-  stalls so); in the iterations Crocoddyl completes, nothing changes.
+- "restart": where Crocoddyl's rules stop without converging (the line
+  search fails with mu > reg_max: Crocoddyl's BoxFDDP stops there too, e.g.
+  on the swing-up of scripts/swingup.py, planned at 90 % of the torque limit),
+  the solve starts again from the initial guess under the classical rules,
+  those of Tassa et al. as armstack's iLQR ran them before: the box QP starts
+  from the previous step and takes its steps by the Armijo test; the line
+  search accepts any decrease where the predicted one is not positive (and a
+  tenth of it where it is); the stop test comes before the step.  The better
+  of the two ends is returned.
 
 Inside, the policy is du = k + K dx (the seed's notation); the result reports
 the public convention u = u_ref - K_pub (x - x_ref), i.e. K_pub = -K.
@@ -258,49 +259,50 @@ def solve(
         return result(False, "initial rollout has a non-finite cost", 0)
     phase = "unconstrained" if (bounded and unconstrained_first) else "box"
     no_bounds = np.full(nu, np.inf)
+    us0 = ev.cur.us.copy()
     # The best iterate inside the bounds so far: where the box phase starts.
-    best_us, best_J = ev.cur.us.copy(), J
+    best_us, best_J = us0.copy(), J
     reach = np.maximum(np.abs(lo), np.abs(hi))
+    first = None  # the box phase's end, kept when the restart does no better
     converged, reason, it = False, f"reached maxiter = {maxiter}", 0
     while it < maxiter:
         it += 1
         if not ev.cur.linearized:
             ev.linearize(ev.cur)
         dr, dT = ev.dr, ev.dT
+        # The restart runs the classical rules (see the module docstring).
+        classical = phase == "restart"
         while True:
-            ok, d1, d2, d1_all, n_qp = _kernels.backward(
+            ok, d1, d2, n_qp = _kernels.backward(
                 ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0], ev.cur.us,
-                lo, hi, ks, reg, bounded and phase != "unconstrained", True, 100, qp_th_grad, 0.1, ks_new, Ks_new)
+                lo, hi, ks, reg, bounded and phase != "unconstrained", True, 100, qp_th_grad, 0.1, ks_new, Ks_new,
+                classical)
             if ok:
                 break
             reg *= 10.0
             if reg > reg_max:
                 it -= 1
                 reason = f"backward pass failed (Quu not positive definite) with regularisation > {reg_max:g}"
-                return result(False, reason, it)
+                return result(False, reason, it) if first is None else first
         ks, ks_new, Ks, Ks_new = ks_new, ks, Ks_new, Ks
         stop = abs(d1 + 0.5 * d2)
         record = {"iteration": it, "phase": phase, "cost": J, "expected_decrease": d1 + 0.5 * d2, "stop": stop,
                   "reg": reg, "qp_knots": n_qp}
-        # The line search.  Box and unconstrained phases use Crocoddyl's
-        # accounting (d1 without the clamped controls' Qu) and acceptance: a
-        # step whose predicted decrease is negative is never taken, so it is
-        # not even rolled out; otherwise the cost must fall by accept_ratio of
-        # the prediction (by anything when |d1| < th_grad).  The recovery
-        # phase predicts with every control's Qu and accepts any decrease
-        # where that prediction is not positive.
-        recovery = phase == "recovery"
-        d1_ls = d1_all if recovery else d1
+        if classical and stop < th_stop:  # the classical rules test before stepping
+            record["step"] = 0.0
+            history.append(record)
+            converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (restart)"
+            break
         step_lo, step_hi = (-no_bounds, no_bounds) if phase == "unconstrained" else (lo, hi)
         accepted = False
         for alpha in alphas:
-            expected = alpha * d1_ls + 0.5 * alpha**2 * d2
-            if expected < 0.0 and not recovery:
-                continue
+            expected = alpha * d1 + 0.5 * alpha**2 * d2
+            if expected < 0.0 and not classical:
+                continue  # never taken under Crocoddyl's rule: not rolled out
             np.multiply(ks, alpha, out=ev.us_ff)
             ev.us_ff += ev.cur.us
             J_new = ev.rollout(ev.us_ff, ev.cur.xs, Ks, step_lo, step_hi, ev.trial)
-            if recovery:
+            if classical:
                 accepted = J_new < J and J - J_new > accept_ratio * max(expected, 0.0)
             else:
                 accepted = bool(np.isfinite(J_new)) and (abs(d1) < th_grad or J - J_new > accept_ratio * expected)
@@ -339,9 +341,17 @@ def solve(
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
             break
         if not accepted and reg > reg_max:
-            if phase == "box" and bounded:
-                phase, reg = "recovery", reg0
-                continue
             reason = f"line search failed with regularisation > {reg_max:g}"
+            if phase == "box" and bounded:
+                # Crocoddyl's rules are stuck: start again from the initial guess
+                # with the classical ones; the better end is returned.
+                first = result(False, reason + " (box phase; the restart did no better)", it)
+                phase, reg = "restart", reg0
+                ks.fill(0.0)
+                Ks.fill(0.0)
+                J = ev.rollout(us0, ev.trial.xs, Ks, lo, hi, ev.cur)
+                continue
             break
+    if first is not None and not converged and first.cost <= J:
+        return first
     return result(converged, reason, it)

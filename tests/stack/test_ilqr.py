@@ -358,8 +358,9 @@ def box_lq_optimum(problem, A, B, Q, R, Qf):
 
 @pytest.mark.parametrize("bound", [0.05, 1.0])
 def test_bounded_lq_problem_reaches_the_box_qp_optimum(rng, bound):
-    """A bounded LQ problem is one convex QP: iLQR (both phases; the recovery
-    phase once Crocoddyl's accounting stalls) ends at its exact solution."""
+    """A bounded LQ problem is one convex QP: iLQR ends at its exact solution
+    (with the unconstrained phase first or not; by the restart where
+    Crocoddyl's rules stall short of th_stop = 1e-12)."""
     problem, A, B, Q, R, Qf = lq_problem(rng, bounds=bound)
     us_star = box_lq_optimum(problem, A, B, Q, R, Qf)
     assert np.sum(np.abs(us_star) >= bound - 1e-12) > 5, "the bounds are active"
@@ -369,3 +370,21 @@ def test_bounded_lq_problem_reaches_the_box_qp_optimum(rng, bound):
         assert result.converged, result.reason
         np.testing.assert_allclose(result.cost, J_star, rtol=1e-9)
         np.testing.assert_allclose(result.us, us_star, atol=1e-6)
+
+
+def test_restart_under_the_classical_rules_where_crocoddyls_stall():
+    """The swing-up of scripts/swingup.py (N = 300, planned at 0.27 N·m):
+    Crocoddyl's rules stall short of th_stop (as Crocoddyl's BoxFDDP does
+    on it); the restart from the initial guess converges and swings up."""
+    from armstack.stack.problem import swingup_problem
+
+    arm = models.load_arm("double_pendulum", torque_limits=[0.27, 0.27])
+    problem = swingup_problem(arm, N=300)
+    result = solve(problem, maxiter=500)
+    phases = [h["phase"] for h in result.history]
+    assert result.converged, result.reason
+    assert {"box", "restart"} <= set(phases) and result.iterations == len(phases)
+    first = phases.index("restart")
+    assert result.history[first - 1]["step"] == 0.0 and result.history[first - 1]["reg"] >= 1e8
+    assert problem.goal_error(result.xs) < 1e-3 and result.cost < 1.0
+    assert problem.max_abs_u_over_limit(result.us) == 0.0
