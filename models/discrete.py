@@ -106,12 +106,6 @@ class Trajectory:
         """Row of ``frame`` in p and J."""
         return self.frames.index(frame)
 
-    def copy_from(self, other: Trajectory) -> None:
-        """Take over another trajectory's values (same shapes)."""
-        for name in ("xs", "us", "fxs", "fus", "p", "J", "g", "dg"):
-            getattr(self, name)[...] = getattr(other, name)
-        self.finite, self.linearized = other.finite, other.linearized
-
 
 def _unfinished(traj: Trajectory, k: int) -> None:
     """Mark a rollout that stopped at knot k as non-finite from there on."""

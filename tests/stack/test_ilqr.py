@@ -388,3 +388,32 @@ def test_restart_under_the_classical_rules_where_crocoddyls_stall():
     assert result.history[first - 1]["step"] == 0.0 and result.history[first - 1]["reg"] >= 1e8
     assert problem.goal_error(result.xs) < 1e-3 and result.cost < 1.0
     assert problem.max_abs_u_over_limit(result.us) == 0.0
+
+
+def test_a_model_with_only_the_protocol_is_solved_alike(rng):
+    """A dynamics object with only the ``DiscreteDynamics`` methods (no
+    trajectory passes of its own) is rolled out knot by knot, to the same
+    solution."""
+    problem, *_ = lq_problem(rng, bounds=0.5)
+    inner = problem.dynamics
+
+    class Bare:
+        nx, nu, dt, u_lower, u_upper = inner.nx, inner.nu, inner.dt, inner.u_lower, inner.u_upper
+
+        def step(self, x, u):
+            return inner.step(x, u)
+
+        def derivatives(self, x, u):
+            return inner.derivatives(x, u)
+
+        def rollout(self, x0, us):
+            return inner.rollout(x0, us)
+
+        def derivatives_along(self, xs, us):
+            return inner.derivatives_along(xs, us)
+
+    assert isinstance(Bare(), models.DiscreteDynamics)
+    a = solve(problem)
+    b = solve(dataclasses.replace(problem, dynamics=Bare()))
+    assert a.iterations == b.iterations and a.converged == b.converged
+    np.testing.assert_allclose(b.us, a.us, rtol=1e-12, atol=1e-12)
