@@ -329,6 +329,93 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     return True, d1, d2, n_qp
 
 
+@numba.njit(cache=True)
+def cost_sum(xs, us, p, g, k0, k1, scale, state_ref, state_w, control_ref, control_w, gravity_w, frame,
+             frame_target, frame_w):
+    """scale · sum over knots k0 <= k < k1 of the packed terms
+    (``stack.costs.PackedCost``) ½ Σ_j w_j r_j², with r = x - ref, u - ref,
+    u - g(q), p_WF(q) - target; xs [>= k1, nx], us [>= k1, nu] (unused when
+    there are no control terms), p [nf, >= k1, 3], g [>= k1, nv]."""
+    total = 0.0
+    for k in range(k0, k1):
+        for t in range(state_w.shape[0]):
+            for j in range(xs.shape[1]):
+                r = xs[k, j] - state_ref[t, j]
+                total += state_w[t, j] * r * r
+        for t in range(control_w.shape[0]):
+            for j in range(us.shape[1]):
+                r = us[k, j] - control_ref[t, j]
+                total += control_w[t, j] * r * r
+        for t in range(gravity_w.shape[0]):
+            for j in range(us.shape[1]):
+                r = us[k, j] - g[k, j]
+                total += gravity_w[t, j] * r * r
+        for t in range(frame.shape[0]):
+            f = frame[t]
+            for j in range(3):
+                r = p[f, k, j] - frame_target[t, j]
+                total += frame_w[t, j] * r * r
+    return 0.5 * scale * total
+
+
+@numba.njit(cache=True)
+def cost_derivatives(xs, us, p, J, g, dg, k0, k1, scale, state_ref, state_w, control_ref, control_w, gravity_w,
+                     frame, frame_target, frame_w, lx, lu, lxx, luu, lux):
+    """Gauss-Newton derivatives of ``cost_sum`` at knots k0 <= k < k1, written
+    (not added) into row k - k0 of lx [., nx], lu [., nu], lxx [., nx, nx],
+    luu [., nu, nu], lux [., nu, nx]; J [nf, ., 3, nq] = dp/dq, dg [., nq, nq] =
+    dg/dq, q the first nq = nx/2 entries of x."""
+    nx, nu = lx.shape[1], lu.shape[1]
+    nq = nx // 2
+    for k in range(k0, k1):
+        i = k - k0
+        for a in range(nx):
+            lx[i, a] = 0.0
+            for b in range(nx):
+                lxx[i, a, b] = 0.0
+        for a in range(nu):
+            lu[i, a] = 0.0
+            for b in range(nu):
+                luu[i, a, b] = 0.0
+            for b in range(nx):
+                lux[i, a, b] = 0.0
+        for t in range(state_w.shape[0]):
+            for j in range(nx):
+                w = scale * state_w[t, j]
+                lx[i, j] += w * (xs[k, j] - state_ref[t, j])
+                lxx[i, j, j] += w
+        for t in range(control_w.shape[0]):
+            for j in range(nu):
+                w = scale * control_w[t, j]
+                lu[i, j] += w * (us[k, j] - control_ref[t, j])
+                luu[i, j, j] += w
+        for t in range(gravity_w.shape[0]):
+            # r = u - g(q): Ru = I, Rq = -dg/dq
+            for j in range(nu):
+                w = scale * gravity_w[t, j]
+                wr = w * (us[k, j] - g[k, j])
+                lu[i, j] += wr
+                luu[i, j, j] += w
+                for a in range(nq):
+                    lx[i, a] -= dg[k, j, a] * wr
+                    lux[i, j, a] -= w * dg[k, j, a]
+                for a in range(nq):
+                    c = w * dg[k, j, a]
+                    for b in range(nq):
+                        lxx[i, a, b] += c * dg[k, j, b]
+        for t in range(frame.shape[0]):
+            f = frame[t]
+            for j in range(3):
+                w = scale * frame_w[t, j]
+                wr = w * (p[f, k, j] - frame_target[t, j])
+                for a in range(nq):
+                    lx[i, a] += J[f, k, j, a] * wr
+                for a in range(nq):
+                    c = w * J[f, k, j, a]
+                    for b in range(nq):
+                        lxx[i, a, b] += c * J[f, k, j, b]
+
+
 def _warm() -> None:
     """Call every kernel above with the argument types ``stack.ilqr`` passes."""
     N, nx, nu = 2, 4, 2
@@ -338,6 +425,14 @@ def _warm() -> None:
     backward(z((N, nx, nx)), z((N, nx, nu)), z((N, nx)), z((N, nu)), z((N, nx, nx)), np.tile(H, (N, 1, 1)),
              z((N, nu, nx)), z(nx), z((nx, nx)), z((N, nu)), lo, -lo, z((N, nu)), 1e-9, True, True, 100, 1e-5, 0.1,
              z((N, nu)), z((N, nu, nx)), False)
+    nq = nx // 2
+    one = np.ones((1, nx))
+    packed = (1.0, z((1, nx)), one, z((1, nu)), np.ones((1, nu)), np.ones((1, nu)), np.zeros(1, dtype=np.int64),
+              z((1, 3)), np.ones((1, 3)))
+    xs, us, p, J, g, dg = z((N + 1, nx)), z((N, nu)), z((1, N + 1, 3)), z((1, N + 1, 3, nq)), z((N, nq)), z((N, nq, nq))
+    cost_sum(xs, us, p, g, 0, N, *packed)
+    cost_derivatives(xs, us, p, J, g, dg, 0, N, *packed, z((N, nx)), z((N, nu)), z((N, nx, nx)), z((N, nu, nu)),
+                     z((N, nu, nx)))
 
 
 _jit.register_warmer(_warm)

@@ -24,6 +24,7 @@ lux [N, nu, nx].  Terminal terms are evaluated with u = None.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -289,6 +290,46 @@ class CostSum:
         """Add the scaled derivatives at ``knots`` (linearised) into ``d``."""
         for t in self.terms:
             t._add(d, knots, self.scale * t.weight * t.a, t._residuals(knots))
+
+    def packed(self, nx: int, nu: int, frames: tuple) -> PackedCost | None:
+        """The sum as arrays for the compiled evaluation (``stack._ilqr_kernels``),
+        the frames numbered as in ``frames`` (a trajectory's); None if a term
+        is of a type it does not cover."""
+        kinds = {StateCost: [], ControlCost: [], ControlGravityCost: [], FrameTranslationCost: []}
+        for t in self.terms:
+            if type(t) not in kinds:
+                return None
+            kinds[type(t)].append(t)
+
+        def stack(rows, n):
+            return np.array(rows, dtype=float).reshape(len(rows), n)
+
+        st, ct, gt, ft = (kinds[c] for c in (StateCost, ControlCost, ControlGravityCost, FrameTranslationCost))
+        return PackedCost(
+            float(self.scale),
+            stack([t.reference for t in st], nx), stack([t.weight * t.a for t in st], nx),
+            stack([t.reference for t in ct], nu), stack([t.weight * t.a for t in ct], nu),
+            stack([t.weight * t.a for t in gt], nu),
+            np.array([frames.index(t.frame) for t in ft], dtype=np.int64),
+            stack([t.target for t in ft], 3), stack([t.weight * t.a for t in ft], 3),
+        )
+
+
+class PackedCost(NamedTuple):
+    """A ``CostSum`` of the four term types as arrays (w = weight · a, per term):
+    scale; state_ref, state_w [Ts, nx]; control_ref, control_w [Tc, nu];
+    gravity_w [Tg, nu]; frame [Tf] (row in the trajectory's frames),
+    frame_target, frame_w [Tf, 3]."""
+
+    scale: float
+    state_ref: np.ndarray
+    state_w: np.ndarray
+    control_ref: np.ndarray
+    control_w: np.ndarray
+    gravity_w: np.ndarray
+    frame: np.ndarray
+    frame_target: np.ndarray
+    frame_w: np.ndarray
 
 
 def make_cost(arm, spec: dict, nx: int, nu: int) -> CostTerm:

@@ -35,8 +35,12 @@ Each iteration:
    real decrease is more than accept_ratio times it (any step when
    |d1| < th_grad); an alpha with a negative prediction is skipped without a
    rollout.
-4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step),
-   after taking that iteration's step, as Crocoddyl does.
+4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step)
+   on ``stop_count`` (2) iterations in a row, after taking the last one's
+   step.  Crocoddyl stops at the first, after its step; with costs as small
+   as talos_arm_reach's (J ≈ 8e-5, th_stop = 1e-7, about 0.1 % of J per
+   iteration in its slow tail) where the first one falls is a matter of
+   rounding, and the second keeps the end below Crocoddyl's.
 
 Levenberg-Marquardt regularisation mu starts at reg_init and is multiplied by
 10 when the backward pass fails (Quu not positive definite) or the step is
@@ -173,26 +177,43 @@ class _Evaluator:
         self.dr = Derivatives.zeros(N, nx, nu)
         self.dT = Derivatives.zeros(1, nx, nu)
         self.us_ff = np.zeros((N, nu))
+        # The cost sums as arrays for the compiled evaluation (None: a term
+        # type it does not cover, evaluated by the terms themselves).
+        self.packed = (self.running.packed(nx, nu, self.cur.frames), self.terminal.packed(nx, nu, self.cur.frames))
+        if None in self.packed:
+            self.packed = None
 
     def rollout(self, us_ff, xs_ref, Ks, lower, upper, out) -> float:
         """Roll the policy out into ``out``; its cost (inf if not finite)."""
         if not self.dyn.rollout_policy(self.problem.x0, us_ff, xs_ref, Ks, lower, upper, out):
             return np.inf
-        J = float(self.running.values_at(Knots.from_trajectory(out, False)).sum()
-                  + self.terminal.values_at(Knots.from_trajectory(out, True)).sum())
+        if self.packed is not None:
+            N, (pr, pT) = out.N, self.packed
+            J = (_kernels.cost_sum(out.xs, out.us, out.p, out.g, 0, N, *pr)
+                 + _kernels.cost_sum(out.xs, out.us, out.p, out.g, N, N + 1, *pT))
+        else:
+            J = float(self.running.values_at(Knots.from_trajectory(out, False)).sum()
+                      + self.terminal.values_at(Knots.from_trajectory(out, True)).sum())
         return J if np.isfinite(J) else np.inf
 
     def linearize(self, traj):
         """Dynamics and cost derivatives along ``traj`` (into self.dr, self.dT)."""
         self.dyn.linearize(traj)
-        for d in (self.dr, self.dT):
+        dr, dT = self.dr, self.dT
+        if self.packed is not None:
+            N, (pr, pT) = traj.N, self.packed
+            args = (traj.xs, traj.us, traj.p, traj.J, traj.g, traj.dg)
+            _kernels.cost_derivatives(*args, 0, N, *pr, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux)
+            _kernels.cost_derivatives(*args, N, N + 1, *pT, dT.lx, dT.lu, dT.lxx, dT.luu, dT.lux)
+            return
+        for d in (dr, dT):
             d.lx.fill(0.0)
             d.lu.fill(0.0)
             d.lxx.fill(0.0)
             d.luu.fill(0.0)
             d.lux.fill(0.0)
-        self.running.add_derivatives_at(self.dr, Knots.from_trajectory(traj, False))
-        self.terminal.add_derivatives_at(self.dT, Knots.from_trajectory(traj, True))
+        self.running.add_derivatives_at(dr, Knots.from_trajectory(traj, False))
+        self.terminal.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
 
     def swap(self):
         self.cur, self.trial = self.trial, self.cur
@@ -215,6 +236,7 @@ def solve(
     unconstrained_first: bool = True,
     free_margin: float = 2.0,
     qp_th_grad: float = 1e-5,
+    stop_count: int = 2,
     callback=None,
 ) -> ILQRResult:
     """Solve ``problem`` by box-constrained iLQR from ``us_init``.
@@ -223,7 +245,8 @@ def solve(
     (then 100, 1e-7, 1e-9).  ``unconstrained_first`` and ``free_margin``: see
     the module docstring; ``th_grad``: a step is taken whatever its cost when
     |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
-    Crocoddyl's defaults).  ``callback(iteration, record)`` is called after
+    Crocoddyl's defaults); ``stop_count``: how many iterations in a row must
+    meet th_stop.  ``callback(iteration, record)`` is called after
     every iteration (e.g. a progress bar).  Never raises for a numerical
     failure: the result says ``converged=False`` with the reason.
     """
@@ -265,6 +288,7 @@ def solve(
     reach = np.maximum(np.abs(lo), np.abs(hi))
     first = None  # the box phase's end, kept when the restart does no better
     converged, reason, it = False, f"reached maxiter = {maxiter}", 0
+    small = 0  # consecutive iterations with an expected decrease below th_stop
     while it < maxiter:
         it += 1
         if not ev.cur.linearized:
@@ -322,22 +346,24 @@ def solve(
         history.append(record)
         if callback is not None:
             callback(it, record)
+        small = small + 1 if stop < th_stop else 0
+        done = small >= stop_count
         if phase == "unconstrained":
             inside = bool(np.all(ev.cur.us >= lo) and np.all(ev.cur.us <= hi))
             if inside and J < best_J:
                 best_us[...], best_J = ev.cur.us, J
-            if stop < th_stop and inside:
+            if done and inside:
                 converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (bounds inactive)"
                 break
             far = np.max(np.abs(ev.cur.us) / reach) > free_margin
-            if stop < th_stop or far or (not accepted and reg > reg_max):
+            if (stop < th_stop and not inside) or far or (not accepted and reg > reg_max):
                 # The box phase starts afresh from the best iterate inside the bounds.
-                phase, reg = "box", reg0
+                phase, reg, small = "box", reg0, 0
                 ks.fill(0.0)
                 Ks.fill(0.0)
                 J = ev.rollout(best_us, ev.trial.xs, Ks, lo, hi, ev.cur)
             continue
-        if stop < th_stop:
+        if done:
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
             break
         if not accepted and reg > reg_max:
@@ -346,7 +372,7 @@ def solve(
                 # Crocoddyl's rules are stuck: start again from the initial guess
                 # with the classical ones; the better end is returned.
                 first = result(False, reason + " (box phase; the restart did no better)", it)
-                phase, reg = "restart", reg0
+                phase, reg, small = "restart", reg0, 0
                 ks.fill(0.0)
                 Ks.fill(0.0)
                 J = ev.rollout(us0, ev.trial.xs, Ks, lo, hi, ev.cur)

@@ -48,8 +48,10 @@ def test_lq_problem_solved_in_one_iteration_equals_finite_horizon_lqr(rng):
     result = solve(problem, reg_init=1e-12, reg_min=1e-12)
     first = result.history[0]
     assert first["step"] == 1.0
-    # The second iteration finds nothing left to gain: the first was the LQ optimum.
-    assert result.converged and result.iterations == 2, result.reason
+    # The second iteration finds nothing left to gain: the first was the LQ
+    # optimum (and the third confirms it: th_stop is met twice in a row).
+    assert result.converged and result.iterations == 3, result.reason
+    assert result.history[1]["stop"] < 1e-12 and result.history[1]["step"] == 1.0
     Ks, _ = finite_horizon(A, B, Q, R, Qf, N=problem.N)
     np.testing.assert_allclose(result.Ks, Ks, rtol=1e-6, atol=1e-9)
     x, us = problem.x0.copy(), []
@@ -313,9 +315,10 @@ def test_unconstrained_phase_ends_where_the_bounds_are_inactive(solved):
     assert {h["phase"] for h in result.history} == {"unconstrained"}
     assert result.converged and "bounds inactive" in result.reason
     assert problem.max_abs_u_over_limit(result.us) == 0.0
-    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=1)
-    assert check.history[0]["qp_knots"] == 0 and check.history[0]["stop"] < problem.settings["th_stop"]
-    assert check.converged
+    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=2)
+    for h in check.history:
+        assert h["qp_knots"] == 0 and h["stop"] < problem.settings["th_stop"]
+    assert check.converged and check.iterations == 2
     boxed = solve(problem, unconstrained_first=False)
     assert boxed.converged and {h["phase"] for h in boxed.history} == {"box"}
     np.testing.assert_allclose(result.cost, boxed.cost, rtol=1e-6)
@@ -417,3 +420,30 @@ def test_a_model_with_only_the_protocol_is_solved_alike(rng):
     b = solve(dataclasses.replace(problem, dynamics=Bare()))
     assert a.iterations == b.iterations and a.converged == b.converged
     np.testing.assert_allclose(b.us, a.us, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(REFERENCE))
+def test_compiled_cost_sums_equal_the_terms(name):
+    """The packed cost sums the solver evaluates in one compiled call equal
+    the terms' own values and Gauss-Newton derivatives (running and terminal)."""
+    from armstack.stack import ilqr
+    from armstack.stack.costs import Derivatives, Knots
+
+    problem = load_problem(PROBLEMS / f"{name}.json")
+    ev = ilqr._Evaluator(problem)
+    assert ev.packed is not None
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    us = solve(problem, maxiter=3).us  # a trajectory away from the initial guess
+    J = ev.rollout(us, ev.trial.xs, np.zeros((N, nu, nx)), problem.u_lower, problem.u_upper, ev.cur)
+    running, terminal = Knots.from_trajectory(ev.cur, False), Knots.from_trajectory(ev.cur, True)
+    J_terms = problem.running.values_at(running).sum() + problem.terminal.values_at(terminal).sum()
+    assert np.isfinite(J)
+    np.testing.assert_allclose(J, J_terms, rtol=1e-13)
+    np.testing.assert_allclose(J, problem.cost(ev.cur.xs, ev.cur.us), rtol=1e-9)
+    ev.linearize(ev.cur)
+    for packed, costs, terminal_knot in ((ev.dr, problem.running, False), (ev.dT, problem.terminal, True)):
+        d = Derivatives.zeros(1 if terminal_knot else N, nx, nu)
+        costs.add_derivatives_at(d, Knots.from_trajectory(ev.cur, terminal_knot))
+        for field in ("lx", "lu", "lxx", "luu", "lux"):
+            a, b = getattr(packed, field), getattr(d, field)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(b))), err_msg=field)
