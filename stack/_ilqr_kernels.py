@@ -160,7 +160,7 @@ def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
 
 @numba.njit(cache=True)
 def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded, shortcut,
-             qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical=False):
+             qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical, sie_dt):
     """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx).
 
     Vxx is regularised by + reg I (terminal value included) and so is Quu.
@@ -177,6 +177,10 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     iLQR used before, after Tassa et al.): the QP starts from +ks_prev and
     accepts its steps by the Armijo test.
 
+    With sie_dt > 0 the Jacobians are those of the semi-implicit Euler step
+    of an arm with time step sie_dt (``models.ArmDynamics``), whose structure
+    halves the products; 0 for any other model.
+
     Returns:
         (ok, d1, d2, n_qp): ok False if some Quu (or its free block) is not
         positive definite or a gain is not finite; d1 = -sum Qu_f'k (clamped
@@ -190,6 +194,16 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
         Vxx[i, i] += reg
     VF = np.empty((nx, nx))
     VFu = np.empty((nx, nu))
+    nh = nx // 2
+    W = np.empty((nx, nh))
+    Z = np.empty((nh, nh))
+    z = np.empty(nh)
+    ZM = np.empty((nh, nx))
+    W1M = np.empty((nh, nx))
+    T = np.empty((nh, nx))
+    ZC = np.empty((nh, nu))
+    dt_ = sie_dt
+    sie = sie_dt > 0.0
     Qx = np.empty(nx)
     Qu = np.empty(nu)
     Qxx = np.empty((nx, nx))
@@ -209,44 +223,115 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     for k in range(N - 1, -1, -1):
         fx = fxs[k]
         fu = fus[k]
-        # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised); the products
-        # as row updates (axpy over contiguous rows, which the compiler vectorises).
-        for i in range(nx):
-            for j in range(nx):
-                VF[i, j] = 0.0
-            for j in range(nu):
-                VFu[i, j] = 0.0
-            for p in range(nx):
-                a = Vxx[i, p]
-                for j in range(nx):
-                    VF[i, j] += a * fx[p, j]
-                for j in range(nu):
-                    VFu[i, j] += a * fu[p, j]
-        # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu = lu + fu'Vx, Qux = lux + fu'VF, Quu = luu + fu'VFu
-        for i in range(nx):
-            Qx[i] = lx[k, i]
-            for j in range(nx):
-                Qxx[i, j] = lxx[k, i, j]
-        for i in range(nu):
-            Qu[i] = lu[k, i]
-            for j in range(nx):
-                Qux[i, j] = lux[k, i, j]
-            for j in range(nu):
-                Quu[i, j] = luu[k, i, j]
-        for p in range(nx):
-            vp = Vx[p]
+        if sie:
+            # Semi-implicit Euler: with M = fx[n:] = [dt da/dq, I + dt da/dv] and
+            # Cu = fu[n:] = dt M^-1, fx = E + S M and fu = S Cu, where
+            # E = [[I, 0], [0, 0]] and S = [dt I; I].  With W = Vxx S (W1, W2 its
+            # row blocks), Z = S'Vxx S = dt W1 + W2 and z = S'Vx:
+            #   Qx = lx + [Vx_1; 0] + M'z,      Qu = lu + Cu'z,
+            #   Qxx = lxx + [[V11, 0], [0, 0]] + [[W1 M], [0]] + [[W1 M], [0]]' + M'Z M,
+            #   Qux = lux + Cu'([W1', 0] + Z M),  Quu = luu + Cu'Z Cu
+            # (about half the products of the general case).
+            n = nx // 2
             for i in range(nx):
-                a = fx[p, i]
-                Qx[i] += a * vp
+                for j in range(n):
+                    W[i, j] = dt_ * Vxx[i, j] + Vxx[i, n + j]
+            for i in range(n):
+                z[i] = dt_ * Vx[i] + Vx[n + i]
+                for j in range(n):
+                    Z[i, j] = dt_ * W[i, j] + W[n + i, j]
+            # ZM = Z M, W1M = W1 M  (n x nx)
+            for i in range(n):
                 for j in range(nx):
-                    Qxx[i, j] += a * VF[p, j]
+                    ZM[i, j] = 0.0
+                    W1M[i, j] = 0.0
+                for p in range(n):
+                    a = Z[i, p]
+                    c = W[i, p]
+                    for j in range(nx):
+                        m = fx[n + p, j]
+                        ZM[i, j] += a * m
+                        W1M[i, j] += c * m
+            for i in range(nx):
+                Qx[i] = lx[k, i] + (Vx[i] if i < n else 0.0)
+                for j in range(nx):
+                    Qxx[i, j] = lxx[k, i, j]
+            for i in range(n):
+                for j in range(n):
+                    Qxx[i, j] += Vxx[i, j]
+                for j in range(nx):
+                    Qxx[i, j] += W1M[i, j]
+                    Qxx[j, i] += W1M[i, j]
+            for p in range(n):
+                zp = z[p]
+                for i in range(nx):
+                    a = fx[n + p, i]
+                    Qx[i] += a * zp
+                    for j in range(nx):
+                        Qxx[i, j] += a * ZM[p, j]
             for i in range(nu):
-                a = fu[p, i]
-                Qu[i] += a * vp
+                Qu[i] = lu[k, i]
                 for j in range(nx):
-                    Qux[i, j] += a * VF[p, j]
+                    Qux[i, j] = lux[k, i, j]
                 for j in range(nu):
-                    Quu[i, j] += a * VFu[p, j]
+                    Quu[i, j] = luu[k, i, j]
+            # T = [W1', 0] + Z M ; ZC = Z Cu
+            for i in range(n):
+                for j in range(nx):
+                    T[i, j] = ZM[i, j] + (W[j, i] if j < n else 0.0)
+                for j in range(nu):
+                    s_ = 0.0
+                    for p in range(n):
+                        s_ += Z[i, p] * fu[n + p, j]
+                    ZC[i, j] = s_
+            for p in range(n):
+                zp = z[p]
+                for i in range(nu):
+                    a = fu[n + p, i]
+                    Qu[i] += a * zp
+                    for j in range(nx):
+                        Qux[i, j] += a * T[p, j]
+                    for j in range(nu):
+                        Quu[i, j] += a * ZC[p, j]
+        else:
+            # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised); the products
+            # as row updates (axpy over contiguous rows, which the compiler vectorises).
+            for i in range(nx):
+                for j in range(nx):
+                    VF[i, j] = 0.0
+                for j in range(nu):
+                    VFu[i, j] = 0.0
+                for p in range(nx):
+                    a = Vxx[i, p]
+                    for j in range(nx):
+                        VF[i, j] += a * fx[p, j]
+                    for j in range(nu):
+                        VFu[i, j] += a * fu[p, j]
+            # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu = lu + fu'Vx, Qux = lux + fu'VF, Quu = luu + fu'VFu
+            for i in range(nx):
+                Qx[i] = lx[k, i]
+                for j in range(nx):
+                    Qxx[i, j] = lxx[k, i, j]
+            for i in range(nu):
+                Qu[i] = lu[k, i]
+                for j in range(nx):
+                    Qux[i, j] = lux[k, i, j]
+                for j in range(nu):
+                    Quu[i, j] = luu[k, i, j]
+            for p in range(nx):
+                vp = Vx[p]
+                for i in range(nx):
+                    a = fx[p, i]
+                    Qx[i] += a * vp
+                    for j in range(nx):
+                        Qxx[i, j] += a * VF[p, j]
+                for i in range(nu):
+                    a = fu[p, i]
+                    Qu[i] += a * vp
+                    for j in range(nx):
+                        Qux[i, j] += a * VF[p, j]
+                    for j in range(nu):
+                        Quu[i, j] += a * VFu[p, j]
         for i in range(nu):
             Quu[i, i] += reg
             for j in range(i):
@@ -424,7 +509,7 @@ def _warm() -> None:
     z = np.zeros
     backward(z((N, nx, nx)), z((N, nx, nu)), z((N, nx)), z((N, nu)), z((N, nx, nx)), np.tile(H, (N, 1, 1)),
              z((N, nu, nx)), z(nx), z((nx, nx)), z((N, nu)), lo, -lo, z((N, nu)), 1e-9, True, True, 100, 1e-5, 0.1,
-             z((N, nu)), z((N, nu, nx)), False)
+             z((N, nu)), z((N, nu, nx)), False, 0.0)
     nq = nx // 2
     one = np.ones((1, nx))
     packed = (1.0, z((1, nx)), one, z((1, nu)), np.ones((1, nu)), np.ones((1, nu)), np.zeros(1, dtype=np.int64),

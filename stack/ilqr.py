@@ -80,7 +80,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models import _jit
-from armstack.models.discrete import DiscreteDynamicsBase
+from armstack.models.discrete import ArmDynamics, DiscreteDynamicsBase
 from armstack.stack import _ilqr_kernels as _kernels
 from armstack.stack._checks import expect_shape
 from armstack.stack.costs import Derivatives, Knots
@@ -176,6 +176,8 @@ class _Evaluator:
         self.trial = dyn.trajectory(N, frames, gravity)
         self.dr = Derivatives.zeros(N, nx, nu)
         self.dT = Derivatives.zeros(1, nx, nu)
+        # The semi-implicit Euler arm's Jacobians have a structure the backward pass uses.
+        self.sie_dt = float(dyn.dt) if type(dyn) is ArmDynamics else 0.0
         self.us_ff = np.zeros((N, nu))
         # The cost sums as arrays for the compiled evaluation (None: a term
         # type it does not cover, evaluated by the terms themselves).
@@ -300,7 +302,7 @@ def solve(
             ok, d1, d2, n_qp = _kernels.backward(
                 ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0], ev.cur.us,
                 lo, hi, ks, reg, bounded and phase != "unconstrained", True, 100, qp_th_grad, 0.1, ks_new, Ks_new,
-                classical)
+                classical, ev.sie_dt)
             if ok:
                 break
             reg *= 10.0

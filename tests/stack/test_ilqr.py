@@ -447,3 +447,35 @@ def test_compiled_cost_sums_equal_the_terms(name):
         for field in ("lx", "lu", "lxx", "luu", "lux"):
             a, b = getattr(packed, field), getattr(d, field)
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(b))), err_msg=field)
+
+
+@pytest.mark.parametrize("name", ["ur5_reach", "talos_arm_reach", "pendulum_swingup"])
+def test_structured_backward_pass_equals_the_general_one(name):
+    """The backward pass that uses the semi-implicit Euler structure of the
+    arm's Jacobians gives the general recursion's gains and decreases (box
+    QP included)."""
+    from armstack.stack import _ilqr_kernels, ilqr
+
+    problem = load_problem(PROBLEMS / f"{name}.json")
+    ev = ilqr._Evaluator(problem)
+    assert ev.sie_dt == problem.dt
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    us = solve(problem, maxiter=2).us
+    lo, hi = np.array(problem.u_lower), np.array(problem.u_upper)
+    ev.rollout(us, ev.trial.xs, np.zeros((N, nu, nx)), lo, hi, ev.cur)
+    ev.linearize(ev.cur)
+    dr, dT = ev.dr, ev.dT
+    out = []
+    for sie_dt in (0.0, problem.dt):
+        ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
+        res = _ilqr_kernels.backward(ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0],
+                                     dT.lxx[0], ev.cur.us, lo, hi, np.zeros((N, nu)), 1e-6, True, True, 100, 1e-5,
+                                     0.1, ks, Ks, False, sie_dt)
+        out.append((res, ks, Ks))
+    (r0, k0, K0), (r1, k1, K1) = out
+    assert r0[0] and r1[0] and r0[3] == r1[3]
+    # Rounding differs (other sums); the recursion over 200 saturated knots of
+    # the swing-up amplifies it to about 1e-8.
+    np.testing.assert_allclose(r1[1:3], r0[1:3], rtol=1e-7)
+    np.testing.assert_allclose(k1, k0, rtol=1e-6, atol=1e-9 * np.max(np.abs(k0)))
+    np.testing.assert_allclose(K1, K0, rtol=1e-6, atol=1e-9 * np.max(np.abs(K0)))
