@@ -43,8 +43,8 @@ class _CompileListener(event.Listener):
                 _state["start"] = time.perf_counter()
                 if not _state["announced"]:
                     _state["announced"] = True
-                    print("armstack: compiling the numba kernels (not in the on-disk cache yet; `make install` "
-                          "compiles them ahead); this takes a few seconds, once", file=sys.stderr, flush=True)
+                    print("armstack: compiling the numba kernels, once (they are not in the on-disk cache yet; "
+                          "`make install` compiles them ahead)", file=sys.stderr, flush=True)
             _state["depth"] += 1
 
     def on_end(self, ev):

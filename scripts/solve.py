@@ -25,16 +25,24 @@ import math  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 
+import importlib.util  # noqa: E402
+from pathlib import Path  # noqa: E402
+
 import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 from armstack.models import _jit  # noqa: E402
 from armstack.models.errors import ArmstackError  # noqa: E402
 from armstack.problems import spec_path  # noqa: E402
 from armstack.stack.ilqr import solve as ilqr_solve  # noqa: E402
 from armstack.stack.problem import load_problem  # noqa: E402
-from armstack.systems import cli  # noqa: E402
-from armstack.systems.files import atomic_write, check_writable  # noqa: E402
+
+# The option types of every script, loaded by file path: ``armstack.systems``
+# imports Drake, which a solve does not need (a quarter of a second of its
+# process).  The output helpers are imported only for --save.
+_CLI = Path(__file__).resolve().parents[1] / "systems" / "cli.py"
+_spec = importlib.util.spec_from_file_location("_armstack_cli", _CLI)
+cli = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cli)
 
 SOLVERS = ("ilqr",)
 DEFAULT_SPEC = spec_path("pendulum_swingup")
@@ -54,15 +62,20 @@ def main(argv=None) -> dict:
     try:
         problem = load_problem(args.spec)
         if args.save:
+            from armstack.systems.files import check_writable
+
             check_writable(args.save)
     except ArmstackError as exc:
         parser.error(str(exc))
-    bar = tqdm(total=args.maxiter or problem.settings.get("maxiter", 100), desc="iLQR", disable=not args.progress,
-               leave=False)
+    callback = None
+    if args.progress:
+        from tqdm import tqdm
 
-    def callback(it, record):
-        bar.update(1)
-        bar.set_postfix(cost=f"{record['cost']:.6g}", reg=f"{record['reg']:.0e}")
+        bar = tqdm(total=args.maxiter or problem.settings.get("maxiter", 100), desc="iLQR", leave=False)
+
+        def callback(it, record):
+            bar.update(1)
+            bar.set_postfix(cost=f"{record['cost']:.6g}", reg=f"{record['reg']:.0e}")
 
     # A diverging rollout overflows on its way to inf/NaN; the result says so.
     failure = None
@@ -72,9 +85,12 @@ def main(argv=None) -> dict:
         except (ArmstackError, ValueError, ArithmeticError) as exc:  # a numerical failure, reported as one
             result = None
             failure = f"the solver failed: {type(exc).__name__}: {exc}"
-    bar.close()
+    if args.progress:
+        bar.close()
     report = _report(args.solver, problem, result, failure)
     if args.save and result is not None:
+        from armstack.systems.files import atomic_write
+
         atomic_write(args.save, lambda f: np.savez(f, xs=result.xs, us=result.us, Ks=result.Ks))
     report["compile_s"] = _jit.compile_seconds()
     report["process_s"] = process_seconds()
