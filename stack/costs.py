@@ -15,7 +15,10 @@ both solvers see the same local model.
 
 The terms only weight and sum: the knot quantities g(q_k), dg/dq, p_WF(q_k)
 and dp_WF/dq come from the model (``models.Arm``, or the ``models.Trajectory``
-a rollout filled), never from Pinocchio here.  A ``CostSum`` of running terms
+a rollout filled), never from Pinocchio here.  ``CostSum.packed`` gives a sum
+of these four term types as arrays, which ``stack.ilqr`` evaluates over all
+knots in one compiled call (``stack._ilqr_kernels.cost_sum`` and
+``cost_derivatives``, equal to the terms' own evaluation).  A ``CostSum`` of running terms
 gives, for a trajectory xs [N(+1), nx], us [N, nu]: values l [N], and
 derivatives lx [N, nx], lu [N, nu], lxx [N, nx, nx], luu [N, nu, nu],
 lux [N, nu, nx].  Terminal terms are evaluated with u = None.

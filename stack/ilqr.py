@@ -65,8 +65,8 @@ Phases (``history[i]["phase"]``; the iterations of every phase count in
   those of Tassa et al. as armstack's iLQR ran them before: the box QP starts
   from the previous step and takes its steps by the Armijo test; the line
   search accepts any decrease where the predicted one is not positive (and a
-  tenth of it where it is); the stop test comes before the step.  The better
-  of the two ends is returned.
+  tenth of it where it is); the stop test comes before the step (once).  The
+  better of the two ends is returned.
 
 Inside, the policy is du = k + K dx (the seed's notation); the result reports
 the public convention u = u_ref - K_pub (x - x_ref), i.e. K_pub = -K.
@@ -95,7 +95,7 @@ class ILQRResult:
         Ks: [N, nu, nx] feedback gains, u = us[k] - Ks[k] (x - xs[k]).
         ks: [N, nu] last feedforward step.
         cost: J(xs, us).
-        iterations: iterations run (backward passes that succeeded), both phases.
+        iterations: iterations run (backward passes that succeeded), every phase.
         converged: stopped on the expected-decrease criterion.
         reason: why it stopped.
         history: per iteration dicts (iteration, phase, cost, expected_decrease,
