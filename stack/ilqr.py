@@ -35,12 +35,13 @@ Each iteration:
    real decrease is more than accept_ratio times it (any step when
    |d1| < th_grad); an alpha with a negative prediction is skipped without a
    rollout.
-4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step)
-   on ``stop_count`` (2) iterations in a row, after taking the last one's
-   step.  Crocoddyl stops at the first, after its step; with costs as small
-   as talos_arm_reach's (J ≈ 8e-5, th_stop = 1e-7, about 0.1 % of J per
-   iteration in its slow tail) where the first one falls is a matter of
-   rounding, and the second keeps the end below Crocoddyl's.
+4. Stop when |d1 + ½ d2| < th_stop (the expected decrease of a full step),
+   after taking that iteration's step, as Crocoddyl does, if it is also below
+   1e-6 J; else when it has been below th_stop on ``stop_count`` (2)
+   iterations in a row.  With a cost as small as talos_arm_reach's (J ≈ 8e-5,
+   th_stop = 1e-7: about 0.1 % of J per iteration in its slow tail) where
+   the first pass below th_stop falls is a matter of rounding; the second
+   keeps the end below Crocoddyl's.
 
 Levenberg-Marquardt regularisation mu starts at reg_init and is multiplied by
 10 when the backward pass fails (Quu not positive definite) or the step is
@@ -248,7 +249,7 @@ def solve(
     the module docstring; ``th_grad``: a step is taken whatever its cost when
     |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
     Crocoddyl's defaults); ``stop_count``: how many iterations in a row must
-    meet th_stop.  ``callback(iteration, record)`` is called after
+    meet th_stop where it is not below 1e-6 of the cost.  ``callback(iteration, record)`` is called after
     every iteration (e.g. a progress bar).  Never raises for a numerical
     failure: the result says ``converged=False`` with the reason.
     """
@@ -349,7 +350,9 @@ def solve(
         if callback is not None:
             callback(it, record)
         small = small + 1 if stop < th_stop else 0
-        done = small >= stop_count
+        # One pass below th_stop suffices where that is also tiny against the
+        # cost; where th_stop is coarse against it, stop_count in a row.
+        done = small >= stop_count or (small >= 1 and stop < 1e-6 * abs(J))
         if phase == "unconstrained":
             inside = bool(np.all(ev.cur.us >= lo) and np.all(ev.cur.us <= hi))
             if inside and J < best_J:

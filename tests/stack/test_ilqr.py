@@ -48,10 +48,9 @@ def test_lq_problem_solved_in_one_iteration_equals_finite_horizon_lqr(rng):
     result = solve(problem, reg_init=1e-12, reg_min=1e-12)
     first = result.history[0]
     assert first["step"] == 1.0
-    # The second iteration finds nothing left to gain: the first was the LQ
-    # optimum (and the third confirms it: th_stop is met twice in a row).
-    assert result.converged and result.iterations == 3, result.reason
-    assert result.history[1]["stop"] < 1e-12 and result.history[1]["step"] == 1.0
+    # The second iteration finds nothing left to gain: the first was the LQ optimum.
+    assert result.converged and result.iterations == 2, result.reason
+    assert result.history[1]["stop"] < 1e-12
     Ks, _ = finite_horizon(A, B, Q, R, Qf, N=problem.N)
     np.testing.assert_allclose(result.Ks, Ks, rtol=1e-6, atol=1e-9)
     x, us = problem.x0.copy(), []
@@ -315,10 +314,9 @@ def test_unconstrained_phase_ends_where_the_bounds_are_inactive(solved):
     assert {h["phase"] for h in result.history} == {"unconstrained"}
     assert result.converged and "bounds inactive" in result.reason
     assert problem.max_abs_u_over_limit(result.us) == 0.0
-    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=2)
-    for h in check.history:
-        assert h["qp_knots"] == 0 and h["stop"] < problem.settings["th_stop"]
-    assert check.converged and check.iterations == 2
+    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=1)
+    assert check.history[0]["qp_knots"] == 0 and check.history[0]["stop"] < problem.settings["th_stop"]
+    assert check.converged
     boxed = solve(problem, unconstrained_first=False)
     assert boxed.converged and {h["phase"] for h in boxed.history} == {"box"}
     np.testing.assert_allclose(result.cost, boxed.cost, rtol=1e-6)
