@@ -3,29 +3,38 @@
     python scripts/solve.py SPEC [--solver ilqr] [--json] [--save out/sol.npz]
 
 Prints one JSON object with --json: solver, converged, iterations, cost,
-wall_time_s, max_abs_u_over_limit, goal_error (and reason, horizon,
-finite_trajectory, the problem name); otherwise a one-line summary.  A
-non-finite number is written as null.  Exit status: 0 when the solve produced
-a finite trajectory (converged or not), 1 when it did not (a diverged rollout:
-converged false, goal_error null, and the reason), 2 for a usage error.
+wall_time_s (the solve alone), compile_s (numba compilation in this process:
+0 when the kernels came from the on-disk cache that ``make install`` fills),
+process_s (the whole process so far, imports included), max_abs_u_over_limit,
+goal_error (and reason, horizon, finite_trajectory, the problem name);
+otherwise a one-line summary.  A non-finite number is written as null.  Exit
+status: 0 when the solve produced a finite trajectory (converged or not), 1
+when it did not (a diverged rollout: converged false, goal_error null, and
+the reason), 2 for a usage error.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
+import time
 
-import numpy as np
-from tqdm import tqdm
+_T0 = time.perf_counter()
 
-from armstack.models.errors import ArmstackError
-from armstack.problems import spec_path
-from armstack.stack.ilqr import solve as ilqr_solve
-from armstack.stack.problem import load_problem
-from armstack.experiments import cli
-from armstack.systems.files import atomic_write, check_writable
-from armstack.experiments.report import jsonable as _jsonable
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+
+
+import numpy as np  # noqa: E402
+
+from armstack.models import _jit  # noqa: E402
+from armstack.models.errors import ArmstackError  # noqa: E402
+from armstack.problems import spec_path  # noqa: E402
+from armstack.stack.ilqr import solve as ilqr_solve  # noqa: E402
+from armstack.stack.problem import load_problem  # noqa: E402
+
+from armstack.experiments import cli  # noqa: E402  (no Drake: a solve does not need it)
 
 SOLVERS = ("ilqr",)
 DEFAULT_SPEC = spec_path("pendulum_swingup")
@@ -45,15 +54,20 @@ def main(argv=None) -> dict:
     try:
         problem = load_problem(args.spec)
         if args.save:
+            from armstack.models.files import check_writable
+
             check_writable(args.save)
     except ArmstackError as exc:
         parser.error(str(exc))
-    bar = tqdm(total=args.maxiter or problem.settings.get("maxiter", 100), desc="iLQR", disable=not args.progress,
-               leave=False)
+    callback = None
+    if args.progress:
+        from tqdm import tqdm
 
-    def callback(it, record):
-        bar.update(1)
-        bar.set_postfix(cost=f"{record['cost']:.6g}", reg=f"{record['reg']:.0e}")
+        bar = tqdm(total=args.maxiter or problem.settings.get("maxiter", 100), desc="iLQR", leave=False)
+
+        def callback(it, record):
+            bar.update(1)
+            bar.set_postfix(cost=f"{record['cost']:.6g}", reg=f"{record['reg']:.0e}")
 
     # A diverging rollout overflows on its way to inf/NaN; the result says so.
     failure = None
@@ -63,17 +77,47 @@ def main(argv=None) -> dict:
         except (ArmstackError, ValueError, ArithmeticError) as exc:  # a numerical failure, reported as one
             result = None
             failure = f"the solver failed: {type(exc).__name__}: {exc}"
-    bar.close()
+    if args.progress:
+        bar.close()
     report = _report(args.solver, problem, result, failure)
     if args.save and result is not None:
+        from armstack.models.files import atomic_write
+
         atomic_write(args.save, lambda f: np.savez(f, xs=result.xs, us=result.us, Ks=result.Ks))
+    report["compile_s"] = _jit.compile_seconds()
+    report["process_s"] = process_seconds()
     if args.json:
-        print(json.dumps(_jsonable(report), allow_nan=False))
+        print(json.dumps({k: _json_value(v) for k, v in report.items()}, allow_nan=False))
     else:
+        compiled = f" (+ {report['compile_s']:.1f} s compiling numba kernels)" if report["compile_s"] > 0 else ""
         print(f"{problem.name}: {args.solver} {'converged' if report['converged'] else 'did not converge'} "
               f"({report['reason']}) in {report['iterations']} iterations, cost {_num(report['cost'], '.6f')}, "
-              f"goal error {_num(report['goal_error'], '.3g')}, {report['wall_time_s']:.2f} s")
+              f"goal error {_num(report['goal_error'], '.3g')}, {report['wall_time_s']:.2f} s{compiled}")
     return report
+
+
+def process_seconds() -> float:
+    """Wall time since this process started (Linux: /proc/self/stat; else
+    since this script's first line ran)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _T0
+
+
+def _json_value(v):
+    """A report value as JSON: numpy scalars as Python ones, non-finite numbers as null."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v
 
 
 def _report(solver: str, problem, result, failure: str | None) -> dict:
