@@ -55,6 +55,7 @@ crocoddyl-venv:
 readme: install
 	$(PY) scripts/compare.py --readme --no-progress
 	$(PY) scripts/swingup.py --no-progress --html "" --json "" --plot docs/swingup_plot.png
+	rm -f docs/index.html  # the index of runs belongs with the runs in out/, not with the README's figures
 
 lint: install
 	$(PY) -m ruff check armstack models stack systems experiments scripts tests
