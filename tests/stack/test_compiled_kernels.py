@@ -38,8 +38,7 @@ def test_warm_up_covers_every_kernel_signature_the_solvers_use(tmp_path):
             solve(load_problem(spec_path(name)), maxiter=5)
         arm = models.load_arm("panda")
         x0 = np.r_[arm.reference_q, np.zeros(arm.nv)]
-        p = state_goal_problem(arm, x0, x0 + 0.1, N=10)
-        p.dynamics = arm.discretize(0.01, "rk4")
+        p = state_goal_problem(arm.discretize(0.01, "rk4"), x0, x0 + 0.1, N=10)
         solve(p, maxiter=3)
         solve(unicycle_problem(models.Unicycle(), [0, 0, 0], [1, 1, 0], N=20), maxiter=3)
         A, B = np.eye(2) + 0.1, np.array([[0.0], [0.1]])

@@ -380,7 +380,7 @@ def test_restart_under_the_classical_rules_where_crocoddyls_stall():
     from armstack.stack.problem import swingup_problem
 
     arm = models.load_arm("double_pendulum", torque_limits=[0.27, 0.27])
-    problem = swingup_problem(arm, N=300)
+    problem = swingup_problem(arm.discretize(0.01), N=300)
     result = solve(problem, maxiter=500)
     phases = [h["phase"] for h in result.history]
     assert result.converged, result.reason
