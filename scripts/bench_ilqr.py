@@ -35,13 +35,42 @@ DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
 DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
 
 
-def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
+def _run_crocoddyl(crocoddyl_python: Path, path: Path, repeats: int, result) -> tuple[dict | None, str]:
+    """Crocoddyl's result on ``path`` (median of ``repeats`` solves), with its
+    cost of armstack's solution; (None, error) if it failed."""
+    with tempfile.TemporaryDirectory() as tmp:
+        sol = Path(tmp) / "sol.npz"
+        np.savez(sol, xs=result.xs, us=result.us)
+        proc = subprocess.run(
+            [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path),
+             "--repeats", str(repeats), "--evaluate", str(sol)],
+            capture_output=True, text=True, timeout=900,
+        )
+    if proc.returncode != 0:
+        return None, (proc.stderr.strip().splitlines()[-1:] or ["failed"])[0]
+    return json.loads(proc.stdout), ""
+
+
+def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time: float = 1.0) -> dict:
+    """One spec.  Each solver runs n >= ``repeats`` solves, n chosen so that
+    armstack's take at least ``min_time`` seconds; armstack's are split in two
+    blocks, before and after Crocoddyl's, so a burst of load on the machine
+    does not fall on one solver alone; wall times are medians."""
     problem = load_problem(path)
     solve(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
-    times, result = [], None
-    for _ in range(repeats):
-        result = solve(problem)
-        times.append(result.wall_time_s)
+    result = solve(problem)
+    n = int(min(200, max(repeats, np.ceil(min_time / max(result.wall_time_s, 1e-6)))))
+    times = []
+
+    def block(count):
+        nonlocal result
+        for _ in range(count):
+            result = solve(problem)
+            times.append(result.wall_time_s)
+
+    block(n // 2)
+    croc, error = (None, "") if crocoddyl_python is None else _run_crocoddyl(crocoddyl_python, path, n, result)
+    block(n - n // 2)
     phases = [h.get("phase") for h in result.history]
     ours = {
         "converged": result.converged,
@@ -49,24 +78,15 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None) -> dict:
         "unconstrained_iterations": phases.count("unconstrained"),
         "cost": result.cost,
         "wall_time_s": float(np.median(times)),
+        "solves": len(times),
         "goal_error": problem.goal_error(result.xs),
         "max_abs_u_over_limit": problem.max_abs_u_over_limit(result.us),
         "first_stop": result.history[0]["stop"] if result.history else None,
     }
     out = {"armstack_ilqr": ours}
-    if crocoddyl_python is not None:
-        with tempfile.TemporaryDirectory() as tmp:
-            sol = Path(tmp) / "sol.npz"
-            np.savez(sol, xs=result.xs, us=result.us)
-            proc = subprocess.run(
-                [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path),
-                 "--repeats", str(repeats), "--evaluate", str(sol)],
-                capture_output=True, text=True, timeout=900,
-            )
-        if proc.returncode != 0:
-            out["crocoddyl_error"] = proc.stderr.strip().splitlines()[-1:] or ["failed"]
-            return out
-        croc = json.loads(proc.stdout)
+    if error:
+        out["crocoddyl_error"] = [error]
+    if croc is not None:
         out["crocoddyl"] = croc
         out["ratio_wall_time_armstack_over_crocoddyl"] = ours["wall_time_s"] / croc["wall_time_s"]
         out["ratio_time_per_iteration"] = (ours["wall_time_s"] / ours["iterations"]) / (
@@ -81,7 +101,9 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("specs", nargs="*", type=Path, default=DEFAULT_SPECS, help="problem spec files")
     parser.add_argument("--repeats", type=cli.int_range(1), default=5,
-                        help="solves per solver (median wall time)")
+                        help="at least this many solves per solver (median wall time)")
+    parser.add_argument("--min-time", type=cli.finite_float(0), default=1.0,
+                        help="and at least this many seconds of armstack solves per problem (default 1)")
     parser.add_argument("--crocoddyl-python", type=Path, default=None,
                         help=f"python of the Crocoddyl environment (default {DEFAULT_CROCODDYL} if present)")
     args = parser.parse_args(argv)
@@ -91,7 +113,7 @@ def main(argv=None) -> dict:
     if croc is not None and not Path(croc).exists():
         parser.error(f"--crocoddyl-python: {str(croc)!r} does not exist")
     try:
-        results = {p.stem: bench_spec(p, args.repeats, croc) for p in args.specs}
+        results = {p.stem: bench_spec(p, args.repeats, croc, args.min_time) for p in args.specs}
     except ArmstackError as exc:
         parser.error(str(exc))
     report = {"benchmark": "ilqr", "crocoddyl": str(croc) if croc else None, "repeats": args.repeats,
