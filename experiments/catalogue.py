@@ -155,11 +155,13 @@ def tvlqr_tracker(dyn, xs, us, weights: Weights, **block_options) -> TrackingCon
     return TrackingController(tvlqr_policy(dyn, xs, us, weights), **block_options)
 
 
-def mpc_tracker(dyn, reference, weights: Weights, *, N: int = 20) -> MPCController:
+def mpc_tracker(dyn, reference, weights: Weights, *, N: int = 20,
+                osqp_settings: dict | None = None) -> MPCController:
     """Linear time-varying MPC (terminal weight 10 Q) tracking ``reference``
-    = (xs [M+1, nx], us [M, nu]) at the step of ``dyn``, over N steps."""
+    = (xs [M+1, nx], us [M, nu]) at the step of ``dyn``, over N steps
+    (``osqp_settings``: overrides of the MPC's OSQP settings)."""
     Q = weights.Q(dyn)
-    mpc = MPC(dyn, N=N, Q=Q, R=weights.R(dyn), P=10 * Q, mode="ltv")
+    mpc = MPC(dyn, N=N, Q=Q, R=weights.R(dyn), P=10 * Q, mode="ltv", osqp_settings=osqp_settings)
     return MPCController(mpc, reference=reference)
 
 

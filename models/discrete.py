@@ -243,6 +243,13 @@ class DiscreteDynamicsBase:
                 else:
                     traj.g[k] = arm.gravity(traj.xs[k, :nq])
 
+    def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(fxs [N, nx, nx], fus [N, nx, nu], xs_next [N, nx]): the Jacobians
+        and the next states f(xs[k], us[k]), k < N (checked as ``derivatives_along``)."""
+        fxs, fus = self.derivatives_along(xs, us)
+        xs, us = np.asarray(xs, dtype=float), np.asarray(us, dtype=float)
+        return fxs, fus, np.array([self._step(xs[k], us[k]) for k in range(len(us))])
+
 
 class ArmDynamics(DiscreteDynamicsBase):
     """The discretised arm: x = [q, v], u = tau, semi-implicit Euler
@@ -497,6 +504,37 @@ class ArmDynamics(DiscreteDynamicsBase):
             for (_, _, _, s), prow, Jrow in zip(traj._anchors, traj._p_rows, traj._J_rows):
                 jac(JT, prow[N], s, Jrow[N])
         traj.linearized = True
+
+    def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As ``DiscreteDynamicsBase.linearize_along``, in one ABA-derivative
+        pass: the next states use the accelerations ``computeABADerivatives``
+        leaves in ``data.ddq`` (equal to ``pin.aba``'s to rounding, ~1e-12
+        relative), so no separate ``step`` is taken."""
+        us = self._check_us(us)
+        N = len(us)
+        xs = np.asarray(xs, dtype=float)
+        bad_shape = N == 0 or xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1)
+        if self.integrator == "rk4" or bad_shape:
+            return super().linearize_along(xs, us)  # RK4, or the checked path that names the bad shape
+        xs = expect_finite(xs[:N], "xs")
+        n = self.nq
+        if N == 1:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
+            x, u = xs[0], us[0]
+            pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
+            fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+            return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
+        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
+        cabd, model, data = pin.computeABADerivatives, self.model, self.data
+        dq, dv, du = self._da_dq, self._da_dv, self._da_du
+        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], us)):
+            cabd(model, data, q, v, u)
+            A[k] = dq
+            B[k] = dv
+            C[k] = du
+            a[k] = data.ddq
+        fxs, fus, _ = _kernels.sie_jacobians_along(A, B, C, self.dt, xs, us)
+        v_next = xs[:, n:] + self.dt * a  # semi-implicit Euler, as sie_update
+        return fxs, fus, np.concatenate((xs[:, :n] + self.dt * v_next, v_next), axis=1)
 
     # ------------------------------------------------------ continuous model
     def _F(self, x, u):

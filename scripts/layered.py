@@ -7,7 +7,15 @@ The task is an end-effector reach (default UR5, --ee-offset from the start).
 The same plan is also run with the MPC driving the plant directly, for
 comparison.  Writes the layered run's replay to --html, a plot to --plot and
 metrics (end-effector error, tracking error, torque use, compute time per
-step of each layer) to --json.
+step of each layer, OSQP iterations per MPC step) to --json.
+
+Both MPCs run OSQP at a fixed step size rho (``TRACKER_OSQP``).  With OSQP's
+adaptive rho, carried from step to step (``--adaptive-rho``), the layered
+stack needed about five times the iterations of the MPC alone: the PD tracks
+the MPC's one-sample-ahead state from the start of each sample, so the next
+measured state lies ~15x farther from the MPC's prediction; re-estimated on
+such warm starts, rho drifts to ~1.3e-3, where a step takes 400-600
+iterations, and OSQP adapts it again only when its estimate is off by 5x.
 """
 
 from __future__ import annotations
@@ -25,6 +33,11 @@ from armstack.stack.problem import reach_problem
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
 
+# OSQP's step size for both MPCs: where its own adaptation settles on the
+# first steps of a run (6e-3 to 8e-3 for these weights on UR5, Panda and
+# Kinova), held fixed.
+TRACKER_OSQP = {"rho": 6e-3, "adaptive_rho": False}
+
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
@@ -37,6 +50,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="MPC horizon (steps of 0.01 s)")
     parser.add_argument("--pd-omega", type=cli.positive_float(), default=40.0,
                         help="inner PD bandwidth (rad/s)")
+    parser.add_argument("--adaptive-rho", action="store_true",
+                        help="OSQP's adaptive rho, carried from step to step (the MPC's default), "
+                             "instead of TRACKER_OSQP's fixed rho")
     args = parser.parse_args(argv)
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args, variant="ilqr_mpc_pd")
@@ -47,7 +63,8 @@ def main(argv=None) -> dict:
     plan = solve(problem)
 
     def mpc_block():  # one block per diagram
-        return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.MOTION, N=args.horizon)
+        return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.MOTION, N=args.horizon,
+                                     osqp_settings=None if args.adaptive_rho else TRACKER_OSQP)
 
     kp, _, kd = gains_for_bandwidth(arm, omega=args.pd_omega)
     duration = problem.N * dt + args.hold
@@ -80,13 +97,23 @@ def main(argv=None) -> dict:
                        "steps": len(times)}
                 for name, times in ((name, tr.compute_time[b.get_name()]) for name, b in blocks.items())},
         }
+        iterations = tr.diagnostics[blocks["mpc"].get_name()][:, 1]
+        results[label]["osqp_iterations_per_mpc_step"] = {"median": float(np.median(iterations)),
+                                                           "mean": float(np.mean(iterations)),
+                                                           "max": float(np.max(iterations))}
+    layered, alone = (results[label]["osqp_iterations_per_mpc_step"]["median"] for label in layers)
     summary = {"task": "layered", "robot": arm.name, "ee_target_m": target,
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
                         "wall_time_s": plan.wall_time_s},
-               "runs": results, "outputs": outputs}
+               "runs": results, "outputs": outputs,
+               "mpc_osqp": {"settings": "adaptive rho" if args.adaptive_rho else TRACKER_OSQP,
+                            "iterations_median_layered": layered, "iterations_median_mpc_alone": alone,
+                            "layered_over_alone": layered / alone}}
     title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone\ndashed: iLQR plan"
     lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
              f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
+    lines.append(f"OSQP iterations per MPC step (median): layered {layered:.0f}, MPC alone {alone:.0f} "
+                 f"({layered / alone:.2f}x)")
     reached = all(r["ee_error_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0 + 1e-9 for r in results.values())
     criterion = "both runs: end effector within 5 mm of the target, |u| <= limit throughout"
     return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(

@@ -23,9 +23,23 @@ The QP is built once with a fixed sparsity pattern.  Decision vector:
 
 Constraint rows: (N+1) nx equalities (initial state, dynamics), N nu torque
 bounds, then with joint limits 2 N nx soft-limit rows and N nx slack bounds.
-``P`` is upper triangular CSC.  Each step only calls ``update(q=, l=, u=)``
-(LTI) or also ``Ax=`` through a precomputed map from the (A_k, B_k) blocks to
-CSC positions (LTV), and warm-starts OSQP from the shifted previous solution.
+``P`` is upper triangular CSC.  Each step only updates OSQP's vectors
+(q, l, u) -- or just l, u, whose initial-state rows alone change while the
+linearisation and the reference stay put -- and, in LTV, the values of A
+through one precomputed map from the (A_k, B_k) blocks to CSC positions; it
+warm-starts OSQP from the shifted previous solution.
+
+An LTV linearisation costs one derivative pass (``linearize_along`` of the
+dynamics: the Jacobians and the next states f(xbar_k, ubar_k) that give the
+defects c_k, without a separate ``step``; an arm's come from the ABA
+derivatives' accelerations, equal to ``step``'s to rounding).  The workspace
+remembers the linearisation its solver holds: a window equal to it (a
+constant reference, regulation) sends no matrix at all -- OSQP unscales,
+re-equilibrates and refactorises on every matrix update, so skipping an
+identical one changes the solution only at the rounding level -- and a
+window moved by one knot (tracking) takes N-1 of its N Jacobians from the
+previous step.  The steps call OSQP's compiled solver directly (its Python
+``solve`` builds a result object of every info field).
 
 What a run carries from one step to the next -- the previous primal and
 dual solution, the linearisation trajectory, OSQP's step size rho (adaptive
@@ -122,6 +136,10 @@ class MPCInfo:
         fallback: True when the output is the clipped-LQR fallback.
         bound_active: some torque is at its bound.
         objective: QP objective (nan on failure).
+        polish_time_s: the polishing part of ``solve_time_s`` (s).
+        update_time_s: OSQP's time in this step's data updates (s; its
+            ``update_time``, measured outside ``solve_time``): the vectors,
+            and in LTV the matrix's re-equilibration and refactorisation.
     """
 
     status: str
@@ -130,6 +148,8 @@ class MPCInfo:
     fallback: bool
     bound_active: bool
     objective: float
+    polish_time_s: float = 0.0
+    update_time_s: float = 0.0
 
 
 class MPC:
@@ -243,12 +263,25 @@ class MPC:
         col_B = self.nX + np.arange(N)[:, None, None] * nu + np.arange(nu)[None, None, :]  # [N, 1, nu]
         self._A_pos = np.searchsorted(keys, col_A * self.n_con + row).reshape(N, nx * nx)
         self._B_pos = np.searchsorted(keys, col_B * self.n_con + row).reshape(N, nx * nu)
+        self._AB_pos = np.concatenate((self._A_pos, self._B_pos), axis=1)  # [N, nx (nx + nu)]: one index
+        self._shift_idx = self._shift_index()
+        # Torque-bound test of _at_bound: finite bounds and their 1e-6 relative bands.
+        # u <= b is u < nextafter(b, inf); a side without a bound compares with an infinity and is never at it.
+        has_lo, has_hi = np.isfinite(self.u_lower), np.isfinite(self.u_upper)
+        lo = np.where(has_lo, self.u_lower, 0.0)
+        hi = np.where(has_hi, self.u_upper, 0.0)
+        self._lo_band = np.where(has_lo, np.nextafter(lo + 1e-6 * (1 + np.abs(lo)), np.inf), -np.inf)
+        self._hi_band = np.where(has_hi, np.nextafter(hi - 1e-6 * (1 + np.abs(hi)), -np.inf), np.inf)
+        self._linearize_along = getattr(self.dyn, "linearize_along", None)
         # Initial linearisation: the goal, for every stage.  The template
         # matrix keeps the goal's (A, B) blocks; every workspace copies it.
         self._xbar0 = np.tile(self.x_goal, (N + 1, 1))
         self._ubar0 = np.tile(self.u_goal, (N, 1))
         As, Bs = np.broadcast_to(self._A0, (N, nx, nx)), np.broadcast_to(self._B0, (N, nx, nu))
         self._set_AB(self._Amat.data, As, Bs)
+        # The LTI linearisation (the goal, no defects), as the LTV ones are kept.
+        self._goal_lin = _Linearisation(self._xbar0, self._ubar0, None, None, np.zeros((N, nx)))
+        self._q_zero = self._cost_vector(np.zeros((N + 1, nx)), np.zeros((N, nu)))
         self._setup_vectors = self._vectors(self.x_goal, self._xbar0, self._ubar0, np.zeros((N, nx)),
                                             self._xbar0, self._ubar0)
         bad = _bad_vectors(*self._setup_vectors, row_name=self._row_name)
@@ -301,17 +334,117 @@ class MPC:
 
     def _set_AB(self, data, As, Bs):
         """Write A_k [N, nx, nx] and B_k [N, nx, nu] into CSC data of the constraint matrix."""
-        data[self._A_pos] = np.reshape(As, (self.N, -1))
-        data[self._B_pos] = np.reshape(Bs, (self.N, -1))
+        N = self.N
+        data[self._AB_pos] = np.concatenate((np.reshape(As, (N, -1)), np.reshape(Bs, (N, -1))), axis=1)
+
+    def _shift_index(self) -> np.ndarray:
+        """[nz] positions such that ``z[idx]`` is z advanced by one stage,
+        each block's last stage repeated (the warm start)."""
+        N, nx, nu = self.N, self.nx, self.nu
+        blocks = [np.arange(self.nX).reshape(N + 1, nx), self.nX + np.arange(self.nU).reshape(N, nu)]
+        if self.nS:
+            blocks.append(self.nX + self.nU + np.arange(self.nS).reshape(N, nx))
+        return np.concatenate([np.vstack((b[1:], b[-1:])).ravel() for b in blocks])
+
+    def _derivatives_along(self, xs, us):
+        """(fxs [K, nx, nx], fus [K, nx, nu], f(xs, us) [K, nx]) at the K knots (xs [K, nx], us [K, nu])."""
+        if self._linearize_along is not None:
+            return self._linearize_along(xs, us)
+        fxs, fus = self.dyn.derivatives_along(xs, us)
+        return fxs, fus, np.array([self.dyn.step(xk, uk) for xk, uk in zip(xs, us)])
+
+    def _linearise(self, ws, xbar, ubar):
+        """The LTV linearisation about (xbar [N+1, nx], ubar [N, nu]) and its
+        matrix in ``ws``'s solver: (``_Linearisation``, None) or (.., why OSQP
+        did not take the matrix).
+
+        The one the solver already holds is returned as it is (no update);
+        the Jacobians of knots that equal the next knot of that one (a window
+        moved by one knot) are taken from it, the others computed.
+        """
+        old = ws.lin
+        if old is not None and np.array_equal(xbar, old.xbar) and np.array_equal(ubar, old.ubar):
+            return old, None
+        N = self.N
+        xbar, ubar = np.array(xbar, dtype=float), np.array(ubar, dtype=float)  # kept (memory, workspace)
+        if old is None or N == 1:
+            kept = np.zeros(N, dtype=bool)
+        elif np.array_equal(xbar[: N - 1], old.xbar[1:N]) and np.array_equal(ubar[: N - 1], old.ubar[1:]):
+            kept = None  # moved by one knot (the common case of tracking)
+        else:
+            kept = np.zeros(N, dtype=bool)
+            kept[: N - 1] = (xbar[: N - 1] == old.xbar[1:N]).all(axis=1) & (ubar[: N - 1] == old.ubar[1:]).all(axis=1)
+        if kept is None:
+            ab, nxt = self._ab_along(xbar[N - 1 : N], ubar[N - 1 :])
+            ab, nxt = np.concatenate((old.ab[1:], ab)), np.concatenate((old.nxt[1:], nxt))
+        elif not kept.any():
+            ab, nxt = self._ab_along(xbar[:N], ubar)
+        else:
+            ab, nxt = np.empty_like(old.ab), np.empty_like(old.nxt)
+            ab[kept], nxt[kept] = old.ab[1:][kept[: N - 1]], old.nxt[1:][kept[: N - 1]]
+            ab[~kept], nxt[~kept] = self._ab_along(xbar[:N][~kept], ubar[~kept])
+        lin = _Linearisation(xbar, ubar, ab, nxt, nxt - xbar[1:])
+        ws.A_data[self._AB_pos] = ab
+        rejected = ws.update(Ax=ws.A_data)
+        ws.lin = lin if rejected is None else None
+        return lin, rejected
+
+    def _ab_along(self, xs, us):
+        """([K, nx (nx + nu)] the rows [A_k | B_k] flattened (the values at
+        ``_AB_pos``), [K, nx] f(xs_k, us_k)) at the K knots xs [K, nx], us [K, nu]."""
+        fxs, fus, nxt = self._derivatives_along(xs, us)
+        K = len(us)
+        return np.concatenate((fxs.reshape(K, -1), fus.reshape(K, -1)), axis=1), nxt
+
+    def _load_vectors(self, ws, x, lin, xs_ref, us_ref):
+        """Send this step's q, l, u to ``ws``'s solver; None, or why OSQP did not take them.
+
+        When the linearisation is the one of the vectors the solver holds and
+        the reference is theirs too, only the initial-state rows of l and u
+        change (a q equal to the one held would only be scaled again to the
+        same numbers): those rows are validated and l, u sent.
+        """
+        nx = self.nx
+        vec = ws.vectors
+        d = x - lin.xbar[0]
+        if (vec is not None and vec.lin is lin and (vec.xs_ref is xs_ref or np.array_equal(vec.xs_ref, xs_ref))
+                and (vec.us_ref is us_ref or np.array_equal(vec.us_ref, us_ref))):
+            if not np.all(np.abs(d) <= OSQP_INFTY):  # NaN, or beyond OSQP's infinity: name the row
+                l, u = vec.l.copy(), vec.u.copy()
+                l[:nx] = u[:nx] = d
+                ws.vectors = None
+                return _bad_vectors(None, l, u, row_name=self._row_name)
+            vec.l[:nx] = vec.u[:nx] = d
+            rejected = ws.send(l=vec.l, u=vec.u)
+        else:
+            ws.vectors = None
+            q, l, u = self._vectors(x, lin.xbar, lin.ubar, lin.c, xs_ref, us_ref)
+            # As osqp.OSQP.update: bounds clipped to OSQP's infinity, then
+            # l <= u (which a NaN fails) -- _bad_vectors says which row fails.
+            lc, uc = np.maximum(l, -OSQP_INFTY), np.minimum(u, OSQP_INFTY)
+            if not (np.isfinite(q).all() and (lc <= uc).all()):
+                return _bad_vectors(q, l, u, row_name=self._row_name)
+            l, u = lc, uc
+            rejected = ws.send(q=q, l=l, u=u)
+            vec = _Vectors(lin, xs_ref if xs_ref is self._xbar0 else np.array(xs_ref),
+                           us_ref if us_ref is self._ubar0 else np.array(us_ref), l, u)
+        ws.vectors = vec if rejected is None else None
+        return rejected
+
+    def _cost_vector(self, rx, ru):
+        """q [nz] for the reference (rx [N+1, nx], ru [N, nu]) in deviations."""
+        N = self.N
+        return np.concatenate(((-(rx[:N] @ self.Q)).ravel(), -(self.P @ rx[N]), (-(ru @ self.R)).ravel(),
+                               self.rho1 * np.ones(self.nS)))
 
     def _vectors(self, x, xbar, ubar, c, xs_ref, us_ref):
         """q, l, u for measured x, linearisation (xbar, ubar, defects c) and
         reference (xs_ref [N+1], us_ref [N])."""
         N, nx, nu = self.N, self.nx, self.nu
-        rx = xs_ref - xbar
-        ru = us_ref - ubar
-        q = np.concatenate(((-(rx[:N] @ self.Q)).ravel(), -(self.P @ rx[N]), (-(ru @ self.R)).ravel(),
-                            self.rho1 * np.ones(self.nS)))
+        if (xs_ref is xbar or np.array_equal(xs_ref, xbar)) and (us_ref is ubar or np.array_equal(us_ref, ubar)):
+            q = self._q_zero  # rx = 0, ru = 0 (LTV about the reference): the same numbers every step
+        else:
+            q = self._cost_vector(xs_ref - xbar, us_ref - ubar)
         l = np.empty(self.n_con)
         u = np.empty(self.n_con)
         l[:nx] = u[:nx] = x - xbar[0]
@@ -368,7 +501,6 @@ class MPC:
         """
         N, nx, nu = self.N, self.nx, self.nu
         x = expect_vector(x, nx, "x")
-        regulate = xs_ref is None and us_ref is None
         xs_ref = self._xbar0 if xs_ref is None else np.asarray(xs_ref, dtype=float)
         us_ref = self._ubar0 if us_ref is None else np.asarray(us_ref, dtype=float)
         if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
@@ -377,76 +509,57 @@ class MPC:
         ws = self.make_workspace() if workspace is None else workspace
         ws.follow(memory)
         ws.memory = _STEPPING  # until this step stores its memory: a step that raises leaves it to be set up again
-        rejected = None  # why OSQP did not take this step's data, if it did not
         if self.mode == "lti":
-            xbar, ubar, c = self._xbar0, self._ubar0, None
+            lin, rejected = self._goal_lin, None
         else:
             if self.linearize_about == "previous" and memory.solved:
                 xbar, ubar = self._shifted_previous(memory)
             else:
-                xbar, ubar = np.array(xs_ref), np.array(us_ref)  # kept in the memory: a copy
-            fxs, fus = self.dyn.derivatives_along(xbar, ubar)
-            nxt = np.array([self.dyn.step(xk, uk) for xk, uk in zip(xbar[:N], ubar)])
-            c = nxt - xbar[1:]
-            self._set_AB(ws.A_data, fxs, fus)
-            rejected = ws.update(Ax=ws.A_data)
-        if rejected is None and self.mode == "lti" and regulate:
-            # Regulating to the goal: only the initial-state rows change.
-            if ws.lti_vectors is None:
-                q, l, u = self._setup_vectors
-                vectors = (q, l.copy(), u.copy())
-                rejected = ws.update(q=q)
-                ws.lti_vectors = vectors if rejected is None else None
-            if rejected is None:
-                _, l, u = ws.lti_vectors
-                l[:nx] = u[:nx] = x - xbar[0]
-                rejected = ws.update(l=l, u=u)
-        elif rejected is None:
-            q, l, u = self._vectors(x, xbar, ubar, np.zeros((N, nx)) if c is None else c, xs_ref, us_ref)
-            ws.lti_vectors = None
-            rejected = ws.update(q=q, l=l, u=u)
+                xbar, ubar = xs_ref, us_ref
+            lin, rejected = self._linearise(ws, xbar, ubar)
+        xbar, ubar = lin.xbar, lin.ubar
+        if rejected is None:
+            rejected = self._load_vectors(ws, x, lin, xs_ref, us_ref)
+        solver = ws.osqp
         if rejected is not None:
             # OSQP kept (part of) an earlier problem: never solve or report it.
             # The next step sends every vector again.
-            ws.lti_vectors = None
-            res, status, ok = None, f"update rejected: {rejected}", False
+            ws.vectors = None
+            status, ok, info = f"update rejected: {rejected}", False, None
         else:
             if memory.solved:
-                ws.solver.warm_start(x=self._shift(memory.z))  # a refused warm start only costs iterations
-            res = ws.solver.solve(raise_error=False)
-            status = res.info.status
-            ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
+                solver.warm_start(memory.z[self._shift_idx], None)  # a refused warm start only costs iterations
+            solver.solve()  # osqp.OSQP.solve without its result object
+            info = solver.info
+            status = info.status
+            z = solver.solution.x if status == "solved" else None
+            ok = z is not None and bool(np.isfinite(z).all())
         rho = memory.rho
-        if res is not None and res.info.rho_updates:
-            rho = float(ws.solver._solver.get_settings().rho)
+        if info is not None and info.rho_updates:
+            rho = float(solver.get_settings().rho)
         if ok:
-            du0 = res.x[self.nX : self.nX + nu]
-            u_cmd = ubar[0] + du0
-            new = MPCMemory(solved=True, rho=rho, z=np.array(res.x), y=np.array(res.y), xbar=xbar, ubar=ubar)
+            u_cmd = ubar[0] + z[self.nX : self.nX + nu]
+            new = MPCMemory(solved=True, rho=rho, z=z, y=solver.solution.y, xbar=xbar, ubar=ubar)
         else:
             u_cmd = self._fallback(x, xbar[0], ubar[0])
             new = MPCMemory(solved=False, rho=rho, z=memory.z, y=memory.y, xbar=xbar, ubar=ubar)
         ws.memory = new
-        u_cmd = np.clip(u_cmd, self.u_lower, self.u_upper)
-        active = self._at_bound(u_cmd)
-        if res is None:
-            iterations, solver_time, objective = 0, 0.0, float("nan")
+        u_cmd = np.minimum(np.maximum(u_cmd, self.u_lower), self.u_upper)
+        if info is None:
+            info = MPCInfo(status=status, iterations=0, solve_time_s=0.0, fallback=True,
+                           bound_active=self._at_bound(u_cmd), objective=float("nan"))
         else:
-            iterations = int(res.info.iter)
             # OSQP's solve time excludes solution polishing; report both together.
-            solver_time = float(res.info.solve_time) + float(getattr(res.info, "polish_time", 0.0) or 0.0)
-            objective = float(res.info.obj_val) if ok else float("nan")
-        info = MPCInfo(status=status, iterations=iterations, solve_time_s=solver_time, fallback=not ok,
-                       bound_active=active, objective=objective)
+            polish = float(info.polish_time)
+            info = MPCInfo(status=status, iterations=int(info.iter), solve_time_s=float(info.solve_time) + polish,
+                           fallback=not ok, bound_active=self._at_bound(u_cmd),
+                           objective=float(info.obj_val) if ok else float("nan"), polish_time_s=polish,
+                           update_time_s=float(info.update_time))
         return u_cmd, info, new
 
     def _at_bound(self, u) -> bool:
         """Some torque is at a (finite) bound, within 1e-6 relative."""
-        has_lo, has_hi = np.isfinite(self.u_lower), np.isfinite(self.u_upper)
-        lo, hi = np.where(has_lo, self.u_lower, 0.0), np.where(has_hi, self.u_upper, 0.0)
-        at_lo = has_lo & (u <= lo + 1e-6 * (1 + np.abs(lo)))
-        at_hi = has_hi & (u >= hi - 1e-6 * (1 + np.abs(hi)))
-        return bool(np.any(at_lo) or np.any(at_hi))
+        return bool((u < self._lo_band).any() or (u > self._hi_band).any())
 
     def _row_name(self, i: int) -> str:
         """What constraint row i of the QP is, for messages."""
@@ -477,17 +590,6 @@ class MPC:
         # inf - inf; such a torque is undefined, so it falls back to ubar0.
         u = np.where(np.isnan(u), ubar0, u)
         return np.clip(u, self.u_lower, self.u_upper)
-
-    def _shift(self, z):
-        """Warm start: the previous solution advanced by one step."""
-        N, nx, nu = self.N, self.nx, self.nu
-        X = z[: self.nX].reshape(N + 1, nx)
-        U = z[self.nX : self.nX + self.nU].reshape(N, nu)
-        parts = [np.vstack((X[1:], X[-1:])).ravel(), np.vstack((U[1:], U[-1:])).ravel()]
-        if self.nS:
-            S = z[self.nX + self.nU :].reshape(N, nx)
-            parts.append(np.vstack((S[1:], S[-1:])).ravel())
-        return np.concatenate(parts)
 
     def _shifted_previous(self, memory):
         """The previous solution (xbar + dx, ubar + du) advanced by one step."""
@@ -534,9 +636,14 @@ class MPCWorkspace:
 
     Attributes:
         solver: the ``osqp.OSQP`` object, set up with the MPC's QP.
+        osqp: its compiled solver (``solver._solver``), which the steps
+            update, warm-start and solve directly.
         A_data: [nnz] values of its constraint matrix (the LTV steps write
             their Jacobians here).
-        lti_vectors: the (q, l, u) loaded for LTI regulation, or None.
+        lin: the LTV linearisation whose matrix the solver holds, or None
+            (the goal's, as set up).
+        vectors: the q, l, u the solver holds, with the linearisation and
+            reference they were made for, or None.
         memory: the ``MPCMemory`` this solver's state belongs to (None: set up, never solved).
     """
 
@@ -550,7 +657,9 @@ class MPCWorkspace:
         A = sp.csc_matrix((self.A_data, mpc._Amat.indices, mpc._Amat.indptr), shape=mpc._Amat.shape)
         self.solver = osqp.OSQP()
         self.solver.setup(mpc._Pmat, *mpc._setup_vectors[:1], A, *mpc._setup_vectors[1:], **mpc._settings)
-        self.lti_vectors = None
+        self.osqp = self.solver._solver
+        self.lin = None
+        self.vectors = None
         self.memory = None
 
     def follow(self, memory: MPCMemory) -> None:
@@ -581,7 +690,7 @@ class MPCWorkspace:
         return sp.csc_matrix((self.A_data.copy(), A.indices, A.indptr), shape=A.shape)
 
     def update(self, **data) -> str | None:
-        """``OSQP.update(**data)``; None if OSQP took the data, else why not.
+        """Validate ``q, l, u, Ax`` and ``send`` them; None if OSQP took the data, else why not.
 
         osqp 1.x's ``update`` returns None and only prints OSQP's exit flag
         ("ERROR in osqp_update_data_vec: Problem data validation."), keeping
@@ -589,19 +698,57 @@ class MPCWorkspace:
         OSQP validates them (bounds clipped to +-OSQP_INFTY, then l <= u),
         and a raised error or a non-zero returned exit flag is also a refusal.
         """
-        bad = _bad_vectors(data.get("q"), data.get("l"), data.get("u"), row_name=self._mpc._row_name)
+        q, l, u = data.get("q"), data.get("l"), data.get("u")  # noqa: E741
+        bad = _bad_vectors(q, l, u, row_name=self._mpc._row_name)
         if bad is None and "Ax" in data and not np.all(np.isfinite(data["Ax"])):
             i = int(np.argmax(~np.isfinite(data["Ax"])))
             bad = f"non-finite dynamics Jacobian entry {float(data['Ax'][i])!r} (A data position {i})"
         if bad is not None:
             return bad
+        return self.send(q=q, l=None if l is None else np.maximum(l, -OSQP_INFTY),
+                         u=None if u is None else np.minimum(u, OSQP_INFTY), Ax=data.get("Ax"))
+
+    def send(self, *, q=None, l=None, u=None, Ax=None) -> str | None:  # noqa: E741
+        """Hand validated data to OSQP (l, u already within +-OSQP_INFTY; Ax
+        the whole [nnz] value vector); None, or why OSQP did not take them
+        (a raised error or a non-zero exit flag)."""
         try:
-            code = self.solver.update(**data)
+            code = 0
+            if q is not None or l is not None or u is not None:
+                code = self.osqp.update_data_vec(q, l, u)
+            if not code and Ax is not None:
+                code = self.osqp.update_data_mat(None, None, Ax, None)
         except (*_OSQP_ERRORS, ValueError, TypeError) as exc:
             return f"OSQP update raised {type(exc).__name__}: {exc}"
         if code not in (None, 0):
             return f"OSQP update returned exit flag {code!r}"
         return None
+
+
+@dataclass(frozen=True, eq=False)
+class _Linearisation:
+    """A linearisation trajectory (xbar [N+1, nx], ubar [N, nu]) with its
+    Jacobians ab [N, nx (nx + nu)] (row k: A_k and B_k flattened, the
+    constraint-matrix values at ``MPC._AB_pos``), next states
+    nxt_k = f(xbar_k, ubar_k) [N, nx] and defects c = nxt - xbar[1:] [N, nx]
+    (LTI: the goal, no Jacobians kept, no defects).  Never modified."""
+
+    xbar: np.ndarray
+    ubar: np.ndarray
+    ab: np.ndarray | None
+    nxt: np.ndarray | None
+    c: np.ndarray
+
+
+class _Vectors:
+    """The q-free part of what a workspace's solver holds: l, u [n_con]
+    (clipped to OSQP's infinity) made for ``lin`` and the reference (xs_ref,
+    us_ref); a step that keeps all three rewrites only the initial-state rows."""
+
+    __slots__ = ("lin", "xs_ref", "us_ref", "l", "u")
+
+    def __init__(self, lin, xs_ref, us_ref, l, u):  # noqa: E741
+        self.lin, self.xs_ref, self.us_ref, self.l, self.u = lin, xs_ref, us_ref, l, u
 
 
 _STEPPING = object()  # MPCWorkspace.memory during a step (it follows no memory)

@@ -253,9 +253,15 @@ def test_swingup_with_mpc_tracker(tmp_path):
 def test_bench_mpc_prints_ratios():
     out = run_script("bench_mpc.py", "--horizon", "5", "--steps", "5")
     assert out.returncode == 0, out.stderr
-    results = json.loads(out.stdout)["results"]
+    report = json.loads(out.stdout)
+    results = report["results"]
     assert [r["mode"] for r in results] == ["lti", "ltv"]
     assert all(r["overhead_ratio_median"] > 1 for r in results)
+    # Constant window (regulation) in "results", moving window (tracking) in "tracking"; OSQP's
+    # update time is reported next to its solve and polish times.
+    assert [(r["mode"], r["window"]) for r in results + report["tracking"]] == [
+        ("lti", "constant"), ("ltv", "constant"), ("lti", "moving"), ("ltv", "moving")]
+    assert all(set(r["osqp_ms"]) == {"solve", "polish", "update", "total"} for r in results + report["tracking"])
 
 
 @pytest.mark.drake
@@ -286,10 +292,16 @@ def test_layered_stack_reaches(tmp_path):
     path = tmp_path / "l.json"
     out = run_script("layered.py", "--duration", "0.6", "--html", "", "--plot", "", "--json", str(path))
     assert out.returncode == 0, out.stderr
-    runs = json.loads(path.read_text())["runs"]
+    report = json.loads(path.read_text())
+    runs = report["runs"]
     layered = runs["iLQR -> MPC 100 Hz -> PD 1 kHz"]
     assert layered["ee_error_m"] < 5e-3 and layered["max_u_over_limit"] <= 1.0
     assert layered["compute_ms_per_step"]["pd"]["steps"] > 5 * layered["compute_ms_per_step"]["mpc"]["steps"]
+    # The MPC under the PD needs about the OSQP iterations of the MPC alone.
+    osqp = report["mpc_osqp"]
+    assert osqp["iterations_median_layered"] == layered["osqp_iterations_per_mpc_step"]["median"]
+    assert osqp["layered_over_alone"] <= 1.5, osqp
+    assert "OSQP iterations per MPC step (median): layered" in out.stdout
 
 
 @pytest.mark.parametrize("script", sorted(p.name for p in (ROOT / "scripts").glob("*.py")))

@@ -161,21 +161,48 @@ def test_state_beyond_osqp_infinity_takes_the_fallback(ur5_mpc, mode):
     np.testing.assert_allclose(u_again, u_before, rtol=1e-5, atol=1e-6)
 
 
-def test_an_update_osqp_refuses_is_never_reported_solved(ur5_mpc):
+@pytest.mark.parametrize("mode", ["lti", "ltv"])
+def test_an_update_osqp_refuses_is_never_reported_solved(ur5_mpc, mode):
     """However OSQP signals a refused update (a non-zero exit flag, an
-    exception), the step falls back instead of solving the previous data."""
+    exception) of its vectors or, in LTV, of its matrix, the step falls back
+    instead of solving the previous data."""
     arm, dyn, x_g, u_g, Q, R = ur5_mpc
     x = x_g + np.r_[0.01 * np.ones(6), np.zeros(6)]
-    for refuse, said in ((lambda **data: 1, "exit flag 1"), (_raise_value_error, "ValueError")):
-        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g)
-        mpc.control(x)
-        mpc._workspace.solver.update = refuse
-        u, info = mpc.control(x)
+    windows = [(), ()] if mode == "lti" else [(np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))),
+                                              (np.tile(x, (11, 1)), np.tile(u_g, (10, 1)))]  # the window moves
+    for refuse, said in ((lambda *data: 1, "exit flag 1"), (_raise_value_error, "ValueError")):
+        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+        mpc.control(x, *windows[0])
+        ws = mpc._workspace
+        ws.osqp = _Refusing(ws.osqp, refuse)
+        u, info = mpc.control(x, *windows[1])
         assert info.fallback and info.status.startswith("update rejected") and said in info.status, info
-        np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits, arm.torque_limits))
+        assert info.iterations == 0 and ws.vectors is None and ws.lin is None
+        if mode == "lti":  # clipped LQR about the goal
+            np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits,
+                                                  arm.torque_limits))
+        else:  # clipped LQR about the first knot of the window
+            xs, us = windows[1]
+            np.testing.assert_array_equal(u, mpc._fallback(x, xs[0], us[0]))
 
 
-def _raise_value_error(**data):
+class _Refusing:
+    """An OSQP solver whose data updates return ``refuse(*data)`` instead."""
+
+    def __init__(self, solver, refuse):
+        self._solver, self._refuse = solver, refuse
+
+    def update_data_vec(self, *data):
+        return self._refuse(*data)
+
+    def update_data_mat(self, *data):
+        return self._refuse(*data)
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+
+def _raise_value_error(*data):
     raise ValueError("7")
 
 
@@ -374,3 +401,131 @@ def test_a_workspace_handed_another_runs_memory_is_set_up_from_it(ur5_mpc):
     assert other.memory is half and other.solver._solver.get_settings().rho == half.rho
     rest, _, _ = _closed_loop(mpc, dyn, x, 20, xs_ref, us_ref, memory=half, workspace=other)
     np.testing.assert_allclose(rest, us[20:], rtol=0, atol=1e-4 * np.max(arm.torque_limits))
+
+
+# ------------------------------------------- what a step sends to OSQP (LTV)
+def _smooth_window_source(arm, dyn, x_g, u_g, M):
+    """A moving reference (xs [M+1, nx], us [M, nu]) near x_g: a slow sine on every joint."""
+    t = np.arange(M + 1) * dyn.dt
+    xs = np.tile(x_g, (M + 1, 1))
+    xs[:, : arm.nq] += 0.2 * np.sin(2 * t)[:, None]
+    xs[:, arm.nq :] += 0.4 * np.cos(2 * t)[:, None]
+    return xs, np.tile(u_g, (M, 1))
+
+
+class _CountingDynamics:
+    """Dynamics that count the knots ``linearize_along`` is asked for."""
+
+    def __init__(self, dyn):
+        self._dyn, self.knots = dyn, []
+
+    def linearize_along(self, xs, us):
+        self.knots.append(len(us))
+        return self._dyn.linearize_along(xs, us)
+
+    def __getattr__(self, name):
+        return getattr(self._dyn, name)
+
+
+def test_ltv_linearises_only_what_the_window_changed(ur5_mpc):
+    """A constant window is linearised once (no matrix update afterwards); a
+    window moved by one knot asks the model for that knot alone; a jump
+    linearises the whole window again."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    N = 8
+    counting = _CountingDynamics(dyn)
+    mpc = MPC(counting, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+    xs, us = _smooth_window_source(arm, dyn, x_g, u_g, 40)
+    x = xs[0].copy()
+    for _ in range(3):  # constant window
+        u, info = mpc.control(x, xs[: N + 1], us[:N])
+        x = dyn.step(x, u)
+    assert counting.knots == [N]
+    held = mpc._workspace.lin
+    for k in range(1, 4):  # moving window
+        u, info = mpc.control(x, xs[k : k + N + 1], us[k : k + N])
+        x = dyn.step(x, u)
+    assert counting.knots == [N, 1, 1, 1] and mpc._workspace.lin is not held
+    mpc.control(x, xs[20 : 20 + N + 1], us[20 : 20 + N])  # a jump
+    assert counting.knots == [N, 1, 1, 1, N]
+
+
+def test_ltv_matrix_and_defects_of_a_moved_window_are_those_of_the_window(ur5_mpc, rng):
+    """After steps that reuse Jacobians (a window moved knot by knot), the
+    constraint matrix OSQP holds is exactly the one built from the current
+    window, and the dynamics rows of l = u are minus the defects
+    f(xbar_k, ubar_k) - xbar_{k+1} (the model's step, to rounding)."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    N = 5
+    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+    xs = x_g + 0.1 * rng.standard_normal((N + 4, 12))
+    us = u_g + rng.standard_normal((N + 3, 6))
+    ws = mpc.make_workspace()
+    memory = mpc.initial_memory()
+    for k in range(4):
+        _, _, memory = mpc.update(memory, xs[k], xs[k : k + N + 1], us[k : k + N], workspace=ws)
+    fresh = mpc.make_workspace()
+    mpc.update(mpc.initial_memory(), xs[3], xs[3 : 3 + N + 1], us[3 : 3 + N], workspace=fresh)
+    np.testing.assert_array_equal(ws.constraint_matrix().toarray(), fresh.constraint_matrix().toarray())
+    fxs, fus = dyn.derivatives_along(xs[3 : 3 + N], us[3 : 3 + N])
+    np.testing.assert_array_equal(ws.lin.ab, np.concatenate((fxs.reshape(N, -1), fus.reshape(N, -1)), axis=1))
+    defects = np.array([dyn.step(xs[3 + k], us[3 + k]) - xs[4 + k] for k in range(N)])
+    np.testing.assert_allclose(ws.lin.c, defects, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(ws.vectors.l[12 : (N + 1) * 12], -ws.lin.c.ravel())
+
+
+@pytest.mark.parametrize("mode", ["lti", "ltv"])
+def test_sending_only_the_initial_state_rows_changes_nothing(ur5_mpc, mode):
+    """A step that keeps its linearisation and reference sends only l and u
+    with new initial-state rows; sending every vector again instead (a
+    workspace that forgot them) gives the same torques, bit for bit, and so
+    does regulating to the goal given as an explicit window (LTI)."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    N = 10
+    window = (np.tile(x_g, (N + 1, 1)), np.tile(u_g, (N, 1)))
+    x0 = x_g + np.r_[0.3 * np.ones(6), np.zeros(6)]
+
+    def run(forget, explicit=True):
+        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+        x, out = x0.copy(), []
+        for _ in range(30):
+            if forget:
+                mpc._workspace.vectors = None
+            u, _ = mpc.control(x, *(tuple(a.copy() for a in window) if explicit else ()))
+            out.append(u)
+            x = dyn.step(x, u)
+        return np.array(out)
+
+    kept = run(False)
+    np.testing.assert_array_equal(run(True), kept)
+    if mode == "lti":
+        np.testing.assert_array_equal(run(False, explicit=False), kept)
+
+
+def test_ltv_window_that_did_not_move_is_not_sent_again(ur5_mpc):
+    """Skipping the matrix update of an unmoved window differs from sending
+    it again (OSQP then re-equilibrates and refactorises the same matrix)
+    only by rounding; OSQP's update and polish times are reported apart."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    N = 10
+    window = (np.tile(x_g, (N + 1, 1)), np.tile(u_g, (N, 1)))
+    x0 = x_g + np.r_[0.3 * np.ones(6), np.zeros(6)]
+
+    def run(resend):
+        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+        x, out, infos = x0.copy(), [], []
+        for _ in range(30):
+            if resend:
+                mpc._workspace.lin = None
+            u, info = mpc.control(x, *window)
+            out.append(u)
+            infos.append(info)
+            x = dyn.step(x, u)
+        return np.array(out), infos
+
+    kept, infos = run(False)
+    resent, infos_resent = run(True)
+    np.testing.assert_allclose(kept, resent, rtol=0, atol=1e-9 * np.max(arm.torque_limits))
+    assert [i.iterations for i in infos] == [i.iterations for i in infos_resent]
+    for info in infos + infos_resent:
+        assert info.update_time_s >= 0 and 0 <= info.polish_time_s <= info.solve_time_s
