@@ -267,6 +267,7 @@ BAD_NUMBER_CASES = [
     ("bench_ilqr.py", ["--repeats=0"], "--repeats: expected an integer >= 1, got 0"),
     ("bench_models.py", ["--inner=-3"], "--inner: expected an integer >= 1, got -3"),
     ("bench_models.py", ["--horizon=1e3"], "--horizon: expected an integer >= 1, got '1e3'"),
+    ("bench_dense_mpc.py", ["--steps=0"], "--steps: expected an integer >= 2, got 0"),
     ("bench_mpc.py", ["--steps=0"], "--steps: expected an integer >= 1, got 0"),
     ("bench_mpc.py", ["--seed=-1"], "--seed: expected an integer >= 0, got -1"),
     ("bench_systems.py", ["--time-step=-0.001"], "--time-step: expected a finite number >= 0, got -0.001"),

@@ -1,0 +1,330 @@
+"""Compiled (numba) kernels of ``stack.condensed``: the condensing and the
+Riccati factorisation documented there, as a few block products per knot
+instead of ~100 small numpy calls per horizon."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def condense(As, Bs, Q, R, P):
+    """Su [N*nx, N*nu] and H [N*nu, N*nu] (symmetric) of the horizon.
+
+    Forward: Su_1 = [B_0, 0 ..], Su_{k+1} = A_k Su_k + [0 .. B_k .. 0] (row block k
+    of the result is knot k+1).  Backward: Lam_N = P Su_N, Lam_k = Q Su_k +
+    A_k' Lam_{k+1}; row block j of H is B_j' Lam_{j+1} (+ R on the diagonal block).
+    """
+    N, nx, nu = Bs.shape
+    nU = N * nu
+    Su = np.zeros((N, nx, nU))
+    Su[0, :, :nu] = Bs[0]
+    for k in range(1, N):
+        c = k * nu
+        Su[k, :, :c] = As[k] @ np.ascontiguousarray(Su[k - 1, :, :c])
+        Su[k, :, c : c + nu] = Bs[k]
+    H = np.empty((nU, nU))
+    Lam = P @ Su[N - 1]
+    for j in range(N - 1, -1, -1):
+        a = j * nu
+        # Upper part of row block j only; the lower part is mirrored below.
+        H[a : a + nu, a:] = Bs[j].T @ np.ascontiguousarray(Lam[:, a:])
+        H[a : a + nu, a : a + nu] += R
+        if j > 0:
+            Lam_next = As[j].T @ Lam
+            Lam_next[:, :a] += Q @ np.ascontiguousarray(Su[j - 1, :, :a])
+            Lam = Lam_next
+    for i in range(nU):
+        for m in range(i):
+            H[i, m] = H[m, i]
+    return Su.reshape(N * nx, nU), H
+
+
+@numba.njit(cache=True)
+def _lower_cholesky_inverse_t(Hk, Li_T):
+    """Li_T = L^-T for Hk = L L' (small SPD); returns False if Hk is not PD."""
+    n = Hk.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = Hk[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not (s > 0.0 and math.isfinite(s)):
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = Hk[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / L[j, j]
+    # Li = L^-1 (lower), by forward substitution on the identity; Li_T = Li'.
+    for c in range(n):
+        for i in range(n):
+            Li_T[c, i] = 0.0
+        for i in range(c, n):
+            t = 1.0 if i == c else 0.0
+            for p in range(c, i):
+                t -= L[i, p] * Li_T[c, p]
+            Li_T[c, i] = t / L[i, i]
+    # Li_T[c, i] now holds Li[i, c]: the transpose, as wanted.
+    return True
+
+
+@numba.njit(cache=True)
+def factor(As, Bs, Q, R, P):
+    """The LDP factor of the condensed Hessian by the backward Riccati recursion.
+
+        S_N = P;  Hh_k = R + B_k' S_{k+1} B_k = L_k L_k';  K_k = Hh_k^-1 B_k' S_{k+1} A_k;
+        S_k = Q + A_k' S_{k+1} (A_k - B_k K_k)
+
+    (``stack.lqr.finite_horizon``'s recursion).  With v_k = L_k' (du_k + K_k dx_k)
+    the quadratic part of the cost is 1/2 |v|^2 (completing the squares,
+    x0 = 0), so v = G U with G block lower triangular, H = G' G; G^-1 is the
+    closed-loop response du_k = L_k^-T v_k - K_k dx_k, dx_{k+1} = A_k dx_k + B_k du_k
+    to v, computed forward.
+
+    Returns:
+        (Ginv [N*nu, N*nu]: U = Ginv v, Scl [N*nx, N*nu]: X = [dx_1 .. dx_N] = Scl v
+        (zero x0, c), ok: every Hh_k was positive definite and the result finite).
+    """
+    N, nx, nu = Bs.shape
+    nU = N * nu
+    Ks = np.empty((N, nu, nx))
+    Acl = np.empty((N, nx, nx))
+    LiT = np.empty((N, nu, nu))
+    S = P.copy()
+    # Scratch of the recursion (np.dot into preallocated outputs: no temporaries).
+    BS, Hk, T, T2 = np.empty((nu, nx)), np.empty((nu, nu)), np.empty((nu, nx)), np.empty((nu, nx))
+    SA, AtSA, BK, Li = np.empty((nx, nx)), np.empty((nx, nx)), np.empty((nx, nx)), np.empty((nu, nu))
+    for k in range(N - 1, -1, -1):
+        A, B = As[k], Bs[k]
+        np.dot(B.T, S, BS)
+        np.dot(BS, B, Hk)
+        Hk += R
+        if not _lower_cholesky_inverse_t(Hk, LiT[k]):
+            return np.zeros((nU, nU)), np.zeros((N * nx, nU)), False
+        Li[:] = LiT[k].T
+        np.dot(BS, A, T)
+        np.dot(Li, T, T2)
+        np.dot(LiT[k], T2, Ks[k])  # K_k = L^-T L^-1 B'SA
+        np.dot(B, Ks[k], BK)
+        Acl[k] = A - BK
+        np.dot(S, Acl[k], SA)
+        np.dot(A.T, SA, AtSA)
+        for i in range(nx):
+            for j in range(nx):
+                S[i, j] = Q[i, j] + 0.5 * (AtSA[i, j] + AtSA[j, i])
+    Ginv = np.zeros((nU, nU))
+    Scl = np.zeros((N, nx, nU))
+    nK = -Ks
+    for k in range(N):
+        a = k * nu
+        if k > 0:
+            Xk = np.ascontiguousarray(Scl[k - 1, :, :a])  # dx_k's response to v_0 .. v_{k-1}
+            Ginv[a : a + nu, :a] = nK[k] @ Xk
+            Scl[k, :, :a] = Acl[k] @ Xk
+        Ginv[a : a + nu, a : a + nu] = LiT[k]
+        Scl[k, :, a : a + nu] = Bs[k] @ LiT[k]
+    return Ginv, Scl.reshape(N * nx, nU), math.isfinite(np.sum(Scl) + np.sum(Ginv))
+
+
+@numba.njit(cache=True)
+def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
+    """Free response xf [N+1, nx] and linear cost term g [N*nu] of the condensed QP.
+
+    xf_0 = x0, xf_{k+1} = A_k xf_k + c_k;  g = Su' Qb (xf - rX) - Rb rU by
+    lam_N = P (xf_N - rx_N), lam_k = Q (xf_k - rx_k) + A_k' lam_{k+1},
+    g_j = B_j' lam_{j+1} - R ru_j.
+    """
+    N, nx, nu = Bs.shape
+    xf = np.empty((N + 1, nx))
+    xf[0] = x0
+    for k in range(N):
+        for i in range(nx):
+            t = cs[k, i]
+            for j in range(nx):
+                t += As[k, i, j] * xf[k, j]
+            xf[k + 1, i] = t
+    g = np.empty(N * nu)
+    lam = np.empty(nx)
+    tmp = np.empty(nx)
+    for i in range(nx):
+        t = 0.0
+        for m in range(nx):
+            t += P[i, m] * (xf[N, m] - rx[N, m])
+        lam[i] = t
+    for j in range(N - 1, -1, -1):
+        for r in range(nu):
+            t = 0.0
+            for i in range(nx):
+                t += Bs[j, i, r] * lam[i]
+            for c in range(nu):
+                t -= R[r, c] * ru[j, c]
+            g[j * nu + r] = t
+        if j > 0:
+            for i in range(nx):
+                t = 0.0
+                for m in range(nx):
+                    t += Q[i, m] * (xf[j, m] - rx[j, m]) + As[j, m, i] * lam[m]
+                tmp[i] = t
+            lam[:] = tmp
+    return xf, g
+
+
+# Codes of ``step_vectors``.
+OK, NON_FINITE, BAD_BOUND, CROSSED, UNBOUNDED_ENTRY, BEYOND_INFINITY = 0, 1, 2, 3, 4, 5
+
+
+@numba.njit(cache=True)
+def _check_bounds(lo, hi, bounded, check_pattern):
+    """(code, entry) of the first bad entry of flattened bounds: NaN or an infinity
+    on the wrong side (BAD_BOUND), lower > upper (CROSSED), a finite bound where
+    ``bounded`` is False (UNBOUNDED_ENTRY, if ``check_pattern``); (OK, -1) if none."""
+    for q in range(lo.shape[0]):
+        a, b = lo[q], hi[q]
+        if math.isnan(a) or math.isnan(b) or a == math.inf or b == -math.inf:
+            return BAD_BOUND, q
+        if a > b:
+            return CROSSED, q
+        if check_pattern and not bounded[q] and (math.isfinite(a) or math.isfinite(b)):
+            return UNBOUNDED_ENTRY, q
+    return OK, -1
+
+
+@numba.njit(cache=True)
+def step_vectors(As, Bs, cs, Q, R, P, x0, rx, ru, Ginv, u_lo, u_hi, u_sel, u_bounded, x_lo, x_hi, x_sel,
+                 x_bounded, check_bounds, infinity):
+    """One step's DAQP data in the LDP variables v (U = Ginv v).
+
+    ``linear_term``'s xf and g, then f = Ginv' g and the bounds of the rows:
+    torque rows (entries ``u_sel`` of the flattened [N*nu] bounds) first, then
+    state rows (entries ``x_sel`` of the flattened [N*nx] bounds of knots
+    1..N, less the free response), clipped to +-``infinity``.  With
+    ``check_bounds`` the bounds are checked first (``_check_bounds``, the
+    pattern against ``u_bounded`` / ``x_bounded``).
+
+    Returns:
+        (xf [N+1, nx], f [N*nu], upper [m], lower [m], code, index): code OK;
+        NON_FINITE (inputs, xf or f not finite); BAD_BOUND, CROSSED,
+        UNBOUNDED_ENTRY with index = the flattened entry, +N*nu for state
+        bounds; BEYOND_INFINITY with index = the row whose lower bound is >=
+        ``infinity`` or upper bound <= -``infinity`` (it cannot be met).
+    """
+    N, nx, nu = Bs.shape
+    mu, mx = u_sel.shape[0], x_sel.shape[0]
+    f = np.empty(N * nu)
+    up = np.empty(mu + mx)
+    lo = np.empty(mu + mx)
+    xf = np.empty((N + 1, nx))
+    if check_bounds:
+        code, q = _check_bounds(u_lo, u_hi, u_bounded, True)
+        if code == OK:
+            code, q = _check_bounds(x_lo, x_hi, x_bounded, True)
+            q += N * nu
+        if code != OK:
+            return xf, f, up, lo, code, q
+    if not (math.isfinite(np.sum(x0)) and math.isfinite(np.sum(rx)) and math.isfinite(np.sum(ru))
+            and math.isfinite(np.sum(cs))):
+        return xf, f, up, lo, NON_FINITE, -1
+    xf, g = linear_term(As, Bs, cs, Q, R, P, x0, rx, ru)
+    # f = Ginv' g; Ginv is block lower triangular: row block k has columns < (k+1) nu.
+    for c in range(N * nu):
+        f[c] = 0.0
+    for r in range(N * nu):
+        gr = g[r]
+        for c in range((r // nu + 1) * nu):
+            f[c] += Ginv[r, c] * gr
+    if not (math.isfinite(np.sum(xf)) and math.isfinite(np.sum(f))):
+        return xf, f, up, lo, NON_FINITE, -1
+    for i in range(mu):
+        q = u_sel[i]
+        lo[i] = u_lo[q]
+        up[i] = u_hi[q]
+    for i in range(mx):
+        q = x_sel[i]
+        k, j = q // nx, q % nx
+        lo[mu + i] = x_lo[q] - xf[k + 1, j]
+        up[mu + i] = x_hi[q] - xf[k + 1, j]
+    for i in range(mu + mx):
+        if lo[i] >= infinity or up[i] <= -infinity:
+            return xf, f, up, lo, BEYOND_INFINITY, i
+        lo[i] = max(lo[i], -infinity)
+        up[i] = min(up[i], infinity)
+    return xf, f, up, lo, OK, -1
+
+
+@numba.njit(cache=True)
+def _activity(val, lo, hi, rtol):
+    """-1 / +1 where ``val`` is within rtol (1 + |bound|) of (or beyond) its finite lower / upper bound."""
+    if math.isfinite(lo) and val <= lo + rtol * (1.0 + abs(lo)):
+        return -1
+    if math.isfinite(hi) and val >= hi - rtol * (1.0 + abs(hi)):
+        return 1
+    return 0
+
+
+@numba.njit(cache=True)
+def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, soft, rho, rho1, rtol):
+    """The step's solution from DAQP's v.
+
+    U = Ginv v, X_0 = xf_0, X_{1..N} = Scl v + xf_{1..N}; the slack of a soft
+    row is its bound violation; the objective is the QP's in the scaling of
+    ``stack.mpc`` (OSQP's 1/2 z'Pz + q'z over dx_0 .. dx_N, du, s).
+
+    Returns:
+        (U [N, nu], X [N+1, nx], slack [N, nx], objective, u_active [N, nu],
+        x_active [N, nx]) with the activity of ``_activity``.
+    """
+    N1, nx = xf.shape
+    N = N1 - 1
+    nu = ru.shape[1]
+    nU = N * nu
+    U = np.zeros((N, nu))
+    Uf = U.reshape(nU)
+    for r in range(nU):
+        t = 0.0
+        for c in range((r // nu + 1) * nu):
+            t += Ginv[r, c] * v[c]
+        Uf[r] = t
+    X = np.empty((N + 1, nx))
+    X[0] = xf[0]
+    for k in range(N):
+        for i in range(nx):
+            row = k * nx + i
+            t = xf[k + 1, i]
+            for c in range((k + 1) * nu):
+                t += Scl[row, c] * v[c]
+            X[k + 1, i] = t
+    obj = 0.0
+    for k in range(N + 1):
+        for i in range(nx):
+            t = 0.0
+            for m in range(nx):
+                t += (P[i, m] if k == N else Q[i, m]) * X[k, m]
+            obj += (0.5 * X[k, i] - rx[k, i]) * t
+    for k in range(N):
+        for i in range(nu):
+            t = 0.0
+            for m in range(nu):
+                t += R[i, m] * U[k, m]
+            obj += (0.5 * U[k, i] - ru[k, i]) * t
+    u_act = np.zeros((N, nu), dtype=np.int8)
+    for k in range(N):
+        for i in range(nu):
+            q = k * nu + i
+            u_act[k, i] = _activity(U[k, i], u_lo[q], u_hi[q], rtol)
+    S = np.zeros((N, nx))
+    x_act = np.zeros((N, nx), dtype=np.int8)
+    for i in range(x_sel.shape[0]):
+        q = x_sel[i]
+        k, j = q // nx, q % nx
+        val = X[k + 1, j]
+        x_act[k, j] = _activity(val, x_lo[q], x_hi[q], rtol)
+        if soft:
+            s = max(0.0, x_lo[q] - val, val - x_hi[q])
+            S[k, j] = s
+            obj += 0.5 * rho * s * s + rho1 * s
+    return U, X, S, obj, u_act, x_act
