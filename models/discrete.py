@@ -366,15 +366,17 @@ class ArmDynamics(DiscreteDynamicsBase):
         )
         if not fast:
             return super().derivatives_along(xs, us)
-        fxs, fus, finite = self._sie_along(xs[: len(us)], us)
+        fxs, fus, finite, _ = self._sie_along(xs[: len(us)], us)
         if not finite:
             expect_finite(xs[: len(us)], "xs")
             expect_finite(us, "us")
         return fxs, fus
 
     def _sie_along(self, xs, us):
+        """(fxs, fus, finite, a [N, nv]): the Jacobians along the knots and the
+        accelerations ``computeABADerivatives`` leaves in ``data.ddq``."""
         n, N = self.nq, len(us)
-        A, B, C = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n))
+        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
         for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], us)):
@@ -382,10 +384,11 @@ class ArmDynamics(DiscreteDynamicsBase):
             A[k] = dq
             B[k] = dv
             C[k] = du
-        return _kernels.sie_jacobians_along(A, B, C, self.dt, xs, us)
+            a[k] = data.ddq
+        return (*_kernels.sie_jacobians_along(A, B, C, self.dt, xs, us), a)
 
     def _derivatives_along(self, xs, us):
-        fxs, fus, _ = self._sie_along(xs, us)
+        fxs, fus, _, _ = self._sie_along(xs, us)
         return fxs, fus
 
     # ------------------------------------------------ fused trajectory passes
@@ -523,16 +526,7 @@ class ArmDynamics(DiscreteDynamicsBase):
             pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
             fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
             return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
-        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
-        cabd, model, data = pin.computeABADerivatives, self.model, self.data
-        dq, dv, du = self._da_dq, self._da_dv, self._da_du
-        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], us)):
-            cabd(model, data, q, v, u)
-            A[k] = dq
-            B[k] = dv
-            C[k] = du
-            a[k] = data.ddq
-        fxs, fus, _ = _kernels.sie_jacobians_along(A, B, C, self.dt, xs, us)
+        fxs, fus, _, a = self._sie_along(xs, us)
         v_next = xs[:, n:] + self.dt * a  # semi-implicit Euler, as sie_update
         return fxs, fus, np.concatenate((xs[:, :n] + self.dt * v_next, v_next), axis=1)
 
