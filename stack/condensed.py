@@ -47,9 +47,10 @@ forward, which gives the state rows Su G^-1 as well.  xf and g come from the
 same recursions on vectors (xf_{k+1} = A_k xf_k + c_k; lam_N = P (xf_N - rx_N),
 lam_k = Q (xf_k - rx_k) + A_k' lam_{k+1}, g_j = B_j' lam_{j+1} - R ru_j).  That is
 O(N nx^3 + N^2 nx^2 nu) flops in 3N block products, compiled
-(``stack._condensed_kernels``): 0.1 ms for UR5 at N = 20, where plain numpy
-condensing takes 0.78 ms.  ``mode="lti"`` factorises once; ``mode="ltv"``
-whenever ``update`` gets new A_k, B_k.
+(``stack._condensed_kernels``): a whole LTV ``update`` takes 0.15 ms for UR5
+at N = 20 (the factorisation 0.1 ms), where plain numpy condensing alone took
+0.78 ms.  ``mode="lti"`` factorises once; ``mode="ltv"`` whenever ``update``
+gets new A_k, B_k.
 
 Soft state bounds are DAQP soft constraints (sense 8): a row's violation v
 costs v^2 rho / 2 + rho1 v (DAQP's per-row weights 1/rho and rho1), the
@@ -175,27 +176,30 @@ def bound_activity(values, lower, upper, *, rtol: float = ACTIVE_RTOL) -> np.nda
     return (at_hi.astype(np.int8) - at_lo.astype(np.int8)).astype(np.int8)
 
 
-# The "auto" backend rule (see ``auto_backend``): the largest problems measured.
-AUTO_MAX_CONTROLS = 1000  # N nu
-AUTO_MAX_ROW_ENTRIES = 2_500_000  # (N nu) (N nu + state rows): DAQP's constraint matrix
+# The "auto" backend rule (see ``auto_backend``).
+AUTO_MAX_CONTROLS = 1500  # N nu: below the measured LTV crossover (about 1800)
+AUTO_MAX_ROW_ENTRIES = 8_500_000  # (N nu) (N nu + state rows): the largest DAQP row matrix measured
 
 
 def auto_backend(*, N: int, nu: int, n_state_rows: int = 0) -> str:
     """The backend ``"auto"`` picks for a horizon: ``"dense"`` or ``"osqp"``.
 
-    Measured (``scripts/bench_dense_mpc.py --crossover``, UR5 and Panda,
-    N = 10 .. 120, LTI and LTV, with and without soft limits on every joint
-    position and velocity at every knot; Q = diag(100 I, I), R = 0.01 I and
-    Q = I, R = I), the dense step was faster than the OSQP step everywhere:
-    by 4.5x at the closest point (Panda, N nu = 840, LTV, no state rows:
-    12 ms against 55 ms), by 10-300x elsewhere -- OSQP needs 50-400
-    iterations at eps 1e-7 on these problems, DAQP a handful.  The dense
-    step grows about as (N nu)^2.5 there, OSQP's about linearly, which puts
-    the crossover near N nu = 2000 for the closest case.  Hence: dense up to
-    N nu = ``AUTO_MAX_CONTROLS`` (1000) and a constraint matrix of
-    ``AUTO_MAX_ROW_ENTRIES`` (2.5e6) entries, (N nu) (N nu + n_state_rows) --
-    just past the largest problems measured -- and OSQP beyond, where the
-    dense costs (and DAQP's O(n m) work per working-set change) grow fastest.
+    Measured with ``scripts/bench_dense_mpc.py --crossover`` (closed-loop
+    steps, median; the OSQP step is ``stack.mpc``'s sparse QP at its
+    settings, eps 1e-7 with polishing, warm-started): UR5 and Panda, N = 10,
+    20, 40, 80, 120 (and 240 for UR5 with Q = I, R = I and for Panda),
+    LTI and LTV, without state bounds and with soft bounds on every joint
+    position and velocity at every knot (N nx rows).  The dense step was
+    faster everywhere; the gap closes only for LTV without state rows at the
+    far end: Panda, N nu = 840: 12 ms against 55 ms; N nu = 1680: 65 ms
+    against 75 ms -- the dense step grows there as (N nu)^2.4, OSQP's as
+    (N nu)^0.45, so they cross near N nu = 1800.  With state rows OSQP takes
+    thousands of iterations on these problems (up to its limit of 20000)
+    and the dense step stays 7-20x faster at N nu = 1680 (3360 rows); LTI
+    stays 4x faster there.  Hence:
+    dense up to N nu = ``AUTO_MAX_CONTROLS`` (1500) and at most
+    ``AUTO_MAX_ROW_ENTRIES`` (8.5e6, the largest measured: 68 MB of DAQP
+    rows) entries (N nu) (N nu + n_state_rows), OSQP beyond.
 
     Args:
         N: horizon, nu: controls per step.

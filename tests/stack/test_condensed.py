@@ -241,7 +241,7 @@ def _compare_ltv(p, rng, n, pos_limit=None):
     qp = DenseQP(N=N, Q=p["Q"], R=p["R"], P=p["P"], A=As, B=Bs, u_lower=p["u_lo"], u_upper=p["u_hi"],
                  mode="ltv", x_lower=None if lim_lo is None else lim_lo - p["x_g"],
                  x_upper=None if lim_hi is None else lim_hi - p["x_g"])
-    active = free = 0
+    worst, active, free = 0.0, 0, 0
     for i, x0 in enumerate(states(p, rng, n)):
         if i % 20 == 0:
             As, Bs, cs, xbar, ubar = ltv_window(p, rng)
@@ -258,21 +258,22 @@ def _compare_ltv(p, rng, n, pos_limit=None):
         assert err <= TOL_U, \
             f"state {i}, x0 = {x0.tolist()}: dense u0 {sol.du[0]} vs OSQP {du[0]} ({err:.2e})"
         assert sol.objective == pytest.approx(res.info.obj_val, rel=1e-7, abs=1e-7)
+        worst = max(worst, err)
         busy = np.any(sol.u_active) or np.any(sol.x_active)
         active += bool(busy)
         free += not busy
-    return active, free
+    return worst, active, free
 
 
 @pytest.mark.slow
 def test_ltv_u0_equals_osqp_on_200_states(ur5, rng):
-    active, free = _compare_ltv(ur5, rng, 200)
+    worst, active, free = _compare_ltv(ur5, rng, 200)
     assert active >= 50 and free >= 50, f"{active} states with active bounds, {free} without"
 
 
 @pytest.mark.slow
 def test_ltv_soft_position_limits_equal_osqp(ur5, rng):
-    active, free = _compare_ltv(ur5, rng, 30, pos_limit=0.5)
+    worst, active, free = _compare_ltv(ur5, rng, 30, pos_limit=0.5)
     assert active >= 10
 
 
@@ -432,12 +433,12 @@ def test_bound_activity():
     assert act.tolist() == [[-1, 0, 1, 0]]
 
 
-def test_auto_backend_is_dense_on_the_measured_grid_and_osqp_beyond():
-    for robot_nu, nx in ((6, 12), (7, 14)):  # UR5, Panda
-        for Nh in (10, 20, 40, 80, 120):
+def test_auto_backend_is_dense_where_measured_faster_and_osqp_beyond():
+    for robot_nu, nx, horizons in ((6, 12, (10, 20, 40, 80, 120, 240)), (7, 14, (10, 20, 40, 80, 120))):
+        for Nh in horizons:
             for rows in (0, Nh * nx):
                 assert auto_backend(N=Nh, nu=robot_nu, n_state_rows=rows) == "dense", (Nh, robot_nu, rows)
-    assert auto_backend(N=400, nu=7) == "osqp"
-    assert auto_backend(N=120, nu=7, n_state_rows=120 * 14 * 2) == "osqp"
+    assert auto_backend(N=240, nu=7) == "osqp"  # Panda LTV: 65 ms dense against 75 ms OSQP, near the crossover
+    assert auto_backend(N=200, nu=6, n_state_rows=200 * 12 * 3) == "osqp"  # beyond the largest row matrix
     with pytest.raises(ValueError, match="n_state_rows"):
         auto_backend(N=10, nu=6, n_state_rows=-1)
