@@ -49,12 +49,31 @@ crocoddyl-venv:
 	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
 	  "example-robot-data-loaders==5.0.0" numpy
 
-# Regenerate the README's comparison tables and docs/compare.png, and the
-# swing-up plot, at the committed seeds and options (rerun after solver changes;
-# tests/scripts/test_readme.py checks the tables against the scripts).
-readme: install
+# Regenerate every table and figure of the README at the committed seeds and
+# options (rerun after solver changes; tests/scripts/test_readme.py checks the
+# README's tables against docs/*.json and the JSON against the scripts):
+# the comparison tables and docs/compare.png, the balance paragraph and
+# docs/balance.png, the robustness table and docs/robustness.png, the
+# swing-up plot, the hold, reach and layered numbers the prose quotes
+# (docs/hold_ur5.json, docs/reach_panda_mpc*.json, docs/layered_ur5.json), and the gallery's
+# replay screenshots (headless Chromium,
+# network off; `make browser` installs it).  A task that misses its goal
+# stops the target with its exit status.
+README_REPLAYS := out/readme
+readme: install browser
 	$(PY) scripts/compare.py --readme --no-progress
-	$(PY) scripts/swingup.py --no-progress --html "" --json "" --plot docs/swingup_plot.png
+	$(PY) scripts/balance.py --readme --no-progress
+	$(PY) scripts/robustness.py --readme --no-progress
+	$(PY) scripts/swingup.py --no-progress --html $(README_REPLAYS)/swingup.html --json "" --plot docs/swingup_plot.png
+	$(PY) scripts/reach.py --robot panda --controller mpc --html $(README_REPLAYS)/reach_panda_mpc.html \
+	  --json docs/reach_panda_mpc.json --plot ""
+	$(PY) scripts/reach.py --robot panda --controller mpc --offset 1.0 --html "" --json docs/reach_panda_mpc_offset1.json --plot ""
+	$(PY) scripts/layered.py --html $(README_REPLAYS)/layered_ur5.html --json docs/layered_ur5.json --plot ""
+	$(PY) scripts/hold.py --html "" --json docs/hold_ur5.json --plot ""
+	$(PY) scripts/acrobot.py --no-progress --html "" --json docs/acrobot.json --plot docs/acrobot.png
+	$(PY) scripts/avoid.py --html "" --json docs/avoid_ur5.json --plot docs/avoid_ur5.png
+	$(PY) scripts/screenshot.py $(README_REPLAYS)/swingup.html docs/swingup.png \
+	  $(README_REPLAYS)/reach_panda_mpc.html docs/reach_panda_mpc.png $(README_REPLAYS)/layered_ur5.html docs/layered_ur5.png
 	rm -f docs/index.html  # the index of runs belongs with the runs in out/, not with the README's figures
 
 lint: install

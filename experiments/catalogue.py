@@ -86,6 +86,7 @@ class Tuning:
             holding a goal without a plan.
         mpc_dt: MPC step and period (s); also the step of a plan.
         mpc_horizon: MPC horizon (steps).
+        mpc_backend: the MPC's QP backend ("osqp", "dense" or "auto", ``stack.mpc``).
         hold_knots: knots of the stay-put plan TVLQR tracks when there is no plan.
     """
 
@@ -96,6 +97,7 @@ class Tuning:
     lqr_dt: float = 0.001
     mpc_dt: float = 0.01
     mpc_horizon: int = 20
+    mpc_backend: str = "osqp"
     hold_knots: int = 200
 
 
@@ -156,12 +158,13 @@ def tvlqr_tracker(dyn, xs, us, weights: Weights, **block_options) -> TrackingCon
 
 
 def mpc_tracker(dyn, reference, weights: Weights, *, N: int = 20,
-                osqp_settings: dict | None = None) -> MPCController:
+                osqp_settings: dict | None = None, backend: str = "osqp") -> MPCController:
     """Linear time-varying MPC (terminal weight 10 Q) tracking ``reference``
     = (xs [M+1, nx], us [M, nu]) at the step of ``dyn``, over N steps
-    (``osqp_settings``: overrides of the MPC's OSQP settings)."""
+    (``osqp_settings``: overrides of the MPC's OSQP settings; ``backend``: its QP backend)."""
     Q = weights.Q(dyn)
-    mpc = MPC(dyn, N=N, Q=Q, R=weights.R(dyn), P=10 * Q, mode="ltv", osqp_settings=osqp_settings)
+    mpc = MPC(dyn, N=N, Q=Q, R=weights.R(dyn), P=10 * Q, mode="ltv", osqp_settings=osqp_settings,
+              backend=backend)
     return MPCController(mpc, reference=reference)
 
 
@@ -205,7 +208,8 @@ def blocks_for(arm, x_goal, tuning: Tuning = ARM, *, names=CONTROLLERS, plan=Non
         if name == "LQR":
             return Entry(LQRController(Stabiliser(dyn(t.lqr_dt), x_g, u_g, w.Q(arm), w.R(arm))), None)
         if name == "MPC":
-            mpc = MPC(dyn(t.mpc_dt), N=t.mpc_horizon, Q=w.Q(arm), R=w.R(arm), x_goal=x_g, u_goal=u_g)
+            mpc = MPC(dyn(t.mpc_dt), N=t.mpc_horizon, Q=w.Q(arm), R=w.R(arm), x_goal=x_g, u_goal=u_g,
+                      backend=t.mpc_backend)
             return Entry(MPCController(mpc), None)
         if plan is not None:
             return Entry(tvlqr_tracker(dyn(t.mpc_dt), *plan, w), None)

@@ -140,48 +140,127 @@ def save_figure(path, fig, *, dpi: int = 80) -> Path:
         plt.close(fig)
 
 
-def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "absolute") -> Path:
+#: Line styles of the joints: colour, dash and marker all differ, so lines
+#: that overlap stay apart (and read in grey scale).
+JOINT_STYLES = [dict(color=c, ls=ls, marker=m) for c, ls, m in zip(
+    ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive"],
+    ["-", "--", "-.", ":", "-", "--", "-.", ":"], ["o", "s", "^", "v", "D", "P", "X", "*"])]
+
+
+def transient_end(t, signals, *, tol: float = 0.02) -> float:
+    """The last time (s) any column of ``signals`` [T, n] is more than ``tol``
+    of its own range away from its final value: where the action ends.
+
+    Columns that never move (range 0) are ignored; returns t[0] when nothing
+    moves."""
+    t, signals = np.asarray(t, dtype=float), np.asarray(signals, dtype=float)
+    signals = np.where(np.isfinite(signals), signals, 0.0)
+    span = np.ptp(signals, axis=0)
+    moving = span > 0
+    if not moving.any():
+        return float(t[0])
+    away = np.abs(signals[:, moving] - signals[-1, moving]) > tol * span[moving]
+    rows = np.nonzero(away.any(axis=1))[0]
+    return float(t[rows[-1]]) if len(rows) else float(t[0])
+
+
+def zoom_window(runs: dict, *, positions: str = "absolute", share: float = 0.6) -> float | None:
+    """The end (s) of the time window that shows every run's transient, or
+    None when the transient fills more than ``share`` of the run (then the
+    full run is the right view).
+
+    The transient of a run ends where its joint positions (or errors) and
+    its torques (as a fraction of the limits) have all come within 2 % of
+    their range of their final values (``transient_end``); the window goes
+    10 % past the latest one plus 5 % of the run."""
+    ends, T = [], max(float(tr.t[-1]) for tr in runs.values())
+    for tr in runs.values():
+        n = tr.u_cmd.shape[1]
+        q = tr.x[:, :n] - (tr.x_ref[:, :n] if positions == "error" else 0.0)
+        ends.append(max(transient_end(tr.t, q), transient_end(tr.t, tr.u_cmd / tr.torque_limits)))
+    end = min(T, 1.1 * max(ends) + 0.05 * T)
+    return end if end < share * T else None
+
+
+def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "absolute",
+              zoom: float | str | None = "auto") -> Path:
     """Joint positions vs reference and torques vs limits, one column per run.
+
+    Where a run's action ends early (``zoom_window`` of that run), its
+    positions and torques are drawn over the transient only, and a third row
+    shows its positions over the full run, with the zoomed window shaded.
 
     Args:
         path: PNG path.
         runs: label -> ``systems.diagram.Trace``; torques are drawn as a
             fraction of each trace's ``torque_limits`` (the plant's).
         joint_names: [n] labels.
-        title: figure title.
+        title: figure title (wrapped to the figure's width).
         positions: "absolute" plots q and q_ref; "error" plots q - q_ref
             (mrad), for tasks that hold a pose.
+        zoom: end (s) of the zoomed window of every run, "auto" (each run's
+            own ``zoom_window``) or None (the full runs only).
     """
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     n = len(joint_names)
-    fig, axes = plt.subplots(2, len(runs), figsize=(5.5 * len(runs), 7), squeeze=False, sharex="col")
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    if zoom == "auto":
+        zooms = {label: zoom_window({label: tr}, positions=positions) for label, tr in runs.items()}
+    else:
+        zooms = dict.fromkeys(runs, zoom)
+    rows = 3 if any(z is not None for z in zooms.values()) else 2
+    width = 5.5 * len(runs)
+    fig, axes = plt.subplots(rows, len(runs), figsize=(width, 3.4 * rows + 0.6), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 3, 2][:rows]})
+
+    def q_of(tr, i):
+        return 1e3 * (tr.x[:, i] - tr.x_ref[:, i]) if positions == "error" else tr.x[:, i]
+
     for col, (label, tr) in enumerate(runs.items()):
         ax_q, ax_u = axes[0, col], axes[1, col]
+        zoom = zooms[label]
+        every = max(1, len(tr.t) // 12) if zoom is None else max(1, int(np.sum(tr.t <= zoom)) // 12)
         for i in range(n):
-            c = colors[i % len(colors)]
-            if positions == "error":
-                ax_q.plot(tr.t, 1e3 * (tr.x[:, i] - tr.x_ref[:, i]), color=c, label=joint_names[i])
-            else:
-                ax_q.plot(tr.t, tr.x[:, i], color=c, label=joint_names[i])
-                if np.isfinite(tr.x_ref[:, i]).any():
-                    ax_q.plot(tr.t, tr.x_ref[:, i], color=c, ls="--", lw=0.8)
-            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], color=c)
+            style = dict(JOINT_STYLES[i % len(JOINT_STYLES)], ms=4, markevery=every, lw=1.2)
+            ax_q.plot(tr.t, q_of(tr, i), label=joint_names[i], **style)
+            if positions != "error" and np.isfinite(tr.x_ref[:, i]).any():
+                ax_q.plot(tr.t, tr.x_ref[:, i], color=style["color"], ls=(0, (2, 2)), lw=0.7)
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], label=joint_names[i], **style)
         ax_u.axhline(1.0, color="k", ls="--", lw=0.8)
         ax_u.axhline(-1.0, color="k", ls="--", lw=0.8)
-        ax_q.set_title(label)
-        ax_q.set_ylabel("q - q_ref (mrad)" if positions == "error" else "q (rad); dashed: reference")
+        ax_q.set_title("\n".join(textwrap.wrap(label, 48)), fontsize=10)
+        ax_q.set_ylabel("q - q_ref (mrad)" if positions == "error" else "q (rad); thin dashed: reference")
         ax_u.set_ylabel("u / torque limit; dashed: ±limit")
-        ax_u.set_xlabel("t (s)")
-        ax_q.grid(alpha=0.3)
-        ax_u.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="best")
-    fig.suptitle(title)
-    fig.tight_layout()
+        for ax in (ax_q, ax_u):
+            ax.grid(alpha=0.3)
+            if zoom is not None:
+                ax.set_xlim(float(tr.t[0]), zoom)
+                ax.set_xlabel(f"t (s), the transient (first {zoom:.2g} s)")
+            else:
+                ax.set_xlabel("t (s)")
+        if rows == 3 and zoom is None:
+            axes[2, col].axis("off")  # its top rows show the full run already
+        if zoom is not None:
+            ax_f = axes[2, col]
+            for i in range(n):
+                ax_f.plot(tr.t, q_of(tr, i), color=JOINT_STYLES[i % len(JOINT_STYLES)]["color"],
+                          ls=JOINT_STYLES[i % len(JOINT_STYLES)]["ls"], lw=1.0)
+            ax_f.axvspan(float(tr.t[0]), zoom, color="grey", alpha=0.15, label="zoomed above")
+            ax_f.set_xlim(float(tr.t[0]), float(tr.t[-1]))
+            ax_f.set_xlabel("t (s), the full run")
+            ax_f.set_ylabel("mrad" if positions == "error" else "q (rad)")
+            ax_f.grid(alpha=0.3)
+            ax_f.legend(fontsize=7, loc="best")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(n, 8), fontsize=8, frameon=False)
+    chars = int(width * 11)  # about 11 characters of a 12 pt title per inch
+    fig.suptitle("\n".join(line for part in title.split("\n") for line in textwrap.wrap(part, chars)), fontsize=12)
+    fig.tight_layout(rect=(0, 0.045, 1, 1))
 
     return save_figure(path, fig, dpi=90)
 

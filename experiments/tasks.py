@@ -16,18 +16,30 @@ from armstack.systems.scenario import PlantScenario
 
 
 def run_loop(arm, controller, *, x0, duration: float, scenario: PlantScenario = PlantScenario(), reference=None,
-             html=None, progress: bool = False):
+             html=None, progress: bool = False, goal=None):
     """Build the loop (``build_closed_loop``), run it (recording a replay to
-    ``html`` if given) and return ``(trace, loop)``."""
+    ``html`` if given, with a goal marker at ``goal`` [3] m, the goal's
+    end-effector position in the world) and return ``(trace, loop)``."""
     meshcat = None
     if html:
-        from armstack.systems.replay import frame_camera, make_meshcat
+        from armstack.systems.replay import add_goal_marker, camera_pose, frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)
+        if goal is not None:  # sized to the view: 3 % of the camera's distance
+            p_WC, p_WT = camera_pose(arm)
+            add_goal_marker(meshcat, goal, radius=0.03 * float(np.linalg.norm(p_WC - p_WT)))
     loop = build_closed_loop(arm, controller, scenario=scenario, reference=reference, meshcat=meshcat)
     trace = simulate(loop, x0=x0, duration=duration, html=html or None, progress=progress)
     return trace, loop
+
+
+def link_tip(arm, q) -> np.ndarray:
+    """[3] m: where the last link ends at ``q``, estimated as 2 c - o from its
+    joint origin o and centre of mass c (a pendulum's ``link2`` frame sits at
+    its joint, not at its tip): the goal marker of a swing-up."""
+    p_WJ, p_WC = arm.body_origins_and_coms(np.asarray(q, dtype=float))
+    return 2.0 * p_WC[-1] - p_WJ[-1]
 
 
 def trace_metrics(trace, arm, *, band: float = 1e-3, q0=None) -> dict:
@@ -51,9 +63,13 @@ def perturbed_start(arm, q_goal, rng, scale: float) -> np.ndarray:
 
 
 def with_plan_reference(trace, xs, dt: float):
-    """The trace with the plan as its reference: x_ref(t) = xs[k(t)],
-    k = floor(t / dt), held at the last knot past the plan's end."""
+    """The trace with the plan as its reference: x_ref(t) interpolated
+    linearly between the knots xs[k] at t = k dt, held at the last knot past
+    the plan's end.  (Holding each knot for a whole sample instead would
+    make a staircase whose steps, |v| dt, dominate any tracking error.)"""
     from dataclasses import replace
 
-    k = np.minimum(np.floor(trace.t / dt + 1e-9).astype(int), len(xs) - 1)
-    return replace(trace, x_ref=np.asarray(xs)[k])
+    xs = np.asarray(xs, dtype=float)
+    knots = dt * np.arange(len(xs))
+    x_ref = np.column_stack([np.interp(trace.t, knots, xs[:, j]) for j in range(xs.shape[1])])
+    return replace(trace, x_ref=x_ref)

@@ -5,6 +5,11 @@ matrices with numpy (~0.5-1 µs per array operation) is of the order of the
 Pinocchio call itself; these loops do it in one compiled call.  Each kernel
 also returns whether its inputs and outputs were all finite, so that the
 callers can check finiteness without another pass.
+
+Actuation and damping: the model's torque is tau = B u - D v, B [nv, nu] the
+unit columns of the actuated joints ``act`` [nu] and D = diag(``damping``)
+[nv].  The ABA derivatives (da_dq, da_dv, Minv) are taken at that tau, so the
+kernels form da/dv = da_dv - Minv D and da/du = Minv B = Minv[:, act].
 """
 
 from __future__ import annotations
@@ -30,34 +35,55 @@ def sie_update(x, a, dt):
 
 
 @numba.njit(cache=True)
-def sie_jacobians(da_dq, da_dv, da_du, dt, x, u):
-    """Jacobians of the semi-implicit Euler step from the ABA derivatives.
+def joint_torque(act, damping, v, u, tau):
+    """tau [nv] = B u - D v, in place."""
+    for i in range(tau.shape[0]):
+        tau[i] = -damping[i] * v[i]
+    for j in range(act.shape[0]):
+        tau[act[j]] += u[j]
 
-        dv+/d(q, v, u) = dt [da_dq, da_dv, da_du] + [0, I, 0]
-        dq+/d(q, v, u) = [I, 0, 0] + dt dv+/d(q, v, u)
 
-    Returns (fx [2n, 2n], fu [2n, n], finite) where finite covers x, u and the
-    Jacobians.
-    """
+@numba.njit(cache=True)
+def _fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
+    """fx [2n, 2n], fu [2n, nu] of the semi-implicit Euler step (see
+    ``sie_jacobians``); returns the sum of the entries (a finiteness probe)."""
     n = da_dq.shape[0]
-    fx = np.empty((2 * n, 2 * n))
-    fu = np.empty((2 * n, n))
     s = 0.0
     for i in range(n):
         for j in range(n):
             a = dt * da_dq[i, j]
-            b = dt * da_dv[i, j]
-            c = dt * da_du[i, j]
+            b = dt * (da_dv[i, j] - Minv[i, j] * damping[j])
             if i == j:
                 b += 1.0
             fx[n + i, j] = a
             fx[n + i, n + j] = b
-            fu[n + i, j] = c
             fx[i, j] = dt * a
             fx[i, n + j] = dt * b
-            fu[i, j] = dt * c
-            s += a + b + c
+            s += a + b
         fx[i, i] += 1.0
+        for j in range(act.shape[0]):
+            c = dt * Minv[i, act[j]]
+            fu[n + i, j] = c
+            fu[i, j] = dt * c
+            s += c
+    return s
+
+
+@numba.njit(cache=True)
+def sie_jacobians(da_dq, da_dv, da_du, act, damping, dt, x, u):
+    """Jacobians of the semi-implicit Euler step from the ABA derivatives
+    (da_du = Minv [n, n]; the actuated columns and the damping as the module says).
+
+        dv+/d(q, v, u) = dt [da_dq, da_dv - Minv D, Minv B] + [0, I, 0]
+        dq+/d(q, v, u) = [I, 0, 0] + dt dv+/d(q, v, u)
+
+    Returns (fx [2n, 2n], fu [2n, nu], finite) where finite covers x, u and the
+    Jacobians.
+    """
+    n = da_dq.shape[0]
+    fx = np.empty((2 * n, 2 * n))
+    fu = np.empty((2 * n, act.shape[0]))
+    s = _fill(da_dq, da_dv, da_du, act, damping, dt, fx, fu)
     for i in range(x.shape[0]):
         s += x[i]
     for i in range(u.shape[0]):
@@ -66,29 +92,15 @@ def sie_jacobians(da_dq, da_dv, da_du, dt, x, u):
 
 
 @numba.njit(cache=True)
-def sie_jacobians_along(da_dq, da_dv, da_du, dt, xs, us):
+def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us):
     """Batched ``sie_jacobians`` over [N, n, n] stacks.  Returns (fxs, fus, finite)
     where finite covers xs [N, nx], us [N, nu] and the Jacobians."""
     N, n = da_dq.shape[0], da_dq.shape[1]
     fxs = np.empty((N, 2 * n, 2 * n))
-    fus = np.empty((N, 2 * n, n))
+    fus = np.empty((N, 2 * n, act.shape[0]))
     s = 0.0
     for k in range(N):
-        for i in range(n):
-            for j in range(n):
-                a = dt * da_dq[k, i, j]
-                b = dt * da_dv[k, i, j]
-                c = dt * da_du[k, i, j]
-                if i == j:
-                    b += 1.0
-                fxs[k, n + i, j] = a
-                fxs[k, n + i, n + j] = b
-                fus[k, n + i, j] = c
-                fxs[k, i, j] = dt * a
-                fxs[k, i, n + j] = dt * b
-                fus[k, i, j] = dt * c
-                s += a + b + c
-            fxs[k, i, i] += 1.0
+        s += _fill(da_dq[k], da_dv[k], da_du[k], act, damping, dt, fxs[k], fus[k])
     for k in range(N):
         for i in range(xs.shape[1]):
             s += xs[k, i]
@@ -101,14 +113,15 @@ def sie_jacobians_along(da_dq, da_dv, da_du, dt, xs, us):
 # Knot kernels of the fused trajectory passes (``ArmDynamics.rollout_policy``/``linearize``):
 # one call per knot, after the Pinocchio calls of that knot, on views of Pinocchio's data.
 @numba.njit(cache=True)
-def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lower, upper, dt):
+def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lower, upper, dt, act, damping, taus):
     """Finish knot k and start knot k+1 of a policy rollout.
 
     For k >= 0, with ddq = ABA(q_k, v_k, u_k), g = g(q_k) and (Rt, t) the
     parent joint's placement of the first tracked frame (Rt = R^T): stores
     p[k] = R offset + t (if p has rows) and gs[k] = g (if gs has rows), and
     integrates x_{k+1} = semi-implicit Euler(x_k, ddq).  Then, if k+1 < N,
-    u_{k+1} = clip(us_ff[k+1] + Ks[k+1] (x_{k+1} - xs_ref[k+1]), lower, upper).
+    u_{k+1} = clip(us_ff[k+1] + Ks[k+1] (x_{k+1} - xs_ref[k+1]), lower, upper)
+    and its joint torque taus[k+1] [nv] = B u_{k+1} - D v_{k+1}.
 
     Returns:
         False if x_{k+1} or u_{k+1} is not finite.
@@ -143,6 +156,7 @@ def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lowe
             if not math.isfinite(s):
                 return False
             us[k1, i] = min(max(s, lower[i]), upper[i])
+        joint_torque(act, damping, xs[k1, n:], us[k1], taus[k1])
     return True
 
 
@@ -177,51 +191,20 @@ def frame_jacobian(JT, p, support, out):
 
 
 @numba.njit(cache=True)
-def sie_knot(k, da_dq, da_dv, da_du, fxs, fus, dt):
+def sie_knot(k, da_dq, da_dv, da_du, act, damping, fxs, fus, dt):
     """Knot k of a linearisation that tracks nothing else: fxs[k], fus[k] as
     ``sie_jacobians``, from the ABA derivatives at knot k."""
-    n = da_dq.shape[0]
-    fx = fxs[k]
-    fu = fus[k]
-    for i in range(n):
-        for j in range(n):
-            a = dt * da_dq[i, j]
-            b = dt * da_dv[i, j]
-            c = dt * da_du[i, j]
-            if i == j:
-                b += 1.0
-            fx[n + i, j] = a
-            fx[n + i, n + j] = b
-            fu[n + i, j] = c
-            fx[i, j] = dt * a
-            fx[i, n + j] = dt * b
-            fu[i, j] = dt * c
-        fx[i, i] += 1.0
+    _fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
 
 
 @numba.njit(cache=True)
-def derivative_knot(k, da_dq, da_dv, da_du, dg, JT, p, support, fxs, fus, Jf, dgs, dt):
+def derivative_knot(k, da_dq, da_dv, da_du, act, damping, dg, JT, p, support, fxs, fus, Jf, dgs, dt):
     """Knot k of a linearisation, after computeABADerivatives (and the gravity
     derivatives dg) at knot k: fxs[k], fus[k] as ``sie_jacobians``; the first
     tracked frame's Jacobian Jf[k] at its position p[k] (if Jf has rows);
     dgs[k] = dg (if dgs has rows)."""
     n = da_dq.shape[0]
-    fx = fxs[k]
-    fu = fus[k]
-    for i in range(n):
-        for j in range(n):
-            a = dt * da_dq[i, j]
-            b = dt * da_dv[i, j]
-            c = dt * da_du[i, j]
-            if i == j:
-                b += 1.0
-            fx[n + i, j] = a
-            fx[n + i, n + j] = b
-            fu[n + i, j] = c
-            fx[i, j] = dt * a
-            fx[i, n + j] = dt * b
-            fu[i, j] = dt * c
-        fx[i, i] += 1.0
+    _fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
     if Jf.shape[0] > 0:
         frame_jacobian(JT, p[k], support, Jf[k])
     if dgs.shape[0] > 0:

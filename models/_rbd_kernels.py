@@ -23,6 +23,10 @@ joint's quantities in its own frame, ``liMi`` = parent-to-joint placement):
       a_0 = -gravity, f_i = I_i a_i; tau_i = S_i'f_i, f_parent += liMi · f_i.
     frame positions: oMi = oM_parent · liMi, p_WF = oR_i p_JF + op_i.
 
+The joint torque of a rollout is tau = B u - D v (``models.arm``): the
+actuated joints ``act`` [nu] take u, and every joint's viscous damping D
+[nv] acts on its velocity, so underactuated and damped arms roll out here too.
+
 Joints: 1-dof revolute or prismatic about any axis (what ``models.load_arm``
 builds; continuous joints are loaded as unbounded revolute joints).  A model
 with another joint gives ``RigidBodyArrays.of(model) is None`` and the caller
@@ -348,9 +352,10 @@ def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
 
 @numba.njit(cache=True)
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
-                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G):
+                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
-    under semi-implicit Euler (v+ = v + dt ABA(q, v, u), q+ = q + dt v+) from
+    under semi-implicit Euler (v+ = v + dt ABA(q, v, tau), q+ = q + dt v+,
+    tau = B u - D v: u on the actuated joints act [nu], damping D [nv]) from
     x0, writing xs [N+1, nx], us [N, nu], the frames' positions P [nf, N+1, 3]
     and (with_gravity) G [N, nv] = g(q_k).
 
@@ -379,6 +384,7 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
     oR = np.zeros((nj, 3, 3))
     op = np.zeros((nj, 3))
     qdd = np.zeros(n)
+    tau = np.zeros(n)
     for i in range(nx):
         xs[0, i] = x0[i]
     for k in range(N):
@@ -394,7 +400,11 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
             frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k)
         if with_gravity:
             gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, G[k], A, F)
-        aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, xs[k, n:], us[k], qdd, V, C, Y, PA, U, D, uu, A,
+        for i in range(n):
+            tau[i] = -damping[i] * xs[k, n + i]
+        for j in range(nu):
+            tau[act[j]] += us[k, j]
+        aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, xs[k, n:], tau, qdd, V, C, Y, PA, U, D, uu, A,
             T3)
         s = 0.0
         for i in range(n):
@@ -421,4 +431,5 @@ def _warm() -> None:
     for frames in ((fj, fo), (fj[:0], fo[:0])):
         rollout_policy(*rb, *frames, np.zeros(2 * nv), np.zeros((N, nv)), np.zeros((N + 1, 2 * nv)),
                        np.zeros((N, nv, 2 * nv)), lo, -lo, 0.01, True, np.zeros((N + 1, 2 * nv)), np.zeros((N, nv)),
-                       np.zeros((len(frames[0]), N + 1, 3)), np.zeros((N, nv)))
+                       np.zeros((len(frames[0]), N + 1, 3)), np.zeros((N, nv)), np.arange(nv, dtype=np.int64),
+                       np.zeros(nv))

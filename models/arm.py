@@ -1,11 +1,21 @@
 """Rigid-body dynamics of a fixed-base URDF arm, from Pinocchio.
 
 Notation (shapes in brackets, units in parentheses):
-    q [nq] joint positions (rad or m), v [nv] joint velocities, tau [nv] joint
-    torques (N·m or N), a [nv] joint accelerations.  Full actuation, nu = nv.
+    q [nq] joint positions (rad or m), v [nv] joint velocities, u [nu] actuator
+    torques (N·m or N) on the actuated joints, a [nv] joint accelerations.
 
-    M(q) a + C(q, v) v + g(q) = tau        (manipulator equation)
-    a = ABA(q, v, tau) = M(q)^-1 (tau - C(q, v) v - g(q))
+    M(q) a + C(q, v) v + g(q) = B u - D v          (manipulator equation)
+    a = ABA(q, v, B u - D v)
+
+B = ``actuation_matrix`` [nv, nu] has one unit column per actuated joint
+(``actuated_joints``; default the joints the URDF's ``<transmission>`` elements
+drive, or every joint when it has none), so nu < nv for an underactuated arm
+(Drake's acrobot: the elbow only).  D = diag(``damping``) [nv] is the URDF's
+viscous joint damping ``<dynamics damping>`` (N·m·s/rad), honoured by default,
+as Drake's parser honours it in the plant (``load_arm(joint_damping=False)``
+drops it on both sides, with a ``DampingWarning`` naming the joints).
+Pinocchio's ``aba`` ignores ``model.damping``, so D v is subtracted from the
+torque here, and its derivative -M^-1 D is added to da/dv.
 
 armstack arms have 1-dof joints only (revolute, prismatic; continuous joints are
 unbounded revolute joints), so ``nq == nv`` and ``q ⊕ dq = q + dq``.
@@ -26,7 +36,29 @@ import pinocchio as pin
 from armstack.models import registry
 from armstack.models import urdf as urdf_mod
 from armstack.models._validate import expect_vector
-from armstack.models.errors import LimitError, URDFError, UnknownNameError
+from armstack.models.errors import ActuationError, LimitError, URDFError, UnknownNameError
+
+
+class DampingWarning(UserWarning):
+    """URDF joint damping is dropped (on the model and the plant alike)."""
+
+
+# URDFs shipped with armstack (models/robots/): name -> (file, torque limits of
+# the actuated joints N·m, end-effector frame).  Loaded by name like a curated arm,
+# kept out of ``registry.ARMS`` (they are not arms of the tuned catalogue).
+BUNDLED = {
+    # Drake's examples/acrobot/Acrobot.urdf (BSD-3-Clause, see robots/acrobot/LICENSE.txt):
+    # the elbow alone is actuated (its <transmission>); the file gives no effort
+    # limit, 20 N·m is armstack's choice for the swing-up task.
+    "acrobot": ("acrobot/Acrobot.urdf", (20.0,), "lower_link"),
+    # Drake's examples/pendulum/Pendulum.urdf (same licence): damping 0.1 N·m·s/rad.
+    "pendulum": ("pendulum/Pendulum.urdf", (5.0,), "arm"),
+}
+
+
+def bundled_path(name: str) -> Path:
+    """Path of a URDF armstack ships (``BUNDLED``)."""
+    return Path(__file__).resolve().parent / "robots" / BUNDLED[name][0]
 
 
 class Arm:
@@ -38,8 +70,12 @@ class Arm:
         name: the robot name it was loaded by, or the URDF file's stem.
         urdf_path: the URDF file the arm was loaded from.
         model: the Pinocchio model (locked joints removed).
-        nq, nv, nu: dimensions (nu = nv: full actuation).
+        nq, nv, nu: dimensions (nu <= nv: the actuated joints).
         joint_names: names of the movable joints, in q order.
+        actuated_joints: names of the actuated joints, in q order (u order).
+        actuated_index: [nu] their velocity indices.
+        actuation_matrix: B [nv, nu], tau = B u (one unit column per actuated joint).
+        damping: [nv] viscous joint damping D (N·m·s/rad), tau_damping = -D v.
         locked_joints: joint name -> value of the joints welded at load time (those
             requested and those locked to resolve mimic couplings).
         torque_limits: [nu] symmetric limits |tau_i| <= torque_limits[i] (N·m).
@@ -61,14 +97,24 @@ class Arm:
         torque_limit_source: str,
         ee_frame: str,
         reference_q: np.ndarray,
+        actuated_joints=None,
+        damping=None,
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
         self.model = model
         self.data = model.createData()
         self.nq, self.nv = model.nq, model.nv
-        self.nu = model.nv
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+        self.actuated_joints = _check_actuated(self.joint_names, actuated_joints, name)
+        self.actuated_index = np.array([self.joint_names.index(j) for j in self.actuated_joints], dtype=np.int64)
+        self.nu = len(self.actuated_joints)
+        self.actuation_matrix = np.zeros((self.nv, self.nu))
+        self.actuation_matrix[self.actuated_index, np.arange(self.nu)] = 1.0
+        self.damping = np.zeros(self.nv) if damping is None else np.array(damping, dtype=float).reshape(self.nv)
+        self.fully_actuated = self.nu == self.nv
+        for arr in (self.actuated_index, self.actuation_matrix, self.damping):
+            arr.setflags(write=False)
         self.locked_joints = dict(locked_joints)
         self.torque_limits = np.array(torque_limits, dtype=float)
         self.torque_limits.setflags(write=False)
@@ -99,7 +145,15 @@ class Arm:
 
     # ------------------------------------------------------------------ helpers
     def __repr__(self) -> str:
-        return f"Arm({self.name!r}, nq={self.nq}, nv={self.nv}, ee_frame={self.ee_frame!r})"
+        nu = "" if self.fully_actuated else f", nu={self.nu}"
+        return f"Arm({self.name!r}, nq={self.nq}, nv={self.nv}{nu}, ee_frame={self.ee_frame!r})"
+
+    def joint_torque(self, v, u) -> np.ndarray:
+        """tau [nv] = B u - D v: the actuator torques u [nu] (N·m) on their
+        joints, less the viscous damping at v [nv]."""
+        tau = -self.damping * self._v(v)
+        tau[self.actuated_index] += expect_vector(u, self.nu, "u")
+        return tau
 
     @property
     def frame_names(self) -> list[str]:
@@ -141,27 +195,35 @@ class Arm:
         return np.triu(M) + np.triu(M, 1).T
 
     def bias(self, q, v) -> np.ndarray:
-        """C(q, v) v + g(q) [nv] (RNEA with zero acceleration)."""
+        """C(q, v) v + g(q) [nv] (RNEA with zero acceleration; Drake's bias
+        term plus gravity: the joint damping D v is not in it)."""
         return pin.nonLinearEffects(self.model, self.data, self._q(q), self._v(v)).copy()
 
     def forward_dynamics(self, q, v, tau) -> np.ndarray:
-        """a = ABA(q, v, tau) [nv] (rad/s²)."""
-        return pin.aba(self.model, self.data, self._q(q), self._v(v), self._v(tau, "tau")).copy()
+        """a = ABA(q, v, B tau - D v) [nv] (rad/s²), tau [nu] the actuator
+        torques (N·m; every joint's, for a fully actuated arm)."""
+        q, v = self._q(q), self._v(v)
+        tau = expect_vector(tau, self.nu, "tau")
+        return pin.aba(self.model, self.data, q, v, self.joint_torque(v, tau)).copy()
 
     def inverse_dynamics(self, q, v, a) -> np.ndarray:
-        """tau = RNEA(q, v, a) [nv] (N·m)."""
-        return pin.rnea(self.model, self.data, self._q(q), self._v(v), self._v(a, "a")).copy()
+        """tau [nv] = RNEA(q, v, a) + D v: the joint torques (N·m) that give the
+        accelerations a, damping included (B u = tau for the u that does it,
+        when one exists)."""
+        v = self._v(v)
+        return pin.rnea(self.model, self.data, self._q(q), v, self._v(a, "a")) + self.damping * v
 
     def forward_dynamics_derivatives(self, q, v, tau) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Analytic partial derivatives of ABA.
+        """Analytic partial derivatives of ``forward_dynamics`` (ABA
+        derivatives at the joint torque B tau - D v).
 
         Returns:
-            (da_dq [nv, nv], da_dv [nv, nv], da_dtau [nv, nv] = M(q)^-1).
+            (da_dq [nv, nv], da_dv [nv, nv] = ABA_v - M^-1 D, da_dtau [nv, nu] = M(q)^-1 B).
         """
-        dq, dv, dtau = pin.computeABADerivatives(
-            self.model, self.data, self._q(q), self._v(v), self._v(tau, "tau")
-        )
-        return dq.copy(), dv.copy(), dtau.copy()
+        q, v = self._q(q), self._v(v)
+        tau = expect_vector(tau, self.nu, "tau")
+        dq, dv, Minv = pin.computeABADerivatives(self.model, self.data, q, v, self.joint_torque(v, tau))
+        return dq.copy(), dv - Minv * self.damping, Minv[:, self.actuated_index].copy()
 
     # --------------------------------------------------------------- kinematics
     def frame_position(self, q, frame: str | None = None) -> np.ndarray:
@@ -178,7 +240,7 @@ class Arm:
         J = pin.computeFrameJacobian(
             self.model, self.data, self._q(q), fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
-        return J.copy()
+        return np.array(J, dtype=float).reshape(6, self.nv)  # nv = 1: Pinocchio returns a [6] vector
 
     def gravity_and_derivative(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(g(q) [nv] (N·m), dg/dq [nv, nv]), the analytic derivative
@@ -195,7 +257,37 @@ class Arm:
         J = pin.computeFrameJacobian(self.model, self.data, self._q(q), fid,
                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         p = pin.updateFramePlacement(self.model, self.data, fid).translation
-        return np.array(p, dtype=float), np.array(J[:3], dtype=float)
+        return np.array(p, dtype=float), np.array(J, dtype=float).reshape(6, self.nv)[:3]
+
+    def frames_translations_and_jacobians(self, q, frames, *, data=None) -> tuple[np.ndarray, np.ndarray]:
+        """(p [n, 3] (m), dp/dq [n, 3, nv]) of several ``frames`` (names) at q in
+        one kinematics pass (``computeJointJacobians`` places the joints, each
+        frame's LOCAL_WORLD_ALIGNED Jacobian is then read, not recomputed).
+        ``data``: a Pinocchio data of this model to work in (from
+        ``make_data()``; default the arm's own)."""
+        ids = [self.frame_id(f) for f in frames]
+        data = self.data if data is None else data
+        q = self._q(q)
+        pin.computeJointJacobians(self.model, data, q)
+        pin.updateFramePlacements(self.model, data)
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        P = np.array([data.oMf[i].translation for i in ids], dtype=float).reshape(len(ids), 3)
+        J = np.array([np.asarray(pin.getFrameJacobian(self.model, data, i, lwa)).reshape(6, self.nv)[:3]
+                      for i in ids], dtype=float).reshape(len(ids), 3, self.nv)
+        return P, J
+
+    def frames_translations(self, q, frames, *, data=None) -> np.ndarray:
+        """p [n, 3] (m): world positions of several ``frames`` (names) at q (one
+        forward kinematics pass; ``data`` as in ``frames_translations_and_jacobians``)."""
+        ids = [self.frame_id(f) for f in frames]
+        data = self.data if data is None else data
+        pin.framesForwardKinematics(self.model, data, self._q(q))
+        return np.array([data.oMf[i].translation for i in ids], dtype=float).reshape(len(ids), 3)
+
+    def make_data(self):
+        """A fresh Pinocchio data of this arm's model (scratch space for a user
+        that must not disturb the arm's own)."""
+        return self.model.createData()
 
     def frame_anchor(self, frame: str | None = None) -> tuple[int, np.ndarray, np.ndarray]:
         """Where ``frame`` sits on the kinematic tree, for kernels that place it
@@ -230,7 +322,7 @@ class Arm:
         Raises:
             LimitError: wrong length, negative, zero or NaN.
         """
-        limits = _check_torque_limits(self.model, torque_limits, source, self.urdf_path)
+        limits = _check_torque_limits(self.model, torque_limits, source, self.urdf_path, self.actuated_index)
         return Arm(
             name=self.name,
             urdf_path=self.urdf_path,
@@ -240,6 +332,8 @@ class Arm:
             torque_limit_source=source,
             ee_frame=self.ee_frame,
             reference_q=self.reference_q,
+            actuated_joints=self.actuated_joints,
+            damping=self.damping,
         )
 
     def frame_positions(self, q) -> np.ndarray:
@@ -265,10 +359,50 @@ class Arm:
         return p_WJ, p_WC
 
     def equilibrium(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """The equilibrium at posture q: (x_g [nx] = [q, 0], u_g [nu] = g(q), the
-        gravity torque that holds it, N·m), the operating point of LQR and MPC."""
+        """The equilibrium at posture q: (x_g [nx] = [q, 0], u_g [nu], the
+        actuator torques that hold it, B u_g = g(q), N·m), the operating point
+        of LQR and MPC.  For a fully actuated arm u_g = g(q).
+
+        Raises:
+            ActuationError: g(q) loads an unactuated joint (B u = g(q) has no
+                solution), naming the joints and their torques.
+        """
         q = self._q(q)
-        return np.concatenate((q, np.zeros(self.nv))), self.gravity(q)
+        g = self.gravity(q)
+        rest = np.ones(self.nv, dtype=bool)
+        rest[self.actuated_index] = False
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(g), initial=0.0)))
+        bad = rest & (np.abs(g) > tol)
+        if bad.any():
+            joints = ", ".join(f"{self.joint_names[i]!r} ({g[i]:.4g} N·m)" for i in np.flatnonzero(bad))
+            raise ActuationError(
+                f"{self.name}: q = {np.round(q, 6).tolist()} is no equilibrium: gravity loads the unactuated "
+                f"joints {joints}, which no torque of the actuated joints {list(self.actuated_joints)} can hold "
+                f"(B u = g(q) has no solution)")
+        return np.concatenate((q, np.zeros(self.nv))), g[self.actuated_index].copy()
+
+    def actuated_part(self, tau) -> np.ndarray:
+        """B' tau [nu]: the actuated joints' entries of a joint-space vector tau [nv]."""
+        return self._v(tau, "tau")[self.actuated_index].copy()
+
+
+def _check_actuated(joint_names, actuated, arm_name) -> tuple[str, ...]:
+    """The actuated joints, in q order: every joint for None or "all"."""
+    if actuated is None or (isinstance(actuated, str) and actuated == "all"):
+        return tuple(joint_names)
+    if isinstance(actuated, str):
+        actuated = [actuated]
+    names = [str(n) for n in actuated]
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        raise UnknownNameError(
+            f"actuated_joints: {unknown[0]!r} is not a movable joint of {arm_name!r}; movable joints: "
+            + ", ".join(joint_names))
+    if len(set(names)) != len(names):
+        raise UnknownNameError(f"actuated_joints: {names!r} names a joint twice")
+    if not names:
+        raise UnknownNameError(f"actuated_joints: expected at least one of {', '.join(joint_names)}, got none")
+    return tuple(j for j in joint_names if j in names)
 
 
 def _looks_like_path(s: str) -> bool:
@@ -291,6 +425,8 @@ class _Source:
 def _source(name_or_urdf_path, urdf_override) -> _Source:
     key = str(name_or_urdf_path)
     by_name = not isinstance(name_or_urdf_path, Path)
+    if by_name and key in BUNDLED and urdf_override is None:
+        return _Source(key, bundled_path(key), curated=True)
     spec = registry.ARMS.get(key) if by_name else None
     erd = registry.erd_robots().get(key) if by_name and spec is None else None
     if spec is not None:
@@ -319,6 +455,7 @@ def _source(name_or_urdf_path, urdf_override) -> _Source:
     else:
         raise UnknownNameError(
             f"unknown arm {key!r}; known arms: {', '.join(registry.registered_names())}; "
+            f"shipped with armstack: {', '.join(BUNDLED)}; "
             f"example-robot-data fixed-base robots: {', '.join(registry.erd_fixed_base_names())} "
             "(or pass a path to a .urdf file)"
         )
@@ -343,6 +480,8 @@ def load_arm(
     locked_joints: dict[str, float] | None = None,
     torque_limits=None,
     ee_frame: str | None = None,
+    actuated_joints=None,
+    joint_damping: bool | None = None,
 ) -> Arm:
     """Load an arm by name, or any fixed-base URDF.
 
@@ -357,6 +496,20 @@ def load_arm(
     Mimic couplings are resolved by locking (``models.urdf.mimic_locks``): a
     joint that mimics another is welded with its leader, and the joints so
     locked are listed in ``Arm.locked_joints`` with the requested ones.
+
+    Actuation: the actuated joints are ``actuated_joints``, else the joints the
+    URDF's ``<transmission>`` elements drive (those of the model: locked or
+    absent joints are skipped), else every joint; u [nu] drives them through
+    ``Arm.actuation_matrix``.  The Drake plant gets actuators on those joints only.
+
+    Damping: the URDF's viscous ``<dynamics damping>`` is honoured by default,
+    in the dynamics, their derivatives and the compiled rollouts, as Drake's
+    parser honours it in the plant; ``joint_damping=False`` drops it on both
+    sides and warns (``DampingWarning``) naming the joints; the default is
+    True, except for a curated arm whose ``ArmSpec.joint_damping`` is False
+    (the double pendulum, undamped as the seed's tasks and problem specs
+    are), which is dropped with the same warning.  Dry friction
+    (``<dynamics friction>``) is modelled on neither side.
 
     Inertia is checked at load: a moving link whose inertia no rigid body can
     have (``models.urdf.check_inertials``), a joint whose subtree carries no
@@ -376,9 +529,13 @@ def load_arm(
             overriding the URDF's; default the registry's curated limits, else
             the URDF effort limits.
         ee_frame: end-effector frame; default as above.
+        actuated_joints: names of the actuated joints (any order; u follows q
+            order), or "all"; default the URDF's transmissions, else all.
+        joint_damping: honour the URDF's joint damping, or drop it; default
+            True (the registry's ``joint_damping`` for a curated arm).
 
     Raises:
-        UnknownNameError: unknown arm name, locked joint or frame.
+        UnknownNameError: unknown arm name, locked joint, frame or actuated joint.
         URDFError: missing or malformed file, floating-base robot, a name and a
             URDF that disagree, no movable joint, unsupported joints, a mimic of
             a missing joint, a moving link with a physically invalid inertia, a
@@ -409,16 +566,41 @@ def load_arm(
     urdf_mod.check_inertials(reduced_root, where)
     check_inertia(model, ref, urdf_mod.child_links(reduced_root), where)
 
+    joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+    if actuated_joints is None:
+        driven = [j for j in urdf_mod.transmission_joints(reduced_root) if j in joint_names]
+        actuated_joints = driven or None
+    actuated = _check_actuated(joint_names, actuated_joints, src.name)
+    act_index = np.array([joint_names.index(j) for j in actuated], dtype=np.int64)
+    damping_of = urdf_mod.joint_damping(reduced_root, where)
+    damping = np.array([damping_of.get(j, 0.0) for j in joint_names])
+    why = "joint_damping=False"
+    if joint_damping is None:
+        joint_damping = spec.joint_damping if spec is not None else True
+        why = f"armstack registry ({src.name}: joint_damping=False)"
+    if not joint_damping and damping.any():
+        import warnings
+
+        warnings.warn(f"{src.name}: URDF joint damping dropped ({why}) on the model and the plant: "
+                      + ", ".join(f"{j!r} {damping_of[j]:g} N·m·s/rad" for j in joint_names if j in damping_of),
+                      DampingWarning, stacklevel=2)
+        damping = np.zeros(len(joint_names))
+
     source = "urdf"
+    bundled = BUNDLED.get(src.name) if src.curated and spec is None else None
     if torque_limits is None and spec is not None and spec.torque_limits is not None:
         torque_limits, source = spec.torque_limits, f"armstack registry ({src.name})"
+        if len(torque_limits) == len(joint_names) != len(actuated):  # curated per joint: the actuated ones
+            torque_limits = [torque_limits[i] for i in act_index]
+    elif torque_limits is None and bundled is not None:
+        torque_limits, source = bundled[1], f"armstack bundled ({src.name})"
     elif torque_limits is not None:
         source = "override"
     limits = _check_torque_limits(
-        model, model.effortLimit if torque_limits is None else torque_limits, source, path
+        model, model.effortLimit[act_index] if torque_limits is None else torque_limits, source, path, act_index
     )
 
-    frame = ee_frame or (spec.ee_frame if spec else _default_ee_frame(model))
+    frame = ee_frame or (spec.ee_frame if spec else bundled[2] if bundled else _default_ee_frame(model))
     return Arm(
         name=src.name,
         urdf_path=path,
@@ -428,22 +610,27 @@ def load_arm(
         torque_limit_source=source,
         ee_frame=frame,
         reference_q=ref,
+        actuated_joints=actuated,
+        damping=damping,
     )
 
 
-def _check_torque_limits(model: pin.Model, limits, source: str, path: Path) -> np.ndarray:
+def _check_torque_limits(model: pin.Model, limits, source: str, path: Path, act_index=None) -> np.ndarray:
     names = [model.names[i] for i in range(1, model.njoints)]
+    if act_index is not None:
+        names = [names[i] for i in act_index]
+    nu = len(names)
     try:
-        if np.ndim(limits) == 0:  # one number for every joint
-            arr = np.full(model.nv, float(limits))
+        if np.ndim(limits) == 0:  # one number for every actuated joint
+            arr = np.full(nu, float(limits))
         else:
             arr = np.asarray(limits, dtype=float).reshape(-1) if np.ndim(limits) == 1 else None
     except (TypeError, ValueError):
         arr = None
-    if arr is None or arr.shape != (model.nv,):
+    if arr is None or arr.shape != (nu,):
         got = np.shape(limits) if arr is None else arr.shape
         raise LimitError(
-            f"torque_limits: expected {model.nv} values (one per joint: {', '.join(names)}), got shape {got}"
+            f"torque_limits: expected {nu} values (one per actuated joint: {', '.join(names)}), got shape {got}"
         )
     for i, val in enumerate(arr):
         if np.isnan(val) or val < 0:
@@ -569,7 +756,7 @@ def check_inertia(model: pin.Model, q, child_links: dict[str, str] | None = None
         )
 
 
-__all__ = ["Arm", "check_inertia", "load_arm"]
+__all__ = ["Arm", "BUNDLED", "DampingWarning", "bundled_path", "check_inertia", "load_arm"]
 
 
 def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> Arm:
@@ -579,6 +766,7 @@ def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> A
     torque limits, ee frame and reference posture are kept.
     """
     import hashlib
+    import warnings
 
     from armstack.models.files import atomic_write_text
 
@@ -591,7 +779,11 @@ def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> A
     path = folder / f"{arm.name}_{link}_x{factor:g}_{digest}.urdf"
     if not path.exists():
         atomic_write_text(path, text)
-    variant = load_arm(path, locked_joints=arm.locked_joints, torque_limits=arm.torque_limits, ee_frame=arm.ee_frame)
+    with warnings.catch_warnings():  # the arm's own damping choice was warned about when it was loaded
+        warnings.simplefilter("ignore", DampingWarning)
+        variant = load_arm(path, locked_joints=arm.locked_joints, torque_limits=arm.torque_limits,
+                           ee_frame=arm.ee_frame, actuated_joints=arm.actuated_joints,
+                           joint_damping=bool(arm.damping.any()) or not urdf_mod.joint_damping(root))
     variant.name = f"{arm.name} ({link} x{factor:g})"
     variant.reference_q = arm.reference_q
     return variant

@@ -1,6 +1,9 @@
 """Discrete-time dynamics x+ = f(x, u) and their exact Jacobians.
 
-For an arm, x = [q, v] [nx = nq + nv], u = tau [nu], a = ABA(q, v, u).
+For an arm, x = [q, v] [nx = nq + nv], u [nu] the actuator torques, and
+a = ABA(q, v, B u - D v) with the arm's actuation matrix B [nv, nu] and joint
+damping D (``models.arm``): nu < nv for an underactuated arm, and the
+URDF's damping is in the dynamics, their Jacobians and the compiled rollouts.
 
 semi_implicit_euler (default; Crocoddyl's IntegratedActionModelEuler)::
 
@@ -251,9 +254,50 @@ class DiscreteDynamicsBase:
         return fxs, fus, np.array([self._step(xs[k], us[k]) for k in range(len(us))])
 
 
+# Largest dt·lambda on the negative real axis for which each integrator is
+# stable: semi-implicit Euler v+ = (1 - dt lambda) v on a pure damping mode;
+# classic RK4's stability region reaches -2.785.
+_DAMPING_STABILITY = {"semi_implicit_euler": 2.0, "rk4": 2.785}
+
+
+def damping_rate(arm, q=None) -> tuple[float, np.ndarray]:
+    """(lambda [1/s], eigenvector [nv]): the fastest decay rate of the joint
+    damping, the largest eigenvalue of M(q)^-1 D (q default the reference posture)."""
+    import scipy.linalg
+
+    M = arm.mass_matrix(arm.reference_q if q is None else q)
+    lam, vec = scipy.linalg.eigh(np.diag(arm.damping), M)
+    return float(lam[-1]), vec[:, -1]
+
+
+def check_damping_step(arm, dt: float, integrator: str) -> None:
+    """Warn (``DampingWarning``) when the arm's joint damping makes the
+    explicit step unstable: dt times the fastest damping rate (``damping_rate``,
+    at the reference posture) beyond the integrator's stability limit on the
+    negative real axis.  The warning names the joints of that mode."""
+    import warnings
+
+    from armstack.models.arm import DampingWarning
+
+    lam, vec = damping_rate(arm)
+    limit = _DAMPING_STABILITY[integrator]
+    if dt * lam < limit:
+        return
+    weight = np.abs(vec) * np.sqrt(arm.damping)
+    joints = [arm.joint_names[i] for i in np.argsort(-weight) if weight[i] >= 0.1 * weight.max()]
+    warnings.warn(
+        f"{arm.name}: dt = {dt!r} s is too coarse for its URDF joint damping: the damping of "
+        + ", ".join(f"{j!r} ({arm.damping[arm.joint_names.index(j)]:g} N·m·s/rad)" for j in joints)
+        + f" decays at {lam:.4g} 1/s, and {integrator} is unstable for dt·lambda >= {limit:g} "
+        f"(here {dt * lam:.3g}); use dt < {limit / lam:.3g} s, or load the arm with joint_damping=False "
+        "(on the plant too)", DampingWarning, stacklevel=4)
+
+
 class ArmDynamics(DiscreteDynamicsBase):
-    """The discretised arm: x = [q, v], u = tau, semi-implicit Euler
-    (``integrator="rk4"`` gives an ``ArmDynamicsRK4``).
+    """The discretised arm: x = [q, v], u [nu] the actuator torques (joint
+    torque B u - D v: actuation matrix and URDF damping), semi-implicit Euler
+    (``integrator="rk4"`` gives an ``ArmDynamicsRK4``).  A dt too coarse for
+    the damping (``check_damping_step``) warns with a ``DampingWarning``.
 
     Holds its own Pinocchio ``Data`` (not shared with the ``Arm``), so one
     instance per thread.
@@ -281,6 +325,13 @@ class ArmDynamics(DiscreteDynamicsBase):
         self.nq, self.nv, self.nx, self.nu = arm.nq, n, arm.nq + n, arm.nu
         self.u_lower = -arm.torque_limits
         self.u_upper = arm.torque_limits
+        # tau = B u - D v (``_kernels.joint_torque``); "plain": tau = u.
+        self._act = np.array(arm.actuated_index, dtype=np.int64)
+        self._damping = np.array(arm.damping, dtype=float)
+        self._plain = arm.nu == n and not self._damping.any()
+        self._tau_buf = np.zeros(n)
+        if self._damping.any():
+            check_damping_step(arm, self.dt, self.integrator)
         # Views into the Data fields computeABADerivatives writes; they stay
         # valid for the life of self.data, and are copied before being kept.
         self._da_dq, self._da_dv, self._da_du = self.data.ddq_dq, self.data.ddq_dv, self.data.Minv
@@ -298,6 +349,14 @@ class ArmDynamics(DiscreteDynamicsBase):
         return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
 
     # ---------------------------------------------------- semi-implicit Euler
+    def _tau(self, x, u):
+        """The joint torque [nv] = B u - D v (u itself for a plain arm); a
+        scratch array that the next call overwrites."""
+        if self._plain:
+            return u
+        _kernels.joint_torque(self._act, self._damping, x[self.nq:], u, self._tau_buf)
+        return self._tau_buf
+
     def _fast(self, x, u) -> bool:
         """True when x, u are float64 vectors of the right length (the common
         case; anything else takes the checked path, which converts or raises)."""
@@ -331,8 +390,9 @@ class ArmDynamics(DiscreteDynamicsBase):
         ):
             return super().derivatives(x, u)
         n = self.nq
-        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
-        fx, fu, finite = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+        fx, fu, finite = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                                self.dt, x, u)
         if not finite:
             expect_finite(x, "x")
             expect_finite(u, "u")
@@ -340,15 +400,16 @@ class ArmDynamics(DiscreteDynamicsBase):
 
     def _step_checked(self, x, u):
         n = self.nq
-        return _kernels.sie_update(x, pin.aba(self.model, self.data, x[:n], x[n:], u), self.dt)
+        return _kernels.sie_update(x, pin.aba(self.model, self.data, x[:n], x[n:], self._tau(x, u)), self.dt)
 
     def _step(self, x, u):
         return self._step_checked(x, u)[0]
 
     def _derivatives(self, x, u):
         n = self.nq
-        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
-        fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+        fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                           self.dt, x, u)
         return fx, fu
 
     def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
@@ -379,13 +440,21 @@ class ArmDynamics(DiscreteDynamicsBase):
         A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
-        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], us)):
+        taus = us if self._plain else self._taus(xs, us)
+        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], taus)):
             cabd(model, data, q, v, u)
             A[k] = dq
             B[k] = dv
             C[k] = du
             a[k] = data.ddq
-        return (*_kernels.sie_jacobians_along(A, B, C, self.dt, xs, us), a)
+        return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+
+    def _taus(self, xs, us):
+        """[N, nv] joint torques B u_k - D v_k (N·m) at the knots k < N = len(us)."""
+        N = len(us)
+        taus = -self._damping * xs[:N, self.nq:]
+        taus[:, self._act] += us
+        return taus
 
     def _derivatives_along(self, xs, us):
         fxs, fus, _, _ = self._sie_along(xs, us)
@@ -399,6 +468,9 @@ class ArmDynamics(DiscreteDynamicsBase):
         traj._q = [traj.xs[k, :n] for k in range(N + 1)]
         traj._v = [traj.xs[k, n:] for k in range(N + 1)]
         traj._u = [traj.us[k] for k in range(N)]
+        # Joint torques B u_k - D v_k, written by the rollouts (``policy_knot``).
+        traj._taus = np.zeros((N, self.nv))
+        traj._tau = traj._u if self._plain else [traj._taus[k] for k in range(N)]
         # Each frame is placed from its parent joint's placement oMi (which
         # ABA writes in the WORLD convention, and the ABA derivatives too) and
         # its fixed offset; its Jacobian from the joint Jacobians data.J and
@@ -434,7 +506,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         n = _rbd_kernels.rollout_policy(
             *self._rb, out._frame_joint, out._frame_offset, out.xs[0], us_ff, xs_ref, Ks,
             np.array(lower, dtype=float), np.array(upper, dtype=float), self.dt,
-            out.gravity, out.xs, out.us, out.p, out.g)
+            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping)
         out.finite = n == out.N
         if not out.finite:
             _unfinished(out, n - 1)
@@ -454,9 +526,10 @@ class ArmDynamics(DiscreteDynamicsBase):
         knot, point = _kernels.policy_knot, _kernels.frame_point
         ddq, gq, dt = data.ddq, gdata.g, self.dt
         aba, world, grav = pin.aba, pin.Convention.WORLD, pin.computeGeneralizedGravity
-        qs, vs, uvs, gravity = out._q, out._v, out._u, out.gravity
+        qs, vs, uvs, gravity = out._q, out._v, out._tau, out.gravity
+        act, damping, taus = self._act, self._damping, out._taus
         extra = [(a, out._p_rows[j]) for j, a in enumerate(out._anchors) if j > 0]
-        ok = knot(-1, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt)
+        ok = knot(-1, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt, act, damping, taus)
         k = -1
         for k in range(N):
             if not ok:
@@ -467,7 +540,8 @@ class ArmDynamics(DiscreteDynamicsBase):
                 grav(model, gdata, qs[k])
             for (R, t, o, _), rows in extra:
                 point(R, t, o, rows[k])
-            ok = knot(k, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt)
+            ok = knot(k, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt, act, damping,
+                      taus)
         if not ok and k == N - 1:
             _unfinished(out, k)
         if ok and out.frames:
@@ -485,23 +559,28 @@ class ArmDynamics(DiscreteDynamicsBase):
         N, model, data, gdata = traj.N, self.model, self._tdata, self._gdata
         cabd, ggd = pin.computeABADerivatives, pin.computeGeneralizedGravityDerivatives
         dq, dv, Minv, JT = data.ddq_dq, data.ddq_dv, data.Minv, data.J.T
+        if JT.ndim == 1:  # nv = 1: Pinocchio hands the [6, 1] Jacobian over as a [6] vector (a view still)
+            JT = JT.reshape(1, 6)
         _, _, _, s0, p0, J0 = traj._first
         knot, jac = _kernels.derivative_knot, _kernels.frame_jacobian
-        qs, vs, uvs, gravity = traj._q, traj._v, traj._u, traj.gravity
+        qs, vs, uvs, gravity = traj._q, traj._v, traj._tau, traj.gravity
+        act, damping = self._act, self._damping
+        if not self._plain:  # the joint torques of the current xs, us (however they were written)
+            traj._taus[...] = self._taus(traj.xs, traj.us)
         dg, dgs, dt = traj._dg, traj.dg, self.dt
         extra = [(a[3], traj._p_rows[j], traj._J_rows[j]) for j, a in enumerate(traj._anchors) if j > 0]
         if not (gravity or traj.frames):
             plain, fxs, fus = _kernels.sie_knot, traj.fxs, traj.fus
             for k in range(N):
                 cabd(model, data, qs[k], vs[k], uvs[k])
-                plain(k, dq, dv, Minv, fxs, fus, dt)
+                plain(k, dq, dv, Minv, act, damping, fxs, fus, dt)
         for k in range(N if (gravity or traj.frames) else 0):
             cabd(model, data, qs[k], vs[k], uvs[k])
             if gravity:
                 dg = ggd(model, gdata, qs[k])
             for s, prow, Jrow in extra:
                 jac(JT, prow[k], s, Jrow[k])
-            knot(k, dq, dv, Minv, dg, JT, p0, s0, traj.fxs, traj.fus, J0, dgs, dt)
+            knot(k, dq, dv, Minv, act, damping, dg, JT, p0, s0, traj.fxs, traj.fus, J0, dgs, dt)
         if traj.frames:
             pin.computeJointJacobians(model, data, qs[N])
             for (_, _, _, s), prow, Jrow in zip(traj._anchors, traj._p_rows, traj._J_rows):
@@ -523,8 +602,9 @@ class ArmDynamics(DiscreteDynamicsBase):
         n = self.nq
         if N == 1:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
             x, u = xs[0], us[0]
-            pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
-            fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self.dt, x, u)
+            pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+            fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                               self.dt, x, u)
             return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
         fxs, fus, _, a = self._sie_along(xs, us)
         v_next = xs[:, n:] + self.dt * a  # semi-implicit Euler, as sie_update
@@ -533,18 +613,18 @@ class ArmDynamics(DiscreteDynamicsBase):
     # ------------------------------------------------------ continuous model
     def _F(self, x, u):
         n = self.nq
-        return np.concatenate((x[n:], pin.aba(self.model, self.data, x[:n], x[n:], u)))
+        return np.concatenate((x[n:], pin.aba(self.model, self.data, x[:n], x[n:], self._tau(x, u))))
 
     def _F_derivatives(self, x, u):
         """Continuous Jacobians Fx [nx, nx], Fu [nx, nu] and F(x, u)."""
         n = self.nq
-        dq, dv, du = pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], u)
+        dq, dv, du = pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
         Fx = np.zeros((2 * n, 2 * n))
         Fx[:n, n:] = self._eye
         Fx[n:, :n] = dq
-        Fx[n:, n:] = dv
-        Fu = np.zeros((2 * n, n))
-        Fu[n:] = du
+        Fx[n:, n:] = dv - du * self._damping
+        Fu = np.zeros((2 * n, self.nu))
+        Fu[n:] = du[:, self._act]
         F = np.concatenate((x[n:], self.data.ddq))
         return F, Fx, Fu
 
@@ -610,22 +690,25 @@ def _warm_kernels() -> None:
     pin.computeGeneralizedGravity(model, gdata, q)
     pin.computeABADerivatives(model, data, q, v, u)
     dg = pin.computeGeneralizedGravityDerivatives(model, gdata, q)
+    act, damping = np.arange(n, dtype=np.int64), np.zeros(n)
+    _kernels.joint_torque(act, damping, v, u, np.zeros(n))
     _kernels.sie_update(x, pin.aba(model, data, q, v, u), 0.01)
-    _kernels.sie_jacobians(data.ddq_dq, data.ddq_dv, data.Minv, 0.01, x, u)
+    _kernels.sie_jacobians(data.ddq_dq, data.ddq_dv, data.Minv, act, damping, 0.01, x, u)
     A = np.zeros((N, n, n))
-    _kernels.sie_jacobians_along(A, A, A, 0.01, np.zeros((N, 2 * n)), np.zeros((N, n)))
+    _kernels.sie_jacobians_along(A, A, A, act, damping, 0.01, np.zeros((N, 2 * n)), np.zeros((N, n)))
     X = data.oMi[model.njoints - 1]
     xs, us, Ks = np.zeros((N + 1, 2 * n)), np.zeros((N, n)), np.zeros((N, n, 2 * n))
     p, J, gs, dgs = np.zeros((1, N + 1, 3)), np.zeros((1, N + 1, 3, n)), np.zeros((N, n)), np.zeros((N, n, n))
     support, lo = np.ones(n, dtype=bool), np.full(n, -np.inf)
     for R, pk in ((X.rotation.T, p[0]), (np.eye(3), np.zeros((0, 3)))):
         _kernels.policy_knot(0, data.ddq, gdata.g, R, X.translation, np.zeros(3), xs, us, pk, gs, xs, us, Ks, lo,
-                             -lo, 0.01)
+                             -lo, 0.01, act, damping, np.zeros((N, n)))
         _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
     _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
-    _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), 0.01)
+    _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, np.zeros((N, 2 * n, 2 * n)),
+                      np.zeros((N, 2 * n, n)), 0.01)
     for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):
-        _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, dgk, data.J.T, p[0], support,
+        _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, dgk, data.J.T, p[0], support,
                                  np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), Jk, dgs, 0.01)
 
 

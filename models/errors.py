@@ -68,3 +68,8 @@ class ParameterError(ArmstackError, ValueError):
 
 class SchedulerError(ArmstackError, ConnectionError):
     """A Dask scheduler cannot be reached: a malformed address, a closed port, or no answer in time."""
+
+
+class ActuationError(ArmstackError, ValueError):
+    """A torque the actuated joints cannot produce: a posture whose gravity torque
+    loads an unactuated joint, an actuated-joint name the arm does not have."""

@@ -35,6 +35,9 @@ class ArmSpec:
         reference_q: explicit reference posture [nq] where the SRDF has none.
         locked_joints: joint name -> value (rad or m), removed from the model.
         torque_limits: explicit limits [nu] in N·m overriding the URDF's.
+        joint_damping: whether the URDF's joint damping is part of the arm
+            (True, ``load_arm``'s rule); False drops it on the model and the
+            plant alike, with a ``DampingWarning`` at load naming the joints.
         notes: where the curated numbers come from.
     """
 
@@ -46,6 +49,7 @@ class ArmSpec:
     reference_q: tuple[float, ...] | None = None
     locked_joints: dict[str, float] = field(default_factory=dict)
     torque_limits: tuple[float, ...] | None = None
+    joint_damping: bool = True
     notes: str = ""
 
 
@@ -83,7 +87,12 @@ ARMS: dict[str, ArmSpec] = {
             ee_frame="link_eef",
             srdf="xarm_description/srdf/xarm7.srdf",
             posture="home",
-            notes="URDF effort limits 50/50/30/30/30/20/20 N·m.",
+            # The URDF's damping (10/10/5/5/5/2/2 N·m·s/rad, a simulator's
+            # tuning) is a 1.5e4 1/s mode on the wrist's light links: an
+            # explicit step diverges unless dt < 0.14 ms.  Dropped, on the
+            # model and the plant (a DampingWarning says so at load).
+            joint_damping=False,
+            notes="URDF effort limits 50/50/30/30/30/20/20 N·m. Joint damping dropped, on the model and the plant.",
         ),
         ArmSpec(
             name="z1",
@@ -92,7 +101,12 @@ ARMS: dict[str, ArmSpec] = {
             srdf="z1_description/srdf/z1.srdf",
             posture="arm_up",
             locked_joints={"jointGripper": 0.0},
-            notes="Unitree Z1, gripper locked -> 6 dof; URDF effort limits 30/60/30/30/30/30 N·m.",
+            # The URDF's damping (1-2 N·m·s/rad) is a 1.3e3 1/s mode at the
+            # wrist: an explicit step diverges unless dt < 1.5 ms.  Dropped, on
+            # the model and the plant (a DampingWarning says so at load).
+            joint_damping=False,
+            notes="Unitree Z1, gripper locked -> 6 dof; URDF effort limits 30/60/30/30/30/30 N·m. "
+            "Joint damping dropped, on the model and the plant.",
         ),
         ArmSpec(
             name="double_pendulum",
@@ -104,8 +118,13 @@ ARMS: dict[str, ArmSpec] = {
             # holding torque (0.749 N·m at joint1, q = [pi/2, 0]), so any pose
             # can be held; tasks that must swing set lower limits themselves.
             torque_limits=(2.0, 2.0),
+            # The URDF's damping, 0.05 N·m·s/rad per joint, is a 133 1/s mode on
+            # links this light (dt·lambda > 1 at the tasks' 10 ms) and takes
+            # more energy than the 0.3 N·m swing-up can pump; the seed's
+            # double pendulum, like problems/pendulum_swingup.json, is undamped.
+            joint_damping=False,
             notes="q = 0 is upright, q = [pi, 0] hangs down. Curated torque limits 2 N·m per joint "
-            "(URDF has 0). Joint damping 0.05 in the URDF is not part of the model.",
+            "(URDF has 0). Joint damping 0.05 in the URDF is dropped, on the model and the plant.",
         ),
     )
 }

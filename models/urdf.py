@@ -23,6 +23,12 @@ locking:
 
 The locks are returned to the caller (``models.Arm.locked_joints``), so that
 the Drake plant welds exactly the same joints.
+
+Also read here: the joints ``<transmission>`` elements drive
+(``transmission_joints``: the default actuated joints of ``models.load_arm``)
+and the viscous ``<dynamics damping>`` of each joint (``joint_damping``).  A
+joint whose parent link is an undeclared "world" is attached to the world, as
+Drake reads it (Drake's own Acrobot.urdf does this).
 """
 
 from __future__ import annotations
@@ -88,6 +94,44 @@ def check_arm_urdf(root: ET.Element, source: str) -> None:
             f"{source}: no movable joint; expected at least one joint of type "
             f"{', '.join(MOVABLE_TYPES)}"
         )
+
+
+def transmission_joints(root: ET.Element) -> list[str]:
+    """Names of the joints the robot's ``<transmission>`` elements drive, in
+    file order, without repeats.  Both spellings are read: ``<joint name=.../>``
+    as a child of ``<transmission>`` (ROS ``transmission_interface``, Drake's
+    ``SimpleTransmission``) and the older ``<joint>`` text form."""
+    out: list[str] = []
+    for trans in root.findall("transmission"):
+        for j in trans.findall("joint"):
+            name = (j.get("name") or (j.text or "")).strip()
+            if name and name not in out:
+                out.append(name)
+    return out
+
+
+def joint_damping(root: ET.Element, source: str = "URDF") -> dict[str, float]:
+    """Joint name -> viscous damping ``<dynamics damping="...">`` (N·m·s/rad,
+    or N·s/m for prismatic joints) of every 1-dof joint that gives a nonzero one.
+
+    Raises:
+        URDFError: a damping that is not a finite number >= 0.
+    """
+    out = {}
+    for j in joints(root):
+        dyn = j.find("dynamics")
+        if j.get("type") not in MOVABLE_TYPES or dyn is None or dyn.get("damping") is None:
+            continue
+        try:
+            value = float(dyn.get("damping"))
+        except ValueError:
+            value = float("nan")
+        if not (np.isfinite(value) and value >= 0):
+            raise URDFError(f"{source}: joint {j.get('name')!r}: expected <dynamics damping> a finite number "
+                            f">= 0 (N·m·s/rad), got {dyn.get('damping')!r}")
+        if value != 0.0:
+            out[j.get("name")] = value
+    return out
 
 
 def _origin(joint: ET.Element) -> tuple[np.ndarray, np.ndarray]:
@@ -207,7 +251,8 @@ def mimic_locks(root: ET.Element, locked: dict[str, float] | None = None, refere
 def normalized(root: ET.Element, locked: dict[str, float] | None = None) -> ET.Element:
     """Return a copy of the robot with continuous joints made unbounded revolute
     joints and each joint in ``locked`` welded at its value; ``<mimic>``
-    elements left on fixed joints, or naming a fixed joint, are dropped.
+    elements left on fixed joints, or naming a fixed joint, are dropped; an
+    undeclared parent link named "world" is declared (an empty link: the world).
 
     Args:
         root: the ``<robot>`` element (not modified).
@@ -235,6 +280,12 @@ def normalized(root: ET.Element, locked: dict[str, float] | None = None) -> ET.E
                 lim = ET.SubElement(j, "limit", effort="0", velocity="0")
             lim.set("lower", f"{-UNBOUNDED:g}")
             lim.set("upper", f"{UNBOUNDED:g}")
+    # A parent link the file never declares, named "world", is the world (as
+    # Drake reads it: Acrobot.urdf welds its base to an undeclared "world").
+    declared = {el.get("name") for el in root.findall("link")}
+    parents = {j.find("parent").get("link") for j in joints(root) if j.find("parent") is not None}
+    if "world" in parents and "world" not in declared:
+        root.insert(0, ET.Element("link", name="world"))
     fixed = {j.get("name") for j in joints(root) if j.get("type") not in MOVABLE_TYPES}
     for j in joints(root):
         for m in j.findall("mimic"):

@@ -21,6 +21,7 @@ markdown table to --md, all numbers to --json and bar charts to --plot.
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,6 +44,7 @@ from armstack.systems.scenario import PlantScenario
 
 DT_PLAN = ARM.mpc_dt  # s: step of the iLQR plans and the MPC (100 Hz)
 README = Path(__file__).resolve().parents[1] / "README.md"
+DOCS = README.parent / "docs"
 README_BEGIN, README_END = "<!-- compare.py --readme: begin -->", "<!-- compare.py --readme: end -->"
 TASKS = ("hold_pulse", "joint_reach", "ee_reach", "sine_tracking", "pendulum")
 
@@ -209,8 +211,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--seed", type=cli.seed, default=0, help="seed of the joint-reach goal")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--readme", action="store_true",
-                        help="regenerate the README's tables (between its markers) and docs/compare.png at the "
-                             "committed options: every task, ur5, seed 0, the default --ee-offset")
+                        help="regenerate the README's tables (between its markers), docs/compare.png and "
+                             "docs/compare.json (the numbers the tables show) at the committed options: every "
+                             "task, ur5, seed 0, the default --ee-offset")
     args = parser.parse_args(argv)
     known = TASKS
     if args.readme:
@@ -218,7 +221,12 @@ def main(argv=None) -> dict:
                 or tuple(args.ee_offset) != (-0.2, 0.2, 0.2)):
             parser.error("--readme regenerates the committed tables: expected the default --tasks, --robot, "
                          "--seed and --ee-offset")
-        args.plot = "docs/compare.png"
+        given = [f"--{k}" for k in ("md", "plot", "json") if getattr(args, k) != "auto"]
+        if given:
+            parser.error(f"--readme writes docs/compare.png and docs/compare.json; {', '.join(given)} cannot be "
+                         "given with it")
+        args.plot, args.json = os.path.relpath(DOCS / "compare.png"), os.path.relpath(DOCS / "compare.json")
+        args.md = ""
     for t in args.tasks:
         if t not in known:
             parser.error(f"unknown task {t!r}; expected some of {', '.join(known)}")

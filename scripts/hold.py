@@ -76,7 +76,8 @@ def main(argv=None) -> dict:
                                    (f"PD + g(q), {args.payload:g} kg payload", pd(), loaded),
                                    (f"PID + g(q), {args.payload:g} kg payload", pid, loaded)]:
         runs[label], _ = run_loop(arm, block, x0=x0, reference=x_ref, duration=args.duration, scenario=scenario,
-                                  html=outputs.get("html") if scenario is pulsed else None)
+                                  html=outputs.get("html") if scenario is pulsed else None,
+                                  goal=arm.frame_position(q_goal))
     for label, tr in runs.items():
         m = trace_metrics(tr, arm)
         after = tr.t >= args.pulse_start + args.pulse_duration

@@ -3,19 +3,23 @@
     iLQR (plans once) -> MPC (100 Hz, tracks the plan, outputs a desired state
     and a feedforward torque) -> joint PD (1 kHz, closes the loop) -> plant
 
+The PD's desired state is the MPC's predicted state at the current time
+(the first two knots of its last prediction, interpolated over the sample:
+``MPCController``), its feedforward the MPC's torque, held over the sample.
 The task is an end-effector reach (default UR5, --ee-offset from the start).
 The same plan is also run with the MPC driving the plant directly, for
 comparison.  Writes the layered run's replay to --html, a plot to --plot and
-metrics (end-effector error, tracking error, torque use, compute time per
-step of each layer, OSQP iterations per MPC step) to --json.
+metrics (end-effector error, tracking error, torque use, torque ripple,
+compute time per step of each layer, OSQP iterations per MPC step) to --json.
 
 Both MPCs run OSQP at a fixed step size rho (``TRACKER_OSQP``).  With OSQP's
 adaptive rho, carried from step to step (``--adaptive-rho``), the layered
-stack needed about five times the iterations of the MPC alone: the PD tracks
-the MPC's one-sample-ahead state from the start of each sample, so the next
-measured state lies ~15x farther from the MPC's prediction; re-estimated on
-such warm starts, rho drifts to ~1.3e-3, where a step takes 400-600
-iterations, and OSQP adapts it again only when its estimate is off by 5x.
+MPC needs more iterations than the MPC alone (median 175 vs 100 on the
+default reach): the measured state at each sample lies farther from the
+MPC's prediction (1.4x, median), and on such warm starts rho drifts to
+~2e-3 (8e-3 alone), and OSQP adapts it again only when its estimate is off
+by 5x.  (With the PD chasing a setpoint held one sample ahead the state lay
+~15x farther off, rho drifted to ~1.3e-3 and a step took 400-600 iterations.)
 """
 
 from __future__ import annotations
@@ -37,6 +41,23 @@ from armstack.systems.diagram import build_closed_loop, simulate
 # first steps of a run (6e-3 to 8e-3 for these weights on UR5, Panda and
 # Kinova), held fixed.
 TRACKER_OSQP = {"rho": 6e-3, "adaptive_rho": False}
+LOG_PERIOD = 0.001  # s: the PD's period, so the logs see every torque it applies
+
+
+def torque_ripple(u, limits, window: int) -> float:
+    """RMS of the torque's deviation from its moving mean over ``window``
+    samples (one MPC period), relative to the limits: the torque that varies
+    faster than the MPC's rate.
+
+    Args:
+        u: [T, nu] torques (N·m) at a fixed logging step.
+        limits: [nu] torque limits (N·m).
+        window: samples in one MPC period (>= 1).
+    """
+    kernel = np.ones(window) / window
+    mean = np.column_stack([np.convolve(u[:, j], kernel, mode="valid") for j in range(u.shape[1])])
+    centre = u[window // 2 : window // 2 + len(mean)]
+    return float(np.sqrt(np.mean(((centre - mean) / limits) ** 2)))
 
 
 def main(argv=None) -> dict:
@@ -53,6 +74,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--adaptive-rho", action="store_true",
                         help="OSQP's adaptive rho, carried from step to step (the MPC's default), "
                              "instead of TRACKER_OSQP's fixed rho")
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+                        help="the MPCs' QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     args = parser.parse_args(argv)
     arm = load_arm_or_exit(parser, args.robot)
     outputs = task_outputs(parser, args, variant="ilqr_mpc_pd")
@@ -64,25 +87,28 @@ def main(argv=None) -> dict:
 
     def mpc_block():  # one block per diagram
         return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.MOTION, N=args.horizon,
-                                     osqp_settings=None if args.adaptive_rho else TRACKER_OSQP)
+                                     osqp_settings=None if args.adaptive_rho else TRACKER_OSQP,
+                                     backend=args.mpc_backend)
 
     kp, _, kd = gains_for_bandwidth(arm, omega=args.pd_omega)
     duration = problem.N * dt + args.hold
     layers = {}
     meshcat = None
     if "html" in outputs:
-        from armstack.systems.replay import frame_camera, make_meshcat
+        from armstack.systems.replay import add_goal_marker, camera_pose, frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)
+        p_WC, p_WT = camera_pose(arm)  # the end-effector goal the plan reaches for, sized to the view
+        add_goal_marker(meshcat, target, radius=0.03 * float(np.linalg.norm(p_WC - p_WT)))
     outer = mpc_block()
     inner = PIDController(PID(arm.nv, 0.001, kp=kp, kd=kd, u_max=arm.torque_limits), feedforward=True, name="joint_pd")
-    loop = build_closed_loop(arm, inner, outer=outer, meshcat=meshcat, log_period=0.001)
+    loop = build_closed_loop(arm, inner, outer=outer, meshcat=meshcat, log_period=LOG_PERIOD)
     layers["iLQR -> MPC 100 Hz -> PD 1 kHz"] = (simulate(loop, x0=problem.x0, duration=duration,
                                                           html=outputs.get("html")), {"mpc": outer, "pd": inner})
     direct = mpc_block()
     layers["iLQR -> MPC 100 Hz (direct torque)"] = (
-        simulate(build_closed_loop(arm, direct, log_period=0.001), x0=problem.x0, duration=duration), {"mpc": direct})
+        simulate(build_closed_loop(arm, direct, log_period=LOG_PERIOD), x0=problem.x0, duration=duration), {"mpc": direct})
 
     results, traces = {}, {}
     for label, (tr, blocks) in layers.items():
@@ -92,6 +118,7 @@ def main(argv=None) -> dict:
             "ee_error_m": float(np.linalg.norm(arm.frame_position(tr.x[-1, : arm.nq]) - target)),
             "tracking_rms_rad": float(np.sqrt(np.mean((tr.x[:, : arm.nq] - plan_q) ** 2))),
             "max_u_over_limit": float(np.max(np.abs(tr.u_cmd) / tr.torque_limits)),
+            "torque_ripple_over_limit": torque_ripple(tr.u_cmd, tr.torque_limits, int(round(dt / LOG_PERIOD))),
             "compute_ms_per_step": {
                 name: {"median": 1e3 * float(np.median(times)), "p99": 1e3 * float(np.percentile(times, 99)),
                        "steps": len(times)}
@@ -105,19 +132,20 @@ def main(argv=None) -> dict:
     summary = {"task": "layered", "robot": arm.name, "ee_target_m": target,
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
                         "wall_time_s": plan.wall_time_s},
-               "runs": results, "outputs": outputs,
+               "runs": results, "outputs": outputs, "mpc_backend": args.mpc_backend,
                "mpc_osqp": {"settings": "adaptive rho" if args.adaptive_rho else TRACKER_OSQP,
                             "iterations_median_layered": layered, "iterations_median_mpc_alone": alone,
                             "layered_over_alone": layered / alone}}
-    title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone\ndashed: iLQR plan"
+    title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone: tracking error against the iLQR plan"
     lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
-             f"max |u|/limit {r['max_u_over_limit']:.2f}" for label, r in results.items()]
+             f"max |u|/limit {r['max_u_over_limit']:.2f}, ripple {r['torque_ripple_over_limit']:.1e}"
+             for label, r in results.items()]
     lines.append(f"OSQP iterations per MPC step (median): layered {layered:.0f}, MPC alone {alone:.0f} "
                  f"({layered / alone:.2f}x)")
     reached = all(r["ee_error_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0 + 1e-9 for r in results.values())
     criterion = "both runs: end effector within 5 mm of the target, |u| <= limit throughout"
     return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(
-        path, traces, joint_names=arm.joint_names, title=title))
+        path, traces, joint_names=arm.joint_names, title=title, positions="error"))
 
 
 if __name__ == "__main__":

@@ -60,6 +60,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
                         help="with --planner none: pd, joint-space PD + gravity; mpc, MPC vs clipped LQR")
     parser.add_argument("--horizon", type=cli.int_range(1), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+                        help="mpc: QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
@@ -80,7 +82,8 @@ def main(argv=None) -> dict:
     x0 = np.concatenate((q0, np.zeros(arm.nv)))
     x_goal = np.concatenate((q_goal, np.zeros(arm.nv)))
     pd = catalogue.pid_block(arm, q_goal, omega=args.omega, zeta=args.zeta, period=args.period)
-    trace, _ = run_loop(arm, pd, x0=x0, reference=x_goal, duration=args.duration, html=outputs.get("html"))
+    trace, _ = run_loop(arm, pd, x0=x0, reference=x_goal, duration=args.duration, html=outputs.get("html"),
+                        goal=arm.frame_position(q_goal))
     m = trace_metrics(trace, arm, band=args.band, q0=q0)
     summary = {
         "task": "reach",
@@ -111,14 +114,16 @@ def mpc_reach(arm, args, outputs) -> dict:
     q_goal = np.clip(q0 + args.offset * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
     x0 = np.r_[q0, np.zeros(arm.nv)]
     x_goal, _ = arm.equilibrium(q_goal)
-    tuning = replace(catalogue.ARM, lqr_dt=DT, mpc_dt=DT, mpc_horizon=args.horizon)  # both at 100 Hz
+    tuning = replace(catalogue.ARM, lqr_dt=DT, mpc_dt=DT, mpc_horizon=args.horizon,  # both at 100 Hz
+                     mpc_backend=args.mpc_backend)
     mpc, lqr = (e.block for e in catalogue.blocks_for(arm, x_goal, tuning, names=("MPC", "LQR")).values())
     unclipped = float(np.max(np.abs(lqr.stabiliser.control(x0, clip=False)) / lqr.stabiliser.u_upper))
     blocks = {"MPC (OSQP, hard torque bounds)": mpc, "clipped LQR": lqr}
     runs, results = {}, {}
     for label, block in blocks.items():
         trace, _ = run_loop(arm, block, x0=x0, duration=args.duration,
-                            html=outputs.get("html") if label.startswith("MPC") else None)
+                            html=outputs.get("html") if label.startswith("MPC") else None,
+                            goal=arm.frame_position(q_goal))
         trace = replace(trace, x_ref=np.tile(x_goal, (len(trace.t), 1)))
         runs[label] = trace
         results[label] = trace_metrics(trace, arm, band=args.band, q0=q0)
@@ -130,7 +135,7 @@ def mpc_reach(arm, args, outputs) -> dict:
                 fallback_steps=int(np.sum(diag["fallback"])),
                 bound_active_fraction=float(np.mean(diag["bound_active"])))
     summary = {"task": "reach", "controller": "mpc vs clipped lqr", "robot": arm.name, "seed": args.seed,
-               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": DT,
+               "q0": q0, "q_goal": q_goal, "horizon": args.horizon, "dt": DT, "mpc_backend": mpc.mpc.backend,
                "unclipped_lqr_max_u_over_limit_at_start": unclipped, "runs": results, "outputs": outputs}
     lines = [f"{arm.name}: unconstrained LQR would command {unclipped:.1f}x the torque limit at the start"]
     lines += [f"{label:32s} settling {m['settling_time_s']:.3f} s, overshoot {m['overshoot_percent']:.1f} %, "
@@ -156,7 +161,8 @@ def ilqr_reach(arm, args, outputs) -> dict:
     plan = solve(problem)
     tracker = catalogue.tvlqr_tracker(dyn, plan.xs, plan.us, catalogue.Weights(q=1e3, v=10.0, r=1e-2))
     hold = 0.5
-    trace, _ = run_loop(arm, tracker, x0=problem.x0, duration=N * dt + hold, html=outputs.get("html"))
+    trace, _ = run_loop(arm, tracker, x0=problem.x0, duration=N * dt + hold, html=outputs.get("html"),
+                        goal=target)
     p_final = arm.frame_position(trace.x[-1, : arm.nq])
     trace = with_plan_reference(trace, plan.xs, dt)  # the plan as the reference of plot and metrics
     m = trace_metrics(trace, arm, band=args.band, q0=q0)

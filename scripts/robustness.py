@@ -15,11 +15,17 @@ The runs go to a Dask distributed cluster: an embedded local one by default
 Writes a table (markdown --md, JSON --json) of success rate, worst error,
 torque-limit violations at the plant and the fault level at which each
 controller starts failing, and a plot of success vs fault level (--plot).
+--readme regenerates the README's robustness table (between its markers),
+docs/robustness.png and docs/robustness.json (every run, with its spec) at
+the committed options (every option at its default; --workers, --serial and
+--scheduler only change where the runs go, not their results).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +33,25 @@ from armstack.experiments import cli
 from armstack.experiments.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
 from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
 from armstack.models.errors import SchedulerError
+from armstack.models.files import atomic_write_text
+
+ROOT = Path(__file__).resolve().parents[1]
+README, DOCS = ROOT / "README.md", ROOT / "docs"
+README_BEGIN, README_END = "<!-- robustness.py --readme: begin -->", "<!-- robustness.py --readme: end -->"
+#: Options that say where the runs go, not what they compute.
+PLACEMENT = ("scheduler", "scheduler_timeout", "workers", "serial", "no_progress", "md", "json", "plot", "readme")
+
+
+def readme_text(text: str) -> str:
+    """The table between the README's robustness markers."""
+    return text[text.index(README_BEGIN) + len(README_BEGIN) : text.index(README_END)].strip()
+
+
+def update_readme(table: str, path=README) -> None:
+    """Replace the table between the README's robustness markers by ``table``."""
+    text = Path(path).read_text()
+    i, j = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    atomic_write_text(path, text[:i] + "\n" + table.strip() + "\n" + text[j:])
 
 
 def summarise(results, levels):
@@ -77,14 +102,29 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=cli.positive_float(), default=2.0,
                         help="simulated seconds per run")
     parser.add_argument("--seed", type=cli.seed, default=0, help="base seed of the runs")
-    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: embedded local cluster)")
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address; none: an embedded local cluster")
     parser.add_argument("--scheduler-timeout", type=cli.positive_float(), default=5.0,
                         help="seconds to wait for --scheduler to answer")
     parser.add_argument("--workers", type=cli.int_range(1), default=2, help="local cluster worker processes")
     parser.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     add_output_arguments(parser, ("md", "json", "plot"))
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--readme", action="store_true",
+                        help="regenerate the README's robustness table, docs/robustness.png and docs/robustness.json "
+                             "at the committed options")
     args = parser.parse_args(argv)
+    if args.readme:
+        defaults = vars(parser.parse_args([]))
+        changed = [k for k, v in vars(args).items() if k not in PLACEMENT and v != defaults[k]]
+        if changed:
+            parser.error("--readme regenerates the committed table: expected the defaults of "
+                         + ", ".join("--" + k.replace("_", "-") for k in changed))
+        given = [f"--{k}" for k in ("md", "plot", "json") if getattr(args, k) != "auto"]
+        if given:
+            parser.error(f"--readme writes docs/robustness.png and docs/robustness.json; {', '.join(given)} "
+                         "cannot be given with it")
+        args.md, args.plot = "", os.path.relpath(DOCS / "robustness.png")
+        args.json = os.path.relpath(DOCS / "robustness.json")
     outputs = task_outputs(parser, args, variant="campaign")
     levels = sorted(set(args.levels))
     specs = campaign_specs(args.tasks, args.controllers, levels, args.runs, args.seed, args.duration)
@@ -99,6 +139,9 @@ def main(argv=None) -> dict:
     failed = [key for key, s in summary.items() if s["success_by_level"][lowest] != 1.0]
     criterion = (f"every controller succeeds in every run at the lowest fault level ({lowest}); higher levels "
                  "are measured, not required" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    if args.readme:
+        update_readme(table)
+        print(f"wrote README robustness table: {README}")
     finish_task(outputs, {"task": "robustness", "levels": levels, "summary": summary, "runs": results},
                 reached=not failed, criterion=criterion, lines=[table],
                 table="# Robustness campaign\n\n" + table, plot=lambda path: _plot(path, summary, levels))
@@ -126,7 +169,7 @@ def _plot(path, summary, levels):
             ax.plot(levels, ys, color=c, ls=ls, marker=mk, ms=6, label=s["controller"])
         ax.set_title(task)
         ax.set_xlabel("fault level")
-        ax.set_ylabel("success rate (lines offset slightly to stay apart)")
+        ax.set_ylabel("success rate (lines offset to stay apart)")
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
         ax.legend()

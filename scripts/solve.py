@@ -1,16 +1,22 @@
 """Solve a problem spec (the format of problems/README.md) and report.
 
-    python scripts/solve.py SPEC [--solver ilqr] [--json] [--save out/sol.npz]
+    python scripts/solve.py SPEC [--solver ilqr] [--json] [--goal-tol 1e-2] [--save out/sol.npz]
 
-Prints one JSON object with --json: solver, converged, iterations, cost,
-wall_time_s (the solve alone), compile_s (numba compilation in this process:
-0 when the kernels came from the on-disk cache that ``make install`` fills),
-process_s (the whole process so far, imports included), max_abs_u_over_limit,
-goal_error (and reason, horizon, finite_trajectory, the problem name);
-otherwise a one-line summary.  A non-finite number is written as null.  Exit
-status: 0 when the solve produced a finite trajectory (converged or not), 1
-when it did not (a diverged rollout: converged false, goal_error null, and
-the reason), 2 for a usage error.
+Prints one JSON object with --json: solver, converged (the solver stopped at
+a stationary point), iterations, cost, wall_time_s (the solve alone),
+compile_s (numba compilation in this process: 0 when the kernels came from
+the on-disk cache that ``make install`` fills), process_s (the whole process
+so far, imports included), max_u_over_limit (max over k, i of |u_i| /
+limit_i on the sign's side, the ratio every task reports: <= 1 within the
+bounds), goal_error (the spec's goal measure: m for an end-effector goal,
+the state norm for a state goal), reached (the task succeeded: a finite
+trajectory with goal_error <= --goal-tol and max_u_over_limit <= 1) and
+criterion (that test in words), and reason, horizon, finite_trajectory, the
+problem name; otherwise a one-line summary.  A non-finite number is written
+as null.  Exit status: 0 when the solve produced a finite trajectory
+(converged or not, reached or not: read ``reached``), 1 when it did not (a
+diverged rollout: converged and reached false, goal_error null, and the
+reason), 2 for a usage error.
 """
 
 from __future__ import annotations
@@ -37,18 +43,22 @@ from armstack.stack.problem import load_problem  # noqa: E402
 from armstack.experiments import cli  # noqa: E402  (no Drake: a solve does not need it)
 
 SOLVERS = ("ilqr",)
+GOAL_TOL = 1e-2  # m or state norm: the default goal tolerance of ``reached``
 DEFAULT_SPEC = spec_path("pendulum_swingup")
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("spec", nargs="?", default=str(DEFAULT_SPEC),
-                        help=f"problem spec JSON file (default {DEFAULT_SPEC.name} of the shipped problems/)")
-    parser.add_argument("--solver", default="ilqr", choices=SOLVERS, help="solver (default ilqr)")
+                        help=f"problem spec JSON file ({DEFAULT_SPEC.name} is one of the shipped problems/)")
+    parser.add_argument("--solver", default="ilqr", choices=SOLVERS, help="solver")
+    parser.add_argument("--goal-tol", type=cli.positive_float(), default=GOAL_TOL,
+                        help="reached when goal_error <= this (m for an end-effector goal, state norm for a "
+                             "state goal) and max_u_over_limit <= 1")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--maxiter", type=cli.int_range(1), default=None,
                         help="override solver_settings.maxiter")
-    parser.add_argument("--save", default="", help="write xs, us, Ks to this .npz")
+    parser.add_argument("--save", default="", help="write xs, us, Ks to this .npz ('' for none)")
     parser.add_argument("--progress", action="store_true", help="progress bar over iterations")
     args = parser.parse_args(argv)
     try:
@@ -79,7 +89,7 @@ def main(argv=None) -> dict:
             failure = f"the solver failed: {type(exc).__name__}: {exc}"
     if args.progress:
         bar.close()
-    report = _report(args.solver, problem, result, failure)
+    report = _report(args.solver, problem, result, failure, goal_tol=args.goal_tol)
     if args.save and result is not None:
         from armstack.models.files import atomic_write
 
@@ -92,7 +102,9 @@ def main(argv=None) -> dict:
         compiled = f" (+ {report['compile_s']:.1f} s compiling numba kernels)" if report["compile_s"] > 0 else ""
         print(f"{problem.name}: {args.solver} {'converged' if report['converged'] else 'did not converge'} "
               f"({report['reason']}) in {report['iterations']} iterations, cost {_num(report['cost'], '.6f')}, "
-              f"goal error {_num(report['goal_error'], '.3g')}, {report['wall_time_s']:.2f} s{compiled}")
+              f"goal error {_num(report['goal_error'], '.3g')}, max |u|/limit {_num(report['max_u_over_limit'], '.2f')}, "
+              f"{report['wall_time_s']:.2f} s{compiled}; goal {'reached' if report['reached'] else 'missed'}: "
+              f"{report['criterion']}")
     return report
 
 
@@ -120,9 +132,11 @@ def _json_value(v):
     return v
 
 
-def _report(solver: str, problem, result, failure: str | None) -> dict:
+def _report(solver: str, problem, result, failure: str | None, *, goal_tol: float = GOAL_TOL) -> dict:
     """The result of one solve.  Without a finite trajectory (a diverged
-    rollout, or ``failure``) it is converged false, goal_error nan and a reason."""
+    rollout, or ``failure``) it is converged and reached false, goal_error
+    nan and a reason.  ``reached``: goal_error <= goal_tol and
+    max_u_over_limit <= 1 (the ratio; nan counts as missed)."""
     finite = result is not None and bool(np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)))
     if result is None:
         reason = failure
@@ -130,7 +144,7 @@ def _report(solver: str, problem, result, failure: str | None) -> dict:
         reason = f"no finite trajectory: {result.reason}"
     else:
         reason = result.reason
-    return {
+    report = {
         "solver": solver,
         "problem": problem.name,
         "horizon": problem.N,
@@ -140,9 +154,14 @@ def _report(solver: str, problem, result, failure: str | None) -> dict:
         "iterations": 0 if result is None else result.iterations,
         "cost": result.cost if finite else float("nan"),
         "wall_time_s": 0.0 if result is None else result.wall_time_s,
-        "max_abs_u_over_limit": problem.max_abs_u_over_limit(result.us) if result is not None else float("nan"),
+        "max_u_over_limit": problem.max_u_over_limit(result.us) if result is not None else float("nan"),
         "goal_error": problem.goal_error(result.xs) if finite else float("nan"),
     }
+    ratio, err = report["max_u_over_limit"], report["goal_error"]
+    report["reached"] = bool(finite and np.isfinite(err) and err <= goal_tol
+                             and np.isfinite(ratio) and ratio <= 1.0 + 1e-9)
+    report["criterion"] = f"goal_error <= {goal_tol:g} and max |u|/limit <= 1"
+    return report
 
 
 def _num(value, fmt: str) -> str:

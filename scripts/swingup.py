@@ -37,8 +37,9 @@ from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
-from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
-from armstack.experiments.tasks import run_loop
+from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finish_task, save_figure, task_outputs,
+                                         torque_ok, zoom_window)
+from armstack.experiments.tasks import link_tip, run_loop
 from armstack.stack.ilqr import solve
 from armstack.stack.problem import swingup_problem
 from armstack.systems.controllers import TrackingController
@@ -94,6 +95,8 @@ def main(argv=None) -> dict:
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
     parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
                         help="mpc tracker horizon (steps)")
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+                        help="mpc tracker QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args, variant=("double_pendulum", args.tracker))
@@ -120,14 +123,16 @@ def main(argv=None) -> dict:
 
     def tracker():
         if args.tracker == "mpc":
-            return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.UPRIGHT, N=args.mpc_horizon)
+            return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.UPRIGHT, N=args.mpc_horizon,
+                                         backend=args.mpc_backend)
         return TrackingController(policy, catch=catch, catch_level=50.0)
 
     name = "MPC tracking" if args.tracker == "mpc" else "TVLQR + LQR catch"
     runs, results = {}, {}
     t0 = time.perf_counter()
     runs[f"feedback ({name})"], loop = run_loop(arm, tracker(), x0=x0, duration=duration, html=outputs.get("html"),
-                                                progress=not args.no_progress)
+                                                progress=not args.no_progress,
+                                                goal=link_tip(arm, np.zeros(arm.nq)))  # upright
     mismatched = PlantScenario(plant_arm=heavy)
     # The open-loop run stops at the plan's end and is judged there: past it
     # there is no plan to apply (holding its last torque would only spin the
@@ -146,6 +151,7 @@ def main(argv=None) -> dict:
         "task": "swingup",
         "robot": arm.name,
         "tracker": args.tracker,
+        "mpc_backend": args.mpc_backend if args.tracker == "mpc" else None,
         "torque_limits_Nm": arm.torque_limits,
         "static_holding_torque_joint1_Nm": float(abs(arm.gravity([np.pi / 2, 0.0])[0])),
         "plan": {
@@ -183,36 +189,53 @@ def main(argv=None) -> dict:
 
 
 def _plot(path, plan, runs, dt, T):
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, len(runs), figsize=(5.5 * len(runs), 9), squeeze=False)
-    costs = [h["cost"] for h in plan.history]
+    fig, axes = plt.subplots(3, len(runs), figsize=(5.5 * len(runs), 9.5), squeeze=False)
+    costs = np.array([h["cost"] for h in plan.history])
+    # The time axis ends where the last run's action does (plus a margin), not
+    # after seconds of holding still; the hold is summarised in the titles.
+    zoom = zoom_window(runs, share=0.9)
     for col, (label, tr) in enumerate(runs.items()):
         ax_c, ax_q, ax_u = axes[:, col]
         if col == 0:
-            ax_c.semilogy(costs)
+            ax_c.plot(costs, color="tab:blue", marker="o", ms=3, markevery=max(1, len(costs) // 15))
+            finite = costs[np.isfinite(costs) & (costs > 0)]
+            if len(finite) and finite.max() / finite.min() >= 10:  # log only across a decade or more
+                ax_c.set_yscale("log")
             ax_c.set_xlabel("iLQR iteration")
             ax_c.set_ylabel("cost")
-            ax_c.set_title(f"plan: {plan.iterations} iterations, cost {plan.cost:.3f}")
+            ax_c.set_title(f"plan: {plan.iterations} iterations, cost {plan.cost:.4g}", fontsize=10)
+            ax_c.grid(alpha=0.3)
         else:
             ax_c.axis("off")
-        for i in range(2):
-            ax_q.plot(tr.t, tr.x[:, i], label=f"q{i + 1}")
-            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], label=f"u{i + 1}")
+        every = max(1, len(tr.t) // 15)
+        for i, style in enumerate(JOINT_STYLES[:2]):
+            ax_q.plot(tr.t, tr.x[:, i], label=f"q{i + 1}", ms=4, markevery=every, **style)
+            ax_u.plot(tr.t, tr.u_cmd[:, i] / tr.torque_limits[i], label=f"u{i + 1}", ms=4, markevery=every, **style)
         t_plan = np.arange(len(plan.xs)) * dt
-        ax_q.plot(t_plan, plan.xs[:, 0], "k--", lw=0.8, label="plan")
-        ax_q.plot(t_plan, plan.xs[:, 1], "k--", lw=0.8)
-        ax_q.axvline(T, color="grey", lw=0.6)
-        ax_q.set_title(label)
+        ax_q.plot(t_plan, plan.xs[:, 0], color="k", ls=(0, (3, 2)), lw=0.9, label="iLQR plan")
+        ax_q.plot(t_plan, plan.xs[:, 1], color="k", ls=(0, (3, 2)), lw=0.9)
+        end = min(max(zoom, T + 0.1), float(tr.t[-1])) if zoom is not None else float(tr.t[-1])
+        for ax in (ax_q, ax_u):
+            ax.axvline(T, color="grey", lw=0.8, ls=":", label="plan ends")
+            ax.grid(alpha=0.3)
+            ax.set_xlim(0, end)
+        xf = tr.x[-1]
+        ax_q.set_title("\n".join(textwrap.wrap(f"{label}: ends at |q| {np.max(np.abs(xf[:2])):.3f} rad, "
+                                               f"t = {tr.t[-1]:g} s", 52)), fontsize=10)
         ax_q.set_ylabel("q (rad); 0 = upright")
-        ax_u.axhline(1, color="k", ls="--", lw=0.8)
+        ax_u.axhline(1, color="k", ls="--", lw=0.8, label="±limit")
         ax_u.axhline(-1, color="k", ls="--", lw=0.8)
         ax_u.set_ylabel("u / limit")
-        ax_u.set_xlabel("t (s)")
-        ax_q.legend(fontsize=7)
+        ax_u.set_xlabel(f"t (s), first {end:.2g} s of {tr.t[-1]:g} s" if end < tr.t[-1] else "t (s)")
+        ax_q.legend(fontsize=7, loc="best")
+        ax_u.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=4)
     fig.tight_layout()
     save_figure(path, fig, dpi=80)
 

@@ -52,6 +52,16 @@ at N = 20 (the factorisation 0.1 ms), where plain numpy condensing alone took
 0.78 ms.  ``mode="lti"`` factorises once; ``mode="ltv"`` whenever ``update``
 gets new A_k, B_k.
 
+Knot rows (``knot_rows=``, a list of ``KnotRows`` blocks): further
+constraints G_k dx_k <= h_k on the states of knots 1..N (m rows a knot; the
+values of G [N, m, nx] and h [N, m] come with each ``update``), such as the
+linearised velocity, half-space and clearance rows of ``stack.constraints``.
+Through the condensed map X = Scl v + xf they are rows (G_k Scl_k) v <=
+h_k - G_k xf_k of the LDP variables, after the torque and state-bound rows,
+block by block, knot-major within a block.  A soft row's violation r costs
+w r^2 / 2 + rho1 r (w its ``weights`` entry: DAQP's weights 1/w and rho1),
+hard rows are hard.
+
 Soft state bounds are DAQP soft constraints (sense 8): a row's violation v
 costs v^2 rho / 2 + rho1 v (DAQP's per-row weights 1/rho and rho1), the
 penalty above, since a pair lo <= hi is violated on one side at most: one
@@ -113,6 +123,24 @@ _STATUS = {
 ACTIVE_RTOL = 1e-6
 # Exit flags after which a warm-started solve is retried once from an empty working set.
 _RETRY_COLD = (-2, -6)
+
+
+@dataclass(frozen=True)
+class KnotRows:
+    """A block of constraint rows G_k dx_k <= h_k on the states of knots 1..N.
+
+    Attributes:
+        name: the block's name (row names in messages).
+        m: rows per knot.
+        soft: [m] bool, the soft rows (default none).
+        weights: [m] quadratic penalty weights w of the soft rows (a violation
+            r costs w r^2 / 2 + rho1 r; default 1 where soft).
+    """
+
+    name: str
+    m: int
+    soft: np.ndarray | None = None
+    weights: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -236,6 +264,9 @@ class DenseSolution:
             state rows): negative where a lower bound, positive where an
             upper bound is active; ``DenseQP.warm_start`` takes them back.
         exitflag: DAQP's exit flag (0 if DAQP was not run).
+        knot_values: [N, m] G_k dx_k - h_k of the knot rows of every block
+            (blocks side by side; <= 0 where a row holds; empty without knot rows).
+        knot_slack: [N, m] their violations max(0, G_k dx_k - h_k) on the soft rows, 0 elsewhere.
     """
 
     du: np.ndarray
@@ -251,6 +282,8 @@ class DenseSolution:
     x_active: np.ndarray
     lam: np.ndarray
     exitflag: int
+    knot_values: np.ndarray | None = None
+    knot_slack: np.ndarray | None = None
 
 
 class DenseQP:
@@ -272,6 +305,9 @@ class DenseQP:
         max_iter: DAQP's iteration limit.
         primal_tol: DAQP's primal feasibility tolerance (in units of the
             normalised constraint rows).
+        knot_rows: ``KnotRows`` blocks of rows G_k dx_k <= h_k on knots
+            1..N (module docstring); their G and h come with every ``update``
+            (until then every row is G = 0, h = +inf).
 
     Raises:
         ShapeError, WeightError, LimitError (NaN bounds, an infinity on the
@@ -280,7 +316,7 @@ class DenseQP:
 
     def __init__(self, *, N: int, Q, R, P, A, B, u_lower, u_upper, x_lower=None, x_upper=None,
                  mode: str = "lti", soft: bool = True, rho: float = 1e4, rho1: float = 1e3,
-                 max_iter: int = 10000, primal_tol: float = 1e-8):
+                 max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=()):
         self.N = N = expect_positive_int(N, "N")
         self.mode = expect_option(mode, MODES, "mode")
         As, Bs = _dynamics_stacks(A, B, N)
@@ -310,18 +346,57 @@ class DenseQP:
         self._x_lo_f, self._x_hi_f = self.x_lower.reshape(-1), self.x_upper.reshape(-1)
         self.n_u_rows, self.n_x_rows = len(self._u_sel), len(self._x_sel)
         self._all_u_rows = self.n_u_rows == N * nu
-        self.n_rows = self.n_u_rows + self.n_x_rows
+        self.knot_rows = tuple(knot_rows)
+        soft_k, weight_k = [], []
+        for b in self.knot_rows:
+            if not isinstance(b, KnotRows) or int(b.m) < 0:
+                raise ValueError(f"knot_rows: expected KnotRows blocks, got {b!r}")
+            sb = np.zeros(b.m, bool) if b.soft is None else np.asarray(b.soft, dtype=bool).reshape(-1)
+            wb = np.ones(b.m) if b.weights is None else np.asarray(b.weights, dtype=float).reshape(-1)
+            if sb.shape != (b.m,) or wb.shape != (b.m,):
+                raise ShapeError(f"knot_rows {b.name!r}: soft, weights: expected ({b.m},), got {sb.shape}, {wb.shape}")
+            if np.any(sb & ~(wb > 0)):
+                raise ValueError(f"knot_rows {b.name!r}: weights of soft rows: expected > 0, got {wb[sb].tolist()!r}")
+            soft_k.append(sb)
+            weight_k.append(wb)
+        self.n_knot = int(sum(b.m for b in self.knot_rows))  # knot rows per knot, every block
+        self._knot_soft = np.concatenate(soft_k) if soft_k else np.zeros(0, bool)  # [n_knot]
+        self._knot_w = np.concatenate(weight_k) if weight_k else np.zeros(0)
+        self.n_k_rows = N * self.n_knot
+        self.n_fixed_rows = self.n_u_rows + self.n_x_rows
+        self.n_rows = self.n_fixed_rows + self.n_k_rows
         self.n_vars = N * nu
         self._soft_rows = self.soft and self.n_x_rows > 0
         self._sense = np.zeros(self.n_rows, dtype=np.intc)
         if self.soft:
-            self._sense[self.n_u_rows:] = _SOFT
+            self._sense[self.n_u_rows:self.n_fixed_rows] = _SOFT
+        # DAQP rows of the knot rows: block-major, then knot, then row; the map
+        # from the [N, n_knot] layout (blocks side by side) to DAQP's order.
+        order, a = [], 0
+        for b in self.knot_rows:
+            order.append((np.arange(N)[:, None] * self.n_knot + a + np.arange(b.m)[None, :]).ravel())
+            a += b.m
+        self._knot_order = np.concatenate(order) if order else np.zeros(0, int)
+        if len(self.knot_rows) <= 1:
+            self._knot_order = slice(None)  # one block: knot-major already
+        knot_soft_rows = np.broadcast_to(self._knot_soft, (N, self.n_knot)).ravel()[self._knot_order]
+        self._sense[self.n_fixed_rows:][knot_soft_rows] = _SOFT
+        self._knot_G = np.zeros((N, self.n_knot, nx))
+        self._knot_h = np.full((N, self.n_knot), np.inf)
+        # The row matrix of the LDP variables with knot rows: two buffers, the
+        # one DAQP was last given and the one the next new matrix is written to
+        # (no [n_rows, N nu] allocation a step).
+        self._M_bufs = [np.zeros((self.n_rows, N * nu)), np.zeros((self.n_rows, N * nu))] if self.n_k_rows else []
+        self._M_next = 1
         self._zeros_rx, self._zeros_ru = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self._zeros_c = np.zeros((N, nx))
         loaded = self._factor(As, Bs)
         if isinstance(loaded, str):
             raise ValueError(f"DenseQP: the condensed QP of the given A, B cannot be set up: {loaded}")
         self._As, self._Bs, self._Ginv, self._Scl, self._M = loaded
+        if self.n_k_rows:
+            self._M_bufs[0][: self.n_fixed_rows] = self._M
+            self._M = self._M_bufs[0]
         self._daqp = daqp.Model()
         _, f, up, lo, _, _ = _kernels.step_vectors(self._As, self._Bs, self._zeros_c, self.Q, self.R, self.P,
                                                    np.zeros(nx), self._zeros_rx, self._zeros_ru, self._Ginv,
@@ -330,14 +405,20 @@ class DenseQP:
                                                    False, np.inf)
         np.clip(up, -DAQP_INFINITY, DAQP_INFINITY, out=up)
         np.clip(lo, -DAQP_INFINITY, DAQP_INFINITY, out=lo)
+        if self.n_k_rows:
+            up = np.concatenate((up, np.full(self.n_k_rows, DAQP_INFINITY)))
+            lo = np.concatenate((lo, np.full(self.n_k_rows, -DAQP_INFINITY)))
         flag, _ = self._daqp.setup(np.eye(self.n_vars), f, self._M, up, lo, self._sense.copy())
         if flag < 0:
             raise ValueError(f"DenseQP: DAQP refused the QP at setup (exit flag {flag})")
         self._daqp.settings = {"iter_limit": self.max_iter, "primal_tol": self.primal_tol}
-        if self.soft and self.n_x_rows:
+        if (self.soft and self.n_x_rows) or self._knot_soft.any():
             m = self.n_rows
-            self._daqp.soft_weights(rho_l=np.full(m, 1.0 / self.rho), rho_u=np.full(m, 1.0 / self.rho),
-                                    w_l=np.full(m, self.rho1), w_u=np.full(m, self.rho1))
+            rho_s = np.full(m, 1.0 / self.rho)
+            w_knot = np.broadcast_to(self._knot_w, (N, self.n_knot)).ravel()[self._knot_order]
+            rho_s[self.n_fixed_rows:] = np.where(w_knot > 0, 1.0 / np.where(w_knot > 0, w_knot, 1.0), 1.0 / self.rho)
+            self._daqp.soft_weights(rho_l=rho_s, rho_u=rho_s.copy(), w_l=np.full(m, self.rho1),
+                                    w_u=np.full(m, self.rho1))
         self._no_lam = np.zeros(self.n_rows)
         self._pending = None
         self._rejected = "no update since the QP was set up"
@@ -368,7 +449,7 @@ class DenseQP:
         return As, Bs, Ginv, Scl, M
 
     def update(self, x0, *, rx=None, ru=None, u_lower=None, u_upper=None, x_lower=None, x_upper=None,
-               As=None, Bs=None, cs=None) -> str | None:
+               As=None, Bs=None, cs=None, knot=None) -> str | None:
         """Load one step's data; the next ``solve`` solves it.
 
         Args:
@@ -384,6 +465,9 @@ class DenseQP:
                 ``mode="ltv"`` only: new dynamics, factorised now (default:
                 keep the loaded ones).
             cs: [N, nx] affine terms c_k (default 0).
+            knot: (G [N, n_knot, nx], h [N, n_knot]) of the knot rows, the
+                blocks side by side in ``knot_rows`` order (default: the
+                last ones given); G_k dx_k <= h_k, h = +inf for a row that holds always.
 
         Returns:
             None if the data were loaded, otherwise why not (non-finite
@@ -420,6 +504,14 @@ class DenseQP:
                 loaded = self._factor(A_new, B_new)
                 if isinstance(loaded, str):
                     rejected, loaded = loaded, None
+        knot_G, knot_h = self._knot_G, self._knot_h
+        if knot is not None:
+            if not self.n_knot:
+                raise ValueError("DenseQP.update: knot rows given to a QP built without knot_rows")
+            knot_G = _array(knot[0], (N, self.n_knot, nx), "knot G")
+            knot_h = _array(knot[1], (N, self.n_knot), "knot h")
+            if not (np.isfinite(knot_G).all() and not np.isnan(knot_h).any()):
+                rejected = "non-finite knot-row data (G or h)"
         if rejected is None:
             As_, Bs_, Ginv = loaded[:3] if loaded else (self._As, self._Bs, self._Ginv)
             xf, f, up, lo, code, i = _kernels.step_vectors(
@@ -427,6 +519,18 @@ class DenseQP:
                 self._u_bounded, x_lo, x_hi, self._x_sel, self._x_bounded, new_bounds, DAQP_INFINITY)
             if code != _kernels.OK:
                 rejected = self._reason(code, i, x0, rx, ru, cs, u_lo, u_hi, x_lo, x_hi, lo, up)
+        new_knot_M = False
+        if rejected is None and self.n_k_rows:
+            # G_k dx_k <= h_k with dx_{1..N} = Scl v + xf_{1..N}: rows G_k Scl_k, bounds h_k - G_k xf_k.
+            new_knot_M = bool(loaded) or (knot is not None and not np.array_equal(knot_G, self._knot_G))
+            k_up = (knot_h - np.matmul(knot_G, xf[1:, :, None])[..., 0]).ravel()[self._knot_order]
+            if np.isnan(k_up).any() or (k_up <= -DAQP_INFINITY).any():
+                i = int(np.argmax(np.isnan(k_up) | (k_up <= -DAQP_INFINITY)))
+                rejected = (f"knot-row bound {float(k_up[i]):.6g} cannot be met or is not a number "
+                            f"({self._row_name(self.n_fixed_rows + i)})")
+            else:
+                up = np.concatenate((up, np.minimum(k_up, DAQP_INFINITY)))
+                lo = np.concatenate((lo, np.full(self.n_k_rows, -DAQP_INFINITY)))
         if rejected is not None:
             self._rejected = rejected
             self._condense_time = time.perf_counter() - t0
@@ -434,9 +538,24 @@ class DenseQP:
         # (DAQP's update cannot take empty arrays: without rows only f changes.)
         data = {"f": f, "bupper": up, "blower": lo} if self.n_rows else {"f": f}
         if loaded:
-            self._As, self._Bs, self._Ginv, self._Scl, self._M = loaded
-            if self.n_rows:
-                data["A"] = self._M
+            self._As, self._Bs, self._Ginv, self._Scl, M_fixed = loaded
+            if not self.n_k_rows:
+                self._M = M_fixed
+                if self.n_rows:
+                    data["A"] = self._M
+        if new_knot_M:
+            nf, buf = self.n_fixed_rows, self._M_bufs[self._M_next]
+            if nf:
+                buf[:nf] = M_fixed if loaded else self._M[:nf]
+            Scl3 = self._Scl.reshape(N, nx, -1)
+            if isinstance(self._knot_order, slice):
+                np.matmul(knot_G, Scl3, out=buf[nf:].reshape(N, self.n_knot, -1))
+            else:
+                buf[nf:] = np.matmul(knot_G, Scl3).reshape(self.n_k_rows, -1)[self._knot_order]
+            self._M, self._M_next = buf, 1 - self._M_next
+            data["A"] = self._M
+        if knot is not None:
+            self._knot_G, self._knot_h = np.array(knot_G), np.array(knot_h)  # (copies: compared with the next)
         self._pending = data
         self._step = (xf, rx, ru, u_lo, u_hi, x_lo, x_hi)
         self._condense_time = time.perf_counter() - t0
@@ -506,10 +625,17 @@ class DenseQP:
         du, dx, slack, objective, u_active, x_active = _kernels.solution(
             self._Ginv, self._Scl, v, xf, self.Q, self.R, self.P, rx, ru, u_lo, u_hi, x_lo, x_hi, self._x_sel,
             self._soft_rows, self.rho, self.rho1, ACTIVE_RTOL)
+        knot_values = knot_slack = None
+        if self.n_knot:
+            with np.errstate(invalid="ignore"):  # h = +inf rows: -inf
+                knot_values = np.matmul(self._knot_G, dx[1:, :, None])[..., 0] - self._knot_h
+            knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
+            if self._knot_soft.any():
+                objective += float(np.sum(0.5 * self._knot_w * knot_slack**2 + self.rho1 * knot_slack))
         return DenseSolution(du=du, dx=dx, slack=slack, status="solved", solved=True, iterations=iterations,
                              solve_time_s=solve_time, condense_time_s=self._condense_time,
                              objective=float(objective), u_active=u_active, x_active=x_active, lam=lam,
-                             exitflag=int(flag))
+                             exitflag=int(flag), knot_values=knot_values, knot_slack=knot_slack)
 
     def _unsolved(self, status, flag, iterations, solve_time, lam) -> DenseSolution:
         N, nx, nu = self.N, self.nx, self.nu
@@ -539,6 +665,13 @@ class DenseQP:
 
     def _row_name(self, i: int) -> str:
         """What constraint row i is, for messages."""
+        if i >= self.n_fixed_rows:
+            r = i - self.n_fixed_rows
+            for b in self.knot_rows:
+                if r < self.N * b.m:
+                    k, j = divmod(r, b.m)
+                    return f"row {i}: {b.name} row {j} of knot {k + 1}"
+                r -= self.N * b.m
         if i < self.n_u_rows:
             k, j = divmod(int(self._u_sel[i]), self.nu)
             return f"row {i}: torque bound of step {k}, joint {j}"

@@ -9,6 +9,15 @@ quadratic activation.  Residuals:
     control_gravity:    r = u - g(q)                          [nu]
     frame_translation:  r = p_WF(q) - p_target                [3]
 
+Two terms beyond that form, for receding-horizon use (``stack.nmpc``):
+
+    tracking:           ½ (z_k - ref_k)' W (z_k - ref_k),  z = x or u, a
+                        reference per knot and a full PSD weight W
+    constraint_penalty: ½ Σ_j a_j max(0, g_j(x))²,  the squared hinge of the
+                        rows g(x) <= 0 of a ``stack.constraints.ConstraintSet``
+                        (Gauss-Newton Hessian Gᵀ diag(a_j [g_j > 0]) G, with
+                        G = dg/dx, exact from the model's frame Jacobians)
+
 Derivatives use the Gauss-Newton approximation of the Hessian (Rᵀ W R, the
 residual's own second derivatives dropped), exactly as Crocoddyl does, so
 both solvers see the same local model.
@@ -202,6 +211,11 @@ class ControlGravityCost(CostTerm):
     gravity = True
 
     def __init__(self, arm, weight=1.0, activation_weights=None, name="control_gravity"):
+        if getattr(arm, "nu", None) != arm.nv:
+            from armstack.models.errors import SpecError
+
+            raise SpecError(f"{name}: r = u - g(q) needs a fully actuated arm; {arm.name!r} actuates "
+                            f"{list(arm.actuated_joints)} of {list(arm.joint_names)}: use a control cost")
         self.name, self.weight, self.arm = name, float(weight), arm
         self.a = _activation(activation_weights, arm.nu, name)
 
@@ -333,6 +347,97 @@ class PackedCost(NamedTuple):
     frame: np.ndarray
     frame_target: np.ndarray
     frame_w: np.ndarray
+
+
+class TrackingCost(CostTerm):
+    """½ (z_k - ref_k)' W (z_k - ref_k) with z the state (``on="state"``) or
+    the control (``on="control"``) and one reference per knot.
+
+    Args:
+        W: [nz, nz] symmetric positive semidefinite weight.
+        refs: [n, nz] references of the n knots the term is evaluated at (a
+            running sum's N knots, or a terminal sum's one).
+        on: "state" or "control".
+    """
+
+    def __init__(self, W, refs, on: str = "state", name: str = "tracking"):
+        if on not in ("state", "control"):
+            raise UnknownNameError(f"{name}: on: unknown value {on!r}; expected one of 'state', 'control'")
+        self.name, self.weight, self.on = name, 1.0, on
+        self.W = expect_finite(np.asarray(W, dtype=float), f"{name}: W")
+        nz = self.W.shape[0] if self.W.ndim == 2 else -1
+        if self.W.shape != (nz, nz):
+            raise ShapeError(f"{name}: W: expected a square matrix, got {self.W.shape}")
+        self.refs = expect_finite(np.asarray(refs, dtype=float), f"{name}: refs")
+        if self.refs.ndim != 2 or self.refs.shape[1] != nz:
+            raise ShapeError(f"{name}: refs: expected (n, {nz}), got {self.refs.shape}")
+        self.a = np.ones(nz)
+
+    def _residuals(self, knots):
+        z = knots.xs if self.on == "state" else knots.us
+        if len(z) != len(self.refs):
+            raise ShapeError(f"{self.name}: refs: expected ({len(z)}, {self.refs.shape[1]}) for {len(z)} knots, "
+                             f"got {self.refs.shape}")
+        return z - self.refs
+
+    def _values(self, knots, scale):
+        r = self._residuals(knots)
+        return 0.5 * scale * self.weight * np.einsum("ki,ij,kj->k", r, self.W, r)
+
+    def _add(self, d, knots, w, r):
+        Ws = w[0] * self.W  # w = scale · weight · a, a all ones
+        if self.on == "state":
+            d.lx += r @ Ws.T
+            d.lxx += Ws
+        else:
+            d.lu += r @ Ws.T
+            d.luu += Ws
+
+
+class ConstraintPenalty(CostTerm):
+    """½ Σ_j a_j max(0, g_j(x))², the squared hinge of a constraint set's rows.
+
+    The value and gradient are continuous; the Hessian is the Gauss-Newton
+    one, Gᵀ diag(a_j [g_j > 0]) G, G = dg/dx.  Where the constraint set's
+    points have no offsets, the term reads its frames' positions and
+    Jacobians from the knots (the rollout's tracked frames, ``frames``);
+    otherwise the set computes them from its arm.
+
+    Args:
+        constraints: a ``stack.constraints.ConstraintSet`` (anything with
+            ``m``, ``frames``, ``needs_rotation``, ``evaluate`` and ``linearize``).
+        weights: [m] per-row weights a_j (default ``constraints.weights``).
+    """
+
+    def __init__(self, constraints, weights=None, name: str = "constraint_penalty"):
+        self.name, self.weight, self.constraints = name, 1.0, constraints
+        m = constraints.m
+        self.a = _activation(constraints.weights if weights is None else weights, m, name)
+        self.frames = () if constraints.needs_rotation else tuple(constraints.frames)
+
+    def _frame_data(self, knots, jacobians: bool):
+        if not self.frames or any(f not in knots.p for f in self.frames):
+            return None, None
+        p = np.stack([knots.p[f] for f in self.frames], axis=1)
+        if not jacobians:
+            return p, None
+        if not knots.J or any(f not in knots.J for f in self.frames):
+            return None, None
+        return p, np.stack([knots.J[f] for f in self.frames], axis=1)
+
+    def _residuals(self, knots):
+        p, _ = self._frame_data(knots, False)
+        return np.maximum(self.constraints.evaluate(knots.xs, p), 0.0)
+
+    def _add(self, d, knots, w, r):
+        if not self.constraints.m:
+            return
+        p, J = self._frame_data(knots, True)
+        g, G = self.constraints.linearize(knots.xs, p, J)
+        r = np.maximum(g, 0.0)
+        d.lx += np.einsum("km,kmi->ki", w * r, G)
+        active = w * (g > 0)
+        d.lxx += np.einsum("kmi,km,kmj->kij", G, active, G)
 
 
 def make_cost(arm, spec: dict, nx: int, nu: int) -> CostTerm:

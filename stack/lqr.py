@@ -401,7 +401,8 @@ class Stabiliser:
         over = (self.u_goal > self.u_upper) | (self.u_goal < self.u_lower)
         if over.any():
             i = int(np.argmax(over))
-            names = getattr(getattr(dynamics, "arm", None), "joint_names", None)
+            arm = getattr(dynamics, "arm", None)
+            names = getattr(arm, "actuated_joints", getattr(arm, "joint_names", None))
             joint = f"joint {names[i]!r}" if names is not None else f"input {i}"
             raise LimitError(
                 f"u_goal: the goal needs a holding torque of {self.u_goal[i]:.4g} N·m at {joint}, outside "

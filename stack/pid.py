@@ -23,6 +23,11 @@ Anti-windup, when u_raw is clipped:
     "back_calculation": I_k += dt (u_k - u_raw) / (Ki T_t), bleeding the
                         integrator at the tracking time constant T_t.
 
+Underactuated arms: with ``joints`` (``PID.for_arm`` passes the arm's
+actuated joints) the law runs on those joints only: e, I, D and u have one
+entry per controlled joint [nu], read from the full measured state [2n];
+the gravity feed-forward is the controlled joints' entries of g(q).
+
 The controller is a pure function of its state: ``update(state, x, x_ref)``
 returns ``(u, new_state)``, so a Drake block can keep the state in its Context.
 """
@@ -44,9 +49,9 @@ class PIDState:
     """Memory of the controller between samples.
 
     Attributes:
-        integral: [n] I_{k-1} (rad s).
-        q_prev: [n] q_{k-1} (rad), used by the "difference" derivative.
-        d_filtered: [n] D_f,k-1 (rad/s).
+        integral: [nu] I_{k-1} (rad s), one entry per controlled joint.
+        q_prev: [nu] q_{k-1} (rad), used by the "difference" derivative.
+        d_filtered: [nu] D_f,k-1 (rad/s).
         started: False before the first sample.
     """
 
@@ -56,7 +61,7 @@ class PIDState:
     started: bool = False
 
     def to_vector(self) -> np.ndarray:
-        """[3n + 1] packed form, for a Drake discrete state."""
+        """[3nu + 1] packed form, for a Drake discrete state."""
         return np.concatenate((self.integral, self.q_prev, self.d_filtered, [float(self.started)]))
 
     @classmethod
@@ -69,10 +74,10 @@ class PID:
     """Joint-space PID (PD when ``ki`` is 0) for an n-joint arm.
 
     Args:
-        n: number of joints.
+        n: number of joints (the measured state is [q, v] [2n]).
         dt: sample period (s).
-        kp, ki, kd: gains, scalars or [n] (N·m/rad, N·m/(rad s), N·m s/rad).
-        u_max: [n] saturation |u_i| <= u_max[i] (N·m); default none.
+        kp, ki, kd: gains, scalars or [nu] (N·m/rad, N·m/(rad s), N·m s/rad).
+        u_max: [nu] saturation |u_i| <= u_max[i] (N·m); default none.
         anti_windup: "none", "clamp" or "back_calculation".
         tracking_time: T_t of back-calculation (s); default sqrt(Ti Td) with
             Ti = Kp/Ki, Td = Kd/Kp (the slowest joint), else 10 dt.
@@ -80,6 +85,8 @@ class PID:
         tau_d: derivative filter time constant (s); None or 0 for no filter.
         gravity: a callable q -> g(q) [n] (e.g. ``arm.gravity`` of the
             controller's own model) for gravity-compensation feed-forward.
+        joints: [nu] indices (in q order) of the controlled joints, the
+            torque output's order; default every joint (nu = n).
     """
 
     def __init__(
@@ -96,13 +103,17 @@ class PID:
         derivative: str = "velocity",
         tau_d: float | None = None,
         gravity=None,
+        joints=None,
     ):
         self.n = int(n)
+        self.joints = _joint_indices(joints, self.n)
+        self.nu = nu = len(self.joints)
+        self._all = nu == self.n
         self.dt = expect_positive(dt, "dt")
-        self.kp = gain_vector(kp, n, "kp")
-        self.ki = gain_vector(ki, n, "ki")
-        self.kd = gain_vector(kd, n, "kd")
-        self.u_max = np.full(n, np.inf) if u_max is None else _limit_vector(u_max, n)
+        self.kp = gain_vector(kp, nu, "kp")
+        self.ki = gain_vector(ki, nu, "ki")
+        self.kd = gain_vector(kd, nu, "kd")
+        self.u_max = np.full(nu, np.inf) if u_max is None else _limit_vector(u_max, nu)
         self.anti_windup = expect_option(anti_windup, ANTI_WINDUP, "anti_windup")
         self.derivative = expect_option(derivative, DERIVATIVE, "derivative")
         self.tau_d = 0.0 if tau_d is None else expect_positive(tau_d, "tau_d", allow_zero=True)
@@ -112,9 +123,11 @@ class PID:
 
     @classmethod
     def for_arm(cls, arm, dt: float, *, kp, kd, ki=0.0, gravity_compensation: bool = True, **kwargs) -> PID:
-        """A PID on every joint of ``arm``, saturating at its torque limits,
-        with gravity compensation from ``arm`` (the controller's model)."""
+        """A PID on every actuated joint of ``arm`` (``arm.actuated_joints``;
+        gains [nu]), saturating at its torque limits, with gravity compensation
+        from ``arm`` (the controller's model)."""
         kwargs.setdefault("u_max", arm.torque_limits)
+        kwargs.setdefault("joints", getattr(arm, "actuated_index", None))
         return cls(
             arm.nv,
             dt,
@@ -140,10 +153,10 @@ class PID:
     @property
     def state_size(self) -> int:
         """Length of ``PIDState.to_vector()``."""
-        return 3 * self.n + 1
+        return 3 * self.nu + 1
 
     def initial_state(self) -> PIDState:
-        z = np.zeros(self.n)
+        z = np.zeros(self.nu)
         return PIDState(z, z.copy(), z.copy(), False)
 
     def update(self, state: PIDState, x, x_ref, u_ff=None) -> tuple[np.ndarray, PIDState]:
@@ -153,29 +166,35 @@ class PID:
             state: memory from the previous sample (``initial_state()`` first).
             x: [2n] measured state [q, v].
             x_ref: [2n] desired state [q_ref, v_ref].
-            u_ff: [n] optional feedforward torque (N·m), added before saturation.
+            u_ff: [nu] optional feedforward torque (N·m), added before saturation.
 
         Returns:
-            (u [n] saturated torque (N·m), next state).
+            (u [nu] saturated torque on the controlled joints (N·m), next state).
         """
         n, dt = self.n, self.dt
         x = expect_vector(x, 2 * n, "x")
         x_ref = expect_vector(x_ref, 2 * n, "x_ref")
-        q, v = x[:n], x[n:]
-        e = x_ref[:n] - q
+        q_full = x[:n]
+        if self._all:
+            q, v, q_ref, v_ref = q_full, x[n:], x_ref[:n], x_ref[n:]
+        else:
+            J = self.joints
+            q, v, q_ref, v_ref = q_full[J], x[n:][J], x_ref[:n][J], x_ref[n:][J]
+        e = q_ref - q
         if self.derivative == "velocity":
-            d = x_ref[n:] - v
+            d = v_ref - v
         else:
             q_prev = state.q_prev if state.started else q
-            d = x_ref[n:] - (q - q_prev) / dt
+            d = v_ref - (q - q_prev) / dt
         if self.tau_d > 0 and state.started:
             a = self.tau_d / (self.tau_d + dt)
             d = a * state.d_filtered + (1 - a) * d
         u_pd = self.kp * e + self.kd * d
         if self.gravity is not None:
-            u_pd += self.gravity(q)
+            g = self.gravity(q_full)
+            u_pd += g if self._all else g[self.joints]
         if u_ff is not None:
-            u_pd += expect_vector(u_ff, n, "u_ff")
+            u_pd += expect_vector(u_ff, self.nu, "u_ff")
         if not self._has_integral:  # PD: nothing to integrate or wind up
             u = np.clip(u_pd, -self.u_max, self.u_max)
             return u, PIDState(state.integral, q.copy(), d, True)
@@ -195,6 +214,17 @@ class PID:
                 bleed = np.where(self.ki > 0, (u - u_raw) / (self.ki * self.tracking_time), 0.0)
             integral = integral + dt * bleed
         return u, PIDState(integral, q.copy(), d, True)
+
+
+def _joint_indices(joints, n: int) -> np.ndarray:
+    """[nu] sorted distinct joint indices in [0, n) (default: all n)."""
+    if joints is None:
+        return np.arange(n)
+    idx = np.asarray(joints).reshape(-1)
+    if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 0) or np.any(idx >= n) \
+            or len(set(idx.tolist())) != idx.size or np.any(np.diff(idx) < 0):
+        raise ValueError(f"joints: expected increasing distinct joint indices in [0, {n}), got {joints!r}")
+    return idx.astype(int)
 
 
 def _limit_vector(value, n: int) -> np.ndarray:
@@ -227,10 +257,11 @@ def gains_for_bandwidth(arm, q=None, *, omega: float = 20.0, zeta: float = 1.0, 
         ki_ratio: integral gain as a fraction of omega Kp (0: PD).
 
     Returns:
-        (kp [n], ki [n], kd [n]).
+        (kp [nu], ki [nu], kd [nu]) for the actuated joints (``arm.actuated_joints``).
     """
     omega = expect_positive(omega, "omega")
     zeta = expect_positive(zeta, "zeta")
     m = np.diag(arm.mass_matrix(arm.reference_q if q is None else q))
+    m = m[getattr(arm, "actuated_index", np.arange(m.size))]
     kp = m * omega**2
     return kp, ki_ratio * omega * kp, 2 * zeta * m * omega

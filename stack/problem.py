@@ -180,10 +180,17 @@ def _load_spec_arm(robot: dict, spec_dir: Path | None):
             f"{name!r} is {models.registry.name_urdf(name)!r} (a copy keeps its file name)"
         )
     # One load, unbounded: the torque limits are derived from control_bounds.
-    if name is not None:
-        arm = models.load_arm(name, urdf=urdf_path, locked_joints=locked, torque_limits=np.inf)
-    else:
-        arm = models.load_arm(urdf_path, locked_joints=locked, torque_limits=np.inf)
+    # The spec format's dynamics are fully actuated (u = tau) with no damping
+    # (problems/README.md), whatever transmissions or <dynamics> the URDF has.
+    import warnings
+
+    options = dict(locked_joints=locked, torque_limits=np.inf, actuated_joints="all", joint_damping=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", models.DampingWarning)
+        if name is not None:
+            arm = models.load_arm(name, urdf=urdf_path, **options)
+        else:
+            arm = models.load_arm(urdf_path, **options)
     names = robot.get("joint_names")
     if names is not None and list(names) != list(arm.joint_names):
         missing = [n for n in arm.joint_names if n not in names]
@@ -259,7 +266,7 @@ def load_problem(spec) -> Problem:
     if guess.startswith("zeros"):
         us_init = np.zeros((N, nu))
     elif guess.startswith("gravity"):
-        us_init = np.tile(arm.gravity(x0[: arm.nq]), (N, 1))
+        us_init = np.tile(arm.actuated_part(arm.gravity(x0[: arm.nq])), (N, 1))
     else:
         raise SpecError(f"problem spec: initial_guess.us: expected 'zeros ...' or 'gravity ...', got {guess!r}")
     settings = dict(spec.get("solver_settings") or {})
@@ -344,7 +351,7 @@ def reach_problem(dyn, target, *, q0=None, N: int = 100, frame: str | None = Non
                       scale=dt)
     terminal = CostSum([FrameTranslationCost(arm, frame, target, 1e4, name="ee"),
                         StateCost(nx, x_reg, 10.0, a_term, "x_reg")])
-    us_init = np.tile(arm.gravity(q0), (N, 1))
+    us_init = np.tile(arm.actuated_part(arm.gravity(q0)), (N, 1))
     return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, np.clip(us_init, dyn.u_lower, dyn.u_upper),
                    settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
                    goal={"type": "frame_translation", "frame": frame, "target": list(np.asarray(target, float))},
@@ -371,7 +378,7 @@ def state_goal_problem(dyn, x0, x_goal, *, N: int = 100) -> Problem:
     running = CostSum([ControlGravityCost(arm, 1e-3, name="u_reg"), StateCost(nx, x_goal, 0.01, a, "x_goal")],
                       scale=dt)
     terminal = CostSum([StateCost(nx, x_goal, 1e4, a, "x_goal")])
-    us_init = np.clip(np.tile(arm.gravity(x0[: arm.nq]), (N, 1)), dyn.u_lower, dyn.u_upper)
+    us_init = np.clip(np.tile(arm.actuated_part(arm.gravity(x0[: arm.nq])), (N, 1)), dyn.u_lower, dyn.u_upper)
     return Problem(dyn, x0, N, running, terminal, dyn.u_lower, dyn.u_upper, us_init,
                    settings={"maxiter": 200, "th_stop": 1e-7, "reg_init": 1e-9},
                    goal={"type": "state", "target": x_goal.tolist()}, arm=arm, name=f"{arm.name}_state_goal")

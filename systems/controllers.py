@@ -10,11 +10,11 @@ between ports, Context and the algorithm.
 Everything a block remembers from one sample to the next lives in its Context,
 never in the block: the held torque, the controller's memory (PID integrator
 and previous sample, the tracker's hand-over flag, the MPC's previous primal
-and dual solution, linearisation and OSQP rho), the wall time of the last
-sample (``compute_time`` output) and the MPC's step diagnostics.  One block
+and dual solution (for the dense backend DAQP's multipliers), linearisation
+and OSQP rho), the wall time of the last sample (``compute_time`` output) and the MPC's step diagnostics.  One block
 therefore serves any number of Contexts -- Simulators run side by side, a loop
 run again -- and a Context reset to its defaults starts a clean run.  The one
-object that is not a vector, the MPC's OSQP workspace, is a per-Context
+object that is not a vector, the MPC's solver workspace, is a per-Context
 scratch (``ContextScratch`` in abstract state): copies of a Context get an
 empty one, which the next sample sets up again from the memory in the state.
 """
@@ -194,8 +194,8 @@ class PIDController(SampledController):
             raise ParameterError(f"period: expected the PID's own period pid.dt = {pid.dt!r} s (its integral "
                                  f"and derivative use it), got {period!r}; make the PID with that dt instead")
         self.pid = pid
-        super().__init__(2 * pid.n, pid.n, pid.dt, has_desired_state=True,
-                         extra_inputs={"feedforward": pid.n} if feedforward else None)
+        super().__init__(2 * pid.n, pid.nu, pid.dt, has_desired_state=True,
+                         extra_inputs={"feedforward": pid.nu} if feedforward else None)
         self.set_name(name)
 
     def initial_memory(self) -> np.ndarray:
@@ -315,18 +315,48 @@ class MPCController(SampledController):
     us [M, nu] at the MPC's dt), tracks it over a moving window (knot
     k = floor(t / dt); past its end the window repeats the last knot;
     subclasses may override ``reference_window``).  The ``diagnostics`` port
-    holds, for the last sample, [solved (1/0), OSQP iterations, solve time (s),
+    holds, for the last sample, [solved (1/0), solver iterations, solve time (s),
     fallback used (1/0), a torque at its bound (1/0)] (``DIAGNOSTICS`` names
-    them; NaN before the first sample); ``desired_state`` the state the MPC
-    predicts one sample ahead, so that the block can drive a faster
-    joint-level PD (``torque`` as its feedforward).
+    them; NaN before the first sample).
+
+    ``desired_state`` is the MPC's predicted state at the Context's time, so
+    that the block can drive a faster joint-level PD (``torque`` as its
+    feedforward).  A sample at t_k stores t_k and its prediction's first two
+    knots, x̂_0 (at t_k) and x̂_1 (at t_k + dt, dt the model's step), in the
+    Context; the output interpolates them at the Context's time t::
+
+        x_d(t) = (1 - s) x̂_0 + s x̂_1,   s = clamp((t - t_k) / dt, 0, 1)
+
+    (held at x̂_1 from t_k + dt on when the period is longer than dt; both
+    knots are the reference's first state, or the goal, before the first
+    sample).  Linear in [q, v] is the model's own semi-implicit Euler step:
+    q advances at v̂_1 = (q̂_1 - q̂_0) / dt all through the step while v
+    changes at a constant acceleration.  A cubic Hermite in q through the
+    same knots (v its derivative) has to overshoot v̂_1 by up to a third to
+    end at q̂_1; in ``scripts/layered.py`` it tracked better at some PD gains
+    and worse at others, and raised the peak torque.  ``torque`` stays the
+    held u_0: the zero-order hold the MPC alone would apply to the plant,
+    the torque from which its model predicts x̂_1 (a ramp from u_0 to the
+    prediction's u_1 tracked worse).
+
+    Timing at a sample instant: Drake performs all discrete updates due at
+    t_k together, each evaluating its inputs in the Context as it was just
+    before t_k's updates.  A PD sampling at t_k therefore reads this output
+    from the knots of the previous sample, evaluated at t_k: with a period
+    of dt, s = 1, the previous prediction's x̂_1 -- the state that
+    prediction expected at t_k, so the setpoint runs on continuously in time
+    and, from the PD's next sample on, starts again from the new x̂_0 (the
+    measured state).  For that one PD sample its feedforward ``torque`` is
+    likewise the previous sample's u_0.  The output depends on time and on
+    the knots only (not on the inputs), so it adds no direct feedthrough.
 
     The run's ``stack.mpc.MPCMemory`` (previous primal and dual solution,
     linearisation, OSQP rho, whether the last step was solved) is the block's
-    memory in the Context's discrete state; the OSQP workspace is a
-    per-Context ``ContextScratch``, set up on a Context's first sample and
-    again whenever the state it finds is not the one it left (a cloned,
-    reset or edited Context).  The ``MPC`` object is only read.
+    memory in the Context's discrete state, next to the knots; the solver
+    workspace (OSQP or dense, ``mpc.backend``) is a per-Context
+    ``ContextScratch``, set up on a Context's first sample and again whenever
+    the state it finds is not the one it left (a cloned, reset or edited
+    Context).  The ``MPC`` object is only read.
 
     Args:
         mpc: the algorithm.
@@ -346,11 +376,14 @@ class MPCController(SampledController):
                          u_initial=np.clip(mpc.u_goal if reference is None else self.reference[1][0],
                                            mpc.u_lower, mpc.u_upper))
         self._diag_index = self.DeclareDiscreteState(np.full(len(self.DIAGNOSTICS), np.nan))
-        x_init = mpc.x_goal if reference is None else self.reference[0][0]
-        self._setpoint_index = self.DeclareDiscreteState(np.asarray(x_init, dtype=float))
+        x_init = np.asarray(mpc.x_goal if reference is None else self.reference[0][0], dtype=float)
+        # [t_k, x̂_0, x̂_1]: the last sample's time (s) and its prediction's first two knots.
+        self._knots_index = self.DeclareDiscreteState(np.r_[0.0, x_init, x_init])
         self._scratch_index = self.DeclareAbstractState(AbstractValue.Make(ContextScratch()))
         self._diagnostics_port = self.DeclareStateOutputPort("diagnostics", self._diag_index)
-        self._setpoint_port = self.DeclareStateOutputPort("desired_state", self._setpoint_index)
+        self._setpoint_port = self.DeclareVectorOutputPort(
+            "desired_state", mpc.nx, self._calc_desired_state,
+            prerequisites_of_calc={self.time_ticket(), self.discrete_state_ticket(self._knots_index)})
         self.set_name(name)
 
     def initial_memory(self) -> np.ndarray:
@@ -383,8 +416,23 @@ class MPCController(SampledController):
         work.memory, work.vector = state, self.mpc.pack_memory(state)
         discrete_state.set_value(self._diag_index, np.array(
             [info.status == "solved", info.iterations, info.solve_time_s, info.fallback, info.bound_active], float))
-        discrete_state.set_value(self._setpoint_index, self.mpc.predicted_state(1, state))
+        discrete_state.set_value(self._knots_index, np.r_[t, self.mpc.predicted_state(0, state),
+                                                          self.mpc.predicted_state(1, state)])
         return u, work.vector
+
+    def _calc_desired_state(self, context, output):
+        """x_d(t) [nx]: the last prediction's first two knots, interpolated linearly at the Context's time."""
+        knots = context.get_discrete_state(self._knots_index).get_value()
+        nx = self.mpc.nx
+        s = min(max((context.get_time() - knots[0]) / self.mpc.dyn.dt, 0.0), 1.0)
+        output.SetFromVector((1.0 - s) * knots[1 : 1 + nx] + s * knots[1 + nx :])
+
+    def predicted_knots(self, context) -> tuple[float, np.ndarray, np.ndarray]:
+        """(t_k (s), x̂_0 [nx], x̂_1 [nx]) of the last sample in ``context`` (the
+        block's own Context), from which ``desired_state`` interpolates."""
+        knots = context.get_discrete_state(self._knots_index).get_value()
+        nx = self.mpc.nx
+        return float(knots[0]), knots[1 : 1 + nx].copy(), knots[1 + nx :].copy()
 
     def memory(self, context):
         """The run's ``stack.mpc.MPCMemory`` in ``context`` (the block's own Context)."""
@@ -398,7 +446,7 @@ class MPCController(SampledController):
 
 
 class _MPCScratch:
-    """An MPC block's per-Context scratch: the OSQP workspace, and the memory
+    """An MPC block's per-Context scratch: the solver workspace, and the memory
     (object and packed vector) its last sample wrote."""
 
     __slots__ = ("memory", "vector", "workspace")

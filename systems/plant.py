@@ -13,8 +13,12 @@ force *of* gravity, tau_g = -g(q)).
 
 Drake parses the arm's URDF as ``systems.urdf_for_drake.drake_urdf`` rewrites
 it (locked joints welded, joints in Pinocchio's order, no collisions, meshes
-Meshcat draws); the plant then gets the arm's limits and one actuator per
-joint with effort limit ``arm.torque_limits``.
+Meshcat draws, the joint damping the arm honours); the plant then gets the
+arm's limits and one actuator per actuated joint (``arm.actuated_joints``, in
+q order, so u [nu] means the same on both sides) with effort limit
+``arm.torque_limits``.  Damping: Drake applies the URDF's ``<dynamics
+damping>`` itself; ``add_arm_model`` checks that it equals ``arm.damping``
+(the model's -D v), so both sides have the same viscous damping or none.
 
 ``add_arm_plant`` adds a finalized plant of one arm (and its SceneGraph) to a
 diagram, under a name of its own, so several arms can share a diagram;
@@ -66,7 +70,9 @@ def add_arm_model(plant, arm, *, cache_dir: str | Path | None = None, visuals: b
 
     The arm's URDF as ``drake_urdf`` rewrites it, its root link welded to the
     world (at ``X_WB``), its joints given the arm's position and velocity
-    limits and one actuator each (effort limit ``arm.torque_limits``, N·m).
+    limits, one actuator on each actuated joint (effort limit
+    ``arm.torque_limits``, N·m) and the URDF damping the arm honours
+    (checked against ``arm.damping``).
     The caller adds whatever else the plant holds and calls ``Finalize()``;
     the arm's state port ``plant.get_state_output_port(instance)`` then
     carries x = [q, v] in armstack's order (``check_arm_dofs`` checks it) and
@@ -79,7 +85,8 @@ def add_arm_model(plant, arm, *, cache_dir: str | Path | None = None, visuals: b
         visuals: keep the URDF's visual geometry.
         payload: (mass kg, [3] offset m in the ee frame): a point mass welded
             to the end effector, unknown to the arm's own model.
-        friction: scalar or [nv] viscous joint friction (N·m·s/rad).
+        friction: scalar or [nv] viscous joint friction (N·m·s/rad), added to
+            the arm's own damping.
         X_WB: pose of the arm's root link in the world (a ``RigidTransform``;
             default identity).
 
@@ -87,7 +94,8 @@ def add_arm_model(plant, arm, *, cache_dir: str | Path | None = None, visuals: b
         The arm's ``ModelInstanceIndex``.
 
     Raises:
-        URDFError: the URDF or a mesh cannot be prepared or parsed.
+        URDFError: the URDF or a mesh cannot be prepared or parsed; Drake's
+            parsed joint damping differs from ``arm.damping``.
     """
     from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
@@ -103,14 +111,21 @@ def add_arm_model(plant, arm, *, cache_dir: str | Path | None = None, visuals: b
     if root_link != "world":  # Drake takes a link named "world" to be the world body
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root_link, instance),
                          RigidTransform() if X_WB is None else X_WB)
+    damping = np.asarray(getattr(arm, "damping", np.zeros(arm.nv)), dtype=float)
+    actuated = tuple(getattr(arm, "actuated_joints", arm.joint_names))
     for i, name in enumerate(arm.joint_names):
         joint = plant.GetJointByName(name, instance)
         # The arm's limits, not the URDF's: "0 0" or +-1e9 there mean "none".
         joint.set_position_limits([arm.position_lower[i]], [arm.position_upper[i]])
         joint.set_velocity_limits([-arm.velocity_limits[i]], [arm.velocity_limits[i]])
-        plant.AddJointActuator(name, joint, float(arm.torque_limits[i]))
+        if name in actuated:
+            plant.AddJointActuator(name, joint, float(arm.torque_limits[actuated.index(name)]))
+        parsed = float(joint.default_damping())
+        if abs(parsed - damping[i]) > 1e-12 * max(1.0, abs(damping[i])):
+            raise URDFError(f"{arm.name}: Drake parsed damping {parsed!r} N·m·s/rad on joint {name!r}, the arm's "
+                            f"model has {float(damping[i])!r}: the plant would not be the model")
         if friction is not None:
-            joint.set_default_damping(float(np.broadcast_to(friction, (arm.nv,))[i]))
+            joint.set_default_damping(parsed + float(np.broadcast_to(friction, (arm.nv,))[i]))
     if payload is not None:
         _add_payload(plant, arm, instance, payload)
     return instance
@@ -221,8 +236,8 @@ def add_arm_plant(
 ) -> ArmPlant:
     """Add the arm's MultibodyPlant and a SceneGraph to ``builder``.
 
-    The plant has the arm welded to the world, one actuator per joint in
-    ``arm.joint_names`` order with effort limit ``arm.torque_limits`` (N·m), the
+    The plant has the arm welded to the world, one actuator per actuated joint
+    (``arm.actuated_joints``, in q order) with effort limit ``arm.torque_limits`` (N·m), the
     arm's position and velocity limits, and state x = [q, v] in armstack order
     (see ``add_arm_model``).  Each call adds its own plant and SceneGraph, so
     several arms can share a diagram.
@@ -240,7 +255,7 @@ def add_arm_plant(
         payload: (mass kg, [3] offset m in the ee frame): a point mass welded
             to the end effector, unknown to the arm's own model.
         friction: scalar or [nv] viscous joint friction (N·m·s/rad) the
-            arm's own model lacks.
+            arm's own model lacks, added to the damping it has.
 
     Returns:
         ``ArmPlant(plant, scene_graph, model_instance)``, plant finalized.

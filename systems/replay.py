@@ -14,6 +14,9 @@ html=PATH)`` writes the replay.  In a diagram of one's own, one call before
     visualizer = add_replay_recorder(builder, scene_graph, meshcat, arm=arm)
     ...; simulator.AdvanceTo(T); write_replay(meshcat, visualizer, "run.html")
 
+``add_goal_marker`` draws a task's goal (a sphere and a triad) into the scene,
+and ``frame_path`` frames the camera on a ground robot's path.
+
 ``write_replay`` refuses (``SimulationError``) a recording without frames --
 recording never started, or nothing simulated -- instead of writing a replay
 that does not move.
@@ -170,6 +173,73 @@ def camera_pose(arm) -> tuple[np.ndarray, np.ndarray]:
     return p_WC, p_WT
 
 
+def path_camera_pose(points, *, margin: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame a path on the ground (z = 0).
+
+    The target is the centre of the points' bounding box; the camera looks
+    down at it from behind and above (-y, +z, 60 deg below the horizon),
+    from the distance at which the box plus ``margin`` on every side fills
+    Meshcat's 75 deg vertical field of view.
+
+    Args:
+        points: [n, 2] or [n, 3] positions on the path (m); z is ignored.
+        margin: clearance around the box (m), room for the robot's body.
+
+    Returns:
+        (p_WC [3], p_WT [3]): camera and target positions in the world (m).
+    """
+    xy = np.asarray(points, dtype=float).reshape(len(points), -1)[:, :2]
+    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * float(np.max(hi - lo))  # half the larger side: the view is wider than tall
+    elevation = np.deg2rad(60.0)
+    # The box's larger side across the 4:3 view's height (the tighter one),
+    # less a little: seen from 60 deg the ground's depth is foreshortened.
+    distance = 0.85 * half / np.tan(np.deg2rad(37.5))
+    p_WT = np.r_[centre, 0.0]
+    p_WC = p_WT + distance * np.array([0.0, -np.cos(elevation), np.sin(elevation)])
+    return p_WC, p_WT
+
+
+def frame_path(meshcat, points, *, margin: float = 0.25) -> None:
+    """Point Meshcat's camera at a ground path (see ``path_camera_pose``); the
+    pose is part of the scene, so ``StaticHtml`` replays open with it."""
+    p_WC, p_WT = path_camera_pose(points, margin=margin)
+    meshcat.SetCameraPose(p_WC, p_WT)
+
+
+def add_goal_marker(meshcat, p_WG, *, radius: float = 0.03, path: str = "/goal", axes: bool = True) -> None:
+    """Draw the goal as a red sphere (and, with ``axes``, a small x-y-z triad
+    of red, green and blue rods) at ``p_WG``.
+
+    The marker is part of the scene, not of the animation, so every frame of
+    a ``StaticHtml`` replay shows where the end effector should go.
+
+    Args:
+        meshcat: the ``Meshcat``.
+        p_WG: [3] goal position in the world (m), e.g. the goal posture's
+            end-effector position ``arm.frame_position(q_goal)``.
+        radius: sphere radius (m); the rods are 3 radii long.
+        path: the Meshcat path of the marker.
+        axes: draw the triad as well.
+    """
+    from pydrake.geometry import Cylinder, Rgba, Sphere
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    p_WG = np.asarray(p_WG, dtype=float).reshape(3)
+    meshcat.SetObject(f"{path}/sphere", Sphere(radius), Rgba(0.9, 0.1, 0.1, 0.6))
+    meshcat.SetTransform(path, RigidTransform(p_WG))
+    if axes:
+        length = 3.0 * radius
+        for name, rotation, offset, rgba in (
+            ("x", RotationMatrix.MakeYRotation(np.pi / 2), [length / 2, 0, 0], Rgba(0.9, 0.1, 0.1, 1)),
+            ("y", RotationMatrix.MakeXRotation(np.pi / 2), [0, length / 2, 0], Rgba(0.1, 0.7, 0.1, 1)),
+            ("z", RotationMatrix(), [0, 0, length / 2], Rgba(0.1, 0.2, 0.9, 1)),
+        ):
+            meshcat.SetObject(f"{path}/{name}", Cylinder(0.15 * radius, length), rgba)
+            meshcat.SetTransform(f"{path}/{name}", RigidTransform(rotation, offset))
+
+
 def frame_camera(meshcat, arm) -> None:
     """Point Meshcat's camera at ``arm`` at its reference posture (see ``camera_pose``).
 
@@ -244,13 +314,16 @@ def write_replay(meshcat, visualizer, path: str | Path) -> Path:
 
 
 __all__ = [
+    "add_goal_marker",
     "add_meshcat_visualizer",
     "add_replay_recorder",
     "atomic_write_text",
     "camera_pose",
     "check_writable",
     "frame_camera",
+    "frame_path",
     "make_meshcat",
+    "path_camera_pose",
     "recorded_frames",
     "start_recording",
     "write_replay",

@@ -96,7 +96,7 @@ def write_unicycle_replay(path, runs: dict, goal, *, fps: int = 20):
     from pydrake.math import RigidTransform, RotationMatrix
 
     from armstack.systems.files import atomic_write_text, check_writable
-    from armstack.systems.replay import make_meshcat
+    from armstack.systems.replay import frame_path, make_meshcat
 
     check_writable(path)
     meshcat = make_meshcat()
@@ -113,8 +113,8 @@ def write_unicycle_replay(path, runs: dict, goal, *, fps: int = 20):
             x = tr.x[min(np.searchsorted(tr.t, f / fps), len(tr.t) - 1)]
             anim.SetTransform(f, name, RigidTransform(RotationMatrix.MakeZRotation(x[2]), [x[0], x[1], 0.03]))
     meshcat.SetAnimation(anim)
+    for i, tr in enumerate(runs.values()):  # each run's path, drawn on the ground in its box's colour
+        meshcat.SetLine(f"/paths/{i}", np.c_[tr.x[:, :2], np.full(len(tr.t), 0.005)].T, 2.0, colors[i % len(colors)])
     xs = np.concatenate([tr.x[:, :2] for tr in runs.values()] + [np.asarray(goal)[None, :2]])
-    center = 0.5 * (xs.min(axis=0) + xs.max(axis=0))
-    span = float(np.max(xs.max(axis=0) - xs.min(axis=0))) + 0.5
-    meshcat.SetCameraPose([center[0] - 0.2 * span, center[1] - 1.0 * span, 1.0 * span], [center[0], center[1], 0.0])
+    frame_path(meshcat, xs)  # camera target and distance from the paths' bounding box
     return atomic_write_text(path, meshcat.StaticHtml())

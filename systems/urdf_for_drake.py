@@ -14,10 +14,15 @@
   with the joints reordered, both number the dofs alike and x = [q, v] means
   the same on both sides for tree-shaped robots (Baxter, Tiago, hands) too;
 - <collision> elements are dropped (no contact is simulated), and so are
-  <transmission> elements (``systems.plant`` adds actuators, one per movable
-  joint, with ``arm.torque_limits`` as effort limits, so none is duplicated);
-- joint <dynamics> (damping, friction) are dropped, since the armstack model
-  has none (``keep_damping=True`` keeps the viscous damping);
+  <transmission> elements (``systems.plant`` adds actuators, one per actuated
+  joint ``arm.actuated_joints``, with ``arm.torque_limits`` as effort limits,
+  so none is duplicated);
+- joint <dynamics>: the viscous ``damping`` is kept when the arm honours it
+  (``arm.damping``, the default of ``models.load_arm``), so Drake parses the
+  damping itself, and dropped when the arm dropped it; dry friction and the
+  other attributes are dropped (modelled on neither side);
+- an undeclared parent link named "world" is declared (``models.urdf.normalized``),
+  a link Drake takes to be the world body;
 - ``package://PKG/...`` mesh names become absolute paths, and every visual mesh
   Meshcat cannot draw (.stl, .dae, ...) is converted to .obj
   (``systems.meshes.convert_mesh``), one .obj per colour, the colour carried
@@ -46,7 +51,7 @@ from armstack.systems.meshes import (
 )
 
 # Bump when the rewriting changes, so stale cached URDFs are ignored.
-_URDF_VERSION = "2"  # 2: joints in Pinocchio's order, <mimic> dropped
+_URDF_VERSION = "3"  # 2: joints in Pinocchio's order, <mimic> dropped; 3: damping as the arm, "world" link
 
 
 def _material_rgba(material: ET.Element | None, named: dict[str, str]) -> str | None:
@@ -165,7 +170,7 @@ def mesh_filenames(root: ET.Element) -> list[str]:
 
 
 def drake_urdf(
-    arm, *, cache_dir: str | Path | None = None, keep_damping: bool = False, visuals: bool = True
+    arm, *, cache_dir: str | Path | None = None, keep_damping: bool | None = None, visuals: bool = True
 ) -> Path:
     """Write (or reuse) a Drake-ready URDF of ``arm`` and return its path.
 
@@ -177,7 +182,8 @@ def drake_urdf(
         arm: a ``models.Arm``.
         cache_dir: cache root (default ``~/.cache/armstack``); meshes go to
             ``cache_dir/meshes``, URDFs to ``cache_dir/urdf``.
-        keep_damping: keep joint viscous damping (N·m·s/rad) from the URDF.
+        keep_damping: keep joint viscous damping (N·m·s/rad) from the URDF;
+            default: when the arm honours it (``arm.damping`` not all zero).
         visuals: keep (and convert) visual geometry; ``False`` drops it, for
             plants that are never drawn.
 
@@ -187,6 +193,8 @@ def drake_urdf(
     Raises:
         URDFError: the URDF, or a mesh it names, is missing or cannot be converted.
     """
+    if keep_damping is None:
+        keep_damping = bool(getattr(arm, "damping", None) is not None and arm.damping.any())
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     src = Path(arm.urdf_path)
     if not src.is_file():

@@ -174,8 +174,8 @@ SCRIPTS = sorted(p.name for p in (ROOT / "scripts").glob("*.py"))
 SCRIPT_POSITIONALS = {"crocoddyl_reference.py": ["spec.json"]}
 # The options naming the files a script writes.
 SCRIPT_OUTPUTS = {
-    **{s: ["--html", "--plot", "--json"] for s in ("balance.py", "drive.py", "hold.py", "layered.py", "reach.py",
-                                                 "swingup.py")},
+    **{s: ["--html", "--plot", "--json"] for s in ("acrobot.py", "avoid.py", "balance.py", "drive.py", "hold.py", "layered.py",
+                                                 "reach.py", "swingup.py")},
     "compare.py": ["--md", "--json", "--plot"],
     "robustness.py": ["--md", "--json", "--plot"],
     "demo.py": ["--json"],
@@ -305,6 +305,14 @@ BAD_NUMBER_CASES = [
     ("swingup.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
     ("swingup.py", ["--hold=inf"], "--hold: expected a finite number >= 0, got inf"),
     ("swingup.py", ["--dt=0"], "--dt: expected a finite number > 0, got 0.0"),
+    ("acrobot.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
+    ("acrobot.py", ["--plan-margin=1.01"], "--plan-margin: expected a finite number in (0, 1], got 1.01"),
+    ("acrobot.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
+    ("avoid.py", ["--radius=0"], "--radius: expected a finite number > 0, got 0.0"),
+    ("avoid.py", ["--horizon=0"], "--horizon: expected an integer >= 1, got 0"),
+    ("avoid.py", ["--margin=-0.01"], "--margin: expected a finite number >= 0, got -0.01"),
+    ("screenshot.py", ["a.html", "a.png", "--size", "10", "600"], "--size: expected an integer >= 64, got 10"),
+    ("screenshot.py", ["a.html", "a.png", "--wait=inf"], "--wait: expected a finite number > 0, got inf"),
 ]
 
 

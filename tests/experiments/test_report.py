@@ -67,3 +67,41 @@ def test_finish_task_records_reached_and_exits_1_when_missed(tmp_path, capsys):
     assert data["converged"] is True and data["reached"] is False and data["criterion"] == "error < 1 mm"
     summary = report.finish_task({}, {"task": "t"}, reached=True, criterion="error < 1 mm")
     assert summary["reached"] and capsys.readouterr().out.strip() == "goal reached: error < 1 mm"
+
+
+def _trace(t, q, u, limits, q_ref=None):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    q = np.asarray(q, dtype=float)
+    x_ref = np.full((len(t), 2 * q.shape[1]), np.nan) if q_ref is None else np.c_[q_ref, np.zeros_like(q)]
+    return SimpleNamespace(t=t, x=np.c_[q, np.zeros_like(q)], u_cmd=np.asarray(u, float), u=np.asarray(u, float),
+                           x_ref=x_ref, torque_limits=np.asarray(limits, float))
+
+
+def test_transient_end_is_where_the_signals_settle():
+    import numpy as np
+
+    t = np.linspace(0, 3, 301)
+    q = np.where(t < 0.4, t / 0.4, 1.0)[:, None] * [1.0, -2.0]  # a ramp that ends at 0.4 s
+    assert report.transient_end(t, q) == pytest.approx(0.39, abs=0.011)
+    assert report.transient_end(t, np.ones((301, 2))) == 0.0  # nothing moves
+
+
+def test_plots_zoom_on_a_short_transient_and_not_on_a_long_one(tmp_path):
+    import numpy as np
+
+    t = np.linspace(0, 3, 301)
+    fast = np.where(t < 0.3, t / 0.3, 1.0)[:, None] * [1.0, 0.5]
+    slow = np.minimum(t / 2.5, 1.0)[:, None] * [1.0, 0.5]
+    u = np.zeros((301, 2))
+    zoom = report.zoom_window({"a": _trace(t, fast, u, [1, 1])})
+    assert zoom is not None and 0.3 < zoom < 0.6, zoom
+    assert report.zoom_window({"a": _trace(t, slow, u, [1, 1])}) is None
+    # The window covers the slowest run's transient.
+    assert report.zoom_window({"a": _trace(t, fast, u, [1, 1]), "b": _trace(t, fast * (t < 1.0)[:, None], u,
+                                                                            [1, 1])}) > 1.0
+    path = report.plot_runs(tmp_path / "p.png", {"fast": _trace(t, fast, u, [1, 1], q_ref=np.ones((301, 2)))},
+                            joint_names=["j1", "j2"], title="a title long enough to need wrapping " * 4)
+    assert path.stat().st_size > 10_000

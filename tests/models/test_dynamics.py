@@ -41,8 +41,10 @@ def test_manipulator_equation_identities(arms, rng, name):
     np.testing.assert_array_equal(M, M.T)
     assert np.all(np.linalg.eigvalsh(M) > 0), f"M(q) of {name} not positive definite"
     a = arm.forward_dynamics(q, v, tau)
-    np.testing.assert_allclose(M @ a + arm.bias(q, v), tau, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(arm.inverse_dynamics(q, v, a), tau, rtol=1e-9, atol=1e-9)
+    # M a + C v + g = B tau - D v: the URDF's joint damping D is honoured.
+    Btau = arm.actuation_matrix @ tau
+    np.testing.assert_allclose(M @ a + arm.bias(q, v) + arm.damping * v, Btau, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(arm.inverse_dynamics(q, v, a), Btau, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(arm.bias(q, np.zeros(arm.nv)), arm.gravity(q), atol=1e-12)
     # Holding torque: zero acceleration at rest under g(q).
     np.testing.assert_allclose(arm.forward_dynamics(q, np.zeros(arm.nv), arm.gravity(q)), 0, atol=1e-8)
@@ -182,8 +184,13 @@ def spec_arms():
     return {name: models.load_arm(name) for name in SPEC_ARMS}
 
 
+# talos_arm's URDF damping (1 N·m·s/rad on light wrist joints) decays at ~900 1/s:
+# semi-implicit Euler needs dt < 2.2 ms (``models.discrete.check_damping_step``).
+STABLE_DT = {"talos_arm": 0.001}
+
+
 def policy_inputs(arm, dyn, rng, N):
-    us_ff = arm.gravity(arm.reference_q) + 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
+    us_ff = arm.actuated_part(arm.gravity(arm.reference_q)) + 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
     xs_ref = np.r_[arm.reference_q, np.zeros(arm.nv)] + 0.1 * rng.standard_normal((N + 1, dyn.nx))
     Ks = 0.5 * rng.standard_normal((N, arm.nu, dyn.nx))
     x0 = np.r_[arm.reference_q + 0.2 * rng.standard_normal(arm.nq), 0.5 * rng.standard_normal(arm.nv)]
@@ -205,7 +212,8 @@ def test_rigid_body_kernels_match_pinocchio(spec_arms, rng, name):
         Rl, pl = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
         _rbd_kernels.place_all(rb.kind, rb.axis, rb.R_place, rb.p_place, q, Rl, pl)
         qdd = np.zeros(arm.nv)
-        _rbd_kernels.aba(rb.parent, rb.kind, rb.axis, rb.inertia, rb.armature, rb.gravity, Rl, pl, v, tau, qdd, *ws)
+        _rbd_kernels.aba(rb.parent, rb.kind, rb.axis, rb.inertia, rb.armature, rb.gravity, Rl, pl, v,
+                         arm.joint_torque(v, tau), qdd, *ws)
         a = arm.forward_dynamics(q, v, tau)
         np.testing.assert_allclose(qdd, a, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
         g = np.zeros(arm.nv)
@@ -231,7 +239,7 @@ def test_rollout_policy_is_the_stated_rollout(spec_arms, rng, name):
     """Compiled rollout, Pinocchio-per-knot rollout and the single-knot API
     agree: states, clipped controls, frame positions, gravity torques."""
     arm = spec_arms[name]
-    dyn = arm.discretize(0.01)
+    dyn = arm.discretize(STABLE_DT.get(name, 0.01))
     N = 12
     x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
     lo, hi = dyn.u_lower * 0.15, dyn.u_upper * 0.15
@@ -272,7 +280,7 @@ def test_linearize_matches_the_single_knot_derivatives(spec_arms, rng, name):
     (from the joint Jacobians and the rollout's frame positions) and dg/dq
     match central finite differences."""
     arm = spec_arms[name]
-    dyn = arm.discretize(0.01)
+    dyn = arm.discretize(STABLE_DT.get(name, 0.01))
     N = 6
     x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
     frames = (arm.ee_frame, arm.frame_names[3])

@@ -24,6 +24,27 @@ def test_frame_positions_are_every_frame_position(arms, rng, name):
     np.testing.assert_allclose(p_WF, expected, rtol=0, atol=1e-12, err_msg=f"{name} at q={q.round(3).tolist()}")
 
 
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_several_frames_in_one_pass_equal_one_frame_at_a_time(arms, rng, name):
+    arm = arms[name]
+    q = _random_q(arm, rng)
+    frames = arm.frame_names[1::3]
+    P, J = arm.frames_translations_and_jacobians(q, frames, data=arm.make_data())
+    assert P.shape == (len(frames), 3) and J.shape == (len(frames), 3, arm.nv)
+    np.testing.assert_array_equal(arm.frames_translations(q, frames), P)
+    for i, f in enumerate(frames):
+        p, j = arm.frame_translation_and_jacobian(q, f)
+        np.testing.assert_allclose(P[i], p, atol=1e-12, err_msg=f"{name} {f}")
+        np.testing.assert_allclose(J[i], j, atol=1e-12, err_msg=f"{name} {f}")
+    # The Jacobian is the derivative of the positions (central differences).
+    h, i = 1e-6, len(frames) - 1
+    fd = np.stack([(arm.frames_translations(q + h * e, frames)[i] - arm.frames_translations(q - h * e, frames)[i])
+                   / (2 * h) for e in np.eye(arm.nv)], axis=1)
+    np.testing.assert_allclose(J[i], fd, atol=1e-7)
+    with pytest.raises(models.UnknownNameError, match="no_such_frame"):
+        arm.frames_translations(q, ["no_such_frame"])
+
+
 @pytest.mark.parametrize("name", ARM_NAMES)
 def test_body_origins_and_coms_match_pinocchio(arms, rng, name):
     arm = arms[name]

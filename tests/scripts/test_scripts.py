@@ -105,25 +105,54 @@ def test_bench_systems_prints_ratio():
     assert max(result["final_error_rad"].values()) < 0.1
 
 
+def _replay_paths(html: str) -> set:
+    """The Meshcat paths a StaticHtml replay sets objects at (its msgpack commands)."""
+    import base64
+    import re
+
+    import msgpack
+
+    paths = set()
+    for blob in re.findall(r"base64,([A-Za-z0-9+/=]+)", html):
+        try:
+            cmd = msgpack.unpackb(base64.b64decode(blob), strict_map_key=False)
+        except Exception:  # noqa: BLE001 - not a command blob (the viewer's own assets)
+            continue
+        if isinstance(cmd, dict) and cmd.get("type") == "set_object":
+            paths.add(cmd.get("path"))
+    return paths
+
+
 @pytest.mark.drake
 def test_balance_pins_its_key_numbers(tmp_path):
     path = tmp_path / "balance.json"
-    out = run_script("balance.py", "--grid", "3", "--half-width", "0.3", "--duration", "3", "--robots", "ur5",
+    out = run_script("balance.py", "--grid", "3", "--half-width", "1.2", "--duration", "3", "--robots", "ur5",
                      "--html", str(tmp_path / "b.html"),
                      "--plot", str(tmp_path / "b.png"), "--json", str(path), "--no-progress")
     assert out.returncode == 0, out.stderr
+    assert "v = 0 slice" in out.stdout
     result = json.loads(path.read_text())
     dp = result["double_pendulum"]
-    # Within 0.3 rad some corners (0.3 N·m) swing through a full turn before
-    # coming back: they do not count as stabilised.
+    # At 1.2 rad the corners (0.3 N·m) cannot be held; the centre can.
     assert 0 < dp["fraction_stabilised"] < 1
-    assert max(dp["max_excursion_rad"]) > dp["neighbourhood_rad"]
-    # The sublevel-set estimate: every start below the level is stabilised, and it is the largest such level.
+    ok = np.array(dp["ok"])
+    assert ok[4], "the start nearest upright should be stabilised"
+    assert len(ok) == len(dp["starts"]) == len(dp["max_excursion_rad"]) == len(dp["max_u_over_limit"]) == 9
+    # Stabilised: stayed in the neighbourhood with torques checked against the limits.
+    assert all(e <= dp["neighbourhood_rad"] for e, k in zip(dp["max_excursion_rad"], ok) if k)
+    assert all(r <= 1 + 1e-9 for r in dp["max_u_over_limit"])
+    # The sublevel-set estimate, on the v = 0 slice: every start below the level
+    # is stabilised, and it is the largest such level.
+    assert dp["sublevel_slice"].startswith("v = 0")
     S = np.asarray(dp["S"])
     value = lambda q: float(np.r_[q, 0, 0] @ S @ np.r_[q, 0, 0])  # noqa: E731
+    np.testing.assert_allclose([value(q) for q in dp["starts"]], dp["cost_to_go"], rtol=1e-12)
     assert min(value(q) for q in dp["failed_starts"]) == pytest.approx(dp["sublevel_level"])
     assert all(value(q) >= dp["sublevel_level"] for q in dp["failed_starts"])
     assert 0 < dp["fraction_inside_sublevel_set"] <= dp["fraction_stabilised"]
+    # No start reaches the limit inside the unsaturated level: a subset of the estimate.
+    assert dp["unsaturated_level"] <= dp["sublevel_level"]
+    assert all(r < 1 - 1e-6 for v, r in zip(dp["cost_to_go"], dp["max_u_over_limit"]) if v < dp["unsaturated_level"])
     runs = result["arm_pulse"]["ur5"]["runs"]
     lqr, pd, mpc = runs["LQR"], runs["PD + g(q)"], runs["MPC (100 Hz)"]
     assert lqr["final_error_rad"] < 1e-3 and pd["final_error_rad"] < 1e-3 and mpc["final_error_rad"] < 1e-3
@@ -132,6 +161,35 @@ def test_balance_pins_its_key_numbers(tmp_path):
     assert (tmp_path / "b.png").stat().st_size > 10_000
     html = (tmp_path / "b.html").read_text()
     assert "<script" in html and len(html) > 1_000_000  # viewer + embedded scene and animation
+    assert "/goal/sphere" in _replay_paths(html), "the replay has no goal marker"
+
+
+def test_balance_checks_the_torques_on_the_trace_not_the_clipping():
+    """A run that ends upright within the neighbourhood but whose logged
+    torques exceed the limits (commanded or applied) is not stabilised."""
+    from types import SimpleNamespace
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import balance
+    finally:
+        sys.path.pop(0)
+    t = np.linspace(0, 1, 11)
+    x = np.zeros((11, 4))
+    x[0, :2] = 0.2
+    limits = np.array([0.3, 0.3])
+    u = np.full((11, 2), 0.1)
+    good = SimpleNamespace(t=t, x=x, u_cmd=u, u=u, torque_limits=limits)
+    assert balance.judge_start(good, 2.0)["ok"]
+    over = u.copy()
+    over[3, 1] = -0.31
+    for trace in (SimpleNamespace(t=t, x=x, u_cmd=over, u=u, torque_limits=limits),
+                  SimpleNamespace(t=t, x=x, u_cmd=u, u=over, torque_limits=limits)):
+        judged = balance.judge_start(trace, 2.0)
+        assert not judged["ok"] and judged["max_u_over_limit"] == pytest.approx(0.31 / 0.3)
+    far = x.copy()
+    far[5, 0] = 2.5  # swung out of the neighbourhood and back
+    assert not balance.judge_start(SimpleNamespace(t=t, x=far, u_cmd=u, u=u, torque_limits=limits), 2.0)["ok"]
 
 
 PROBLEMS = SPEC_DIR
@@ -141,10 +199,22 @@ def test_solve_prints_the_promised_json():
     out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--solver", "ilqr", "--json")
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
-    for key in ("solver", "converged", "iterations", "cost", "wall_time_s", "max_abs_u_over_limit", "goal_error"):
+    for key in ("solver", "converged", "iterations", "cost", "wall_time_s", "max_u_over_limit", "goal_error",
+                "reached", "criterion", "compile_s", "process_s"):
         assert key in report
+    assert "max_abs_u_over_limit" not in report  # one name, a ratio, as every task reports it
     assert report["converged"] and abs(report["cost"] - 0.245723) / 0.245723 < 1e-3
-    assert report["max_abs_u_over_limit"] == 0.0
+    # max |u_i| / limit_i, a ratio (an excess would be 0 here): the plan uses about half the UR5's torque.
+    assert 0.3 < report["max_u_over_limit"] <= 1.0, report["max_u_over_limit"]
+    assert report["reached"] and report["goal_error"] < 1e-2
+
+
+def test_solve_reports_a_missed_goal_apart_from_convergence():
+    out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--json", "--goal-tol", "1e-9")
+    assert out.returncode == 0, out.stderr  # a finite trajectory: the report, not the exit status, says missed
+    report = json.loads(out.stdout)
+    assert report["converged"] and not report["reached"], report
+    assert "1e-09" in report["criterion"]
 
 
 @pytest.mark.parametrize("args, match", [(["/nonexistent.json"], "problem spec not found"),
@@ -201,6 +271,25 @@ def test_swingup_pins_its_key_numbers(tmp_path):
         assert run["max_applied_u_over_limit"] <= 1.0 + 1e-9
     assert r["static_holding_torque_joint1_Nm"] > r["torque_limits_Nm"][0]
     assert (tmp_path / "s.html").stat().st_size > 1_000_000
+
+
+@pytest.mark.drake
+def test_acrobot_swings_up_with_the_elbow_alone(tmp_path):
+    """The acrobot task with a short hold: the iLQR plan (elbow torque only,
+    within 90 % of 20 N·m) ends upright, TVLQR + the LQR catch bring the Drake
+    plant upright within the limit; replay and plot written."""
+    path = tmp_path / "a.json"
+    out = run_script("acrobot.py", "--hold", "0.5", "--html", str(tmp_path / "a.html"), "--plot",
+                     str(tmp_path / "a.png"), "--json", str(path), "--no-progress", timeout=600)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(path.read_text())
+    assert r["actuated_joints"] == ["elbow"] and r["torque_limits_Nm"] == [20.0]
+    assert r["plan"]["converged"] and r["plan"]["reached"] and r["plan"]["max_u_over_limit"] <= 1.0 + 1e-9
+    assert r["reached"] and r["run"]["reached"] and "upright" in r["criterion"]
+    assert r["run"]["final_angle_error_rad"] < 0.05 and r["run"]["max_applied_u_over_limit"] <= 1.0 + 1e-9
+    assert r["run"]["final_time_s"] == pytest.approx(3.5, abs=0.02)
+    assert (tmp_path / "a.html").stat().st_size > 1_000_000 and (tmp_path / "a.png").stat().st_size > 10_000
+    assert "goal reached" in out.stdout
 
 
 @pytest.mark.drake
@@ -364,3 +453,18 @@ def test_help_shows_defaults_and_the_real_choices():
     assert "(default: 0.5)" in out.stdout and "pd (default)" not in out.stdout
     assert "--planner {none,ilqr}" in out.stdout
     assert "LQR vs PD vs MPC" in run_script("balance.py", "--help", timeout=120).stdout
+
+
+@pytest.mark.parametrize("script, args", [
+    ("balance.py", ["--readme", "--grid", "3"]), ("balance.py", ["--readme", "--json", "x.json"]),
+    ("compare.py", ["--readme", "--seed", "1"]), ("compare.py", ["--readme", "--plot", "x.png"]),
+    ("robustness.py", ["--readme", "--runs", "1"]), ("robustness.py", ["--readme", "--md", "x.md"]),
+])
+def test_readme_regeneration_refuses_other_options(script, args):
+    """--readme writes the committed figures at the committed options: any
+    other option, or an output path of one's own, is a usage error before
+    anything runs or is written."""
+    readme = (ROOT / "README.md").read_text()
+    out = run_script(script, *args, timeout=120)
+    assert out.returncode == 2 and "--readme" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert (ROOT / "README.md").read_text() == readme

@@ -529,3 +529,27 @@ def test_ltv_window_that_did_not_move_is_not_sent_again(ur5_mpc):
     assert [i.iterations for i in infos] == [i.iterations for i in infos_resent]
     for info in infos + infos_resent:
         assert info.update_time_s >= 0 and 0 <= info.polish_time_s <= info.solve_time_s
+
+
+@pytest.mark.parametrize("limits, names", [
+    (None, ["initial_state", "dynamics", "torque"]),
+    ("soft", ["initial_state", "dynamics", "torque", "state_lower", "state_upper", "slack"]),
+    ("hard", ["initial_state", "dynamics", "torque", "state"]),
+])
+def test_constraint_rows_are_a_list_of_named_blocks(ur5_mpc, limits, names):
+    """The OSQP rows are stacked blocks (a new kind of constraint is one more
+    block), covering every row once, in order."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    kw = {}
+    if limits:
+        kw = dict(x_lower=np.r_[arm.reference_q - 1, -np.inf * np.ones(6)], x_upper=np.r_[arm.reference_q + 1,
+                  np.inf * np.ones(6)], soft_limits=limits == "soft")
+    mpc = MPC(dyn, N=4, Q=Q, R=R, x_goal=x_g, u_goal=u_g, **kw)
+    assert [b.name for b in mpc.row_blocks] == names
+    starts = np.cumsum([0] + [b.size for b in mpc.row_blocks])
+    assert [b.start for b in mpc.row_blocks] == list(starts[:-1]) and starts[-1] == mpc.n_con
+    sizes = {"initial_state": 12, "dynamics": 4 * 12, "torque": 4 * 6}
+    assert all(b.size == sizes.get(b.name, 4 * 12) for b in mpc.row_blocks)
+    assert "torque bound of step 1, joint 2" in mpc._row_name(mpc.row_blocks[2].start + 8)
+    if limits:
+        assert "state limit of knot 2, state 3" in mpc._row_name(mpc.row_blocks[3].start + 15)

@@ -66,6 +66,10 @@ BLOCKS = {
     "tracking": ("pendulum", _tracker),
     "lti_mpc": ("ur5", _mpc),
     "ltv_mpc_previous": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous")),
+    # The same MPC blocks on the condensed dense backend (its DAQP working set in the memory).
+    "lti_mpc_dense": ("ur5", lambda arm: _mpc(arm, backend="dense")),
+    "ltv_mpc_previous_dense": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous",
+                                                       backend="dense")),
 }
 
 
@@ -164,11 +168,12 @@ def test_initialize_after_a_reset_to_defaults_starts_clean(request, kind):
     _assert_same(_trace(loop, context), _fresh(arm, make, xa), f"{kind}: rerun after SetDefaultContext")
 
 
-def test_mpc_memory_is_in_the_context_and_a_clone_continues_from_it(ur5):
+@pytest.mark.parametrize("kind", ["ltv_mpc_previous", "ltv_mpc_previous_dense"])
+def test_mpc_memory_is_in_the_context_and_a_clone_continues_from_it(ur5, kind):
     """The MPC's previous solution is discrete state; a Context cloned mid-run
     gets an empty workspace, set up again from that state, and continues the
     original's run (to the solver's tolerance)."""
-    make = BLOCKS["ltv_mpc_previous"][1]
+    make = BLOCKS[kind][1]
     x0, _ = _starts(ur5)
     loop = _loop(ur5, make)
     block = loop.controller

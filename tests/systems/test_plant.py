@@ -92,7 +92,10 @@ def test_drake_urdf_is_drawable_without_collisions(name, arms, cache_dir):
     root = ET.parse(drake_urdf(arms[name], cache_dir=cache_dir)).getroot()
     assert not list(root.iter("collision")), f"{name}: <collision> left"
     assert not list(root.iter("transmission")), f"{name}: <transmission> left"
-    assert not list(root.iter("dynamics")), f"{name}: <dynamics> left"
+    # Only the viscous damping the arm honours is left (Drake applies it; so does the model).
+    left = [d.attrib for d in root.iter("dynamics")]
+    assert all(set(d) == {"damping"} for d in left), f"{name}: <dynamics> {left} left"
+    assert sorted(float(d["damping"]) for d in left) == sorted(x for x in arms[name].damping if x), name
     meshes = [m.get("filename") for m in root.iter("mesh")]
     assert meshes, f"{name}: no visual mesh"
     for f in meshes:
@@ -129,11 +132,18 @@ def test_drake_urdf_reuses_cache(arms, cache_dir, monkeypatch):
 
 
 def test_keep_damping(arms, cache_dir):
+    """The plant has the URDF damping the arm honours, and none where the arm
+    drops it (the curated double pendulum, or ``joint_damping=False``)."""
     arm = arms["double_pendulum"]
-    damped = make_arm_plant(arm, cache_dir=cache_dir)
-    assert damped.GetJointByName("joint1").default_damping() == 0.0
+    undamped = make_arm_plant(arm, cache_dir=cache_dir)
+    assert undamped.GetJointByName("joint1").default_damping() == 0.0 and not arm.damping.any()
     path = drake_urdf(arm, cache_dir=cache_dir, keep_damping=True)
     assert [d.get("damping") for d in ET.parse(path).getroot().iter("dynamics")] == ["0.05", "0.05"]
+    damped = models.load_arm("double_pendulum", joint_damping=True)
+    assert make_arm_plant(damped, cache_dir=cache_dir).GetJointByName("joint1").default_damping() == 0.05
+    with pytest.warns(models.DampingWarning, match=r"'elbow' 0.1 N·m·s/rad"):
+        acrobot = models.load_arm("acrobot", joint_damping=False)
+    assert make_arm_plant(acrobot, cache_dir=cache_dir).GetJointByName("elbow").default_damping() == 0.0
 
 
 def _write_urdf(tmp_path, mesh_filename):

@@ -479,3 +479,54 @@ def test_replay_shows_the_arm_in_chromium(name, arms, meshcat, browser, tmp_path
 )
 def test_external_load_pattern(text, external):
     assert bool(_EXTERNAL_LOAD.search(text)) == external, text
+
+
+# ------------------------------------------------------------- goal, paths
+def _scene_commands(html):
+    msgpack = pytest.importorskip("msgpack")
+    cmds = []
+    for blob in re.findall(r"base64,([A-Za-z0-9+/=]+)", html):
+        try:
+            cmd = msgpack.unpackb(base64.b64decode(blob), strict_map_key=False)
+        except Exception:  # noqa: BLE001 - the viewer's own assets
+            continue
+        if isinstance(cmd, dict):
+            cmds.append(cmd)
+    return cmds
+
+
+def test_goal_marker_is_recorded_into_the_replay_at_the_goal(arms, tmp_path):
+    from armstack.systems.diagram import simulate
+    from armstack.systems.replay import add_goal_marker
+
+    arm = arms["double_pendulum"]
+    meshcat = make_meshcat()
+    loop = _falling_loop(arm, meshcat)
+    p_WG = np.array([0.03, -0.02, 0.34])
+    add_goal_marker(meshcat, p_WG, radius=0.01)
+    simulate(loop, x0=np.r_[0.3, 0.0, 0.0, 0.0], duration=DURATION, html=tmp_path / "goal.html")
+    cmds = _scene_commands((tmp_path / "goal.html").read_text())
+    objects = {c["path"] for c in cmds if c.get("type") == "set_object"}
+    assert {"/goal/sphere", "/goal/x", "/goal/y", "/goal/z"} <= objects, objects
+    pose = [c for c in cmds if c.get("type") == "set_transform" and c.get("path") == "/goal"]
+    assert pose, "the goal marker has no pose in the replay"
+    # A column-major 4x4 transform in Drake's z-up world (the viewer turns its root).
+    m = np.asarray(pose[-1]["matrix"], dtype=float).reshape(4, 4).T
+    np.testing.assert_allclose(m[:3, 3], p_WG, atol=1e-9)
+
+
+@pytest.mark.parametrize("points", [[[0, 0], [1.5, 1.0]], [[-3, 2], [-2.5, 2.2], [-2.0, 1.0]]])
+def test_path_camera_frames_the_bounding_box(points):
+    from armstack.systems.replay import path_camera_pose
+
+    p_WC, p_WT = path_camera_pose(points, margin=0.25)
+    pts = np.asarray(points, dtype=float)
+    np.testing.assert_allclose(p_WT[:2], 0.5 * (pts.min(0) + pts.max(0)))
+    assert p_WT[2] == 0 and p_WC[2] > 0  # above the ground, looking down at the path's centre
+    half = 0.5 * np.max(pts.max(0) - pts.min(0)) + 0.25
+    distance = np.linalg.norm(p_WC - p_WT)
+    # Close enough that the box fills the view (a 75 deg field of view fits
+    # 2 * half at 1.3 * half), not so close that it is cut off.
+    assert 0.9 * half < distance < 1.3 * half, (distance, half)
+    far_p_WC, _ = path_camera_pose(pts * 4, margin=0.25)
+    assert np.linalg.norm(far_p_WC - path_camera_pose(pts * 4)[1]) > 3 * distance  # scales with the path

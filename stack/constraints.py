@@ -1,0 +1,592 @@
+"""State constraints of an arm, their evaluation along a trajectory and their
+linearisation: joint velocity bounds, half-spaces on points of the arm, and
+clearance from sphere obstacles.
+
+Every constraint is written g(x) <= 0, one row per scalar condition, with
+x = [q, v] [nx] (nq = nv):
+
+    velocity bounds     g = [ v_i - vmax_i ;  -v_i - vmax_i ]              (rad/s)
+    half-space          g = n' p(q) - d              for each point p      (m)
+    sphere clearance    g = margin - (|p(q) - c| - r)  for each sphere (c, r)
+                                                     and each point p      (m)
+
+A ``ConstraintSet`` stacks the rows of a list of descriptions for one arm in
+a fixed order (``names`` labels each row); its number of rows ``m`` never
+changes, so a QP built on it keeps its sparsity.  Along a trajectory
+xs [K, nx] it gives
+
+    evaluate(xs)   -> g [K, m]
+    linearize(xs)  -> (g [K, m], G [K, m, nx]),   G_k = dg/dx at xs[k]
+    rows(xs)       -> (G [K, m, nx], h [K, m]),   h_k = -g(xs[k])
+
+so that, for a deviation dx_k = x_k - xs[k] from a predicted trajectory, the
+linearised constraint is ``G_k dx_k <= h_k`` (first order: g(xs[k] + dx_k) =
+g(xs[k]) + G_k dx_k + O(|dx_k|²)).  Each row depends on q only (half-space,
+clearance: G's v columns are zero) or on v only (velocity: one entry ±1);
+``pattern`` [m, nx] gives the structural non-zeros.  ``hard`` [m] and
+``weights`` [m] carry each row's description: a hard row is a constraint
+(a QP row without slack), a soft one a penalised violation (slack, or a
+penalty cost such as ``stack.costs.ConstraintPenalty``) whose penalty weight
+is ``weights``.
+
+Descriptions (what a Drake user would expect: positions in the world frame,
+metres, seconds):
+
+- ``VelocityBounds(limits=None, fraction=1.0)``: |v_i| <= fraction *
+  limits_i; by default the limits are the URDF's (``Arm.velocity_limits``);
+  joints without a limit (inf) get no rows.
+- ``HalfSpace(normal, d, points=None)``: n' p <= d, n [3] in the world frame
+  (normalised, so g is a distance in metres) and d (m), for each ``ArmPoint``
+  in ``points`` (default: the end-effector frame's origin).  "Stay above the
+  table at z = h" is ``HalfSpace((0, 0, -1), -h)``.
+- ``SphereClearance(spheres, points=None, margin=0.05)``: the signed distance
+  |p - c| - r of each point to each ``Sphere(center, radius)`` (world frame,
+  m) stays >= margin.  The margin (default 5 cm) stands for the link's own
+  thickness plus a safety distance: the points are on the links' centre lines.
+- An ``ArmPoint(frame, offset=(0, 0, 0), toward=None, s=0.0)`` is a point
+  fixed on the arm: the origin of ``frame`` plus ``offset`` [3] (m, in the
+  frame's own axes), moved a fraction s of the way to the origin of the frame
+  ``toward`` (on the same body, or its child joint's origin):
+  p = (1 - s) p_F + s p_T + R_WF offset.
+- The default points of a clearance (``arm_points``): on every link, between
+  the origins of consecutive joints (and from the last joint to the
+  end-effector frame), ``per_link`` = 3 points at s = 1/3, 2/3, 1; segments
+  shorter than 1 cm are skipped.  A joint's origin is fixed on its parent's
+  body, so these are exact rigid points of the links.
+
+Each description is hard (``hard=True``, default) or soft, and has a penalty
+``weight`` (used for the soft rows of a QP and by the nonlinear MPC's
+penalties, ``stack.nmpc``).
+
+Positions and Jacobians come from ``models.Arm`` (``frame_positions``,
+``frame_translation_and_jacobian``, ``frame_jacobian``: the analytic
+LOCAL_WORLD_ALIGNED Jacobians of Pinocchio), never finite differences.  An
+offset point adds -[R_WF offset]x J_w to the translational rows J_v.  Where a
+point lies exactly at a sphere's centre, the distance has no gradient; the
+direction +z is used there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
+
+__all__ = ["ArmPoint", "ConstraintSet", "HalfSpace", "Sphere", "SphereClearance", "VelocityBounds", "arm_points"]
+
+#: Default clearance margin (m): a link's half-thickness plus a safety distance.
+DEFAULT_MARGIN = 0.05
+#: Default penalty weight of a description (per unit² of violation: m², (rad/s)²).
+#: Against the tracking weights of ``experiments.catalogue`` (1e3 per rad² of
+#: position error) it keeps a violation near 1e3 / 1e6 = 1 mm where the two pull apart.
+DEFAULT_WEIGHT = 1e6
+#: Segments between joint origins shorter than this (m) get no points (``arm_points``).
+MIN_SEGMENT = 0.01
+
+
+def _vec3(value, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name}: expected 3 numbers (m), got {value!r}") from exc
+    if arr.shape != (3,):
+        raise ShapeError(f"{name}: expected (3,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{name}: expected finite values, got {arr.tolist()!r}")
+    return arr
+
+
+def _scalar(value, name: str, *, positive: bool = False, nonneg: bool = False, unit: str = "") -> float:
+    try:
+        val = float(value) if not isinstance(value, (bool, str, bytes)) else None
+    except (TypeError, ValueError):
+        val = None
+    if val is None or not math.isfinite(val):
+        raise ParameterError(f"{name}: expected a finite number{unit}, got {value!r}")
+    if positive and not val > 0:
+        raise ParameterError(f"{name}: expected a number > 0{unit}, got {value!r}")
+    if nonneg and not val >= 0:
+        raise ParameterError(f"{name}: expected a number >= 0{unit}, got {value!r}")
+    return val
+
+
+# ------------------------------------------------------------------ descriptions
+@dataclass(frozen=True)
+class ArmPoint:
+    """A point fixed on the arm: p = (1 - s) p_F + s p_T + R_WF offset.
+
+    Attributes:
+        frame: frame F whose origin (and axes, for ``offset``) place the point.
+        offset: [3] offset from F's origin in F's axes (m).
+        toward: optional frame T: the point moves a fraction ``s`` of the way
+            from F's origin to T's (T on F's body, or the next joint's origin).
+        s: that fraction, in [0, 1].
+        name: a label (default built from the fields).
+    """
+
+    frame: str
+    offset: tuple = (0.0, 0.0, 0.0)
+    toward: str | None = None
+    s: float = 0.0
+    name: str | None = None
+
+    @property
+    def label(self) -> str:
+        if self.name:
+            return self.name
+        text = self.frame if self.toward is None else f"{self.frame}->{self.toward}@{self.s:.2f}"
+        if np.any(np.asarray(self.offset, dtype=float) != 0):
+            text += "+[" + ", ".join(f"{o:g}" for o in np.asarray(self.offset, dtype=float)) + "]"
+        return text
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere obstacle: ``center`` [3] in the world frame (m), ``radius`` (m, >= 0)."""
+
+    center: tuple
+    radius: float
+    name: str | None = None
+
+
+@dataclass(frozen=True)
+class VelocityBounds:
+    """|v_i| <= fraction * limits_i (rad/s); ``limits`` [nv] default the URDF's
+    velocity limits (``Arm.velocity_limits``), inf for no bound."""
+
+    limits: tuple | None = None
+    fraction: float = 1.0
+    hard: bool = True
+    weight: float = DEFAULT_WEIGHT
+    name: str = "velocity"
+
+
+@dataclass(frozen=True)
+class HalfSpace:
+    """n' p <= d for every point p in ``points`` (default: the ee frame's origin);
+    ``normal`` [3] in the world frame (normalised), ``d`` (m)."""
+
+    normal: tuple
+    d: float
+    points: tuple | None = None
+    hard: bool = True
+    weight: float = DEFAULT_WEIGHT
+    name: str = "half_space"
+
+
+@dataclass(frozen=True)
+class SphereClearance:
+    """|p - c| - r >= margin (m) for every point p in ``points`` (default
+    ``arm_points(arm)``) and every sphere (c, r) in ``spheres`` (``Sphere``
+    or (center, radius) pairs)."""
+
+    spheres: tuple
+    points: tuple | None = None
+    margin: float = DEFAULT_MARGIN
+    hard: bool = True
+    weight: float = DEFAULT_WEIGHT
+    name: str = "clearance"
+
+
+def arm_points(arm, per_link: int = 3) -> tuple[ArmPoint, ...]:
+    """Points along the arm's links: ``per_link`` points at s = 1/per_link, ...,
+    1 on each segment between consecutive joint origins (in q order) and from
+    the last joint to the end-effector frame; segments shorter than
+    ``MIN_SEGMENT`` (measured at the reference posture; they are rigid) are
+    skipped.
+
+    Raises:
+        ParameterError: per_link not an integer >= 1.
+    """
+    if isinstance(per_link, bool) or not isinstance(per_link, (int, np.integer)) or per_link < 1:
+        raise ParameterError(f"per_link: expected an integer >= 1, got {per_link!r}")
+    chain = list(arm.joint_names) + [arm.ee_frame]
+    q = arm.reference_q
+    points = []
+    for a, b in zip(chain[:-1], chain[1:]):
+        if np.linalg.norm(arm.frame_position(q, b) - arm.frame_position(q, a)) < MIN_SEGMENT:
+            continue
+        for j in range(1, per_link + 1):
+            points.append(ArmPoint(a, toward=b, s=j / per_link))
+    return tuple(points)
+
+
+# ------------------------------------------------------------------ the stacked rows
+@dataclass
+class _Points:
+    """Resolved points: frame ids, weights and offsets, for vectorised kinematics."""
+
+    labels: list = field(default_factory=list)
+    frame: list = field(default_factory=list)
+    toward: list = field(default_factory=list)
+    s: list = field(default_factory=list)
+    offset: list = field(default_factory=list)
+
+
+class ConstraintSet:
+    """The rows g(x) <= 0 of a list of constraint descriptions on one arm.
+
+    Args:
+        arm: the ``models.Arm`` (its own kinematics; the controller's model).
+        constraints: ``VelocityBounds``, ``HalfSpace``, ``SphereClearance``
+            descriptions, stacked in this order.
+
+    Attributes:
+        m: number of rows.  names: [m] row labels.  group: [m] index of the
+        description each row comes from.  hard: [m] bool.  weights: [m]
+        penalty weights.  pattern: [m, nx] structural non-zeros of G.
+        kinds: [len(constraints)] "velocity" / "half_space" / "clearance".
+
+    Raises:
+        TypeError: an entry that is not a description.
+        UnknownNameError: a frame the arm does not have.
+        ShapeError, NonFiniteError: a normal, centre, offset or limits of the
+            wrong size or not finite.
+        ParameterError: a negative radius or margin, a weight <= 0, a fraction
+            outside (0, 1], an s outside [0, 1].
+        LimitError: a velocity limit <= 0 or NaN.
+        SpecError: a zero normal, an empty list of points or spheres.
+    """
+
+    def __init__(self, arm, constraints=()):
+        self.arm = arm
+        self.nq, self.nv = arm.nq, arm.nv
+        self.nx = arm.nq + arm.nv
+        self._kinematics_data = None  # scratch Pinocchio data of the arm, made on first use
+        self.descriptions = tuple(constraints)
+        self._pts = _Points()
+        self._point_index: dict = {}
+        names, group, hard, weights, kinds = [], [], [], [], []
+        # Row kinds, as index arrays into the rows (filled by the builders below).
+        self._vel_rows, self._vel_joint, self._vel_sign, self._vel_limit = [], [], [], []
+        self._hs_rows, self._hs_point, self._hs_normal, self._hs_d = [], [], [], []
+        self._cl_rows, self._cl_point, self._cl_center, self._cl_reach, self._cl_margin = [], [], [], [], []
+        for gi, c in enumerate(self.descriptions):
+            if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance)):
+                raise TypeError(f"constraints[{gi}]: expected a VelocityBounds, HalfSpace or SphereClearance, "
+                                f"got {c!r}")
+            weight = _scalar(c.weight, f"{c.name}: weight", positive=True)
+            start = len(names)
+            if isinstance(c, VelocityBounds):
+                kinds.append("velocity")
+                self._velocity_rows(c, names)
+            elif isinstance(c, HalfSpace):
+                kinds.append("half_space")
+                self._half_space_rows(c, names)
+            else:
+                kinds.append("clearance")
+                self._clearance_rows(c, names)
+            n = len(names) - start
+            group += [gi] * n
+            hard += [bool(c.hard)] * n
+            weights += [weight] * n
+        self.m = len(names)
+        self.names = tuple(names)
+        self.kinds = tuple(kinds)
+        self.group = np.array(group, dtype=int)
+        self.hard = np.array(hard, dtype=bool)
+        self.weights = np.array(weights, dtype=float)
+        for attr in ("_vel_rows", "_vel_joint", "_hs_rows", "_hs_point", "_cl_rows", "_cl_point"):
+            setattr(self, attr, np.array(getattr(self, attr), dtype=int))
+        self._vel_sign = np.array(self._vel_sign, dtype=float)
+        self._vel_limit = np.array(self._vel_limit, dtype=float)
+        self._hs_normal = np.array(self._hs_normal, dtype=float).reshape(-1, 3)
+        self._hs_d = np.array(self._hs_d, dtype=float)
+        self._cl_center = np.array(self._cl_center, dtype=float).reshape(-1, 3)
+        self._cl_reach = np.array(self._cl_reach, dtype=float)  # r + margin
+        self._cl_margin = np.array(self._cl_margin, dtype=float)
+        p = self._pts
+        self.point_labels = tuple(p.labels)
+        self._p_frame = np.array(p.frame, dtype=int)
+        self._p_toward = np.array(p.toward, dtype=int)
+        self._p_s = np.array(p.s, dtype=float)
+        self._p_offset = np.array(p.offset, dtype=float).reshape(-1, 3)
+        self._p_has_offset = np.any(self._p_offset != 0, axis=1)
+        # Frames whose kinematics a knot needs (ids into arm.frame_names), and the
+        # rows of each point's frames in that list.
+        needed = sorted(set(p.frame) | {t for t in p.toward if t >= 0})
+        self._frames = [self.arm.frame_names[i] for i in needed]
+        self._frame_row = {fi: j for j, fi in enumerate(needed)}
+        self._angular = {fi for fi, has in zip(p.frame, self._p_has_offset) if has}
+        #: Frames whose origins place every point, in the order of the ``frame_p``
+        #: arguments of ``evaluate``/``linearize``.
+        self.frames = tuple(self._frames)
+        #: Whether some point has an offset (then the frames' rotations are needed
+        #: and the rows are always computed from the arm's own kinematics).
+        self.needs_rotation = bool(self._p_has_offset.any())
+        # p_points = A p_frames (+ R offset): A [n_points, n_frames].
+        A = np.zeros((len(p.labels), len(needed)))
+        for j in range(len(p.labels)):
+            A[j, self._frame_row[p.frame[j]]] += 1.0 - p.s[j]
+            if p.toward[j] >= 0:
+                A[j, self._frame_row[p.toward[j]]] += p.s[j]
+        self._A = A
+        pattern = np.zeros((self.m, self.nx), dtype=bool)
+        pattern[self._vel_rows, self.nq + self._vel_joint] = True
+        pattern[np.r_[self._hs_rows, self._cl_rows].astype(int), : self.nq] = True
+        self.pattern = pattern
+
+    # ---------------------------------------------------------------- building
+    def _point(self, point, where: str) -> int:
+        """Index of ``point`` (an ``ArmPoint`` or a frame name) among the resolved points."""
+        if isinstance(point, str):
+            point = ArmPoint(point)
+        if not isinstance(point, ArmPoint):
+            raise TypeError(f"{where}: expected an ArmPoint or a frame name, got {point!r}")
+        names = self.arm.frame_names
+        self.arm.frame_id(point.frame)  # UnknownNameError naming the frame
+        offset = _vec3(point.offset, f"{where}: offset")
+        s = _scalar(point.s, f"{where}: s")
+        if not 0.0 <= s <= 1.0:
+            raise ParameterError(f"{where}: s: expected a fraction in [0, 1], got {point.s!r}")
+        toward = -1
+        if point.toward is not None:
+            self.arm.frame_id(point.toward)
+            toward = names.index(point.toward)
+        key = (point.frame, tuple(offset), point.toward, s)
+        if key not in self._point_index:
+            p = self._pts
+            self._point_index[key] = len(p.labels)
+            p.labels.append(point.label)
+            p.frame.append(names.index(point.frame))
+            p.toward.append(toward)
+            p.s.append(s if toward >= 0 else 0.0)
+            p.offset.append(offset)
+        return self._point_index[key]
+
+    def _points(self, points, default, where: str) -> list[int]:
+        points = default if points is None else tuple(points)
+        if not points:
+            raise SpecError(f"{where}: points: expected at least one point on the arm, got {points!r}")
+        return [self._point(p, f"{where}: points[{i}]") for i, p in enumerate(points)]
+
+    def _velocity_rows(self, c: VelocityBounds, names):
+        arm = self.arm
+        limits = arm.velocity_limits if c.limits is None else c.limits
+        try:
+            lim = np.asarray(limits, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"{c.name}: limits: expected {arm.nv} numbers (rad/s), got {limits!r}") from exc
+        if lim.shape != (arm.nv,):
+            raise ShapeError(f"{c.name}: limits: expected ({arm.nv},), got {lim.shape}")
+        bad = np.isnan(lim) | (lim <= 0)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise LimitError(f"{c.name}: limits[{i}] ({arm.joint_names[i]}): expected a velocity limit > 0 "
+                             f"(rad/s, inf for none), got {float(lim[i])!r}")
+        fraction = _scalar(c.fraction, f"{c.name}: fraction")
+        if not 0.0 < fraction <= 1.0:
+            raise ParameterError(f"{c.name}: fraction: expected a number in (0, 1], got {c.fraction!r}")
+        for i in np.flatnonzero(np.isfinite(lim)):
+            for sign, side in ((1.0, "max"), (-1.0, "min")):
+                self._vel_rows.append(len(names))
+                self._vel_joint.append(int(i))
+                self._vel_sign.append(sign)
+                self._vel_limit.append(fraction * lim[i])
+                names.append(f"{c.name}: {arm.joint_names[i]} {side}")
+
+    def _half_space_rows(self, c: HalfSpace, names):
+        n = _vec3(c.normal, f"{c.name}: normal")
+        norm = float(np.linalg.norm(n))
+        if norm == 0.0:
+            raise SpecError(f"{c.name}: normal: expected a non-zero vector, got {n.tolist()!r}")
+        d = _scalar(c.d, f"{c.name}: d", unit=" (m)")
+        for j in self._points(c.points, (self.arm.ee_frame,), c.name):
+            self._hs_rows.append(len(names))
+            self._hs_point.append(j)
+            self._hs_normal.append(n / norm)
+            self._hs_d.append(d / norm)
+            names.append(f"{c.name}: {self._pts.labels[j]}")
+
+    def _clearance_rows(self, c: SphereClearance, names):
+        margin = _scalar(c.margin, f"{c.name}: margin", nonneg=True, unit=" (m)")
+        spheres = tuple(c.spheres) if c.spheres is not None else ()
+        if not spheres:
+            raise SpecError(f"{c.name}: spheres: expected at least one Sphere(center, radius), got {c.spheres!r}")
+        resolved = []
+        for i, sph in enumerate(spheres):
+            if isinstance(sph, Sphere):
+                center, radius, label = sph.center, sph.radius, sph.name or f"sphere {i}"
+            else:
+                try:
+                    center, radius = sph
+                except (TypeError, ValueError) as exc:
+                    raise SpecError(f"{c.name}: spheres[{i}]: expected a Sphere or (center, radius), "
+                                    f"got {sph!r}") from exc
+                label = f"sphere {i}"
+            center = _vec3(center, f"{c.name}: spheres[{i}].center")
+            radius = _scalar(radius, f"{c.name}: spheres[{i}].radius", nonneg=True, unit=" (m)")
+            resolved.append((center, radius, label))
+        points = self._points(c.points, arm_points(self.arm), c.name)
+        for center, radius, label in resolved:
+            for j in points:
+                self._cl_rows.append(len(names))
+                self._cl_point.append(j)
+                self._cl_center.append(center)
+                self._cl_reach.append(radius + margin)
+                self._cl_margin.append(margin)
+                names.append(f"{c.name}: {self._pts.labels[j]} / {label}")
+
+    # ---------------------------------------------------------------- kinematics
+    def _check_xs(self, xs) -> np.ndarray:
+        xs = np.asarray(xs, dtype=float)
+        if xs.ndim == 1:
+            xs = xs[None]
+        if xs.ndim != 2 or xs.shape[1] != self.nx:
+            raise ShapeError(f"xs: expected (K, {self.nx}), got {np.shape(xs)}")
+        if not np.all(np.isfinite(xs)):
+            k = int(np.argmax(~np.all(np.isfinite(xs), axis=1)))
+            raise NonFiniteError(f"xs: expected finite states, got {xs[k].tolist()!r} at knot {k}")
+        return xs
+
+    def _frame_kinematics(self, xs, jacobians: bool):
+        """The arm's own kinematics at xs [K, nx]: frame origins Pf [K, nf, 3]
+        (m), with ``jacobians`` their dPf/dq [K, nf, 3, nv], and for the points
+        with an offset their terms R_WF offset [K, n_points, 3] (and
+        -[R_WF offset]x J_w [K, n_points, 3, nv]), zero elsewhere."""
+        arm, nq, nv = self.arm, self.nq, self.nv
+        K, nf, n = len(xs), len(self._frames), len(self.point_labels)
+        Pf, Jf = np.zeros((K, nf, 3)), (np.zeros((K, nf, 3, nv)) if jacobians else None)
+        Ro, JRo = np.zeros((K, n, 3)), (np.zeros((K, n, 3, nv)) if jacobians else None)
+        ids = [arm.frame_id(f) for f in self._frames]
+        with_offset = np.flatnonzero(self._p_has_offset)
+        if not self._angular:
+            # No offsets: one kinematics pass per knot places every frame (and
+            # its Jacobian) on this set's own scratch data of the arm.
+            if self._kinematics_data is None:
+                self._kinematics_data = arm.make_data()
+            data, frames = self._kinematics_data, self._frames
+            for k, x in enumerate(xs):
+                if jacobians:
+                    Pf[k], Jf[k] = arm.frames_translations_and_jacobians(x[:nq], frames, data=data)
+                else:
+                    Pf[k] = arm.frames_translations(x[:nq], frames, data=data)
+            return Pf, Jf, Ro, JRo
+        rows = list(self._frame_row)  # arm.frame_names indices, in row order
+        for k, x in enumerate(xs):
+            q = x[:nq]
+            rot, jw = {}, {}
+            if not jacobians:
+                allp = arm.frame_positions(q)  # one forward kinematics pass, every frame placed
+                Pf[k] = allp[rows]
+                for fi in self._angular:
+                    rot[fi] = np.array(arm.data.oMf[arm.frame_id(arm.frame_names[fi])].rotation)
+            else:
+                for j, (fi, name) in enumerate(zip(rows, self._frames)):
+                    if fi in self._angular:
+                        J6 = arm.frame_jacobian(q, name)  # LOCAL_WORLD_ALIGNED; also places the frame
+                        X = arm.data.oMf[ids[j]]
+                        Pf[k, j], rot[fi] = np.array(X.translation), np.array(X.rotation)
+                        Jf[k, j], jw[fi] = J6[:3], J6[3:]
+                    else:
+                        Pf[k, j], Jf[k, j] = arm.frame_translation_and_jacobian(q, name)
+            for i in with_offset:
+                fi = self._p_frame[i]
+                r = rot[fi] @ self._p_offset[i]
+                Ro[k, i] = r
+                if jacobians:
+                    JRo[k, i] = -_skew(r) @ jw[fi]  # d(R r)/dt = omega x (R r)
+        return Pf, Jf, Ro, JRo
+
+    def point_positions(self, q, jacobians: bool = False):
+        """World positions of the points at q [nq]: P [n_points, 3] (m), and
+        with ``jacobians`` also dP/dq [n_points, 3, nv] (``point_labels`` order)."""
+        x = np.concatenate((np.asarray(q, dtype=float), np.zeros(self.nv)))
+        P, JP = self._points_at(self._check_xs(x), None, None, jacobians)
+        return (P[0], JP[0]) if jacobians else P[0]
+
+    def _points_at(self, xs, frame_p, frame_J, jacobians: bool):
+        """(P [K, n_points, 3], JP [K, n_points, 3, nv] or None): from the given
+        frame origins (frame_p [K, nf, 3], frame_J [K, nf, 3, nv], in ``frames``
+        order) where there are no offsets, else from the arm's kinematics."""
+        K, nv = len(xs), self.nv
+        if not len(self.point_labels):
+            return np.zeros((K, 0, 3)), (np.zeros((K, 0, 3, nv)) if jacobians else None)
+        if frame_p is None or self.needs_rotation or (jacobians and frame_J is None):
+            Pf, Jf, Ro, JRo = self._frame_kinematics(xs, jacobians)
+        else:
+            Pf, Jf, Ro, JRo = np.asarray(frame_p, dtype=float), frame_J, 0.0, 0.0
+            if Pf.shape != (K, len(self._frames), 3):
+                raise ShapeError(f"frame_p: expected ({K}, {len(self._frames)}, 3), got {Pf.shape}")
+        P = np.matmul(self._A, Pf) + Ro  # p_points = A p_frames, knot by knot
+        JP = None
+        if jacobians:
+            JP = np.matmul(self._A, Jf.reshape(K, Jf.shape[1], -1)).reshape(K, -1, 3, nv) + JRo
+        return P, JP
+
+    # ---------------------------------------------------------------- rows
+    def evaluate(self, xs, frame_p=None) -> np.ndarray:
+        """g [K, m] at the states xs [K, nx] (or one state [nx]: [1, m]).
+
+        Args:
+            xs: [K, nx] states.
+            frame_p: optional [K, len(frames), 3] world origins (m) of
+                ``frames`` at xs, already computed (e.g. a rollout's tracked
+                frames); used when no point has an offset.
+        """
+        xs = self._check_xs(xs)
+        g, _ = self._rows(xs, frame_p, None, False)
+        return g
+
+    def linearize(self, xs, frame_p=None, frame_J=None) -> tuple[np.ndarray, np.ndarray]:
+        """(g [K, m], G [K, m, nx]) at the states xs [K, nx]: the rows and
+        their exact derivatives dg/dx (``frame_p``, ``frame_J`` [K, nf, 3, nv]:
+        optional precomputed frame origins and their dp/dq, see ``evaluate``)."""
+        xs = self._check_xs(xs)
+        return self._rows(xs, frame_p, frame_J, True)
+
+    def rows(self, xs) -> tuple[np.ndarray, np.ndarray]:
+        """(G [K, m, nx], h [K, m]) with G_k dx_k <= h_k the constraints
+        linearised about xs [K, nx] (h = -g(xs))."""
+        g, G = self.linearize(xs)
+        return G, -g
+
+    def violation(self, xs) -> np.ndarray:
+        """[K] worst row max(0, g) per knot (m or rad/s; 0 when all hold)."""
+        g = self.evaluate(xs)
+        return np.maximum(g.max(axis=1, initial=-np.inf), 0.0) if self.m else np.zeros(len(g))
+
+    def clearance(self, xs) -> np.ndarray:
+        """[K] smallest signed distance |p - c| - r (m) over the clearance rows'
+        points and spheres (the margin not subtracted); inf without such rows."""
+        xs = self._check_xs(xs)
+        if not len(self._cl_rows):
+            return np.full(len(xs), np.inf)
+        # g = margin + r - |p - c|, so |p - c| - r = margin - g.
+        return np.min(self._cl_margin[None, :] - self.evaluate(xs)[:, self._cl_rows], axis=1)
+
+    def _rows(self, xs, frame_p, frame_J, jacobians: bool):
+        nq, K = self.nq, len(xs)
+        g = np.empty((K, self.m))
+        G = np.zeros((K, self.m, self.nx)) if jacobians else None
+        if len(self._vel_rows):
+            r, i, sgn = self._vel_rows, self._vel_joint, self._vel_sign
+            g[:, r] = sgn * xs[:, nq + i] - self._vel_limit
+            if jacobians:
+                G[:, r, nq + i] = sgn
+        if not (len(self._hs_rows) or len(self._cl_rows)):
+            return g, G
+        P, JP = self._points_at(xs, frame_p, frame_J, jacobians)
+        if len(self._hs_rows):
+            r, j = self._hs_rows, self._hs_point
+            g[:, r] = np.einsum("ri,kri->kr", self._hs_normal, P[:, j]) - self._hs_d
+            if jacobians:
+                G[:, r, :nq] = np.einsum("ri,krij->krj", self._hs_normal, JP[:, j])
+        if len(self._cl_rows):
+            r, j = self._cl_rows, self._cl_point
+            diff = P[:, j] - self._cl_center  # [K, rows, 3]
+            dist = np.linalg.norm(diff, axis=2)
+            g[:, r] = self._cl_reach - dist
+            if jacobians:
+                safe = np.where(dist > 0, dist, 1.0)[..., None]
+                unit = np.where(dist[..., None] > 0, diff / safe, np.array([0.0, 0.0, 1.0]))
+                G[:, r, :nq] = -np.matmul(unit[:, :, None, :], JP[:, j])[:, :, 0, :]
+        return g, G
+
+
+def _skew(r) -> np.ndarray:
+    """[r]x [3, 3]: _skew(r) @ w = r x w."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])

@@ -1,0 +1,357 @@
+"""Nonlinear model-predictive control: receding-horizon box-iLQR on the full
+nonlinear dynamics, with state constraints as penalties.
+
+At every solve, with the measured state x and a reference window
+(xs_ref [N+1, nx], us_ref [N, nu]), a few iterations of ``stack.ilqr.solve``
+(box-DDP) are run on
+
+    minimise  sum_{k<N} ½|x_k - xs_ref_k|²_Q + ½|u_k - us_ref_k|²_R + ½|x_N - xs_ref_N|²_P
+              + sum_{k<=N} ½ sum_j w_j max(0, g_j(x_k))²
+    s.t.      x_0 = x,  x_{k+1} = f(x_k, u_k)  (the model's discrete dynamics, nonlinear),
+              u_lower <= u_k <= u_upper        (hard: the box QP of the backward pass)
+
+with g(x) <= 0 the rows of a ``stack.constraints.ConstraintSet`` (velocity
+bounds, half-spaces, sphere clearances) and the squared-hinge penalty
+``stack.costs.ConstraintPenalty``.  The weights are the MPC's (``Q``, ``R``,
+``P`` default the LQR cost-to-go at the goal, as ``stack.mpc.MPC``); the ½
+changes no minimiser.
+
+Warm start and budget: the first solve of a run starts from us_ref; every
+later one from the previous plan's controls shifted by one knot (the last
+repeated).  Each solve runs at most ``iterations`` iLQR iterations (default
+1: one Gauss-Newton/DDP step per sample, the real-time-iteration idea), from
+the box phase at once (``unconstrained_first=False``).  The warm start is the
+shifted plan's policy, u_k = clip(us_k - K_k (x_k - xs_k)), rolled out from
+the measured state, so a start off the plan does not drift open loop.
+
+Penalty weights: each row's weight is its description's ``weight`` (default
+1e6 per m² or (rad/s)², ``stack.constraints.DEFAULT_WEIGHT``) times a
+multiplier per description kept in the run's memory.  By default the weights
+are fixed (``penalty_growth=1``): on the UR5 avoidance task of
+``scripts/avoid.py`` they keep the plan within about 1 mm of the clearance
+margin, and growing them made the one-iteration solves ill-conditioned (tiny
+line-search steps, plans that drifted).  With ``penalty_growth`` > 1 the
+multiplier of a hard description starts at 1 and is multiplied by
+``penalty_growth`` after a solve whose plan violates that description by more
+than ``violation_tol`` at some knot, up to ``penalty_max`` (100); it never
+decreases within a run (a penalty method's outer loop, one step per sample).
+Soft descriptions keep multiplier 1.  Penalties make hard constraints nearly,
+not exactly, hard: ``NMPCInfo.worst_violation`` reports the plan's largest g.
+
+Between solves: with ``substeps`` = n > 1 the block runs n times per model
+step (period dt / n) and solves on every n-th sample; in between it applies
+the plan's feedback, u = us_0 - K_0 (x - x_ref(τ)), with x_ref(τ) the plan's
+first interval interpolated linearly at the time τ since the solve (K_0 the
+iLQR gain, public convention u = u_ref - K (x - x_ref)).
+
+Fallback: when iLQR returns no finite plan, u = clip(us_ref_0 - K_g (x -
+xs_ref_0)), K_g the LQR gain at the goal, and ``info.fallback`` is True.
+
+Memory (what a run carries, packed in a Drake block's Context by
+``stack.mpc.MPC``'s protocol: ``initial_memory``, ``pack_memory``,
+``unpack_memory``, ``update(memory, x, xs_ref, us_ref) -> (u, info, memory)``):
+whether a plan exists, the samples since its solve, the penalty multipliers
+and the plan (us [N, nu], xs [N+1, nx], Ks [N, nu, nx]).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from armstack.models.errors import ParameterError, ShapeError
+from armstack.stack._checks import expect_bounds, expect_positive, expect_positive_int, expect_vector
+from armstack.stack.constraints import ConstraintSet
+from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
+from armstack.stack.ilqr import solve
+from armstack.stack.lqr import check_weight, dlqr
+from armstack.stack.problem import Problem
+
+__all__ = ["NMPCInfo", "NMPCMemory", "NonlinearMPC"]
+
+
+@dataclass(frozen=True)
+class NMPCInfo:
+    """Diagnostics of one step (the fields ``MPCInfo`` has that a block reads, and more).
+
+    Attributes:
+        status: "solved" (a finite plan from this sample's iterations),
+            "feedback" (between solves: the plan's feedback), or "fallback: ..."
+            naming why no plan was used.
+        iterations: iLQR iterations run at this sample (0 between solves).
+        solve_time_s: wall time of this sample's computation (s).
+        fallback: the clipped-LQR fallback was used.
+        bound_active: some torque is at its bound.
+        objective: the plan's cost (nan between solves and on failure).
+        converged: iLQR met its stop test within the budget.
+        worst_violation: max over the plan's knots and rows of g (<= 0: all
+            hold; nan between solves).
+        multipliers: [n_descriptions] the penalty multipliers after this step.
+    """
+
+    status: str
+    iterations: int
+    solve_time_s: float
+    fallback: bool
+    bound_active: bool
+    objective: float
+    converged: bool = False
+    worst_violation: float = float("nan")
+    multipliers: tuple = ()
+
+
+@dataclass(frozen=True, eq=False)
+class NMPCMemory:
+    """What one run of a ``NonlinearMPC`` carries from one sample to the next.
+
+    Attributes:
+        solved: a plan exists (False before the first solve and after a fallback).
+        since: block samples since the plan was solved (0 at a solve).
+        multipliers: [n_descriptions] penalty multipliers of the descriptions.
+        us: [N, nu] plan controls (N·m); xs: [N+1, nx] plan states; Ks: [N, nu, nx] gains.
+    """
+
+    solved: bool
+    since: int
+    multipliers: np.ndarray
+    us: np.ndarray
+    xs: np.ndarray
+    Ks: np.ndarray
+
+
+class NonlinearMPC:
+    """Receding-horizon box-iLQR with the protocol of ``stack.mpc.MPC``.
+
+    Args:
+        dynamics: the arm's discrete dynamics (``arm.discretize(dt)``); its
+            ``u_lower``/``u_upper`` are the hard torque bounds.
+        N: horizon (steps).
+        Q: [nx, nx] PSD, R: [nu, nu] PD stage weights; P: [nx, nx] terminal
+            weight (default the LQR cost-to-go S at the goal).
+        x_goal, u_goal: goal state [nx] and torque [nu] (the default
+            reference); for an arm ``arm.equilibrium(q_goal)``.
+        constraints: a ``ConstraintSet`` or a list of descriptions
+            (``stack.constraints``) on the dynamics' arm; default none.
+        iterations: iLQR iterations per solve (the budget).
+        substeps: block samples per model step (see the module docstring).
+        penalty_growth, penalty_max, violation_tol: the hard penalties'
+            schedule (module docstring).
+        ilqr_options: further keyword arguments of ``stack.ilqr.solve``.
+
+    Raises:
+        ShapeError, WeightError, LimitError, NotStabilizableError: as ``MPC``.
+        ParameterError: a budget, substeps or schedule setting out of range.
+    """
+
+    mode = "nonlinear"
+
+    def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
+                 iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
+                 violation_tol: float = 1e-3, ilqr_options: dict | None = None):
+        self.dyn = dynamics
+        nx, nu = dynamics.nx, dynamics.nu
+        self.nx, self.nu = nx, nu
+        try:
+            self.N = expect_positive_int(N, "N")
+            self.iterations = expect_positive_int(iterations, "iterations")
+            self.substeps = expect_positive_int(substeps, "substeps")
+            self.penalty_growth = expect_positive(penalty_growth, "penalty_growth")
+            self.penalty_max = expect_positive(penalty_max, "penalty_max")
+            self.violation_tol = expect_positive(violation_tol, "violation_tol", allow_zero=True)
+        except ParameterError:
+            raise
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        if self.penalty_growth < 1.0 or self.penalty_max < 1.0:
+            raise ParameterError(f"penalty_growth, penalty_max: expected numbers >= 1, got {penalty_growth!r}, "
+                                 f"{penalty_max!r}")
+        self.Q = check_weight(Q, nx, "Q", definite=False)
+        self.R = check_weight(R, nu, "R", definite=True)
+        self.u_lower, self.u_upper = expect_bounds(dynamics.u_lower, dynamics.u_upper, nu, ("u_lower", "u_upper"))
+        self.x_goal = np.zeros(nx) if x_goal is None else expect_vector(x_goal, nx, "x_goal")
+        self.u_goal = np.zeros(nu) if u_goal is None else expect_vector(u_goal, nu, "u_goal")
+        A, B = dynamics.derivatives(self.x_goal, self.u_goal)
+        self._K_goal, S = dlqr(A, B, self.Q, self.R)
+        self.P = check_weight(S if P is None else P, nx, "P", definite=False)
+        arm = getattr(dynamics, "arm", None)
+        if constraints is None:
+            constraints = ConstraintSet(arm, ()) if arm is not None else None
+        elif not isinstance(constraints, ConstraintSet):
+            constraints = ConstraintSet(arm, constraints)
+        self.constraints = constraints
+        self.n_groups = len(constraints.descriptions) if constraints is not None else 0
+        self._hard_group = np.array([bool(c.hard) for c in constraints.descriptions], dtype=bool) \
+            if constraints is not None else np.zeros(0, dtype=bool)
+        self.ilqr_options = dict(ilqr_options or {})
+        self.ilqr_options.setdefault("unconstrained_first", False)
+        self._xbar0 = np.tile(self.x_goal, (self.N + 1, 1))
+        self._ubar0 = np.tile(self.u_goal, (self.N, 1))
+        # Scratch trajectory of the warm-start and plan-evaluation rollouts (its
+        # contents are rewritten by every use; nothing of a run is kept in it).
+        frames = () if constraints is None or constraints.needs_rotation else tuple(constraints.frames)
+        self._traj = dynamics.trajectory(self.N, frames) if hasattr(dynamics, "trajectory") else None
+        self.memory_size = 2 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
+        self._memory = self.initial_memory()
+
+    # ------------------------------------------------------------- memory
+    def initial_memory(self) -> NMPCMemory:
+        """The memory of a run before its first sample: no plan, multipliers 1."""
+        N, nx, nu = self.N, self.nx, self.nu
+        return NMPCMemory(solved=False, since=0, multipliers=np.ones(self.n_groups), us=self._ubar0.copy(),
+                          xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)))
+
+    def pack_memory(self, memory: NMPCMemory) -> np.ndarray:
+        """``memory`` as one vector [memory_size]: [solved, since | multipliers | us | xs | Ks]."""
+        return np.concatenate(([float(memory.solved), float(memory.since)], memory.multipliers,
+                               memory.us.ravel(), memory.xs.ravel(), memory.Ks.ravel()))
+
+    def unpack_memory(self, v) -> NMPCMemory:
+        """The ``NMPCMemory`` packed in ``v`` [memory_size] (see ``pack_memory``)."""
+        v = np.array(v, dtype=float)
+        if v.shape != (self.memory_size,):
+            raise ShapeError(f"memory: expected ({self.memory_size},), got {v.shape}")
+        N, nx, nu, a = self.N, self.nx, self.nu, 2
+        mult, a = v[a: a + self.n_groups], a + self.n_groups
+        us, a = v[a: a + N * nu].reshape(N, nu), a + N * nu
+        xs, a = v[a: a + (N + 1) * nx].reshape(N + 1, nx), a + (N + 1) * nx
+        Ks = v[a:].reshape(N, nu, nx)
+        return NMPCMemory(solved=bool(v[0] > 0.5), since=int(round(v[1])), multipliers=mult, us=us, xs=xs, Ks=Ks)
+
+    def make_workspace(self):
+        """No solver state outside the memory (the protocol of ``MPC``): None."""
+        return None
+
+    def reset(self) -> None:
+        """Start ``control`` afresh."""
+        self._memory = self.initial_memory()
+
+    @property
+    def memory(self) -> NMPCMemory:
+        return self._memory
+
+    # ------------------------------------------------------------- problem
+    def problem(self, x, xs_ref=None, us_ref=None, multipliers=None) -> Problem:
+        """The optimal-control problem of one solve from x [nx] (see the module
+        docstring), with the penalty multipliers [n_descriptions] (default 1)."""
+        N = self.N
+        x = expect_vector(x, self.nx, "x")
+        xs_ref, us_ref = self._reference(xs_ref, us_ref)
+        running = [TrackingCost(self.Q, xs_ref[:N], "state", "x_ref"), TrackingCost(self.R, us_ref, "control", "u_ref")]
+        terminal = [TrackingCost(self.P, xs_ref[N:], "state", "x_ref_N")]
+        cs = self.constraints
+        if cs is not None and cs.m:
+            mult = np.ones(self.n_groups) if multipliers is None else np.asarray(multipliers, dtype=float)
+            w = cs.weights * mult[cs.group]
+            running.append(ConstraintPenalty(cs, w, "constraints"))
+            terminal.append(ConstraintPenalty(cs, w, "constraints"))
+        us_init = np.clip(us_ref, self.u_lower, self.u_upper)
+        return Problem(self.dyn, x, N, CostSum(running, scale=1.0), CostSum(terminal), self.u_lower, self.u_upper,
+                       us_init, arm=getattr(self.dyn, "arm", None), name="nmpc")
+
+    def _reference(self, xs_ref, us_ref):
+        N, nx, nu = self.N, self.nx, self.nu
+        xs_ref = self._xbar0 if xs_ref is None else np.asarray(xs_ref, dtype=float)
+        us_ref = self._ubar0 if us_ref is None else np.asarray(us_ref, dtype=float)
+        if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
+            raise ShapeError(f"reference: expected xs_ref ({N + 1}, {nx}) and us_ref ({N}, {nu}), "
+                             f"got {xs_ref.shape} and {us_ref.shape}")
+        return xs_ref, us_ref
+
+    # ------------------------------------------------------------- stepping
+    def control(self, x, xs_ref=None, us_ref=None):
+        """One sample of this object's own run (``reset`` starts a new one): (u [nu], ``NMPCInfo``)."""
+        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref)
+        return u, info
+
+    def update(self, memory: NMPCMemory, x, xs_ref=None, us_ref=None, *, workspace=None):
+        """One sample from ``memory``: solve (or, between solves, the plan's feedback).
+
+        Args:
+            memory: the run's ``NMPCMemory`` (``initial_memory()`` first).
+            x: [nx] measured state.
+            xs_ref: [N+1, nx], us_ref: [N, nu] reference window (default the goal).
+            workspace: unused (the protocol of ``MPC.update``).
+
+        Returns:
+            (u [nu] within the torque bounds, ``NMPCInfo``, the memory after the sample).
+        """
+        t0 = time.perf_counter()
+        x = expect_vector(x, self.nx, "x")
+        xs_ref, us_ref = self._reference(xs_ref, us_ref)
+        if memory.solved and memory.since + 1 < self.substeps:
+            since = memory.since + 1
+            tau = since / self.substeps  # fraction of the plan's first interval
+            x_ref = (1.0 - tau) * memory.xs[0] + tau * memory.xs[1]
+            u = self._clip(memory.us[0] - memory.Ks[0] @ (x - x_ref))
+            new = NMPCMemory(True, since, memory.multipliers, memory.us, memory.xs, memory.Ks)
+            info = NMPCInfo("feedback", 0, time.perf_counter() - t0, False, self._at_bound(u), float("nan"),
+                            multipliers=tuple(memory.multipliers))
+            return u, info, new
+        N = self.N
+        if memory.solved:
+            us_init = self._warm_start(memory, x)
+        else:
+            us_init = us_ref
+        mult = np.array(memory.multipliers, dtype=float)
+        problem = self.problem(x, xs_ref, us_ref, mult)
+        options = dict(self.ilqr_options)
+        options.setdefault("maxiter", self.iterations)
+        res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), **options)
+        finite = bool(np.isfinite(res.cost) and np.all(np.isfinite(res.xs)) and np.all(np.isfinite(res.us)))
+        if not finite:
+            u = self._clip(np.nan_to_num(us_ref[0] - self._K_goal @ (x - xs_ref[0])))
+            new = NMPCMemory(False, 0, mult, self._ubar0.copy(), self._xbar0.copy(), np.zeros((N, self.nu, self.nx)))
+            info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
+                            self._at_bound(u), float("nan"), multipliers=tuple(mult))
+            return u, info, new
+        worst = float("nan")
+        cs = self.constraints
+        if cs is not None and cs.m:
+            g = self._plan_rows(res, x)
+            worst = float(g.max())
+            per_group = np.array([g[:, cs.group == i].max(initial=-np.inf) for i in range(self.n_groups)])
+            grow = self._hard_group & (per_group > self.violation_tol)
+            mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
+        u = self._clip(res.us[0])
+        new = NMPCMemory(True, 0, mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
+        info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
+                        float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult))
+        return u, info, new
+
+    def _warm_start(self, memory: NMPCMemory, x) -> np.ndarray:
+        """[N, nu] the controls of the previous plan shifted by one knot, rolled
+        out from x under the plan's feedback: u_k = clip(us_k - K_k (x_k - xs_k))
+        (the shifted policy, so that a start off the plan does not drift)."""
+        shift = lambda a: np.concatenate((a[1:], a[-1:]))  # noqa: E731
+        us, xs, Ks = shift(memory.us), shift(memory.xs), shift(memory.Ks)
+        traj = self._traj
+        # rollout_policy takes the internal convention du = K dx (K = -K_public).
+        if traj is not None and self.dyn.rollout_policy(x, us, xs, -Ks, self.u_lower, self.u_upper, traj):
+            return traj.us.copy()
+        return us
+
+    def _plan_rows(self, res, x) -> np.ndarray:
+        """g [N+1, m] along the plan: from the frames of an open-loop rollout of
+        its controls (the same states, the frames placed by the model's fused
+        rollout), else from the constraint set's own kinematics."""
+        cs, traj = self.constraints, self._traj
+        if traj is not None and traj.frames:
+            zeros = np.zeros((self.N, self.nu, self.nx))
+            if self.dyn.rollout_policy(x, res.us, res.xs, zeros, self.u_lower, self.u_upper, traj):
+                return cs.evaluate(traj.xs, traj.p.transpose(1, 0, 2))
+        return cs.evaluate(res.xs)
+
+    def predicted_state(self, k: int = 1, memory: NMPCMemory | None = None) -> np.ndarray:
+        """x_k [nx] of the plan in ``memory`` (default ``control`` 's run); the goal before any plan."""
+        memory = self._memory if memory is None else memory
+        return memory.xs[min(int(k), self.N)].copy()
+
+    def _clip(self, u):
+        return np.minimum(np.maximum(u, self.u_lower), self.u_upper)
+
+    def _at_bound(self, u) -> bool:
+        lo, hi = self.u_lower, self.u_upper
+        tol = 1e-6 * (1.0 + np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+        return bool(np.any(np.isfinite(lo) & (u <= lo + tol)) or np.any(np.isfinite(hi) & (u >= hi - tol)))

@@ -1,0 +1,61 @@
+"""scripts/bench_mpc.py: per-backend step times against the raw solver calls (short settings)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_script(*args, timeout=600):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_mpc.py"), *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_bench_mpc_quick_grid_reports_every_backend_against_raw_calls():
+    out = run_script("--quick", "--horizons", "5", "--steps", "6")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)  # OSQP's C-level prints go to stderr
+    grid = report["grid"]
+    cells = [(r["mode"], r["window"], r["backend"]) for r in grid]
+    assert cells == [(m, w, b) for w in ("constant", "moving") for m in ("lti", "ltv")
+                     for b in ("osqp", "dense", "auto")]
+    assert {r["robot"] for r in grid} == {"ur5"} and {r["horizon"] for r in grid} == {5}
+    for r in grid:
+        assert r["fallbacks"] == 0 and r["step_ms"]["median"] > 0 and r["solver_ms"]["median"] > 0
+        assert r["step_ms"]["p99"] >= r["step_ms"]["median"]
+        if r["backend"] == "dense":
+            assert set(r["raw_ms"]) == {"daqp_ldp", "daqp_model", "daqp_stateless", "osqp", "osqp_own"}
+            assert set(r["ratio_to_raw"]) == set(r["raw_ms"])
+            assert "condense_ms" in r
+            # The replays solved the same QPs as the dense step.
+            assert max(r["raw_du0_vs_dense"].values()) < 1e-6, r["raw_du0_vs_dense"]
+        if r["backend"] == "auto":
+            assert r["resolved_backend"] == "dense" and r["auto_vs_slower"] > 0
+    assert set(report["load"]) == {"before", "after"}
+    # The OSQP runs of the first cell keep the layout of the older report.
+    assert [(r["mode"], r["window"]) for r in report["results"] + report["tracking"]] == [
+        ("lti", "constant"), ("ltv", "constant"), ("lti", "moving"), ("ltv", "moving")]
+    assert all(set(r["osqp_ms"]) == {"solve", "polish", "update", "total"} for r in report["results"])
+    # The constraints section: torque-only, constrained (each backend) and nonlinear MPC steps.
+    c = report["constraints"]
+    assert c["robot"] == "ur5" and c["horizon"] == 5 and c["rows"] == 5 * c["rows_per_knot"] > 0
+    assert set(c["runs"]) == {"torque_only/osqp", "constrained/osqp", "torque_only/dense", "constrained/dense",
+                              "nmpc_torque_only", "nmpc"}
+    for name, r in c["runs"].items():
+        assert r["step_ms"]["median"] > 0 and r["solver_ms"]["median"] > 0, name
+    assert c["runs"]["constrained/dense"]["steps_with_active_constraint_rows"] > 0
+    assert c["runs"]["constrained/dense"]["fallbacks"] == 0
+    assert set(c["ratios"]) == {f"{k} ({b})" for b in ("osqp", "dense") for k in (
+        "constrained/torque_only", "nmpc/constrained", "nmpc_torque_only/torque_only")}
+    assert c["targets"] == {"constrained/torque_only": 1.5, "nmpc/ltv": 2.0}
+
+
+@pytest.mark.parametrize("bad", [["--horizons", "0"], ["--robots", "nope"], ["--backends", "qpoases"],
+                                 ["--repeats", "0"], ["--velocity-fraction", "2"]])
+def test_bench_mpc_rejects_bad_arguments(bad):
+    out = run_script(*bad)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
