@@ -351,6 +351,60 @@ def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
 
 
 @numba.njit(cache=True)
+def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_offset, support, qs, jacobians,
+                       Rl, pl, oR, op, P, J):
+    """World positions of frames along a trajectory, and their translational
+    Jacobians: for each knot k of qs [K, nq], P[k, j] = p_WF (frame j fixed
+    at frame_offset[j] in joint frame_joint[j]) and, with ``jacobians``,
+    J[k, j, :, c] = dp_WF/dq_c: (oR_i a_i) x (p_WF - op_i) for a revolute
+    joint i (velocity column c = i - 1) that supports the frame
+    (support[j, c]), oR_i a_i for a prismatic one, zero elsewhere (Pinocchio's
+    LOCAL_WORLD_ALIGNED linear rows).  Rl, pl, oR, op: [nj, 3, 3] / [nj, 3]
+    scratch; P [K, nf, 3], J [K, nf, 3, nv]."""
+    nf = frame_joint.shape[0]
+    for k in range(qs.shape[0]):
+        place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
+        nj = parent.shape[0]
+        for r in range(3):
+            for c in range(3):
+                oR[0, r, c] = 1.0 if r == c else 0.0
+            op[0, r] = 0.0
+        for i in range(1, nj):
+            par = parent[i]
+            for r in range(3):
+                s = op[par, r]
+                for c in range(3):
+                    s += oR[par, r, c] * pl[i, c]
+                op[i, r] = s
+                for c in range(3):
+                    oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] \
+                        + oR[par, r, 2] * Rl[i, 2, c]
+        for j in range(nf):
+            f = frame_joint[j]
+            for r in range(3):
+                P[k, j, r] = op[f, r] + oR[f, r, 0] * frame_offset[j, 0] + oR[f, r, 1] * frame_offset[j, 1] \
+                    + oR[f, r, 2] * frame_offset[j, 2]
+            if not jacobians:
+                continue
+            for c in range(support.shape[1]):
+                i = c + 1
+                if not support[j, c]:
+                    for r in range(3):
+                        J[k, j, r, c] = 0.0
+                    continue
+                w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
+                w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
+                w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
+                if kind[i] == REVOLUTE:
+                    d0, d1, d2 = P[k, j, 0] - op[i, 0], P[k, j, 1] - op[i, 1], P[k, j, 2] - op[i, 2]
+                    J[k, j, 0, c] = w1 * d2 - w2 * d1
+                    J[k, j, 1, c] = w2 * d0 - w0 * d2
+                    J[k, j, 2, c] = w0 * d1 - w1 * d0
+                else:
+                    J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c] = w0, w1, w2
+
+
+@numba.njit(cache=True)
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
                    x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
@@ -428,6 +482,10 @@ def _warm() -> None:
     nv, N = model.nv, 2
     fj, fo = np.array([model.njoints - 1], dtype=np.int64), np.zeros((1, 3))
     lo = np.full(nv, -np.inf)
+    nj = model.njoints
+    scratch = (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3)))
+    frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, fj, fo, np.ones((1, nv), dtype=np.bool_),
+                       np.zeros((N, nv)), True, *scratch, np.zeros((N, 1, 3)), np.zeros((N, 1, 3, nv)))
     for frames in ((fj, fo), (fj[:0], fo[:0])):
         rollout_policy(*rb, *frames, np.zeros(2 * nv), np.zeros((N, nv)), np.zeros((N + 1, 2 * nv)),
                        np.zeros((N, nv, 2 * nv)), lo, -lo, 0.01, True, np.zeros((N + 1, 2 * nv)), np.zeros((N, nv)),

@@ -36,7 +36,7 @@ import pinocchio as pin
 from armstack.models import registry
 from armstack.models import urdf as urdf_mod
 from armstack.models._validate import expect_vector
-from armstack.models.errors import ActuationError, LimitError, URDFError, UnknownNameError
+from armstack.models.errors import ActuationError, LimitError, NonFiniteError, ShapeError, URDFError, UnknownNameError
 
 
 class DampingWarning(UserWarning):
@@ -283,6 +283,63 @@ class Arm:
         data = self.data if data is None else data
         pin.framesForwardKinematics(self.model, data, self._q(q))
         return np.array([data.oMf[i].translation for i in ids], dtype=float).reshape(len(ids), 3)
+
+    def frames_along(self, qs, frames, *, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """(P [K, n, 3] (m), J [K, n, 3, nv] or None): world positions of the
+        ``frames`` (names) at each of the K postures qs [K, nq], and with
+        ``jacobians`` their translational Jacobians dp/dq (the linear rows of
+        Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian), in one compiled loop
+        (``models._rbd_kernels.frame_points_along``: the joints' placements,
+        then p = oR_i p_JF + op_i and the columns (oR_i a_i) x (p - op_i));
+        Pinocchio's ``frames_translations_and_jacobians`` knot by knot for a
+        model with a joint the kernels do not take."""
+        qs = np.ascontiguousarray(np.asarray(qs, dtype=float))
+        if qs.ndim != 2 or qs.shape[1] != self.nq:
+            raise ShapeError(f"qs: expected shape (K, {self.nq}), got {np.shape(qs)}")
+        if not np.all(np.isfinite(qs)):
+            raise NonFiniteError(f"qs: expected finite joint positions, got {qs[~np.isfinite(qs).all(1)][0].tolist()!r}")
+        frames = tuple(frames)
+        plan = self._frames_plan(frames)
+        K, n = len(qs), len(frames)
+        if plan is None:  # Pinocchio, knot by knot
+            data = self.make_data()
+            P, J = np.zeros((K, n, 3)), (np.zeros((K, n, 3, self.nv)) if jacobians else None)
+            for k, q in enumerate(qs):
+                if jacobians:
+                    P[k], J[k] = self.frames_translations_and_jacobians(q, frames, data=data)
+                else:
+                    P[k] = self.frames_translations(q, frames, data=data)
+            return P, J
+        from armstack.models import _rbd_kernels
+
+        rb, fj, fo, support, scratch = plan
+        P = np.empty((K, n, 3))
+        J = np.empty((K, n, 3, self.nv)) if jacobians else np.empty((1, 1, 3, self.nv))
+        _rbd_kernels.frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, fj, fo, support, qs,
+                                        jacobians, *scratch, P, J)
+        return P, (J if jacobians else None)
+
+    def _frames_plan(self, frames: tuple):
+        """The compiled kernel's arrays for ``frames`` (cached per tuple of
+        names), or None when the model has a joint the kernels do not take."""
+        cache = self.__dict__.setdefault("_frames_plans", {})
+        if frames not in cache:
+            from armstack.models import _rbd_kernels
+
+            if "_rb_arrays" not in self.__dict__:
+                self._rb_arrays = _rbd_kernels.RigidBodyArrays.of(self.model)
+            rb = self._rb_arrays
+            if rb is None:
+                cache[frames] = None
+            else:
+                anchors = [self.frame_anchor(f) for f in frames]
+                fj = np.array([a[0] for a in anchors], dtype=np.int64)
+                fo = np.array([a[1] for a in anchors], dtype=float).reshape(len(frames), 3)
+                support = np.array([a[2] for a in anchors], dtype=np.bool_).reshape(len(frames), self.nv)
+                nj = self.model.njoints
+                scratch = (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3)))
+                cache[frames] = (rb, fj, fo, support, scratch)
+        return cache[frames]
 
     def make_data(self):
         """A fresh Pinocchio data of this arm's model (scratch space for a user

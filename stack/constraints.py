@@ -255,7 +255,6 @@ class ConstraintSet:
         self.arm = arm
         self.nq, self.nv = arm.nq, arm.nv
         self.nx = arm.nq + arm.nv
-        self._kinematics_data = None  # scratch Pinocchio data of the arm, made on first use
         self.descriptions = tuple(constraints)
         self._pts = _Points()
         self._point_index: dict = {}
@@ -454,16 +453,9 @@ class ConstraintSet:
         ids = [arm.frame_id(f) for f in self._frames]
         with_offset = np.flatnonzero(self._p_has_offset)
         if not self._angular:
-            # No offsets: one kinematics pass per knot places every frame (and
-            # its Jacobian) on this set's own scratch data of the arm.
-            if self._kinematics_data is None:
-                self._kinematics_data = arm.make_data()
-            data, frames = self._kinematics_data, self._frames
-            for k, x in enumerate(xs):
-                if jacobians:
-                    Pf[k], Jf[k] = arm.frames_translations_and_jacobians(x[:nq], frames, data=data)
-                else:
-                    Pf[k] = arm.frames_translations(x[:nq], frames, data=data)
+            # No offsets: every frame (and its Jacobian) at every knot in one
+            # compiled pass of the arm's own kinematics.
+            Pf, Jf = arm.frames_along(xs[:, :nq], self._frames, jacobians=jacobians)
             return Pf, Jf, Ro, JRo
         rows = list(self._frame_row)  # arm.frame_names indices, in row order
         for k, x in enumerate(xs):

@@ -45,6 +45,33 @@ def test_several_frames_in_one_pass_equal_one_frame_at_a_time(arms, rng, name):
         arm.frames_translations(q, ["no_such_frame"])
 
 
+@pytest.mark.parametrize("name", ARM_NAMES + ["acrobot"])
+def test_frames_along_a_trajectory_equal_pinocchio_knot_by_knot(arms, rng, name):
+    """The compiled kernel (positions and translational Jacobians of many
+    frames at many knots) against Pinocchio's frame Jacobians."""
+    arm = arms[name] if name in arms else models.load_arm(name)
+    qs = arm.reference_q + 0.4 * rng.standard_normal((5, arm.nq))
+    frames = arm.frame_names[1:]
+    P, J = arm.frames_along(qs, frames)
+    assert P.shape == (5, len(frames), 3) and J.shape == (5, len(frames), 3, arm.nv)
+    for k, q in enumerate(qs):
+        for j, f in enumerate(frames):
+            p, jac = arm.frame_translation_and_jacobian(q, f)
+            np.testing.assert_allclose(P[k, j], p, atol=1e-12, err_msg=f"{name} {f} knot {k}")
+            np.testing.assert_allclose(J[k, j], jac, atol=1e-12, err_msg=f"{name} {f} knot {k}")
+    P_only, none = arm.frames_along(qs, frames, jacobians=False)
+    assert none is None
+    np.testing.assert_array_equal(P_only, P)
+
+
+def test_frames_along_refuses_bad_postures(arms):
+    arm = arms["ur5"]
+    with pytest.raises(ShapeError, match=r"qs: expected shape \(K, 6\)"):
+        arm.frames_along(np.zeros((3, 5)), ["tool0"])
+    with pytest.raises(models.NonFiniteError, match="nan"):
+        arm.frames_along(np.full((2, 6), np.nan), ["tool0"])
+
+
 @pytest.mark.parametrize("name", ARM_NAMES)
 def test_body_origins_and_coms_match_pinocchio(arms, rng, name):
     arm = arms[name]
