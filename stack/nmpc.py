@@ -16,13 +16,40 @@ bounds, half-spaces, sphere clearances) and the squared-hinge penalty
 ``P`` default the LQR cost-to-go at the goal, as ``stack.mpc.MPC``); the ½
 changes no minimiser.
 
-Warm start and budget: the first solve of a run starts from us_ref; every
-later one from the previous plan's controls shifted by one knot (the last
-repeated).  Each solve runs at most ``iterations`` iLQR iterations (default
-1: one Gauss-Newton/DDP step per sample, the real-time-iteration idea), from
-the box phase at once (``unconstrained_first=False``).  The warm start is the
-shifted plan's policy, u_k = clip(us_k - K_k (x_k - xs_k)), rolled out from
-the measured state, so a start off the plan does not drift open loop.
+Warm start and budget: each solve runs at most ``iterations`` iLQR
+iterations (default 1: one Gauss-Newton/DDP step per sample, the
+real-time-iteration idea), from the box phase at once
+(``unconstrained_first=False``), and each starts from a plan rolled out from
+the measured state, itself a valid plan (the solve returns it when its line
+search accepts no step, and never a plan of higher cost):
+
+- the first solve of a run (and the first after a fallback) starts from the
+  cheaper of us_ref and, for an arm, holding the measured posture (u_k = the
+  gravity torque of q, ``Arm.actuated_part(Arm.gravity(q))``, clipped).  A
+  reference far from the measured state makes us_ref's rollout fall under
+  gravity: from 0.5 rad off the goal of a UR5 its plan breaks velocity bounds
+  of 0.95 rad/s by up to 4 rad/s, which one iteration cannot repair;
+- every later one from the previous plan's policy shifted by one knot,
+  u_k = clip(us_k - K_k (x_k - xs_k)) (so a start off the plan does not drift
+  open loop).  The new last knot's control is the cheapest (by its control
+  and terminal cost) of the last one repeated, the goal's LQR policy
+  u = u_ref - K_g (x - x_ref) (whose cost-to-go the default P is) and, for an
+  arm, holding the posture q it reaches and braking to rest at q under the
+  plan's last gain.  A repeated last control keeps accelerating the arm:
+  where the line search accepted no step, every sample added a knot of it
+  and the plan's velocities grew without bound.  Holding or braking alone
+  let a plan that waits, then reaches its end at the velocity bound, come
+  back after every shift: one iteration's step undid what the shift added,
+  and the arm stood still 0.01-0.05 rad from the goal.
+
+The Levenberg-Marquardt regularisation of the solve is carried from one
+solve to the next (in the memory): iLQR's own schedule (times 10 after a
+failed or short step, a tenth after a full one, within [reg_min, reg_max]),
+started at reg_init in a run.  With one iteration per solve a reset at every
+sample made that schedule void: the squared hinge's Gauss-Newton Hessian is
+zero at the knots inside their bounds, so the undamped step drives them far
+past (on the UR5 task above, to 24 rad/s against 0.95), and every sample's
+line search then failed or took a step of 1/256 or less.
 
 Penalty weights: each row's weight is its description's ``weight`` (default
 1e6 per m² or (rad/s)², ``stack.constraints.DEFAULT_WEIGHT``) times a
@@ -50,8 +77,9 @@ xs_ref_0)), K_g the LQR gain at the goal, and ``info.fallback`` is True.
 Memory (what a run carries, packed in a Drake block's Context by
 ``stack.mpc.MPC``'s protocol: ``initial_memory``, ``pack_memory``,
 ``unpack_memory``, ``update(memory, x, xs_ref, us_ref) -> (u, info, memory)``):
-whether a plan exists, the samples since its solve, the penalty multipliers
-and the plan (us [N, nu], xs [N+1, nx], Ks [N, nu, nx]).
+whether a plan exists, the samples since its solve, the regularisation of
+the next solve, the penalty multipliers and the plan (us [N, nu],
+xs [N+1, nx], Ks [N, nu, nx]).
 """
 
 from __future__ import annotations
@@ -109,12 +137,14 @@ class NMPCMemory:
     Attributes:
         solved: a plan exists (False before the first solve and after a fallback).
         since: block samples since the plan was solved (0 at a solve).
+        reg: the regularisation the next solve starts from.
         multipliers: [n_descriptions] penalty multipliers of the descriptions.
         us: [N, nu] plan controls (N·m); xs: [N+1, nx] plan states; Ks: [N, nu, nx] gains.
     """
 
     solved: bool
     since: int
+    reg: float
     multipliers: np.ndarray
     us: np.ndarray
     xs: np.ndarray
@@ -186,38 +216,45 @@ class NonlinearMPC:
             if constraints is not None else np.zeros(0, dtype=bool)
         self.ilqr_options = dict(ilqr_options or {})
         self.ilqr_options.setdefault("unconstrained_first", False)
+        # The regularisation schedule carried between solves (stack.ilqr.solve's rules and defaults).
+        opts = self.ilqr_options
+        self._reg_min, self._reg_max = float(opts.get("reg_min", 1e-9)), float(opts.get("reg_max", 1e9))
+        self._step_dec, self._step_inc = float(opts.get("step_dec", 0.5)), float(opts.get("step_inc", 0.01))
+        self._reg0 = float(opts.get("reg_init", 1e-9))
+        self._hold_arm = arm if arm is not None and getattr(dynamics, "nq", None) == arm.nq else None
         self._xbar0 = np.tile(self.x_goal, (self.N + 1, 1))
         self._ubar0 = np.tile(self.u_goal, (self.N, 1))
         # Scratch trajectory of the warm-start and plan-evaluation rollouts (its
         # contents are rewritten by every use; nothing of a run is kept in it).
         frames = () if constraints is None or constraints.needs_rotation else tuple(constraints.frames)
         self._traj = dynamics.trajectory(self.N, frames) if hasattr(dynamics, "trajectory") else None
-        self.memory_size = 2 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
+        self.memory_size = 3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
         self._memory = self.initial_memory()
 
     # ------------------------------------------------------------- memory
     def initial_memory(self) -> NMPCMemory:
-        """The memory of a run before its first sample: no plan, multipliers 1."""
+        """The memory of a run before its first sample: no plan, regularisation reg_init, multipliers 1."""
         N, nx, nu = self.N, self.nx, self.nu
-        return NMPCMemory(solved=False, since=0, multipliers=np.ones(self.n_groups), us=self._ubar0.copy(),
-                          xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)))
+        return NMPCMemory(solved=False, since=0, reg=self._reg0, multipliers=np.ones(self.n_groups),
+                          us=self._ubar0.copy(), xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)))
 
     def pack_memory(self, memory: NMPCMemory) -> np.ndarray:
-        """``memory`` as one vector [memory_size]: [solved, since | multipliers | us | xs | Ks]."""
-        return np.concatenate(([float(memory.solved), float(memory.since)], memory.multipliers,
-                               memory.us.ravel(), memory.xs.ravel(), memory.Ks.ravel()))
+        """``memory`` as one vector [memory_size]: [solved, since, reg | multipliers | us | xs | Ks]."""
+        head = [float(memory.solved), float(memory.since), float(memory.reg)]
+        return np.concatenate((head, memory.multipliers, memory.us.ravel(), memory.xs.ravel(), memory.Ks.ravel()))
 
     def unpack_memory(self, v) -> NMPCMemory:
         """The ``NMPCMemory`` packed in ``v`` [memory_size] (see ``pack_memory``)."""
         v = np.array(v, dtype=float)
         if v.shape != (self.memory_size,):
             raise ShapeError(f"memory: expected ({self.memory_size},), got {v.shape}")
-        N, nx, nu, a = self.N, self.nx, self.nu, 2
+        N, nx, nu, a = self.N, self.nx, self.nu, 3
         mult, a = v[a: a + self.n_groups], a + self.n_groups
         us, a = v[a: a + N * nu].reshape(N, nu), a + N * nu
         xs, a = v[a: a + (N + 1) * nx].reshape(N + 1, nx), a + (N + 1) * nx
         Ks = v[a:].reshape(N, nu, nx)
-        return NMPCMemory(solved=bool(v[0] > 0.5), since=int(round(v[1])), multipliers=mult, us=us, xs=xs, Ks=Ks)
+        return NMPCMemory(solved=bool(v[0] > 0.5), since=int(round(v[1])), reg=float(v[2]), multipliers=mult,
+                          us=us, xs=xs, Ks=Ks)
 
     def make_workspace(self):
         """No solver state outside the memory (the protocol of ``MPC``): None."""
@@ -285,24 +322,28 @@ class NonlinearMPC:
             tau = since / self.substeps  # fraction of the plan's first interval
             x_ref = (1.0 - tau) * memory.xs[0] + tau * memory.xs[1]
             u = self._clip(memory.us[0] - memory.Ks[0] @ (x - x_ref))
-            new = NMPCMemory(True, since, memory.multipliers, memory.us, memory.xs, memory.Ks)
+            new = NMPCMemory(True, since, memory.reg, memory.multipliers, memory.us, memory.xs, memory.Ks)
             info = NMPCInfo("feedback", 0, time.perf_counter() - t0, False, self._at_bound(u), float("nan"),
                             multipliers=tuple(memory.multipliers))
             return u, info, new
         N = self.N
-        if memory.solved:
-            us_init = self._warm_start(memory, x)
-        else:
-            us_init = us_ref
         mult = np.array(memory.multipliers, dtype=float)
         problem = self.problem(x, xs_ref, us_ref, mult)
+        if memory.solved:
+            cs = self.constraints
+            weights = cs.weights * mult[cs.group] if cs is not None and cs.m else None
+            us_init, reg = self._warm_start(memory, x, xs_ref, us_ref, weights), memory.reg
+        else:
+            us_init, reg = self._first_guess(problem, x, us_ref), self._reg0
         options = dict(self.ilqr_options)
         options.setdefault("maxiter", self.iterations)
+        options["reg_init"] = reg
         res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), **options)
         finite = bool(np.isfinite(res.cost) and np.all(np.isfinite(res.xs)) and np.all(np.isfinite(res.us)))
         if not finite:
             u = self._clip(np.nan_to_num(us_ref[0] - self._K_goal @ (x - xs_ref[0])))
-            new = NMPCMemory(False, 0, mult, self._ubar0.copy(), self._xbar0.copy(), np.zeros((N, self.nu, self.nx)))
+            new = NMPCMemory(False, 0, self._reg0, mult, self._ubar0.copy(), self._xbar0.copy(),
+                             np.zeros((N, self.nu, self.nx)))
             info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
@@ -315,22 +356,90 @@ class NonlinearMPC:
             grow = self._hard_group & (per_group > self.violation_tol)
             mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
         u = self._clip(res.us[0])
-        new = NMPCMemory(True, 0, mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
+        new = NMPCMemory(True, 0, self._next_reg(res, reg), mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
         info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
                         float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult))
         return u, info, new
 
-    def _warm_start(self, memory: NMPCMemory, x) -> np.ndarray:
+    def _hold(self, q) -> np.ndarray | None:
+        """[nu] the clipped torque that holds posture q (the actuated part of
+        g(q)); None for a model without an arm."""
+        arm = self._hold_arm
+        if arm is None:
+            return None
+        return self._clip(arm.actuated_part(arm.gravity(q)))
+
+    def _first_guess(self, problem, x, us_ref) -> np.ndarray:
+        """[N, nu] the start of a run's first solve: us_ref, or holding the
+        measured posture where that rollout costs less (module docstring)."""
+        hold = self._hold(x[: self._hold_arm.nq]) if self._hold_arm is not None else None
+        if hold is None:
+            return us_ref
+        us_hold = np.tile(hold, (self.N, 1))
+        costs = [solve(problem, np.clip(us, self.u_lower, self.u_upper), maxiter=0).cost
+                 for us in (us_ref, us_hold)]
+        return us_hold if costs[1] < costs[0] else us_ref
+
+    def _next_reg(self, res, reg: float) -> float:
+        """The regularisation after the solve ``res`` started at ``reg``, by
+        ``stack.ilqr.solve``'s schedule (module docstring)."""
+        if not res.history:
+            return reg
+        last = res.history[-1]
+        reg, step = float(last["reg"]), float(last["step"])
+        if step == 0.0 or step <= self._step_inc:
+            reg *= 10.0
+        elif step > self._step_dec:
+            reg /= 10.0
+        return min(max(reg, self._reg_min), self._reg_max)
+
+    def _warm_start(self, memory: NMPCMemory, x, xs_ref, us_ref, weights) -> np.ndarray:
         """[N, nu] the controls of the previous plan shifted by one knot, rolled
         out from x under the plan's feedback: u_k = clip(us_k - K_k (x_k - xs_k))
-        (the shifted policy, so that a start off the plan does not drift)."""
+        (the shifted policy, so that a start off the plan does not drift).  The
+        new last knot's control is the cheapest (its control and terminal
+        cost) of: the last one repeated under its gain; the goal's LQR policy
+        about the reference, u_ref - K_g (x - x_ref); for an arm, holding the
+        posture q reached there, and braking to rest at q under the plan's
+        last gain (u = hold(q) - K_{N-1} (x - [q, 0])).  ``weights``: the
+        penalty's row weights [m] (None without constraints)."""
         shift = lambda a: np.concatenate((a[1:], a[-1:]))  # noqa: E731
         us, xs, Ks = shift(memory.us), shift(memory.xs), shift(memory.Ks)
         traj = self._traj
         # rollout_policy takes the internal convention du = K dx (K = -K_public).
-        if traj is not None and self.dyn.rollout_policy(x, us, xs, -Ks, self.u_lower, self.u_upper, traj):
-            return traj.us.copy()
-        return us
+        if traj is None or not self.dyn.rollout_policy(x, us, xs, -Ks, self.u_lower, self.u_upper, traj):
+            return us
+        N = self.N
+        x_last = traj.xs[N - 1].copy()
+        lqr = self._clip(us_ref[N - 1] - self._K_goal @ (x_last - xs_ref[N - 1]))
+        candidates = [traj.us[N - 1].copy(), lqr]
+        if self._hold_arm is not None:
+            nq = self._hold_arm.nq
+            hold = self._hold(x_last[:nq])
+            rest = np.r_[x_last[:nq], np.zeros(self.nx - nq)]
+            candidates += [hold, self._clip(hold - Ks[-1] @ (x_last - rest))]
+        best, best_cost = candidates[0], np.inf
+        for u in candidates:
+            cost = self._tail_cost(x_last, u, xs_ref[N], us_ref[N - 1], weights)
+            if cost < best_cost:
+                best, best_cost = u, cost
+        us_init = traj.us.copy()
+        us_init[N - 1] = best
+        return us_init
+
+    def _tail_cost(self, x, u, x_ref, u_ref, weights) -> float:
+        """The costs that depend on the last control u from the last knot's
+        state x: its control term and the terminal cost of f(x, u) (inf if not finite)."""
+        try:
+            x_next = self.dyn.step(x, u)
+        except ValueError:  # a non-finite state, named by the model
+            return np.inf
+        du, dx = u - u_ref, x_next - x_ref
+        cost = 0.5 * (du @ self.R @ du + dx @ self.P @ dx)
+        if weights is not None:
+            g = np.maximum(self.constraints.evaluate(x_next[None])[0], 0.0)
+            cost += 0.5 * float(weights @ g**2)
+        return float(cost) if np.isfinite(cost) else np.inf
 
     def _plan_rows(self, res, x) -> np.ndarray:
         """g [N+1, m] along the plan: from the frames of an open-loop rollout of

@@ -87,7 +87,7 @@ def test_memory_round_trips_through_pack_and_unpack(ur5):
     v = nmpc.pack_memory(memory)
     assert v.shape == (nmpc.memory_size,)
     back = nmpc.unpack_memory(v)
-    for field in ("us", "xs", "Ks", "multipliers"):
+    for field in ("us", "xs", "Ks", "multipliers", "reg"):
         assert np.array_equal(getattr(back, field), getattr(memory, field)), field
     assert (back.solved, back.since) == (memory.solved, memory.since) == (True, 0)
     # the next step from the unpacked memory is the same step
@@ -96,6 +96,35 @@ def test_memory_round_trips_through_pack_and_unpack(ur5):
     assert np.array_equal(u1, u2) and np.array_equal(nmpc.pack_memory(m1), nmpc.pack_memory(m2))
     with pytest.raises(ShapeError, match=rf"memory: expected \({nmpc.memory_size},\)"):
         nmpc.unpack_memory(v[:-1])
+
+
+@pytest.mark.parametrize("q_weight, r_weight", [(1e3, 1e-3), (100.0, 0.01)])
+def test_one_iteration_regulation_keeps_velocity_bounds_and_converges(ur5, q_weight, r_weight):
+    # UR5 at dt = 0.01, N = 20, from 0.5 rad off the goal on every joint, with
+    # velocity bounds at 0.3 of the URDF's (about 0.95 rad/s), one iteration
+    # per solve; the weights of scripts/bench_mpc.py's constraint runs, then
+    # lighter ones.  Starting from the goal's torque let the arm fall (its plan
+    # broke the bounds by up to 4 rad/s), and repeating the plan's last control
+    # at every shift kept accelerating it: with the first weights the arm
+    # reached 7.8 rad/s and ended 0.92 rad from the goal after 2 s, with the
+    # second it broke the bounds by 3.6 rad/s.  Measured now: worst violation
+    # 0.010 and 0.006 rad/s, within 1e-3 rad of the goal after 1.34 and 1.93 s.
+    dyn = ur5.discretize(0.01)
+    x_goal, u_goal = ur5.equilibrium(ur5.reference_q)
+    Q = np.diag(np.r_[q_weight * np.ones(6), np.ones(6)])
+    cs = ConstraintSet(ur5, [VelocityBounds(fraction=0.3)])
+    nmpc = NonlinearMPC(dyn, N=20, Q=Q, R=r_weight * np.eye(6), x_goal=x_goal, u_goal=u_goal, constraints=cs)
+    x = x_goal + np.r_[0.5 * np.ones(6), np.zeros(6)]
+    worst, errors = -np.inf, []
+    for _ in range(300):
+        u, info = nmpc.control(x)
+        assert info.status == "solved" and info.iterations == 1
+        x = dyn.step(x, u)
+        worst = max(worst, float(cs.evaluate(x).max()))
+        errors.append(np.max(np.abs(x[:6] - x_goal[:6])))
+    assert worst < 0.05, worst
+    assert np.max(errors[250:]) < 1e-3, np.max(errors[250:])
+    assert errors[-1] < 1e-4, errors[-1]
 
 
 def test_feedback_between_solves(ur5):
