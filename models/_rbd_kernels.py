@@ -354,38 +354,20 @@ def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
 def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_offset, support, qs, jacobians,
                        Rl, pl, oR, op, P, J):
     """World positions of frames along a trajectory, and their translational
-    Jacobians: for each knot k of qs [K, nq], P[k, j] = p_WF (frame j fixed
-    at frame_offset[j] in joint frame_joint[j]) and, with ``jacobians``,
-    J[k, j, :, c] = dp_WF/dq_c: (oR_i a_i) x (p_WF - op_i) for a revolute
-    joint i (velocity column c = i - 1) that supports the frame
+    Jacobians: for each knot k of qs [K, nq], P[j, k] = p_WF (``frame_points``:
+    frame j fixed at frame_offset[j] in joint frame_joint[j]) and, with
+    ``jacobians``, J[k, j, :, c] = dp_WF/dq_c: (oR_i a_i) x (p_WF - op_i) for
+    a revolute joint i (velocity column c = i - 1) that supports the frame
     (support[j, c]), oR_i a_i for a prismatic one, zero elsewhere (Pinocchio's
     LOCAL_WORLD_ALIGNED linear rows).  Rl, pl, oR, op: [nj, 3, 3] / [nj, 3]
-    scratch; P [K, nf, 3], J [K, nf, 3, nv]."""
+    scratch; P [nf, K, 3], J [K, nf, 3, nv]."""
     nf = frame_joint.shape[0]
     for k in range(qs.shape[0]):
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
-        nj = parent.shape[0]
-        for r in range(3):
-            for c in range(3):
-                oR[0, r, c] = 1.0 if r == c else 0.0
-            op[0, r] = 0.0
-        for i in range(1, nj):
-            par = parent[i]
-            for r in range(3):
-                s = op[par, r]
-                for c in range(3):
-                    s += oR[par, r, c] * pl[i, c]
-                op[i, r] = s
-                for c in range(3):
-                    oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] \
-                        + oR[par, r, 2] * Rl[i, 2, c]
+        frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k)
+        if not jacobians:
+            continue
         for j in range(nf):
-            f = frame_joint[j]
-            for r in range(3):
-                P[k, j, r] = op[f, r] + oR[f, r, 0] * frame_offset[j, 0] + oR[f, r, 1] * frame_offset[j, 1] \
-                    + oR[f, r, 2] * frame_offset[j, 2]
-            if not jacobians:
-                continue
             for c in range(support.shape[1]):
                 i = c + 1
                 if not support[j, c]:
@@ -396,7 +378,7 @@ def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_
                 w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
                 w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
                 if kind[i] == REVOLUTE:
-                    d0, d1, d2 = P[k, j, 0] - op[i, 0], P[k, j, 1] - op[i, 1], P[k, j, 2] - op[i, 2]
+                    d0, d1, d2 = P[j, k, 0] - op[i, 0], P[j, k, 1] - op[i, 1], P[j, k, 2] - op[i, 2]
                     J[k, j, 0, c] = w1 * d2 - w2 * d1
                     J[k, j, 1, c] = w2 * d0 - w0 * d2
                     J[k, j, 2, c] = w0 * d1 - w1 * d0
@@ -485,7 +467,7 @@ def _warm() -> None:
     nj = model.njoints
     scratch = (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3)))
     frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, fj, fo, np.ones((1, nv), dtype=np.bool_),
-                       np.zeros((N, nv)), True, *scratch, np.zeros((N, 1, 3)), np.zeros((N, 1, 3, nv)))
+                       np.zeros((N, nv)), True, *scratch, np.zeros((1, N, 3)), np.zeros((N, 1, 3, nv)))
     for frames in ((fj, fo), (fj[:0], fo[:0])):
         rollout_policy(*rb, *frames, np.zeros(2 * nv), np.zeros((N, nv)), np.zeros((N + 1, 2 * nv)),
                        np.zeros((N, nv, 2 * nv)), lo, -lo, 0.01, True, np.zeros((N + 1, 2 * nv)), np.zeros((N, nv)),

@@ -61,6 +61,9 @@ def bundled_path(name: str) -> Path:
     return Path(__file__).resolve().parent / "robots" / BUNDLED[name][0]
 
 
+_UNSET = object()  # a lazily made attribute not made yet
+
+
 class Arm:
     """A loaded arm: its Pinocchio model, limits and metadata.
 
@@ -113,6 +116,8 @@ class Arm:
         self.actuation_matrix[self.actuated_index, np.arange(self.nu)] = 1.0
         self.damping = np.zeros(self.nv) if damping is None else np.array(damping, dtype=float).reshape(self.nv)
         self.fully_actuated = self.nu == self.nv
+        self._rb_arrays = _UNSET  # the compiled kernels' arrays of the model (``_rigid_body_arrays``)
+        self._frames_plans = {}  # frames -> the kernel's arrays for them (``_frames_plan``)
         for arr in (self.actuated_index, self.actuation_matrix, self.damping):
             arr.setflags(write=False)
         self.locked_joints = dict(locked_joints)
@@ -313,22 +318,28 @@ class Arm:
         from armstack.models import _rbd_kernels
 
         rb, fj, fo, support, scratch = plan
-        P = np.empty((K, n, 3))
+        P = np.empty((n, K, 3))  # the kernels' frame-major layout
         J = np.empty((K, n, 3, self.nv)) if jacobians else np.empty((1, 1, 3, self.nv))
         _rbd_kernels.frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, fj, fo, support, qs,
                                         jacobians, *scratch, P, J)
-        return P, (J if jacobians else None)
+        return np.ascontiguousarray(P.transpose(1, 0, 2)), (J if jacobians else None)
+
+    def _rigid_body_arrays(self):
+        """The model's parameters for the compiled kernels
+        (``models._rbd_kernels.RigidBodyArrays``; made on first use), or None
+        when the model has a joint the kernels do not take."""
+        if self._rb_arrays is _UNSET:
+            from armstack.models import _rbd_kernels
+
+            self._rb_arrays = _rbd_kernels.RigidBodyArrays.of(self.model)
+        return self._rb_arrays
 
     def _frames_plan(self, frames: tuple):
         """The compiled kernel's arrays for ``frames`` (cached per tuple of
         names), or None when the model has a joint the kernels do not take."""
-        cache = self.__dict__.setdefault("_frames_plans", {})
+        cache = self._frames_plans
         if frames not in cache:
-            from armstack.models import _rbd_kernels
-
-            if "_rb_arrays" not in self.__dict__:
-                self._rb_arrays = _rbd_kernels.RigidBodyArrays.of(self.model)
-            rb = self._rb_arrays
+            rb = self._rigid_body_arrays()
             if rb is None:
                 cache[frames] = None
             else:

@@ -343,7 +343,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         self._gdata = arm.model.createData()
         # The model's parameters for the compiled rollout (None: a joint it
         # does not handle, and rollouts call Pinocchio knot by knot).
-        self._rb = _rbd_kernels.RigidBodyArrays.of(arm.model)
+        self._rb = arm._rigid_body_arrays()
 
     def __repr__(self) -> str:
         return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"

@@ -223,6 +223,13 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     for k in range(N - 1, -1, -1):
         fx = fxs[k]
         fu = fus[k]
+        # Qu = lu, Qux = lux, Quu = luu; each case below adds its products.
+        for i in range(nu):
+            Qu[i] = lu[k, i]
+            for j in range(nx):
+                Qux[i, j] = lux[k, i, j]
+            for j in range(nu):
+                Quu[i, j] = luu[k, i, j]
         if sie:
             # Semi-implicit Euler: with M = fx[n:] = [dt da/dq, I + dt da/dv] and
             # Cu = fu[n:] = dt M^-1, fx = E + S M and fu = S Cu, where
@@ -269,12 +276,6 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
                     Qx[i] += a * zp
                     for j in range(nx):
                         Qxx[i, j] += a * ZM[p, j]
-            for i in range(nu):
-                Qu[i] = lu[k, i]
-                for j in range(nx):
-                    Qux[i, j] = lux[k, i, j]
-                for j in range(nu):
-                    Quu[i, j] = luu[k, i, j]
             # T = [W1', 0] + Z M ; ZC = Z Cu
             for i in range(n):
                 for j in range(nx):
@@ -307,17 +308,11 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
                         VF[i, j] += a * fx[p, j]
                     for j in range(nu):
                         VFu[i, j] += a * fu[p, j]
-            # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu = lu + fu'Vx, Qux = lux + fu'VF, Quu = luu + fu'VFu
+            # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu += fu'Vx, Qux += fu'VF, Quu += fu'VFu
             for i in range(nx):
                 Qx[i] = lx[k, i]
                 for j in range(nx):
                     Qxx[i, j] = lxx[k, i, j]
-            for i in range(nu):
-                Qu[i] = lu[k, i]
-                for j in range(nx):
-                    Qux[i, j] = lux[k, i, j]
-                for j in range(nu):
-                    Quu[i, j] = luu[k, i, j]
             for p in range(nx):
                 vp = Vx[p]
                 for i in range(nx):
