@@ -100,8 +100,13 @@ class ILQRResult:
         converged: stopped on the expected-decrease criterion.
         reason: why it stopped.
         history: per iteration dicts (iteration, phase, cost, expected_decrease,
-            stop, step, reg, cost_after, qp_knots).
+            stop, step, reg, reg_next, cost_after, qp_knots).
         wall_time_s: solve time (numba compilation excluded).
+        reg_next: the regularisation the schedule gives after the last
+            iteration (``reg`` times 10 after a failed or short step, a tenth
+            after a full one, within [reg_min, reg_max]; the start value when
+            no iteration ran): where a continuation of this solve starts
+            (``reg_init`` of the next, as receding-horizon solvers warm-start).
     """
 
     xs: np.ndarray
@@ -114,6 +119,7 @@ class ILQRResult:
     reason: str
     history: tuple
     wall_time_s: float
+    reg_next: float
 
 
 def box_qp(H, g, lower, upper, x0, *, maxiter: int = 100, th_grad: float = 1e-5, accept: float = 0.1):
@@ -279,6 +285,7 @@ def solve(
         return ILQRResult(
             xs=ev.cur.xs.copy(), us=ev.cur.us.copy(), Ks=-Ks, ks=ks.copy(), cost=float(J), iterations=it,
             converged=converged, reason=reason, history=tuple(history), wall_time_s=wall,
+            reg_next=history[-1]["reg_next"] if history else reg0,
         )
 
     if not np.isfinite(J):
@@ -317,6 +324,7 @@ def solve(
                   "reg": reg, "qp_knots": n_qp}
         if classical and stop < th_stop:  # the classical rules test before stepping
             record["step"] = 0.0
+            record["reg_next"] = min(reg * 10.0, reg_max)
             history.append(record)
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (restart)"
             break
@@ -346,6 +354,7 @@ def solve(
                 reg = min(reg * 10.0, reg_max)
         else:
             reg *= 10.0
+        record["reg_next"] = min(reg, reg_max)
         history.append(record)
         if callback is not None:
             callback(it, record)

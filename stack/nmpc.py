@@ -216,11 +216,9 @@ class NonlinearMPC:
             if constraints is not None else np.zeros(0, dtype=bool)
         self.ilqr_options = dict(ilqr_options or {})
         self.ilqr_options.setdefault("unconstrained_first", False)
-        # The regularisation schedule carried between solves (stack.ilqr.solve's rules and defaults).
-        opts = self.ilqr_options
-        self._reg_min, self._reg_max = float(opts.get("reg_min", 1e-9)), float(opts.get("reg_max", 1e9))
-        self._step_dec, self._step_inc = float(opts.get("step_dec", 0.5)), float(opts.get("step_inc", 0.01))
-        self._reg0 = float(opts.get("reg_init", 1e-9))
+        # The regularisation a run's first solve starts from; each later one starts
+        # where the previous left it (ILQRResult.reg_next, stack.ilqr.solve's schedule).
+        self._reg0 = float(self.ilqr_options.get("reg_init", 1e-9))
         self._hold_arm = arm if arm is not None and getattr(dynamics, "nq", None) == arm.nq else None
         self._xbar0 = np.tile(self.x_goal, (self.N + 1, 1))
         self._ubar0 = np.tile(self.u_goal, (self.N, 1))
@@ -356,7 +354,7 @@ class NonlinearMPC:
             grow = self._hard_group & (per_group > self.violation_tol)
             mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
         u = self._clip(res.us[0])
-        new = NMPCMemory(True, 0, self._next_reg(res, reg), mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
+        new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
         info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
                         float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult))
         return u, info, new
@@ -379,19 +377,6 @@ class NonlinearMPC:
         costs = [solve(problem, np.clip(us, self.u_lower, self.u_upper), maxiter=0).cost
                  for us in (us_ref, us_hold)]
         return us_hold if costs[1] < costs[0] else us_ref
-
-    def _next_reg(self, res, reg: float) -> float:
-        """The regularisation after the solve ``res`` started at ``reg``, by
-        ``stack.ilqr.solve``'s schedule (module docstring)."""
-        if not res.history:
-            return reg
-        last = res.history[-1]
-        reg, step = float(last["reg"]), float(last["step"])
-        if step == 0.0 or step <= self._step_inc:
-            reg *= 10.0
-        elif step > self._step_dec:
-            reg /= 10.0
-        return min(max(reg, self._reg_min), self._reg_max)
 
     def _warm_start(self, memory: NMPCMemory, x, xs_ref, us_ref, weights) -> np.ndarray:
         """[N, nu] the controls of the previous plan shifted by one knot, rolled
