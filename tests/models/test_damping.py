@@ -5,6 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
+from finite_differences import central_jacobian
 
 from armstack import models
 from armstack.models import DampingWarning, URDFError
@@ -16,14 +17,8 @@ def pendulum():
     return models.load_arm("pendulum")  # Drake's Pendulum.urdf: damping 0.1 N·m·s/rad
 
 
-def central(f, x, h=1e-6):
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(x.size):
-        e = np.zeros_like(x)
-        e[i] = h * max(1.0, abs(x[i]))
-        cols.append((f(x + e) - f(x - e)) / (2 * e[i]))
-    return np.array(cols).T
+def central(f, x):
+    return central_jacobian(f, x, rel_step=1e-6)
 
 
 def test_pendulum_forward_dynamics_has_its_damping(pendulum):

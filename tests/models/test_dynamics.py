@@ -3,10 +3,10 @@ derivatives against central finite differences."""
 
 import numpy as np
 import pytest
+from finite_differences import central_jacobian
 
 from armstack import models
 ARM_NAMES = models.registered_names()
-EPS = np.finfo(float).eps
 
 
 def random_state(arm, rng):
@@ -14,18 +14,6 @@ def random_state(arm, rng):
     v = rng.standard_normal(arm.nv)
     tau = 0.3 * arm.torque_limits * rng.uniform(-1, 1, arm.nu)
     return q, v, tau
-
-
-def central_jacobian(f, x, h=None):
-    """Central differences, step h = sqrt(2 eps) max(1, |x|)-ish per column."""
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(x.size):
-        hi = (2 * EPS) ** (1 / 3) * max(1.0, abs(x[i])) if h is None else h
-        e = np.zeros_like(x)
-        e[i] = hi
-        cols.append((f(x + e) - f(x - e)) / (2 * hi))
-    return np.stack(cols, axis=-1)
 
 
 def assert_rel_close(J, J_fd, tol, what):

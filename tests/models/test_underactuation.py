@@ -3,6 +3,7 @@ the compiled rollouts, PID, LQR, iLQR and MPC (Drake's acrobot: elbow only)."""
 
 import numpy as np
 import pytest
+from finite_differences import central_jacobian
 
 from armstack import models
 from armstack.models import ActuationError, UnknownNameError
@@ -16,14 +17,8 @@ def acrobot():
     return models.load_arm("acrobot")
 
 
-def central(f, x, h=1e-6):
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(x.size):
-        e = np.zeros_like(x)
-        e[i] = h * max(1.0, abs(x[i]))
-        cols.append((f(x + e) - f(x - e)) / (2 * e[i]))
-    return np.array(cols).T
+def central(f, x):
+    return central_jacobian(f, x, rel_step=1e-6)
 
 
 def test_acrobot_loads_as_shipped_with_its_transmission(acrobot):

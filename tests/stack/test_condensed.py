@@ -181,27 +181,38 @@ def test_unconstrained_solution_is_minus_H_inverse_g(rng):
 
 
 # ------------------------------------------------------- against OSQP
+class _Tally:
+    """The dense solution of each state against OSQP's: u0 within TOL_U, the
+    same objective; the worst u0 error and how many states had active bounds."""
+
+    def __init__(self):
+        self.worst, self.active, self.free = 0.0, 0, 0
+
+    def check(self, sol, du, res, where: str) -> None:
+        assert res.info.status == "solved" and sol.status == "solved", (where, res.info.status, sol.status)
+        err = float(np.abs(sol.du[0] - du[0]).max())
+        assert err <= TOL_U, f"{where}: dense u0 {sol.du[0]} vs OSQP {du[0]} ({err:.2e})"
+        assert sol.objective == pytest.approx(res.info.obj_val, rel=1e-7, abs=1e-7)
+        self.worst = max(self.worst, err)
+        busy = bool(np.any(sol.u_active) or np.any(sol.x_active))
+        self.active += busy
+        self.free += not busy
+
+
 def _compare_lti(p, rng, n, x_lo=None, x_hi=None, soft=True):
     qp = DenseQP(N=N, Q=p["Q"], R=p["R"], P=p["P"], A=p["A"], B=p["B"], u_lower=p["u_lo"], u_upper=p["u_hi"],
                  x_lower=x_lo, x_upper=x_hi, soft=soft)
     As = np.broadcast_to(p["A"], (N, *p["A"].shape))
     Bs = np.broadcast_to(p["B"], (N, *p["B"].shape))
     cs = np.zeros((N, p["A"].shape[0]))
-    worst, active, free = 0.0, 0, 0
+    tally = _Tally()
     for x0 in states(p, rng, n):
         assert qp.update(x0) is None
         sol = qp.solve()
         du, dx, res = sparse_osqp(As, Bs, cs, p["Q"], p["R"], p["P"], x0, p["u_lo"], p["u_hi"], x_lo, x_hi,
                                   soft=soft)
-        assert res.info.status == "solved" and sol.status == "solved", (x0, res.info.status, sol.status)
-        err = float(np.abs(sol.du[0] - du[0]).max())
-        assert err <= TOL_U, f"x0 = {x0.tolist()}: dense u0 {sol.du[0]} vs OSQP {du[0]} ({err:.2e})"
-        assert sol.objective == pytest.approx(res.info.obj_val, rel=1e-7, abs=1e-7)
-        worst = max(worst, err)
-        busy = np.any(sol.u_active) or np.any(sol.x_active)
-        active += bool(busy)
-        free += not busy
-    return worst, active, free
+        tally.check(sol, du, res, f"x0 = {x0.tolist()}")
+    return tally.worst, tally.active, tally.free
 
 
 @pytest.mark.slow
@@ -241,7 +252,7 @@ def _compare_ltv(p, rng, n, pos_limit=None):
     qp = DenseQP(N=N, Q=p["Q"], R=p["R"], P=p["P"], A=As, B=Bs, u_lower=p["u_lo"], u_upper=p["u_hi"],
                  mode="ltv", x_lower=None if lim_lo is None else lim_lo - p["x_g"],
                  x_upper=None if lim_hi is None else lim_hi - p["x_g"])
-    worst, active, free = 0.0, 0, 0
+    tally = _Tally()
     for i, x0 in enumerate(states(p, rng, n)):
         if i % 20 == 0:
             As, Bs, cs, xbar, ubar = ltv_window(p, rng)
@@ -253,16 +264,8 @@ def _compare_ltv(p, rng, n, pos_limit=None):
                          cs=cs) is None
         sol = qp.solve()
         du, dx, res = sparse_osqp(As, Bs, cs, p["Q"], p["R"], p["P"], x0, u_lo, u_hi, x_lo, x_hi, rx=rx)
-        assert res.info.status == "solved" and sol.status == "solved"
-        err = float(np.abs(sol.du[0] - du[0]).max())
-        assert err <= TOL_U, \
-            f"state {i}, x0 = {x0.tolist()}: dense u0 {sol.du[0]} vs OSQP {du[0]} ({err:.2e})"
-        assert sol.objective == pytest.approx(res.info.obj_val, rel=1e-7, abs=1e-7)
-        worst = max(worst, err)
-        busy = np.any(sol.u_active) or np.any(sol.x_active)
-        active += bool(busy)
-        free += not busy
-    return worst, active, free
+        tally.check(sol, du, res, f"state {i}, x0 = {x0.tolist()}")
+    return tally.worst, tally.active, tally.free
 
 
 @pytest.mark.slow

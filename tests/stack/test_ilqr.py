@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from finite_differences import central_jacobian
 
 from armstack import models
 from armstack.models import SpecError, UnknownNameError
@@ -25,7 +26,6 @@ REFERENCE = {"ur5_reach": 0.245723, "pendulum_swingup": 0.497263, "panda_reach":
 # goal_error bound per spec (m, or the state norm for the swing-up)
 GOAL = {"ur5_reach": 1e-3, "pendulum_swingup": 1e-2, "panda_reach": 1e-3, "kinova_reach": 2e-2,
         "talos_arm_reach": 1e-3}
-EPS = np.finfo(float).eps
 
 
 def lq_problem(rng, N=15, bounds=None):
@@ -139,16 +139,6 @@ def test_first_backward_pass_with_inactive_bounds_is_the_riccati_step():
     np.testing.assert_allclose(result.history[0]["expected_decrease"], expected, rtol=1e-9)
 
 
-def central_diff(f, x):
-    cols = []
-    for i in range(len(x)):
-        h = (2 * EPS) ** (1 / 3) * max(1.0, abs(x[i]))
-        e = np.zeros_like(x)
-        e[i] = h
-        cols.append((f(x + e) - f(x - e)) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
 @pytest.mark.parametrize("kind", ["state", "control", "control_gravity", "frame_translation"])
 def test_cost_derivatives_against_finite_differences(arms, rng, kind):
     arm = arms["panda"]
@@ -164,12 +154,12 @@ def test_cost_derivatives_against_finite_differences(arms, rng, kind):
     u = arm.gravity(x[: arm.nq]) + rng.standard_normal(nu)
     d = costs.derivatives(x[None], u[None], nx, nu)
     value = lambda x_, u_: costs.values(x_[None], u_[None])[0]  # noqa: E731
-    np.testing.assert_allclose(d.lx[0], central_diff(lambda x_: value(x_, u), x), rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(d.lu[0], central_diff(lambda u_: value(x, u_), u), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(d.lx[0], central_jacobian(lambda x_: value(x_, u), x), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(d.lu[0], central_jacobian(lambda u_: value(x, u_), u), rtol=1e-6, atol=1e-9)
     # Gauss-Newton Hessians: 0.01 * weight * R' diag(a) R with R the residual Jacobian.
     r = lambda x_, u_: term.residuals(x_[None], u_[None])[0]  # noqa: E731
-    Rx = central_diff(lambda x_: r(x_, u), x)
-    Ru = central_diff(lambda u_: r(x, u_), u)
+    Rx = central_jacobian(lambda x_: r(x_, u), x)
+    Ru = central_jacobian(lambda u_: r(x, u_), u)
     W = 0.01 * term.weight * np.diag(term.a)
     np.testing.assert_allclose(d.lxx[0], Rx.T @ W @ Rx, rtol=1e-5, atol=1e-8)
     np.testing.assert_allclose(d.luu[0], Ru.T @ W @ Ru, rtol=1e-5, atol=1e-8)
