@@ -103,3 +103,17 @@ seed = int_range(0)
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Help with the module docstring kept as written and every option's
     default shown: ``ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)``."""
+
+
+def add_swingup_plan_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a planned swing-up (``swingup.py``, ``acrobot.py``):
+    --dt, --horizon, --plan-margin, --hold and --maxiter."""
+    parser.add_argument("--dt", type=positive_float(), default=0.01,
+                        help="step of the plan, the tracker and the stabiliser (s)")
+    parser.add_argument("--horizon", type=int_range(10), default=300,
+                        help="plan knots (of --dt each), >= 10")
+    parser.add_argument("--plan-margin", type=fraction(min_inclusive=False), default=0.9,
+                        help="plan within this fraction of the torque limit, leaving the rest to the feedback")
+    parser.add_argument("--hold", type=finite_float(0), default=2.0,
+                        help="seconds simulated after the plan ends")
+    parser.add_argument("--maxiter", type=int_range(1), default=500, help="iLQR iteration limit")

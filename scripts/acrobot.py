@@ -81,17 +81,9 @@ def main(argv=None) -> dict:
     add_task_arguments(parser, "acrobot", robot=None)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=20.0,
                         help="|u_elbow| limit (N·m)")
-    parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
-                        help="step of the plan, the tracker and the stabiliser (s)")
-    parser.add_argument("--horizon", type=cli.int_range(10), default=300,
-                        help="plan knots (of --dt each), >= 10")
-    parser.add_argument("--plan-margin", type=cli.fraction(min_inclusive=False), default=0.9,
-                        help="plan within this fraction of the torque limit, leaving the rest to the feedback")
-    parser.add_argument("--hold", type=cli.finite_float(0), default=2.0,
-                        help="seconds simulated after the plan ends")
+    cli.add_swingup_plan_arguments(parser)
     parser.add_argument("--integrator", choices=models.INTEGRATORS, default="rk4",
                         help="discretisation of the plan, the tracker and the stabiliser")
-    parser.add_argument("--maxiter", type=cli.int_range(1), default=500, help="iLQR iteration limit")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args, variant=("tvlqr", args.integrator))

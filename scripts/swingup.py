@@ -79,18 +79,10 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "swingup", robot=None)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
-    parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
-                        help="step of the plan, the tracker and the stabiliser (s)")
-    parser.add_argument("--horizon", type=cli.int_range(10), default=300,
-                        help="plan knots (of --dt each), >= 10")
-    parser.add_argument("--plan-margin", type=cli.fraction(min_inclusive=False), default=0.9,
-                        help="plan within this fraction of the torque limit, leaving the rest to the feedback")
-    parser.add_argument("--hold", type=cli.finite_float(0), default=2.0,
-                        help="seconds simulated after the plan ends")
+    cli.add_swingup_plan_arguments(parser)
     # A mismatch, not another robot: up to ten times the modelled mass.
     parser.add_argument("--heavier", type=cli.positive_float(10), default=1.1,
                         help="mass factor of link2 in the mismatched plant, in (0, 10]")
-    parser.add_argument("--maxiter", type=cli.int_range(1), default=500, help="iLQR iteration limit")
     parser.add_argument("--tracker", choices=("tvlqr", "mpc"), default="tvlqr",
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
     parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
