@@ -9,6 +9,8 @@ import math
 import numba
 import numpy as np
 
+from armstack.models import _jit
+
 
 @numba.njit(cache=True)
 def condense(As, Bs, Q, R, P):
@@ -328,3 +330,182 @@ def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, s
             S[k, j] = s
             obj += 0.5 * rho * s * s + rho1 * s
     return U, X, S, obj, u_act, x_act
+
+
+@numba.njit(cache=True)
+def knot_matrix(G, rows, n_knot, Scl, out, start):
+    """The LDP rows of the knot rows ``rows`` (flat indices k n_knot + j into
+    G [N, n_knot, nx]) written to out[start + s] = G_k[j] Scl_k for slot s, and
+    zeros in the remaining slots of ``out`` (knot k's rows Scl_k [nx, N nu] of
+    Scl [N nx, N nu]: only its first (k + 1) nu columns are non-zero)."""
+    nx = G.shape[2]
+    n = out.shape[1]
+    nu = n // G.shape[0]
+    for s in range(rows.shape[0]):
+        k, j = rows[s] // n_knot, rows[s] % n_knot
+        o = out[start + s]
+        o[:] = 0.0
+        width = (k + 1) * nu
+        for i in range(nx):
+            gi = G[k, j, i]
+            if gi != 0.0:
+                r = k * nx + i
+                for c in range(width):
+                    o[c] += gi * Scl[r, c]
+    for s in range(start + rows.shape[0], out.shape[0]):
+        out[s, :] = 0.0
+
+
+@numba.njit(cache=True)
+def working_rows(G, h, guess, screen, warm):
+    """Row screening: the flat indices k n_knot + j (ascending) of the knot rows
+    G_k[j] dx <= h_k[j] (G [N, n_knot, nx], h [N, n_knot]) within ``screen`` of
+    their bound at dx = guess_k (guess [N, nx]): G_k[j] guess_k - h_k[j] >=
+    -screen |G_k[j]|, or marked in ``warm`` [N n_knot] (active in the warm start)."""
+    N, m, nx = G.shape
+    out = np.empty(N * m, dtype=np.int64)
+    n = 0
+    for k in range(N):
+        for j in range(m):
+            r = k * m + j
+            if warm[r]:
+                out[n] = r
+                n += 1
+                continue
+            hk = h[k, j]
+            if not hk < math.inf:
+                continue
+            val, sq = -hk, 0.0
+            for i in range(nx):
+                gi = G[k, j, i]
+                val += gi * guess[k, i]
+                sq += gi * gi
+            if val >= -screen * math.sqrt(sq):
+                out[n] = r
+                n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True)
+def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit, lower_bit):
+    """DAQP's sense of its n_qp rows: the nf fixed rows, then the working rows W
+    (flat knot rows; their full-layout rows nf + knot_pos[W]), then empty slots;
+    with ``use_lam``, rows with a nonzero multiplier in lam_full (full layout)
+    marked active (and at the lower bound where negative)."""
+    sense = np.zeros(n_qp, dtype=np.intc)
+    for i in range(nf):
+        sense[i] = full_sense[i]
+        if use_lam and lam_full[i] != 0.0 and math.isfinite(lam_full[i]):
+            sense[i] |= active_bit
+            if lam_full[i] < 0.0:
+                sense[i] |= lower_bit
+    for s in range(W.shape[0]):
+        q = nf + knot_pos[W[s]]
+        sense[nf + s] = full_sense[q]
+        if use_lam and lam_full[q] != 0.0 and math.isfinite(lam_full[q]):
+            sense[nf + s] |= active_bit
+            if lam_full[q] < 0.0:
+                sense[nf + s] |= lower_bit
+    return sense
+
+
+@numba.njit(cache=True)
+def knot_check(G, X1, h, tol, in_qp):
+    """The knot rows at the solution: values G_k[j] dx_k - h_k[j] [N, n_knot]
+    (X1 [N, nx] = dx_1..N; -inf where h = +inf), and the flat indices of the
+    rows not ``in_qp`` [N n_knot] that fail: value > tol (1 + |h|)."""
+    N, m, nx = G.shape
+    values = np.empty((N, m))
+    failed = np.empty(N * m, dtype=np.int64)
+    n = 0
+    for k in range(N):
+        for j in range(m):
+            hk = h[k, j]
+            if not hk < math.inf:
+                values[k, j] = -math.inf
+                continue
+            val = -hk
+            for i in range(nx):
+                val += G[k, j, i] * X1[k, i]
+            values[k, j] = val
+            r = k * m + j
+            if not in_qp[r] and val > tol * (1.0 + abs(hk)):
+                failed[n] = r
+                n += 1
+    return values, failed[:n]
+
+
+@numba.njit(cache=True)
+def knot_bounds(G, h, xf, infinity):
+    """The knot rows' bounds in the LDP variables, h_k - G_k xf_k [N, n_knot]
+    (xf [N+1, nx], knots 1..N), and the first flat row whose G or h is not
+    finite or a number (code 1), or whose bound is <= -``infinity`` (code 2):
+    (bounds, code, row), code 0 and row -1 when all are usable."""
+    N, m, nx = G.shape
+    up = np.empty((N, m))
+    for k in range(N):
+        for j in range(m):
+            t = h[k, j]
+            if math.isnan(t):
+                return up, 1, k * m + j
+            for i in range(nx):
+                gi = G[k, j, i]
+                if not math.isfinite(gi):
+                    return up, 1, k * m + j
+                t -= gi * xf[k + 1, i]
+            if not t > -infinity:  # nan, or a bound nothing meets
+                return up, 2, k * m + j
+            up[k, j] = t
+    return up, 0, -1
+
+
+@numba.njit(cache=True)
+def fill_slots(G, W, Scl, M, nf, write_rows, k_up, up_fixed, lo_fixed, infinity, full_sense, knot_pos, lam_full,
+               use_lam, active_bit, lower_bit):
+    """DAQP's rows with the working knot rows W in the slots after the nf fixed
+    rows of M: with ``write_rows`` their LDP rows (``knot_matrix``); always the
+    bounds (upper, lower) and sense of every row (``slot_sense``), the fixed
+    rows' bounds from up_fixed / lo_fixed, the slots' from k_up [N, n_knot]
+    (clipped to +-``infinity``; empty slots: +-``infinity``)."""
+    m = G.shape[1]
+    n_qp = M.shape[0]
+    if write_rows:
+        knot_matrix(G, W, m, Scl, M, nf)
+    up = np.empty(n_qp)
+    lo = np.empty(n_qp)
+    up[:nf] = up_fixed
+    lo[:nf] = lo_fixed
+    for s in range(nf, n_qp):
+        up[s] = infinity
+        lo[s] = -infinity
+    for s in range(W.shape[0]):
+        up[nf + s] = min(k_up[W[s] // m, W[s] % m], infinity)
+    sense = slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit, lower_bit)
+    return up, lo, sense
+
+
+def _warm() -> None:
+    """Call every kernel above with the argument types ``stack.condensed`` passes."""
+    N, nx, nu = 2, 2, 1
+    As, Bs = np.tile(np.eye(nx), (N, 1, 1)), np.ones((N, nx, nu))
+    Q, R, P = np.eye(nx), np.eye(nu), np.eye(nx)
+    z = np.zeros
+    condense(As, Bs, Q, R, P)
+    Ginv, Scl, _ = factor(As, Bs, Q, R, P)
+    lo, hi = -np.ones(N * nu), np.ones(N * nu)
+    xlo, xhi = -np.ones(N * nx), np.ones(N * nx)
+    sel_u, sel_x = np.arange(N * nu), np.arange(N * nx)
+    bu, bx = np.ones(N * nu, dtype=np.bool_), np.ones(N * nx, dtype=np.bool_)
+    xf, f, up, low, _, _ = step_vectors(As, Bs, z((N, nx)), Q, R, P, z(nx), z((N + 1, nx)), z((N, nu)), Ginv, lo, hi,
+                                        sel_u, bu, xlo, xhi, sel_x, bx, True, 1e30)
+    solution(Ginv, Scl, f, xf, Q, R, P, z((N + 1, nx)), z((N, nu)), lo, hi, xlo, xhi, sel_x, True, 1.0, 1.0, 1e-6)
+    knot_matrix(z((N, 1, nx)), np.arange(1), 1, Scl, z((3, N * nu)), 1)
+    W = working_rows(z((N, 1, nx)), z((N, 1)), z((N, nx)), 0.1, np.zeros(N, dtype=np.bool_))
+    slot_sense(np.zeros(3, dtype=np.intc), np.arange(N), W, z(3), True, 1, 3, 1, 2)
+    knot_check(z((N, 1, nx)), z((N, nx)), z((N, 1)), 1e-8, np.zeros(N, dtype=np.bool_))
+    k_up, _, _ = knot_bounds(z((N, 1, nx)), z((N, 1)), z((N + 1, nx)), 1e30)
+    fill_slots(z((N, 1, nx)), W, Scl, z((3, N * nu)), 1, True, k_up, z(1), z(1), 1e30, np.zeros(3, dtype=np.intc),
+               np.arange(N), z(3), True, 1, 2)
+
+
+_jit.register_warmer(_warm)

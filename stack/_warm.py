@@ -7,6 +7,8 @@ import time
 
 from armstack.models import _jit
 from armstack.models import discrete as _discrete  # noqa: F401  (registers its kernels)
+from armstack.stack import _condensed_kernels  # noqa: F401  (registers its kernels)
+from armstack.stack import _constraint_kernels  # noqa: F401  (registers its kernels)
 from armstack.stack import _ilqr_kernels  # noqa: F401  (registers its kernels)
 
 

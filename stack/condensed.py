@@ -62,6 +62,25 @@ block by block, knot-major within a block.  A soft row's violation r costs
 w r^2 / 2 + rho1 r (w its ``weights`` entry: DAQP's weights 1/w and rho1),
 hard rows are hard.
 
+Row screening (``screen=``, knot rows only): most knot rows are far from
+their bounds -- a clearance row of a point a metre from the obstacle, the
+velocity rows of a joint at rest -- and DAQP's time grows with the row count
+(its update of the row matrix about 0.4 us, its solve about 0.1 us a row for
+UR5 at N = 20), so the QP DAQP solves holds only the working rows: those
+within ``screen`` of their bound at the step's guess of the plan (the
+predicted states, ``update``'s ``knot_guess``; the distance in the state
+space, |g| / |G_k row|, linearised) and those active in the warm start.  The
+others are checked at the solution; any that fails (beyond ``primal_tol``
+(1 + |h|)) joins the working rows and the QP is solved again, warm-started,
+until none fails.  The QP is convex, so a solution that satisfies the rows
+it was not given solves the whole QP: screening changes the time, never the
+answer.  The working rows sit in a fixed number of DAQP rows (slots; empty
+slots are zero rows with infinite bounds), grown when a step needs more, so
+the model is set up again only then; which rows are working is a function
+of the step's data and its warm-start multipliers alone, so a QP that
+follows another run's memory solves what a fresh one does.
+``screen=None`` gives DAQP every row.
+
 Soft state bounds are DAQP soft constraints (sense 8): a row's violation v
 costs v^2 rho / 2 + rho1 v (DAQP's per-row weights 1/rho and rho1), the
 penalty above, since a pair lo <= hi is violated on one side at most: one
@@ -267,6 +286,9 @@ class DenseSolution:
         knot_values: [N, m] G_k dx_k - h_k of the knot rows of every block
             (blocks side by side; <= 0 where a row holds; empty without knot rows).
         knot_slack: [N, m] their violations max(0, G_k dx_k - h_k) on the soft rows, 0 elsewhere.
+        qp_knot_rows: knot rows DAQP was given (all of them without screening).
+        solves: DAQP solves of the step (1, plus one for each round of
+            screened rows that had to join; 0 if DAQP was not run).
     """
 
     du: np.ndarray
@@ -284,6 +306,8 @@ class DenseSolution:
     exitflag: int
     knot_values: np.ndarray | None = None
     knot_slack: np.ndarray | None = None
+    qp_knot_rows: int = 0
+    solves: int = 1
 
 
 class DenseQP:
@@ -308,6 +332,9 @@ class DenseQP:
         knot_rows: ``KnotRows`` blocks of rows G_k dx_k <= h_k on knots
             1..N (module docstring); their G and h come with every ``update``
             (until then every row is G = 0, h = +inf).
+        screen: knot rows farther than this from their bound at the guess
+            (state-space distance, module docstring) are left out of DAQP's
+            QP until a solution violates them; None: every row always.
 
     Raises:
         ShapeError, WeightError, LimitError (NaN bounds, an infinity on the
@@ -316,7 +343,7 @@ class DenseQP:
 
     def __init__(self, *, N: int, Q, R, P, A, B, u_lower, u_upper, x_lower=None, x_upper=None,
                  mode: str = "lti", soft: bool = True, rho: float = 1e4, rho1: float = 1e3,
-                 max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=()):
+                 max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=(), screen: float | None = 0.1):
         self.N = N = expect_positive_int(N, "N")
         self.mode = expect_option(mode, MODES, "mode")
         As, Bs = _dynamics_stacks(A, B, N)
@@ -383,10 +410,26 @@ class DenseQP:
         self._sense[self.n_fixed_rows:][knot_soft_rows] = _SOFT
         self._knot_G = np.zeros((N, self.n_knot, nx))
         self._knot_h = np.full((N, self.n_knot), np.inf)
+        # Row screening (module docstring): DAQP holds the fixed rows and
+        # ``_cap`` slots for the working knot rows ``_W`` (flat indices
+        # k n_knot + j, ascending); ``_knot_pos`` places a flat row in the
+        # knot part of the full row layout (that of ``lam``).
+        self.screen = None if screen is None else expect_positive(screen, "screen", allow_zero=True)
+        self._screening = self.screen is not None and self.n_k_rows > 0
+        self._knot_pos = np.empty(self.n_k_rows, dtype=np.int64)
+        self._knot_pos[np.arange(self.n_k_rows)[self._knot_order]] = np.arange(self.n_k_rows)
+        self._cap0 = min(self.n_k_rows, max(2 * N, 16)) if self._screening else self.n_k_rows
+        self._cap = self._cap0
+        self._W = np.zeros(0, dtype=np.int64)
+        self._lam_full = None  # the warm start's multipliers (full layout), screening only
+        self._no_lam = np.zeros(self.n_rows)
+        self._no_warm = np.zeros(self.n_k_rows, dtype=bool)
+        self._all_in = np.ones(self.n_k_rows, dtype=bool)
+        self._n_qp = self.n_fixed_rows + self._cap  # DAQP's rows
         # The row matrix of the LDP variables with knot rows: two buffers, the
         # one DAQP was last given and the one the next new matrix is written to
-        # (no [n_rows, N nu] allocation a step).
-        self._M_bufs = [np.zeros((self.n_rows, N * nu)), np.zeros((self.n_rows, N * nu))] if self.n_k_rows else []
+        # (no [rows, N nu] allocation a step).
+        self._M_bufs = [np.zeros((self._n_qp, N * nu)), np.zeros((self._n_qp, N * nu))] if self.n_k_rows else []
         self._M_next = 1
         self._zeros_rx, self._zeros_ru = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self._zeros_c = np.zeros((N, nx))
@@ -397,7 +440,6 @@ class DenseQP:
         if self.n_k_rows:
             self._M_bufs[0][: self.n_fixed_rows] = self._M
             self._M = self._M_bufs[0]
-        self._daqp = daqp.Model()
         _, f, up, lo, _, _ = _kernels.step_vectors(self._As, self._Bs, self._zeros_c, self.Q, self.R, self.P,
                                                    np.zeros(nx), self._zeros_rx, self._zeros_ru, self._Ginv,
                                                    self._u_lo_f, self._u_hi_f, self._u_sel, self._u_bounded,
@@ -406,24 +448,83 @@ class DenseQP:
         np.clip(up, -DAQP_INFINITY, DAQP_INFINITY, out=up)
         np.clip(lo, -DAQP_INFINITY, DAQP_INFINITY, out=lo)
         if self.n_k_rows:
-            up = np.concatenate((up, np.full(self.n_k_rows, DAQP_INFINITY)))
-            lo = np.concatenate((lo, np.full(self.n_k_rows, -DAQP_INFINITY)))
-        flag, _ = self._daqp.setup(np.eye(self.n_vars), f, self._M, up, lo, self._sense.copy())
-        if flag < 0:
-            raise ValueError(f"DenseQP: DAQP refused the QP at setup (exit flag {flag})")
-        self._daqp.settings = {"iter_limit": self.max_iter, "primal_tol": self.primal_tol}
-        if (self.soft and self.n_x_rows) or self._knot_soft.any():
-            m = self.n_rows
-            rho_s = np.full(m, 1.0 / self.rho)
-            w_knot = np.broadcast_to(self._knot_w, (N, self.n_knot)).ravel()[self._knot_order]
-            rho_s[self.n_fixed_rows:] = np.where(w_knot > 0, 1.0 / np.where(w_knot > 0, w_knot, 1.0), 1.0 / self.rho)
-            self._daqp.soft_weights(rho_l=rho_s, rho_u=rho_s.copy(), w_l=np.full(m, self.rho1),
-                                    w_u=np.full(m, self.rho1))
-        self._no_lam = np.zeros(self.n_rows)
+            up = np.concatenate((up, np.full(self._cap, DAQP_INFINITY)))
+            lo = np.concatenate((lo, np.full(self._cap, -DAQP_INFINITY)))
+        # Soft rows' quadratic weights (DAQP's rho = 1/w), in the full layout.
+        self._has_soft = bool((self.soft and self.n_x_rows) or self._knot_soft.any())
+        self._rho_s = np.full(self.n_rows, 1.0 / self.rho)
+        w_knot = np.broadcast_to(self._knot_w, (N, self.n_knot)).ravel()[self._knot_order]
+        self._rho_s[self.n_fixed_rows:] = np.where(w_knot > 0, 1.0 / np.where(w_knot > 0, w_knot, 1.0), 1.0 / self.rho)
+        self._full_sense = self._sense
+        if self._screening:
+            self._sense = self._slot_sense(self._W, None)
+        self._setup_daqp(f, self._M, up, lo, self._sense.copy(), self._slot_rho(self._W))
         self._pending = None
         self._rejected = "no update since the QP was set up"
         self._step = None
         self._condense_time = 0.0
+
+    def _setup_daqp(self, f, M, up, lo, sense, rho_s) -> None:
+        """A new DAQP model on these data (rows: the fixed rows, then the knot rows or slots)."""
+        model = daqp.Model()
+        flag, _ = model.setup(np.eye(self.n_vars), f, M, up, lo, sense)
+        if flag < 0:
+            raise ValueError(f"DenseQP: DAQP refused the QP at setup (exit flag {flag})")
+        model.settings = {"iter_limit": self.max_iter, "primal_tol": self.primal_tol}
+        if self._has_soft:
+            m = len(rho_s)
+            model.soft_weights(rho_l=rho_s, rho_u=rho_s.copy(), w_l=np.full(m, self.rho1), w_u=np.full(m, self.rho1))
+        self._daqp, self._daqp_rows, self._f_last = model, len(up), f
+
+    # ------------------------------------------------------------ screening
+    def _slot_rho(self, W) -> np.ndarray:
+        """DAQP's soft weights rho of its rows: the full layout's, or (screening) the
+        fixed rows' and the working rows' W in their slots."""
+        if not self._screening:
+            return self._rho_s
+        nf = self.n_fixed_rows
+        rho = np.full(self._n_qp, 1.0 / self.rho)
+        rho[:nf] = self._rho_s[:nf]
+        rho[nf : nf + len(W)] = self._rho_s[nf + self._knot_pos[W]]
+        return rho
+
+    def _slot_sense(self, W, lam_full) -> np.ndarray:
+        """DAQP's sense of its rows with the working rows W in their slots, the
+        rows with a nonzero multiplier in ``lam_full`` (full layout) marked active."""
+        return _kernels.slot_sense(self._full_sense, self._knot_pos, W,
+                                   self._no_lam if lam_full is None else lam_full, lam_full is not None,
+                                   self.n_fixed_rows, self._n_qp, _ACTIVE, _LOWER)
+
+    def _working_rows(self, knot_G, knot_h, guess, lam_full) -> np.ndarray:
+        """The knot rows within ``screen`` of their bound at the guess (predicted
+        dx_1..N), and those active in ``lam_full``: flat indices, ascending."""
+        if lam_full is None:
+            warm = self._no_warm
+        else:
+            warm = (lam_full[self.n_fixed_rows:] != 0)[self._knot_pos]
+        return _kernels.working_rows(knot_G, knot_h, self._zeros_c if guess is None else guess, self.screen, warm)
+
+    def _load_slots(self, W, knot_G, k_up, M_fixed, up, lo, lam_full, new_rows):
+        """DAQP's rows with the working rows W in the slots (the slots grown when
+        W does not fit, shrunk when it fills a quarter of them): with
+        ``new_rows`` the row matrix written to the next buffer (``_M``); the
+        (upper bounds, lower bounds, sense) of every row."""
+        nf, n = self.n_fixed_rows, self.n_vars
+        if len(W) > self._cap or (self._cap > self._cap0 and len(W) <= self._cap // 4):
+            # twice the rows either way (a new DAQP model at the solve)
+            self._cap = min(self.n_k_rows, max(self._cap0, 2 * len(W)))
+            self._n_qp = nf + self._cap
+            self._M_bufs = [np.zeros((self._n_qp, n)), np.zeros((self._n_qp, n))]
+            self._M_next, new_rows = 0, True
+        if new_rows:
+            buf = self._M_bufs[self._M_next]
+            if nf:
+                buf[:nf] = M_fixed
+            self._M, self._M_next = buf, 1 - self._M_next
+        return _kernels.fill_slots(knot_G, W, self._Scl, self._M, nf, new_rows, k_up, up, lo, DAQP_INFINITY,
+                                   self._full_sense, self._knot_pos,
+                                   self._no_lam if lam_full is None else lam_full, lam_full is not None,
+                                   _ACTIVE, _LOWER)
 
     # ---------------------------------------------------------------- data
     def _factor(self, As, Bs):
@@ -449,7 +550,7 @@ class DenseQP:
         return As, Bs, Ginv, Scl, M
 
     def update(self, x0, *, rx=None, ru=None, u_lower=None, u_upper=None, x_lower=None, x_upper=None,
-               As=None, Bs=None, cs=None, knot=None) -> str | None:
+               As=None, Bs=None, cs=None, knot=None, knot_guess=None) -> str | None:
         """Load one step's data; the next ``solve`` solves it.
 
         Args:
@@ -468,6 +569,9 @@ class DenseQP:
             knot: (G [N, n_knot, nx], h [N, n_knot]) of the knot rows, the
                 blocks side by side in ``knot_rows`` order (default: the
                 last ones given); G_k dx_k <= h_k, h = +inf for a row that holds always.
+            knot_guess: [N, nx] the guess of dx_1 .. dx_N the screening of the
+                knot rows measures their distance at (default 0: the
+                linearisation itself).
 
         Returns:
             None if the data were loaded, otherwise why not (non-finite
@@ -510,8 +614,6 @@ class DenseQP:
                 raise ValueError("DenseQP.update: knot rows given to a QP built without knot_rows")
             knot_G = _array(knot[0], (N, self.n_knot, nx), "knot G")
             knot_h = _array(knot[1], (N, self.n_knot), "knot h")
-            if not (np.isfinite(knot_G).all() and not np.isnan(knot_h).any()):
-                rejected = "non-finite knot-row data (G or h)"
         if rejected is None:
             As_, Bs_, Ginv = loaded[:3] if loaded else (self._As, self._Bs, self._Ginv)
             xf, f, up, lo, code, i = _kernels.step_vectors(
@@ -523,12 +625,15 @@ class DenseQP:
         if rejected is None and self.n_k_rows:
             # G_k dx_k <= h_k with dx_{1..N} = Scl v + xf_{1..N}: rows G_k Scl_k, bounds h_k - G_k xf_k.
             new_knot_M = bool(loaded) or (knot is not None and not np.array_equal(knot_G, self._knot_G))
-            k_up = (knot_h - np.matmul(knot_G, xf[1:, :, None])[..., 0]).ravel()[self._knot_order]
-            if np.isnan(k_up).any() or (k_up <= -DAQP_INFINITY).any():
-                i = int(np.argmax(np.isnan(k_up) | (k_up <= -DAQP_INFINITY)))
-                rejected = (f"knot-row bound {float(k_up[i]):.6g} cannot be met or is not a number "
-                            f"({self._row_name(self.n_fixed_rows + i)})")
-            else:
+            k_up2, code, r = _kernels.knot_bounds(knot_G, knot_h, xf, DAQP_INFINITY)  # [N, n_knot]
+            if code == 1:
+                rejected = "non-finite knot-row data (G or h)"
+            elif code == 2:
+                value = float(knot_h.flat[r] - knot_G.reshape(-1, nx)[r] @ xf[1 + r // self.n_knot])
+                rejected = (f"knot-row bound {value:.6g} cannot be met or is not a number "
+                            f"({self._row_name(self.n_fixed_rows + int(self._knot_pos[r]))})")
+            elif not self._screening:
+                k_up = k_up2.ravel()[self._knot_order]
                 up = np.concatenate((up, np.minimum(k_up, DAQP_INFINITY)))
                 lo = np.concatenate((lo, np.full(self.n_k_rows, -DAQP_INFINITY)))
         if rejected is not None:
@@ -543,6 +648,19 @@ class DenseQP:
                 self._M = M_fixed
                 if self.n_rows:
                     data["A"] = self._M
+        if self._screening:
+            if knot_guess is not None:
+                knot_guess = _array(knot_guess, (N, nx), "knot_guess")
+            nf = self.n_fixed_rows
+            W = self._working_rows(knot_G, knot_h, knot_guess, self._lam_full)
+            new_rows = new_knot_M or not np.array_equal(W, self._W)
+            up_all, lo_all, sense = self._load_slots(W, knot_G, k_up2, M_fixed if loaded else self._M[:nf],
+                                                     up, lo, self._lam_full, new_rows)
+            if new_rows:
+                data["A"] = self._M
+            data.update(bupper=up_all, blower=lo_all, sense=sense, _W=W)
+            self._screen_data = (k_up2, up, lo)
+            new_knot_M = False
         if new_knot_M:
             nf, buf = self.n_fixed_rows, self._M_bufs[self._M_next]
             if nf:
@@ -601,41 +719,99 @@ class DenseQP:
         pending, self._pending = self._pending, None
         self._rejected = "no update since the last solve"
         t0 = time.perf_counter()
-        flag = self._daqp.update(**pending)
-        if flag is not None and flag < 0:
-            # DAQP refused the data by its own checks.
-            self.reset()
-            return self._unsolved(f"update rejected: DAQP update returned exit flag {flag}", 0, 0,
-                                  time.perf_counter() - t0, self._no_lam)
-        v, _, flag, info = self._daqp.solve()
-        iterations = int(info["iterations"])
-        if flag in _RETRY_COLD:
-            self.reset()
-            v, _, flag, info = self._daqp.solve()
-            iterations += int(info["iterations"])
+        W = pending.pop("_W", None)
+        v, flag, lam, iterations, refused = self._daqp_solve(pending, W)
+        solves = 0 if refused else 1
+        if refused:
+            return self._unsolved(refused, 0, 0, time.perf_counter() - t0, self._no_lam)
+        while True:
+            status = _STATUS.get(flag, f"daqp exit flag {flag}")
+            if status != "solved" or not math.isfinite(np.add.reduce(v)):
+                # A failed solve leaves no working set worth keeping.
+                self.reset()
+                return self._unsolved("non-finite solution" if status == "solved" else status, flag, iterations,
+                                      time.perf_counter() - t0, self._lam_layout(lam, W))
+            xf, rx, ru, u_lo, u_hi, x_lo, x_hi = self._step
+            du, dx, slack, objective, u_active, x_active = _kernels.solution(
+                self._Ginv, self._Scl, v, xf, self.Q, self.R, self.P, rx, ru, u_lo, u_hi, x_lo, x_hi, self._x_sel,
+                self._soft_rows, self.rho, self.rho1, ACTIVE_RTOL)
+            knot_values = knot_slack = None
+            if not self.n_knot:
+                break
+            if self._screening:
+                in_qp = np.zeros(self.n_k_rows, dtype=bool)
+                in_qp[W] = True
+            else:
+                in_qp = self._all_in
+            # (h = +inf rows: -inf)
+            knot_values, failed = _kernels.knot_check(self._knot_G, dx[1:], self._knot_h, self.primal_tol, in_qp)
+            if not len(failed):
+                break
+            # Screened rows the solution fails join the working rows; solve again.
+            lam_full = self._lam_layout(lam, W)
+            W = np.union1d(W, failed)
+            k_up2, up, lo = self._screen_data
+            up_all, lo_all, sense = self._load_slots(W, self._knot_G, k_up2, self._M[: self.n_fixed_rows], up, lo,
+                                                     lam_full, True)
+            pending = dict(A=self._M, bupper=up_all, blower=lo_all, sense=sense)
+            v, flag, lam, more, refused = self._daqp_solve(pending, W)
+            iterations += more
+            solves += 1
+            if refused:
+                return self._unsolved(refused, 0, iterations, time.perf_counter() - t0, self._no_lam)
         solve_time = time.perf_counter() - t0
-        lam = info["lam"]
-        status = _STATUS.get(flag, f"daqp exit flag {flag}")
-        if status != "solved" or not math.isfinite(np.add.reduce(v)):
-            # A failed solve leaves no working set worth keeping.
-            self.reset()
-            return self._unsolved("non-finite solution" if status == "solved" else status, flag, iterations,
-                                  solve_time, lam)
-        xf, rx, ru, u_lo, u_hi, x_lo, x_hi = self._step
-        du, dx, slack, objective, u_active, x_active = _kernels.solution(
-            self._Ginv, self._Scl, v, xf, self.Q, self.R, self.P, rx, ru, u_lo, u_hi, x_lo, x_hi, self._x_sel,
-            self._soft_rows, self.rho, self.rho1, ACTIVE_RTOL)
-        knot_values = knot_slack = None
+        lam = self._lam_layout(lam, W)
+        if self._screening:
+            self._lam_full = lam
         if self.n_knot:
-            with np.errstate(invalid="ignore"):  # h = +inf rows: -inf
-                knot_values = np.matmul(self._knot_G, dx[1:, :, None])[..., 0] - self._knot_h
             knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
             if self._knot_soft.any():
                 objective += float(np.sum(0.5 * self._knot_w * knot_slack**2 + self.rho1 * knot_slack))
         return DenseSolution(du=du, dx=dx, slack=slack, status="solved", solved=True, iterations=iterations,
                              solve_time_s=solve_time, condense_time_s=self._condense_time,
                              objective=float(objective), u_active=u_active, x_active=x_active, lam=lam,
-                             exitflag=int(flag), knot_values=knot_values, knot_slack=knot_slack)
+                             exitflag=int(flag), knot_values=knot_values, knot_slack=knot_slack,
+                             qp_knot_rows=len(W) if self._screening else self.n_k_rows, solves=solves)
+
+    def _daqp_solve(self, pending, W):
+        """Send ``pending`` to DAQP (a new model when the slots grew) and solve:
+        (v, exit flag, lam of DAQP's rows, iterations, None) or (.., why DAQP refused the data)."""
+        if self._screening and self._n_qp != self._daqp_rows:
+            self._setup_daqp(pending.get("f", self._f_last), pending["A"], pending["bupper"], pending["blower"],
+                             pending["sense"], self._slot_rho(W))
+        else:
+            flag = self._daqp.update(**pending)
+            if flag is not None and flag < 0:
+                # DAQP refused the data by its own checks.
+                self.reset()
+                return None, 0, None, 0, f"update rejected: DAQP update returned exit flag {flag}"
+            if self._screening and self._has_soft and not np.array_equal(W, self._W):
+                rho = self._slot_rho(W)
+                m = len(rho)
+                self._daqp.soft_weights(rho_l=rho, rho_u=rho.copy(), w_l=np.full(m, self.rho1),
+                                        w_u=np.full(m, self.rho1))
+        if "f" in pending:
+            self._f_last = pending["f"]
+        if self._screening:
+            self._W = W
+        v, _, flag, info = self._daqp.solve()
+        iterations = int(info["iterations"])
+        if flag in _RETRY_COLD:
+            self.reset()
+            v, _, flag, info = self._daqp.solve()
+            iterations += int(info["iterations"])
+        return v, flag, info["lam"], iterations, None
+
+    def _lam_layout(self, lam, W) -> np.ndarray:
+        """DAQP's multipliers in the full row layout (screening: the slots' placed, zeros elsewhere)."""
+        lam = np.asarray(lam, dtype=float)
+        if not self._screening:
+            return lam
+        nf = self.n_fixed_rows
+        full = np.zeros(self.n_rows)
+        full[:nf] = lam[:nf]
+        full[nf + self._knot_pos[W]] = lam[nf : nf + len(W)]
+        return full
 
     def _unsolved(self, status, flag, iterations, solve_time, lam) -> DenseSolution:
         N, nx, nu = self.N, self.nx, self.nu
@@ -648,7 +824,10 @@ class DenseQP:
     # ---------------------------------------------------------- warm start
     def reset(self) -> None:
         """Forget the working set: the next solve starts cold."""
-        if self.n_rows:
+        if self._screening:
+            self._lam_full = None
+            self._daqp.update(sense=self._slot_sense(self._W, None))
+        elif self.n_rows:
             self._daqp.update(sense=self._sense.copy())
 
     def warm_start(self, lam) -> None:
@@ -656,6 +835,9 @@ class DenseQP:
         (a ``DenseSolution.lam``: the rows with a nonzero multiplier, at the
         bound its sign names)."""
         lam = expect_shape(expect_real(lam, "lam"), (self.n_rows,), "lam")
+        if self._screening:  # the next update places the working rows and marks them
+            self._lam_full = np.array(lam, dtype=float)
+            return
         sense = self._sense.copy()
         active = np.isfinite(lam) & (lam != 0)
         sense[active] |= _ACTIVE

@@ -63,7 +63,8 @@ Positions and Jacobians come from ``models.Arm`` (``frame_positions``,
 LOCAL_WORLD_ALIGNED Jacobians of Pinocchio), never finite differences.  An
 offset point adds -[R_WF offset]x J_w to the translational rows J_v.  Where a
 point lies exactly at a sphere's centre, the distance has no gradient; the
-direction +z is used there.
+direction +z is used there.  The rows and their Jacobians at all knots are
+filled in one compiled pass (``stack._constraint_kernels.constraint_rows``).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
+from armstack.stack import _constraint_kernels
 
 __all__ = ["ArmPoint", "ConstraintSet", "HalfSpace", "Sphere", "SphereClearance", "VelocityBounds", "arm_points"]
 
@@ -323,6 +325,13 @@ class ConstraintSet:
             if p.toward[j] >= 0:
                 A[j, self._frame_row[p.toward[j]]] += p.s[j]
         self._A = A
+        # The compiled kernel's row tables, and stand-ins for the arrays a call does not read.
+        self._tables = (self._vel_rows, self._vel_joint, self._vel_sign, self._vel_limit, self._hs_rows,
+                        self._hs_point, self._hs_normal, self._hs_d, self._cl_rows, self._cl_point, self._cl_center,
+                        self._cl_reach)
+        self._has_points = bool(len(self._hs_rows) or len(self._cl_rows))
+        self._unused_P, self._unused_J = np.zeros((1, 1, 3)), np.zeros((1, 1, 3, self.nv))
+        self._unused_G = np.zeros((1, 1, 1))
         pattern = np.zeros((self.m, self.nx), dtype=bool)
         pattern[self._vel_rows, self.nq + self._vel_joint] = True
         pattern[np.r_[self._hs_rows, self._cl_rows].astype(int), : self.nq] = True
@@ -551,32 +560,37 @@ class ConstraintSet:
         return np.min(self._cl_margin[None, :] - self.evaluate(xs)[:, self._cl_rows], axis=1)
 
     def _rows(self, xs, frame_p, frame_J, jacobians: bool):
-        nq, K = self.nq, len(xs)
+        """(g [K, m], G [K, m, nx] or None) at xs [K, nx], in one compiled pass
+        (``_constraint_kernels.constraint_rows``) over the frames' kinematics:
+        the given ``frame_p``/``frame_J`` where there are no offsets, else the
+        arm's own (``_frame_kinematics``, with the offsets' terms)."""
+        K = len(xs)
+        xs = np.ascontiguousarray(xs)
         g = np.empty((K, self.m))
-        G = np.zeros((K, self.m, self.nx)) if jacobians else None
-        if len(self._vel_rows):
-            r, i, sgn = self._vel_rows, self._vel_joint, self._vel_sign
-            g[:, r] = sgn * xs[:, nq + i] - self._vel_limit
-            if jacobians:
-                G[:, r, nq + i] = sgn
-        if not (len(self._hs_rows) or len(self._cl_rows)):
-            return g, G
-        P, JP = self._points_at(xs, frame_p, frame_J, jacobians)
-        if len(self._hs_rows):
-            r, j = self._hs_rows, self._hs_point
-            g[:, r] = np.einsum("ri,kri->kr", self._hs_normal, P[:, j]) - self._hs_d
-            if jacobians:
-                G[:, r, :nq] = np.einsum("ri,krij->krj", self._hs_normal, JP[:, j])
-        if len(self._cl_rows):
-            r, j = self._cl_rows, self._cl_point
-            diff = P[:, j] - self._cl_center  # [K, rows, 3]
-            dist = np.linalg.norm(diff, axis=2)
-            g[:, r] = self._cl_reach - dist
-            if jacobians:
-                safe = np.where(dist > 0, dist, 1.0)[..., None]
-                unit = np.where(dist[..., None] > 0, diff / safe, np.array([0.0, 0.0, 1.0]))
-                G[:, r, :nq] = -np.matmul(unit[:, :, None, :], JP[:, j])[:, :, 0, :]
-        return g, G
+        G = np.empty((K, self.m, self.nx)) if jacobians else self._unused_G
+        Pf, Jf, Ro, JRo, offsets = self._unused_P, self._unused_J, self._unused_P, self._unused_J, False
+        if self._has_points:
+            if self.needs_rotation:
+                Pf, Jf, Ro, JRo = self._frame_kinematics(xs, jacobians)
+                offsets = True
+            elif frame_p is None or (jacobians and frame_J is None):
+                Pf, Jf = self.arm.frames_along(xs[:, : self.nq], self._frames, jacobians=jacobians)
+            else:
+                shape = (K, len(self._frames), 3)
+                Pf = np.ascontiguousarray(frame_p, dtype=float)
+                if Pf.shape != shape:
+                    raise ShapeError(f"frame_p: expected {shape}, got {Pf.shape}")
+                if jacobians:
+                    Jf = np.ascontiguousarray(frame_J, dtype=float)
+                    if Jf.shape != shape + (self.nv,):
+                        raise ShapeError(f"frame_J: expected {shape + (self.nv,)}, got {Jf.shape}")
+            if Jf is None or not jacobians:
+                Jf = self._unused_J
+            if JRo is None:
+                JRo = self._unused_J
+        _constraint_kernels.constraint_rows(xs, self.nq, Pf, Jf, Ro, JRo, offsets, self._A, jacobians, *self._tables,
+                                            g, G)
+        return g, (G if jacobians else None)
 
 
 def _skew(r) -> np.ndarray:

@@ -786,7 +786,7 @@ class MPC:
             new = MPCMemory(solved=True, rho=step.rho, z=step.z, y=step.y, xbar=xbar, ubar=ubar)
             n_u, n_x = step.active if step.active is not None else self._active_rows(step.z, xbar, ubar)
             if rows is not None:
-                report = self._constraint_report(ws, step.z, xbar, rows)
+                report = self._constraint_report(ws, step.z, xbar, rows, step.values)
         else:
             u_cmd = self._fallback(x, xbar[0], ubar[0])
             new = MPCMemory(solved=False, rho=step.rho, z=memory.z, y=memory.y, xbar=xbar, ubar=ubar)
@@ -861,18 +861,21 @@ class MPC:
                 ws.dirty = False
         return rejected
 
-    def _constraint_report(self, ws, z, xbar, rows) -> dict:
+    def _constraint_report(self, ws, z, xbar, rows, values=None) -> dict:
         """The ``MPCInfo`` constraint fields of a solved plan z.  Where the next
         step linearises about this plan shifted (LTI, LTV about the previous
         plan), the plan's rows are linearised here (not only evaluated) and
-        kept in ``ws.rows_cache``: the next step then computes one knot."""
+        kept in ``ws.rows_cache``: the next step then computes one knot
+        (``values``: the rows' G_k dx_k - hc_k at z, when the solver has them)."""
         N, nx, cs = self.N, self.nx, self.constraints
         G, hc, _ = rows
         dx = z[nx : self.nX].reshape(N, nx)
-        values = np.einsum("kmi,ki->km", G, dx) - hc
+        if values is None:
+            values = np.einsum("kmi,ki->km", G, dx) - hc
         with np.errstate(invalid="ignore"):
             active = values >= -1e-6 * (1.0 + np.abs(hc))
-        kinds = tuple(k for i, k in enumerate(cs.kinds) if active[:, cs.group == i].any())
+        groups = np.unique(cs.group[active.any(axis=0)])
+        kinds = tuple(cs.kinds[i] for i in groups)
         slack = float(z[self.nX + self.nU + self.nS :].max(initial=0.0)) if self.nT else 0.0
         X = xbar[1:] + dx
         if self.mode == "lti" or self.linearize_about == "previous":
@@ -921,11 +924,14 @@ class MPC:
             rx = ru = None  # the reference is the linearisation: rx = 0, ru = 0
         else:
             rx, ru = xs_ref - xbar, us_ref - ubar
-        knot = None if rows is None else rows[:2]
+        knot = guess = None
+        if rows is not None:  # the rows, and the prediction they were linearised about (screening's guess)
+            knot, guess = rows[:2], rows[2] - xbar[1:]
         if self.mode == "lti":
-            bad = qp.update(d, rx=rx, ru=ru, knot=knot)
+            bad = qp.update(d, rx=rx, ru=ru, knot=knot, knot_guess=guess)
         else:
-            data = dict(u_lower=self.u_lower - ubar, u_upper=self.u_upper - ubar, cs=lin.c, knot=knot)
+            data = dict(u_lower=self.u_lower - ubar, u_upper=self.u_upper - ubar, cs=lin.c, knot=knot,
+                        knot_guess=guess)
             if self.has_limits:
                 data.update(x_lower=self.x_lower - xbar[1:], x_upper=self.x_upper - xbar[1:])
             new_dynamics = lin is not ws.loaded
@@ -944,7 +950,7 @@ class MPC:
             parts.append(sol.knot_slack[:, self._c_soft_idx].ravel())
         return _Step("solved", True, np.concatenate(parts), sol.lam, 0.0, sol.solve_time_s, 0.0, sol.condense_time_s,
                      sol.iterations, sol.objective,
-                     (int(np.count_nonzero(sol.u_active)), int(np.count_nonzero(sol.x_active))))
+                     (int(np.count_nonzero(sol.u_active)), int(np.count_nonzero(sol.x_active))), sol.knot_values)
 
     def _active_rows(self, z, xbar, ubar) -> tuple[int, int]:
         """(torque rows, state-limit rows) of the plan z at (or beyond) their bounds, as the dense QP
@@ -1203,6 +1209,7 @@ class _Step(NamedTuple):
     iterations: int = 0
     objective: float = float("nan")
     active: tuple[int, int] | None = None  # (torque, state-limit) rows at a bound, if the solver counted them
+    values: np.ndarray | None = None  # [N, m] G_k dx_k - hc_k of the constraint rows, if the solver computed them
 
 
 @dataclass(frozen=True)

@@ -445,3 +445,77 @@ def test_auto_backend_is_dense_where_measured_faster_and_osqp_beyond():
     assert auto_backend(N=200, nu=6, n_state_rows=200 * 12 * 3) == "osqp"  # beyond the largest row matrix
     with pytest.raises(ValueError, match="n_state_rows"):
         auto_backend(N=10, nu=6, n_state_rows=-1)
+
+
+# ------------------------------------------------------------ row screening
+def knot_problem(p, rng, m=30):
+    """An LTV window with m random knot rows a knot (a third soft), their bounds
+    set so that a perturbed start meets some of them: (kw, data, knot)."""
+    from armstack.stack.condensed import KnotRows
+
+    As, Bs, cs, xbar, ubar = ltv_window(p, rng)
+    nx = As.shape[1]
+    soft = np.arange(m) % 3 == 0
+    kw = dict(N=N, Q=p["Q"], R=p["R"], P=p["P"], A=As, B=Bs, mode="ltv", u_lower=p["u_lo"], u_upper=p["u_hi"],
+              knot_rows=[KnotRows("random", m, soft, np.where(soft, 1e4, 1.0))])
+    G = rng.standard_normal((N, m, nx))
+    h = 1.0 + 2.0 * rng.uniform(size=(N, m))
+    x0 = np.r_[0.4 * rng.uniform(-1, 1, nx // 2), 0.4 * rng.uniform(-1, 1, nx // 2)]
+    return kw, dict(As=As, Bs=Bs, cs=cs), (x0, G, h)
+
+
+@pytest.mark.parametrize("screen", [0.1, 0.0])
+def test_screened_knot_rows_solve_the_whole_qp(ur5, rng, screen):
+    """Screening changes which rows DAQP is given, never the answer: u, the
+    objective and the multipliers equal those of the QP with every row
+    (screen=None), with rows active; at screen 0 no row starts in the QP and
+    every active one joins by the check at the solution (more solves)."""
+    from armstack.stack.condensed import DenseQP
+
+    more_solves = active = 0
+    for _ in range(6):
+        kw, data, (x0, G, h) = knot_problem(ur5, rng)
+        full, screened = DenseQP(screen=None, **kw), DenseQP(screen=screen, **kw)
+        for qp in (full, screened):
+            assert qp.update(x0, knot=(G, h), **data) is None
+        a, b = full.solve(), screened.solve()
+        assert a.solved and b.solved and a.qp_knot_rows == N * 30
+        assert b.qp_knot_rows < a.qp_knot_rows
+        np.testing.assert_allclose(b.du, a.du, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.objective, a.objective, rtol=1e-10)
+        np.testing.assert_allclose(b.lam, a.lam, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(b.knot_values, a.knot_values, rtol=0, atol=1e-9)
+        hard = ~np.broadcast_to(np.arange(30) % 3 == 0, (N, 30))
+        assert (b.knot_values[hard] <= 1e-7).all()
+        active += int(np.count_nonzero(np.abs(a.knot_values) < 1e-7))
+        more_solves += b.solves > 1
+    assert active > 10  # rows were in play
+    if screen == 0.0:
+        assert more_solves == 6
+
+
+def test_screening_follows_the_warm_start_not_the_history(ur5, rng):
+    """A screened QP that takes another's multipliers (``warm_start``) solves
+    the next step as that QP does: the working rows are a function of the
+    step's data and the warm start, not of what the QP solved before."""
+    from armstack.stack.condensed import DenseQP
+
+    kw, data, (x0, G, h) = knot_problem(ur5, rng)
+    a = DenseQP(**kw)
+    steps = []
+    for i in range(4):  # the window's rows move: the bounds and the start change a step
+        steps.append((x0 * (1 - 0.2 * i), G, h * (1 + 0.1 * i)))
+    sols = []
+    for x, Gi, hi in steps:
+        assert a.update(x, knot=(Gi, hi), **data) is None
+        sols.append(a.solve())
+    assert all(s.solved for s in sols)
+    b = DenseQP(**kw)
+    b.update(*steps[0][:1], knot=steps[0][1:], **data)
+    b.solve()  # b's own history: one step, then the warm start of a's third
+    b.warm_start(sols[2].lam)
+    x, Gi, hi = steps[3]
+    assert b.update(x, knot=(Gi, hi), **data) is None
+    c = b.solve()
+    np.testing.assert_allclose(c.du, sols[3].du, rtol=0, atol=1e-12)
+    assert c.qp_knot_rows == sols[3].qp_knot_rows and c.iterations == sols[3].iterations

@@ -85,6 +85,114 @@ def test_precomputed_frames_give_the_same_rows(ur5, rng):
     assert np.allclose(cs.evaluate(xs, Pf), g, atol=1e-12)
 
 
+def _reference_rows(cs, xs, frame_p=None, frame_J=None, jacobians=True):
+    """(g [K, m], G [K, m, nx] or None) of ``cs`` at xs [K, nx] in plain numpy:
+    the frames frame by frame from Pinocchio (or ``frame_p``/``frame_J``), the
+    points p = A p_frames (+ R offset), then each kind of row."""
+    arm, nq, K = cs.arm, cs.nq, len(xs)
+    g = np.empty((K, cs.m))
+    G = np.zeros((K, cs.m, cs.nx)) if jacobians else None
+    r, i, sgn = cs._vel_rows, cs._vel_joint, cs._vel_sign
+    g[:, r] = sgn * xs[:, nq + i] - cs._vel_limit
+    if jacobians:
+        G[:, r, nq + i] = sgn
+    if not (len(cs._hs_rows) or len(cs._cl_rows)):
+        return g, G
+    if cs.needs_rotation:
+        Pf, Jf, Ro, JRo = cs._frame_kinematics(xs, jacobians)
+    elif frame_p is not None and (frame_J is not None or not jacobians):
+        Pf, Jf, Ro, JRo = np.asarray(frame_p), frame_J, 0.0, 0.0
+    else:
+        kin = [[arm.frame_translation_and_jacobian(x[:nq], f) for f in cs.frames] for x in xs]
+        Pf = np.array([[p for p, _ in row] for row in kin])
+        Jf, Ro, JRo = np.array([[J for _, J in row] for row in kin]), 0.0, 0.0
+    P = np.matmul(cs._A, Pf) + Ro
+    if jacobians:
+        JP = np.matmul(cs._A, Jf.reshape(K, Jf.shape[1], -1)).reshape(K, -1, 3, cs.nv) + JRo
+    r, j = cs._hs_rows, cs._hs_point
+    g[:, r] = np.einsum("ri,kri->kr", cs._hs_normal, P[:, j]) - cs._hs_d
+    if jacobians:
+        G[:, r, :nq] = np.einsum("ri,krij->krj", cs._hs_normal, JP[:, j])
+    r, j = cs._cl_rows, cs._cl_point
+    diff = P[:, j] - cs._cl_center
+    dist = np.linalg.norm(diff, axis=2)
+    g[:, r] = cs._cl_reach - dist
+    if jacobians:
+        unit = np.where(dist[..., None] > 0, diff / np.where(dist > 0, dist, 1.0)[..., None], [0.0, 0.0, 1.0])
+        G[:, r, :nq] = -np.matmul(unit[:, :, None, :], JP[:, j])[:, :, 0, :]
+    return g, G
+
+
+def _scene(arm, offset: bool):
+    """Velocity bounds, a half-space on two or three points, two spheres beside
+    the arm's default points (with an offset point on the last joint's frame:
+    the rows that need the frames' rotations)."""
+    joints = arm.joint_names
+    points = [arm.ee_frame, ArmPoint(joints[1], toward=joints[2], s=0.5)]
+    if offset:
+        points.append(ArmPoint(joints[-1], offset=(0.05, -0.02, 0.1)))
+    q = arm.reference_q
+    spheres = [Sphere(arm.frame_position(q + 0.3), 0.08), (arm.frame_position(q - 0.2, joints[3]) + 0.05, 0.05)]
+    return ConstraintSet(arm, [VelocityBounds(fraction=0.5), HalfSpace((0.2, 0.0, -1.0), -0.1, points=points),
+                               SphereClearance(spheres, points=tuple(arm_points(arm)) + tuple(points[1:]),
+                                               margin=0.03)])
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+@pytest.mark.parametrize("offset", [False, True])
+def test_compiled_rows_equal_the_numpy_reference(robot, offset, rng):
+    arm = models.load_arm(robot)
+    cs = _scene(arm, offset)
+    assert cs.needs_rotation == offset and cs.m > 2 * arm.nv
+    for K in (1, 7):
+        xs = np.array([_state(arm, rng, spread=0.8) for _ in range(K)])
+        g, G = cs.linearize(xs)
+        g_ref, G_ref = _reference_rows(cs, xs)
+        assert np.abs(g - g_ref).max() <= 1e-12 and np.abs(G - G_ref).max() <= 1e-12, f"{robot}, K = {K}"
+        assert np.abs(cs.evaluate(xs) - g_ref).max() <= 1e-12
+        assert not G[:, ~cs.pattern].any(), "G is zero off its pattern"
+    # one state [nx] gives one knot
+    g1, G1 = cs.linearize(xs[0])
+    assert g1.shape == (1, cs.m) and np.array_equal(g1[0], g[0]) and np.array_equal(G1[0], G[0])
+
+
+def test_compiled_rows_from_given_frames_and_at_a_sphere_centre(rng):
+    """Frames passed in (a non-contiguous view too) give the reference's rows;
+    a point exactly at a sphere's centre takes the +z direction."""
+    for robot in ("ur5", "panda"):
+        arm = models.load_arm(robot)
+        probe = _scene(arm, offset=False)
+        xs = np.array([_state(arm, rng, spread=0.8) for _ in range(5)])
+        Pf, Jf = arm.frames_along(xs[:, : arm.nq], probe.frames)
+        at = probe.frames.index(arm.ee_frame)
+        centre = Pf[2, at]  # the end effector's origin at knot 2, bit for bit
+        cs = ConstraintSet(arm, list(probe.descriptions)
+                           + [SphereClearance([(centre, 0.02)], points=(arm.ee_frame,), margin=0.01, name="at")])
+        assert cs.frames == probe.frames
+        Pf_view = np.ascontiguousarray(Pf.transpose(1, 0, 2)).transpose(1, 0, 2)  # same values, other strides
+        assert not Pf_view.flags.c_contiguous
+        g, G = cs.linearize(xs, Pf_view, Jf)
+        g_ref, G_ref = _reference_rows(cs, xs, Pf, Jf)
+        assert np.abs(g - g_ref).max() <= 1e-12 and np.abs(G - G_ref).max() <= 1e-12, robot
+        assert np.abs(cs.evaluate(xs, Pf_view) - g_ref).max() <= 1e-12
+        assert np.abs(cs.linearize(xs)[1] - G_ref).max() <= 1e-12, "own kinematics = the given frames"
+        row = cs.names.index(f"at: {arm.ee_frame} / sphere 0")
+        assert g[2, row] == 0.03  # r + margin - 0
+        assert np.array_equal(G[2, row, : arm.nq], -Jf[2, at, 2]) and not G[2, row, arm.nq:].any()
+        with pytest.raises(ShapeError, match="frame_J"):
+            cs.linearize(xs, Pf, Jf[:, :, :2])
+        with pytest.raises(ShapeError, match="frame_p"):
+            cs.evaluate(xs, Pf[:4])
+
+
+def test_velocity_rows_alone(ur5, rng):
+    cs = ConstraintSet(ur5, [VelocityBounds(limits=[1.0, 2.0, np.inf, 1.5, 3.0, 0.5])])
+    xs = np.array([_state(ur5, rng) for _ in range(3)])
+    g, G = cs.linearize(xs)
+    g_ref, G_ref = _reference_rows(cs, xs)
+    assert cs.m == 10 and np.array_equal(g, g_ref) and np.array_equal(G, G_ref)
+
+
 def test_velocity_bounds_default_to_the_urdf_limits(ur5):
     cs = ConstraintSet(ur5, [VelocityBounds()])
     assert cs.m == 2 * ur5.nv

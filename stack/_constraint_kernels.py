@@ -1,0 +1,131 @@
+"""Compiled (numba) kernel of ``stack.constraints``: the rows g and their
+Jacobians G of a ``ConstraintSet`` at every knot of a trajectory, in one pass.
+
+At each knot the points are placed from the frames' origins,
+p = A p_frames (+ R_WF offset), with their Jacobians dp/dq = A J_frames
+(+ d(R_WF offset)/dq), into scratch arrays allocated once per call; then each
+row is written whole (every column of G, zeros included):
+
+    velocity      g = sign v_i - limit             G[nq + i] = sign
+    half-space    g = n' p - d                      G[:nq] = n' dp/dq
+    clearance     g = (r + margin) - |p - c|        G[:nq] = -u' dp/dq,
+                  u = (p - c) / |p - c|, or +z where p = c
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from armstack.models import _jit
+
+
+@numba.njit(cache=True)
+def constraint_rows(xs, nq, Pf, Jf, Ro, JRo, offsets, A, jacobians,
+                    vel_rows, vel_joint, vel_sign, vel_limit,
+                    hs_rows, hs_point, hs_normal, hs_d,
+                    cl_rows, cl_point, cl_center, cl_reach, g, G):
+    """Fill g [K, m] and, with ``jacobians``, G [K, m, nx] at the states xs [K, nx].
+
+    Args:
+        xs: [K, nx] states [q, v].
+        nq: number of positions (the v columns start there).
+        Pf: [K, nf, 3] world origins of the frames (m); read only where there
+            are half-space or clearance rows.
+        Jf: [K, nf, 3, nv] their dp/dq; read only with ``jacobians``.
+        Ro, JRo: [K, n_points, 3] and [K, n_points, 3, nv] the offsets' terms
+            R_WF offset and their dp/dq; read only with ``offsets`` (JRo only
+            with ``jacobians`` too).
+        offsets: whether to add Ro (and JRo).
+        A: [n_points, nf] the points' weights on the frame origins.
+        jacobians: whether to fill G (else G is not touched).
+        vel_rows, vel_joint, vel_sign, vel_limit: the velocity rows: row index,
+            joint, ±1 and limit (rad/s).
+        hs_rows, hs_point, hs_normal, hs_d: the half-space rows: row index,
+            point, unit normal [., 3] and offset d (m).
+        cl_rows, cl_point, cl_center, cl_reach: the clearance rows: row index,
+            point, sphere centre [., 3] (m) and radius + margin (m).
+        g: [K, m] output.
+        G: [K, m, nx] output (any shape without ``jacobians``).
+    """
+    K, nx = xs.shape
+    n, nf = A.shape
+    nv = Jf.shape[3]
+    points = hs_rows.shape[0] > 0 or cl_rows.shape[0] > 0
+    # A's non-zeros, point by point (a point lies on one or two frames).
+    count = np.zeros(n, dtype=np.int64)
+    frame = np.empty((n, nf), dtype=np.int64)
+    weight = np.empty((n, nf))
+    for i in range(n):
+        for f in range(nf):
+            if A[i, f] != 0.0:
+                frame[i, count[i]] = f
+                weight[i, count[i]] = A[i, f]
+                count[i] += 1
+    P = np.empty((n, 3))
+    JP = np.empty((n, 3, nv))
+    for k in range(K):
+        if points:
+            for i in range(n):
+                for c in range(3):
+                    s = Ro[k, i, c] if offsets else 0.0
+                    for t in range(count[i]):
+                        s += weight[i, t] * Pf[k, frame[i, t], c]
+                    P[i, c] = s
+                if jacobians:
+                    JPi = JP[i]
+                    if offsets:
+                        JPi[:, :] = JRo[k, i]
+                    else:
+                        JPi[:, :] = 0.0
+                    for t in range(count[i]):
+                        a = weight[i, t]
+                        Jkf = Jf[k, frame[i, t]]
+                        for c in range(3):
+                            for b in range(nv):
+                                JPi[c, b] += a * Jkf[c, b]
+        if jacobians:
+            G[k] = 0.0
+        for t in range(vel_rows.shape[0]):
+            r, col, sgn = vel_rows[t], nq + vel_joint[t], vel_sign[t]
+            g[k, r] = sgn * xs[k, col] - vel_limit[t]
+            if jacobians:
+                G[k, r, col] = sgn
+        for t in range(hs_rows.shape[0]):
+            r, j = hs_rows[t], hs_point[t]
+            n0, n1, n2 = hs_normal[t, 0], hs_normal[t, 1], hs_normal[t, 2]
+            g[k, r] = n0 * P[j, 0] + n1 * P[j, 1] + n2 * P[j, 2] - hs_d[t]
+            if jacobians:
+                Gr, JPj = G[k, r], JP[j]
+                for b in range(nv):
+                    Gr[b] = n0 * JPj[0, b] + n1 * JPj[1, b] + n2 * JPj[2, b]
+        for t in range(cl_rows.shape[0]):
+            r, j = cl_rows[t], cl_point[t]
+            d0 = P[j, 0] - cl_center[t, 0]
+            d1 = P[j, 1] - cl_center[t, 1]
+            d2 = P[j, 2] - cl_center[t, 2]
+            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            g[k, r] = cl_reach[t] - dist
+            if jacobians:
+                if dist > 0.0:
+                    u0, u1, u2 = d0 / dist, d1 / dist, d2 / dist
+                else:  # at the centre: no gradient, the +z direction
+                    u0, u1, u2 = 0.0, 0.0, 1.0
+                Gr, JPj = G[k, r], JP[j]
+                for b in range(nv):
+                    Gr[b] = -(u0 * JPj[0, b] + u1 * JPj[1, b] + u2 * JPj[2, b])
+
+
+def _warm() -> None:
+    """Call the kernel with the argument types ``stack.constraints`` passes."""
+    K, nq, nf, n = 2, 2, 2, 3
+    z, i = np.zeros, np.zeros(1, dtype=np.int64)
+    for jacobians in (True, False):
+        constraint_rows(z((K, 2 * nq)), nq, z((K, nf, 3)), z((K, nf, 3, nq)), z((K, n, 3)), z((K, n, 3, nq)), True,
+                        np.ones((n, nf)), jacobians, i, i, np.ones(1), np.ones(1), i + 1, i, np.ones((1, 3)),
+                        z(1), i + 2, i, z((1, 3)), np.ones(1), z((K, 3)), z((K, 3, 2 * nq)))
+
+
+_jit.register_warmer(_warm)
