@@ -117,6 +117,7 @@ class Arm:
         self.damping = np.zeros(self.nv) if damping is None else np.array(damping, dtype=float).reshape(self.nv)
         self.fully_actuated = self.nu == self.nv
         self._rb_arrays = _UNSET  # the compiled kernels' arrays of the model (``_rigid_body_arrays``)
+        self._anchors = {}  # frame id -> ``frame_anchor`` (the model's tree does not change)
         self._frames_plans = {}  # frames -> the kernel's arrays for them (``_frames_plan``)
         for arr in (self.actuated_index, self.actuation_matrix, self.damping):
             arr.setflags(write=False)
@@ -362,13 +363,19 @@ class Arm:
         from the joint placements: (parent joint id, p_JF [3] its fixed offset
         in the parent joint's frame (m), support [nv] bool, the velocity
         coordinates that move it)."""
-        f = self.model.frames[self.frame_id(frame)]
-        support = np.zeros(self.nv, dtype=bool)
-        for j in self.model.supports[f.parentJoint]:
-            if j > 0:
-                jm = self.model.joints[j]
-                support[jm.idx_v: jm.idx_v + jm.nv] = True
-        return int(f.parentJoint), np.array(f.placement.translation, dtype=float), support
+        fid = self.frame_id(frame)
+        cached = self._anchors.get(fid)
+        if cached is None:
+            f = self.model.frames[fid]
+            support = np.zeros(self.nv, dtype=bool)
+            for j in self.model.supports[f.parentJoint]:
+                if j > 0:
+                    jm = self.model.joints[j]
+                    support[jm.idx_v: jm.idx_v + jm.nv] = True
+            cached = self._anchors[fid] = (int(f.parentJoint), np.array(f.placement.translation, dtype=float),
+                                           support)
+        joint, offset, support = cached
+        return joint, offset.copy(), support.copy()  # (copies: the caller may write to them)
 
     # ------------------------------------------------------------- discretising
     def discretize(self, dt: float, integrator: str = "semi_implicit_euler"):

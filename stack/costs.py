@@ -382,7 +382,7 @@ class TrackingCost(CostTerm):
 
     def _values(self, knots, scale):
         r = self._residuals(knots)
-        return 0.5 * scale * self.weight * np.einsum("ki,ij,kj->k", r, self.W, r)
+        return 0.5 * scale * self.weight * ((r @ self.W) * r).sum(axis=1)
 
     def _add(self, d, knots, w, r):
         Ws = w[0] * self.W  # w = scale · weight · a, a all ones
@@ -435,9 +435,9 @@ class ConstraintPenalty(CostTerm):
         p, J = self._frame_data(knots, True)
         g, G = self.constraints.linearize(knots.xs, p, J)
         r = np.maximum(g, 0.0)
-        d.lx += np.einsum("km,kmi->ki", w * r, G)
+        d.lx += np.matmul((w * r)[:, None, :], G)[:, 0]
         active = w * (g > 0)
-        d.lxx += np.einsum("kmi,km,kmj->kij", G, active, G)
+        d.lxx += np.matmul(G.transpose(0, 2, 1), active[:, :, None] * G)
 
 
 def make_cost(arm, spec: dict, nx: int, nu: int) -> CostTerm:

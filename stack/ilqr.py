@@ -174,11 +174,9 @@ class _Evaluator:
         dyn = problem.dynamics
         if not isinstance(dyn, DiscreteDynamicsBase):
             dyn = _Protocol(dyn, problem.arm)
-        self.dyn, self.problem = dyn, problem
-        self.running, self.terminal = problem.running, problem.terminal
-        frames = tuple(dict.fromkeys(self.running.frames + self.terminal.frames))
-        gravity = self.running.gravity or self.terminal.gravity
-        N, nx, nu = problem.N, problem.nx, problem.nu
+        self.dyn = dyn
+        self._structure = _structure(problem)
+        _, N, nx, nu, frames, gravity = self._structure
         self.cur = dyn.trajectory(N, frames, gravity)
         self.trial = dyn.trajectory(N, frames, gravity)
         self.dr = Derivatives.zeros(N, nx, nu)
@@ -186,11 +184,26 @@ class _Evaluator:
         # The semi-implicit Euler arm's Jacobians have a structure the backward pass uses.
         self.sie_dt = float(dyn.dt) if type(dyn) is ArmDynamics else 0.0
         self.us_ff = np.zeros((N, nu))
+        self._target(problem)
+
+    def _target(self, problem) -> None:
+        """Evaluate ``problem``'s costs from now on."""
+        self.problem = problem
+        self.running, self.terminal = problem.running, problem.terminal
+        nx, nu = problem.nx, problem.nu
         # The cost sums as arrays for the compiled evaluation (None: a term
         # type it does not cover, evaluated by the terms themselves).
         self.packed = (self.running.packed(nx, nu, self.cur.frames), self.terminal.packed(nx, nu, self.cur.frames))
         if None in self.packed:
             self.packed = None
+
+    def retarget(self, problem) -> bool:
+        """Take ``problem`` if it has this one's structure (dynamics, horizon,
+        sizes, tracked frames, gravity); False (and nothing changed) otherwise."""
+        if _structure(problem) != self._structure:
+            return False
+        self._target(problem)
+        return True
 
     def rollout(self, us_ff, xs_ref, Ks, lower, upper, out) -> float:
         """Roll the policy out into ``out``; its cost (inf if not finite)."""
@@ -228,6 +241,21 @@ class _Evaluator:
         self.cur, self.trial = self.trial, self.cur
 
 
+def _structure(problem) -> tuple:
+    frames = tuple(dict.fromkeys(problem.running.frames + problem.terminal.frames))
+    return (id(problem.dynamics), problem.N, problem.nx, problem.nu, frames,
+            bool(problem.running.gravity or problem.terminal.gravity))
+
+
+def make_workspace(problem) -> _Evaluator:
+    """Scratch space for ``solve(..., workspace=)``: the rollout trajectories
+    and cost derivatives of problems with ``problem``'s structure (dynamics,
+    horizon, tracked frames), made once and reused by a receding-horizon
+    loop.  It carries nothing from one solve to the next: every solve
+    overwrites it, so results do not depend on it."""
+    return _Evaluator(problem)
+
+
 def solve(
     problem,
     us_init=None,
@@ -247,6 +275,7 @@ def solve(
     qp_th_grad: float = 1e-5,
     stop_count: int = 2,
     callback=None,
+    workspace=None,
 ) -> ILQRResult:
     """Solve ``problem`` by box-constrained iLQR from ``us_init``.
 
@@ -256,7 +285,8 @@ def solve(
     |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
     Crocoddyl's defaults); ``stop_count``: how many iterations in a row must
     meet th_stop where it is not below 1e-6 of the cost.  ``callback(iteration, record)`` is called after
-    every iteration (e.g. a progress bar).  Never raises for a numerical
+    every iteration (e.g. a progress bar).  ``workspace``: a ``make_workspace``
+    scratch space to reuse (one of another structure is not used).  Never raises for a numerical
     failure: the result says ``converged=False`` with the reason.
     """
     _jit.warm()  # loads (or, once after install, compiles) the kernels: not solve time
@@ -274,7 +304,7 @@ def solve(
     hi = np.array(problem.u_upper, dtype=float)
     us = np.clip(np.asarray(us, dtype=float), lo, hi)
     bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
-    ev = _Evaluator(problem)
+    ev = workspace if workspace is not None and workspace.retarget(problem) else _Evaluator(problem)
     ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
     ks_new, Ks_new = np.zeros((N, nu)), np.zeros((N, nu, nx))
     J = ev.rollout(us, ev.trial.xs, Ks, lo, hi, ev.cur)

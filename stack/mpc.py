@@ -828,7 +828,10 @@ class MPC:
             if cache is not None and np.array_equal(P, cache[0]):
                 G, h = cache[1], cache[2]
             elif cache is not None and N > 1 and np.array_equal(P[:-1], cache[0][1:]):
-                G1, h1 = cs.rows(P[-1:])
+                if np.array_equal(P[-1], cache[0][-1]):  # the shifted plan repeats its last knot
+                    G1, h1 = cache[1][-1:], cache[2][-1:]
+                else:
+                    G1, h1 = cs.rows(P[-1:])
                 G, h = np.concatenate((cache[1][1:], G1)), np.concatenate((cache[2][1:], h1))
             else:
                 G, h = cs.rows(P)

@@ -93,7 +93,7 @@ from armstack.models.errors import ParameterError, ShapeError
 from armstack.stack._checks import expect_bounds, expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
-from armstack.stack.ilqr import solve
+from armstack.stack.ilqr import make_workspace, solve
 from armstack.stack.lqr import check_weight, dlqr
 from armstack.stack.problem import Problem
 
@@ -226,6 +226,7 @@ class NonlinearMPC:
         # contents are rewritten by every use; nothing of a run is kept in it).
         frames = () if constraints is None or constraints.needs_rotation else tuple(constraints.frames)
         self._traj = dynamics.trajectory(self.N, frames) if hasattr(dynamics, "trajectory") else None
+        self._ilqr_scratch = None  # scratch of the iLQR solves (``_scratch``)
         self.memory_size = 3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
         self._memory = self.initial_memory()
 
@@ -336,7 +337,8 @@ class NonlinearMPC:
         options = dict(self.ilqr_options)
         options.setdefault("maxiter", self.iterations)
         options["reg_init"] = reg
-        res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), **options)
+        res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), workspace=self._scratch(problem),
+                    **options)
         finite = bool(np.isfinite(res.cost) and np.all(np.isfinite(res.xs)) and np.all(np.isfinite(res.us)))
         if not finite:
             u = self._clip(np.nan_to_num(us_ref[0] - self._K_goal @ (x - xs_ref[0])))
@@ -374,8 +376,8 @@ class NonlinearMPC:
         if hold is None:
             return us_ref
         us_hold = np.tile(hold, (self.N, 1))
-        costs = [solve(problem, np.clip(us, self.u_lower, self.u_upper), maxiter=0).cost
-                 for us in (us_ref, us_hold)]
+        costs = [solve(problem, np.clip(us, self.u_lower, self.u_upper), maxiter=0,
+                       workspace=self._scratch(problem)).cost for us in (us_ref, us_hold)]
         return us_hold if costs[1] < costs[0] else us_ref
 
     def _warm_start(self, memory: NMPCMemory, x, xs_ref, us_ref, weights) -> np.ndarray:
@@ -404,27 +406,40 @@ class NonlinearMPC:
             rest = np.r_[x_last[:nq], np.zeros(self.nx - nq)]
             candidates += [hold, self._clip(hold - Ks[-1] @ (x_last - rest))]
         best, best_cost = candidates[0], np.inf
-        for u in candidates:
-            cost = self._tail_cost(x_last, u, xs_ref[N], us_ref[N - 1], weights)
+        for u, cost in zip(candidates, self._tail_costs(x_last, candidates, xs_ref[N], us_ref[N - 1], weights)):
             if cost < best_cost:
                 best, best_cost = u, cost
         us_init = traj.us.copy()
         us_init[N - 1] = best
         return us_init
 
-    def _tail_cost(self, x, u, x_ref, u_ref, weights) -> float:
-        """The costs that depend on the last control u from the last knot's
-        state x: its control term and the terminal cost of f(x, u) (inf if not finite)."""
-        try:
-            x_next = self.dyn.step(x, u)
-        except ValueError:  # a non-finite state, named by the model
-            return np.inf
-        du, dx = u - u_ref, x_next - x_ref
-        cost = 0.5 * (du @ self.R @ du + dx @ self.P @ dx)
-        if weights is not None:
-            g = np.maximum(self.constraints.evaluate(x_next[None])[0], 0.0)
-            cost += 0.5 * float(weights @ g**2)
-        return float(cost) if np.isfinite(cost) else np.inf
+    def _scratch(self, problem):
+        """The iLQR scratch space of this controller's solves (``ilqr.make_workspace``;
+        it carries nothing between solves)."""
+        if self._ilqr_scratch is None or not self._ilqr_scratch.retarget(problem):
+            self._ilqr_scratch = make_workspace(problem)
+        return self._ilqr_scratch
+
+    def _tail_costs(self, x, us, x_ref, u_ref, weights) -> list[float]:
+        """For each last control u in ``us``, the costs that depend on it from
+        the last knot's state x: its control term and the terminal cost of
+        f(x, u) (inf if not finite); the constraint rows of all the f(x, u)
+        evaluated at once."""
+        costs, nexts = [], []
+        for u in us:
+            try:
+                x_next = self.dyn.step(x, u)
+            except ValueError:  # a non-finite state, named by the model
+                costs.append(np.inf)
+                continue
+            du, dx = u - u_ref, x_next - x_ref
+            costs.append(0.5 * (du @ self.R @ du + dx @ self.P @ dx))
+            nexts.append((len(costs) - 1, x_next))
+        if weights is not None and nexts:
+            g = np.maximum(self.constraints.evaluate(np.array([xn for _, xn in nexts])), 0.0)
+            for (i, _), gi in zip(nexts, g):
+                costs[i] += 0.5 * float(weights @ gi**2)
+        return [float(c) if np.isfinite(c) else np.inf for c in costs]
 
     def _plan_rows(self, res, x) -> np.ndarray:
         """g [N+1, m] along the plan: from the frames of an open-loop rollout of

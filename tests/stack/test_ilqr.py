@@ -467,3 +467,25 @@ def test_structured_backward_pass_equals_the_general_one(name):
     np.testing.assert_allclose(r1[1:3], r0[1:3], rtol=1e-7)
     np.testing.assert_allclose(k1, k0, rtol=1e-6, atol=1e-9 * np.max(np.abs(k0)))
     np.testing.assert_allclose(K1, K0, rtol=1e-6, atol=1e-9 * np.max(np.abs(K0)))
+
+
+def test_a_reused_workspace_gives_what_a_fresh_solve_gives():
+    """``solve(..., workspace=)`` reuses scratch only: the solves of a chain of
+    problems (new start, new spec) through one workspace equal fresh solves
+    exactly, and a workspace of another structure is not used."""
+    from armstack.stack.ilqr import make_workspace
+
+    base = load_problem(PROBLEMS / "ur5_reach.json")
+    ws = make_workspace(base)
+    for i, dq in enumerate((0.0, 0.2, -0.3)):
+        x0 = base.x0.copy()
+        x0[: base.arm.nq] += dq
+        p = dataclasses.replace(base, x0=x0)
+        fresh, reused = solve(p, maxiter=5), solve(p, maxiter=5, workspace=ws)
+        np.testing.assert_array_equal(reused.us, fresh.us)
+        np.testing.assert_array_equal(reused.xs, fresh.xs)
+        np.testing.assert_array_equal(reused.Ks, fresh.Ks)
+        assert reused.cost == fresh.cost and reused.iterations == fresh.iterations
+    other = load_problem(PROBLEMS / "pendulum_swingup.json")
+    assert not ws.retarget(other)
+    np.testing.assert_array_equal(solve(other, maxiter=3, workspace=ws).us, solve(other, maxiter=3).us)
