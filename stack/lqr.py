@@ -60,8 +60,10 @@ from armstack.stack._checks import expect_finite, expect_real, expect_shape, exp
 
 # ------------------------------------------------------------------ checks
 # A semidefinite weight may have negative eigenvalues down to -PSD_RTOL * ||M||_2:
-# they are rounding, not indefiniteness, and are clipped to 0 (see check_weight).
+# they are rounding, not indefiniteness, and are clipped to PSD_FLOOR * ||M||_2 (see check_weight).
 PSD_RTOL = 1e-3
+#: Smallest eigenvalue (relative to the norm) of a weight clipped onto the PSD cone.
+PSD_FLOOR = 1e-12
 
 
 def _matrix(M, shape, name) -> np.ndarray:
@@ -79,8 +81,10 @@ def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
     Weyl's inequality every eigenvalue moves by at most ‖E‖₂.  The CAREX
     benchmark 3 (Benner, Laub & Mehrmann 1995; in scipy's Riccati tests) has
     such a Q, eigenvalue -5.1e-4 at ‖Q‖₂ = 6.5.  Such an ``M`` is returned
-    clipped onto the PSD cone, V max(Λ, 0) V' (the nearest PSD matrix in the
-    Frobenius norm); a clearly indefinite one is refused.  A definite weight
+    clipped onto the PSD cone, V max(Λ, δ) V' with δ = ``PSD_FLOOR``·‖M‖₂ =
+    1e-12·‖M‖₂ (within δ of the nearest PSD matrix in the Frobenius norm, and
+    just inside the cone, so that LDL'-based Riccati solvers such as Drake's
+    take it); a clearly indefinite one is refused.  A definite weight
     (``definite=True``, for R) gets no such tolerance: its smallest
     eigenvalue must be > 1e-12·max(1, ‖M‖₂).
 
@@ -112,7 +116,10 @@ def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
         raise WeightError(f"{name}: expected a positive semidefinite matrix, smallest eigenvalue {lo:.3g} "
                           f"(below the rounding tolerance -{PSD_RTOL:g}·‖{name}‖₂ = {-tol:.3g})")
     if lo < 0:
-        M = (vecs * np.maximum(eig, 0.0)) @ vecs.T
+        # Just inside the cone (eigenvalues >= PSD_FLOOR ||M||): a matrix clipped to
+        # eigenvalue 0 exactly has, after rounding, LDL' pivots of -1e-16 or so,
+        # which LDL'-based solvers such as Drake's DARE refuse.
+        M = (vecs * np.maximum(eig, PSD_FLOOR * norm)) @ vecs.T
         M = 0.5 * (M + M.T)
     return M
 
