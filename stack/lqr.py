@@ -12,7 +12,7 @@ Continuous time (``lqr``), xdot = A x + B u, cost integral of x'Qx + u'Ru:
     0 = SA + A'S - S B R^-1 B' S + Q,  K = R^-1 B' S.
 
 Q must be PSD up to the rounding of printed data (negative eigenvalues down to
--1e-3 ||Q||_2 are clipped to 0, see ``check_weight``), R positive definite;
+-1e-3 ||Q||_2 are clipped to 1e-12 ||Q||_2, see ``check_weight``), R positive definite;
 complex matrices are refused.
 
 All return the gain in the convention u = -K x (about an operating point:
