@@ -15,7 +15,10 @@ At every control step, with the measured state x, solve over N steps
 constraint rows) in deviations dx = x - xbar, du = u - ubar from a linearisation trajectory
 (xbar, ubar) -- the goal equilibrium, once (``mode="lti"``), or, at every step
 (``mode="ltv"``), the reference window or the shifted previous solution
-(``linearize_about``) -- with (A_k, B_k) the exact Jacobians of the discrete
+(``linearize_about``; with no previous solution -- a run's first step, or
+after a fallback -- the measured state held over the horizon, with the
+reference torques, so that the first knot's prediction is that of the
+model at x and not at the goal) -- with (A_k, B_k) the exact Jacobians of the discrete
 model; (rx, ru) is the reference expressed in the same deviations.  Apply
 u = ubar_0 + du_0, shift, repeat.
 
@@ -298,7 +301,8 @@ class MPC:
             ``x_goal, u_goal = arm.equilibrium(q_goal)`` (u_goal = g(q_goal)).
         mode: "lti" (linearise once at the goal) or "ltv" (every step).
         linearize_about: LTV only: "reference" (the reference window) or
-            "previous" (the shifted previous solution).
+            "previous" (the shifted previous solution; the measured state
+            held, with the reference torques, when there is none).
         x_lower, x_upper: [nx] optional state limits (joint positions and
             velocities); soft with slack penalties rho (quadratic) and rho1 (L1)
             unless ``soft_limits=False``.  -inf / +inf entries mean no limit.
@@ -757,10 +761,12 @@ class MPC:
         if self.mode == "lti":
             lin, rejected = self._goal_lin, None
         else:
-            if self.linearize_about == "previous" and memory.solved:
-                xbar, ubar = self._shifted_previous(memory)
-            else:
+            if self.linearize_about == "reference":
                 xbar, ubar = xs_ref, us_ref
+            elif memory.solved:
+                xbar, ubar = self._shifted_previous(memory)
+            else:  # no plan to shift: about the measured state, held, with the reference torques
+                xbar, ubar = np.broadcast_to(x, (N + 1, nx)), us_ref
             lin, rejected = self._linearise(ws, xbar, ubar)
         xbar, ubar = lin.xbar, lin.ubar
         if rejected is None:

@@ -15,9 +15,10 @@ from armstack.stack.mpc import MPC, MPCMemory
 TOL = 1e-6  # on u_0 (N m)
 # LTV about the shifted previous plan: that plan's torques lie exactly on their
 # bounds, a degenerate active set on which OSQP's polishing often fails; its
-# unpolished solution (eps 1e-7) is then up to 2e-5 N m off, the dense QP's
-# exact (and never of a higher objective).
-TOL_PREVIOUS = 1e-4
+# unpolished solution (eps 1e-7) is then up to 2e-4 N m off (UR5 from 1.5 rad,
+# the step after the first: objectives equal to 3e-8 relative), the dense
+# QP's exact (and never of a higher objective, asserted below).
+TOL_PREVIOUS = 3e-4
 STATES = 200  # per configuration, along closed-loop runs
 EPISODES = 4
 
