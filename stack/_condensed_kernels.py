@@ -410,13 +410,20 @@ def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit,
 
 
 @numba.njit(cache=True)
-def knot_check(G, X1, h, tol, in_qp):
+def knot_check(G, X1, h, tol, W, screened):
     """The knot rows at the solution: values G_k[j] dx_k - h_k[j] [N, n_knot]
-    (X1 [N, nx] = dx_1..N; -inf where h = +inf), and the flat indices of the
-    rows not ``in_qp`` [N n_knot] that fail: value > tol (1 + |h|)."""
+    (X1 [N, nx] = dx_1..N; -inf where h = +inf), and, with ``screened``, the
+    flat indices of the rows not in W (ascending flat indices) that fail:
+    value > tol (1 + |h|)."""
     N, m, nx = G.shape
     values = np.empty((N, m))
     failed = np.empty(N * m, dtype=np.int64)
+    in_qp = np.zeros(N * m, dtype=np.bool_)
+    if screened:
+        for s in range(W.shape[0]):
+            in_qp[W[s]] = True
+    else:
+        in_qp[:] = True
     n = 0
     for k in range(N):
         for j in range(m):
@@ -484,6 +491,17 @@ def fill_slots(G, W, Scl, M, nf, write_rows, k_up, up_fixed, lo_fixed, infinity,
     return up, lo, sense
 
 
+@numba.njit(cache=True)
+def lam_layout(lam, W, knot_pos, nf, n_rows):
+    """DAQP's multipliers of its rows (the nf fixed rows, then the working rows W
+    in their slots) in the full row layout: zeros for the rows not given."""
+    full = np.zeros(n_rows)
+    full[:nf] = lam[:nf]
+    for s in range(W.shape[0]):
+        full[nf + knot_pos[W[s]]] = lam[nf + s]
+    return full
+
+
 def _warm() -> None:
     """Call every kernel above with the argument types ``stack.condensed`` passes."""
     N, nx, nu = 2, 2, 1
@@ -502,7 +520,8 @@ def _warm() -> None:
     knot_matrix(z((N, 1, nx)), np.arange(1), 1, Scl, z((3, N * nu)), 1)
     W = working_rows(z((N, 1, nx)), z((N, 1)), z((N, nx)), 0.1, np.zeros(N, dtype=np.bool_))
     slot_sense(np.zeros(3, dtype=np.intc), np.arange(N), W, z(3), True, 1, 3, 1, 2)
-    knot_check(z((N, 1, nx)), z((N, nx)), z((N, 1)), 1e-8, np.zeros(N, dtype=np.bool_))
+    knot_check(z((N, 1, nx)), z((N, nx)), z((N, 1)), 1e-8, W, True)
+    lam_layout(z(3), W, np.arange(N), 1, 3)
     k_up, _, _ = knot_bounds(z((N, 1, nx)), z((N, 1)), z((N + 1, nx)), 1e30)
     fill_slots(z((N, 1, nx)), W, Scl, z((3, N * nu)), 1, True, k_up, z(1), z(1), 1e30, np.zeros(3, dtype=np.intc),
                np.arange(N), z(3), True, 1, 2)

@@ -140,6 +140,10 @@ _STATUS = {
 }
 # A value within ACTIVE_RTOL (1 + |bound|) of a bound is at it (as ``stack.mpc``'s bound_active).
 ACTIVE_RTOL = 1e-6
+# Row screening: DAQP's slots for the working knot rows at first, and the steps in a row with
+# the slots at most a quarter full after which they shrink (module docstring).
+SCREEN_SLOTS = 8
+SCREEN_SHRINK_STEPS = 20
 # Exit flags after which a warm-started solve is retried once from an empty working set.
 _RETRY_COLD = (-2, -6)
 
@@ -272,10 +276,11 @@ class DenseSolution:
             "maximum iterations reached", ...), or "update rejected: <why>".
         solved: status is "solved" and the solution is finite.
         iterations: DAQP iterations (working-set changes), 0 if not run.
-        solve_time_s: wall time of DAQP's calls (its data update and solve), s.
+        solve_time_s: wall time of DAQP's calls (its data update and solve;
+            every round of a screened solve), s.
         condense_time_s: wall time of forming this step's QP from its data
             (the Riccati factorisation for new A_k, B_k; free response, linear
-            term and bounds always), s.
+            term and bounds always; the working rows of each screening round), s.
         objective: the QP objective in ``stack.mpc``'s scaling (nan unless solved).
         u_active: [N, nu] int8, -1 / +1 where du_k is at its lower / upper bound.
         x_active: [N, nx] int8, the same for dx_{k+1} and the state bounds.
@@ -388,6 +393,7 @@ class DenseQP:
             weight_k.append(wb)
         self.n_knot = int(sum(b.m for b in self.knot_rows))  # knot rows per knot, every block
         self._knot_soft = np.concatenate(soft_k) if soft_k else np.zeros(0, bool)  # [n_knot]
+        self._any_knot_soft = bool(self._knot_soft.any())
         self._knot_w = np.concatenate(weight_k) if weight_k else np.zeros(0)
         self.n_k_rows = N * self.n_knot
         self.n_fixed_rows = self.n_u_rows + self.n_x_rows
@@ -418,13 +424,13 @@ class DenseQP:
         self._screening = self.screen is not None and self.n_k_rows > 0
         self._knot_pos = np.empty(self.n_k_rows, dtype=np.int64)
         self._knot_pos[np.arange(self.n_k_rows)[self._knot_order]] = np.arange(self.n_k_rows)
-        self._cap0 = min(self.n_k_rows, max(2 * N, 16)) if self._screening else self.n_k_rows
+        self._cap0 = min(self.n_k_rows, SCREEN_SLOTS) if self._screening else self.n_k_rows
         self._cap = self._cap0
+        self._sparse_steps = 0  # consecutive steps whose working rows filled at most a quarter of the slots
         self._W = np.zeros(0, dtype=np.int64)
         self._lam_full = None  # the warm start's multipliers (full layout), screening only
         self._no_lam = np.zeros(self.n_rows)
         self._no_warm = np.zeros(self.n_k_rows, dtype=bool)
-        self._all_in = np.ones(self.n_k_rows, dtype=bool)
         self._n_qp = self.n_fixed_rows + self._cap  # DAQP's rows
         # The row matrix of the LDP variables with knot rows: two buffers, the
         # one DAQP was last given and the one the next new matrix is written to
@@ -506,13 +512,17 @@ class DenseQP:
 
     def _load_slots(self, W, knot_G, k_up, M_fixed, up, lo, lam_full, new_rows):
         """DAQP's rows with the working rows W in the slots (the slots grown when
-        W does not fit, shrunk when it fills a quarter of them): with
-        ``new_rows`` the row matrix written to the next buffer (``_M``); the
-        (upper bounds, lower bounds, sense) of every row."""
+        W does not fit, shrunk after ``SCREEN_SHRINK_STEPS`` steps in a row in
+        which it filled at most a quarter of them): with
+        ``new_rows`` (or new slots) the row matrix written to the next buffer
+        (``_M``); the (upper bounds, lower bounds, sense) of every row, and
+        whether the row matrix is new."""
         nf, n = self.n_fixed_rows, self.n_vars
-        if len(W) > self._cap or (self._cap > self._cap0 and len(W) <= self._cap // 4):
+        self._sparse_steps = self._sparse_steps + 1 if len(W) <= self._cap // 4 else 0
+        if len(W) > self._cap or (self._cap > self._cap0 and self._sparse_steps >= SCREEN_SHRINK_STEPS):
             # twice the rows either way (a new DAQP model at the solve)
             self._cap = min(self.n_k_rows, max(self._cap0, 2 * len(W)))
+            self._sparse_steps = 0
             self._n_qp = nf + self._cap
             self._M_bufs = [np.zeros((self._n_qp, n)), np.zeros((self._n_qp, n))]
             self._M_next, new_rows = 0, True
@@ -521,10 +531,11 @@ class DenseQP:
             if nf:
                 buf[:nf] = M_fixed
             self._M, self._M_next = buf, 1 - self._M_next
-        return _kernels.fill_slots(knot_G, W, self._Scl, self._M, nf, new_rows, k_up, up, lo, DAQP_INFINITY,
-                                   self._full_sense, self._knot_pos,
-                                   self._no_lam if lam_full is None else lam_full, lam_full is not None,
-                                   _ACTIVE, _LOWER)
+        up, lo, sense = _kernels.fill_slots(knot_G, W, self._Scl, self._M, nf, new_rows, k_up, up, lo, DAQP_INFINITY,
+                                            self._full_sense, self._knot_pos,
+                                            self._no_lam if lam_full is None else lam_full, lam_full is not None,
+                                            _ACTIVE, _LOWER)
+        return up, lo, sense, new_rows
 
     # ---------------------------------------------------------------- data
     def _factor(self, As, Bs):
@@ -654,8 +665,8 @@ class DenseQP:
             nf = self.n_fixed_rows
             W = self._working_rows(knot_G, knot_h, knot_guess, self._lam_full)
             new_rows = new_knot_M or not np.array_equal(W, self._W)
-            up_all, lo_all, sense = self._load_slots(W, knot_G, k_up2, M_fixed if loaded else self._M[:nf],
-                                                     up, lo, self._lam_full, new_rows)
+            up_all, lo_all, sense, new_rows = self._load_slots(W, knot_G, k_up2, M_fixed if loaded else self._M[:nf],
+                                                               up, lo, self._lam_full, new_rows)
             if new_rows:
                 data["A"] = self._M
             data.update(bupper=up_all, blower=lo_all, sense=sense, _W=W)
@@ -718,19 +729,19 @@ class DenseQP:
             return self._unsolved(f"update rejected: {self._rejected}", 0, 0, 0.0, self._no_lam)
         pending, self._pending = self._pending, None
         self._rejected = "no update since the last solve"
-        t0 = time.perf_counter()
+        self._daqp_time = 0.0  # DAQP's calls of this solve (``_daqp_solve`` adds them up)
         W = pending.pop("_W", None)
         v, flag, lam, iterations, refused = self._daqp_solve(pending, W)
         solves = 0 if refused else 1
         if refused:
-            return self._unsolved(refused, 0, 0, time.perf_counter() - t0, self._no_lam)
+            return self._unsolved(refused, 0, 0, self._daqp_time, self._no_lam)
         while True:
             status = _STATUS.get(flag, f"daqp exit flag {flag}")
             if status != "solved" or not math.isfinite(np.add.reduce(v)):
                 # A failed solve leaves no working set worth keeping.
                 self.reset()
                 return self._unsolved("non-finite solution" if status == "solved" else status, flag, iterations,
-                                      time.perf_counter() - t0, self._lam_layout(lam, W))
+                                      self._daqp_time, self._lam_layout(lam, W))
             xf, rx, ru, u_lo, u_hi, x_lo, x_hi = self._step
             du, dx, slack, objective, u_active, x_active = _kernels.solution(
                 self._Ginv, self._Scl, v, xf, self.Q, self.R, self.P, rx, ru, u_lo, u_hi, x_lo, x_hi, self._x_sel,
@@ -738,34 +749,36 @@ class DenseQP:
             knot_values = knot_slack = None
             if not self.n_knot:
                 break
-            if self._screening:
-                in_qp = np.zeros(self.n_k_rows, dtype=bool)
-                in_qp[W] = True
-            else:
-                in_qp = self._all_in
             # (h = +inf rows: -inf)
-            knot_values, failed = _kernels.knot_check(self._knot_G, dx[1:], self._knot_h, self.primal_tol, in_qp)
+            knot_values, failed = _kernels.knot_check(self._knot_G, dx[1:], self._knot_h, self.primal_tol,
+                                                      self._W if W is None else W, self._screening)
             if not len(failed):
                 break
-            # Screened rows the solution fails join the working rows; solve again.
+            # Screened rows the solution fails join the working rows; solve again
+            # (forming the larger QP counts as condensing time).
+            t1 = time.perf_counter()
             lam_full = self._lam_layout(lam, W)
             W = np.union1d(W, failed)
             k_up2, up, lo = self._screen_data
-            up_all, lo_all, sense = self._load_slots(W, self._knot_G, k_up2, self._M[: self.n_fixed_rows], up, lo,
-                                                     lam_full, True)
+            up_all, lo_all, sense, _ = self._load_slots(W, self._knot_G, k_up2, self._M[: self.n_fixed_rows], up,
+                                                        lo, lam_full, True)
             pending = dict(A=self._M, bupper=up_all, blower=lo_all, sense=sense)
+            self._condense_time += time.perf_counter() - t1
             v, flag, lam, more, refused = self._daqp_solve(pending, W)
             iterations += more
             solves += 1
             if refused:
-                return self._unsolved(refused, 0, iterations, time.perf_counter() - t0, self._no_lam)
-        solve_time = time.perf_counter() - t0
+                return self._unsolved(refused, 0, iterations, self._daqp_time, self._no_lam)
+        solve_time = self._daqp_time
         lam = self._lam_layout(lam, W)
         if self._screening:
             self._lam_full = lam
         if self.n_knot:
-            knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
-            if self._knot_soft.any():
+            if self._any_knot_soft:
+                knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
+            else:
+                knot_slack = np.zeros(knot_values.shape)
+            if self._any_knot_soft:
                 objective += float(np.sum(0.5 * self._knot_w * knot_slack**2 + self.rho1 * knot_slack))
         return DenseSolution(du=du, dx=dx, slack=slack, status="solved", solved=True, iterations=iterations,
                              solve_time_s=solve_time, condense_time_s=self._condense_time,
@@ -776,6 +789,7 @@ class DenseQP:
     def _daqp_solve(self, pending, W):
         """Send ``pending`` to DAQP (a new model when the slots grew) and solve:
         (v, exit flag, lam of DAQP's rows, iterations, None) or (.., why DAQP refused the data)."""
+        t0 = time.perf_counter()
         if self._screening and self._n_qp != self._daqp_rows:
             self._setup_daqp(pending.get("f", self._f_last), pending["A"], pending["bupper"], pending["blower"],
                              pending["sense"], self._slot_rho(W))
@@ -784,6 +798,7 @@ class DenseQP:
             if flag is not None and flag < 0:
                 # DAQP refused the data by its own checks.
                 self.reset()
+                self._daqp_time += time.perf_counter() - t0
                 return None, 0, None, 0, f"update rejected: DAQP update returned exit flag {flag}"
             if self._screening and self._has_soft and not np.array_equal(W, self._W):
                 rho = self._slot_rho(W)
@@ -800,18 +815,14 @@ class DenseQP:
             self.reset()
             v, _, flag, info = self._daqp.solve()
             iterations += int(info["iterations"])
+        self._daqp_time += time.perf_counter() - t0
         return v, flag, info["lam"], iterations, None
 
     def _lam_layout(self, lam, W) -> np.ndarray:
         """DAQP's multipliers in the full row layout (screening: the slots' placed, zeros elsewhere)."""
-        lam = np.asarray(lam, dtype=float)
         if not self._screening:
-            return lam
-        nf = self.n_fixed_rows
-        full = np.zeros(self.n_rows)
-        full[:nf] = lam[:nf]
-        full[nf + self._knot_pos[W]] = lam[nf : nf + len(W)]
-        return full
+            return np.asarray(lam, dtype=float)
+        return _kernels.lam_layout(lam, W, self._knot_pos, self.n_fixed_rows, self.n_rows)
 
     def _unsolved(self, status, flag, iterations, solve_time, lam) -> DenseSolution:
         N, nx, nu = self.N, self.nx, self.nu

@@ -883,8 +883,8 @@ class MPC:
             values = np.einsum("kmi,ki->km", G, dx) - hc
         with np.errstate(invalid="ignore"):
             active = values >= -1e-6 * (1.0 + np.abs(hc))
-        groups = np.unique(cs.group[active.any(axis=0)])
-        kinds = tuple(cs.kinds[i] for i in groups)
+        present = np.bincount(cs.group[active.any(axis=0)], minlength=len(cs.kinds))
+        kinds = tuple(cs.kinds[i] for i in np.flatnonzero(present))
         slack = float(z[self.nX + self.nU + self.nS :].max(initial=0.0)) if self.nT else 0.0
         X = xbar[1:] + dx
         if self.mode == "lti" or self.linearize_about == "previous":

@@ -519,3 +519,23 @@ def test_screening_follows_the_warm_start_not_the_history(ur5, rng):
     c = b.solve()
     np.testing.assert_allclose(c.du, sols[3].du, rtol=0, atol=1e-12)
     assert c.qp_knot_rows == sols[3].qp_knot_rows and c.iterations == sols[3].iterations
+
+
+def test_screened_qp_through_growing_and_shrinking_working_rows(ur5, rng):
+    """A run whose working rows grow past the slots, then stay few for long
+    enough that the slots shrink, then grow again: every step equals the QP
+    given every row."""
+    from armstack.stack.condensed import DenseQP
+
+    kw, data, (x0, G, h) = knot_problem(ur5, rng)
+    full, screened = DenseQP(screen=None, **kw), DenseQP(**kw)
+    grown = set()
+    for scale in [1.0, 1.0] + [0.02] * 25 + [1.0, 0.5]:
+        for qp in (full, screened):
+            assert qp.update(scale * x0, knot=(G, h), **data) is None
+        a, b = full.solve(), screened.solve()
+        assert a.solved and b.solved
+        np.testing.assert_allclose(b.du, a.du, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.objective, a.objective, rtol=1e-10)
+        grown.add(b.qp_knot_rows > 16)
+    assert grown == {True, False}

@@ -553,3 +553,21 @@ def test_constraint_rows_are_a_list_of_named_blocks(ur5_mpc, limits, names):
     assert "torque bound of step 1, joint 2" in mpc._row_name(mpc.row_blocks[2].start + 8)
     if limits:
         assert "state limit of knot 2, state 3" in mpc._row_name(mpc.row_blocks[3].start + 15)
+
+
+@pytest.mark.parametrize("backend", ["osqp", "dense"])
+def test_ltv_about_the_previous_plan_starts_from_the_measured_state(ur5_mpc, backend):
+    """With no plan to shift (a run's first step), LTV about the previous plan
+    linearises about the measured state held: the first knot's prediction is
+    the model's own step from x (the step is affine in u at fixed x, so exactly),
+    where a linearisation about the goal, 0.8 rad away, mispredicts it."""
+    arm, dyn, x_g, u_g, Q, R = ur5_mpc
+    x = x_g + np.r_[0.8 * np.ones(6), np.zeros(6)]
+    errors = {}
+    for about in ("previous", "reference"):
+        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about=about, backend=backend)
+        u, info = mpc.control(x)
+        assert info.status == "solved" and not info.fallback
+        errors[about] = float(np.abs(mpc.predicted_state(1) - dyn.step(x, u)).max())
+    assert errors["previous"] < 1e-9, errors
+    assert errors["reference"] > 1e-3, errors
