@@ -81,12 +81,15 @@ class Knots:
     """What the terms read at a run of knots: xs [n, nx], us [n, nu] or None,
     and the model's knot quantities: p[frame] [n, 3] world positions,
     J[frame] [n, 3, nv] their derivatives, g [n, nv] gravity torques,
-    dg [n, nv, nv] their derivatives (each None where not needed)."""
+    dg [n, nv, nv] their derivatives (each None where not needed); from a
+    trajectory also its frames' arrays whole: ``frames`` (names), ``P``
+    [n_frames, n, 3] and ``PJ`` [n_frames, n, 3, nv] (None once not linearised)."""
 
-    __slots__ = ("xs", "us", "p", "J", "g", "dg")
+    __slots__ = ("xs", "us", "p", "J", "g", "dg", "frames", "P", "PJ")
 
     def __init__(self, xs, us, p=None, J=None, g=None, dg=None):
         self.xs, self.us, self.p, self.J, self.g, self.dg = xs, us, p or {}, J or {}, g, dg
+        self.frames = self.P = self.PJ = None
 
     @classmethod
     def from_trajectory(cls, traj, terminal: bool) -> Knots:
@@ -98,7 +101,9 @@ class Knots:
         J = {f: traj.J[j, rows] for j, f in enumerate(traj.frames)} if lin else None
         g = traj.g if (traj.gravity and not terminal) else None
         dg = traj.dg if (traj.gravity and not terminal and lin) else None
-        return cls(traj.xs[rows], None if terminal else traj.us, p, J, g, dg)
+        k = cls(traj.xs[rows], None if terminal else traj.us, p, J, g, dg)
+        k.frames, k.P, k.PJ = tuple(traj.frames), traj.p[:, rows], (traj.J[:, rows] if lin else None)
+        return k
 
     @classmethod
     def from_arm(cls, terms, xs, us, derivatives: bool) -> Knots:
@@ -414,8 +419,20 @@ class ConstraintPenalty(CostTerm):
         m = constraints.m
         self.a = _activation(constraints.weights if weights is None else weights, m, name)
         self.frames = () if constraints.needs_rotation else tuple(constraints.frames)
+        self._rows_in = {}  # a trajectory's frame names -> the rows of self.frames in them
 
     def _frame_data(self, knots, jacobians: bool):
+        if self.frames and knots.frames is not None:
+            idx = self._rows_in.get(knots.frames)
+            if idx is None and all(f in knots.frames for f in self.frames):
+                idx = self._rows_in[knots.frames] = np.array([knots.frames.index(f) for f in self.frames])
+            if idx is not None:  # the trajectory's own arrays, its frames picked out
+                p = knots.P[idx].transpose(1, 0, 2)
+                if not jacobians:
+                    return p, None
+                if knots.PJ is None:
+                    return None, None
+                return p, knots.PJ[idx].transpose(1, 0, 2, 3)
         if not self.frames or any(f not in knots.p for f in self.frames):
             return None, None
         p = np.stack([knots.p[f] for f in self.frames], axis=1)
