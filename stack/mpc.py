@@ -67,7 +67,9 @@ step falls back (below) with the solver's status, "primal infeasible"
 OSQP copes poorly with these state rows: about the shifted previous plan,
 whose velocities then sit exactly on their bounds (a degenerate active set,
 as with the torques), it runs into its iteration limit on some steps (a
-fallback) where DAQP solves, and large soft weights (w = 1e6, the default)
+fallback) where DAQP solves -- and, the clipped-LQR torque having pushed the
+state against the bounds, often on the steps after (most of the run in
+``scripts/bench_mpc.py``'s constrained scene) -- and large soft weights (w = 1e6, the default)
 slow it to "solved inaccurate"; the dense backend (``"auto"`` picks it for
 every task's size) is the one to use with constraints.
 
