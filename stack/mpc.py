@@ -193,8 +193,9 @@ from armstack.stack.lqr import check_weight, dlqr
 
 MODES = ("lti", "ltv")
 BACKENDS = ("osqp", "dense", "auto")
-# Settings of the dense backend (stack.condensed.DenseQP's max_iter and primal_tol).
-DENSE_SETTINGS = {"max_iter": 10000, "primal_tol": 1e-8}
+# Settings of the dense backend (stack.condensed.DenseQP's max_iter, primal_tol and the
+# screening distance of its constraint rows).
+DENSE_SETTINGS = {"max_iter": 10000, "primal_tol": 1e-8, "screen": 0.1}
 LINEARIZE_ABOUT = ("reference", "previous")
 # OSQP's infinity: bounds beyond it are clipped to it (osqp.OSQP.update, OSQP_INFTY).
 OSQP_INFTY = 1e30
@@ -313,7 +314,10 @@ class MPC:
             "auto" (by size; see the module docstring).  ``self.backend`` is
             the one used, ``self.requested_backend`` the one asked for.
         dense_settings: overrides of the dense backend's ``DENSE_SETTINGS``
-            ({"max_iter": DAQP's iteration limit, "primal_tol": its primal tolerance}).
+            ({"max_iter": DAQP's iteration limit, "primal_tol": its primal tolerance,
+            "screen": the distance within which constraint rows go to DAQP,
+            the others checked at the solution, or None for every row:
+            ``stack.condensed``'s row screening, which changes the time only}).
         constraints: a ``stack.constraints.ConstraintSet`` (or a list of its
             descriptions, on the dynamics' arm): rows G_k dx_k <= h_k on knots
             1..N, linearised each step about the prediction (module
@@ -369,7 +373,10 @@ class MPC:
             expect_option(key, tuple(DENSE_SETTINGS), "dense_settings key")
             dense[key] = value
         self._dense_settings = {"max_iter": expect_positive_int(dense["max_iter"], "dense_settings['max_iter']"),
-                                "primal_tol": expect_positive(dense["primal_tol"], "dense_settings['primal_tol']")}
+                                "primal_tol": expect_positive(dense["primal_tol"], "dense_settings['primal_tol']"),
+                                "screen": (None if dense["screen"] is None else
+                                           expect_positive(dense["screen"], "dense_settings['screen']",
+                                                           allow_zero=True))}
         if constraints is not None and not isinstance(constraints, ConstraintSet):
             arm = getattr(dynamics, "arm", None)
             if arm is None:
@@ -1257,7 +1264,7 @@ class DenseWorkspace:
             limits["knot_rows"] = [KnotRows("constraints", cs.m, ~cs.hard, np.where(cs.hard, 0.0, cs.weights))]
         self.qp = DenseQP(N=m.N, Q=m.Q, R=m.R, P=m.P, A=m._A0, B=m._B0, u_lower=m.u_lower - m.u_goal,
                           u_upper=m.u_upper - m.u_goal, mode=m.mode, soft=m.soft, rho=m.rho, rho1=m.rho1,
-                          max_iter=s["max_iter"], primal_tol=s["primal_tol"], **limits)
+                          max_iter=s["max_iter"], primal_tol=s["primal_tol"], screen=s["screen"], **limits)
         self.lin = None
         self.loaded = None
         self.memory = None

@@ -285,6 +285,8 @@ def test_backend_options_are_checked(ur5):
         MPC(**_problem(ur5, backend="dense", dense_settings={"eps": 1e-9}))
     with pytest.raises(ValueError, match="max_iter"):
         MPC(**_problem(ur5, backend="dense", dense_settings={"max_iter": 0}))
+    with pytest.raises(ValueError, match=r"dense_settings\['screen'\].*-0.5"):
+        MPC(**_problem(ur5, backend="dense", dense_settings={"screen": -0.5}))
 
 
 def test_auto_picks_by_the_measured_rule(ur5):

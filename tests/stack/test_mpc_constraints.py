@@ -318,3 +318,31 @@ def test_dense_knot_rows_equal_the_same_rows_as_state_bounds(ur5, rng, soft):
         np.testing.assert_allclose(b.objective, a.objective, rtol=1e-9)
         np.testing.assert_allclose(b.knot_slack, a.slack[:, 6:], atol=1e-9)
         assert (b.knot_values <= 1e-9).all() or soft
+
+
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("mode, about", CONFIGS)
+def test_dense_row_screening_changes_no_step(ur5, rng, mode, about, hard):
+    """The dense backend's row screening (``dense_settings["screen"]``, on by
+    default) against every row given to DAQP (None): the same torques, plans
+    and constraint reports along closed loops with rows active."""
+    dyn = ur5.discretize(0.01)
+    cs = _near(ur5, hard=hard)
+    kw = _spec(ur5, mode=mode, backend="dense", constraints=cs, linearize_about=about)
+    screened, full = MPC(dyn, **kw), MPC(dyn, dense_settings={"screen": None}, **kw)
+    active = 0
+    for _ in range(2):
+        screened.reset()
+        full.reset()
+        x = _start(ur5, cs, rng)
+        for _ in range(25):
+            ua, ia = screened.control(x)
+            ub, ib = full.control(x)
+            assert not ia.fallback and not ib.fallback
+            np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(screened.memory.z, full.memory.z, rtol=0, atol=1e-9)
+            assert ia.active_constraint_rows == ib.active_constraint_rows
+            assert ia.active_constraint_kinds == ib.active_constraint_kinds
+            active += ia.active_constraint_rows > 0
+            x = dyn.step(x, ua)
+    assert active > 5
