@@ -191,6 +191,14 @@ def frame_jacobian(JT, p, support, out):
 
 
 @numba.njit(cache=True)
+def frame_jacobians_knot(JT, k, p, supports, first, J):
+    """J[j, k] = ``frame_jacobian`` of frame j at knot k, for frames j >= first
+    (p [nf, K, 3], supports [nf, nv], J [nf, K, 3, nv]): a knot's frames in one call."""
+    for j in range(first, p.shape[0]):
+        frame_jacobian(JT, p[j, k], supports[j], J[j, k])
+
+
+@numba.njit(cache=True)
 def sie_knot(k, da_dq, da_dv, da_du, act, damping, fxs, fus, dt):
     """Knot k of a linearisation that tracks nothing else: fxs[k], fus[k] as
     ``sie_jacobians``, from the ABA derivatives at knot k."""

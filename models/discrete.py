@@ -487,6 +487,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         else:
             traj._first = (np.eye(3), np.zeros(3), np.zeros(3), np.zeros(self.nv, dtype=bool), np.zeros((0, 3)),
                            np.zeros((0, 3, self.nv)))
+        traj._supports = np.array([a[3] for a in traj._anchors], dtype=bool).reshape(len(traj._anchors), self.nv)
         traj._dg = np.zeros((self.nv, self.nv))
         anchors = [self.arm.frame_anchor(f) for f in traj.frames]
         traj._frame_joint = np.array([a[0] for a in anchors], dtype=np.int64)
@@ -562,13 +563,14 @@ class ArmDynamics(DiscreteDynamicsBase):
         if JT.ndim == 1:  # nv = 1: Pinocchio hands the [6, 1] Jacobian over as a [6] vector (a view still)
             JT = JT.reshape(1, 6)
         _, _, _, s0, p0, J0 = traj._first
-        knot, jac = _kernels.derivative_knot, _kernels.frame_jacobian
+        knot, jacs = _kernels.derivative_knot, _kernels.frame_jacobians_knot
         qs, vs, uvs, gravity = traj._q, traj._v, traj._tau, traj.gravity
         act, damping = self._act, self._damping
         if not self._plain:  # the joint torques of the current xs, us (however they were written)
             traj._taus[...] = self._taus(traj.xs, traj.us)
         dg, dgs, dt = traj._dg, traj.dg, self.dt
-        extra = [(a[3], traj._p_rows[j], traj._J_rows[j]) for j, a in enumerate(traj._anchors) if j > 0]
+        extra = len(traj._anchors) > 1  # the frames after the first: one compiled call a knot
+        P, supports, Jall = traj.p, traj._supports, traj.J
         if not (gravity or traj.frames):
             plain, fxs, fus = _kernels.sie_knot, traj.fxs, traj.fus
             for k in range(N):
@@ -578,13 +580,12 @@ class ArmDynamics(DiscreteDynamicsBase):
             cabd(model, data, qs[k], vs[k], uvs[k])
             if gravity:
                 dg = ggd(model, gdata, qs[k])
-            for s, prow, Jrow in extra:
-                jac(JT, prow[k], s, Jrow[k])
+            if extra:
+                jacs(JT, k, P, supports, 1, Jall)
             knot(k, dq, dv, Minv, act, damping, dg, JT, p0, s0, traj.fxs, traj.fus, J0, dgs, dt)
         if traj.frames:
             pin.computeJointJacobians(model, data, qs[N])
-            for (_, _, _, s), prow, Jrow in zip(traj._anchors, traj._p_rows, traj._J_rows):
-                jac(JT, prow[N], s, Jrow[N])
+            jacs(JT, N, P, supports, 0, Jall)
         traj.linearized = True
 
     def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -705,6 +706,7 @@ def _warm_kernels() -> None:
                              -lo, 0.01, act, damping, np.zeros((N, n)))
         _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
     _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
+    _kernels.frame_jacobians_knot(data.J.T, 0, p, support[None], 0, J)
     _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, np.zeros((N, 2 * n, 2 * n)),
                       np.zeros((N, 2 * n, n)), 0.01)
     for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):

@@ -44,7 +44,9 @@ shared cores inflate them.
 ``constraints`` (skipped with ``--no-constraints``): the first robot at
 ``--constraint-horizon`` (default 20), LTV about the previous plan,
 regulating from a perturbed start (0.5 +- 0.01 rad on every joint, seeded) to the
-reference posture on the discrete model, per backend, the runs interleaved:
+reference posture on the discrete model, per backend, the cells of a backend
+(and the nonlinear MPCs, with the dense backend's) stepped in lockstep, one
+step of each in turn, so their times are paired sample by sample:
 
   torque_only     the MPC with torque bounds alone;
   constrained     the same with ``stack.constraints`` rows: velocity bounds
@@ -285,39 +287,68 @@ def _constraint_controller(arm, kind: str, N: int, backend: str, cs):
                backend=backend, constraints=cs if kind == "constrained" else None)
 
 
+class _ConstraintLoop:
+    """One closed loop of a ``constraints`` cell from the seeded start, a step at a time."""
+
+    def __init__(self, arm, kind, N, backend, cs, seed):
+        self.kind, self.cs = kind, cs
+        self.ctrl = _constraint_controller(arm, kind, N, backend, cs)
+        rng = np.random.default_rng(seed)
+        self.x = self.ctrl.x_goal + np.r_[0.5 + 0.01 * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
+        self.wall, self.solver, self.active, self.fallbacks, self.violation = [], [], 0, 0, -np.inf
+
+    def step(self):
+        t0 = time.perf_counter()
+        u, info = self.ctrl.control(self.x)
+        self.wall.append(time.perf_counter() - t0)
+        if self.kind.startswith("nmpc"):
+            self.solver.append(info.solve_time_s)
+        else:
+            self.solver.append(info.solve_time_s + (0.0 if info.backend == "dense" else info.update_time_s))
+            self.active += info.active_constraint_rows > 0
+        self.fallbacks += info.fallback
+        self.x = self.ctrl.dyn.step(self.x, u)
+        self.violation = max(self.violation, float(self.cs.evaluate(self.x).max()))
+
+    def result(self) -> dict:
+        """Per-step arrays (ms), the counts and the worst violation along the run."""
+        return {"wall": 1e3 * np.array(self.wall), "solver": 1e3 * np.array(self.solver),
+                "active_steps": self.active, "fallbacks": self.fallbacks, "worst_violation": self.violation}
+
+
+def constraint_runs(arm, cells, N, cs, steps, seed) -> list[dict]:
+    """The closed loops of ``cells`` [(kind, backend)] from the same seeded
+    start, stepped in lockstep (each step every loop once, the order rotated
+    step by step): the cells' step times are paired sample by sample, so a
+    burst of load on the shared cores inflates them all alike."""
+    loops = [_ConstraintLoop(arm, kind, N, backend, cs, seed) for kind, backend in cells]
+    for i in range(steps):
+        for j in range(len(loops)):
+            loops[(i + j) % len(loops)].step()
+    return [loop.result() for loop in loops]
+
+
 def constraint_run(arm, kind, N, backend, cs, steps, seed) -> dict:
     """One closed loop of ``steps`` steps from the seeded start: per-step arrays (ms)."""
-    ctrl = _constraint_controller(arm, kind, N, backend, cs)
-    dyn = ctrl.dyn
-    rng = np.random.default_rng(seed)
-    x = ctrl.x_goal + np.r_[0.5 + 0.01 * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
-    wall, solver, active, fallbacks, violation = [], [], 0, 0, -np.inf
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        u, info = ctrl.control(x)
-        wall.append(time.perf_counter() - t0)
-        if kind.startswith("nmpc"):
-            solver.append(info.solve_time_s)
-        else:
-            solver.append(info.solve_time_s + (0.0 if info.backend == "dense" else info.update_time_s))
-            active += info.active_constraint_rows > 0
-        fallbacks += info.fallback
-        x = dyn.step(x, u)
-        violation = max(violation, float(cs.evaluate(x).max()))
-    return {"wall": 1e3 * np.array(wall), "solver": 1e3 * np.array(solver), "active_steps": active,
-            "fallbacks": fallbacks, "worst_violation": violation}
+    return constraint_runs(arm, [(kind, backend)], N, cs, steps, seed)[0]
 
 
 def bench_constraints(arm, N, steps, seed, backends, repeats, fraction) -> dict:
-    """The ``constraints`` section of the report (module docstring)."""
+    """The ``constraints`` section of the report (module docstring).  The
+    cells of a backend and the two nonlinear MPCs run in lockstep; OSQP's
+    cells in a lockstep of their own (a constrained OSQP step, 100 times
+    the others, would crowd the caches of the small ones)."""
     cs = constraint_scene(arm, fraction)
     backends = [b for b in backends if b != "auto"] or ["dense"]
-    cells = [(k, b) for b in backends for k in ("torque_only", "constrained")] + [("nmpc_torque_only", None),
-                                                                                 ("nmpc", None)]
-    runs = {c: [] for c in cells}
+    nmpc = [("nmpc_torque_only", None), ("nmpc", None)]
+    groups = [[(k, b) for k in ("torque_only", "constrained")] + (nmpc if b == "dense" else []) for b in backends]
+    if "dense" not in backends:
+        groups.append(nmpc)
+    runs = {c: [] for group in groups for c in group}
     for rep in range(repeats):
-        for kind, backend in cells:
-            runs[(kind, backend)].append(constraint_run(arm, kind, N, backend, cs, steps, seed + rep))
+        for group in groups:
+            for cell, result in zip(group, constraint_runs(arm, group, N, cs, steps, seed + rep)):
+                runs[cell].append(result)
     out = {"robot": arm.name, "horizon": N, "mode": "ltv", "linearize_about": "previous", "steps": steps,
            "repeats": repeats, "rows_per_knot": cs.m, "rows": cs.m * N, "arm_points": len(cs.point_labels),
            "velocity_fraction": fraction, "runs": {}}
