@@ -46,7 +46,9 @@ shared cores inflate them.
 regulating from a perturbed start (0.5 +- 0.01 rad on every joint, seeded) to the
 reference posture on the discrete model, per backend, the cells of a backend
 (and the nonlinear MPCs, with the dense backend's) stepped in lockstep, one
-step of each in turn, so their times are paired sample by sample:
+step of each in turn, so their times are paired sample by sample (the
+loops share the caches: a step reads about 20 % slower than a controller's
+alone; the ratios are what the lockstep is for):
 
   torque_only     the MPC with torque bounds alone;
   constrained     the same with ``stack.constraints`` rows: velocity bounds
