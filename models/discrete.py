@@ -475,13 +475,14 @@ class ArmDynamics(DiscreteDynamicsBase):
         # ABA writes in the WORLD convention, and the ABA derivatives too) and
         # its fixed offset; its Jacobian from the joint Jacobians data.J and
         # its position.  R^T is kept: a C-ordered view of Pinocchio's rotation.
-        traj._anchors = []
+        traj._anchors, joints, offsets = [], [], []
         for f in traj.frames:
             joint, offset, support = self.arm.frame_anchor(f)
             X = self._tdata.oMi[joint]
             traj._anchors.append((X.rotation.T, X.translation, offset, support))
+            joints.append(joint)
+            offsets.append(offset)
         traj._p_rows = [[traj.p[j, k] for k in range(N + 1)] for j in range(len(traj.frames))]
-        traj._J_rows = [[traj.J[j, k] for k in range(N + 1)] for j in range(len(traj.frames))]
         if traj.frames:  # the first frame goes through the knot kernels themselves
             traj._first = traj._anchors[0] + (traj.p[0], traj.J[0])
         else:
@@ -489,9 +490,8 @@ class ArmDynamics(DiscreteDynamicsBase):
                            np.zeros((0, 3, self.nv)))
         traj._supports = np.array([a[3] for a in traj._anchors], dtype=bool).reshape(len(traj._anchors), self.nv)
         traj._dg = np.zeros((self.nv, self.nv))
-        anchors = [self.arm.frame_anchor(f) for f in traj.frames]
-        traj._frame_joint = np.array([a[0] for a in anchors], dtype=np.int64)
-        traj._frame_offset = np.array([a[1] for a in anchors], dtype=float).reshape(len(anchors), 3)
+        traj._frame_joint = np.array(joints, dtype=np.int64)
+        traj._frame_offset = np.array(offsets, dtype=float).reshape(len(offsets), 3)
         return traj
 
     def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:

@@ -387,6 +387,17 @@ def working_rows(G, h, guess, screen, warm):
 
 
 @numba.njit(cache=True)
+def _marked(sense, lam, use_lam, active_bit, lower_bit):
+    """A row's DAQP sense, marked active (at its lower bound where lam < 0) with
+    ``use_lam`` and a nonzero finite multiplier lam."""
+    if use_lam and lam != 0.0 and math.isfinite(lam):
+        sense |= active_bit
+        if lam < 0.0:
+            sense |= lower_bit
+    return sense
+
+
+@numba.njit(cache=True)
 def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit, lower_bit):
     """DAQP's sense of its n_qp rows: the nf fixed rows, then the working rows W
     (flat knot rows; their full-layout rows nf + knot_pos[W]), then empty slots;
@@ -394,18 +405,10 @@ def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit,
     marked active (and at the lower bound where negative)."""
     sense = np.zeros(n_qp, dtype=np.intc)
     for i in range(nf):
-        sense[i] = full_sense[i]
-        if use_lam and lam_full[i] != 0.0 and math.isfinite(lam_full[i]):
-            sense[i] |= active_bit
-            if lam_full[i] < 0.0:
-                sense[i] |= lower_bit
+        sense[i] = _marked(full_sense[i], lam_full[i], use_lam, active_bit, lower_bit)
     for s in range(W.shape[0]):
         q = nf + knot_pos[W[s]]
-        sense[nf + s] = full_sense[q]
-        if use_lam and lam_full[q] != 0.0 and math.isfinite(lam_full[q]):
-            sense[nf + s] |= active_bit
-            if lam_full[q] < 0.0:
-                sense[nf + s] |= lower_bit
+        sense[nf + s] = _marked(full_sense[q], lam_full[q], use_lam, active_bit, lower_bit)
     return sense
 
 

@@ -478,9 +478,13 @@ class DenseQP:
             raise ValueError(f"DenseQP: DAQP refused the QP at setup (exit flag {flag})")
         model.settings = {"iter_limit": self.max_iter, "primal_tol": self.primal_tol}
         if self._has_soft:
-            m = len(rho_s)
-            model.soft_weights(rho_l=rho_s, rho_u=rho_s.copy(), w_l=np.full(m, self.rho1), w_u=np.full(m, self.rho1))
+            self._soft_weights(model, rho_s)
         self._daqp, self._daqp_rows, self._f_last = model, len(up), f
+
+    def _soft_weights(self, model, rho_s) -> None:
+        """Give ``model`` its rows' soft weights: quadratic 1/rho_s, L1 rho1."""
+        m = len(rho_s)
+        model.soft_weights(rho_l=rho_s, rho_u=rho_s.copy(), w_l=np.full(m, self.rho1), w_u=np.full(m, self.rho1))
 
     # ------------------------------------------------------------ screening
     def _slot_rho(self, W) -> np.ndarray:
@@ -776,10 +780,9 @@ class DenseQP:
         if self.n_knot:
             if self._any_knot_soft:
                 knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
+                objective += float(np.sum(0.5 * self._knot_w * knot_slack**2 + self.rho1 * knot_slack))
             else:
                 knot_slack = np.zeros(knot_values.shape)
-            if self._any_knot_soft:
-                objective += float(np.sum(0.5 * self._knot_w * knot_slack**2 + self.rho1 * knot_slack))
         return DenseSolution(du=du, dx=dx, slack=slack, status="solved", solved=True, iterations=iterations,
                              solve_time_s=solve_time, condense_time_s=self._condense_time,
                              objective=float(objective), u_active=u_active, x_active=x_active, lam=lam,
@@ -801,10 +804,7 @@ class DenseQP:
                 self._daqp_time += time.perf_counter() - t0
                 return None, 0, None, 0, f"update rejected: DAQP update returned exit flag {flag}"
             if self._screening and self._has_soft and not np.array_equal(W, self._W):
-                rho = self._slot_rho(W)
-                m = len(rho)
-                self._daqp.soft_weights(rho_l=rho, rho_u=rho.copy(), w_l=np.full(m, self.rho1),
-                                        w_u=np.full(m, self.rho1))
+                self._soft_weights(self._daqp, self._slot_rho(W))
         if "f" in pending:
             self._f_last = pending["f"]
         if self._screening:

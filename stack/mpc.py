@@ -855,7 +855,7 @@ class MPC:
             return None, f"constraint rows not linearised: {exc}"
         ws.rows_cache = (np.array(P), G, h)
         shift = P - lin.xbar[1:]
-        hc = h if (shift is None or not shift.any()) else h + np.einsum("kmi,ki->km", G, shift)
+        hc = h if not shift.any() else h + np.einsum("kmi,ki->km", G, shift)
         return (G, hc, P), None
 
     def _load_constraint_matrix(self, ws, rows, rejected):
