@@ -10,7 +10,8 @@ URDF's joint damping D is honoured by default, as the Drake plant honours it
 (``load_arm(joint_damping=False)`` drops it on both sides, with a warning).
 """
 
-from armstack.models.arm import Arm, DampingWarning, load_arm, with_scaled_link
+from armstack.models.arm import Arm, load_arm, with_scaled_link
+from armstack.models.errors import DampingWarning
 from armstack.models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
 from armstack.models.linear import LinearDynamics
 from armstack.models.unicycle import Unicycle

@@ -35,12 +35,9 @@ import pinocchio as pin
 
 from armstack.models import registry
 from armstack.models import urdf as urdf_mod
-from armstack.models._validate import expect_vector
-from armstack.models.errors import ActuationError, LimitError, NonFiniteError, ShapeError, URDFError, UnknownNameError
-
-
-class DampingWarning(UserWarning):
-    """URDF joint damping is dropped (on the model and the plant alike)."""
+from armstack.models.checks import expect_vector
+from armstack.models.errors import (ActuationError, DampingWarning, LimitError, NonFiniteError, ShapeError,
+                                    URDFError, UnknownNameError)
 
 
 # URDFs shipped with armstack (models/robots/): name -> (file, torque limits of

@@ -37,7 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from armstack.models import _jit, _kernels, _rbd_kernels
-from armstack.models._validate import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
+from armstack.models.checks import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
 from armstack.models.errors import ShapeError
 
 INTEGRATORS = ("semi_implicit_euler", "rk4")
@@ -277,7 +277,7 @@ def check_damping_step(arm, dt: float, integrator: str) -> None:
     negative real axis.  The warning names the joints of that mode."""
     import warnings
 
-    from armstack.models.arm import DampingWarning
+    from armstack.models.errors import DampingWarning
 
     lam, vec = damping_rate(arm)
     limit = _DAMPING_STABILITY[integrator]

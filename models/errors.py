@@ -73,3 +73,13 @@ class SchedulerError(ArmstackError, ConnectionError):
 class ActuationError(ArmstackError, ValueError):
     """A torque the actuated joints cannot produce: a posture whose gravity torque
     loads an unactuated joint, an actuated-joint name the arm does not have."""
+
+
+# Warnings: something a run goes on with, said once.
+class DampingWarning(UserWarning):
+    """URDF joint damping is dropped (on the model and the plant alike)."""
+
+
+class CoarseSamplingWarning(UserWarning):
+    """The sample period is coarse for the plant's fastest mode: the design's
+    eigenvalues do not describe the sampled loop."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armstack.models._validate import expect_finite, expect_positive, expect_shape
+from armstack.models.checks import expect_finite, expect_positive, expect_shape
 from armstack.models.discrete import DiscreteDynamicsBase
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armstack.models._validate import expect_positive
+from armstack.models.checks import expect_positive
 from armstack.models.discrete import DiscreteDynamicsBase
 
 

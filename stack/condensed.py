@@ -116,9 +116,9 @@ import numpy as np
 
 from armstack.models.errors import LimitError, ShapeError
 from armstack.stack import _condensed_kernels as _kernels
-from armstack.stack._checks import (expect_bounds, expect_option, expect_positive, expect_positive_int,
+from armstack.models.checks import (expect_bounds, expect_option, expect_positive, expect_positive_int,
                                     expect_real, expect_shape)
-from armstack.stack.lqr import check_weight
+from armstack.models.checks import check_weight
 
 MODES = ("lti", "ltv")
 # DAQP's infinity (DAQP_INF in its constants.h): bounds beyond it are clipped to it.

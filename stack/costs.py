@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from armstack.models.errors import ShapeError, UnknownNameError
-from armstack.stack._checks import expect_finite
+from armstack.models.checks import expect_finite
 
 COST_TYPES = ("state", "control", "control_gravity", "frame_translation")
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.stack._checks import expect_positive, expect_vector
+from armstack.models.checks import expect_positive, expect_vector
 
 
 def wrap_angle(a):

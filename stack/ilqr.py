@@ -83,7 +83,7 @@ import numpy as np
 from armstack.models import _jit
 from armstack.models.discrete import ArmDynamics, DiscreteDynamicsBase
 from armstack.stack import _ilqr_kernels as _kernels
-from armstack.stack._checks import expect_shape
+from armstack.models.checks import expect_shape
 from armstack.stack.costs import Derivatives, Knots
 
 

@@ -53,75 +53,10 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-from armstack.models.errors import (LimitError, NotStabilizableError, ParameterError, ShapeError, SolverError,
+from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
+                                    ShapeError, SolverError,
                                     WeightError)
-from armstack.stack._checks import expect_finite, expect_real, expect_shape, expect_vector
-
-
-# ------------------------------------------------------------------ checks
-# A semidefinite weight may have negative eigenvalues down to -PSD_RTOL * ||M||_2:
-# they are rounding, not indefiniteness, and are clipped to PSD_FLOOR * ||M||_2 (see check_weight).
-PSD_RTOL = 1e-3
-#: Smallest eigenvalue (relative to the norm) of a weight clipped onto the PSD cone.
-PSD_FLOOR = 1e-12
-
-
-def _matrix(M, shape, name) -> np.ndarray:
-    return expect_finite(expect_shape(expect_real(M, name), shape, name), name)
-
-
-def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
-    """``M`` as a finite, symmetric, PSD (or PD) [n, n] matrix.
-
-    A semidefinite weight (``definite=False``) may have negative eigenvalues
-    down to -``PSD_RTOL``·‖M‖₂ = -1e-3·‖M‖₂.  Those are the rounding of printed
-    data, not indefiniteness: three-decimal data with ‖M‖ of order 1 carry an
-    error of up to 5e-4 per entry, a symmetric error matrix E of such entries
-    (of random sign) has ‖E‖₂ ≈ 2·5e-4·sqrt(n/3) ≈ 1e-3 for n = 4, and by
-    Weyl's inequality every eigenvalue moves by at most ‖E‖₂.  The CAREX
-    benchmark 3 (Benner, Laub & Mehrmann 1995; in scipy's Riccati tests) has
-    such a Q, eigenvalue -5.1e-4 at ‖Q‖₂ = 6.5.  Such an ``M`` is returned
-    clipped onto the PSD cone, V max(Λ, δ) V' with δ = ``PSD_FLOOR``·‖M‖₂ =
-    1e-12·‖M‖₂ (within δ of the nearest PSD matrix in the Frobenius norm, and
-    just inside the cone, so that LDL'-based Riccati solvers such as Drake's
-    take it); a clearly indefinite one is refused.  A definite weight
-    (``definite=True``, for R) gets no such tolerance: its smallest
-    eigenvalue must be > 1e-12·max(1, ‖M‖₂).
-
-    Complex input is refused, even with a zero imaginary part (``DTypeError``):
-    the weights are real, and a complex array would lose its imaginary part
-    silently in the conversion to float; pass ``M.real`` to mean that.
-
-    Raises:
-        ShapeError, DTypeError, NonFiniteError, WeightError naming the matrix.
-    """
-    M = _matrix(M, (n, n), name)
-    asym = np.max(np.abs(M - M.T)) if n else 0.0
-    if asym > 1e-9 * max(1.0, np.max(np.abs(M))):
-        i, j = np.unravel_index(np.argmax(np.abs(M - M.T)), M.shape)
-        raise WeightError(f"{name}: expected a symmetric matrix, but {name}[{i},{j}] = {float(M[i, j])!r} "
-                          f"!= {name}[{j},{i}] = {float(M[j, i])!r}")
-    M = 0.5 * (M + M.T)
-    if not n:
-        return M
-    eig, vecs = np.linalg.eigh(M)
-    norm = float(np.max(np.abs(eig)))
-    lo = float(eig[0])
-    if definite:
-        if lo <= 1e-12 * max(1.0, norm):
-            raise WeightError(f"{name}: expected a positive definite matrix, smallest eigenvalue {lo:.3g}")
-        return M
-    tol = PSD_RTOL * norm
-    if lo < -tol:
-        raise WeightError(f"{name}: expected a positive semidefinite matrix, smallest eigenvalue {lo:.3g} "
-                          f"(below the rounding tolerance -{PSD_RTOL:g}·‖{name}‖₂ = {-tol:.3g})")
-    if lo < 0:
-        # Just inside the cone (eigenvalues >= PSD_FLOOR ||M||): a matrix clipped to
-        # eigenvalue 0 exactly has, after rounding, LDL' pivots of -1e-16 or so,
-        # which LDL'-based solvers such as Drake's DARE refuse.
-        M = (vecs * np.maximum(eig, PSD_FLOOR * norm)) @ vecs.T
-        M = 0.5 * (M + M.T)
-    return M
+from armstack.models.checks import (check_weight, expect_finite, expect_real, expect_real_matrix, expect_vector)
 
 
 def _check_AB(A, B):
@@ -132,7 +67,7 @@ def _check_AB(A, B):
     B = np.asarray(expect_real(B, "B"), dtype=float)
     if B.ndim != 2 or B.shape[0] != n:
         raise ShapeError(f"B: expected ({n}, nu), got {B.shape}")
-    return _matrix(A, (n, n), "A"), _matrix(B, B.shape, "B")
+    return expect_real_matrix(A, (n, n), "A"), expect_real_matrix(B, B.shape, "B")
 
 
 def check_stabilizable(A, B, *, discrete: bool) -> None:
@@ -319,11 +254,6 @@ def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
 # dt max|lambda(A_c)| above which the design model no longer describes the
 # plant's fastest open-loop mode (see the module docstring).
 MAX_DT_LAMBDA = 1.0
-
-
-class CoarseSamplingWarning(UserWarning):
-    """The sample period is coarse for the plant's fastest mode: the design's
-    eigenvalues do not describe the sampled loop."""
 
 
 def zoh(A_c, B_c, dt: float) -> tuple[np.ndarray, np.ndarray]:

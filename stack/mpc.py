@@ -185,11 +185,12 @@ import osqp
 import scipy.sparse as sp
 
 from armstack.models.errors import ArmstackError, ShapeError, SolverError
-from armstack.stack._checks import (expect_bounds, expect_option, expect_positive, expect_positive_int,
+from armstack.models.checks import (expect_bounds, expect_option, expect_positive, expect_positive_int,
                                     expect_vector)
 from armstack.stack.condensed import DenseQP, KnotRows, auto_backend, bound_activity
 from armstack.stack.constraints import ConstraintSet
-from armstack.stack.lqr import check_weight, dlqr
+from armstack.models.checks import check_weight
+from armstack.stack.lqr import dlqr
 
 MODES = ("lti", "ltv")
 BACKENDS = ("osqp", "dense", "auto")

@@ -90,11 +90,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models.errors import ParameterError, ShapeError
-from armstack.stack._checks import expect_bounds, expect_positive, expect_positive_int, expect_vector
+from armstack.models.checks import expect_bounds, expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
 from armstack.stack.ilqr import make_workspace, solve
-from armstack.stack.lqr import check_weight, dlqr
+from armstack.models.checks import check_weight
+from armstack.stack.lqr import dlqr
 from armstack.stack.problem import Problem
 
 __all__ = ["NMPCInfo", "NMPCMemory", "NonlinearMPC"]

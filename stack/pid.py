@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.stack._checks import expect_option, expect_positive, expect_vector, gain_vector
+from armstack.models.checks import expect_option, expect_positive, expect_vector, gain_vector
 
 ANTI_WINDUP = ("none", "clamp", "back_calculation")
 DERIVATIVE = ("velocity", "difference")

@@ -30,7 +30,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
-from armstack.models._validate import expect_finite, expect_positive, expect_vector
+from armstack.models.checks import expect_finite, expect_positive, expect_vector
 from armstack.models.errors import ParameterError, ShapeError, SimulationError
 from armstack.systems.builder import build_diagram
 from armstack.systems.plant import add_arm_plant

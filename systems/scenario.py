@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.models._validate import expect_finite
+from armstack.models.checks import expect_finite
 from armstack.models.errors import ParameterError, ShapeError
 
 

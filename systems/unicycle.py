@@ -12,7 +12,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, Saturation
 
-from armstack.models._validate import expect_positive, expect_vector
+from armstack.models.checks import expect_positive, expect_vector
 from armstack.models.unicycle import Unicycle
 from armstack.systems.builder import build_diagram
 from armstack.systems.controllers import SampledController

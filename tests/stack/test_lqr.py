@@ -7,7 +7,8 @@ import scipy.linalg
 
 from armstack import models
 from armstack.models import LimitError, NotStabilizableError, ShapeError, WeightError
-from armstack.stack.lqr import Stabiliser, check_weight, dlqr, finite_horizon, lqr, tvlqr
+from armstack.models.checks import check_weight
+from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr, tvlqr
 
 
 def test_double_integrator_closed_form():
