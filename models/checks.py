@@ -2,9 +2,10 @@
 
 One helper per kind of mistake, each raising a typed exception (``armstack.errors``)
 whose message names the argument, the expected value and the value received:
-shapes and dtypes (``expect_shape``, ``expect_vector``, ``expect_matrix``,
-``expect_real``, ``expect_real_matrix``), finiteness, positive numbers and
-integers, options from a list, bound pairs (``expect_bounds``), gains
+shapes and dtypes (``expect_shape``, ``expect_vector``, ``expect_numbers``,
+``expect_matrix``, ``expect_real``, ``expect_real_matrix``), finiteness,
+numbers and integers (``expect_positive``, ``expect_number``,
+``expect_positive_int``, ``expect_int``), options from a list, bound pairs (``expect_bounds``), gains
 (``gain_vector``) and cost weights (``check_weight``).
 """
 
@@ -15,7 +16,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from armstack.models.errors import DTypeError, LimitError, NonFiniteError, ShapeError, UnknownNameError, WeightError
+from armstack.models.errors import (DTypeError, LimitError, NonFiniteError, ParameterError, ShapeError, UnknownNameError,
+                                    WeightError)
 
 
 def expect_shape(a, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -78,6 +80,60 @@ def expect_positive_int(x, name: str) -> int:
     """Return ``x`` as an int >= 1."""
     if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 1:
         raise ValueError(f"{name}: expected an integer >= 1, got {x!r}")
+    return int(x)
+
+
+def expect_numbers(a, n: int, name: str, *, unit: str = "", finite: bool = True) -> np.ndarray:
+    """Return ``a`` as a float vector of ``n`` numbers (finite unless ``finite=False``).
+
+    ``unit`` (e.g. ``" (m)"``) goes into the message for input that is not numeric.
+
+    Raises:
+        ShapeError: "NAME: expected 3 numbers (m), got 'x'" or "NAME: expected (3,), got (2,)".
+        NonFiniteError: "NAME: expected finite values, got [0.0, nan, 0.0]".
+    """
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name}: expected {n} numbers{unit}, got {a!r}") from exc
+    if arr.shape != (n,):
+        raise ShapeError(f"{name}: expected ({n},), got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{name}: expected finite values, got {arr.tolist()!r}")
+    return arr
+
+
+def expect_number(x, name: str, *, positive: bool = False, nonneg: bool = False, unit: str = "") -> float:
+    """Return ``x`` as a finite float (> 0 with ``positive``, >= 0 with ``nonneg``).
+
+    Booleans and strings are refused although ``float()`` takes them.  ``unit``
+    (e.g. ``" (m)"``) follows the expectation in the message.
+
+    Raises:
+        ParameterError: "NAME: expected a finite number (m), got nan",
+        "NAME: expected a number > 0, got -1".
+    """
+    try:
+        val = float(x) if not isinstance(x, (bool, str, bytes)) else None
+    except (TypeError, ValueError):
+        val = None
+    if val is None or not math.isfinite(val):
+        raise ParameterError(f"{name}: expected a finite number{unit}, got {x!r}")
+    if positive and not val > 0:
+        raise ParameterError(f"{name}: expected a number > 0{unit}, got {x!r}")
+    if nonneg and not val >= 0:
+        raise ParameterError(f"{name}: expected a number >= 0{unit}, got {x!r}")
+    return val
+
+
+def expect_int(x, name: str, *, minimum: int = 0) -> int:
+    """Return ``x`` as an int >= ``minimum`` (a Python or numpy integer, not a bool).
+
+    Raises:
+        ParameterError: "NAME: expected an integer >= 0, got -1".
+    """
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < minimum:
+        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {x!r}")
     return int(x)
 
 

@@ -69,11 +69,11 @@ filled in one compiled pass (``stack._constraint_kernels.constraint_rows``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from armstack.models.checks import expect_int, expect_number, expect_numbers
 from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
 from armstack.stack import _constraint_kernels
 
@@ -87,32 +87,6 @@ DEFAULT_MARGIN = 0.05
 DEFAULT_WEIGHT = 1e6
 #: Segments between joint origins shorter than this (m) get no points (``arm_points``).
 MIN_SEGMENT = 0.01
-
-
-def _vec3(value, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}: expected 3 numbers (m), got {value!r}") from exc
-    if arr.shape != (3,):
-        raise ShapeError(f"{name}: expected (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise NonFiniteError(f"{name}: expected finite values, got {arr.tolist()!r}")
-    return arr
-
-
-def _scalar(value, name: str, *, positive: bool = False, nonneg: bool = False, unit: str = "") -> float:
-    try:
-        val = float(value) if not isinstance(value, (bool, str, bytes)) else None
-    except (TypeError, ValueError):
-        val = None
-    if val is None or not math.isfinite(val):
-        raise ParameterError(f"{name}: expected a finite number{unit}, got {value!r}")
-    if positive and not val > 0:
-        raise ParameterError(f"{name}: expected a number > 0{unit}, got {value!r}")
-    if nonneg and not val >= 0:
-        raise ParameterError(f"{name}: expected a number >= 0{unit}, got {value!r}")
-    return val
 
 
 # ------------------------------------------------------------------ descriptions
@@ -203,8 +177,7 @@ def arm_points(arm, per_link: int = 3) -> tuple[ArmPoint, ...]:
     Raises:
         ParameterError: per_link not an integer >= 1.
     """
-    if isinstance(per_link, bool) or not isinstance(per_link, (int, np.integer)) or per_link < 1:
-        raise ParameterError(f"per_link: expected an integer >= 1, got {per_link!r}")
+    expect_int(per_link, "per_link", minimum=1)
     chain = list(arm.joint_names) + [arm.ee_frame]
     q = arm.reference_q
     points = []
@@ -269,7 +242,7 @@ class ConstraintSet:
             if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance)):
                 raise TypeError(f"constraints[{gi}]: expected a VelocityBounds, HalfSpace or SphereClearance, "
                                 f"got {c!r}")
-            weight = _scalar(c.weight, f"{c.name}: weight", positive=True)
+            weight = expect_number(c.weight, f"{c.name}: weight", positive=True)
             start = len(names)
             if isinstance(c, VelocityBounds):
                 kinds.append("velocity")
@@ -346,8 +319,8 @@ class ConstraintSet:
             raise TypeError(f"{where}: expected an ArmPoint or a frame name, got {point!r}")
         names = self.arm.frame_names
         self.arm.frame_id(point.frame)  # UnknownNameError naming the frame
-        offset = _vec3(point.offset, f"{where}: offset")
-        s = _scalar(point.s, f"{where}: s")
+        offset = expect_numbers(point.offset, 3, f"{where}: offset", unit=" (m)")
+        s = expect_number(point.s, f"{where}: s")
         if not 0.0 <= s <= 1.0:
             raise ParameterError(f"{where}: s: expected a fraction in [0, 1], got {point.s!r}")
         toward = -1
@@ -374,18 +347,13 @@ class ConstraintSet:
     def _velocity_rows(self, c: VelocityBounds, names):
         arm = self.arm
         limits = arm.velocity_limits if c.limits is None else c.limits
-        try:
-            lim = np.asarray(limits, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"{c.name}: limits: expected {arm.nv} numbers (rad/s), got {limits!r}") from exc
-        if lim.shape != (arm.nv,):
-            raise ShapeError(f"{c.name}: limits: expected ({arm.nv},), got {lim.shape}")
+        lim = expect_numbers(limits, arm.nv, f"{c.name}: limits", unit=" (rad/s)", finite=False)
         bad = np.isnan(lim) | (lim <= 0)
         if bad.any():
             i = int(np.argmax(bad))
             raise LimitError(f"{c.name}: limits[{i}] ({arm.joint_names[i]}): expected a velocity limit > 0 "
                              f"(rad/s, inf for none), got {float(lim[i])!r}")
-        fraction = _scalar(c.fraction, f"{c.name}: fraction")
+        fraction = expect_number(c.fraction, f"{c.name}: fraction")
         if not 0.0 < fraction <= 1.0:
             raise ParameterError(f"{c.name}: fraction: expected a number in (0, 1], got {c.fraction!r}")
         for i in np.flatnonzero(np.isfinite(lim)):
@@ -397,11 +365,11 @@ class ConstraintSet:
                 names.append(f"{c.name}: {arm.joint_names[i]} {side}")
 
     def _half_space_rows(self, c: HalfSpace, names):
-        n = _vec3(c.normal, f"{c.name}: normal")
+        n = expect_numbers(c.normal, 3, f"{c.name}: normal", unit=" (m)")
         norm = float(np.linalg.norm(n))
         if norm == 0.0:
             raise SpecError(f"{c.name}: normal: expected a non-zero vector, got {n.tolist()!r}")
-        d = _scalar(c.d, f"{c.name}: d", unit=" (m)")
+        d = expect_number(c.d, f"{c.name}: d", unit=" (m)")
         for j in self._points(c.points, (self.arm.ee_frame,), c.name):
             self._hs_rows.append(len(names))
             self._hs_point.append(j)
@@ -410,7 +378,7 @@ class ConstraintSet:
             names.append(f"{c.name}: {self._pts.labels[j]}")
 
     def _clearance_rows(self, c: SphereClearance, names):
-        margin = _scalar(c.margin, f"{c.name}: margin", nonneg=True, unit=" (m)")
+        margin = expect_number(c.margin, f"{c.name}: margin", nonneg=True, unit=" (m)")
         spheres = tuple(c.spheres) if c.spheres is not None else ()
         if not spheres:
             raise SpecError(f"{c.name}: spheres: expected at least one Sphere(center, radius), got {c.spheres!r}")
@@ -425,8 +393,8 @@ class ConstraintSet:
                     raise SpecError(f"{c.name}: spheres[{i}]: expected a Sphere or (center, radius), "
                                     f"got {sph!r}") from exc
                 label = f"sphere {i}"
-            center = _vec3(center, f"{c.name}: spheres[{i}].center")
-            radius = _scalar(radius, f"{c.name}: spheres[{i}].radius", nonneg=True, unit=" (m)")
+            center = expect_numbers(center, 3, f"{c.name}: spheres[{i}].center", unit=" (m)")
+            radius = expect_number(radius, f"{c.name}: spheres[{i}].radius", nonneg=True, unit=" (m)")
             resolved.append((center, radius, label))
         points = self._points(c.points, arm_points(self.arm), c.name)
         for center, radius, label in resolved:

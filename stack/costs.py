@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from armstack.models.errors import ShapeError, UnknownNameError
-from armstack.models.checks import expect_finite
+from armstack.models.checks import expect_finite, expect_option, expect_vector
 
 COST_TYPES = ("state", "control", "control_gravity", "frame_translation")
 
@@ -49,10 +49,7 @@ COST_TYPES = ("state", "control", "control_gravity", "frame_translation")
 def _activation(a, n, name):
     if a is None:
         return np.ones(n)
-    a = np.asarray(a, dtype=float)
-    if a.shape != (n,):
-        raise ShapeError(f"{name}: activation_weights: expected ({n},), got {a.shape}")
-    expect_finite(a, f"{name}: activation_weights")
+    a = expect_vector(a, n, f"{name}: activation_weights")
     if np.any(a < 0):
         raise ValueError(f"{name}: activation_weights must be >= 0, got {a.tolist()}")
     return a
@@ -193,10 +190,8 @@ class StateCost(CostTerm):
 class ControlCost(CostTerm):
     def __init__(self, nu, reference=None, weight=1.0, activation_weights=None, name="control"):
         self.name, self.weight = name, float(weight)
-        self.reference = np.zeros(nu) if reference is None else np.asarray(reference, dtype=float).reshape(-1)
-        if self.reference.shape != (nu,):
-            raise ShapeError(f"{name}: reference: expected ({nu},), got {self.reference.shape}")
-        expect_finite(self.reference, f"{name}: reference")
+        reference = np.zeros(nu) if reference is None else np.asarray(reference, dtype=float).reshape(-1)
+        self.reference = expect_vector(reference, nu, f"{name}: reference")
         self.a = _activation(activation_weights, nu, name)
 
     def residuals(self, xs, us):
@@ -248,10 +243,7 @@ class FrameTranslationCost(CostTerm):
         self.frame_id = arm.frame_id(frame)
         self.frame = frame
         self.frames = (frame,)
-        self.target = np.asarray(target, dtype=float).reshape(-1)
-        if self.target.shape != (3,):
-            raise ShapeError(f"{name}: target: expected (3,), got {self.target.shape}")
-        expect_finite(self.target, f"{name}: target")
+        self.target = expect_vector(np.asarray(target, dtype=float).reshape(-1), 3, f"{name}: target")
         self.a = _activation(activation_weights, 3, name)
 
     def _residuals(self, knots):
@@ -366,8 +358,7 @@ class TrackingCost(CostTerm):
     """
 
     def __init__(self, W, refs, on: str = "state", name: str = "tracking"):
-        if on not in ("state", "control"):
-            raise UnknownNameError(f"{name}: on: unknown value {on!r}; expected one of 'state', 'control'")
+        expect_option(on, ("state", "control"), f"{name}: on")
         self.name, self.weight, self.on = name, 1.0, on
         self.W = expect_finite(np.asarray(W, dtype=float), f"{name}: W")
         nz = self.W.shape[0] if self.W.ndim == 2 else -1

@@ -19,13 +19,7 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from armstack.models.errors import ParameterError
-
-
-def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"seed: expected an integer >= 0, got {seed!r}")
-    return int(seed)
+from armstack.models.checks import expect_int
 
 
 def _seed_parameter(system, seed: int) -> int:
@@ -54,7 +48,7 @@ class MeasurementNoise(LeafSystem):
     def __init__(self, nx: int, std, seed: int, period: float):
         super().__init__()
         self._std = np.broadcast_to(np.asarray(std, dtype=float), (nx,)).copy()
-        self._seed, self._period = _check_seed(seed), float(period)
+        self._seed, self._period = expect_int(seed, "seed"), float(period)
         self._seed_index = _seed_parameter(self, self._seed)
         self._in = self.DeclareVectorInputPort("state", nx)
         self.DeclareVectorOutputPort("measured_state", nx, self._calc)
@@ -68,7 +62,7 @@ class MeasurementNoise(LeafSystem):
 
     def set_seed(self, context, seed: int) -> None:
         """Seed the noise stream of the run in ``context`` (this block's own Context)."""
-        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(expect_int(seed, "seed"))
 
     def _calc(self, context, output):
         seed = context.get_abstract_parameter(self._seed_index).get_value()
@@ -95,7 +89,7 @@ class SampleAndHold(LeafSystem):
         super().__init__()
         self._n, self._d, self._p = n, int(delay_steps), float(dropout_probability)
         self._period = float(period)
-        self._seed_index = _seed_parameter(self, _check_seed(seed))
+        self._seed_index = _seed_parameter(self, expect_int(seed, "seed"))
         init = np.zeros(n) if initial is None else np.asarray(initial, dtype=float)
         self._in = self.DeclareVectorInputPort("u", n)
         # The last d + 1 delivered samples, oldest first; the output is the oldest.
@@ -119,4 +113,4 @@ class SampleAndHold(LeafSystem):
 
     def set_seed(self, context, seed: int) -> None:
         """Seed the dropout stream of the run in ``context`` (this block's own Context)."""
-        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(expect_int(seed, "seed"))
