@@ -22,9 +22,8 @@ from tqdm import tqdm
 from armstack import models
 from armstack.experiments import catalogue
 from armstack.experiments.sweeps import run
-from armstack.models.errors import SchedulerError, SimulationError, UnknownNameError
-from armstack.systems.diagram import build_closed_loop
-from armstack.systems.scenario import PlantScenario
+from armstack.errors import SchedulerError, SimulationError, UnknownNameError
+from armstack.systems import PlantScenario, build_closed_loop
 
 CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
 TASKS = {"hold": "ur5", "balance": "double_pendulum"}

@@ -14,8 +14,9 @@ u_g = g(q_g) (``Arm.equilibrium``) they are
                 running weights (Q dt, R dt) and the terminal weight 10 Q
 
 with Q = diag(w_q on every position, w_v on every velocity) and R = r I
-(``Weights``).  A ``Tuning`` fixes the weights, the PD/PID bandwidth and the
-rates: PD, PID, LQR and TVLQR at 1 kHz, MPC at 100 Hz (the pendulum's LQR and
+(``Weights`` and the standard sets ``MOTION``, ``STIFF``, ``UPRIGHT``,
+``SWING``, from ``stack.weights``).  A ``Tuning`` fixes the weights, the
+PD/PID bandwidth and the rates: PD, PID, LQR and TVLQR at 1 kHz, MPC at 100 Hz (the pendulum's LQR and
 TVLQR at 100 Hz).  ``blocks_for`` gives the blocks as
 ``{name: Entry(block, reference)}``, where the reference is what
 ``systems.diagram.build_closed_loop`` needs for that block (a PID's desired
@@ -32,45 +33,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from armstack.models.errors import UnknownNameError
-from armstack.stack.lqr import Stabiliser, tvlqr
-from armstack.stack.mpc import MPC
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.systems.controllers import LQRController, MPCController, PIDController, TrackingController
-from armstack.systems.scenario import TorquePulse
+from armstack.errors import UnknownNameError
+from armstack.stack import MPC, PID, Stabiliser, Weights, gains_for_bandwidth, tvlqr
+from armstack.stack.weights import MOTION, STIFF, SWING, UPRIGHT
+from armstack.systems import LQRController, MPCController, PIDController, TorquePulse, TrackingController
 
 __all__ = ["ARM", "ARM_HOLD", "CONTROLLERS", "MOTION", "PENDULUM", "STIFF", "SWING", "UPRIGHT", "Entry", "Tuning",
            "Weights",
            "blocks_for", "mpc_tracker", "pid_block", "stabiliser", "torque_pulse", "tvlqr_policy", "tvlqr_tracker"]
 
 CONTROLLERS = ("PD", "PID", "LQR", "MPC", "iLQR+TVLQR")
-
-
-@dataclass(frozen=True)
-class Weights:
-    """Quadratic weights Q = diag(q on each position, v on each velocity), R = r I."""
-
-    q: float
-    v: float
-    r: float
-
-    def Q(self, arm) -> np.ndarray:
-        """[nx, nx] state weight of ``arm`` (anything with nq and nv: an arm or its dynamics)."""
-        return np.diag(np.r_[self.q * np.ones(arm.nq), self.v * np.ones(arm.nv)])
-
-    def R(self, arm) -> np.ndarray:
-        """[nu, nu] torque weight."""
-        return self.r * np.eye(arm.nu)
-
-
-#: Reaches and tracking on the arms (compare, reach, layered).
-MOTION = Weights(q=1e3, v=1.0, r=1e-3)
-#: Holding a posture against pulses and faults (balance, robustness).
-STIFF = Weights(q=1e4, v=10.0, r=1e-2)
-#: The double pendulum about upright.
-UPRIGHT = Weights(q=10.0, v=1.0, r=0.1)
-#: The double pendulum tracking a swing-up plan: ten times UPRIGHT on the state.
-SWING = Weights(q=100.0, v=10.0, r=0.1)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from armstack.experiments import cli
-from armstack.models.errors import OutputPathError
+from armstack.errors import OutputPathError
 from armstack.models.files import atomic_write, atomic_write_text, check_writable
 
 

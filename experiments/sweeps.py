@@ -31,8 +31,7 @@ campaign.
 
 from __future__ import annotations
 
-from armstack.systems.diagram import ClosedLoop, Trace, simulate
-from armstack.systems.faults import MeasurementNoise, SampleAndHold
+from armstack.systems import ClosedLoop, MeasurementNoise, SampleAndHold, Trace, simulate
 
 __all__ = ["new_context", "run"]
 

@@ -11,8 +11,7 @@ import numpy as np
 
 from armstack import models
 from armstack.stack import metrics
-from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.scenario import PlantScenario
+from armstack.systems import PlantScenario, build_closed_loop, simulate
 
 
 def run_loop(arm, controller, *, x0, duration: float, scenario: PlantScenario = PlantScenario(), reference=None,
@@ -22,7 +21,7 @@ def run_loop(arm, controller, *, x0, duration: float, scenario: PlantScenario = 
     end-effector position in the world) and return ``(trace, loop)``."""
     meshcat = None
     if html:
-        from armstack.systems.replay import add_goal_marker, camera_pose, frame_camera, make_meshcat
+        from armstack.systems import add_goal_marker, camera_pose, frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)

@@ -41,9 +41,8 @@ from armstack import models
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
 from armstack.experiments.tasks import link_tip, run_loop
-from armstack.stack.ilqr import solve
-from armstack.stack.problem import swingup_problem
-from armstack.systems.controllers import TrackingController
+from armstack.stack import solve_ilqr, swingup_problem
+from armstack.systems import TrackingController
 
 UPRIGHT_Q = np.array([np.pi, 0.0])
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
@@ -97,8 +96,8 @@ def main(argv=None) -> dict:
     problem = replace(problem, u_lower=args.plan_margin * dyn.u_lower, u_upper=args.plan_margin * dyn.u_upper,
                       name="acrobot_swingup")
     bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
-    plan = solve(problem, maxiter=args.maxiter,
-                 callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
+    plan = solve_ilqr(problem, maxiter=args.maxiter,
+                      callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
     bar.close()
     T = problem.N * dt
 

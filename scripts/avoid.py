@@ -50,11 +50,8 @@ import numpy as np
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit
-from armstack.stack.constraints import ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds
-from armstack.stack.mpc import MPC
-from armstack.stack.nmpc import NonlinearMPC
-from armstack.systems.controllers import MPCController
-from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.stack import MPC, ConstraintSet, HalfSpace, NonlinearMPC, Sphere, SphereClearance, VelocityBounds
+from armstack.systems import MPCController, build_closed_loop, simulate
 
 LOG_PERIOD = 0.002  # s: every run is logged at 500 Hz, so clearances compare sample for sample
 #: The nonlinear MPC's weights: Q = diag(100 on q, 1 on v), R = 0.01 I (gentler than the
@@ -206,7 +203,7 @@ def main(argv=None) -> dict:
         meshcat = None
         record = label == nmpc_label and "html" in outputs
         if record:
-            from armstack.systems.replay import frame_camera, make_meshcat
+            from armstack.systems import frame_camera, make_meshcat
 
             meshcat = make_meshcat()
             frame_camera(meshcat, arm)

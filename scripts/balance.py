@@ -53,9 +53,7 @@ from armstack.experiments.sweeps import run
 from armstack.experiments.tasks import link_tip, load_arm_or_exit, run_loop
 from armstack.models.files import atomic_write_text
 from armstack.stack import metrics
-from armstack.systems.controllers import LQRController
-from armstack.systems.diagram import build_closed_loop
-from armstack.systems.scenario import PlantScenario
+from armstack.systems import LQRController, PlantScenario, build_closed_loop
 
 #: LQR weights of the balance: the pendulum's, with R = I.
 BALANCE = catalogue.Weights(q=10.0, v=1.0, r=1.0)

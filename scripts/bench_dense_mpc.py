@@ -53,8 +53,8 @@ import osqp
 import scipy.sparse as sp
 
 from armstack import models
+from armstack.stack import dlqr
 from armstack.stack.condensed import DenseQP, condense
-from armstack.stack.lqr import dlqr
 
 try:
     from armstack.experiments import cli

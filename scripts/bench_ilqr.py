@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from armstack.models import _jit
-from armstack.models.errors import ArmstackError
+from armstack.errors import ArmstackError
 from armstack.problems import spec_names, spec_path
-from armstack.stack.ilqr import solve
-from armstack.stack.problem import load_problem
+from armstack.stack import load_problem, solve_ilqr
 from armstack.experiments import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,15 +56,15 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time
     blocks, before and after Crocoddyl's, so a burst of load on the machine
     does not fall on one solver alone; wall times are medians."""
     problem = load_problem(path)
-    solve(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
-    result = solve(problem)
+    solve_ilqr(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
+    result = solve_ilqr(problem)
     n = int(min(200, max(repeats, np.ceil(min_time / max(result.wall_time_s, 1e-6)))))
     times = []
 
     def block(count):
         nonlocal result
         for _ in range(count):
-            result = solve(problem)
+            result = solve_ilqr(problem)
             times.append(result.wall_time_s)
 
     block(n // 2)

@@ -83,9 +83,7 @@ import numpy as np
 
 from armstack import models
 from armstack.experiments import cli
-from armstack.stack.constraints import ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds
-from armstack.stack.mpc import MPC
-from armstack.stack.nmpc import NonlinearMPC
+from armstack.stack import MPC, ConstraintSet, HalfSpace, NonlinearMPC, Sphere, SphereClearance, VelocityBounds
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_dense_mpc as _raw  # noqa: E402  (the raw solver calls on the condensed and sparse QPs)

@@ -27,11 +27,8 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 
 from armstack import models
 from armstack.experiments import cli
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.systems.controllers import PIDController
-from armstack.systems.diagram import build_closed_loop
-from armstack.systems.plant import add_arm_plant, make_arm_plant
-from armstack.systems.scenario import PlantScenario
+from armstack.stack import PID, gains_for_bandwidth
+from armstack.systems import PIDController, PlantScenario, add_arm_plant, build_closed_loop, make_arm_plant
 
 
 def drake_loop(arm, kp, kd, x_ref, time_step, period):

@@ -35,12 +35,8 @@ from armstack.experiments.report import add_output_arguments, finish_task, save_
 from armstack.experiments.tasks import load_arm_or_exit
 from armstack.models.files import atomic_write_text
 from armstack.stack import metrics
-from armstack.stack.ilqr import solve
-from armstack.stack.mpc import MPC
-from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
-from armstack.systems.controllers import MPCController
-from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.scenario import PlantScenario
+from armstack.stack import MPC, reach_problem, solve_ilqr, state_goal_problem, swingup_problem
+from armstack.systems import MPCController, PlantScenario, build_closed_loop, simulate
 
 DT_PLAN = ARM.mpc_dt  # s: step of the iLQR plans and the MPC (100 Hz)
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -99,7 +95,7 @@ def task_joint_reach(arm, rng):
     q0 = arm.reference_q
     q_goal = np.clip(q0 + 0.8 * rng.uniform(-1, 1, arm.nq), arm.position_lower, arm.position_upper)
     x0, x_goal = np.r_[q0, np.zeros(arm.nv)], np.r_[q_goal, np.zeros(arm.nv)]
-    plan = solve(state_goal_problem(arm.discretize(DT_PLAN), x0, x_goal, N=100))
+    plan = solve_ilqr(state_goal_problem(arm.discretize(DT_PLAN), x0, x_goal, N=100))
     blocks = catalogue.blocks_for(arm, x_goal, ARM, plan=(plan.xs, plan.us))
     ok = lambda t: np.max(np.abs(t.x[-1, : arm.nq] - q_goal)) < 1e-2  # noqa: E731
     return _runs(arm, blocks, x0=x0, duration=2.0, figures=lambda tr, block: _figures(
@@ -110,7 +106,7 @@ def task_ee_reach(arm, rng, offset):
     target = arm.frame_position(arm.reference_q) + np.asarray(offset)
     dyn = arm.discretize(DT_PLAN)
     problem = reach_problem(dyn, target, N=100)
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
     x_goal = np.r_[plan.xs[-1, : arm.nq], np.zeros(arm.nv)]  # the regulators go to the plan's end
     blocks = catalogue.blocks_for(arm, x_goal, ARM, plan=(plan.xs, plan.us))
     blocks["MPC"] = Entry(catalogue.mpc_tracker(dyn, (plan.xs, plan.us), MOTION), None)  # MPC tracks the plan
@@ -168,7 +164,7 @@ def task_pendulum(progress):
     balance = _runs(arm, blocks, x0=np.array([0.3, -0.3, 0.0, 0.0]), duration=4.0, figures=figures)
     # Plan within 0.27 N·m (90 % of the limit), leaving the feedback room.
     problem = replace(swingup_problem(dyn, N=300), u_lower=np.full(2, -0.27), u_upper=np.full(2, 0.27))
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
     catch = catalogue.stabiliser(dyn, np.zeros(2), UPRIGHT)
     swing = {
         "iLQR+TVLQR": Entry(catalogue.tvlqr_tracker(dyn, plan.xs, plan.us, SWING, catch=catch, catch_level=50.0),

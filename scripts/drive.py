@@ -21,13 +21,8 @@ import numpy as np
 from armstack.experiments import cli
 from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
 from armstack.models import Unicycle
-from armstack.stack.drive import DriveToGoal
-from armstack.stack.ilqr import solve
-from armstack.stack.lqr import tvlqr
-from armstack.stack.mpc import MPC
-from armstack.stack.problem import unicycle_problem
-from armstack.systems.controllers import MPCController, TrackingController
-from armstack.systems.unicycle import DriveController, simulate_unicycle, write_unicycle_replay
+from armstack.stack import MPC, DriveToGoal, solve_ilqr, tvlqr, unicycle_problem
+from armstack.systems import DriveController, MPCController, TrackingController, simulate_unicycle, write_unicycle_replay
 
 
 ARRIVE_M = 0.05  # m: distance at which the unicycle has arrived
@@ -48,7 +43,7 @@ class GoalMPC(MPCController):
 def controllers(unicycle, x0, goal, args):
     drive = DriveToGoal(tuple(goal[:2]), k_r=1.0, k_theta=3.0, v_max=args.v_max, omega_max=args.omega_max)
     problem = unicycle_problem(unicycle, x0, goal, N=int(round(args.duration * 0.8 / unicycle.dt)))
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
     policy = tvlqr(unicycle, plan.xs, plan.us, np.diag([10.0, 10.0, 1.0]) * unicycle.dt, 0.1 * np.eye(2) * unicycle.dt,
                    np.diag([100.0, 100.0, 1.0]))
     mpc = MPC(unicycle, N=40, Q=np.diag([10.0, 10.0, 0.01]), R=0.1 * np.eye(2), P=np.diag([1e3, 1e3, 1.0]),

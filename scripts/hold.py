@@ -28,7 +28,7 @@ import numpy as np
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit, perturbed_start, run_loop, trace_metrics
-from armstack.systems.scenario import PlantScenario
+from armstack.systems import PlantScenario
 
 
 HOLD_TOL = 1e-3  # rad: final joint error of a held pose

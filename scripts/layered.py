@@ -31,11 +31,8 @@ import numpy as np
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs
 from armstack.experiments.tasks import load_arm_or_exit, with_plan_reference
-from armstack.stack.ilqr import solve
-from armstack.stack.pid import PID, gains_for_bandwidth
-from armstack.stack.problem import reach_problem
-from armstack.systems.controllers import PIDController
-from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.stack import PID, gains_for_bandwidth, reach_problem, solve_ilqr
+from armstack.systems import PIDController, build_closed_loop, simulate
 
 # OSQP's step size for both MPCs: where its own adaptation settles on the
 # first steps of a run (6e-3 to 8e-3 for these weights on UR5, Panda and
@@ -83,7 +80,7 @@ def main(argv=None) -> dict:
     dyn = arm.discretize(0.01)
     dt = dyn.dt
     problem = reach_problem(dyn, target, N=max(10, int(round(args.duration / dt))))
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
 
     def mpc_block():  # one block per diagram
         return catalogue.mpc_tracker(dyn, (plan.xs, plan.us), catalogue.MOTION, N=args.horizon,
@@ -95,7 +92,7 @@ def main(argv=None) -> dict:
     layers = {}
     meshcat = None
     if "html" in outputs:
-        from armstack.systems.replay import add_goal_marker, camera_pose, frame_camera, make_meshcat
+        from armstack.systems import add_goal_marker, camera_pose, frame_camera, make_meshcat
 
         meshcat = make_meshcat()
         frame_camera(meshcat, arm)

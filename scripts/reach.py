@@ -36,9 +36,8 @@ import numpy as np
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, plot_runs, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit, run_loop, trace_metrics, with_plan_reference
-from armstack.stack.ilqr import solve
-from armstack.stack.problem import reach_problem
-from armstack.systems.controllers import MPCController
+from armstack.stack import reach_problem, solve_ilqr
+from armstack.systems import MPCController
 
 DT = 0.01  # s: step of the MPC and of the iLQR plan (100 Hz)
 EE_TOL = 5e-3  # m: end-effector goal tolerance of --planner ilqr
@@ -158,7 +157,7 @@ def ilqr_reach(arm, args, outputs) -> dict:
     dt = dyn.dt
     N = max(10, int(round(args.duration / dt)))
     problem = reach_problem(dyn, target, q0=q0, N=N)
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
     tracker = catalogue.tvlqr_tracker(dyn, plan.xs, plan.us, catalogue.Weights(q=1e3, v=10.0, r=1e-2))
     hold = 0.5
     trace, _ = run_loop(arm, tracker, x0=problem.x0, duration=N * dt + hold, html=outputs.get("html"),

@@ -32,7 +32,7 @@ import numpy as np
 from armstack.experiments import cli
 from armstack.experiments.campaign import CONTROLLERS, TASKS, campaign_specs, run_campaign
 from armstack.experiments.report import add_output_arguments, finish_task, save_figure, task_outputs
-from armstack.models.errors import SchedulerError
+from armstack.errors import SchedulerError
 from armstack.models.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -35,10 +35,9 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 from armstack.models import _jit  # noqa: E402
-from armstack.models.errors import ArmstackError  # noqa: E402
+from armstack.errors import ArmstackError  # noqa: E402
 from armstack.problems import spec_path  # noqa: E402
-from armstack.stack.ilqr import solve as ilqr_solve  # noqa: E402
-from armstack.stack.problem import load_problem  # noqa: E402
+from armstack.stack import load_problem, solve_ilqr  # noqa: E402
 
 from armstack.experiments import cli  # noqa: E402  (no Drake: a solve does not need it)
 
@@ -83,7 +82,7 @@ def main(argv=None) -> dict:
     failure = None
     with np.errstate(over="ignore", invalid="ignore"):
         try:
-            result = ilqr_solve(problem, maxiter=args.maxiter, callback=callback)
+            result = solve_ilqr(problem, maxiter=args.maxiter, callback=callback)
         except (ArmstackError, ValueError, ArithmeticError) as exc:  # a numerical failure, reported as one
             result = None
             failure = f"the solver failed: {type(exc).__name__}: {exc}"

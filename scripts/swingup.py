@@ -40,11 +40,8 @@ from armstack.experiments import catalogue, cli
 from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finish_task, save_figure, task_outputs,
                                          torque_ok, zoom_window)
 from armstack.experiments.tasks import link_tip, run_loop
-from armstack.stack.ilqr import solve
-from armstack.stack.problem import swingup_problem
-from armstack.systems.controllers import TrackingController
-from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.scenario import PlantScenario
+from armstack.stack import solve_ilqr, swingup_problem
+from armstack.systems import PlantScenario, TrackingController, build_closed_loop, simulate
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 
@@ -101,8 +98,8 @@ def main(argv=None) -> dict:
     problem = swingup_problem(dyn, N=args.horizon)
     problem = replace(problem, u_lower=args.plan_margin * dyn.u_lower, u_upper=args.plan_margin * dyn.u_upper)
     bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
-    plan = solve(problem, maxiter=args.maxiter,
-                 callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
+    plan = solve_ilqr(problem, maxiter=args.maxiter,
+                      callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
     bar.close()
     T = problem.N * dt
 

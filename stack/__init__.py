@@ -7,32 +7,56 @@ Conventions, shared by every public API:
 * One feedback convention: ``u = u_ref - K @ (x - x_ref)`` (as Drake and
   python-control).  iLQR works with ``du = k + K dx`` inside and converts at its
   boundary.
+
+The face: PID/PD (``PID``), LQR (``lqr``, ``dlqr``, ``finite_horizon``,
+``tvlqr``, ``Stabiliser``), iLQR (``solve_ilqr``, which is ``stack.ilqr.solve``,
+on a ``Problem`` from ``load_problem`` or the builders), MPC (``MPC``) and
+nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
+(``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` with ``Sphere``, on
+``ArmPoint`` s; stacked by ``ConstraintSet``), the diagonal cost ``Weights``
+and the unicycle's ``DriveToGoal``.  Cost terms, QP backends and metrics are
+imported from their modules (``stack.costs``, ``stack.condensed``,
+``stack.metrics``).
 """
 
+from armstack.stack.constraints import ArmPoint, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
 from armstack.stack.drive import DriveToGoal, wrap_angle
-from armstack.stack.ilqr import ILQRResult, solve
+from armstack.stack.ilqr import ILQRResult
+from armstack.stack.ilqr import solve as solve_ilqr
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
 from armstack.stack.mpc import MPC, MPCInfo
+from armstack.stack.nmpc import NMPCInfo, NonlinearMPC
 from armstack.stack.pid import PID, PIDState, gains_for_bandwidth
 from armstack.stack.problem import Problem, load_problem, reach_problem, state_goal_problem, swingup_problem, unicycle_problem
+from armstack.stack.weights import Weights
 
 __all__ = [
     "MPC",
     "PID",
+    "ArmPoint",
+    "ConstraintSet",
     "DriveToGoal",
+    "HalfSpace",
     "ILQRResult",
     "MPCInfo",
+    "NMPCInfo",
+    "NonlinearMPC",
     "PIDState",
     "Problem",
+    "Sphere",
+    "SphereClearance",
     "Stabiliser",
     "TrackingPolicy",
+    "VelocityBounds",
+    "Weights",
+    "arm_points",
     "dlqr",
     "finite_horizon",
     "gains_for_bandwidth",
     "load_problem",
     "lqr",
     "reach_problem",
-    "solve",
+    "solve_ilqr",
     "state_goal_problem",
     "swingup_problem",
     "tvlqr",

@@ -1,33 +1,56 @@
-"""armstack.systems: Drake systems around the arm (plant, controller blocks, diagrams)."""
+"""armstack.systems: Drake systems around the arm (plant, controller blocks, diagrams, replays).
 
-from armstack.systems.meshes import MESHCAT_MESH_SUFFIXES, convert_mesh, default_cache_dir, resolve_mesh_filename
-from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
-from armstack.systems.urdf_for_drake import drake_urdf, strip_for_drake
+The face: the controller blocks (``PIDController``, ``LQRController``,
+``TrackingController``, ``MPCController``, all ``SampledController`` s; the
+unicycle's ``DriveController``), the fault blocks (``MeasurementNoise``,
+``SampleAndHold``), the closed loop (``build_closed_loop`` on a
+``PlantScenario`` with ``TorquePulse`` disturbances, ``simulate`` giving a
+``Trace``), the plant (``add_arm_plant``, ``make_arm_plant``) and the replay
+of a run (``make_meshcat``, ``add_replay_recorder`` or
+``add_meshcat_visualizer`` with ``start_recording``, then ``write_replay``;
+``add_goal_marker``, ``camera_pose``, ``frame_camera``, ``frame_path``).
+Meshes and URDF rewriting for Drake are imported from their modules
+(``systems.meshes``, ``systems.urdf_for_drake``).
+"""
 
 from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
 from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
+from armstack.systems.faults import MeasurementNoise, SampleAndHold
+from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
+from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, camera_pose, frame_camera,
+                                     frame_path, make_meshcat, start_recording, write_replay)
 from armstack.systems.scenario import PlantScenario, TorquePulse
+from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
 
 __all__ = [
-    "MESHCAT_MESH_SUFFIXES",
+    "ArmPlant",
     "ClosedLoop",
+    "DriveController",
     "LQRController",
     "MPCController",
+    "MeasurementNoise",
     "PIDController",
     "PlantScenario",
+    "SampleAndHold",
     "SampledController",
     "TorquePulse",
     "Trace",
     "TrackingController",
-    "build_closed_loop",
-    "simulate",
-    "ArmPlant",
+    "UnicyclePlant",
     "add_arm_plant",
+    "add_goal_marker",
+    "add_meshcat_visualizer",
+    "add_replay_recorder",
     "arm_dof_indices",
-    "convert_mesh",
-    "default_cache_dir",
-    "drake_urdf",
+    "build_closed_loop",
+    "camera_pose",
+    "frame_camera",
+    "frame_path",
+    "make_meshcat",
     "make_arm_plant",
-    "resolve_mesh_filename",
-    "strip_for_drake",
+    "simulate",
+    "simulate_unicycle",
+    "start_recording",
+    "write_replay",
+    "write_unicycle_replay",
 ]

@@ -21,7 +21,7 @@ from armstack.models import (LimitError, NonFiniteError, NotStabilizableError, S
                     URDFError, WeightError)
 from armstack.models.errors import ArmstackError, OutputPathError
 from armstack.stack.costs import FrameTranslationCost, StateCost
-from armstack.stack.ilqr import solve
+from armstack.stack import solve_ilqr
 from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID
@@ -81,7 +81,7 @@ CASES = [
     ("MPC unknown mode", lambda: MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), mode="fast"), UnknownNameError, "mode"),
     ("cost reference length", lambda: StateCost(12, np.zeros(5)), ShapeError, r"reference: expected \(12,\), got \(5,\)"),
     ("cost unknown frame", lambda: FrameTranslationCost(UR5, "hand", [0, 0, 0]), UnknownNameError, "unknown frame 'hand'"),
-    ("iLQR us_init shape", lambda: solve(load_problem(SPEC), us_init=np.zeros((3, 6))), ShapeError, "us_init: expected"),
+    ("iLQR us_init shape", lambda: solve_ilqr(load_problem(SPEC), us_init=np.zeros((3, 6))), ShapeError, "us_init: expected"),
     # problem specs
     ("spec missing field", lambda: load_problem(spec_with(lambda s: s.pop("cost"))), SpecError, "missing field 'cost.running'"),
     ("spec unknown cost", lambda: load_problem(spec_with(lambda s: s["cost"]["terminal"][0].update(type="l1"))),
@@ -576,7 +576,7 @@ def test_diverging_rollout_has_no_goal_error(name):
     spec["dynamics"]["dt"] = 5.0
     problem = load_problem(spec)
     with np.errstate(over="ignore", invalid="ignore"):
-        result = solve(problem, maxiter=3)
+        result = solve_ilqr(problem, maxiter=3)
     assert not result.converged and result.iterations == 0
     assert result.reason == "initial rollout has a non-finite cost"
     assert not np.all(np.isfinite(result.xs)) and not np.isfinite(result.cost)

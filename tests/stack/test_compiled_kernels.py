@@ -21,7 +21,7 @@ def test_warm_up_covers_every_kernel_signature_the_solvers_use(tmp_path):
         from armstack.models import _jit, _kernels, _rbd_kernels
         from armstack.problems import spec_names, spec_path
         from armstack.stack import _ilqr_kernels
-        from armstack.stack.ilqr import solve
+        from armstack.stack import solve_ilqr
         from armstack.stack.problem import load_problem, state_goal_problem, unicycle_problem
 
         _jit.warm()
@@ -35,12 +35,12 @@ def test_warm_up_covers_every_kernel_signature_the_solvers_use(tmp_path):
             return out
         before, compiled = signatures(), _jit.compile_seconds()
         for name in spec_names():
-            solve(load_problem(spec_path(name)), maxiter=5)
+            solve_ilqr(load_problem(spec_path(name)), maxiter=5)
         arm = models.load_arm("panda")
         x0 = np.r_[arm.reference_q, np.zeros(arm.nv)]
         p = state_goal_problem(arm.discretize(0.01, "rk4"), x0, x0 + 0.1, N=10)
-        solve(p, maxiter=3)
-        solve(unicycle_problem(models.Unicycle(), [0, 0, 0], [1, 1, 0], N=20), maxiter=3)
+        solve_ilqr(p, maxiter=3)
+        solve_ilqr(unicycle_problem(models.Unicycle(), [0, 0, 0], [1, 1, 0], N=20), maxiter=3)
         A, B = np.eye(2) + 0.1, np.array([[0.0], [0.1]])
         from armstack.stack.costs import ControlCost, CostSum, StateCost
         from armstack.stack.problem import Problem
@@ -48,7 +48,7 @@ def test_warm_up_covers_every_kernel_signature_the_solvers_use(tmp_path):
             dyn = models.LinearDynamics(A, B, 0.1, None if bound is None else [-bound], None if bound is None else [bound])
             lq = Problem(dyn, np.ones(2), 5, CostSum([StateCost(2, np.zeros(2)), ControlCost(1)], 0.1),
                          CostSum([StateCost(2, np.zeros(2))]), dyn.u_lower, dyn.u_upper, np.zeros((5, 1)))
-            solve(lq, maxiter=5)
+            solve_ilqr(lq, maxiter=5)
         after = signatures()
         new = {k: after[k] - before.get(k, set()) for k in after if after[k] - before.get(k, set())}
         assert _jit.compile_seconds() == compiled, new

@@ -6,7 +6,7 @@ import pytest
 
 from armstack.models import Unicycle
 from armstack.stack.drive import DriveToGoal, wrap_angle
-from armstack.stack.ilqr import solve
+from armstack.stack import solve_ilqr
 from armstack.stack.mpc import MPC
 from armstack.stack.problem import unicycle_problem
 
@@ -57,7 +57,7 @@ def test_ilqr_drives_the_unicycle_within_bounds(x0):
     uni = Unicycle(0.05, v_max=1.0, omega_max=2.0)
     goal = np.array([1.0, 1.0, 0.0])
     problem = unicycle_problem(uni, x0, goal, N=100)
-    result = solve(problem)
+    result = solve_ilqr(problem)
     assert result.converged, result.reason
     assert problem.goal_error(result.xs) < 5e-3
     assert np.all(np.abs(result.us) <= uni.u_upper + 1e-12)

@@ -13,7 +13,8 @@ from finite_differences import central_jacobian
 from armstack import models
 from armstack.models import SpecError, UnknownNameError
 from armstack.stack.costs import ControlCost, ControlGravityCost, CostSum, FrameTranslationCost, StateCost
-from armstack.stack.ilqr import box_qp, solve
+from armstack.stack import solve_ilqr
+from armstack.stack.ilqr import box_qp
 from armstack.stack.lqr import finite_horizon
 from armstack.problems import SPEC_DIR
 from armstack.stack.problem import Problem, load_problem
@@ -45,7 +46,7 @@ def lq_problem(rng, N=15, bounds=None):
 
 def test_lq_problem_solved_in_one_iteration_equals_finite_horizon_lqr(rng):
     problem, A, B, Q, R, Qf = lq_problem(rng)
-    result = solve(problem, reg_init=1e-12, reg_min=1e-12)
+    result = solve_ilqr(problem, reg_init=1e-12, reg_min=1e-12)
     first = result.history[0]
     assert first["step"] == 1.0
     # The second iteration finds nothing left to gain: the first was the LQ optimum.
@@ -132,7 +133,7 @@ def test_first_backward_pass_with_inactive_bounds_is_the_riccati_step():
     reg = problem.settings["reg_init"]
     ks, Ks, expected = riccati_first_pass(problem, reg)
     assert np.sum(np.max(np.abs(ks), axis=1) > 0.0) == problem.N
-    result = solve(problem, maxiter=1)
+    result = solve_ilqr(problem, maxiter=1)
     scale = np.max(np.abs(ks))
     np.testing.assert_allclose(result.ks, ks, rtol=1e-7, atol=1e-9 * scale)
     np.testing.assert_allclose(result.Ks, -Ks, rtol=1e-7, atol=1e-9 * np.max(np.abs(Ks)))
@@ -171,7 +172,7 @@ def solved():
     out = {}
     for name in REFERENCE:
         problem = load_problem(PROBLEMS / f"{name}.json")
-        out[name] = (problem, solve(problem))
+        out[name] = (problem, solve_ilqr(problem))
     return out
 
 
@@ -219,7 +220,7 @@ def test_cost_never_increases_and_controls_stay_in_bounds(solved, name):
 
 def test_maxiter_reported_not_raised():
     problem = load_problem(PROBLEMS / "ur5_reach.json")
-    result = solve(problem, maxiter=2)
+    result = solve_ilqr(problem, maxiter=2)
     assert not result.converged and "maxiter" in result.reason and result.iterations == 2
 
 
@@ -227,7 +228,7 @@ def test_maxiter_reported_not_raised():
 def test_non_finite_rollout_reported(rng):
     problem, *_ = lq_problem(rng)
     problem.dynamics.A = problem.dynamics.A * 1e200
-    result = solve(problem)
+    result = solve_ilqr(problem)
     assert not result.converged and "non-finite" in result.reason
 
 
@@ -289,7 +290,7 @@ def test_spec_with_locked_joints_and_other_arm():
     s["dynamics"]["N"] = 50
     problem = load_problem(s)
     assert problem.nx == 14 and problem.N == 50
-    result = solve(problem, maxiter=100)
+    result = solve_ilqr(problem, maxiter=100)
     assert result.converged, result.reason
     assert problem.goal_error(result.xs) < 5e-3
 
@@ -304,10 +305,10 @@ def test_unconstrained_phase_ends_where_the_bounds_are_inactive(solved):
     assert {h["phase"] for h in result.history} == {"unconstrained"}
     assert result.converged and "bounds inactive" in result.reason
     assert problem.max_abs_u_over_limit(result.us) == 0.0
-    check = solve(problem, us_init=result.us, unconstrained_first=False, maxiter=1)
+    check = solve_ilqr(problem, us_init=result.us, unconstrained_first=False, maxiter=1)
     assert check.history[0]["qp_knots"] == 0 and check.history[0]["stop"] < problem.settings["th_stop"]
     assert check.converged
-    boxed = solve(problem, unconstrained_first=False)
+    boxed = solve_ilqr(problem, unconstrained_first=False)
     assert boxed.converged and {h["phase"] for h in boxed.history} == {"box"}
     np.testing.assert_allclose(result.cost, boxed.cost, rtol=1e-6)
 
@@ -322,7 +323,7 @@ def test_active_bounds_hand_over_to_the_box_phase(solved):
     assert phases[first_box:] == ["box"] * (len(phases) - first_box)
     J0 = problem.cost(problem.dynamics.rollout(problem.x0, problem.us_init), problem.us_init)
     np.testing.assert_allclose(result.history[first_box]["cost"], J0, rtol=1e-12)
-    short = solve(problem, maxiter=3)
+    short = solve_ilqr(problem, maxiter=3)
     assert short.iterations == 3 and len(short.history) == 3 and not short.converged
     assert [h["phase"] for h in short.history] == phases[:3]
 
@@ -357,7 +358,7 @@ def test_bounded_lq_problem_reaches_the_box_qp_optimum(rng, bound):
     assert np.sum(np.abs(us_star) >= bound - 1e-12) > 5, "the bounds are active"
     J_star = problem.cost(problem.dynamics.rollout(problem.x0, us_star), us_star)
     for first in (True, False):
-        result = solve(problem, reg_init=1e-12, reg_min=1e-12, maxiter=400, unconstrained_first=first)
+        result = solve_ilqr(problem, reg_init=1e-12, reg_min=1e-12, maxiter=400, unconstrained_first=first)
         assert result.converged, result.reason
         np.testing.assert_allclose(result.cost, J_star, rtol=1e-9)
         np.testing.assert_allclose(result.us, us_star, atol=1e-6)
@@ -371,7 +372,7 @@ def test_restart_under_the_classical_rules_where_crocoddyls_stall():
 
     arm = models.load_arm("double_pendulum", torque_limits=[0.27, 0.27])
     problem = swingup_problem(arm.discretize(0.01), N=300)
-    result = solve(problem, maxiter=500)
+    result = solve_ilqr(problem, maxiter=500)
     phases = [h["phase"] for h in result.history]
     assert result.converged, result.reason
     assert {"box", "restart"} <= set(phases) and result.iterations == len(phases)
@@ -404,8 +405,8 @@ def test_a_model_with_only_the_protocol_is_solved_alike(rng):
             return inner.derivatives_along(xs, us)
 
     assert isinstance(Bare(), models.DiscreteDynamics)
-    a = solve(problem)
-    b = solve(dataclasses.replace(problem, dynamics=Bare()))
+    a = solve_ilqr(problem)
+    b = solve_ilqr(dataclasses.replace(problem, dynamics=Bare()))
     assert a.iterations == b.iterations and a.converged == b.converged
     np.testing.assert_allclose(b.us, a.us, rtol=1e-12, atol=1e-12)
 
@@ -421,7 +422,7 @@ def test_compiled_cost_sums_equal_the_terms(name):
     ev = ilqr._Evaluator(problem)
     assert ev.packed is not None
     N, nx, nu = problem.N, problem.nx, problem.nu
-    us = solve(problem, maxiter=3).us  # a trajectory away from the initial guess
+    us = solve_ilqr(problem, maxiter=3).us  # a trajectory away from the initial guess
     J = ev.rollout(us, ev.trial.xs, np.zeros((N, nu, nx)), problem.u_lower, problem.u_upper, ev.cur)
     running, terminal = Knots.from_trajectory(ev.cur, False), Knots.from_trajectory(ev.cur, True)
     J_terms = problem.running.values_at(running).sum() + problem.terminal.values_at(terminal).sum()
@@ -448,7 +449,7 @@ def test_structured_backward_pass_equals_the_general_one(name):
     ev = ilqr._Evaluator(problem)
     assert ev.sie_dt == problem.dt
     N, nx, nu = problem.N, problem.nx, problem.nu
-    us = solve(problem, maxiter=2).us
+    us = solve_ilqr(problem, maxiter=2).us
     lo, hi = np.array(problem.u_lower), np.array(problem.u_upper)
     ev.rollout(us, ev.trial.xs, np.zeros((N, nu, nx)), lo, hi, ev.cur)
     ev.linearize(ev.cur)
@@ -470,7 +471,7 @@ def test_structured_backward_pass_equals_the_general_one(name):
 
 
 def test_a_reused_workspace_gives_what_a_fresh_solve_gives():
-    """``solve(..., workspace=)`` reuses scratch only: the solves of a chain of
+    """``solve_ilqr(..., workspace=)`` reuses scratch only: the solves of a chain of
     problems (new start, new spec) through one workspace equal fresh solves
     exactly, and a workspace of another structure is not used."""
     from armstack.stack.ilqr import make_workspace
@@ -481,11 +482,11 @@ def test_a_reused_workspace_gives_what_a_fresh_solve_gives():
         x0 = base.x0.copy()
         x0[: base.arm.nq] += dq
         p = dataclasses.replace(base, x0=x0)
-        fresh, reused = solve(p, maxiter=5), solve(p, maxiter=5, workspace=ws)
+        fresh, reused = solve_ilqr(p, maxiter=5), solve_ilqr(p, maxiter=5, workspace=ws)
         np.testing.assert_array_equal(reused.us, fresh.us)
         np.testing.assert_array_equal(reused.xs, fresh.xs)
         np.testing.assert_array_equal(reused.Ks, fresh.Ks)
         assert reused.cost == fresh.cost and reused.iterations == fresh.iterations
     other = load_problem(PROBLEMS / "pendulum_swingup.json")
     assert not ws.retarget(other)
-    np.testing.assert_array_equal(solve(other, maxiter=3, workspace=ws).us, solve(other, maxiter=3).us)
+    np.testing.assert_array_equal(solve_ilqr(other, maxiter=3, workspace=ws).us, solve_ilqr(other, maxiter=3).us)

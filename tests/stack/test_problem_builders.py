@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from armstack import models
-from armstack.stack.ilqr import solve
+from armstack.stack import solve_ilqr
 from armstack.stack.problem import reach_problem, state_goal_problem, swingup_problem
 
 
@@ -30,7 +30,7 @@ def test_bounds_narrowed_on_the_problem_bound_the_plan():
     dyn = arm.discretize(0.01)
     problem = replace(swingup_problem(dyn, N=80, x0=[0.8, 0.0, 0.0, 0.0]), u_lower=np.full(2, -0.5),
                       u_upper=np.full(2, 0.5))
-    plan = solve(problem, maxiter=30)
+    plan = solve_ilqr(problem, maxiter=30)
     assert np.max(np.abs(plan.us)) <= 0.5 + 1e-12 < np.max(arm.torque_limits)
     assert problem.max_abs_u_over_limit(np.full((80, 2), 0.7)) == pytest.approx(0.2)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from armstack import models
-from armstack.stack.ilqr import solve
+from armstack.stack import solve_ilqr
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, tvlqr
 from armstack.stack.problem import reach_problem
 from armstack.systems.controllers import TrackingController
@@ -58,7 +58,7 @@ def test_ilqr_reach_tracked_on_the_plant(arms, name):
     arm = arms[name]
     target = arm.frame_position(arm.reference_q) + [-0.1, 0.1, 0.1]
     problem = reach_problem(arm.discretize(0.01), target, N=60)
-    plan = solve(problem)
+    plan = solve_ilqr(problem)
     assert plan.converged, plan.reason
     Q = np.diag(np.r_[1e3 * np.ones(arm.nq), 10.0 * np.ones(arm.nv)])
     policy = tvlqr(problem.dynamics, plan.xs, plan.us, Q * 0.01, 1e-4 * np.eye(arm.nu), 10 * Q)
@@ -79,7 +79,7 @@ def test_open_loop_drifts_and_feedback_arrives_with_model_mismatch(arms):
     dyn = arm.discretize(0.01)
     problem = replace(swingup_problem(dyn, N=120, x0=[0.8, 0.0, 0.0, 0.0]), u_lower=0.8 * dyn.u_lower,
                       u_upper=0.8 * dyn.u_upper)
-    plan = solve(problem, maxiter=200)
+    plan = solve_ilqr(problem, maxiter=200)
     assert plan.converged, plan.reason
     assert np.all(np.abs(plan.us) <= 1.2 + 1e-12)
     policy = tvlqr(dyn, plan.xs, plan.us, np.diag([100, 100, 10, 10.0]) * 0.01, 1e-3 * np.eye(2), 1e3 * np.eye(4))
