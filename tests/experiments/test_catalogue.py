@@ -13,11 +13,6 @@ from armstack.stack.lqr import Stabiliser
 pytestmark = pytest.mark.drake
 
 
-@pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
-
-
 def test_weights_are_diagonal_in_q_v_and_u(ur5):
     Q, R = MOTION.Q(ur5), MOTION.R(ur5)
     np.testing.assert_array_equal(np.diag(Q), np.r_[1e3 * np.ones(6), np.ones(6)])

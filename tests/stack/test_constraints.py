@@ -13,11 +13,6 @@ from armstack.stack.constraints import (ArmPoint, ConstraintSet, HalfSpace, Sphe
 from armstack.stack.costs import ConstraintPenalty, CostSum, Derivatives, Knots, TrackingCost
 
 
-@pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
-
-
 def _state(arm, rng, spread=0.4):
     return np.r_[arm.reference_q + spread * rng.uniform(-1, 1, arm.nq), rng.uniform(-1, 1, arm.nv)]
 
@@ -206,8 +201,8 @@ def test_velocity_bounds_default_to_the_urdf_limits(ur5):
     assert np.all(cs.pattern[:, : ur5.nq] == 0) and cs.pattern[:, ur5.nq:].sum() == cs.m
 
 
-def test_joints_without_a_velocity_limit_get_no_rows():
-    pendulum = models.load_arm("double_pendulum")
+def test_joints_without_a_velocity_limit_get_no_rows(double_pendulum):
+    pendulum = double_pendulum
     assert not np.isfinite(pendulum.velocity_limits).any()
     assert ConstraintSet(pendulum, [VelocityBounds()]).m == 0
     assert ConstraintSet(pendulum, [VelocityBounds(limits=(5.0, np.inf))]).m == 2

@@ -287,21 +287,21 @@ def test_zoh_of_the_double_integrator_is_its_closed_form():
     np.testing.assert_allclose(Gamma, [[dt**2 / 2], [dt]], atol=1e-15)
 
 
-def test_a_finely_sampled_design_is_what_the_plant_sees():
+def test_a_finely_sampled_design_is_what_the_plant_sees(ur5):
     """At dt = 1 ms the design's closed-loop radius is the sampled loop's."""
-    arm = models.load_arm("ur5")
+    arm = ur5
     st = Stabiliser(arm.discretize(0.001), *arm.equilibrium(arm.reference_q))
     design = np.max(np.abs(st.closed_loop_eigenvalues()))
     assert st.sampling.dt_lambda < 0.01
     assert abs(st.sampling.sampled_radius - design) < 1e-4, (st.sampling, design)
 
 
-def test_a_gain_that_diverges_once_held_for_dt_is_refused():
+def test_a_gain_that_diverges_once_held_for_dt_is_refused(ur5):
     """UR5 at dt = 0.5 s: the design claims radius 0.73, the gain held for
     0.5 s on the continuous arm has radius 2.0 (the loop ends tens of rad off)."""
     from armstack.models.errors import ParameterError
 
-    arm = models.load_arm("ur5")
+    arm = ur5
     goal = arm.equilibrium(arm.reference_q)
     with pytest.raises(ParameterError, match=r"dt: 0.5 s is too coarse for this LQR: .*spectral radius of the "
                                              r"sampled loop 1\.99[0-9]* >= 1, the design claims 0\.73"):
@@ -310,14 +310,14 @@ def test_a_gain_that_diverges_once_held_for_dt_is_refused():
     assert st.sampling is None and np.max(np.abs(st.closed_loop_eigenvalues())) < 0.74
 
 
-def test_a_coarse_dt_for_the_fastest_mode_warns():
+def test_a_coarse_dt_for_the_fastest_mode_warns(double_pendulum):
     """The upright double pendulum (fastest mode 19.9 1/s) at dt = 0.5 s: the
     sampled loop still converges, at radius 0.99, not the design's 0.61."""
     import warnings
 
     from armstack.stack.lqr import MAX_DT_LAMBDA, CoarseSamplingWarning
 
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     up = arm.equilibrium([np.pi, 0.0])
     with pytest.warns(CoarseSamplingWarning, match=r"dt = 0.5 s is coarse .* dt·\|lambda\| = 9\.9[0-9]* > 1.*"
                                                    r"radius is 0\.99[0-9]* \(the design claims 0\.60"):

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from armstack import models
 from armstack.stack.lqr import Stabiliser, tvlqr
 from armstack.stack.mpc import MPC
 from armstack.stack.pid import PID
@@ -19,16 +18,6 @@ from armstack.systems.diagram import Trace, build_closed_loop, simulate
 pytestmark = pytest.mark.drake
 
 DURATION = 0.4
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    return models.load_arm("double_pendulum")
-
-
-@pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
 
 
 def _pid(arm):
@@ -61,9 +50,9 @@ def _mpc(arm, **kw):
 
 
 BLOCKS = {
-    "pid": ("pendulum", _pid),
-    "lqr": ("pendulum", _lqr),
-    "tracking": ("pendulum", _tracker),
+    "pid": ("double_pendulum", _pid),
+    "lqr": ("double_pendulum", _lqr),
+    "tracking": ("double_pendulum", _tracker),
     "lti_mpc": ("ur5", _mpc),
     "ltv_mpc_previous": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous")),
     # The same MPC blocks on the condensed dense backend (its DAQP working set in the memory).

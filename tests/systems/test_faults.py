@@ -87,8 +87,8 @@ def test_scenario_rejects_bad_fault_values():
         PlantScenario(noise_std=-0.1)
 
 
-def test_friction_in_the_plant_slows_a_free_swing():
-    arm = models.load_arm("double_pendulum")
+def test_friction_in_the_plant_slows_a_free_swing(double_pendulum):
+    arm = double_pendulum
     speeds = {}
     for f in (0.0, 0.05):
         block = PIDController(PID.for_arm(arm, 0.01, kp=0.0, kd=0.0, gravity_compensation=False))
@@ -106,9 +106,9 @@ def test_blown_up_simulation_names_time_controller_and_state():
         simulate(build_closed_loop(arm, block, reference=np.zeros(4)), x0=np.array([0.1, 0, 0, 0]), duration=5.0)
 
 
-def test_steady_load_gives_pd_its_static_error():
+def test_steady_load_gives_pd_its_static_error(double_pendulum):
     """PD without integral under a steady load settles at e = tau / Kp."""
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     from armstack.stack.pid import gains_for_bandwidth
 
     kp, _, kd = gains_for_bandwidth(arm, [0.0, 0.0], omega=20.0)
@@ -143,7 +143,7 @@ def test_torque_pulse_checks_its_times(kwargs, match):
         TorquePulse(**fields)
 
 
-def test_torque_pulse_checks_its_torque():
+def test_torque_pulse_checks_its_torque(double_pendulum):
     from armstack.models.errors import NonFiniteError, ShapeError
     from armstack.systems.diagram import TorquePulse
 
@@ -156,7 +156,7 @@ def test_torque_pulse_checks_its_torque():
     pulse = TorquePulse(np.float64(0.5), 1, np.array([1, -2]))
     assert pulse == TorquePulse(0.5, 1.0, (1.0, -2.0)) and type(pulse.tau[0]) is float
     # The plant's nv is known once it is wired.
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     block = PIDController(PID.for_arm(arm, 0.01, kp=1.0, kd=0.1))
     with pytest.raises(ShapeError, match=r"TorquePulse.tau: expected \(2,\), got \(3,\)"):
         build_closed_loop(arm, block, reference=np.zeros(4),
@@ -179,13 +179,13 @@ def test_pulse_without_end_is_a_steady_load():
 
 
 @pytest.mark.parametrize("time_step", [-1e-3, float("nan"), float("inf"), "0.001"])
-def test_time_step_is_checked_before_drake(time_step):
+def test_time_step_is_checked_before_drake(time_step, double_pendulum):
     from pydrake.systems.framework import DiagramBuilder
 
     from armstack.models.errors import ParameterError
     from armstack.systems.plant import add_arm_plant, make_arm_plant
 
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     match = re.escape(f"time_step: expected a finite number >= 0 (0 for a continuous plant), got {time_step!r}")
     with pytest.raises(ParameterError, match=match):
         PlantScenario(time_step=time_step)

@@ -38,8 +38,8 @@ def test_scenario_is_frozen_and_compares_by_value():
         PlantScenario(plant_arm="ur5")
 
 
-def test_blocks_say_whether_they_need_a_reference():
-    arm = models.load_arm("double_pendulum")
+def test_blocks_say_whether_they_need_a_reference(double_pendulum):
+    arm = double_pendulum
     lqr = LQRController(Stabiliser(arm.discretize(0.01), *arm.equilibrium([0.0, 0.0])))
     assert _pd(arm).needs_reference and not lqr.needs_reference
     assert "reference" in _names(build_closed_loop(arm, _pd(arm), reference=np.zeros(4)))
@@ -69,10 +69,10 @@ def test_reference_as_knots_is_linearly_interpolated_and_held():
         reference_source(np.zeros(3), 2)
 
 
-def test_reference_as_trajectory_equals_the_same_knots():
+def test_reference_as_trajectory_equals_the_same_knots(double_pendulum):
     from pydrake.trajectories import PiecewisePolynomial
 
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     t = np.arange(11) * 0.05
     xs = np.c_[0.2 * np.sin(4 * t), 0.1 * t, 0.8 * np.cos(4 * t), 0.1 * np.ones_like(t)]
     traces = [simulate(build_closed_loop(arm, _pd(arm), reference=ref, log_period=0.01), x0=xs[0], duration=0.6)
@@ -83,8 +83,8 @@ def test_reference_as_trajectory_equals_the_same_knots():
         build_closed_loop(arm, _pd(arm), reference=PiecewisePolynomial.FirstOrderHold(t, xs[:, :2].T))
 
 
-def test_faults_are_wired_only_when_the_scenario_asks():
-    arm = models.load_arm("double_pendulum")
+def test_faults_are_wired_only_when_the_scenario_asks(double_pendulum):
+    arm = double_pendulum
     plain = _names(build_closed_loop(arm, _pd(arm), reference=np.zeros(4)))
     assert not plain & {"measurement_noise", "sensor_dropout", "actuator_delay", "disturbance"}
     faulty = PlantScenario(noise_std=1e-3, dropout_probability=0.1, delay_steps=1,
@@ -105,8 +105,8 @@ def test_plant_arm_comes_from_the_scenario_and_must_match_in_size():
         build_closed_loop(arm, _pd(arm), reference=np.zeros(4), scenario=PlantScenario(plant_arm=models.load_arm("ur5")))
 
 
-def test_pid_block_takes_its_period_from_the_pid():
-    arm = models.load_arm("double_pendulum")
+def test_pid_block_takes_its_period_from_the_pid(double_pendulum):
+    arm = double_pendulum
     pid = PID.for_arm(arm, 0.002, kp=1.0, kd=0.1)
     assert PIDController(pid).period == 0.002 == PIDController(pid, period=0.002).period
     with pytest.raises(ParameterError, match=r"period: expected the PID's own period pid.dt = 0.002 s .*got 0.001"):

@@ -5,7 +5,6 @@ RUNAWAY_SPEED, or a joint turned far beyond any plausible range."""
 import numpy as np
 import pytest
 
-from armstack import models
 from armstack.models.errors import LimitError, SimulationError
 from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID
@@ -31,16 +30,16 @@ class _Failing(PIDController):
 
 @pytest.mark.parametrize("error", [RuntimeError("the controller's own bug"), ZeroDivisionError("a slip"),
                                    LimitError("u: a typed refusal")])
-def test_a_blocks_own_error_passes_through_with_its_type_and_message(error):
-    arm = models.load_arm("double_pendulum")
+def test_a_blocks_own_error_passes_through_with_its_type_and_message(error, double_pendulum):
+    arm = double_pendulum
     loop = build_closed_loop(arm, _Failing(arm, error), reference=np.zeros(4))
     with pytest.raises(type(error), match=str(error)) as caught:
         simulate(loop, x0=np.zeros(4), duration=0.2)
     assert not isinstance(caught.value, SimulationError), "a bug reported as a blow-up"
 
 
-def test_runaway_bounds_widen_limits_by_turns():
-    ur5, pendulum = models.load_arm("ur5"), models.load_arm("double_pendulum")
+def test_runaway_bounds_widen_limits_by_turns(ur5, double_pendulum):
+    pendulum = double_pendulum
     lo, hi = runaway_bounds(ur5)
     np.testing.assert_allclose(hi, ur5.position_upper + RUNAWAY_TURNS_PAST_LIMIT * 2 * np.pi)
     np.testing.assert_allclose(lo, ur5.position_lower - RUNAWAY_TURNS_PAST_LIMIT * 2 * np.pi)
@@ -54,10 +53,10 @@ def test_runaway_bounds_widen_limits_by_turns():
     assert "non-finite (x[6] = nan)" in runaway(ur5, x)
 
 
-def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position():
+def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position(ur5):
     """The UR5 LQR designed at dt = 0.5 s (its own check switched off) drifts
     off by turns while every speed stays plausible: a runaway, not a result."""
-    arm = models.load_arm("ur5")
+    arm = ur5
     st = Stabiliser(arm.discretize(0.5), *arm.equilibrium(arm.reference_q), check_sampling=False)
     loop = build_closed_loop(arm, LQRController(st))
     with pytest.raises(SimulationError, match=r"ran away at t = [0-9.]+ s under controller 'lqr': joint '\w+' ran "
@@ -66,11 +65,11 @@ def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position():
         simulate(loop, x0=np.r_[arm.reference_q + 0.05, np.zeros(6)], duration=20.0)
 
 
-def test_an_unbounded_joint_may_spin_but_not_for_a_thousand_turns():
+def test_an_unbounded_joint_may_spin_but_not_for_a_thousand_turns(double_pendulum):
     """A continuous joint spins legitimately (the open-loop swing-up on a
     heavier pendulum ends at q = 188 rad, v = 503 rad/s); beyond
     RUNAWAY_TURNS_UNBOUNDED turns it has diverged."""
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     assert runaway(arm, np.array([164.9, -188.0, 287.3, -503.2])) is None
     far = RUNAWAY_TURNS_UNBOUNDED * 2 * np.pi + 1.0
     why = runaway(arm, np.array([0.0, -far, 0.0, 0.0]))
@@ -78,12 +77,12 @@ def test_an_unbounded_joint_may_spin_but_not_for_a_thousand_turns():
     assert f"({RUNAWAY_TURNS_UNBOUNDED} turns from zero (no limit on that side))" in why
 
 
-def test_foreseeable_mistakes_are_typed_errors_not_exits():
+def test_foreseeable_mistakes_are_typed_errors_not_exits(double_pendulum):
     """Drake would stop the process (``SystemExit``) for a logger or event
     period <= 0 and for advancing a Context backwards; armstack says why first."""
     from armstack.models.errors import ParameterError
 
-    arm = models.load_arm("double_pendulum")
+    arm = double_pendulum
     st = Stabiliser(arm.discretize(0.01), *arm.equilibrium([0.0, 0.0]))
     for period in (0.0, -0.01, float("nan")):
         with pytest.raises(ParameterError, match=rf"period: expected a finite sample period > 0 \(s\), got {period}"):
