@@ -165,11 +165,7 @@ def _add_payload(plant, arm, instance, payload) -> None:
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import SpatialInertia
 
-    mass, offset = payload
-    mass = float(mass)
-    offset = np.asarray(offset, dtype=float)
-    if not (np.isfinite(mass) and mass > 0) or offset.shape != (3,) or not np.all(np.isfinite(offset)):
-        raise ValueError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    mass, offset = check_payload(payload)
     frame = plant.GetFrameByName(arm.ee_frame, instance)
     p_BP = frame.GetFixedPoseInBodyFrame() @ offset
     radius = 0.03  # a small solid sphere, drawn in replays
@@ -221,6 +217,26 @@ def check_time_step(time_step) -> float:
         raise ParameterError(f"time_step: expected a finite number >= 0 (0 for a continuous plant), "
                              f"got {time_step!r}")
     return value
+
+
+def check_payload(payload) -> tuple[float, tuple[float, float, float]]:
+    """``payload`` as (mass, offset): a mass > 0 (kg) and a finite [3] offset (m).
+
+    Raises:
+        ParameterError: "payload: expected (mass > 0 kg, [3] finite offset m), got (-1.0, ...)".
+    """
+    from armstack.models.errors import ParameterError
+
+    try:
+        mass, offset = payload
+        mass = None if isinstance(mass, bool) else np.asarray(mass, dtype=float)
+        offset = np.asarray(offset, dtype=float)
+    except (TypeError, ValueError):
+        mass = offset = None
+    if (mass is None or offset is None or mass.ndim != 0 or not (np.isfinite(mass) and mass > 0)
+            or offset.shape != (3,) or not np.all(np.isfinite(offset))):
+        raise ParameterError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    return float(mass), tuple(float(o) for o in offset)
 
 
 def add_arm_plant(
@@ -318,6 +334,7 @@ __all__ = [
     "add_arm_plant",
     "arm_dof_indices",
     "check_arm_dofs",
+    "check_payload",
     "check_time_step",
     "make_arm_plant",
 ]

@@ -136,13 +136,13 @@ class PlantScenario:
     delay_steps: int = 0
 
     def __post_init__(self):
-        from armstack.systems.plant import check_time_step
+        from armstack.systems.plant import check_payload, check_time_step
 
         if self.plant_arm is not None and not all(hasattr(self.plant_arm, a) for a in ("nq", "nv", "torque_limits")):
             raise TypeError(f"plant_arm: expected a models.Arm (or None for the controller's), got {self.plant_arm!r}")
         object.__setattr__(self, "time_step", check_time_step(self.time_step))
         if self.payload is not None:
-            object.__setattr__(self, "payload", _check_payload(self.payload))
+            object.__setattr__(self, "payload", check_payload(self.payload))
         if not (0.0 <= self.dropout_probability < 1.0):
             raise ParameterError(f"dropout_probability: expected in [0, 1), got {self.dropout_probability!r}")
         if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer, float))
@@ -171,17 +171,3 @@ class PlantScenario:
             if not isinstance(p, TorquePulse):
                 raise TypeError(f"disturbances: expected TorquePulse entries, got {p!r}")
         object.__setattr__(self, "disturbances", disturbances)
-
-
-def _check_payload(payload) -> tuple:
-    """``payload`` as (mass float, offset tuple of 3 floats), checked."""
-    try:
-        mass, offset = payload
-        mass = _floats(mass)
-        offset = _floats(offset)
-    except (TypeError, ValueError):
-        mass = offset = None
-    if (mass is None or offset is None or mass.ndim != 0 or not (np.isfinite(mass) and mass > 0)
-            or offset.shape != (3,) or not np.all(np.isfinite(offset))):
-        raise ParameterError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
-    return float(mass), tuple(float(o) for o in offset)
