@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from armstack import models
+from armstack.errors import ArmstackError
 from armstack.stack import metrics
 from armstack.systems import PlantScenario, build_closed_loop, simulate
 
@@ -52,7 +53,7 @@ def load_arm_or_exit(parser, name: str):
     """``models.load_arm``, turning a foreseeable mistake into a usage error."""
     try:
         return models.load_arm(name)
-    except models.ArmstackError as exc:
+    except ArmstackError as exc:
         parser.error(str(exc))
 
 

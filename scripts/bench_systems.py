@@ -26,6 +26,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, Saturation
 
 from armstack import models
+from armstack.errors import ArmstackError
 from armstack.experiments import cli
 from armstack.stack import PID, gains_for_bandwidth
 from armstack.systems import PIDController, PlantScenario, add_arm_plant, build_closed_loop, make_arm_plant
@@ -78,7 +79,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     try:
         arm = models.load_arm(args.robot)
-    except models.ArmstackError as exc:
+    except ArmstackError as exc:
         parser.error(str(exc))
     rng = np.random.default_rng(args.seed)
     x_ref = np.concatenate((arm.reference_q, np.zeros(arm.nv)))

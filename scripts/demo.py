@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from armstack import models
+from armstack.errors import ArmstackError
 from armstack.experiments import cli
 from armstack.models.files import atomic_write_text, check_writable
 
@@ -71,7 +72,7 @@ def main(argv=None) -> dict:
         check_writable(args.json)
         arm = models.load_arm(args.robot)
         summary = summarise(arm, args.dt, args.repeats)
-    except models.ArmstackError as exc:
+    except ArmstackError as exc:
         parser.error(str(exc))
     atomic_write_text(args.json, json.dumps(summary, indent=2))
     print(f"{arm!r}: nq={arm.nq} nv={arm.nv} nu={arm.nu}, ee frame {arm.ee_frame!r}")
