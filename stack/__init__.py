@@ -12,11 +12,11 @@ The face: PID/PD (``PID``), LQR (``lqr``, ``dlqr``, ``finite_horizon``,
 ``tvlqr``, ``Stabiliser``), iLQR (``solve_ilqr``, which is ``stack.ilqr.solve``,
 on a ``Problem`` from ``load_problem`` or the builders), MPC (``MPC``) and
 nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
-(``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` with ``Sphere``, on
-``ArmPoint`` s; stacked by ``ConstraintSet``), the diagonal cost ``Weights``
-and the unicycle's ``DriveToGoal``.  Cost terms, QP backends and metrics are
-imported from their modules (``stack.costs``, ``stack.condensed``,
-``stack.metrics``).
+(``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` of ``Sphere``
+obstacles, on points ``ArmPoint``; stacked by ``ConstraintSet``), the
+diagonal cost ``Weights`` and the unicycle's ``DriveToGoal``.  Cost terms,
+QP backends and metrics are imported from their modules (``stack.costs``,
+``stack.condensed``, ``stack.metrics``).
 """
 
 from armstack.stack.constraints import ArmPoint, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
