@@ -65,3 +65,11 @@ def test_torque_pulse_alternates_in_sign_from_joint_to_joint(ur5):
     pulse = catalogue.torque_pulse(ur5, 0.3, start=1.0, duration=0.2)
     assert (pulse.start, pulse.duration) == (1.0, 0.2)
     np.testing.assert_allclose(pulse.tau, 0.3 * ur5.torque_limits * np.array([1, -1, 1, -1, 1, -1]))
+
+
+def test_the_catalogue_weights_are_those_of_stack():
+    from armstack.stack import weights
+
+    assert catalogue.Weights is weights.Weights
+    assert (catalogue.MOTION, catalogue.STIFF, catalogue.UPRIGHT, catalogue.SWING) == (
+        weights.MOTION, weights.STIFF, weights.UPRIGHT, weights.SWING)
