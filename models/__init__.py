@@ -1,8 +1,12 @@
 """armstack.models: robot models and their discrete-time dynamics.
 
-``load_arm`` gives an ``Arm`` (Pinocchio dynamics of a URDF arm with analytic
-derivatives); ``Arm.discretize`` gives a ``DiscreteDynamics`` x+ = f(x, u) with
-exact Jacobians, the interface every solver in ``stack`` is written against.
+``load_arm`` (``models.loading``) gives an ``Arm`` (``models.arm``: Pinocchio
+dynamics of a URDF arm with analytic derivatives, and its frames' kinematics);
+``Arm.discretize`` gives a ``DiscreteDynamics`` x+ = f(x, u) with exact
+Jacobians (``models.arm_dynamics``; the interface and the trajectory data in
+``models.discrete``), the interface every solver in ``stack`` is written
+against.  ``Arm.compiled`` (``models.compiled``) is the model as the compiled
+kernels read it.
 
 Actuation and damping (``models.arm``): u [nu] drives the actuated joints
 (default: the URDF's transmissions, else every joint), tau = B u - D v; the
@@ -10,9 +14,12 @@ URDF's joint damping D is honoured by default, as the Drake plant honours it
 (``load_arm(joint_damping=False)`` drops it on both sides, with a warning).
 """
 
-from armstack.models.arm import Arm, load_arm, with_scaled_link
+from armstack.models.arm import Arm
+from armstack.models.arm_dynamics import ArmDynamics, ArmDynamicsBase, ArmDynamicsEuler, ArmDynamicsRK4
+from armstack.models.compiled import CompiledModel
 from armstack.models.errors import DampingWarning
-from armstack.models.discrete import INTEGRATORS, ArmDynamics, DiscreteDynamics, DiscreteDynamicsBase
+from armstack.models.discrete import INTEGRATORS, DiscreteDynamics, DiscreteDynamicsBase, Trajectory
+from armstack.models.loading import BUNDLED, BundledArm, load_arm, with_scaled_link
 from armstack.models.linear import LinearDynamics
 from armstack.models.unicycle import Unicycle
 from armstack.models.errors import (
@@ -39,6 +46,12 @@ __all__ = [
     "INTEGRATORS",
     "Arm",
     "ArmDynamics",
+    "ArmDynamicsBase",
+    "ArmDynamicsEuler",
+    "ArmDynamicsRK4",
+    "BUNDLED",
+    "BundledArm",
+    "CompiledModel",
     "ArmSpec",
     "ArmstackError",
     "DiscreteDynamics",
@@ -52,6 +65,7 @@ __all__ = [
     "SimulationError",
     "SolverError",
     "SpecError",
+    "Trajectory",
     "URDFError",
     "Unicycle",
     "UnknownNameError",

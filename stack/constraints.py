@@ -58,9 +58,8 @@ Each description is hard (``hard=True``, default) or soft, and has a penalty
 ``weight`` (used for the soft rows of a QP and by the nonlinear MPC's
 penalties, ``stack.nmpc``).
 
-Positions and Jacobians come from ``models.Arm`` (``frame_positions``,
-``frame_translation_and_jacobian``, ``frame_jacobian``: the analytic
-LOCAL_WORLD_ALIGNED Jacobians of Pinocchio), never finite differences.  An
+Positions and Jacobians come from ``models.Arm`` (``frame_position``,
+``frames_along``: the analytic LOCAL_WORLD_ALIGNED Jacobians of Pinocchio), never finite differences.  An
 offset point adds -[R_WF offset]x J_w to the translational rows J_v.  Where a
 point lies exactly at a sphere's centre, the distance has no gradient; the
 direction +z is used there.  The rows and their Jacobians at all knots are
@@ -459,31 +458,27 @@ class ConstraintSet:
         K, nf, n = len(xs), len(self._frames), len(self.point_labels)
         Pf, Jf = np.zeros((K, nf, 3)), (np.zeros((K, nf, 3, nv)) if jacobians else None)
         Ro, JRo = np.zeros((K, n, 3)), (np.zeros((K, n, 3, nv)) if jacobians else None)
-        ids = [arm.frame_id(f) for f in self._frames]
         with_offset = np.flatnonzero(self._p_has_offset)
         if not self._angular:
             # No offsets: every frame (and its Jacobian) at every knot in one
             # compiled pass of the arm's own kinematics.
-            Pf, Jf = arm.frames_along(xs[:, :nq], self._frames, jacobians=jacobians)
+            kin = arm.frames_along(xs[:, :nq], self._frames, jacobian=jacobians)
+            Pf, Jf = kin if jacobians else (kin, None)
             return Pf, Jf, Ro, JRo
         rows = list(self._frame_row)  # arm.frame_names indices, in row order
         for k, x in enumerate(xs):
             q = x[:nq]
             rot, jw = {}, {}
             if not jacobians:
-                allp = arm.frame_positions(q)  # one forward kinematics pass, every frame placed
-                Pf[k] = allp[rows]
-                for fi in self._angular:
-                    rot[fi] = np.array(arm.data.oMf[arm.frame_id(arm.frame_names[fi])].rotation)
+                Pf[k], R = arm.frame_position(q, self._frames, rotation=True)  # one forward kinematics pass
+                rot = {fi: R[j] for j, fi in enumerate(rows) if fi in self._angular}
             else:
                 for j, (fi, name) in enumerate(zip(rows, self._frames)):
                     if fi in self._angular:
-                        J6 = arm.frame_jacobian(q, name)  # LOCAL_WORLD_ALIGNED; also places the frame
-                        X = arm.data.oMf[ids[j]]
-                        Pf[k, j], rot[fi] = np.array(X.translation), np.array(X.rotation)
+                        Pf[k, j], J6, rot[fi] = arm.frame_position(q, name, jacobian=True, rotation=True)
                         Jf[k, j], jw[fi] = J6[:3], J6[3:]
                     else:
-                        Pf[k, j], Jf[k, j] = arm.frame_translation_and_jacobian(q, name)
+                        Pf[k, j], Jf[k, j] = arm.frame_position(q, name, jacobian=True)
             for i in with_offset:
                 fi = self._p_frame[i]
                 r = rot[fi] @ self._p_offset[i]
@@ -574,7 +569,8 @@ class ConstraintSet:
                 Pf, Jf, Ro, JRo = self._frame_kinematics(xs, jacobians)
                 offsets = True
             elif frame_p is None or (jacobians and frame_J is None):
-                Pf, Jf = self.arm.frames_along(xs[:, : self.nq], self._frames, jacobians=jacobians)
+                kin = self.arm.frames_along(xs[:, : self.nq], self._frames, jacobian=jacobians)
+                Pf, Jf = kin if jacobians else (kin, None)
             else:
                 shape = (K, len(self._frames), 3)
                 Pf = np.ascontiguousarray(frame_p, dtype=float)

@@ -114,7 +114,7 @@ class Knots:
             nq = arm.nq if arm is not None else 0
             if isinstance(t, FrameTranslationCost) and t.frame not in k.p:
                 if derivatives:
-                    pj = [arm.frame_translation_and_jacobian(x[:nq], t.frame) for x in xs]
+                    pj = [arm.frame_position(x[:nq], t.frame, jacobian=True) for x in xs]
                     k.p[t.frame] = np.array([a for a, _ in pj]).reshape(len(xs), 3)
                     k.J[t.frame] = np.array([b for _, b in pj]).reshape(len(xs), 3, arm.nv)
                 else:

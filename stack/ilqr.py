@@ -81,7 +81,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models import _jit
-from armstack.models.discrete import ArmDynamics, DiscreteDynamicsBase
+from armstack.models.arm_dynamics import ArmDynamicsEuler
+from armstack.models.discrete import DiscreteDynamicsBase
 from armstack.stack import _ilqr_kernels as _kernels
 from armstack.models.checks import expect_shape
 from armstack.stack.costs import Derivatives, Knots
@@ -182,7 +183,7 @@ class _Evaluator:
         self.dr = Derivatives.zeros(N, nx, nu)
         self.dT = Derivatives.zeros(1, nx, nu)
         # The semi-implicit Euler arm's Jacobians have a structure the backward pass uses.
-        self.sie_dt = float(dyn.dt) if type(dyn) is ArmDynamics else 0.0
+        self.sie_dt = float(dyn.dt) if type(dyn) is ArmDynamicsEuler else 0.0
         self.us_ff = np.zeros((N, nu))
         self._target(problem)
 

@@ -145,7 +145,7 @@ def _posture_points(arm, q) -> np.ndarray:
     """
     p_WJ, p_WC = arm.body_origins_and_coms(q)
     far = np.stack([p_WC, 2.0 * p_WC - p_WJ], axis=1).reshape(-1, 3)  # c_1, 2c_1 - o_1, c_2, ...
-    return np.vstack([np.zeros((1, 3)), arm.frame_positions(q), far])
+    return np.vstack([np.zeros((1, 3)), arm.frame_position(q, arm.frame_names), far])
 
 
 def camera_pose(arm) -> tuple[np.ndarray, np.ndarray]:

@@ -58,7 +58,7 @@ CASES = [
     ("q not numeric", lambda: UR5.mass_matrix(["a"] * 6), ShapeError, "q: expected"),
     ("v with inf", lambda: UR5.bias(np.zeros(6), [np.inf] + [0] * 5), NonFiniteError, "v: expected finite"),
     ("tau wrong length", lambda: UR5.forward_dynamics(np.zeros(6), np.zeros(6), np.zeros(2)), ShapeError, "tau"),
-    ("frame typo", lambda: UR5.frame_jacobian(np.zeros(6), "tool"), UnknownNameError, "unknown frame 'tool'"),
+    ("frame typo", lambda: UR5.frame_position(np.zeros(6), "tool", jacobian=True), UnknownNameError, "unknown frame 'tool'"),
     ("dt zero", lambda: UR5.discretize(0.0), ValueError, "dt: expected a finite number > 0, got 0.0"),
     ("dt nan", lambda: UR5.discretize(float("nan")), ValueError, "dt: expected"),
     ("unknown integrator", lambda: UR5.discretize(0.01, "euler"), UnknownNameError, "'semi_implicit_euler', 'rk4'"),

@@ -34,7 +34,7 @@ def arm_state(draw):
 def test_dynamics_finite_in_finite_out(sample):
     arm, q, v, tau = sample
     for value in (arm.gravity(q), arm.mass_matrix(q), arm.bias(q, v), arm.forward_dynamics(q, v, tau),
-                  arm.inverse_dynamics(q, v, tau), arm.frame_jacobian(q), *arm.forward_dynamics_derivatives(q, v, tau)):
+                  arm.inverse_dynamics(q, v, tau), *arm.frame_position(q, jacobian=True), *arm.forward_dynamics_derivatives(q, v, tau)):
         assert np.all(np.isfinite(value))
     dyn = arm.discretize(0.01)
     x = np.r_[q, v]

@@ -9,7 +9,7 @@ from finite_differences import central_jacobian
 
 from armstack import models
 from armstack.models import DampingWarning, URDFError
-from armstack.models.discrete import damping_rate
+from armstack.models.arm_dynamics import damping_rate
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_a_step_too_coarse_for_the_damping_warns_naming_the_joints():
 
 
 def test_malformed_damping_is_a_urdf_error(tmp_path):
-    text = (models.arm.bundled_path("pendulum").read_text()
+    text = (models.loading.bundled_path("pendulum").read_text()
             .replace('<dynamics damping="0.1"/>', '<dynamics damping="-1"/>'))
     path = tmp_path / "Pendulum.urdf"
     path.write_text(text)

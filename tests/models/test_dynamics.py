@@ -117,9 +117,9 @@ def test_derivatives_along_equals_per_knot(arms, rng, integrator):
 def test_frame_jacobian_matches_finite_differences(arms, rng, name):
     arm = arms[name]
     q, _, _ = random_state(arm, rng)
-    J = arm.frame_jacobian(q)
+    _, J = arm.frame_position(q, jacobian=True)
     fd = central_jacobian(lambda q_: arm.frame_position(q_), q)
-    assert_rel_close(J[:3], fd, 1e-6, f"{name} translational Jacobian of {arm.ee_frame}")
+    assert_rel_close(J, fd, 1e-6, f"{name} translational Jacobian of {arm.ee_frame}")
 
 
 def test_returned_arrays_do_not_alias_pinocchio_data(arms, rng):
@@ -133,7 +133,8 @@ def test_returned_arrays_do_not_alias_pinocchio_data(arms, rng):
         (arm.forward_dynamics, (q1, v, tau), (q2, v, tau)),
         (arm.inverse_dynamics, (q1, v, tau), (q2, v, tau)),
         (arm.frame_position, (q1,), (q2,)),
-        (arm.frame_jacobian, (q1,), (q2,)),
+        (lambda q: arm.frame_position(q, jacobian=True)[1], (q1,), (q2,)),
+        (lambda q: arm.frame_position(q, arm.frame_names[1::2], jacobian=True, rotation=True)[2], (q1,), (q2,)),
     ]:
         first = method(*args1)
         kept = first.copy()
@@ -162,7 +163,7 @@ def test_discrete_dynamics_protocol(arms):
 
 # --------------------------------------------------------------- trajectory passes
 from armstack.models import _rbd_kernels  # noqa: E402
-from armstack.models.discrete import ArmDynamics, ArmDynamicsRK4  # noqa: E402
+from armstack.models.arm_dynamics import ArmDynamics, ArmDynamicsBase, ArmDynamicsEuler, ArmDynamicsRK4  # noqa: E402
 
 SPEC_ARMS = ARM_NAMES + ["kinova", "talos_arm"]
 
@@ -190,10 +191,11 @@ def test_rigid_body_kernels_match_pinocchio(spec_arms, rng, name):
     """The compiled ABA, gravity torque and frame placement evaluate the same
     Pinocchio model as Pinocchio itself."""
     arm = spec_arms[name]
-    rb = _rbd_kernels.RigidBodyArrays.of(arm.model)
+    rb = arm.compiled.rigid_body
     assert rb is not None, f"{name}: its joints are all 1-dof revolute/prismatic"
     nj = arm.model.njoints
-    joint, offset, _ = arm.frame_anchor()
+    anchor = arm.compiled.anchor(arm.frame_id())
+    joint, offset = anchor.joint, anchor.offset
     ws = [np.zeros(s) for s in ((nj, 6), (nj, 6), (nj, 6, 6), (nj, 6), (nj, 6), nj, nj, (nj, 6), (8, 3, 3))]
     for _ in range(5):
         q, v, tau = random_state(arm, rng)
@@ -300,17 +302,20 @@ def test_arm_methods_for_costs_match_finite_differences(spec_arms, rng):
     g, dg = arm.gravity_and_derivative(q)
     np.testing.assert_allclose(g, arm.gravity(q), rtol=1e-12, atol=1e-12)
     assert_rel_close(dg, central_jacobian(arm.gravity, q), 1e-6, "panda dg/dq")
-    p, J = arm.frame_translation_and_jacobian(q, "panda_link5")
+    p, J = arm.frame_position(q, "panda_link5", jacobian=True)
     np.testing.assert_allclose(p, arm.frame_position(q, "panda_link5"), atol=1e-14)
     assert_rel_close(J, central_jacobian(lambda q_: arm.frame_position(q_, "panda_link5"), q), 1e-6, "panda J")
 
 
-def test_rk4_is_a_subclass_with_the_generic_trajectory_passes(spec_arms, rng):
+def test_rk4_is_a_sibling_with_the_generic_trajectory_passes(spec_arms, rng):
     arm = spec_arms["panda"]
     dyn = arm.discretize(0.01, "rk4")
-    assert type(dyn) is ArmDynamicsRK4 and isinstance(dyn, ArmDynamics) and dyn.integrator == "rk4"
+    assert type(dyn) is ArmDynamicsRK4 and isinstance(dyn, ArmDynamicsBase) and dyn.integrator == "rk4"
+    assert not isinstance(dyn, ArmDynamicsEuler)
     assert type(ArmDynamics(arm, 0.01, "rk4")) is ArmDynamicsRK4
-    assert type(ArmDynamics(arm, 0.01)) is ArmDynamics and "_step" not in vars(dyn)
+    assert type(ArmDynamics(arm, 0.01)) is ArmDynamicsEuler and "_step" not in vars(dyn)
+    with pytest.raises(models.UnknownNameError, match="rk5"):
+        ArmDynamics(arm, 0.01, "rk5")
     N = 5
     x0, us_ff, xs_ref, Ks = policy_inputs(arm, dyn, rng, N)
     traj = dyn.trajectory(N, (arm.ee_frame,), gravity=True)
@@ -324,4 +329,4 @@ def test_rk4_is_a_subclass_with_the_generic_trajectory_passes(spec_arms, rng):
     dyn.linearize(traj)
     fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
     np.testing.assert_allclose(traj.fxs, fxs, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(traj.J[0, 2], arm.frame_jacobian(traj.xs[2, : arm.nq])[:3], atol=1e-12)
+    np.testing.assert_allclose(traj.J[0, 2], arm.frame_position(traj.xs[2, : arm.nq], jacobian=True)[1], atol=1e-12)

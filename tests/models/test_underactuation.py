@@ -7,7 +7,7 @@ from finite_differences import central_jacobian
 
 from armstack import models
 from armstack.models import ActuationError, UnknownNameError
-from armstack.models.arm import bundled_path
+from armstack.models.loading import bundled_path
 
 UP = np.array([np.pi, 0.0])  # the acrobot upright (q = 0 hangs down)
 

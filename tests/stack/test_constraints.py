@@ -78,7 +78,7 @@ def test_precomputed_frames_give_the_same_rows(ur5, rng):
     assert not cs.needs_rotation
     xs = np.array([_state(ur5, rng) for _ in range(4)])
     Pf = np.array([[ur5.frame_position(x[:6], f) for f in cs.frames] for x in xs])
-    Jf = np.array([[ur5.frame_translation_and_jacobian(x[:6], f)[1] for f in cs.frames] for x in xs])
+    Jf = np.array([[ur5.frame_position(x[:6], f, jacobian=True)[1] for f in cs.frames] for x in xs])
     g, G = cs.linearize(xs)
     g2, G2 = cs.linearize(xs, Pf, Jf)
     assert np.allclose(g, g2, atol=1e-12) and np.allclose(G, G2, atol=1e-12)
@@ -103,7 +103,7 @@ def _reference_rows(cs, xs, frame_p=None, frame_J=None, jacobians=True):
     elif frame_p is not None and (frame_J is not None or not jacobians):
         Pf, Jf, Ro, JRo = np.asarray(frame_p), frame_J, 0.0, 0.0
     else:
-        kin = [[arm.frame_translation_and_jacobian(x[:nq], f) for f in cs.frames] for x in xs]
+        kin = [[arm.frame_position(x[:nq], f, jacobian=True) for f in cs.frames] for x in xs]
         Pf = np.array([[p for p, _ in row] for row in kin])
         Jf, Ro, JRo = np.array([[J for _, J in row] for row in kin]), 0.0, 0.0
     P = np.matmul(cs._A, Pf) + Ro
@@ -163,7 +163,7 @@ def test_compiled_rows_from_given_frames_and_at_a_sphere_centre(rng):
         arm = models.load_arm(robot)
         probe = _scene(arm, offset=False)
         xs = np.array([_state(arm, rng, spread=0.8) for _ in range(5)])
-        Pf, Jf = arm.frames_along(xs[:, : arm.nq], probe.frames)
+        Pf, Jf = arm.frames_along(xs[:, : arm.nq], probe.frames, jacobian=True)
         at = probe.frames.index(arm.ee_frame)
         centre = Pf[2, at]  # the end effector's origin at knot 2, bit for bit
         cs = ConstraintSet(arm, list(probe.descriptions)
@@ -281,7 +281,7 @@ def test_constraint_penalty_gradient_matches_finite_differences(ur5, rng):
     # reading the frames from knot quantities gives the same derivatives
     term = cost.terms[0]
     knots = Knots(xs[:N], us, {f: np.array([ur5.frame_position(x[:6], f) for x in xs[:N]]) for f in term.frames},
-                  {f: np.array([ur5.frame_translation_and_jacobian(x[:6], f)[1] for x in xs[:N]]) for f in term.frames})
+                  {f: np.array([ur5.frame_position(x[:6], f, jacobian=True)[1] for x in xs[:N]]) for f in term.frames})
     d2 = Derivatives.zeros(N, nx, nu)
     cost.add_derivatives_at(d2, knots)
     assert np.allclose(d2.lx, d.lx, atol=1e-10) and np.allclose(d2.lxx, d.lxx, atol=1e-10)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armstack import models
-from armstack.models.arm import bundled_path
+from armstack.models.loading import bundled_path
 from armstack.stack.lqr import Stabiliser, dlqr
 from armstack.systems.controllers import LQRController
 from armstack.systems.diagram import build_closed_loop, simulate

@@ -1,0 +1,533 @@
+"""The discretised arm: x+ = f(x, u) with x = [q, v] and its exact Jacobians.
+
+u [nu] are the actuator torques, and the joint torque is B u - D v (the arm's
+actuation matrix B [nv, nu] and URDF damping D, ``models.arm``); see
+``models.discrete`` for the two integrators and the trajectory interface.
+
+``ArmDynamicsEuler`` (semi-implicit Euler, the default) and ``ArmDynamicsRK4``
+(classic RK4) share ``ArmDynamicsBase``: the model, the joint torque and the
+continuous dynamics F(x, u) = [v, ABA(q, v, B u - D v)] with its Jacobians.
+The Euler arm has fast single-knot paths and fused trajectory passes (a
+compiled rollout, ``models._rbd_kernels.rollout_policy``, on the arm's
+``CompiledModel``; per-knot Pinocchio loops with compiled knot kernels,
+``models._kernels``); the RK4 arm uses the generic knot-by-knot passes of
+``DiscreteDynamicsBase``.  ``ArmDynamics(arm, dt, integrator)`` (and
+``Arm.discretize``) makes the one the integrator names.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+
+from armstack.models import _jit, _kernels, _rbd_kernels
+from armstack.models.checks import expect_finite, expect_option, expect_positive, expect_vector
+from armstack.models.discrete import INTEGRATORS, DiscreteDynamicsBase, Trajectory
+from armstack.models.errors import DampingWarning
+
+__all__ = ["ArmDynamics", "ArmDynamicsBase", "ArmDynamicsEuler", "ArmDynamicsRK4", "EulerScratch",
+           "check_damping_step", "damping_rate"]
+
+
+# Largest dt·lambda on the negative real axis for which each integrator is
+# stable: semi-implicit Euler v+ = (1 - dt lambda) v on a pure damping mode;
+# classic RK4's stability region reaches -2.785.
+_DAMPING_STABILITY = {"semi_implicit_euler": 2.0, "rk4": 2.785}
+
+
+def damping_rate(arm, q=None) -> tuple[float, np.ndarray]:
+    """(lambda [1/s], eigenvector [nv]): the fastest decay rate of the joint
+    damping, the largest eigenvalue of M(q)^-1 D (q default the reference posture)."""
+    M = arm.mass_matrix(arm.reference_q if q is None else q)
+    lam, vec = scipy.linalg.eigh(np.diag(arm.damping), M)
+    return float(lam[-1]), vec[:, -1]
+
+
+def check_damping_step(arm, dt: float, integrator: str) -> None:
+    """Warn (``DampingWarning``) when the arm's joint damping makes the
+    explicit step unstable: dt times the fastest damping rate (``damping_rate``,
+    at the reference posture) beyond the integrator's stability limit on the
+    negative real axis.  The warning names the joints of that mode."""
+    lam, vec = damping_rate(arm)
+    limit = _DAMPING_STABILITY[integrator]
+    if dt * lam < limit:
+        return
+    weight = np.abs(vec) * np.sqrt(arm.damping)
+    joints = [arm.joint_names[i] for i in np.argsort(-weight) if weight[i] >= 0.1 * weight.max()]
+    warnings.warn(
+        f"{arm.name}: dt = {dt!r} s is too coarse for its URDF joint damping: the damping of "
+        + ", ".join(f"{j!r} ({arm.damping[arm.joint_names.index(j)]:g} N·m·s/rad)" for j in joints)
+        + f" decays at {lam:.4g} 1/s, and {integrator} is unstable for dt·lambda >= {limit:g} "
+        f"(here {dt * lam:.3g}); use dt < {limit / lam:.3g} s, or load the arm with joint_damping=False "
+        "(on the plant too)", DampingWarning, stacklevel=4)
+
+
+class ArmDynamicsBase(DiscreteDynamicsBase):
+    """What the discretised arms share: x = [q, v], u [nu] the actuator
+    torques (joint torque B u - D v: actuation matrix and URDF damping), the
+    continuous model and its Jacobians.  A dt too coarse for the damping
+    (``check_damping_step``) warns with a ``DampingWarning``.
+
+    Holds its own Pinocchio ``Data`` (not shared with the ``Arm``), so one
+    instance per thread.
+
+    Args:
+        arm: a ``models.Arm``.
+        dt: time step (s), finite and > 0.
+        integrator: the subclass's own (``integrator``), or None.
+    """
+
+    integrator: str
+
+    def __init__(self, arm, dt: float, integrator: str | None = None):
+        expect_option(self.integrator if integrator is None else integrator, (self.integrator,), "integrator")
+        self.arm = arm
+        self.dt = expect_positive(dt, "dt")
+        self.model = arm.model
+        self.data = arm.model.createData()
+        n = arm.nv
+        self.nq, self.nv, self.nx, self.nu = arm.nq, n, arm.nq + n, arm.nu
+        self.u_lower = -arm.torque_limits
+        self.u_upper = arm.torque_limits
+        # tau = B u - D v (``_kernels.joint_torque``); "plain": tau = u.
+        self._act = np.array(arm.actuated_index, dtype=np.int64)
+        self._damping = np.array(arm.damping, dtype=float)
+        self._plain = arm.nu == n and not self._damping.any()
+        self._tau_buf = np.zeros(n)
+        if self._damping.any():
+            check_damping_step(arm, self.dt, self.integrator)
+        # Views into the Data fields computeABADerivatives writes; they stay
+        # valid for the life of self.data, and are copied before being kept.
+        self._da_dq, self._da_dv, self._da_du = self.data.ddq_dq, self.data.ddq_dv, self.data.Minv
+        self._x_shape, self._u_shape = (self.nx,), (self.nu,)
+        self._eye = np.eye(n)
+
+    def __repr__(self) -> str:
+        return f"ArmDynamics({self.arm.name!r}, dt={self.dt}, integrator={self.integrator!r})"
+
+    def _tau(self, x, u):
+        """The joint torque [nv] = B u - D v (u itself for a plain arm); a
+        scratch array that the next call overwrites."""
+        if self._plain:
+            return u
+        _kernels.joint_torque(self._act, self._damping, x[self.nq:], u, self._tau_buf)
+        return self._tau_buf
+
+    # ------------------------------------------------------ continuous model
+    def _F(self, x, u):
+        n = self.nq
+        return np.concatenate((x[n:], pin.aba(self.model, self.data, x[:n], x[n:], self._tau(x, u))))
+
+    def _F_derivatives(self, x, u):
+        """Continuous Jacobians Fx [nx, nx], Fu [nx, nu] and F(x, u)."""
+        n = self.nq
+        dq, dv, du = pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+        Fx = np.zeros((2 * n, 2 * n))
+        Fx[:n, n:] = self._eye
+        Fx[n:, :n] = dq
+        Fx[n:, n:] = dv - du * self._damping
+        Fu = np.zeros((2 * n, self.nu))
+        Fu[n:] = du[:, self._act]
+        F = np.concatenate((x[n:], self.data.ddq))
+        return F, Fx, Fu
+
+    def continuous_derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """(A [nx, nx], B [nx, nu]) of xdot = F(x, u) = [v, ABA(q, v, u)]."""
+        _, Fx, Fu = self._F_derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
+        return Fx, Fu
+
+
+
+@dataclass(frozen=True)
+class EulerScratch:
+    """What ``ArmDynamicsEuler``'s trajectory passes keep per trajectory
+    (``Trajectory.scratch``): per-knot views made once, which the loops pass
+    to Pinocchio, and the tracked frames' anchors.
+
+    Attributes:
+        q, v: [N+1] views xs[k, :nq], xs[k, nq:]; u: [N] views us[k].
+        taus: [N, nv] joint torques B u_k - D v_k, written by the rollouts
+            (``_kernels.policy_knot``); tau: [N] the joint torques Pinocchio
+            takes (the views u for a plain arm, else rows of taus).
+        anchors: per frame (R^T [3, 3] and t [3] views of its parent joint's
+            placement in the passes' Data, offset p_JF [3], support [nv]).
+        p_rows: per frame, [N+1] views of p[j, k].
+        first: the first frame's (R^T, t, offset, support, p [N+1, 3], J [N+1, 3, nv])
+            for the knot kernels (empty arrays without frames).
+        supports: [nf, nv] the frames' supports; dg: [nv, nv] zeros (no gravity tracked).
+        frame_joint: [nf] parent joint ids; frame_offset: [nf, 3] (the compiled rollout's).
+    """
+
+    q: list
+    v: list
+    u: list
+    taus: np.ndarray
+    tau: list
+    anchors: list
+    p_rows: list
+    first: tuple
+    supports: np.ndarray
+    dg: np.ndarray
+    frame_joint: np.ndarray
+    frame_offset: np.ndarray
+
+
+class ArmDynamicsEuler(ArmDynamicsBase):
+    """The arm discretised by semi-implicit Euler (Crocoddyl's
+    IntegratedActionModelEuler): v+ = v + dt a, q+ = q + dt v+, with its exact
+    Jacobians, fast single-knot paths and fused trajectory passes."""
+
+    integrator = "semi_implicit_euler"
+
+    def __init__(self, arm, dt: float, integrator: str | None = None):
+        super().__init__(arm, dt, integrator)
+        # Scratch of the fused trajectory passes: one Data for ABA (and its
+        # derivatives), one for the gravity torque.
+        self._tdata = arm.model.createData()
+        self._gdata = arm.model.createData()
+        # The model's parameters for the compiled rollout (None: a joint it
+        # does not handle, and rollouts call Pinocchio knot by knot).
+        self._rb = arm.compiled.rigid_body
+
+    def _fast(self, x, u) -> bool:
+        """True when x, u are float64 vectors of the right length (the common
+        case; anything else takes the checked path, which converts or raises)."""
+        return (
+            x.__class__ is np.ndarray
+            and u.__class__ is np.ndarray
+            and x.shape == self._x_shape
+            and u.shape == self._u_shape
+            and x.dtype == np.float64
+            and u.dtype == np.float64
+        )
+
+    def step(self, x, u) -> np.ndarray:
+        if not self._fast(x, u):
+            return super().step(x, u)
+        x_next, finite = self._step_checked(x, u)
+        if not finite:
+            expect_finite(x, "x")
+            expect_finite(u, "u")
+        return x_next
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        # _fast inlined: this is the hottest call of the single-knot API.
+        if not (
+            x.__class__ is np.ndarray
+            and u.__class__ is np.ndarray
+            and x.shape == self._x_shape
+            and u.shape == self._u_shape
+            and x.dtype == np.float64
+            and u.dtype == np.float64
+        ):
+            return super().derivatives(x, u)
+        n = self.nq
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+        fx, fu, finite = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                                self.dt, x, u)
+        if not finite:
+            expect_finite(x, "x")
+            expect_finite(u, "u")
+        return fx, fu
+
+    def _step_checked(self, x, u):
+        n = self.nq
+        return _kernels.sie_update(x, pin.aba(self.model, self.data, x[:n], x[n:], self._tau(x, u)), self.dt)
+
+    def _step(self, x, u):
+        return self._step_checked(x, u)[0]
+
+    def _derivatives(self, x, u):
+        n = self.nq
+        pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+        fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                           self.dt, x, u)
+        return fx, fu
+
+    def derivatives_along(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        fast = (
+            xs.__class__ is np.ndarray
+            and us.__class__ is np.ndarray
+            and xs.dtype == np.float64
+            and us.dtype == np.float64
+            and us.ndim == 2
+            and us.shape[1] == self.nu
+            and us.shape[0] > 0
+            and xs.ndim == 2
+            and xs.shape[1] == self.nx
+            and xs.shape[0] in (len(us), len(us) + 1)
+        )
+        if not fast:
+            return super().derivatives_along(xs, us)
+        fxs, fus, finite, _ = self._sie_along(xs[: len(us)], us)
+        if not finite:
+            expect_finite(xs[: len(us)], "xs")
+            expect_finite(us, "us")
+        return fxs, fus
+
+    def _sie_along(self, xs, us):
+        """(fxs, fus, finite, a [N, nv]): the Jacobians along the knots and the
+        accelerations ``computeABADerivatives`` leaves in ``data.ddq``."""
+        n, N = self.nq, len(us)
+        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
+        cabd, model, data = pin.computeABADerivatives, self.model, self.data
+        dq, dv, du = self._da_dq, self._da_dv, self._da_du
+        taus = us if self._plain else self._taus(xs, us)
+        for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], taus)):
+            cabd(model, data, q, v, u)
+            A[k] = dq
+            B[k] = dv
+            C[k] = du
+            a[k] = data.ddq
+        return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+
+    def _taus(self, xs, us):
+        """[N, nv] joint torques B u_k - D v_k (N·m) at the knots k < N = len(us)."""
+        N = len(us)
+        taus = -self._damping * xs[:N, self.nq:]
+        taus[:, self._act] += us
+        return taus
+
+    def _derivatives_along(self, xs, us):
+        fxs, fus, _, _ = self._sie_along(xs, us)
+        return fxs, fus
+
+    # ------------------------------------------------ fused trajectory passes
+    def trajectory(self, N: int, frames=(), gravity: bool = False) -> Trajectory:
+        traj = super().trajectory(N, frames, gravity)
+        traj.scratch = self._scratch(traj)
+        return traj
+
+    def _scratch(self, traj: Trajectory) -> EulerScratch:
+        N, n, nv = traj.N, self.nq, self.nv
+        # Each frame is placed from its parent joint's placement oMi (which
+        # ABA writes in the WORLD convention, and the ABA derivatives too) and
+        # its fixed offset; its Jacobian from the joint Jacobians data.J and
+        # its position.  R^T is kept: a C-ordered view of Pinocchio's rotation.
+        anchors = []
+        for f in traj.frames:
+            a = self.arm.compiled.anchor(self.arm.frame_id(f))
+            X = self._tdata.oMi[a.joint]
+            anchors.append((X.rotation.T, X.translation, a.offset, a.support, a.joint))
+        u = [traj.us[k] for k in range(N)]
+        taus = np.zeros((N, nv))
+        if anchors:  # the first frame goes through the knot kernels themselves
+            first = anchors[0][:4] + (traj.p[0], traj.J[0])
+        else:
+            first = (np.eye(3), np.zeros(3), np.zeros(3), np.zeros(nv, dtype=bool), np.zeros((0, 3)),
+                     np.zeros((0, 3, nv)))
+        return EulerScratch(
+            q=[traj.xs[k, :n] for k in range(N + 1)],
+            v=[traj.xs[k, n:] for k in range(N + 1)],
+            u=u,
+            taus=taus,
+            tau=u if self._plain else [taus[k] for k in range(N)],
+            anchors=[a[:4] for a in anchors],
+            p_rows=[[traj.p[j, k] for k in range(N + 1)] for j in range(len(traj.frames))],
+            first=first,
+            supports=np.array([a[3] for a in anchors], dtype=bool).reshape(len(anchors), nv),
+            dg=np.zeros((nv, nv)),
+            frame_joint=np.array([a[4] for a in anchors], dtype=np.int64),
+            frame_offset=np.array([a[2] for a in anchors], dtype=float).reshape(len(anchors), 3),
+        )
+
+    def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """See ``DiscreteDynamicsBase.rollout_policy``: one compiled loop over
+        the knots (``models._rbd_kernels.rollout_policy``): per knot the control
+        law, ABA, the gravity torque and the tracked frames' positions, from
+        the Pinocchio model's parameters; or, for a model with joints that
+        kernel does not handle, the same loop calling Pinocchio per knot."""
+        if self._rb is None:
+            return self._rollout_policy_pinocchio(x0, us_ff, xs_ref, Ks, lower, upper, out)
+        out.linearized = False
+        out.xs[0] = x0
+        n = _rbd_kernels.rollout_policy(
+            *self._rb, out.scratch.frame_joint, out.scratch.frame_offset, out.xs[0], us_ff, xs_ref, Ks,
+            np.array(lower, dtype=float), np.array(upper, dtype=float), self.dt,
+            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping)
+        out.finite = n == out.N
+        if not out.finite:
+            out.mark_unfinished(n - 1)
+        return out.finite
+
+    def _rollout_policy_pinocchio(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """``rollout_policy`` calling Pinocchio per knot: ABA in the WORLD
+        convention (which also places the joints: the tracked frames'
+        positions) and the gravity torque, then a knot kernel."""
+        N, model, data, gdata = out.N, self.model, self._tdata, self._gdata
+        xs, us, g = out.xs, out.us, out.g
+        out.linearized = False
+        xs[0] = x0
+        R0, t0, o0, _, p0, _ = out.scratch.first
+        lower = np.array(lower, dtype=float)
+        upper = np.array(upper, dtype=float)
+        knot, point = _kernels.policy_knot, _kernels.frame_point
+        ddq, gq, dt = data.ddq, gdata.g, self.dt
+        aba, world, grav = pin.aba, pin.Convention.WORLD, pin.computeGeneralizedGravity
+        qs, vs, uvs, gravity = out.scratch.q, out.scratch.v, out.scratch.tau, out.gravity
+        act, damping, taus = self._act, self._damping, out.scratch.taus
+        extra = [(a, out.scratch.p_rows[j]) for j, a in enumerate(out.scratch.anchors) if j > 0]
+        ok = knot(-1, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt, act, damping, taus)
+        k = -1
+        for k in range(N):
+            if not ok:
+                out.mark_unfinished(k - 1)
+                break
+            aba(model, data, qs[k], vs[k], uvs[k], world)
+            if gravity:
+                grav(model, gdata, qs[k])
+            for (R, t, o, _), rows in extra:
+                point(R, t, o, rows[k])
+            ok = knot(k, ddq, gq, R0, t0, o0, xs, us, p0, g, xs_ref, us_ff, Ks, lower, upper, dt, act, damping,
+                      taus)
+        if not ok and k == N - 1:
+            out.mark_unfinished(k)
+        if ok and out.frames:
+            pin.forwardKinematics(model, data, qs[N])
+            for (R, t, o, _), rows in zip(out.scratch.anchors, out.scratch.p_rows):
+                point(R, t, o, rows[N])
+        out.finite = bool(ok)
+        return out.finite
+
+    def linearize(self, traj: Trajectory) -> None:
+        """See ``DiscreteDynamicsBase.linearize``: one loop, per knot the ABA
+        derivatives (which also give the joint Jacobians) and the gravity
+        derivatives; the frame positions and gravity torques of the rollout
+        are reused."""
+        N, model, data, gdata = traj.N, self.model, self._tdata, self._gdata
+        cabd, ggd = pin.computeABADerivatives, pin.computeGeneralizedGravityDerivatives
+        dq, dv, Minv, JT = data.ddq_dq, data.ddq_dv, data.Minv, data.J.T
+        if JT.ndim == 1:  # nv = 1: Pinocchio hands the [6, 1] Jacobian over as a [6] vector (a view still)
+            JT = JT.reshape(1, 6)
+        _, _, _, s0, p0, J0 = traj.scratch.first
+        knot, jacs = _kernels.derivative_knot, _kernels.frame_jacobians_knot
+        qs, vs, uvs, gravity = traj.scratch.q, traj.scratch.v, traj.scratch.tau, traj.gravity
+        act, damping = self._act, self._damping
+        if not self._plain:  # the joint torques of the current xs, us (however they were written)
+            traj.scratch.taus[...] = self._taus(traj.xs, traj.us)
+        dg, dgs, dt = traj.scratch.dg, traj.dg, self.dt
+        extra = len(traj.scratch.anchors) > 1  # the frames after the first: one compiled call a knot
+        P, supports, Jall = traj.p, traj.scratch.supports, traj.J
+        if not (gravity or traj.frames):
+            plain, fxs, fus = _kernels.sie_knot, traj.fxs, traj.fus
+            for k in range(N):
+                cabd(model, data, qs[k], vs[k], uvs[k])
+                plain(k, dq, dv, Minv, act, damping, fxs, fus, dt)
+        for k in range(N if (gravity or traj.frames) else 0):
+            cabd(model, data, qs[k], vs[k], uvs[k])
+            if gravity:
+                dg = ggd(model, gdata, qs[k])
+            if extra:
+                jacs(JT, k, P, supports, 1, Jall)
+            knot(k, dq, dv, Minv, act, damping, dg, JT, p0, s0, traj.fxs, traj.fus, J0, dgs, dt)
+        if traj.frames:
+            pin.computeJointJacobians(model, data, qs[N])
+            jacs(JT, N, P, supports, 0, Jall)
+        traj.linearized = True
+
+    def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As ``DiscreteDynamicsBase.linearize_along``, in one ABA-derivative
+        pass: the next states use the accelerations ``computeABADerivatives``
+        leaves in ``data.ddq`` (equal to ``pin.aba``'s to rounding, ~1e-12
+        relative), so no separate ``step`` is taken."""
+        us = self._check_us(us)
+        N = len(us)
+        xs = np.asarray(xs, dtype=float)
+        bad_shape = N == 0 or xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1)
+        if bad_shape:
+            return super().linearize_along(xs, us)  # the checked path, which names the bad shape
+        xs = expect_finite(xs[:N], "xs")
+        n = self.nq
+        if N == 1:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
+            x, u = xs[0], us[0]
+            pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
+            fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,
+                                               self.dt, x, u)
+            return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
+        fxs, fus, _, a = self._sie_along(xs, us)
+        v_next = xs[:, n:] + self.dt * a  # semi-implicit Euler, as sie_update
+        return fxs, fus, np.concatenate((xs[:, :n] + self.dt * v_next, v_next), axis=1)
+
+
+class ArmDynamicsRK4(ArmDynamicsBase):
+    """The arm discretised by classic RK4 (zero-order hold on u), with the
+    exact Jacobians of the RK4 map; same interface as ``ArmDynamicsEuler``.
+    Its trajectory passes are the generic knot-by-knot ones."""
+
+    integrator = "rk4"
+
+    def _step(self, x, u):
+        h = self.dt
+        k1 = self._F(x, u)
+        k2 = self._F(x + 0.5 * h * k1, u)
+        k3 = self._F(x + 0.5 * h * k2, u)
+        k4 = self._F(x + h * k3, u)
+        return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def _derivatives(self, x, u):
+        h, I = self.dt, np.eye(self.nx)
+        k1, A1, B1 = self._F_derivatives(x, u)
+        dk1x, dk1u = A1, B1
+        k2, A2, B2 = self._F_derivatives(x + 0.5 * h * k1, u)
+        dk2x, dk2u = A2 @ (I + 0.5 * h * dk1x), A2 @ (0.5 * h * dk1u) + B2
+        k3, A3, B3 = self._F_derivatives(x + 0.5 * h * k2, u)
+        dk3x, dk3u = A3 @ (I + 0.5 * h * dk2x), A3 @ (0.5 * h * dk2u) + B3
+        _, A4, B4 = self._F_derivatives(x + h * k3, u)
+        dk4x, dk4u = A4 @ (I + h * dk3x), A4 @ (h * dk3u) + B4
+        fx = I + (h / 6.0) * (dk1x + 2 * dk2x + 2 * dk3x + dk4x)
+        fu = (h / 6.0) * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
+        return fx, fu
+
+
+def ArmDynamics(arm, dt: float, integrator: str = "semi_implicit_euler") -> ArmDynamicsBase:
+    """The arm discretised with time step dt (s) by ``integrator``:
+    "semi_implicit_euler" (``ArmDynamicsEuler``) or "rk4" (``ArmDynamicsRK4``).
+
+    Raises:
+        UnknownNameError: another integrator, listing the valid ones.
+    """
+    kind = {"semi_implicit_euler": ArmDynamicsEuler, "rk4": ArmDynamicsRK4}
+    return kind[expect_option(integrator, INTEGRATORS, "integrator")](arm, dt)
+
+
+def _warm_kernels() -> None:
+    """Call every kernel of ``models._kernels`` with the argument types the
+    code above passes (views of a Pinocchio Data included)."""
+    model = pin.buildSampleModelManipulator()
+    data, gdata = model.createData(), model.createData()
+    n, N = model.nv, 2
+    q, v, u = pin.neutral(model), np.zeros(n), np.zeros(n)
+    x = np.zeros(2 * n)
+    pin.aba(model, data, q, v, u, pin.Convention.WORLD)
+    pin.computeGeneralizedGravity(model, gdata, q)
+    pin.computeABADerivatives(model, data, q, v, u)
+    dg = pin.computeGeneralizedGravityDerivatives(model, gdata, q)
+    act, damping = np.arange(n, dtype=np.int64), np.zeros(n)
+    _kernels.joint_torque(act, damping, v, u, np.zeros(n))
+    _kernels.sie_update(x, pin.aba(model, data, q, v, u), 0.01)
+    _kernels.sie_jacobians(data.ddq_dq, data.ddq_dv, data.Minv, act, damping, 0.01, x, u)
+    A = np.zeros((N, n, n))
+    _kernels.sie_jacobians_along(A, A, A, act, damping, 0.01, np.zeros((N, 2 * n)), np.zeros((N, n)))
+    X = data.oMi[model.njoints - 1]
+    xs, us, Ks = np.zeros((N + 1, 2 * n)), np.zeros((N, n)), np.zeros((N, n, 2 * n))
+    p, J, gs, dgs = np.zeros((1, N + 1, 3)), np.zeros((1, N + 1, 3, n)), np.zeros((N, n)), np.zeros((N, n, n))
+    support, lo = np.ones(n, dtype=bool), np.full(n, -np.inf)
+    for R, pk in ((X.rotation.T, p[0]), (np.eye(3), np.zeros((0, 3)))):
+        _kernels.policy_knot(0, data.ddq, gdata.g, R, X.translation, np.zeros(3), xs, us, pk, gs, xs, us, Ks, lo,
+                             -lo, 0.01, act, damping, np.zeros((N, n)))
+        _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
+    _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
+    _kernels.frame_jacobians_knot(data.J.T, 0, p, support[None], 0, J)
+    _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, np.zeros((N, 2 * n, 2 * n)),
+                      np.zeros((N, 2 * n, n)), 0.01)
+    for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):
+        _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, dgk, data.J.T, p[0], support,
+                                 np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), Jk, dgs, 0.01)
+
+
+_jit.register_warmer(_warm_kernels)
+_jit.register_warmer(_rbd_kernels._warm)
