@@ -50,7 +50,7 @@ _NO_PLAN = object()  # a tuple of frames ``frames_along`` has not planned yet
 class Arm:
     """A loaded arm: its Pinocchio model, limits and metadata.
 
-    Use ``load_arm`` to make one.
+    Use ``load_arm`` (``models.loading``) to make one.
 
     Attributes:
         name: the robot name it was loaded by, or the URDF file's stem.
@@ -70,6 +70,7 @@ class Arm:
         ee_frame: end-effector frame name.
         reference_q: [nq] a reference posture (SRDF or curated).
         torque_limit_source: "urdf" or where the override came from.
+        compiled: the model as the compiled kernels read it (``CompiledModel``).
     """
 
     def __init__(

@@ -163,7 +163,8 @@ def test_discrete_dynamics_protocol(arms):
 
 # --------------------------------------------------------------- trajectory passes
 from armstack.models import _rbd_kernels  # noqa: E402
-from armstack.models.arm_dynamics import ArmDynamics, ArmDynamicsBase, ArmDynamicsEuler, ArmDynamicsRK4  # noqa: E402
+from armstack.models.arm_dynamics import (ArmDynamics, ArmDynamicsBase, ArmDynamicsEuler, ArmDynamicsRK4,  # noqa: E402
+                                         EulerScratch)
 
 SPEC_ARMS = ARM_NAMES + ["kinova", "talos_arm"]
 
@@ -330,3 +331,11 @@ def test_rk4_is_a_sibling_with_the_generic_trajectory_passes(spec_arms, rng):
     fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
     np.testing.assert_allclose(traj.fxs, fxs, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(traj.J[0, 2], arm.frame_position(traj.xs[2, : arm.nq], jacobian=True)[1], atol=1e-12)
+
+
+def test_euler_trajectories_own_their_scratch(spec_arms):
+    arm = spec_arms["ur5"]
+    traj = arm.discretize(0.01).trajectory(4, (arm.ee_frame,), gravity=True)
+    assert isinstance(traj.scratch, EulerScratch) and len(traj.scratch.q) == 5
+    assert arm.discretize(0.01, "rk4").trajectory(4).scratch is None
+    assert traj.scratch.frame_joint.tolist() == [arm.compiled.anchor(arm.frame_id()).joint]

@@ -409,3 +409,24 @@ def test_invalid_inertia_of_a_fixed_link_is_not_checked(tmp_path):
     path = _write(tmp_path, _link("b2", inertia=bad), _joint("f", "base", "b2", jtype="fixed"),
                   _link("l1"), _joint("j1", "b2", "l1"))
     assert models.load_arm(path).nq == 1
+
+
+def test_bundled_arms_are_records_with_their_files():
+    for name, bundled in models.BUNDLED.items():
+        assert isinstance(bundled, models.BundledArm) and bundled.path.is_file(), name
+        arm = models.load_arm(name)
+        assert arm.ee_frame == bundled.ee_frame and tuple(arm.torque_limits) == bundled.torque_limits, name
+        assert arm.torque_limit_source == f"armstack bundled ({name})"
+
+
+def test_with_scaled_link_builds_a_new_arm_and_leaves_the_loaded_one(arms, tmp_path):
+    arm = arms["ur5"]
+    name, ref, M = arm.name, arm.reference_q.copy(), arm.mass_matrix(arm.reference_q)
+    heavy = models.with_scaled_link(arm, "wrist_1_link", 1.5, cache_dir=tmp_path)
+    assert heavy is not arm and heavy.model is not arm.model
+    assert heavy.name == "ur5 (wrist_1_link x1.5)" and arm.name == name
+    np.testing.assert_array_equal(heavy.reference_q, ref)
+    np.testing.assert_array_equal(arm.mass_matrix(arm.reference_q), M)
+    assert not np.allclose(heavy.mass_matrix(ref), M)
+    assert heavy.ee_frame == arm.ee_frame and heavy.locked_joints == arm.locked_joints
+    np.testing.assert_array_equal(heavy.torque_limits, arm.torque_limits)
