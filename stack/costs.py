@@ -137,8 +137,8 @@ def _diagonals(A):
 class CostTerm:
     """A residual cost ``weight · ½ · Σ a_j r_j²`` (subclasses define r).
 
-    Subclasses implement ``_residuals(knots)`` [n, nr] and
-    ``_add(d, knots, w, r)``, which adds the derivatives of ½ Σ w_j r_j²
+    Subclasses implement ``knot_residuals(knots)`` [n, nr] and
+    ``add_knot_derivatives(d, knots, w, r)``, which adds the derivatives of ½ Σ w_j r_j²
     (w = scale · weight · a) into ``d``; ``frames`` and ``gravity`` name the
     knot quantities they read.
     """
@@ -151,19 +151,19 @@ class CostTerm:
 
     def residuals(self, xs, us=None):
         """[n, nr] residuals at knots xs [n, nx] (us [n, nu] for control terms)."""
-        return self._residuals(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False))
+        return self.knot_residuals(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False))
 
     def values(self, xs, us) -> np.ndarray:
         """[n] cost values."""
-        return self._values(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False), 1.0)
+        return self.knot_values(Knots.from_arm([self], _knots_x(xs, us), us, derivatives=False), 1.0)
 
     def add_derivatives(self, d: Derivatives, xs, us) -> None:
         """Add this term's derivatives at xs [n, nx], us [n, nu] into ``d``."""
         knots = Knots.from_arm([self], _knots_x(xs, us), us, derivatives=True)
-        self._add(d, knots, self.weight * self.a, self._residuals(knots))
+        self.add_knot_derivatives(d, knots, self.weight * self.a, self.knot_residuals(knots))
 
-    def _values(self, knots: Knots, scale: float) -> np.ndarray:
-        r = self._residuals(knots)
+    def knot_values(self, knots: Knots, scale: float) -> np.ndarray:
+        r = self.knot_residuals(knots)
         return 0.5 * ((r * r) @ (scale * self.weight * self.a))
 
 
@@ -182,10 +182,10 @@ class StateCost(CostTerm):
     def residuals(self, xs, us=None):
         return xs - self.reference
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         return knots.xs - self.reference
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         d.lx += w * r
         _diagonals(d.lxx)[:] += w
 
@@ -202,10 +202,10 @@ class ControlCost(CostTerm):
     def residuals(self, xs, us):
         return us - self.reference
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         return knots.us - self.reference
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         d.lu += w * r
         _diagonals(d.luu)[:] += w
 
@@ -224,10 +224,10 @@ class ControlGravityCost(CostTerm):
         self.name, self.weight, self.arm = name, float(weight), arm
         self.a = _activation(activation_weights, arm.nu, name)
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         return knots.us - knots.g
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         nq = self.arm.nq
         wr = w * r
         dg = knots.dg
@@ -254,10 +254,10 @@ class FrameTranslationCost(CostTerm):
         expect_finite(self.target, f"{name}: target")
         self.a = _activation(activation_weights, 3, name)
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         return knots.p[self.frame] - self.target
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         nq = self.arm.nq
         J = knots.J[self.frame]
         d.lx[:, :nq] += np.matmul((w * r)[:, None, :], J)[:, 0]
@@ -305,13 +305,13 @@ class CostSum:
         """[n] scaled cost per knot, from the knot quantities in ``knots``."""
         total = np.zeros(len(knots.xs))
         for t in self.terms:
-            total += t._values(knots, self.scale)
+            total += t.knot_values(knots, self.scale)
         return total
 
     def add_derivatives_at(self, d: Derivatives, knots: Knots) -> None:
         """Add the scaled derivatives at ``knots`` (linearised) into ``d``."""
         for t in self.terms:
-            t._add(d, knots, self.scale * t.weight * t.a, t._residuals(knots))
+            t.add_knot_derivatives(d, knots, self.scale * t.weight * t.a, t.knot_residuals(knots))
 
     def packed(self, nx: int, nu: int, frames: tuple) -> PackedCost | None:
         """The sum as arrays for the compiled evaluation (``stack._ilqr_kernels``),
@@ -378,18 +378,18 @@ class TrackingCost(CostTerm):
             raise ShapeError(f"{name}: refs: expected (n, {nz}), got {self.refs.shape}")
         self.a = np.ones(nz)
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         z = knots.xs if self.on == "state" else knots.us
         if len(z) != len(self.refs):
             raise ShapeError(f"{self.name}: refs: expected ({len(z)}, {self.refs.shape[1]}) for {len(z)} knots, "
                              f"got {self.refs.shape}")
         return z - self.refs
 
-    def _values(self, knots, scale):
-        r = self._residuals(knots)
+    def knot_values(self, knots, scale):
+        r = self.knot_residuals(knots)
         return 0.5 * scale * self.weight * ((r @ self.W) * r).sum(axis=1)
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         Ws = w[0] * self.W  # w = scale · weight · a, a all ones
         if self.on == "state":
             d.lx += r @ Ws.T
@@ -442,11 +442,11 @@ class ConstraintPenalty(CostTerm):
             return None, None
         return p, np.stack([knots.J[f] for f in self.frames], axis=1)
 
-    def _residuals(self, knots):
+    def knot_residuals(self, knots):
         p, _ = self._frame_data(knots, False)
         return np.maximum(self.constraints.evaluate(knots.xs, p), 0.0)
 
-    def _add(self, d, knots, w, r):
+    def add_knot_derivatives(self, d, knots, w, r):
         if not self.constraints.m:
             return
         p, J = self._frame_data(knots, True)
