@@ -335,7 +335,9 @@ class Arm:
 
     # ------------------------------------------------------------- discretising
     def discretize(self, dt: float, integrator: str = "semi_implicit_euler"):
-        """x+ = f(x, u) with x = [q, v], u = tau; see ``models.discrete``."""
+        """x+ = f(x, u) with x = [q, v], u [nu] the actuator torques, by
+        ``integrator`` ("semi_implicit_euler" or "rk4"): an ``ArmDynamicsEuler``
+        or ``ArmDynamicsRK4`` (``models.arm_dynamics``)."""
         return ArmDynamics(self, dt, integrator)
 
     def with_torque_limits(self, torque_limits, source: str = "override") -> "Arm":
