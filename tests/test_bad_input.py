@@ -559,7 +559,7 @@ def test_mpc_rejected_update_takes_the_fallback():
     1e30); the step reports that and returns clipped LQR within the bounds,
     not the previous step's solution."""
     x_g, u_g = UR5.equilibrium(UR5.reference_q)
-    mpc = MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=u_g)
+    mpc = MPC(DYN, N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g, u_goal=u_g, backend="osqp")
     assert mpc.control(x_g + 0.01)[1].status == "solved"
     x = x_g.copy()
     x[3] = -1e31

@@ -289,7 +289,7 @@ def test_dense_equals_stack_mpc_osqp_backend(ur5, rng):
     x_lo = np.r_[arm.position_lower, -arm.velocity_limits]
     x_hi = np.r_[arm.position_upper, arm.velocity_limits]
     mpc = MPC(p["dyn"], N=N, Q=p["Q"], R=p["R"], P=p["P"], x_goal=p["x_g"], u_goal=p["u_g"],
-              x_lower=x_lo, x_upper=x_hi, osqp_settings=dict(eps_abs=1e-9, eps_rel=1e-9))
+              x_lower=x_lo, x_upper=x_hi, backend="osqp", osqp_settings=dict(eps_abs=1e-9, eps_rel=1e-9))
     qp = DenseQP(N=N, Q=p["Q"], R=p["R"], P=p["P"], A=p["A"], B=p["B"], u_lower=p["u_lo"], u_upper=p["u_hi"],
                  x_lower=x_lo - p["x_g"], x_upper=x_hi - p["x_g"])
     for dx0 in states(p, rng, 20):

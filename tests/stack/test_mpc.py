@@ -103,7 +103,7 @@ def test_infeasible_problem_falls_back_to_clipped_lqr(ur5_mpc):
     assert "infeasible" in info.status
     np.testing.assert_allclose(u, np.clip(u_g - mpc._K_goal @ (x - x_g), -arm.torque_limits, arm.torque_limits))
     # Iteration limit: also flagged, never an out-of-bound torque.
-    tight = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, osqp_settings={"max_iter": 1, "polishing": False})
+    tight = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, backend="osqp", osqp_settings={"max_iter": 1, "polishing": False})
     u, info = tight.control(x_g + np.r_[2.0 * np.ones(6), np.zeros(6)])
     assert info.fallback and np.all(np.abs(u) <= arm.torque_limits)
 
@@ -140,7 +140,7 @@ def test_state_beyond_osqp_infinity_takes_the_fallback(ur5_mpc, mode):
     update (l > u), keeping the previous problem.  The step must not report
     that stale problem's solution as solved."""
     arm, dyn, x_g, u_g, Q, R = ur5_mpc
-    mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+    mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode, backend="osqp")
     ref = {} if mode == "lti" else {"xs_ref": np.tile(x_g, (11, 1)), "us_ref": np.tile(u_g, (10, 1))}
     x_near = x_g + np.r_[0.01 * np.ones(6), np.zeros(6)]
     u_before, info = mpc.control(x_near, **ref)
@@ -171,7 +171,7 @@ def test_an_update_osqp_refuses_is_never_reported_solved(ur5_mpc, mode):
     windows = [(), ()] if mode == "lti" else [(np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))),
                                               (np.tile(x, (11, 1)), np.tile(u_g, (10, 1)))]  # the window moves
     for refuse, said in ((lambda *data: 1, "exit flag 1"), (_raise_value_error, "ValueError")):
-        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+        mpc = MPC(dyn, N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode, backend="osqp")
         mpc.control(x, *windows[0])
         ws = mpc._workspace
         ws.osqp = _Refusing(ws.osqp, refuse)
@@ -260,7 +260,7 @@ def test_a_qp_osqp_would_refuse_at_setup_is_an_error():
 
     dyn = LinearDynamics([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], 0.1, [-1.0], [1.0])
     with pytest.raises(SolverError, match=r"OSQP refused the QP at the goal x_goal = \[1e\+31, 0.0\]: .*state limit"):
-        MPC(dyn, N=5, Q=np.eye(2), R=np.eye(1), x_goal=[1e31, 0.0], x_lower=[-1.0, -np.inf], x_upper=[1.0, np.inf],
+        MPC(dyn, backend="osqp", N=5, Q=np.eye(2), R=np.eye(1), x_goal=[1e31, 0.0], x_lower=[-1.0, -np.inf], x_upper=[1.0, np.inf],
             soft_limits=False)
 
 
@@ -275,7 +275,7 @@ def test_constraint_matrix_layout_and_in_place_ltv_update(ur5_mpc, rng, limits):
     if limits is not None:
         kw = dict(x_lower=np.r_[arm.reference_q - 1.0, -np.inf * np.ones(6)],
                   x_upper=np.r_[arm.reference_q + 1.0, np.inf * np.ones(6)], soft_limits=limits == "soft")
-    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", **kw)
+    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", **kw, backend="osqp")
     ws = mpc.make_workspace()
     nnz = ws.constraint_matrix().nnz
     xs = x_g + 0.1 * rng.standard_normal((N + 1, nx))
@@ -385,7 +385,8 @@ def test_a_workspace_handed_another_runs_memory_is_set_up_from_it(ur5_mpc):
     and dual solution: the run goes on as in its own workspace (to OSQP's
     tolerance), never from the other run's solver state."""
     arm, dyn, x_g, u_g, Q, R = ur5_mpc
-    mpc = MPC(dyn, N=10, Q=1e3 * Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous")
+    mpc = MPC(dyn, N=10, Q=1e3 * Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", linearize_about="previous",
+              backend="osqp")
     xs_ref, us_ref = np.tile(x_g, (11, 1)), np.tile(u_g, (10, 1))
     x0 = x_g + np.r_[0.4 * np.ones(6), np.zeros(6)]
     us, _, memory = _closed_loop(mpc, dyn, x0, 40, xs_ref, us_ref)
@@ -457,7 +458,7 @@ def test_ltv_matrix_and_defects_of_a_moved_window_are_those_of_the_window(ur5_mp
     f(xbar_k, ubar_k) - xbar_{k+1} (the model's step, to rounding)."""
     arm, dyn, x_g, u_g, Q, R = ur5_mpc
     N = 5
-    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+    mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", backend="osqp")
     xs = x_g + 0.1 * rng.standard_normal((N + 4, 12))
     us = u_g + rng.standard_normal((N + 3, 6))
     ws = mpc.make_workspace()
@@ -486,7 +487,7 @@ def test_sending_only_the_initial_state_rows_changes_nothing(ur5_mpc, mode):
     x0 = x_g + np.r_[0.3 * np.ones(6), np.zeros(6)]
 
     def run(forget, explicit=True):
-        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode)
+        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode=mode, backend="osqp")
         x, out = x0.copy(), []
         for _ in range(30):
             if forget:
@@ -512,7 +513,7 @@ def test_ltv_window_that_did_not_move_is_not_sent_again(ur5_mpc):
     x0 = x_g + np.r_[0.3 * np.ones(6), np.zeros(6)]
 
     def run(resend):
-        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv")
+        mpc = MPC(dyn, N=N, Q=Q, R=R, x_goal=x_g, u_goal=u_g, mode="ltv", backend="osqp")
         x, out, infos = x0.copy(), [], []
         for _ in range(30):
             if resend:
@@ -544,7 +545,7 @@ def test_constraint_rows_are_a_list_of_named_blocks(ur5_mpc, limits, names):
     if limits:
         kw = dict(x_lower=np.r_[arm.reference_q - 1, -np.inf * np.ones(6)], x_upper=np.r_[arm.reference_q + 1,
                   np.inf * np.ones(6)], soft_limits=limits == "soft")
-    mpc = MPC(dyn, N=4, Q=Q, R=R, x_goal=x_g, u_goal=u_g, **kw)
+    mpc = MPC(dyn, N=4, Q=Q, R=R, x_goal=x_g, u_goal=u_g, **kw, backend="osqp")
     assert [b.name for b in mpc.row_blocks] == names
     starts = np.cumsum([0] + [b.size for b in mpc.row_blocks])
     assert [b.start for b in mpc.row_blocks] == list(starts[:-1]) and starts[-1] == mpc.n_con

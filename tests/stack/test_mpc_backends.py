@@ -194,7 +194,7 @@ def test_infeasible_problem_falls_back_identically(ur5):
 
 @pytest.mark.parametrize("mode", ["lti", "ltv"])
 def test_iteration_limit_falls_back_identically(ur5, mode):
-    osqp_mpc = MPC(**_problem(ur5, mode=mode, osqp_settings={"max_iter": 1, "polishing": False}))
+    osqp_mpc = MPC(**_problem(ur5, mode=mode, backend="osqp", osqp_settings={"max_iter": 1, "polishing": False}))
     dense_mpc = MPC(**_problem(ur5, mode=mode, backend="dense", dense_settings={"max_iter": 1}))
     x_g = osqp_mpc.x_goal
     x = x_g + np.r_[2.0 * np.ones(6), np.zeros(6)]  # many torque bounds active: many active-set changes
@@ -207,7 +207,7 @@ def test_iteration_limit_falls_back_identically(ur5, mode):
     # The next step of a problem solved within the limit recovers in both.
     near = x_g + np.r_[1e-3 * np.ones(6), np.zeros(6)]
     dense_ok = MPC(**_problem(ur5, mode=mode, backend="dense"))
-    osqp_ok = MPC(**_problem(ur5, mode=mode))
+    osqp_ok = MPC(**_problem(ur5, mode=mode, backend="osqp"))
     np.testing.assert_allclose(dense_ok.control(near)[0], osqp_ok.control(near)[0], atol=TOL)
 
 

@@ -64,8 +64,8 @@ BLOCKS = {
     "pid": ("pendulum", _pid),
     "lqr": ("pendulum", _lqr),
     "tracking": ("pendulum", _tracker),
-    "lti_mpc": ("ur5", _mpc),
-    "ltv_mpc_previous": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous")),
+    "lti_mpc": ("ur5", lambda arm: _mpc(arm, backend="osqp")),
+    "ltv_mpc_previous": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous", backend="osqp")),
     # The same MPC blocks on the condensed dense backend (its DAQP working set in the memory).
     "lti_mpc_dense": ("ur5", lambda arm: _mpc(arm, backend="dense")),
     "ltv_mpc_previous_dense": ("ur5", lambda arm: _mpc(arm, mode="ltv", linearize_about="previous",
