@@ -240,6 +240,11 @@ class RecedingHorizon(Protocol):
     nx: int
     nu: int
     N: int
+    dyn: Any
+    x_goal: np.ndarray
+    u_goal: np.ndarray
+    u_lower: np.ndarray
+    u_upper: np.ndarray
     memory_size: int
 
     def initial_memory(self) -> Any:

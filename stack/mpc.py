@@ -163,7 +163,7 @@ class MPC:
             1..N, linearised each step (module docstring).
 
     Attributes:
-        problem: the ``stack.horizon.HorizonProblem`` (its fields are also attributes of the MPC).
+        horizon: the ``stack.horizon.HorizonProblem`` (its fields are also attributes of the MPC).
         qp: the ``stack.qp.QPBackend``.  nz, n_con, memory_size: sizes of the memory's z, y and packed vector.
 
     Raises:
@@ -200,7 +200,7 @@ class MPC:
 
     def _adopt(self, pb: HorizonProblem) -> None:
         """The problem's fields as attributes (read by callers and the steps)."""
-        self.problem = pb
+        self.horizon = pb
         self.dyn = pb.dynamics
         self.nx, self.nu, self.N = pb.nx, pb.nu, pb.N
         self.mode, self.linearize_about = pb.mode, pb.linearize_about

@@ -90,11 +90,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models.errors import ParameterError, ShapeError
-from armstack.models.checks import expect_bounds, expect_positive, expect_positive_int, expect_vector
+from armstack.models.checks import expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
+from armstack.stack.horizon import horizon_problem
 from armstack.stack.ilqr import make_workspace, solve
-from armstack.models.checks import check_weight
 from armstack.stack.lqr import dlqr
 from armstack.stack.problem import Problem
 
@@ -153,7 +153,7 @@ class NMPCMemory:
 
 
 class NonlinearMPC:
-    """Receding-horizon box-iLQR with the protocol of ``stack.mpc.MPC``.
+    """Receding-horizon box-iLQR (the ``stack.horizon.RecedingHorizon`` protocol, as ``stack.mpc.MPC``).
 
     Args:
         dynamics: the arm's discrete dynamics (``arm.discretize(dt)``); its
@@ -198,19 +198,20 @@ class NonlinearMPC:
         if self.penalty_growth < 1.0 or self.penalty_max < 1.0:
             raise ParameterError(f"penalty_growth, penalty_max: expected numbers >= 1, got {penalty_growth!r}, "
                                  f"{penalty_max!r}")
-        self.Q = check_weight(Q, nx, "Q", definite=False)
-        self.R = check_weight(R, nu, "R", definite=True)
-        self.u_lower, self.u_upper = expect_bounds(dynamics.u_lower, dynamics.u_upper, nu, ("u_lower", "u_upper"))
-        self.x_goal = np.zeros(nx) if x_goal is None else expect_vector(x_goal, nx, "x_goal")
-        self.u_goal = np.zeros(nu) if u_goal is None else expect_vector(u_goal, nu, "u_goal")
-        A, B = dynamics.derivatives(self.x_goal, self.u_goal)
-        self._K_goal, S = dlqr(A, B, self.Q, self.R)
-        self.P = check_weight(S if P is None else P, nx, "P", definite=False)
+        horizon = horizon_problem(dynamics, N=self.N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, mode="nonlinear",
+                                  constraints=constraints)
+        #: The ``stack.horizon.HorizonProblem`` (checked once; the weights, goal and bounds below are its).
+        self.horizon = horizon
+        self.Q, self.R, self.P = horizon.Q, horizon.R, horizon.P
+        self.u_lower, self.u_upper = horizon.u_lower, horizon.u_upper
+        self.x_goal, self.u_goal = horizon.x_goal, horizon.u_goal
+        # The goal's LQR gain (the fallback); P is its cost-to-go unless given.
+        self._K_goal = horizon.K_goal if horizon.K_goal is not None else dlqr(horizon.A0, horizon.B0, self.Q,
+                                                                                self.R)[0]
         arm = getattr(dynamics, "arm", None)
-        if constraints is None:
-            constraints = ConstraintSet(arm, ()) if arm is not None else None
-        elif not isinstance(constraints, ConstraintSet):
-            constraints = ConstraintSet(arm, constraints)
+        constraints = horizon.constraints
+        if constraints is None and arm is not None:
+            constraints = ConstraintSet(arm, ())
         self.constraints = constraints
         self.n_groups = len(constraints.descriptions) if constraints is not None else 0
         self._hard_group = np.array([bool(c.hard) for c in constraints.descriptions], dtype=bool) \

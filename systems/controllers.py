@@ -298,7 +298,8 @@ class TrackingController(SampledController):
 
 
 class MPCController(SampledController):
-    """Torque-limited MPC block around ``stack.mpc.MPC``.
+    """Torque-limited receding-horizon block around any ``stack.horizon.RecedingHorizon``
+    (``stack.mpc.MPC``, ``stack.nmpc.NonlinearMPC``).
 
     .. pydrake_system::
 
@@ -350,16 +351,20 @@ class MPCController(SampledController):
     likewise the previous sample's u_0.  The output depends on time and on
     the knots only (not on the inputs), so it adds no direct feedthrough.
 
-    The run's ``stack.mpc.MPCMemory`` (previous primal and dual solution,
-    linearisation, OSQP rho, whether the last step was solved) is the block's
-    memory in the Context's discrete state, next to the knots; the solver
-    workspace (OSQP or dense, ``mpc.backend``) is a per-Context
-    ``ContextScratch``, set up on a Context's first sample and again whenever
-    the state it finds is not the one it left (a cloned, reset or edited
-    Context).  The ``MPC`` object is only read.
+    The run's memory (``mpc.pack_memory``/``unpack_memory``: for an ``MPC``
+    its ``MPCMemory`` -- previous primal and dual solution, linearisation,
+    OSQP rho, whether the last step was solved) is the block's memory in the
+    Context's discrete state, next to the knots; the solver workspace
+    (``mpc.make_workspace()``: OSQP or dense for an ``MPC``, none for a
+    ``NonlinearMPC``) is a per-Context ``ContextScratch``, set up on a
+    Context's first sample and again whenever the state it finds is not the
+    one it left (a cloned, reset or edited Context).  The controller object
+    is only read.
 
     Args:
-        mpc: the algorithm.
+        mpc: the algorithm: a ``stack.horizon.RecedingHorizon`` (``initial_memory``,
+            ``update``, ``pack_memory``/``unpack_memory``, ``make_workspace``,
+            ``predicted_state``; its step info a ``stack.horizon.StepInfo``).
         period: sample period (s); default the model's dt.
         reference: optional (xs, us) trajectory to track.
     """

@@ -13,3 +13,26 @@ def arms():
     """Every registered arm, loaded once per session."""
     from armstack import models
     return {name: models.load_arm(name) for name in models.registered_names()}
+
+
+@pytest.fixture(scope="session")
+def ur5_regulation():
+    """The UR5 regulation problem the MPC tests share: dynamics at dt = 0.01 s, the
+    goal equilibrium at the reference posture, Q = diag(100 I, I), R = 0.01 I (torque
+    bounds: the arm's), and a start x0 0.3 rad off the goal on every joint, at rest.
+
+    Returns a dict: arm, dyn, x_g, u_g, Q, R, x0, and spec (the keyword arguments
+    N=10, Q, R, x_goal, u_goal of ``MPC`` / ``NonlinearMPC``).  Read-only: copy before changing.
+    """
+    from armstack import models
+    arm = models.load_arm("ur5")
+    dyn = arm.discretize(0.01)
+    x_g, u_g = arm.equilibrium(arm.reference_q)
+    Q = np.diag(np.r_[100 * np.ones(arm.nq), np.ones(arm.nv)])
+    R = 0.01 * np.eye(arm.nu)
+    for a in (x_g, u_g, Q, R):
+        a.setflags(write=False)
+    x0 = x_g + np.r_[0.3 * np.ones(arm.nq), np.zeros(arm.nv)]
+    x0.setflags(write=False)
+    return dict(arm=arm, dyn=dyn, x_g=x_g, u_g=u_g, Q=Q, R=R, x0=x0,
+                spec=dict(N=10, Q=Q, R=R, x_goal=x_g, u_goal=u_g))
