@@ -1,4 +1,4 @@
-"""Benchmark the condensed dense MPC QP (``stack.condensed``, DAQP) against raw solver calls.
+"""Benchmark the condensed dense MPC QP (``stack.qp``, DAQP) against raw solver calls.
 
 For each arm (default UR5 and Panda) and horizon (default 10, 20, 40) the
 torque-limited MPC problem Q = diag(100 I, I), R = 0.01 I (``--q-position``,
@@ -32,7 +32,7 @@ the MPC's, the same for either backend.
 ``--crossover`` instead sweeps longer horizons, with and without soft joint
 limits (every position and a +-1 rad/s velocity bound at every knot), timing
 the dense step against the OSQP step, the measurement behind the "auto" rule
-of ``stack.condensed``.
+of ``stack.qp``.
 
 Prints one JSON object.  Timings are wall-clock on this machine: run it on an
 otherwise idle machine (and OPENBLAS_NUM_THREADS=1 when other jobs share it).
@@ -53,7 +53,7 @@ import osqp
 import scipy.sparse as sp
 
 from armstack import models
-from armstack.stack.condensed import DenseQP, condense
+from armstack.stack.qp import OSQP_DEFAULTS, DenseQP, condense
 from armstack.stack.lqr import dlqr
 
 try:
@@ -61,8 +61,7 @@ try:
 except ImportError:  # older layout
     from armstack.systems import cli
 
-OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True,
-                     max_iter=20000)  # stack.mpc's defaults
+OSQP_SETTINGS = OSQP_DEFAULTS.settings()  # the MPC's sparse backend's settings
 
 
 def _stats(seconds) -> dict:
@@ -304,7 +303,7 @@ def raw_osqp(pb: Problem, mode: str, data: list) -> dict:
 
 # ------------------------------------------------------------------ runs
 @contextlib.contextmanager
-def _c_stdout_to_stderr():
+def c_stdout_to_stderr():
     """Send what C code prints to stdout to stderr meanwhile: OSQP 1.x prints "Polishing
     not needed ..." with verbose=False, which would break the JSON on stdout."""
     sys.stdout.flush()
@@ -360,7 +359,7 @@ def main(argv=None) -> dict:
             parser.error(str(exc))
     horizons = args.horizons or ([10, 20, 40, 80, 120] if args.crossover else [10, 20, 40])
     results = []
-    with _c_stdout_to_stderr():
+    with c_stdout_to_stderr():
         _runs(args, arms, horizons, results)
     report = {"benchmark": "dense_mpc_crossover" if args.crossover else "dense_mpc", "steps": args.steps,
               "seed": args.seed, "q_position": args.q_position, "r_weight": args.r_weight, "results": results}

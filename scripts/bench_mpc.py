@@ -133,13 +133,13 @@ def closed_loop(arm, mode: str, window: str, N: int, steps: int, seed: int, back
     else:
         xs_ref, us_ref = smooth_reference(arm, dyn, steps + N)
         x = xs_ref[0] + np.r_[0.05 * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
-    ws = mpc._workspace
+    ws = mpc.workspace
     pending = []
     if record and mpc.backend == "dense":
         solve = ws.qp.solve
 
         def recording_solve():
-            pending.append(ws.qp._pending)
+            pending.append(ws.qp.pending)
             return solve()
 
         ws.qp.solve = recording_solve
@@ -171,10 +171,10 @@ def _step_data(mpc, x, window):
     """The step's QP in the deviations of its linearisation (for the raw replays)."""
     m = mpc.memory
     N, nx, nu = mpc.N, mpc.nx, mpc.nu
-    xs_ref, us_ref = window if window else (mpc._xbar0, mpc._ubar0)
-    lin = mpc._workspace.lin if mpc.mode == "ltv" else None
+    xs_ref, us_ref = window if window else (mpc.horizon.xbar0, mpc.horizon.ubar0)
+    lin = mpc.workspace.lin if mpc.mode == "ltv" else None
     if lin is None:
-        As, Bs, cs = np.broadcast_to(mpc._A0, (N, nx, nx)), np.broadcast_to(mpc._B0, (N, nx, nu)), np.zeros((N, nx))
+        As, Bs, cs = np.broadcast_to(mpc.horizon.A0, (N, nx, nx)), np.broadcast_to(mpc.horizon.B0, (N, nx, nu)), np.zeros((N, nx))
     else:
         As, Bs, cs = np.array(lin.As), np.array(lin.Bs), lin.c
     return dict(x0=x - m.xbar[0], rx=xs_ref - m.xbar, ru=us_ref - m.ubar, u_lower=mpc.u_lower - m.ubar,
@@ -188,8 +188,8 @@ def raw_ldp(mpc, pending) -> dict:
     qp = mpc.make_workspace().qp
     model = daqp.Model()
     f0 = pending[0]["f"]
-    model.setup(np.eye(qp.n_vars), f0, qp._M, pending[0].get("bupper", np.zeros(0)),
-                pending[0].get("blower", np.zeros(0)), qp._sense.copy())
+    model.setup(np.eye(qp.n_vars), f0, qp.row_matrix, pending[0].get("bupper", np.zeros(0)),
+                pending[0].get("blower", np.zeros(0)), qp.sense.copy())
     model.settings = {"iter_limit": qp.max_iter, "primal_tol": qp.primal_tol}
     t = []
     for data in pending:
@@ -409,7 +409,7 @@ def main(argv=None) -> dict:
             parser.error(str(exc))
     load_before = os.getloadavg()
     grid = []
-    with _raw._c_stdout_to_stderr():  # OSQP 1.x prints to C stdout even with verbose=False
+    with _raw.c_stdout_to_stderr():  # OSQP 1.x prints to C stdout even with verbose=False
         for arm in arms:
             for N in horizons:
                 for window in WINDOWS:
@@ -425,7 +425,7 @@ def main(argv=None) -> dict:
     if not args.no_constraints:
         N_c = horizons[0] if args.quick else args.constraint_horizon
         t0 = time.perf_counter()
-        with _raw._c_stdout_to_stderr():
+        with _raw.c_stdout_to_stderr():
             constraints = bench_constraints(arms[0], N_c, args.steps, args.seed, args.backends, args.repeats,
                                             args.velocity_fraction)
         print(f"{arms[0].name} N={N_c} constraints: "

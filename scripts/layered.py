@@ -10,9 +10,11 @@ The task is an end-effector reach (default UR5, --ee-offset from the start).
 The same plan is also run with the MPC driving the plant directly, for
 comparison.  Writes the layered run's replay to --html, a plot to --plot and
 metrics (end-effector error, tracking error, torque use, torque ripple,
-compute time per step of each layer, OSQP iterations per MPC step) to --json.
+compute time per step of each layer, the QP solver's iterations per MPC step) to --json.
 
-Both MPCs run OSQP at a fixed step size rho (``TRACKER_OSQP``).  With OSQP's
+The MPCs' QP backend is --mpc-backend (default "auto": the dense QP at this
+size).  On OSQP (--mpc-backend osqp) both MPCs run at a fixed step size rho
+(``TRACKER_OSQP``) and the report compares their OSQP iterations.  With OSQP's
 adaptive rho, carried from step to step (``--adaptive-rho``), the layered
 MPC needs more iterations than the MPC alone (median 175 vs 100 on the
 default reach): the measured state at each sample lies farther from the
@@ -74,7 +76,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--adaptive-rho", action="store_true",
                         help="OSQP's adaptive rho, carried from step to step (the MPC's default), "
                              "instead of TRACKER_OSQP's fixed rho")
-    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="the MPCs' QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     args = parser.parse_args(argv)
     arm = load_arm_or_exit(parser, args.robot)
@@ -102,6 +104,7 @@ def main(argv=None) -> dict:
         p_WC, p_WT = camera_pose(arm)  # the end-effector goal the plan reaches for, sized to the view
         add_goal_marker(meshcat, target, radius=0.03 * float(np.linalg.norm(p_WC - p_WT)))
     outer = mpc_block()
+    backend = outer.mpc.backend  # the one --mpc-backend picked
     inner = PIDController(PID(arm.nv, 0.001, kp=kp, kd=kd, u_max=arm.torque_limits), feedforward=True, name="joint_pd")
     loop = build_closed_loop(arm, inner, outer=outer, meshcat=meshcat, log_period=LOG_PERIOD)
     layers["iLQR -> MPC 100 Hz -> PD 1 kHz"] = (simulate(loop, x0=problem.x0, duration=duration,
@@ -124,24 +127,27 @@ def main(argv=None) -> dict:
                        "steps": len(times)}
                 for name, times in ((name, tr.compute_time[b.get_name()]) for name, b in blocks.items())},
         }
+        # (OSQP: ADMM iterations; dense: DAQP's working-set changes)
         iterations = tr.diagnostics[blocks["mpc"].get_name()][:, 1]
-        results[label]["osqp_iterations_per_mpc_step"] = {"median": float(np.median(iterations)),
-                                                           "mean": float(np.mean(iterations)),
-                                                           "max": float(np.max(iterations))}
-    layered, alone = (results[label]["osqp_iterations_per_mpc_step"]["median"] for label in layers)
+        results[label][f"{backend}_iterations_per_mpc_step"] = {"median": float(np.median(iterations)),
+                                                                 "mean": float(np.mean(iterations)),
+                                                                 "max": float(np.max(iterations))}
+    layered, alone = (results[label][f"{backend}_iterations_per_mpc_step"]["median"] for label in layers)
     summary = {"task": "layered", "robot": arm.name, "ee_target_m": target,
                "plan": {"converged": plan.converged, "iterations": plan.iterations, "cost": plan.cost,
                         "wall_time_s": plan.wall_time_s},
-               "runs": results, "outputs": outputs, "mpc_backend": args.mpc_backend,
-               "mpc_osqp": {"settings": "adaptive rho" if args.adaptive_rho else TRACKER_OSQP,
-                            "iterations_median_layered": layered, "iterations_median_mpc_alone": alone,
-                            "layered_over_alone": layered / alone}}
+               "runs": results, "outputs": outputs, "mpc_backend": backend}
+    if backend == "osqp":  # the OSQP report: its fixed rho against its adaptive one
+        summary["mpc_osqp"] = {"settings": "adaptive rho" if args.adaptive_rho else TRACKER_OSQP,
+                               "iterations_median_layered": layered, "iterations_median_mpc_alone": alone,
+                               "layered_over_alone": layered / alone}
     title = f"{arm.name}: layered stack (iLQR -> MPC -> PD) vs MPC alone: tracking error against the iLQR plan"
     lines = [f"{label:38s} ee error {1e3 * r['ee_error_m']:.2f} mm, tracking RMS {r['tracking_rms_rad']:.4f} rad, "
              f"max |u|/limit {r['max_u_over_limit']:.2f}, ripple {r['torque_ripple_over_limit']:.1e}"
              for label, r in results.items()]
-    lines.append(f"OSQP iterations per MPC step (median): layered {layered:.0f}, MPC alone {alone:.0f} "
-                 f"({layered / alone:.2f}x)")
+    if backend == "osqp":
+        lines.append(f"OSQP iterations per MPC step (median): layered {layered:.0f}, MPC alone {alone:.0f} "
+                     f"({layered / alone:.2f}x)")
     reached = all(r["ee_error_m"] < 5e-3 and r["max_u_over_limit"] <= 1.0 + 1e-9 for r in results.values())
     criterion = "both runs: end effector within 5 mm of the target, |u| <= limit throughout"
     return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(

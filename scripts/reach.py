@@ -60,7 +60,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
                         help="with --planner none: pd, joint-space PD + gravity; mpc, MPC vs clipped LQR")
     parser.add_argument("--horizon", type=cli.int_range(1), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
-    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="mpc: QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")

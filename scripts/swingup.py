@@ -87,7 +87,7 @@ def main(argv=None) -> dict:
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
     parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
                         help="mpc tracker horizon (steps)")
-    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="osqp",
+    parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="mpc tracker QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)

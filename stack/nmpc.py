@@ -2,84 +2,43 @@
 nonlinear dynamics, with state constraints as penalties.
 
 At every solve, with the measured state x and a reference window
-(xs_ref [N+1, nx], us_ref [N, nu]), a few iterations of ``stack.ilqr.solve``
-(box-DDP) are run on
+(xs_ref [N+1, nx], us_ref [N, nu]; default the goal), a few iterations of
+``stack.ilqr.solve`` (box-DDP) are run on the ``stack.horizon.HorizonProblem``
 
     minimise  sum_{k<N} ½|x_k - xs_ref_k|²_Q + ½|u_k - us_ref_k|²_R + ½|x_N - xs_ref_N|²_P
               + sum_{k<=N} ½ sum_j w_j max(0, g_j(x_k))²
     s.t.      x_0 = x,  x_{k+1} = f(x_k, u_k)  (the model's discrete dynamics, nonlinear),
               u_lower <= u_k <= u_upper        (hard: the box QP of the backward pass)
 
-with g(x) <= 0 the rows of a ``stack.constraints.ConstraintSet`` (velocity
-bounds, half-spaces, sphere clearances) and the squared-hinge penalty
-``stack.costs.ConstraintPenalty``.  The weights are the MPC's (``Q``, ``R``,
-``P`` default the LQR cost-to-go at the goal, as ``stack.mpc.MPC``); the ½
-changes no minimiser.
+with g(x) <= 0 the rows of a ``stack.constraints.ConstraintSet`` and the
+squared-hinge penalty ``stack.costs.ConstraintPenalty`` (w: each row's
+``weight`` times its description's multiplier).  Units: x in rad, rad/s; u in N·m.
 
-Warm start and budget: each solve runs at most ``iterations`` iLQR
-iterations (default 1: one Gauss-Newton/DDP step per sample, the
-real-time-iteration idea), from the box phase at once
-(``unconstrained_first=False``), and each starts from a plan rolled out from
-the measured state, itself a valid plan (the solve returns it when its line
-search accepts no step, and never a plan of higher cost):
+Each solve runs at most ``iterations`` iLQR iterations from a plan rolled
+out from the measured state: a run's first solve (and the first after a
+fallback) from the cheaper of us_ref and, for an arm, holding the measured
+posture; every later one from the previous plan's policy shifted by one
+knot, its new last control the cheapest of the last one repeated, the
+goal's LQR policy and (arm) holding or braking at the posture reached.  The
+Levenberg-Marquardt regularisation is carried from solve to solve in the
+memory.  With ``penalty_growth`` > 1 the multiplier of a hard description
+grows by that factor after a solve whose plan violates it by more than
+``violation_tol``, up to ``penalty_max``; by default (1) the weights are fixed.
 
-- the first solve of a run (and the first after a fallback) starts from the
-  cheaper of us_ref and, for an arm, holding the measured posture (u_k = the
-  gravity torque of q, ``Arm.actuated_part(Arm.gravity(q))``, clipped).  A
-  reference far from the measured state makes us_ref's rollout fall under
-  gravity: from 0.5 rad off the goal of a UR5 its plan breaks velocity bounds
-  of 0.95 rad/s by up to 4 rad/s, which one iteration cannot repair;
-- every later one from the previous plan's policy shifted by one knot,
-  u_k = clip(us_k - K_k (x_k - xs_k)) (so a start off the plan does not drift
-  open loop).  The new last knot's control is the cheapest (by its control
-  and terminal cost) of the last one repeated, the goal's LQR policy
-  u = u_ref - K_g (x - x_ref) (whose cost-to-go the default P is) and, for an
-  arm, holding the posture q it reaches and braking to rest at q under the
-  plan's last gain.  A repeated last control keeps accelerating the arm:
-  where the line search accepted no step, every sample added a knot of it
-  and the plan's velocities grew without bound.  Holding or braking alone
-  let a plan that waits, then reaches its end at the velocity bound, come
-  back after every shift: one iteration's step undid what the shift added,
-  and the arm stood still 0.01-0.05 rad from the goal.
+With ``substeps`` = n > 1 the block runs n times per model step and solves on
+every n-th sample; in between it applies the plan's feedback,
+u = us_0 - K_0 (x - x_ref(τ)), x_ref(τ) the plan's first interval
+interpolated at the time τ since the solve.  When iLQR returns no finite plan,
+u = clip(us_ref_0 - K_g (x - xs_ref_0)), K_g the LQR gain at the goal, and
+``info.fallback`` is True.
 
-The Levenberg-Marquardt regularisation of the solve is carried from one
-solve to the next (in the memory): iLQR's own schedule (times 10 after a
-failed or short step, a tenth after a full one, within [reg_min, reg_max]),
-started at reg_init in a run.  With one iteration per solve a reset at every
-sample made that schedule void: the squared hinge's Gauss-Newton Hessian is
-zero at the knots inside their bounds, so the undamped step drives them far
-past (on the UR5 task above, to 24 rad/s against 0.95), and every sample's
-line search then failed or took a step of 1/256 or less.
-
-Penalty weights: each row's weight is its description's ``weight`` (default
-1e6 per m² or (rad/s)², ``stack.constraints.DEFAULT_WEIGHT``) times a
-multiplier per description kept in the run's memory.  By default the weights
-are fixed (``penalty_growth=1``): on the UR5 avoidance task of
-``scripts/avoid.py`` they keep the plan within about 1 mm of the clearance
-margin, and growing them made the one-iteration solves ill-conditioned (tiny
-line-search steps, plans that drifted).  With ``penalty_growth`` > 1 the
-multiplier of a hard description starts at 1 and is multiplied by
-``penalty_growth`` after a solve whose plan violates that description by more
-than ``violation_tol`` at some knot, up to ``penalty_max`` (100); it never
-decreases within a run (a penalty method's outer loop, one step per sample).
-Soft descriptions keep multiplier 1.  Penalties make hard constraints nearly,
-not exactly, hard: ``NMPCInfo.worst_violation`` reports the plan's largest g.
-
-Between solves: with ``substeps`` = n > 1 the block runs n times per model
-step (period dt / n) and solves on every n-th sample; in between it applies
-the plan's feedback, u = us_0 - K_0 (x - x_ref(τ)), with x_ref(τ) the plan's
-first interval interpolated linearly at the time τ since the solve (K_0 the
-iLQR gain, public convention u = u_ref - K (x - x_ref)).
-
-Fallback: when iLQR returns no finite plan, u = clip(us_ref_0 - K_g (x -
-xs_ref_0)), K_g the LQR gain at the goal, and ``info.fallback`` is True.
-
-Memory (what a run carries, packed in a Drake block's Context by
-``stack.mpc.MPC``'s protocol: ``initial_memory``, ``pack_memory``,
-``unpack_memory``, ``update(memory, x, xs_ref, us_ref) -> (u, info, memory)``):
-whether a plan exists, the samples since its solve, the regularisation of
-the next solve, the penalty multipliers and the plan (us [N, nu],
-xs [N+1, nx], Ks [N, nu, nx]).
+The memory (``NMPCMemory``; the ``stack.horizon.RecedingHorizon`` protocol:
+``initial_memory``, ``pack_memory``, ``unpack_memory``,
+``update(memory, x, xs_ref, us_ref) -> (u, info, memory)``) holds whether a
+plan exists, the samples since its solve, the regularisation of the next
+solve, the penalty multipliers and the plan (us [N, nu], xs [N+1, nx],
+Ks [N, nu, nx]).  Why each of these choices, and what they were measured
+against: docs/mpc.md ("Nonlinear MPC").
 """
 
 from __future__ import annotations

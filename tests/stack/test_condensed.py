@@ -8,7 +8,6 @@ import osqp
 import pytest
 import scipy.sparse as sp
 
-from armstack import models
 from armstack.models.errors import LimitError, ShapeError
 from armstack.stack.condensed import DenseQP, auto_backend, bound_activity, condense
 from armstack.stack.lqr import dlqr, finite_horizon
@@ -22,15 +21,13 @@ OSQP_TIGHT = dict(verbose=False, eps_abs=1e-9, eps_rel=1e-9, polishing=True, pol
 
 # ------------------------------------------------------------------ problems
 @pytest.fixture(scope="module")
-def ur5():
-    """The UR5 LTI problem: Q = diag(100 I, I), R = 0.01 I, P from the DARE,
-    torque bounds about the gravity torque at the reference posture."""
-    arm = models.load_arm("ur5")
-    dyn = arm.discretize(0.01)
-    x_g, u_g = arm.equilibrium(arm.reference_q)
+def ur5(ur5_regulation):
+    """The UR5 LTI problem (the shared regulation problem, tests/conftest.py):
+    Q = diag(100 I, I), R = 0.01 I, P from the DARE, torque bounds about the
+    gravity torque at the reference posture."""
+    s = ur5_regulation
+    arm, dyn, x_g, u_g, Q, R = s["arm"], s["dyn"], s["x_g"], s["u_g"], s["Q"], s["R"]
     A, B = dyn.derivatives(x_g, u_g)
-    Q = np.diag(np.r_[100 * np.ones(arm.nq), np.ones(arm.nv)])
-    R = 0.01 * np.eye(arm.nu)
     _, P = dlqr(A, B, Q, R)
     return dict(arm=arm, dyn=dyn, x_g=x_g, u_g=u_g, A=A, B=B, Q=Q, R=R, P=P,
                 u_lo=dyn.u_lower - u_g, u_hi=dyn.u_upper - u_g)
@@ -216,26 +213,15 @@ def _compare_lti(p, rng, n, x_lo=None, x_hi=None, soft=True):
 
 
 @pytest.mark.slow
-def test_lti_u0_equals_osqp_on_200_states(ur5, rng):
-    worst, active, free = _compare_lti(ur5, rng, 200)
-    assert active >= 50 and free >= 50, f"{active} states with active bounds, {free} without"
-
-
-@pytest.mark.slow
-def test_lti_soft_joint_limits_equal_osqp(ur5, rng):
-    """Joint position and velocity limits about the goal, tight enough to bind."""
+@pytest.mark.parametrize("soft, x_lo, x_hi, n", [
+    pytest.param(True, (-0.3, -0.8), (0.4, 0.8), 30, marks=pytest.mark.slow, id="soft"),
+    pytest.param(False, (-1.5, -3.0), (1.5, 3.0), 40, id="hard")])
+def test_lti_joint_limits_equal_osqp(ur5, rng, soft, x_lo, x_hi, n):
+    """Joint position and velocity limits about the goal, tight enough to bind (soft and hard)."""
     nq = ur5["arm"].nq
-    x_lo = np.r_[-0.3 * np.ones(nq), -0.8 * np.ones(nq)]
-    x_hi = np.r_[0.4 * np.ones(nq), 0.8 * np.ones(nq)]
-    worst, active, free = _compare_lti(ur5, rng, 30, x_lo, x_hi, soft=True)
-    assert active >= 10
-
-
-def test_lti_hard_joint_limits_equal_osqp(ur5, rng):
-    nq = ur5["arm"].nq
-    x_lo = np.r_[-1.5 * np.ones(nq), -3.0 * np.ones(nq)]
-    x_hi = np.r_[1.5 * np.ones(nq), 3.0 * np.ones(nq)]
-    worst, active, free = _compare_lti(ur5, rng, 40, x_lo, x_hi, soft=False)
+    x_lo = np.r_[x_lo[0] * np.ones(nq), x_lo[1] * np.ones(nq)]
+    x_hi = np.r_[x_hi[0] * np.ones(nq), x_hi[1] * np.ones(nq)]
+    worst, active, free = _compare_lti(ur5, rng, n, x_lo, x_hi, soft=soft)
     assert active >= 10
 
 
@@ -268,9 +254,9 @@ def _compare_ltv(p, rng, n, pos_limit=None):
     return tally.worst, tally.active, tally.free
 
 
-@pytest.mark.slow
-def test_ltv_u0_equals_osqp_on_200_states(ur5, rng):
-    worst, active, free = _compare_ltv(ur5, rng, 200)
+@pytest.mark.parametrize("mode", ["lti", pytest.param("ltv", marks=pytest.mark.slow)])
+def test_u0_equals_osqp_on_200_states(ur5, rng, mode):
+    worst, active, free = (_compare_lti if mode == "lti" else _compare_ltv)(ur5, rng, 200)
     assert active >= 50 and free >= 50, f"{active} states with active bounds, {free} without"
 
 

@@ -11,12 +11,10 @@ from armstack.stack.mpc import MPC
 
 
 @pytest.fixture(scope="module")
-def ur5_mpc():
-    arm = models.load_arm("ur5")
-    dyn = arm.discretize(0.01)
-    x_g, u_g = arm.equilibrium(arm.reference_q)
-    Q, R = np.diag(np.r_[100 * np.ones(6), np.ones(6)]), 0.01 * np.eye(6)
-    return arm, dyn, x_g, u_g, Q, R
+def ur5_mpc(ur5_regulation):
+    """The shared UR5 regulation problem (tests/conftest.py) as (arm, dyn, x_g, u_g, Q, R)."""
+    s = ur5_regulation
+    return s["arm"], s["dyn"], s["x_g"], s["u_g"], s["Q"], s["R"]
 
 
 def test_inactive_bounds_give_finite_horizon_lqr(ur5_mpc, rng):
