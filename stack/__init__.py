@@ -10,6 +10,7 @@ Conventions, shared by every public API:
 """
 
 from armstack.stack.drive import DriveToGoal, wrap_angle
+from armstack.stack.horizon import HorizonProblem, RecedingHorizon, horizon_problem
 from armstack.stack.ilqr import ILQRResult, solve
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
 from armstack.stack.mpc import MPC, MPCInfo
@@ -20,15 +21,18 @@ __all__ = [
     "MPC",
     "PID",
     "DriveToGoal",
+    "HorizonProblem",
     "ILQRResult",
     "MPCInfo",
     "PIDState",
+    "RecedingHorizon",
     "Problem",
     "Stabiliser",
     "TrackingPolicy",
     "dlqr",
     "finite_horizon",
     "gains_for_bandwidth",
+    "horizon_problem",
     "load_problem",
     "lqr",
     "reach_problem",

@@ -94,7 +94,7 @@ class MPCInfo:
             and in LTV the matrix's re-equilibration and refactorisation.
             Dense: the condensing time (forming the step's QP: the Riccati
             factor when the Jacobians changed, free response, linear term, bounds).
-        backend: "osqp" or "dense", the backend that ran.
+        backend: the name of the backend that ran ("osqp", "dense", or a registered one).
         active_torque_rows: torque rows of the plan (all N steps) at a bound
             (within 1e-6 (1 + |bound|), ``stack.qp.bound_activity``), 0 unless solved.
         active_state_rows: state-limit rows of the plan (knots 1..N) at or

@@ -13,8 +13,8 @@ ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.drake
 
 TOL = 1e-6  # rad (and the other metrics, relative to max(1, |value|))
-# Timings, solver iterations and the backend's name differ by design.
-NOT_COMPARED = ("time", "_ms", "iterations", "backend", "layered_over_alone", "outputs")
+# Timings, solver iterations, the backend's name and layered.py's OSQP report (OSQP only) differ by design.
+NOT_COMPARED = ("time", "_ms", "iterations", "backend", "layered_over_alone", "outputs", "mpc_osqp")
 
 
 def run_script(name, *args, timeout=600):
