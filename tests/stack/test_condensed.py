@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse as sp
 
 from armstack.models.errors import LimitError, ShapeError
-from armstack.stack.condensed import DenseQP, auto_backend, bound_activity, condense
+from armstack.stack.qp import DenseQP, auto_backend, bound_activity, condense
 from armstack.stack.lqr import dlqr, finite_horizon
 
 N = 20
@@ -437,7 +437,7 @@ def test_auto_backend_is_dense_where_measured_faster_and_osqp_beyond():
 def knot_problem(p, rng, m=30):
     """An LTV window with m random knot rows a knot (a third soft), their bounds
     set so that a perturbed start meets some of them: (kw, data, knot)."""
-    from armstack.stack.condensed import KnotRows
+    from armstack.stack.qp import KnotRows
 
     As, Bs, cs, xbar, ubar = ltv_window(p, rng)
     nx = As.shape[1]
@@ -456,7 +456,7 @@ def test_screened_knot_rows_solve_the_whole_qp(ur5, rng, screen):
     objective and the multipliers equal those of the QP with every row
     (screen=None), with rows active; at screen 0 no row starts in the QP and
     every active one joins by the check at the solution (more solves)."""
-    from armstack.stack.condensed import DenseQP
+    from armstack.stack.qp import DenseQP
 
     more_solves = active = 0
     for _ in range(6):
@@ -484,7 +484,7 @@ def test_screening_follows_the_warm_start_not_the_history(ur5, rng):
     """A screened QP that takes another's multipliers (``warm_start``) solves
     the next step as that QP does: the working rows are a function of the
     step's data and the warm start, not of what the QP solved before."""
-    from armstack.stack.condensed import DenseQP
+    from armstack.stack.qp import DenseQP
 
     kw, data, (x0, G, h) = knot_problem(ur5, rng)
     a = DenseQP(**kw)
@@ -511,7 +511,7 @@ def test_screened_qp_through_growing_and_shrinking_working_rows(ur5, rng):
     """A run whose working rows grow past the slots, then stay few for long
     enough that the slots shrink, then grow again: every step equals the QP
     given every row."""
-    from armstack.stack.condensed import DenseQP
+    from armstack.stack.qp import DenseQP
 
     kw, data, (x0, G, h) = knot_problem(ur5, rng)
     full, screened = DenseQP(screen=None, **kw), DenseQP(**kw)

@@ -9,7 +9,7 @@ import pytest
 
 from armstack import models
 from armstack.models import ShapeError, UnknownNameError
-from armstack.stack.condensed import auto_backend
+from armstack.stack.qp import auto_backend
 from armstack.stack.mpc import MPC, MPCMemory
 
 TOL = 1e-6  # on u_0 (N m)
@@ -24,8 +24,9 @@ EPISODES = 4
 
 
 @pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
+def ur5(ur5_regulation):
+    """The UR5 of the shared regulation problem (tests/conftest.py)."""
+    return ur5_regulation["arm"]
 
 
 @pytest.fixture(scope="module")

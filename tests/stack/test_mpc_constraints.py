@@ -22,8 +22,9 @@ CONFIGS = [("lti", "reference"), ("ltv", "reference"), ("ltv", "previous")]
 
 
 @pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
+def ur5(ur5_regulation):
+    """The UR5 of the shared regulation problem (tests/conftest.py)."""
+    return ur5_regulation["arm"]
 
 
 def _spec(arm, N=10, **kw):
@@ -296,7 +297,7 @@ def test_block_with_constraints_run_twice_equals_a_fresh_block(ur5, backend):
 def test_dense_knot_rows_equal_the_same_rows_as_state_bounds(ur5, rng, soft):
     """DenseQP knot rows G = e_j (one state entry), h = its bound are the
     QP's state bounds on that entry (soft: weight rho, the state rows')."""
-    from armstack.stack.condensed import DenseQP, KnotRows
+    from armstack.stack.qp import DenseQP, KnotRows
 
     N, nx = 8, 12
     A, B = ur5.discretize(0.01).derivatives(*ur5.equilibrium(ur5.reference_q))

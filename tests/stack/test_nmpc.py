@@ -5,7 +5,6 @@ between solves, and (Drake) the MPC block running it on the plant."""
 import numpy as np
 import pytest
 
-from armstack import models
 from armstack.models.errors import ParameterError, ShapeError
 from armstack.stack.constraints import ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds
 from armstack.stack.costs import ConstraintPenalty, ControlCost, CostSum, StateCost
@@ -17,8 +16,9 @@ DT, N = 0.02, 15
 
 
 @pytest.fixture(scope="module")
-def ur5():
-    return models.load_arm("ur5")
+def ur5(ur5_regulation):
+    """The UR5 of the shared regulation problem (tests/conftest.py)."""
+    return ur5_regulation["arm"]
 
 
 def _task(arm):
