@@ -309,9 +309,10 @@ def test_readme_prose_quotes_the_committed_numbers():
 
 @pytest.mark.drake
 @pytest.mark.parametrize("name, args", [
-    ("reach_panda_mpc", ["reach.py", "--robot", "panda", "--controller", "mpc"]),
-    ("reach_panda_mpc_offset1", ["reach.py", "--robot", "panda", "--controller", "mpc", "--offset", "1.0"]),
-    ("layered_ur5", ["layered.py"]),
+    ("reach_panda_mpc", ["reach.py", "--robot", "panda", "--controller", "mpc", "--mpc-backend", "osqp"]),
+    ("reach_panda_mpc_offset1", ["reach.py", "--robot", "panda", "--controller", "mpc", "--mpc-backend", "osqp",
+                                 "--offset", "1.0"]),
+    ("layered_ur5", ["layered.py", "--mpc-backend", "osqp"]),  # (as make readme runs them)
     ("hold_ur5", ["hold.py"]),
     ("acrobot", ["acrobot.py", "--no-progress"]),
     ("avoid_ur5", ["avoid.py"]),

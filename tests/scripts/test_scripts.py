@@ -379,7 +379,7 @@ def test_compare_writes_table_and_numbers(tmp_path):
 @pytest.mark.drake
 def test_layered_stack_reaches(tmp_path):
     path = tmp_path / "l.json"
-    out = run_script("layered.py", "--duration", "0.6", "--html", "", "--plot", "", "--json", str(path))
+    out = run_script("layered.py", "--duration", "0.6", "--mpc-backend", "osqp", "--html", "", "--plot", "", "--json", str(path))
     assert out.returncode == 0, out.stderr
     report = json.loads(path.read_text())
     runs = report["runs"]
