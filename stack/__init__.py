@@ -16,11 +16,13 @@ nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
 obstacles, on points ``ArmPoint``; stacked by ``ConstraintSet``), the
 diagonal cost ``Weights`` and the unicycle's ``DriveToGoal``.  Cost terms,
 QP backends and metrics are imported from their modules (``stack.costs``,
-``stack.condensed``, ``stack.metrics``).
+``stack.qp``, ``stack.metrics``); the receding-horizon problem record and
+protocol (``HorizonProblem``, ``horizon_problem``, ``RecedingHorizon``) are here.
 """
 
 from armstack.stack.constraints import ArmPoint, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
 from armstack.stack.drive import DriveToGoal, wrap_angle
+from armstack.stack.horizon import HorizonProblem, RecedingHorizon, horizon_problem
 from armstack.stack.ilqr import ILQRResult
 from armstack.stack.ilqr import solve as solve_ilqr
 from armstack.stack.lqr import Stabiliser, TrackingPolicy, dlqr, finite_horizon, lqr, tvlqr
@@ -37,11 +39,13 @@ __all__ = [
     "ConstraintSet",
     "DriveToGoal",
     "HalfSpace",
+    "HorizonProblem",
     "ILQRResult",
     "MPCInfo",
     "NMPCInfo",
     "NonlinearMPC",
     "PIDState",
+    "RecedingHorizon",
     "Problem",
     "Sphere",
     "SphereClearance",
@@ -53,6 +57,7 @@ __all__ = [
     "dlqr",
     "finite_horizon",
     "gains_for_bandwidth",
+    "horizon_problem",
     "load_problem",
     "lqr",
     "reach_problem",
