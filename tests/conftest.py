@@ -1,3 +1,5 @@
+import functools
+
 import numpy as np
 import pytest
 
@@ -15,22 +17,27 @@ def arms():
     return {name: models.load_arm(name) for name in models.registered_names()}
 
 
+@functools.cache
+def _arm(name):
+    """``models.load_arm(name)``, once per session (the fixtures below share it)."""
+    from armstack import models
+    return models.load_arm(name)
+
+
 @pytest.fixture(scope="session")
 def ur5():
     """UR5 as loaded by ``models.load_arm("ur5")`` (its URDF limits and damping), once per session."""
-    from armstack import models
-    return models.load_arm("ur5")
+    return _arm("ur5")
 
 
 @pytest.fixture(scope="session")
 def double_pendulum():
     """The curated double pendulum (2 N·m per joint, undamped), once per session."""
-    from armstack import models
-    return models.load_arm("double_pendulum")
+    return _arm("double_pendulum")
 
 
 @pytest.fixture(scope="session")
-def ur5_regulation(ur5):
+def ur5_regulation():
     """The UR5 regulation problem the MPC tests share: dynamics at dt = 0.01 s, the
     goal equilibrium at the reference posture, Q = diag(100 I, I), R = 0.01 I (torque
     bounds: the arm's), and a start x0 0.3 rad off the goal on every joint, at rest.
@@ -38,7 +45,7 @@ def ur5_regulation(ur5):
     Returns a dict: arm, dyn, x_g, u_g, Q, R, x0, and spec (the keyword arguments
     N=10, Q, R, x_goal, u_goal of ``MPC`` / ``NonlinearMPC``).  Read-only: copy before changing.
     """
-    arm = ur5
+    arm = _arm("ur5")
     dyn = arm.discretize(0.01)
     x_g, u_g = arm.equilibrium(arm.reference_q)
     Q = np.diag(np.r_[100 * np.ones(arm.nq), np.ones(arm.nv)])
