@@ -65,10 +65,10 @@ readme: install browser
 	$(PY) scripts/balance.py --readme --no-progress
 	$(PY) scripts/robustness.py --readme --no-progress
 	$(PY) scripts/swingup.py --no-progress --html $(README_REPLAYS)/swingup.html --json "" --plot docs/swingup_plot.png
-	$(PY) scripts/reach.py --robot panda --controller mpc --mpc-backend osqp --html $(README_REPLAYS)/reach_panda_mpc.html \
+	$(PY) scripts/reach.py --robot panda --controller mpc --html $(README_REPLAYS)/reach_panda_mpc.html \
 	  --json docs/reach_panda_mpc.json --plot ""
-	$(PY) scripts/reach.py --robot panda --controller mpc --mpc-backend osqp --offset 1.0 --html "" --json docs/reach_panda_mpc_offset1.json --plot ""
-	$(PY) scripts/layered.py --mpc-backend osqp --html $(README_REPLAYS)/layered_ur5.html --json docs/layered_ur5.json --plot ""
+	$(PY) scripts/reach.py --robot panda --controller mpc --offset 1.0 --html "" --json docs/reach_panda_mpc_offset1.json --plot ""
+	$(PY) scripts/layered.py --html $(README_REPLAYS)/layered_ur5.html --json docs/layered_ur5.json --plot ""
 	$(PY) scripts/hold.py --html "" --json docs/hold_ur5.json --plot ""
 	$(PY) scripts/acrobot.py --no-progress --html "" --json docs/acrobot.json --plot docs/acrobot.png
 	$(PY) scripts/avoid.py --html "" --json docs/avoid_ur5.json --plot docs/avoid_ur5.png

@@ -69,7 +69,7 @@ class Tuning:
     lqr_dt: float = 0.001
     mpc_dt: float = 0.01
     mpc_horizon: int = 20
-    mpc_backend: str = "osqp"
+    mpc_backend: str = "auto"
     hold_knots: int = 200
 
 
@@ -130,7 +130,7 @@ def tvlqr_tracker(dyn, xs, us, weights: Weights, **block_options) -> TrackingCon
 
 
 def mpc_tracker(dyn, reference, weights: Weights, *, N: int = 20,
-                osqp_settings: dict | None = None, backend: str = "osqp") -> MPCController:
+                osqp_settings: dict | None = None, backend: str = "auto") -> MPCController:
     """Linear time-varying MPC (terminal weight 10 Q) tracking ``reference``
     = (xs [M+1, nx], us [M, nu]) at the step of ``dyn``, over N steps
     (``osqp_settings``: overrides of the MPC's OSQP settings; ``backend``: its QP backend)."""

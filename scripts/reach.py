@@ -8,7 +8,7 @@ torques at the arm's limits.
 
 --controller mpc (with --planner none): a fast joint-space reach (--offset rad, goal weight high)
 where unconstrained LQR would command several times the torque limits: the
-torque-limited MPC (OSQP, 100 Hz, hard bounds) and clipped LQR run side by
+torque-limited MPC (100 Hz, hard bounds; the QP backend by --mpc-backend) and clipped LQR run side by
 side from the same start; the JSON and plot compare them.
 
 --planner ilqr: end-effector reach.  iLQR plans a --duration-long motion of
@@ -117,7 +117,7 @@ def mpc_reach(arm, args, outputs) -> dict:
                      mpc_backend=args.mpc_backend)
     mpc, lqr = (e.block for e in catalogue.blocks_for(arm, x_goal, tuning, names=("MPC", "LQR")).values())
     unclipped = float(np.max(np.abs(lqr.stabiliser.control(x0, clip=False)) / lqr.stabiliser.u_upper))
-    blocks = {"MPC (OSQP, hard torque bounds)": mpc, "clipped LQR": lqr}
+    blocks = {"MPC (hard torque bounds)": mpc, "clipped LQR": lqr}
     runs, results = {}, {}
     for label, block in blocks.items():
         trace, _ = run_loop(arm, block, x0=x0, duration=args.duration,
@@ -141,7 +141,7 @@ def mpc_reach(arm, args, outputs) -> dict:
               f"final error {m['final_error_rad']:.1e} rad, max |u|/limit {m['max_u_over_limit']:.2f}"
               for label, m in results.items()]
     title = f"{arm.name}: fast reach, torque-limited MPC vs clipped LQR\n(100 Hz, Drake plant)"
-    m = results["MPC (OSQP, hard torque bounds)"]
+    m = results["MPC (hard torque bounds)"]
     reached = m["final_error_rad"] < args.band and torque_ok(m["max_u_over_limit"])
     criterion = f"MPC run: final joint error < {args.band:g} rad (--band), |u| <= limit throughout"
     return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(

@@ -22,7 +22,7 @@ the same plan still arrives.
 
 Writes the replay of the nominal run to --html, a plot (iLQR cost per
 iteration, q and torques vs limits for each run) to --plot, metrics to --json.
-With --tracker mpc, a linear time-varying MPC (OSQP, hard torque bounds,
+With --tracker mpc, a linear time-varying MPC (hard torque bounds,
 linearised along a moving window of the plan) replaces TVLQR and the catch.
 """
 

@@ -242,7 +242,7 @@ def _prose_claims():
     """The numbers the README's prose quotes, formatted from the committed
     JSON as the prose writes them: {phrase that must appear: source}."""
     reach, far, layered = (_json(n) for n in ("reach_panda_mpc", "reach_panda_mpc_offset1", "layered_ur5"))
-    lqr, mpc = "clipped LQR", "MPC (OSQP, hard torque bounds)"
+    lqr, mpc = "clipped LQR", "MPC (hard torque bounds)"
     (nest, alone) = (layered["runs"][k] for k in ("iLQR -> MPC 100 Hz -> PD 1 kHz",
                                                   "iLQR -> MPC 100 Hz (direct torque)"))
     table = _json("compare")["results"]
@@ -281,7 +281,6 @@ def _prose_claims():
         f"100 Hz) {e(nest['torque_ripple_over_limit'], 2)} vs {e(alone['torque_ripple_over_limit'], 2)} of the "
         "limit": "layered",
         f"to {1e3 * max(nest['ee_error_m'], alone['ee_error_m']):.2f} mm": "layered",
-        f"{layered['mpc_osqp']['iterations_median_layered']:.0f} OSQP iterations each": "layered",
         f"converged in {plan['iterations']} iterations, cost {plan['cost']:.2f}, max |u| "
         f"{plan['max_abs_u_Nm']:.2f} N·m": "acrobot",
         f"upright at {run['final_time_s']:.0f} s, {run['final_angle_error_rad']:.4f} rad and "
@@ -293,8 +292,7 @@ def _prose_claims():
 
 def test_readme_prose_quotes_the_committed_numbers():
     text = " ".join(README.read_text().split())  # line breaks of the prose do not matter
-    layered = _json("layered_ur5")["mpc_osqp"]
-    assert layered["iterations_median_layered"] == layered["iterations_median_mpc_alone"]  # "each"
+    assert _json("layered_ur5")["mpc_backend"] == "dense"  # "auto picks the dense QP at this size"
     nest, alone = (_json("layered_ur5")["runs"][k] for k in ("iLQR -> MPC 100 Hz -> PD 1 kHz",
                                                              "iLQR -> MPC 100 Hz (direct torque)"))
     # "tracks the plan a little better than the MPC alone ..., at about the same torque"
@@ -309,10 +307,9 @@ def test_readme_prose_quotes_the_committed_numbers():
 
 @pytest.mark.drake
 @pytest.mark.parametrize("name, args", [
-    ("reach_panda_mpc", ["reach.py", "--robot", "panda", "--controller", "mpc", "--mpc-backend", "osqp"]),
-    ("reach_panda_mpc_offset1", ["reach.py", "--robot", "panda", "--controller", "mpc", "--mpc-backend", "osqp",
-                                 "--offset", "1.0"]),
-    ("layered_ur5", ["layered.py", "--mpc-backend", "osqp"]),  # (as make readme runs them)
+    ("reach_panda_mpc", ["reach.py", "--robot", "panda", "--controller", "mpc"]),
+    ("reach_panda_mpc_offset1", ["reach.py", "--robot", "panda", "--controller", "mpc", "--offset", "1.0"]),
+    ("layered_ur5", ["layered.py"]),
     ("hold_ur5", ["hold.py"]),
     ("acrobot", ["acrobot.py", "--no-progress"]),
     ("avoid_ur5", ["avoid.py"]),

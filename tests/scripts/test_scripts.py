@@ -320,7 +320,7 @@ def test_reach_mpc_beats_clipped_lqr(tmp_path):
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
     assert r["unclipped_lqr_max_u_over_limit_at_start"] > 2  # unconstrained LQR asks for more than the limits
-    mpc, lqr = r["runs"]["MPC (OSQP, hard torque bounds)"], r["runs"]["clipped LQR"]
+    mpc, lqr = r["runs"]["MPC (hard torque bounds)"], r["runs"]["clipped LQR"]
     assert mpc["max_u_over_limit"] <= 1.0 + 1e-9 and mpc["fallback_steps"] == 0
     assert mpc["final_error_rad"] < 1e-3
     assert mpc["overshoot_percent"] < lqr["overshoot_percent"]
