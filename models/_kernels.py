@@ -16,34 +16,23 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from armstack.models._jit import kernel
+from armstack.models._numerics import joint_torque, policy_control, sie_step
 
-@numba.njit(cache=True)
+__all__ = ["derivative_knot", "frame_jacobian", "frame_jacobians_knot", "frame_point", "joint_torque", "policy_knot",
+           "sie_jacobians", "sie_jacobians_along", "sie_knot", "sie_update"]
+
+
+@kernel
 def sie_update(x, a, dt):
-    """Semi-implicit Euler: v+ = v + dt a, q+ = q + dt v+.  Returns (x+, finite)."""
-    n = a.shape[0]
-    out = np.empty(2 * n)
-    s = 0.0
-    for i in range(n):
-        v_next = x[n + i] + dt * a[i]
-        out[n + i] = v_next
-        out[i] = x[i] + dt * v_next
-        s += out[i] + v_next
-    return out, math.isfinite(s)
+    """Semi-implicit Euler (``_numerics.sie_step``).  Returns (x+ [2n], finite)."""
+    out = np.empty(2 * a.shape[0])
+    return out, sie_step(x, a, dt, out)
 
 
-@numba.njit(cache=True)
-def joint_torque(act, damping, v, u, tau):
-    """tau [nv] = B u - D v, in place."""
-    for i in range(tau.shape[0]):
-        tau[i] = -damping[i] * v[i]
-    for j in range(act.shape[0]):
-        tau[act[j]] += u[j]
-
-
-@numba.njit(cache=True)
+@kernel
 def _fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
     """fx [2n, 2n], fu [2n, nu] of the semi-implicit Euler step (see
     ``sie_jacobians``); returns the sum of the entries (a finiteness probe)."""
@@ -69,7 +58,7 @@ def _fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
     return s
 
 
-@numba.njit(cache=True)
+@kernel
 def sie_jacobians(da_dq, da_dv, da_du, act, damping, dt, x, u):
     """Jacobians of the semi-implicit Euler step from the ABA derivatives
     (da_du = Minv [n, n]; the actuated columns and the damping as the module says).
@@ -91,7 +80,7 @@ def sie_jacobians(da_dq, da_dv, da_du, act, damping, dt, x, u):
     return fx, fu, math.isfinite(s)
 
 
-@numba.njit(cache=True)
+@kernel
 def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us):
     """Batched ``sie_jacobians`` over [N, n, n] stacks.  Returns (fxs, fus, finite)
     where finite covers xs [N, nx], us [N, nu] and the Jacobians."""
@@ -112,7 +101,7 @@ def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us):
 # ------------------------------------------------------------------------------------------
 # Knot kernels of the fused trajectory passes (``ArmDynamics.rollout_policy``/``linearize``):
 # one call per knot, after the Pinocchio calls of that knot, on views of Pinocchio's data.
-@numba.njit(cache=True)
+@kernel
 def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lower, upper, dt, act, damping, taus):
     """Finish knot k and start knot k+1 of a policy rollout.
 
@@ -126,8 +115,7 @@ def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lowe
     Returns:
         False if x_{k+1} or u_{k+1} is not finite.
     """
-    N, nu, nx = us.shape[0], us.shape[1], xs.shape[1]
-    n = nx // 2
+    N, n = us.shape[0], xs.shape[1] // 2
     if k >= 0:
         if p.shape[0] > 0:
             for i in range(3):
@@ -138,29 +126,17 @@ def policy_knot(k, ddq, g, Rt, t, offset, xs, us, p, gs, xs_ref, us_ff, Ks, lowe
         if gs.shape[0] > 0:
             for i in range(n):
                 gs[k, i] = g[i]
-        s = 0.0
-        for i in range(n):
-            v_next = xs[k, n + i] + dt * ddq[i]
-            q_next = xs[k, i] + dt * v_next
-            xs[k + 1, n + i] = v_next
-            xs[k + 1, i] = q_next
-            s += q_next + v_next
-        if not math.isfinite(s):
+        if not sie_step(xs[k], ddq, dt, xs[k + 1]):
             return False
     k1 = k + 1
     if k1 < N:
-        for i in range(nu):
-            s = us_ff[k1, i]
-            for j in range(nx):
-                s += Ks[k1, i, j] * (xs[k1, j] - xs_ref[k1, j])
-            if not math.isfinite(s):
-                return False
-            us[k1, i] = min(max(s, lower[i]), upper[i])
+        if not policy_control(us_ff[k1], Ks[k1], xs[k1], xs_ref[k1], lower, upper, us[k1]):
+            return False
         joint_torque(act, damping, xs[k1, n:], us[k1], taus[k1])
     return True
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_point(Rt, t, offset, out):
     """out [3] = R offset + t, the world position of a point fixed in a joint
     frame placed at (R, t) (Rt = R^T)."""
@@ -171,7 +147,7 @@ def frame_point(Rt, t, offset, out):
         out[i] = s
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_jacobian(JT, p, support, out):
     """out [3, nv] = dp/dq of a point p moving with a frame, from the joint
     Jacobians J = JT^T [6, nv] (Pinocchio's data.J: each column the joint's
@@ -190,7 +166,7 @@ def frame_jacobian(JT, p, support, out):
             out[2, c] = 0.0
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_jacobians_knot(JT, k, p, supports, first, J):
     """J[j, k] = ``frame_jacobian`` of frame j at knot k, for frames j >= first
     (p [nf, K, 3], supports [nf, nv], J [nf, K, 3, nv]): a knot's frames in one call."""
@@ -198,14 +174,14 @@ def frame_jacobians_knot(JT, k, p, supports, first, J):
         frame_jacobian(JT, p[j, k], supports[j], J[j, k])
 
 
-@numba.njit(cache=True)
+@kernel
 def sie_knot(k, da_dq, da_dv, da_du, act, damping, fxs, fus, dt):
     """Knot k of a linearisation that tracks nothing else: fxs[k], fus[k] as
     ``sie_jacobians``, from the ABA derivatives at knot k."""
     _fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
 
 
-@numba.njit(cache=True)
+@kernel
 def derivative_knot(k, da_dq, da_dv, da_du, act, damping, dg, JT, p, support, fxs, fus, Jf, dgs, dt):
     """Knot k of a linearisation, after computeABADerivatives (and the gravity
     derivatives dg) at knot k: fxs[k], fus[k] as ``sie_jacobians``; the first

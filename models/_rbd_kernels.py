@@ -5,7 +5,9 @@ Python knot by knot, Pinocchio's ABA costs more in call overhead than in
 arithmetic (about 1 µs of a 1.2 µs call for the double pendulum), so a
 rollout is done here in one compiled loop: per knot the control law, the
 articulated-body algorithm, the gravity torque and the tracked frames'
-positions, then the semi-implicit Euler step.  The arithmetic is Pinocchio's,
+positions, then the semi-implicit Euler step (the control law, the joint
+torque and the Euler step are those of ``models._numerics``).  The
+arithmetic is Pinocchio's,
 on the parameters of the same ``pinocchio.Model`` (``RigidBodyArrays.of``),
 in Pinocchio's conventions (spatial motions [v; w], forces [f; n], each
 joint's quantities in its own frame, ``liMi`` = parent-to-joint placement):
@@ -39,9 +41,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 import pinocchio as pin
+
+from armstack.models._jit import kernel
+from armstack.models._numerics import joint_torque, policy_control, sie_step
 
 REVOLUTE, PRISMATIC = 0, 1
 
@@ -111,7 +115,7 @@ class RigidBodyArrays(NamedTuple):
         return arrays
 
 
-@numba.njit(cache=True)
+@kernel
 def place_all(kind, axis, R_place, p_place, q, Rl, pl):
     """liMi = placement_i · joint_i(q_i) for every joint, into Rl [nj, 3, 3], pl [nj, 3]."""
     for i in range(1, kind.shape[0]):
@@ -139,7 +143,7 @@ def place_all(kind, axis, R_place, p_place, q, Rl, pl):
                                                  + R_place[i, r, 2] * axis[i, 2])
 
 
-@numba.njit(cache=True)
+@kernel
 def aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, v, tau, qdd, V, C, Y, PA, U, D, uu, A, T3):
     """qdd [nv] = ABA(q, v, tau) with the placements Rl, pl of q (``place_all``).
     V, C, PA, U, A [nj, 6], Y [nj, 6, 6], D, uu [nj], T3 [8, 3, 3]: scratch."""
@@ -284,7 +288,7 @@ def aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, v, tau, qdd, V, 
             A[i, off + r] += axis[i, r] * qddi
 
 
-@numba.njit(cache=True)
+@kernel
 def gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, g, A, F):
     """g [nv] = g(q), the RNEA at v = 0, qdd = 0, with the placements of q.
     A, F [nj, 6]: scratch."""
@@ -324,7 +328,7 @@ def gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, g, A, F):
             F[par, 5] += Rl[i, 2, 0] * F[i, 3] + Rl[i, 2, 1] * F[i, 4] + Rl[i, 2, 2] * F[i, 5] + p0 * f1 - p1 * f0
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
     """P[j, k] = world position of tracked frame j (fixed at frame_offset[j]
     in joint frame_joint[j]), from the placements of q; oR [nj, 3, 3], op [nj, 3]
@@ -350,7 +354,7 @@ def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
                 + oR[i, r, 2] * frame_offset[j, 2]
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_offset, support, qs, jacobians,
                        Rl, pl, oR, op, P, J):
     """World positions of frames along a trajectory, and their translational
@@ -386,7 +390,7 @@ def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_
                     J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c] = w0, w1, w2
 
 
-@numba.njit(cache=True)
+@kernel
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
                    x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
@@ -400,8 +404,7 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
         finite, else the knot k whose state or control was not (xs[k+1:] and
         us[k:] are then not written).
     """
-    N, nu = us.shape[0], us.shape[1]
-    nx = xs.shape[1]
+    N, nx = us.shape[0], xs.shape[1]
     n = nx // 2
     nj = parent.shape[0]
     nf = frame_joint.shape[0]
@@ -424,52 +427,19 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
     for i in range(nx):
         xs[0, i] = x0[i]
     for k in range(N):
-        for i in range(nu):
-            s = us_ff[k, i]
-            for j in range(nx):
-                s += Ks[k, i, j] * (xs[k, j] - xs_ref[k, j])
-            if not math.isfinite(s):
-                return k
-            us[k, i] = min(max(s, lower[i]), upper[i])
+        if not policy_control(us_ff[k], Ks[k], xs[k], xs_ref[k], lower, upper, us[k]):
+            return k
         place_all(kind, axis, R_place, p_place, xs[k, :n], Rl, pl)
         if nf > 0:
             frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k)
         if with_gravity:
             gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, G[k], A, F)
-        for i in range(n):
-            tau[i] = -damping[i] * xs[k, n + i]
-        for j in range(nu):
-            tau[act[j]] += us[k, j]
+        joint_torque(act, damping, xs[k, n:], us[k], tau)
         aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, xs[k, n:], tau, qdd, V, C, Y, PA, U, D, uu, A,
             T3)
-        s = 0.0
-        for i in range(n):
-            v_next = xs[k, n + i] + dt * qdd[i]
-            q_next = xs[k, i] + dt * v_next
-            xs[k + 1, n + i] = v_next
-            xs[k + 1, i] = q_next
-            s += q_next + v_next
-        if not math.isfinite(s):
+        if not sie_step(xs[k], qdd, dt, xs[k + 1]):
             return k
     if nf > 0:
         place_all(kind, axis, R_place, p_place, xs[N, :n], Rl, pl)
         frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, N)
     return N
-
-
-def _warm() -> None:
-    """Call every kernel with the argument types ``models.discrete`` passes."""
-    model = pin.buildSampleModelManipulator()
-    rb = RigidBodyArrays.of(model)
-    nv, N = model.nv, 2
-    fj, fo = np.array([model.njoints - 1], dtype=np.int64), np.zeros((1, 3))
-    lo = np.full(nv, -np.inf)
-    nj = model.njoints
-    scratch = (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3)))
-    frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, fj, fo, np.ones((1, nv), dtype=np.bool_),
-                       np.zeros((N, nv)), True, *scratch, np.zeros((1, N, 3)), np.zeros((N, 1, 3, nv)))
-    for frames in ((fj, fo), (fj[:0], fo[:0])):
-        rollout_policy(*rb, *frames, np.zeros(2 * nv), np.zeros((N, nv)), np.zeros((N + 1, 2 * nv)),
-                       np.zeros((N, nv, 2 * nv)), lo, -lo, 0.01, True, np.zeros((N + 1, 2 * nv)), np.zeros((N, nv)),
-                       np.zeros((len(frames[0]), N + 1, 3)), np.zeros((N, nv)), np.arange(nv, dtype=np.int64),
-                       np.zeros(nv))

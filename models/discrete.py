@@ -36,7 +36,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from armstack.models import _jit, _kernels, _rbd_kernels
+from armstack.models import _kernels, _numerics, _rbd_kernels
 from armstack.models.checks import expect_finite, expect_option, expect_positive, expect_shape, expect_vector
 from armstack.models.errors import ShapeError
 
@@ -608,8 +608,7 @@ class ArmDynamics(DiscreteDynamicsBase):
                                                self.dt, x, u)
             return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
         fxs, fus, _, a = self._sie_along(xs, us)
-        v_next = xs[:, n:] + self.dt * a  # semi-implicit Euler, as sie_update
-        return fxs, fus, np.concatenate((xs[:, :n] + self.dt * v_next, v_next), axis=1)
+        return fxs, fus, _numerics.sie_step_along(np.ascontiguousarray(xs), a, self.dt)
 
     # ------------------------------------------------------ continuous model
     def _F(self, x, u):
@@ -677,42 +676,3 @@ class ArmDynamicsRK4(ArmDynamics):
         fx = I + (h / 6.0) * (dk1x + 2 * dk2x + 2 * dk3x + dk4x)
         fu = (h / 6.0) * (dk1u + 2 * dk2u + 2 * dk3u + dk4u)
         return fx, fu
-
-
-def _warm_kernels() -> None:
-    """Call every kernel of ``models._kernels`` with the argument types the
-    code above passes (views of a Pinocchio Data included)."""
-    model = pin.buildSampleModelManipulator()
-    data, gdata = model.createData(), model.createData()
-    n, N = model.nv, 2
-    q, v, u = pin.neutral(model), np.zeros(n), np.zeros(n)
-    x = np.zeros(2 * n)
-    pin.aba(model, data, q, v, u, pin.Convention.WORLD)
-    pin.computeGeneralizedGravity(model, gdata, q)
-    pin.computeABADerivatives(model, data, q, v, u)
-    dg = pin.computeGeneralizedGravityDerivatives(model, gdata, q)
-    act, damping = np.arange(n, dtype=np.int64), np.zeros(n)
-    _kernels.joint_torque(act, damping, v, u, np.zeros(n))
-    _kernels.sie_update(x, pin.aba(model, data, q, v, u), 0.01)
-    _kernels.sie_jacobians(data.ddq_dq, data.ddq_dv, data.Minv, act, damping, 0.01, x, u)
-    A = np.zeros((N, n, n))
-    _kernels.sie_jacobians_along(A, A, A, act, damping, 0.01, np.zeros((N, 2 * n)), np.zeros((N, n)))
-    X = data.oMi[model.njoints - 1]
-    xs, us, Ks = np.zeros((N + 1, 2 * n)), np.zeros((N, n)), np.zeros((N, n, 2 * n))
-    p, J, gs, dgs = np.zeros((1, N + 1, 3)), np.zeros((1, N + 1, 3, n)), np.zeros((N, n)), np.zeros((N, n, n))
-    support, lo = np.ones(n, dtype=bool), np.full(n, -np.inf)
-    for R, pk in ((X.rotation.T, p[0]), (np.eye(3), np.zeros((0, 3)))):
-        _kernels.policy_knot(0, data.ddq, gdata.g, R, X.translation, np.zeros(3), xs, us, pk, gs, xs, us, Ks, lo,
-                             -lo, 0.01, act, damping, np.zeros((N, n)))
-        _kernels.frame_point(R, X.translation, np.zeros(3), p[0, 0])
-    _kernels.frame_jacobian(data.J.T, p[0, 0], support, J[0, 0])
-    _kernels.frame_jacobians_knot(data.J.T, 0, p, support[None], 0, J)
-    _kernels.sie_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, np.zeros((N, 2 * n, 2 * n)),
-                      np.zeros((N, 2 * n, n)), 0.01)
-    for dgk, Jk in ((dg, J[0]), (np.zeros((n, n)), np.zeros((0, 3, n)))):
-        _kernels.derivative_knot(0, data.ddq_dq, data.ddq_dv, data.Minv, act, damping, dgk, data.J.T, p[0], support,
-                                 np.zeros((N, 2 * n, 2 * n)), np.zeros((N, 2 * n, n)), Jk, dgs, 0.01)
-
-
-_jit.register_warmer(_warm_kernels)
-_jit.register_warmer(_rbd_kernels._warm)

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from armstack.models import _jit
+from armstack.models._jit import kernel
+from armstack.models._numerics import lower_inverse_t, riccati
 
 
-@numba.njit(cache=True)
+@kernel
 def condense(As, Bs, Q, R, P):
     """Su [N*nx, N*nu] and H [N*nu, N*nu] (symmetric) of the horizon.
 
@@ -45,44 +45,14 @@ def condense(As, Bs, Q, R, P):
     return Su.reshape(N * nx, nU), H
 
 
-@numba.njit(cache=True)
-def _lower_cholesky_inverse_t(Hk, Li_T):
-    """Li_T = L^-T for Hk = L L' (small SPD); returns False if Hk is not PD."""
-    n = Hk.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        s = Hk[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not (s > 0.0 and math.isfinite(s)):
-            return False
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            t = Hk[i, j]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / L[j, j]
-    # Li = L^-1 (lower), by forward substitution on the identity; Li_T = Li'.
-    for c in range(n):
-        for i in range(n):
-            Li_T[c, i] = 0.0
-        for i in range(c, n):
-            t = 1.0 if i == c else 0.0
-            for p in range(c, i):
-                t -= L[i, p] * Li_T[c, p]
-            Li_T[c, i] = t / L[i, i]
-    # Li_T[c, i] now holds Li[i, c]: the transpose, as wanted.
-    return True
-
-
-@numba.njit(cache=True)
+@kernel
 def factor(As, Bs, Q, R, P):
-    """The LDP factor of the condensed Hessian by the backward Riccati recursion.
+    """The LDP factor of the condensed Hessian by the backward Riccati recursion
+    (``models._numerics.riccati``, as ``stack.lqr.finite_horizon``):
 
         S_N = P;  Hh_k = R + B_k' S_{k+1} B_k = L_k L_k';  K_k = Hh_k^-1 B_k' S_{k+1} A_k;
-        S_k = Q + A_k' S_{k+1} (A_k - B_k K_k)
-
-    (``stack.lqr.finite_horizon``'s recursion).  With v_k = L_k' (du_k + K_k dx_k)
+        S_k = Q + A_k' S_{k+1} A_k - (B_k' S_{k+1} A_k)' K_k.
+  With v_k = L_k' (du_k + K_k dx_k)
     the quadratic part of the cost is 1/2 |v|^2 (completing the squares,
     x0 = 0), so v = G U with G block lower triangular, H = G' G; G^-1 is the
     closed-loop response du_k = L_k^-T v_k - K_k dx_k, dx_{k+1} = A_k dx_k + B_k du_k
@@ -94,34 +64,18 @@ def factor(As, Bs, Q, R, P):
     """
     N, nx, nu = Bs.shape
     nU = N * nu
-    Ks = np.empty((N, nu, nx))
+    nK = np.empty((N, nu, nx))  # -K_k
+    Ls = np.empty((N, nu, nu))
+    Qs, Rs = np.ascontiguousarray(Q).reshape(1, nx, nx), np.ascontiguousarray(R).reshape(1, nu, nu)
+    if not riccati(As, Bs, Qs, Rs, P, nK, np.empty((0, nx, nx)), Ls):
+        return np.zeros((nU, nU)), np.zeros((N * nx, nU)), False
     Acl = np.empty((N, nx, nx))
     LiT = np.empty((N, nu, nu))
-    S = P.copy()
-    # Scratch of the recursion (np.dot into preallocated outputs: no temporaries).
-    BS, Hk, T, T2 = np.empty((nu, nx)), np.empty((nu, nu)), np.empty((nu, nx)), np.empty((nu, nx))
-    SA, AtSA, BK, Li = np.empty((nx, nx)), np.empty((nx, nx)), np.empty((nx, nx)), np.empty((nu, nu))
-    for k in range(N - 1, -1, -1):
-        A, B = As[k], Bs[k]
-        np.dot(B.T, S, BS)
-        np.dot(BS, B, Hk)
-        Hk += R
-        if not _lower_cholesky_inverse_t(Hk, LiT[k]):
-            return np.zeros((nU, nU)), np.zeros((N * nx, nU)), False
-        Li[:] = LiT[k].T
-        np.dot(BS, A, T)
-        np.dot(Li, T, T2)
-        np.dot(LiT[k], T2, Ks[k])  # K_k = L^-T L^-1 B'SA
-        np.dot(B, Ks[k], BK)
-        Acl[k] = A - BK
-        np.dot(S, Acl[k], SA)
-        np.dot(A.T, SA, AtSA)
-        for i in range(nx):
-            for j in range(nx):
-                S[i, j] = Q[i, j] + 0.5 * (AtSA[i, j] + AtSA[j, i])
+    for k in range(N):
+        lower_inverse_t(Ls[k], nu, LiT[k])
+        Acl[k] = As[k] + Bs[k] @ nK[k]
     Ginv = np.zeros((nU, nU))
     Scl = np.zeros((N, nx, nU))
-    nK = -Ks
     for k in range(N):
         a = k * nu
         if k > 0:
@@ -133,7 +87,7 @@ def factor(As, Bs, Q, R, P):
     return Ginv, Scl.reshape(N * nx, nU), math.isfinite(np.sum(Scl) + np.sum(Ginv))
 
 
-@numba.njit(cache=True)
+@kernel
 def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
     """Free response xf [N+1, nx] and linear cost term g [N*nu] of the condensed QP.
 
@@ -180,7 +134,7 @@ def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
 OK, NON_FINITE, BAD_BOUND, CROSSED, UNBOUNDED_ENTRY, BEYOND_INFINITY = 0, 1, 2, 3, 4, 5
 
 
-@numba.njit(cache=True)
+@kernel
 def _check_bounds(lo, hi, bounded, check_pattern):
     """(code, entry) of the first bad entry of flattened bounds: NaN or an infinity
     on the wrong side (BAD_BOUND), lower > upper (CROSSED), a finite bound where
@@ -196,7 +150,7 @@ def _check_bounds(lo, hi, bounded, check_pattern):
     return OK, -1
 
 
-@numba.njit(cache=True)
+@kernel
 def step_vectors(As, Bs, cs, Q, R, P, x0, rx, ru, Ginv, u_lo, u_hi, u_sel, u_bounded, x_lo, x_hi, x_sel,
                  x_bounded, check_bounds, infinity):
     """One step's DAQP data in the LDP variables v (U = Ginv v).
@@ -258,7 +212,7 @@ def step_vectors(As, Bs, cs, Q, R, P, x0, rx, ru, Ginv, u_lo, u_hi, u_sel, u_bou
     return xf, f, up, lo, OK, -1
 
 
-@numba.njit(cache=True)
+@kernel
 def _activity(val, lo, hi, rtol):
     """-1 / +1 where ``val`` is within rtol (1 + |bound|) of (or beyond) its finite lower / upper bound."""
     if math.isfinite(lo) and val <= lo + rtol * (1.0 + abs(lo)):
@@ -268,7 +222,7 @@ def _activity(val, lo, hi, rtol):
     return 0
 
 
-@numba.njit(cache=True)
+@kernel
 def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, soft, rho, rho1, rtol):
     """The step's solution from DAQP's v.
 
@@ -332,7 +286,7 @@ def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, s
     return U, X, S, obj, u_act, x_act
 
 
-@numba.njit(cache=True)
+@kernel
 def knot_matrix(G, rows, n_knot, Scl, out, start):
     """The LDP rows of the knot rows ``rows`` (flat indices k n_knot + j into
     G [N, n_knot, nx]) written to out[start + s] = G_k[j] Scl_k for slot s, and
@@ -356,7 +310,7 @@ def knot_matrix(G, rows, n_knot, Scl, out, start):
         out[s, :] = 0.0
 
 
-@numba.njit(cache=True)
+@kernel
 def working_rows(G, h, guess, screen, warm):
     """Row screening: the flat indices k n_knot + j (ascending) of the knot rows
     G_k[j] dx <= h_k[j] (G [N, n_knot, nx], h [N, n_knot]) within ``screen`` of
@@ -386,7 +340,7 @@ def working_rows(G, h, guess, screen, warm):
     return out[:n]
 
 
-@numba.njit(cache=True)
+@kernel
 def _marked(sense, lam, use_lam, active_bit, lower_bit):
     """A row's DAQP sense, marked active (at its lower bound where lam < 0) with
     ``use_lam`` and a nonzero finite multiplier lam."""
@@ -397,7 +351,7 @@ def _marked(sense, lam, use_lam, active_bit, lower_bit):
     return sense
 
 
-@numba.njit(cache=True)
+@kernel
 def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit, lower_bit):
     """DAQP's sense of its n_qp rows: the nf fixed rows, then the working rows W
     (flat knot rows; their full-layout rows nf + knot_pos[W]), then empty slots;
@@ -412,7 +366,7 @@ def slot_sense(full_sense, knot_pos, W, lam_full, use_lam, nf, n_qp, active_bit,
     return sense
 
 
-@numba.njit(cache=True)
+@kernel
 def knot_check(G, X1, h, tol, W, screened):
     """The knot rows at the solution: values G_k[j] dx_k - h_k[j] [N, n_knot]
     (X1 [N, nx] = dx_1..N; -inf where h = +inf), and, with ``screened``, the
@@ -445,7 +399,7 @@ def knot_check(G, X1, h, tol, W, screened):
     return values, failed[:n]
 
 
-@numba.njit(cache=True)
+@kernel
 def knot_bounds(G, h, xf, infinity):
     """The knot rows' bounds in the LDP variables, h_k - G_k xf_k [N, n_knot]
     (xf [N+1, nx], knots 1..N), and the first flat row whose G or h is not
@@ -469,7 +423,7 @@ def knot_bounds(G, h, xf, infinity):
     return up, 0, -1
 
 
-@numba.njit(cache=True)
+@kernel
 def fill_slots(G, W, Scl, M, nf, write_rows, k_up, up_fixed, lo_fixed, infinity, full_sense, knot_pos, lam_full,
                use_lam, active_bit, lower_bit):
     """DAQP's rows with the working knot rows W in the slots after the nf fixed
@@ -494,7 +448,7 @@ def fill_slots(G, W, Scl, M, nf, write_rows, k_up, up_fixed, lo_fixed, infinity,
     return up, lo, sense
 
 
-@numba.njit(cache=True)
+@kernel
 def lam_layout(lam, W, knot_pos, nf, n_rows):
     """DAQP's multipliers of its rows (the nf fixed rows, then the working rows W
     in their slots) in the full row layout: zeros for the rows not given."""
@@ -503,31 +457,3 @@ def lam_layout(lam, W, knot_pos, nf, n_rows):
     for s in range(W.shape[0]):
         full[nf + knot_pos[W[s]]] = lam[nf + s]
     return full
-
-
-def _warm() -> None:
-    """Call every kernel above with the argument types ``stack.condensed`` passes."""
-    N, nx, nu = 2, 2, 1
-    As, Bs = np.tile(np.eye(nx), (N, 1, 1)), np.ones((N, nx, nu))
-    Q, R, P = np.eye(nx), np.eye(nu), np.eye(nx)
-    z = np.zeros
-    condense(As, Bs, Q, R, P)
-    Ginv, Scl, _ = factor(As, Bs, Q, R, P)
-    lo, hi = -np.ones(N * nu), np.ones(N * nu)
-    xlo, xhi = -np.ones(N * nx), np.ones(N * nx)
-    sel_u, sel_x = np.arange(N * nu), np.arange(N * nx)
-    bu, bx = np.ones(N * nu, dtype=np.bool_), np.ones(N * nx, dtype=np.bool_)
-    xf, f, up, low, _, _ = step_vectors(As, Bs, z((N, nx)), Q, R, P, z(nx), z((N + 1, nx)), z((N, nu)), Ginv, lo, hi,
-                                        sel_u, bu, xlo, xhi, sel_x, bx, True, 1e30)
-    solution(Ginv, Scl, f, xf, Q, R, P, z((N + 1, nx)), z((N, nu)), lo, hi, xlo, xhi, sel_x, True, 1.0, 1.0, 1e-6)
-    knot_matrix(z((N, 1, nx)), np.arange(1), 1, Scl, z((3, N * nu)), 1)
-    W = working_rows(z((N, 1, nx)), z((N, 1)), z((N, nx)), 0.1, np.zeros(N, dtype=np.bool_))
-    slot_sense(np.zeros(3, dtype=np.intc), np.arange(N), W, z(3), True, 1, 3, 1, 2)
-    knot_check(z((N, 1, nx)), z((N, nx)), z((N, 1)), 1e-8, W, True)
-    lam_layout(z(3), W, np.arange(N), 1, 3)
-    k_up, _, _ = knot_bounds(z((N, 1, nx)), z((N, 1)), z((N + 1, nx)), 1e30)
-    fill_slots(z((N, 1, nx)), W, Scl, z((3, N * nu)), 1, True, k_up, z(1), z(1), 1e30, np.zeros(3, dtype=np.intc),
-               np.arange(N), z(3), True, 1, 2)
-
-
-_jit.register_warmer(_warm)

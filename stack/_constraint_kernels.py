@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from armstack.models import _jit
+from armstack.models._jit import kernel
 
 
-@numba.njit(cache=True)
+@kernel
 def constraint_rows(xs, nq, Pf, Jf, Ro, JRo, offsets, A, jacobians,
                     vel_rows, vel_joint, vel_sign, vel_limit,
                     hs_rows, hs_point, hs_normal, hs_d,
@@ -116,16 +115,3 @@ def constraint_rows(xs, nq, Pf, Jf, Ro, JRo, offsets, A, jacobians,
                 Gr, JPj = G[k, r], JP[j]
                 for b in range(nv):
                     Gr[b] = -(u0 * JPj[0, b] + u1 * JPj[1, b] + u2 * JPj[2, b])
-
-
-def _warm() -> None:
-    """Call the kernel with the argument types ``stack.constraints`` passes."""
-    K, nq, nf, n = 2, 2, 2, 3
-    z, i = np.zeros, np.zeros(1, dtype=np.int64)
-    for jacobians in (True, False):
-        constraint_rows(z((K, 2 * nq)), nq, z((K, nf, 3)), z((K, nf, 3, nq)), z((K, n, 3)), z((K, n, 3, nq)), True,
-                        np.ones((n, nf)), jacobians, i, i, np.ones(1), np.ones(1), i + 1, i, np.ones((1, 3)),
-                        z(1), i + 2, i, z((1, 3)), np.ones(1), z((K, 3)), z((K, 3, 2 * nq)))
-
-
-_jit.register_warmer(_warm)

@@ -1,7 +1,9 @@
 """Compiled (numba) kernels of ``stack.ilqr``: the backward pass, the box QP
 and the cost sums over all knots.
 
-The backward pass is the recursion documented in ``stack.ilqr``.  It runs
+The backward pass is the recursion documented in ``stack.ilqr``, knot by knot
+the Riccati recursion of ``models._numerics`` (its Q-function, gains and value
+update), with the box QP between the gains and the value update.  It runs
 without allocating per knot: the scratch arrays are allocated once per call
 and the results written into the caller's ``ks`` and ``Ks``.  Where the
 unconstrained step -Quu^-1 Qu already lies inside the box it is the box QP's
@@ -16,47 +18,14 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from armstack.models import _jit
+from armstack.models._jit import kernel
+from armstack.models._numerics import (cholesky, cholesky_solve, q_terms, q_terms_sie, regularise, riccati_gains,
+                                       riccati_value)
 
 
-@numba.njit(cache=True)
-def _chol_free(H, idx, nf, L):
-    """L[:nf, :nf] (lower) = chol(H[idx[:nf]][:, idx[:nf]]); False if not PD."""
-    for j in range(nf):
-        s = H[idx[j], idx[j]]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not (s > 0.0) or not math.isfinite(s):
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, nf):
-            t = H[idx[i], idx[j]]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / d
-    return True
-
-
-@numba.njit(cache=True)
-def _chol_solve_vec(L, nf, b):
-    """b[:nf] <- (L L')^-1 b[:nf] in place."""
-    for i in range(nf):
-        s = b[i]
-        for p in range(i):
-            s -= L[i, p] * b[p]
-        b[i] = s / L[i, i]
-    for i in range(nf - 1, -1, -1):
-        s = b[i]
-        for p in range(i + 1, nf):
-            s -= L[p, i] * b[p]
-        b[i] = s / L[i, i]
-
-
-@numba.njit(cache=True)
+@kernel
 def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept, armijo=False):
     """min ½ x'Hx + g'x on lower <= x <= upper by projected Newton, in place:
     Crocoddyl's ``BoxQP::solve`` (src/core/solvers/box-qp.cpp) step by step.
@@ -98,7 +67,7 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
             if free[i]:
                 idx[nf] = i
                 nf += 1
-        if not _chol_free(H, idx, nf, L):
+        if not cholesky(H, idx, nf, L):
             return False, nf, it + 1
         qmax = 0.0
         for a in range(nf):
@@ -108,7 +77,7 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
                 s += H[i, j] * x[j]
             xn[a] = -s
             qmax = max(qmax, abs(s))
-        _chol_solve_vec(L, nf, xn)
+        cholesky_solve(L, nf, xn)
         for i in range(n):
             step[i] = 0.0
         for a in range(nf):
@@ -145,7 +114,7 @@ def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_gra
     return True, nf, maxiter
 
 
-@numba.njit(cache=True)
+@kernel
 def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
     """Allocating wrapper of ``_box_qp``: returns (x, free, ok, iterations)."""
     n = g.shape[0]
@@ -158,7 +127,7 @@ def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
     return x, free, ok, it
 
 
-@numba.njit(cache=True)
+@kernel
 def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded, shortcut,
              qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical, sie_dt):
     """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx).
@@ -202,7 +171,6 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     W1M = np.empty((nh, nx))
     T = np.empty((nh, nx))
     ZC = np.empty((nh, nu))
-    dt_ = sie_dt
     sie = sie_dt > 0.0
     Qx = np.empty(nx)
     Qu = np.empty(nu)
@@ -221,128 +189,22 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     d2 = 0.0
     n_qp = 0
     for k in range(N - 1, -1, -1):
-        fx = fxs[k]
-        fu = fus[k]
-        # Qu = lu, Qux = lux, Quu = luu; each case below adds its products.
-        for i in range(nu):
-            Qu[i] = lu[k, i]
-            for j in range(nx):
-                Qux[i, j] = lux[k, i, j]
-            for j in range(nu):
-                Quu[i, j] = luu[k, i, j]
         if sie:
-            # Semi-implicit Euler: with M = fx[n:] = [dt da/dq, I + dt da/dv] and
-            # Cu = fu[n:] = dt M^-1, fx = E + S M and fu = S Cu, where
-            # E = [[I, 0], [0, 0]] and S = [dt I; I].  With W = Vxx S (W1, W2 its
-            # row blocks), Z = S'Vxx S = dt W1 + W2 and z = S'Vx:
-            #   Qx = lx + [Vx_1; 0] + M'z,      Qu = lu + Cu'z,
-            #   Qxx = lxx + [[V11, 0], [0, 0]] + [[W1 M], [0]] + [[W1 M], [0]]' + M'Z M,
-            #   Qux = lux + Cu'([W1', 0] + Z M),  Quu = luu + Cu'Z Cu
-            # (about half the products of the general case).
-            n = nx // 2
-            for i in range(nx):
-                for j in range(n):
-                    W[i, j] = dt_ * Vxx[i, j] + Vxx[i, n + j]
-            for i in range(n):
-                z[i] = dt_ * Vx[i] + Vx[n + i]
-                for j in range(n):
-                    Z[i, j] = dt_ * W[i, j] + W[n + i, j]
-            # ZM = Z M, W1M = W1 M  (n x nx)
-            for i in range(n):
-                for j in range(nx):
-                    ZM[i, j] = 0.0
-                    W1M[i, j] = 0.0
-                for p in range(n):
-                    a = Z[i, p]
-                    c = W[i, p]
-                    for j in range(nx):
-                        m = fx[n + p, j]
-                        ZM[i, j] += a * m
-                        W1M[i, j] += c * m
-            for i in range(nx):
-                Qx[i] = lx[k, i] + (Vx[i] if i < n else 0.0)
-                for j in range(nx):
-                    Qxx[i, j] = lxx[k, i, j]
-            for i in range(n):
-                for j in range(n):
-                    Qxx[i, j] += Vxx[i, j]
-                for j in range(nx):
-                    Qxx[i, j] += W1M[i, j]
-                    Qxx[j, i] += W1M[i, j]
-            for p in range(n):
-                zp = z[p]
-                for i in range(nx):
-                    a = fx[n + p, i]
-                    Qx[i] += a * zp
-                    for j in range(nx):
-                        Qxx[i, j] += a * ZM[p, j]
-            # T = [W1', 0] + Z M ; ZC = Z Cu
-            for i in range(n):
-                for j in range(nx):
-                    T[i, j] = ZM[i, j] + (W[j, i] if j < n else 0.0)
-                for j in range(nu):
-                    s_ = 0.0
-                    for p in range(n):
-                        s_ += Z[i, p] * fu[n + p, j]
-                    ZC[i, j] = s_
-            for p in range(n):
-                zp = z[p]
-                for i in range(nu):
-                    a = fu[n + p, i]
-                    Qu[i] += a * zp
-                    for j in range(nx):
-                        Qux[i, j] += a * T[p, j]
-                    for j in range(nu):
-                        Quu[i, j] += a * ZC[p, j]
+            q_terms_sie(fxs[k], fus[k], sie_dt, Vx, Vxx, lx[k], lu[k], lxx[k], luu[k], lux[k], W, Z, z, ZM, W1M, T, ZC,
+                        Qx, Qu, Qxx, Quu, Qux)
         else:
-            # VF = Vxx fx, VFu = Vxx fu (Vxx symmetric, regularised); the products
-            # as row updates (axpy over contiguous rows, which the compiler vectorises).
-            for i in range(nx):
-                for j in range(nx):
-                    VF[i, j] = 0.0
-                for j in range(nu):
-                    VFu[i, j] = 0.0
-                for p in range(nx):
-                    a = Vxx[i, p]
-                    for j in range(nx):
-                        VF[i, j] += a * fx[p, j]
-                    for j in range(nu):
-                        VFu[i, j] += a * fu[p, j]
-            # Qx = lx + fx'Vx, Qxx = lxx + fx'VF; Qu += fu'Vx, Qux += fu'VF, Quu += fu'VFu
-            for i in range(nx):
-                Qx[i] = lx[k, i]
-                for j in range(nx):
-                    Qxx[i, j] = lxx[k, i, j]
-            for p in range(nx):
-                vp = Vx[p]
-                for i in range(nx):
-                    a = fx[p, i]
-                    Qx[i] += a * vp
-                    for j in range(nx):
-                        Qxx[i, j] += a * VF[p, j]
-                for i in range(nu):
-                    a = fu[p, i]
-                    Qu[i] += a * vp
-                    for j in range(nx):
-                        Qux[i, j] += a * VF[p, j]
-                    for j in range(nu):
-                        Quu[i, j] += a * VFu[p, j]
-        for i in range(nu):
-            Quu[i, i] += reg
-            for j in range(i):
-                v = 0.5 * (Quu[i, j] + Quu[j, i])
-                Quu[i, j] = v
-                Quu[j, i] = v
+            q_terms(fxs[k], fus[k], Vx, Vxx, lx[k], lu[k], lxx[k], luu[k], lux[k], VF, VFu, Qx, Qu, Qxx, Quu, Qux)
+        regularise(Quu, reg)
         # Gains: the unconstrained step first; the box QP where it leaves the box.
         nf = nu
         for i in range(nu):
             idx[i] = i
             free[i] = True
-        if not _chol_free(Quu, idx, nu, L):
+        if not cholesky(Quu, idx, nu, L):
             return False, 0.0, 0.0, n_qp
         for i in range(nu):
             kk[i] = -Qu[i]
-        _chol_solve_vec(L, nu, kk)
+        cholesky_solve(L, nu, kk)
         use_qp = False
         if bounded:
             for i in range(nu):
@@ -359,20 +221,12 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             if not ok:
                 return False, 0.0, 0.0, n_qp
         K = Ks[k]
-        for i in range(nu):
-            for j in range(nx):
-                K[i, j] = 0.0
-        for j in range(nx):
-            for a in range(nf):
-                rhs[a] = -Qux[idx[a], j]
-            _chol_solve_vec(L, nf, rhs)
-            for a in range(nf):
-                K[idx[a], j] = rhs[a]
+        riccati_gains(Qux, L, idx, nf, K, rhs)
         for i in range(nu):
             ks[k, i] = kk[i]
             if not math.isfinite(kk[i]):
                 return False, 0.0, 0.0, n_qp
-        # Value update (Crocoddyl's): Vx = Qx + K'Qu, Vxx = Qxx + Qux'K, symmetrised, + reg I.
+        # The expected decrease, then the value (Crocoddyl's update, ``riccati_value``).
         for i in range(nu):
             if free[i] or not use_qp:
                 d1 -= Qu[i] * kk[i]
@@ -380,26 +234,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             for j in range(nu):
                 s += Quu[i, j] * kk[j]
             d2 -= kk[i] * s
-        for i in range(nx):
-            s = Qx[i]
-            for a in range(nu):
-                s += K[a, i] * Qu[a]
-            Vx[i] = s
-        # Vxx = Qxx + Qux'K, symmetrised, + reg I
-        for i in range(nx):
-            for j in range(nx):
-                VF[i, j] = Qxx[i, j]
-        for a in range(nu):
-            for i in range(nx):
-                c = Qux[a, i]
-                for j in range(nx):
-                    VF[i, j] += c * K[a, j]
-        for i in range(nx):
-            for j in range(i, nx):
-                v = 0.5 * (VF[i, j] + VF[j, i])
-                Vxx[i, j] = v
-                Vxx[j, i] = v
-            Vxx[i, i] += reg
+        riccati_value(Qx, Qu, Qxx, Qux, K, reg, Vx, Vxx, VF)
         for i in range(nx):
             if not math.isfinite(Vx[i]):
                 return False, 0.0, 0.0, n_qp
@@ -409,7 +244,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     return True, d1, d2, n_qp
 
 
-@numba.njit(cache=True)
+@kernel
 def cost_sum(xs, us, p, g, k0, k1, scale, state_ref, state_w, control_ref, control_w, gravity_w, frame,
              frame_target, frame_w):
     """scale · sum over knots k0 <= k < k1 of the packed terms
@@ -438,7 +273,7 @@ def cost_sum(xs, us, p, g, k0, k1, scale, state_ref, state_w, control_ref, contr
     return 0.5 * scale * total
 
 
-@numba.njit(cache=True)
+@kernel
 def cost_derivatives(xs, us, p, J, g, dg, k0, k1, scale, state_ref, state_w, control_ref, control_w, gravity_w,
                      frame, frame_target, frame_w, lx, lu, lxx, luu, lux):
     """Gauss-Newton derivatives of ``cost_sum`` at knots k0 <= k < k1, written
@@ -494,25 +329,3 @@ def cost_derivatives(xs, us, p, J, g, dg, k0, k1, scale, state_ref, state_w, con
                     c = w * J[f, k, j, a]
                     for b in range(nq):
                         lxx[i, a, b] += c * J[f, k, j, b]
-
-
-def _warm() -> None:
-    """Call every kernel above with the argument types ``stack.ilqr`` passes."""
-    N, nx, nu = 2, 4, 2
-    H, g, lo = np.eye(nu), np.ones(nu), -np.ones(nu)
-    box_qp(H, g, lo, -lo, np.zeros(nu), 100, 1e-5, 0.1)
-    z = np.zeros
-    backward(z((N, nx, nx)), z((N, nx, nu)), z((N, nx)), z((N, nu)), z((N, nx, nx)), np.tile(H, (N, 1, 1)),
-             z((N, nu, nx)), z(nx), z((nx, nx)), z((N, nu)), lo, -lo, z((N, nu)), 1e-9, True, True, 100, 1e-5, 0.1,
-             z((N, nu)), z((N, nu, nx)), False, 0.0)
-    nq = nx // 2
-    one = np.ones((1, nx))
-    packed = (1.0, z((1, nx)), one, z((1, nu)), np.ones((1, nu)), np.ones((1, nu)), np.zeros(1, dtype=np.int64),
-              z((1, 3)), np.ones((1, 3)))
-    xs, us, p, J, g, dg = z((N + 1, nx)), z((N, nu)), z((1, N + 1, 3)), z((1, N + 1, 3, nq)), z((N, nq)), z((N, nq, nq))
-    cost_sum(xs, us, p, g, 0, N, *packed)
-    cost_derivatives(xs, us, p, J, g, dg, 0, N, *packed, z((N, nx)), z((N, nu)), z((N, nx, nx)), z((N, nu, nu)),
-                     z((N, nu, nx)))
-
-
-_jit.register_warmer(_warm)

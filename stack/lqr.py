@@ -16,8 +16,9 @@ Q must be PSD up to the rounding of printed data (negative eigenvalues down to
 complex matrices are refused.
 
 All return the gain in the convention u = -K x (about an operating point:
-u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
-(``solve_discrete_are``, ``solve_continuous_are``).
+u = u_ref - K (x - x_ref)).  The algebraic Riccati equations are solved by scipy
+(``solve_discrete_are``, ``solve_continuous_are``); the finite-horizon
+recursion is the compiled one the other solvers share (``models._numerics.riccati``).
 
 ``Stabiliser`` is LQR about an equilibrium (x_g, u_g) -- for an arm (q_g, v = 0)
 with the gravity torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
@@ -53,6 +54,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 
+from armstack.models import _numerics
 from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
                                     ShapeError, SolverError,
                                     WeightError)
@@ -188,16 +190,16 @@ def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndar
                                      for k in range(N)]))
     Qs_arr, Rs_arr = checked
     Qf = check_weight(Qf, nx, "Qf", definite=False)
-    Ks = np.empty((N, nu, nx))
+    # The compiled recursion (``models._numerics.riccati``); a matrix that repeats
+    # at every knot is passed once.
+    knots = [np.require(M[:1] if M.strides[0] == 0 else M, dtype=float, requirements=["C", "W"])
+             for M in (As_arr, Bs_arr, Qs_arr, Rs_arr)]
+    gains = np.empty((N, nu, nx))  # du = gains dx
     Ss = np.empty((N + 1, nx, nx))
-    Ss[N] = Qf
-    for k in range(N - 1, -1, -1):
-        A, B, S = As_arr[k], Bs_arr[k], Ss[k + 1]
-        SB = S @ B
-        Ks[k] = np.linalg.solve(Rs_arr[k] + B.T @ SB, SB.T @ A)
-        Sk = Qs_arr[k] + A.T @ S @ (A - B @ Ks[k])
-        Ss[k] = 0.5 * (Sk + Sk.T)
-    return Ks, Ss
+    if not _numerics.riccati(*knots, np.require(Qf, dtype=float, requirements=["C", "W"]), gains, Ss,
+                             np.empty((N, nu, nu))):
+        raise SolverError("finite_horizon: R_k + B_k' S_k+1 B_k is not positive definite or not finite")
+    return -gains, Ss
 
 
 # ------------------------------------------------------------- policies

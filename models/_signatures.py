@@ -1,0 +1,144 @@
+"""Every signature of armstack's compiled kernels that the solvers use: the one
+table the warm-up (``_jit.warm``, ``make install``) compiles.
+
+{"module.kernel": [(argument type, ...), ...]}, each tuple the numba types of
+one call from Python, as ``_jit.signature_source`` writes them
+(``_jit.format_signatures`` writes the table).  A kernel called from Python with
+other types compiles at run time and says so; tests/stack/test_compiled_kernels.py
+runs the task paths after the warm-up and fails then, naming the signatures to
+add (``_jit.signatures_in_use()`` lists those of a process).
+"""
+
+SIGNATURES: dict[str, list[tuple[str, ...]]] = {
+    "armstack.models._kernels.derivative_knot": [
+        ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "boolean[::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64"),
+    ],
+    "armstack.models._kernels.frame_jacobians_knot": [
+        ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "boolean[:, ::1]", "int64", "float64[:, :, :, ::1]"),
+    ],
+    "armstack.models._kernels.frame_point": [
+        ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
+    ],
+    "armstack.models._kernels.policy_knot": [
+        ("int64", "float64[::1]", "float64[::1]", "float64[:, ::1]", "float64[::1]", "float64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "float64", "int64[::1]",
+         "float64[::1]", "float64[:, ::1]"),
+    ],
+    "armstack.models._kernels.sie_jacobians": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64",
+         "float64[::1]", "float64[::1]"),
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64",
+         "float64[:]", "float64[::1]"),
+    ],
+    "armstack.models._kernels.sie_jacobians_along": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]", "float64",
+         "float64[:, ::1]", "float64[:, ::1]"),
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]", "float64",
+         "float64[:, :]", "float64[:, ::1]"),
+    ],
+    "armstack.models._kernels.sie_knot": [
+        ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64"),
+    ],
+    "armstack.models._kernels.sie_update": [
+        ("float64[::1]", "float64[::1]", "float64"),
+    ],
+    "armstack.models._numerics.joint_torque": [
+        ("int64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
+    ],
+    "armstack.models._numerics.riccati": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
+    ],
+    "armstack.models._numerics.sie_step_along": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64"),
+    ],
+    "armstack.models._rbd_kernels.frame_points_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]",
+         "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean", "float64[:, :, ::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
+    ],
+    "armstack.models._rbd_kernels.place_all": [
+        ("int64[::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[::1]",
+         "float64[:, :, ::1]", "float64[:, ::1]"),
+    ],
+    "armstack.models._rbd_kernels.rollout_policy": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "float64",
+         "boolean", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[::1]"),
+    ],
+    "armstack.stack._condensed_kernels.condense": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
+    "armstack.stack._condensed_kernels.factor": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
+    "armstack.stack._condensed_kernels.fill_slots": [
+        ("float64[:, :, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]", "int64", "boolean",
+         "float64[:, ::1]", "float64[::1]", "float64[::1]", "float64", "int32[::1]", "int64[::1]", "float64[::1]",
+         "boolean", "int64", "int64"),
+    ],
+    "armstack.stack._condensed_kernels.knot_bounds": [
+        ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64"),
+    ],
+    "armstack.stack._condensed_kernels.knot_check": [
+        ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64", "int64[::1]", "boolean"),
+    ],
+    "armstack.stack._condensed_kernels.knot_matrix": [
+        ("float64[:, :, ::1]", "int64[::1]", "int64", "float64[:, ::1]", "float64[:, ::1]", "int64"),
+    ],
+    "armstack.stack._condensed_kernels.lam_layout": [
+        ("float64[::1]", "int64[::1]", "int64[::1]", "int64", "int64"),
+    ],
+    "armstack.stack._condensed_kernels.slot_sense": [
+        ("int32[::1]", "int64[::1]", "int64[::1]", "float64[::1]", "boolean", "int64", "int64", "int64", "int64"),
+    ],
+    "armstack.stack._condensed_kernels.solution": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[::1]",
+         "float64[::1]", "float64[::1]", "float64[::1]", "int64[::1]", "boolean", "float64", "float64", "float64"),
+    ],
+    "armstack.stack._condensed_kernels.step_vectors": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[::1]", "float64[::1]", "int64[::1]", "boolean[::1]", "float64[::1]", "float64[::1]",
+         "int64[::1]", "boolean[::1]", "boolean", "float64"),
+    ],
+    "armstack.stack._condensed_kernels.working_rows": [
+        ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64", "boolean[::1]"),
+        ("float64[:, :, ::1]", "float64[:, ::1]", "float64[::1, :]", "float64", "boolean[::1]"),
+    ],
+    "armstack.stack._constraint_kernels.constraint_rows": [
+        ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, :, ::1]", "boolean", "float64[:, ::1]", "boolean", "int64[::1]", "int64[::1]",
+         "float64[::1]", "float64[::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",
+         "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"),
+    ],
+    "armstack.stack._ilqr_kernels.backward": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[::1]", "float64[::1]", "float64[:, ::1]", "float64", "boolean", "boolean", "int64", "float64",
+         "float64", "float64[:, ::1]", "float64[:, :, ::1]", "boolean", "float64"),
+    ],
+    "armstack.stack._ilqr_kernels.box_qp": [
+        ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "int64", "float64",
+         "float64"),
+    ],
+    "armstack.stack._ilqr_kernels.cost_derivatives": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]", "int64", "int64", "float64", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]"),
+    ],
+    "armstack.stack._ilqr_kernels.cost_sum": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64", "int64", "float64",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
+}
