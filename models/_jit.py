@@ -71,9 +71,9 @@ def kernel(fn=None, *, deps=SHARED_SOURCES):
 
     return wrap if fn is None else wrap(fn)
 
+
 _lock = threading.Lock()
-_state = {"seconds": 0.0, "depth": 0, "start": 0.0, "announced": False, "warm": False}
-_warmers: list = []
+_state = {"seconds": 0.0, "depth": 0, "start": 0.0, "announced": False, "modules_seen": -1}
 
 
 def _ours(ev) -> bool:
@@ -113,13 +113,6 @@ def compile_seconds() -> float:
     """Seconds this process has spent compiling armstack kernels (0 when
     every kernel came from the on-disk cache)."""
     return _state["seconds"]
-
-
-def register_warmer(fn) -> None:
-    """Add ``fn()`` (calls kernels with the argument types the code uses) to ``warm``."""
-    if fn not in _warmers:
-        _warmers.append(fn)
-        _state["warm"] = False
 
 
 _warmed_modules: set = set()
@@ -162,7 +155,7 @@ def format_signatures(table) -> str:
             row, width = "        (", 8
             for i, text in enumerate(sig):
                 item = f'"{text}",' if len(sig) == 1 or i < len(sig) - 1 else f'"{text}"'
-                if width + len(item) + 1 > 116:
+                if width + len(item) + 2 > 110:
                     lines.append(row.rstrip())
                     row, width = "         ", 9
                 row += item + " "
@@ -216,17 +209,16 @@ def compile_signatures(table, modules=None) -> int:
 
 def warm() -> float:
     """Compile (or load from the cache) every signature of ``models._signatures``
-    of the kernel modules imported so far, once per module and process, then run
-    the registered warm-up functions once; returns the compile seconds it took."""
+    of the kernel modules imported so far, once per module and process; returns
+    the compile seconds it took."""
+    if len(sys.modules) == _state["modules_seen"]:  # nothing imported since: a solver's per-call check
+        return 0.0
     from armstack.models._signatures import SIGNATURES
 
     before = compile_seconds()
-    loaded = {name for name in sys.modules if name.startswith("armstack.")} - _warmed_modules
+    loaded = {name for name in list(sys.modules) if name.startswith("armstack.")} - _warmed_modules
     if loaded:
         compile_signatures(SIGNATURES, loaded)
         _warmed_modules.update(loaded)
-    if not _state["warm"]:
-        for fn in list(_warmers):
-            fn()
-        _state["warm"] = True
+    _state["modules_seen"] = len(sys.modules)
     return compile_seconds() - before

@@ -21,8 +21,8 @@ import numpy as np
 from armstack.models._jit import kernel
 from armstack.models._numerics import joint_torque, policy_control, sie_step
 
-__all__ = ["derivative_knot", "frame_jacobian", "frame_jacobians_knot", "frame_point", "joint_torque", "policy_knot",
-           "sie_jacobians", "sie_jacobians_along", "sie_knot", "sie_update"]
+__all__ = ["derivative_knot", "frame_jacobian", "frame_jacobians_knot", "frame_point", "joint_torque",
+           "policy_knot", "sie_jacobians", "sie_jacobians_along", "sie_knot", "sie_update"]
 
 
 @kernel

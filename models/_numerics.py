@@ -1,8 +1,9 @@
 """The numerics the compiled kernels of ``models`` and ``stack`` share.
 
-Each exists once, here (with the joint torque tau = B u - D v they feed), and every kernel calls it (compiled with
-``_jit.kernel``, whose on-disk cache is keyed on this file's source too, so
-that a change here recompiles its callers in other modules):
+Each exists once, here (with the joint torque tau = B u - D v they feed), and
+every kernel calls it (compiled with ``_jit.kernel``, whose on-disk cache is
+keyed on this file's source too, so that a change here recompiles its callers
+in other modules):
 
     semi-implicit Euler (``sie_step``): v+ = v + dt a,  q+ = q + dt v+,  x = [q, v]
     affine policy (``policy_control``): u = clip(u_ff + K (x - x_ref), lower, upper)
@@ -337,7 +338,8 @@ def riccati(As, Bs, Qs, Rs, Qf, Ks, Ss, Ls):
     Vx = np.zeros(nx)
     Vxx = Qf.copy()
     VF, VFu = np.empty((nx, nx)), np.empty((nx, nu))
-    Qx, Qu, Qxx, Quu, Qux = np.empty(nx), np.empty(nu), np.empty((nx, nx)), np.empty((nu, nu)), np.empty((nu, nx))
+    Qx, Qu, Qux = np.empty(nx), np.empty(nu), np.empty((nu, nx))
+    Qxx, Quu = np.empty((nx, nx)), np.empty((nu, nu))
     lx, lu, lux = np.zeros(nx), np.zeros(nu), np.zeros((nu, nx))
     idx = np.arange(nu)
     rhs = np.empty(nu)

@@ -16,7 +16,8 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64"),
     ],
     "armstack.models._kernels.frame_jacobians_knot": [
-        ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "boolean[:, ::1]", "int64", "float64[:, :, :, ::1]"),
+        ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "boolean[:, ::1]", "int64",
+         "float64[:, :, :, ::1]"),
     ],
     "armstack.models._kernels.frame_point": [
         ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
@@ -34,10 +35,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:]", "float64[::1]"),
     ],
     "armstack.models._kernels.sie_jacobians_along": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]", "float64",
-         "float64[:, ::1]", "float64[:, ::1]"),
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]", "float64",
-         "float64[:, :]", "float64[:, ::1]"),
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]",
+         "float64", "float64[:, ::1]", "float64[:, ::1]"),
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]",
+         "float64", "float64[:, :]", "float64[:, ::1]"),
     ],
     "armstack.models._kernels.sie_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
@@ -50,16 +51,17 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("int64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
     ],
     "armstack.models._numerics.riccati": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
-         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
     ],
     "armstack.models._numerics.sie_step_along": [
         ("float64[:, ::1]", "float64[:, ::1]", "float64"),
     ],
     "armstack.models._rbd_kernels.frame_points_along": [
-        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]",
-         "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean", "float64[:, :, ::1]",
-         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "int64[::1]", "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean",
+         "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
     ],
     "armstack.models._rbd_kernels.place_all": [
         ("int64[::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[::1]",
@@ -67,10 +69,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.models._rbd_kernels.rollout_policy": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
-         "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "float64",
-         "boolean", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64[::1]",
-         "float64[::1]"),
+         "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]",
+         "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]",
+         "float64[::1]", "float64", "boolean", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]", "int64[::1]", "float64[::1]"),
     ],
     "armstack.stack._condensed_kernels.condense": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
@@ -80,8 +82,8 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.stack._condensed_kernels.fill_slots": [
         ("float64[:, :, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]", "int64", "boolean",
-         "float64[:, ::1]", "float64[::1]", "float64[::1]", "float64", "int32[::1]", "int64[::1]", "float64[::1]",
-         "boolean", "int64", "int64"),
+         "float64[:, ::1]", "float64[::1]", "float64[::1]", "float64", "int32[::1]", "int64[::1]",
+         "float64[::1]", "boolean", "int64", "int64"),
     ],
     "armstack.stack._condensed_kernels.knot_bounds": [
         ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64"),
@@ -96,12 +98,14 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("float64[::1]", "int64[::1]", "int64[::1]", "int64", "int64"),
     ],
     "armstack.stack._condensed_kernels.slot_sense": [
-        ("int32[::1]", "int64[::1]", "int64[::1]", "float64[::1]", "boolean", "int64", "int64", "int64", "int64"),
+        ("int32[::1]", "int64[::1]", "int64[::1]", "float64[::1]", "boolean", "int64", "int64", "int64",
+         "int64"),
     ],
     "armstack.stack._condensed_kernels.solution": [
         ("float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[::1]",
-         "float64[::1]", "float64[::1]", "float64[::1]", "int64[::1]", "boolean", "float64", "float64", "float64"),
+         "float64[::1]", "float64[::1]", "float64[::1]", "int64[::1]", "boolean", "float64", "float64",
+         "float64"),
     ],
     "armstack.stack._condensed_kernels.step_vectors": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
@@ -117,28 +121,30 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]",
          "float64[:, :, :, ::1]", "boolean", "float64[:, ::1]", "boolean", "int64[::1]", "int64[::1]",
          "float64[::1]", "float64[::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",
-         "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"),
-    ],
-    "armstack.stack._ilqr_kernels.backward": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
-         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]",
-         "float64[::1]", "float64[::1]", "float64[:, ::1]", "float64", "boolean", "boolean", "int64", "float64",
-         "float64", "float64[:, ::1]", "float64[:, :, ::1]", "boolean", "float64"),
-    ],
-    "armstack.stack._ilqr_kernels.box_qp": [
-        ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "int64", "float64",
-         "float64"),
-    ],
-    "armstack.stack._ilqr_kernels.cost_derivatives": [
-        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, ::1]",
-         "float64[:, :, ::1]", "int64", "int64", "float64", "float64[:, ::1]", "float64[:, ::1]",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[:, ::1]",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]",
+         "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]",
          "float64[:, :, ::1]"),
     ],
+    "armstack.stack._ilqr_kernels.backward": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[:, ::1]", "float64",
+         "boolean", "boolean", "int64", "float64", "float64", "float64[:, ::1]", "float64[:, :, ::1]",
+         "boolean", "float64"),
+    ],
+    "armstack.stack._ilqr_kernels.box_qp": [
+        ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "int64",
+         "float64", "float64"),
+    ],
+    "armstack.stack._ilqr_kernels.cost_derivatives": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "int64", "int64", "float64", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]"),
+    ],
     "armstack.stack._ilqr_kernels.cost_sum": [
-        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64", "int64", "float64",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
-         "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64", "int64",
+         "float64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
     ],
 }

@@ -44,7 +44,8 @@ TASK_PATHS = textwrap.dedent(
     solve(unicycle_problem(models.Unicycle(), [0, 0, 0], [1, 1, 0], N=20), maxiter=3)
     A, B = np.eye(2) + 0.1, np.array([[0.0], [0.1]])
     for bound in (None, 0.1):
-        dyn = models.LinearDynamics(A, B, 0.1, None if bound is None else [-bound], None if bound is None else [bound])
+        lo, hi = (None, None) if bound is None else ([-bound], [bound])
+        dyn = models.LinearDynamics(A, B, 0.1, lo, hi)
         lq = Problem(dyn, np.ones(2), 5, CostSum([StateCost(2, np.zeros(2)), ControlCost(1)], 0.1),
                      CostSum([StateCost(2, np.zeros(2))]), dyn.u_lower, dyn.u_upper, np.zeros((5, 1)))
         solve(lq, maxiter=5)
@@ -58,8 +59,9 @@ TASK_PATHS = textwrap.dedent(
         except SystemExit:  # a short run may miss its goal: only its kernels matter here
             pass
 
-    script("swingup", "--no-progress", "--horizon", "80", "--maxiter", "5", "--hold", "0.2")
-    script("swingup", "--no-progress", "--horizon", "80", "--maxiter", "5", "--hold", "0.2", "--tracker", "mpc")
+    short_swingup = ("--no-progress", "--horizon", "80", "--maxiter", "5", "--hold", "0.2")
+    script("swingup", *short_swingup)
+    script("swingup", *short_swingup, "--tracker", "mpc")
     script("reach", "--robot", "panda", "--controller", "mpc", "--duration", "0.2")
     script("reach", "--planner", "ilqr", "--duration", "0.2")
     script("avoid", "--duration", "0.2")
@@ -88,11 +90,11 @@ def test_no_solver_path_compiles_after_the_warm_up():
     """After ``make install`` (the warm-up, ``python -m armstack.stack._warm``),
     the task paths call no kernel signature outside ``models._signatures`` and
     compile nothing (numba's compile events, as ``_jit`` counts them)."""
-    warm = subprocess.run([sys.executable, "-m", "armstack.stack._warm"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=900)
+    warm = subprocess.run([sys.executable, "-m", "armstack.stack._warm"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=900)
     assert warm.returncode == 0, warm.stderr[-3000:]
     new, compiled, err = run_task_paths()
-    assert not new, f"signatures the warm-up misses (add them to models/_signatures.py): {json.dumps(new, indent=1)}"
+    assert not new, f"signatures the warm-up misses (add them to models/_signatures.py): {json.dumps(new)}"
     assert compiled == 0.0 and "compiling the numba kernels" not in err, err[-3000:]
 
 
@@ -143,8 +145,9 @@ def test_a_change_of_the_shared_numerics_recompiles_its_callers_in_other_modules
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
 
     def run():
-        out = subprocess.run([sys.executable, "-c", "import caller_kernels as c; print(c.g(1.0), sum(c.g.stats.cache_hits.values()))"],
-                             cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+        code = "import caller_kernels as c; print(c.g(1.0), sum(c.g.stats.cache_hits.values()))"
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                             timeout=300, env=env)
         assert out.returncode == 0, out.stderr[-3000:]
         value, hits = out.stdout.split()
         return float(value), hits
