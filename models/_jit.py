@@ -60,12 +60,12 @@ class SharedSourceCache(FunctionCache):
         return (*super()._index_key(sig, codegen), self._deps_digest)
 
 
-def kernel(fn=None, *, deps=SHARED_SOURCES):
-    """``numba.njit`` with the on-disk cache of ``SharedSourceCache`` keyed on ``deps``
-    (default: the shared numerics module).  Use as ``@kernel`` or ``@kernel(deps=...)``."""
+def kernel(fn=None, *, deps=SHARED_SOURCES, **options):
+    """``numba.njit(**options)`` with the on-disk cache of ``SharedSourceCache`` keyed on
+    ``deps`` (default: the shared numerics module).  Use as ``@kernel`` or ``@kernel(deps=...)``."""
 
     def wrap(f):
-        dispatcher = numba.njit(f)
+        dispatcher = numba.njit(**options)(f)
         dispatcher._cache = SharedSourceCache(dispatcher.py_func, deps)
         return dispatcher
 

@@ -16,12 +16,15 @@ in other modules):
     (Vx, Vxx) at knot k+1:
         Qx = lx + fx'Vx,  Qu = lu + fu'Vx,  Qxx = lxx + fx'Vxx fx,
         Quu = luu + fu'Vxx fu (+ reg I, symmetrised),  Qux = lux + fu'Vxx fx
-            (``q_terms``; ``q_terms_sie`` for the semi-implicit Euler structure),
+            (``q_terms``; ``q_terms_sie`` for the semi-implicit Euler structure,
+            ``q_terms_lq`` for quadratic costs),
         K = -Quu^-1 Qux on the free controls (``riccati_gains``),
         Vx = Qx + K'Qu,  Vxx = Qxx + Qux'K (symmetrised, + reg I) (``riccati_value``);
     ``riccati`` runs it over a horizon with quadratic costs (lx = lu = 0, lux = 0).
 
-Shapes: x [nx] = [q, v] with nq = nv = n = nx / 2, u [nu], K [nu, nx].
+Shapes: x [nx] = [q, v] with nq = nv = n = nx / 2, u [nu], K [nu, nx].  The
+pieces called once a knot are inlined into their callers (numba IR inlining:
+a call costs more than a small knot's arithmetic).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from armstack.models._jit import kernel
 
 
 # ------------------------------------------------------------------------------ Euler step
-@kernel
+@kernel(inline="always")
 def sie_step(x, a, dt, out):
     """out [2n] = semi-implicit Euler step of x [2n] under the acceleration a [n]
     (out may be a row of the array x is a row of).  Returns whether out is finite."""
@@ -58,7 +61,7 @@ def sie_step_along(xs, a, dt):
     return out
 
 
-@kernel
+@kernel(inline="always")
 def joint_torque(act, damping, v, u, tau):
     """tau [nv] = B u - D v, in place: u [nu] on the actuated joints act [nu],
     the viscous damping D = diag(damping) [nv] on the velocities v [nv]."""
@@ -69,7 +72,7 @@ def joint_torque(act, damping, v, u, tau):
 
 
 # ------------------------------------------------------------------------------ policy law
-@kernel
+@kernel(inline="always")
 def policy_control(u_ff, K, x, x_ref, lower, upper, u):
     """u [nu] = clip(u_ff + K (x - x_ref), lower, upper); u_ff [nu], K [nu, nx].
 
@@ -88,7 +91,7 @@ def policy_control(u_ff, K, x, x_ref, lower, upper, u):
 
 
 # ------------------------------------------------------------------------------ Cholesky
-@kernel
+@kernel(inline="always")
 def cholesky(H, idx, nf, L):
     """L[:nf, :nf] (lower) = chol(H[idx[:nf]][:, idx[:nf]]) (only the lower
     triangle of H is read, and only the lower triangle of L written).
@@ -112,7 +115,7 @@ def cholesky(H, idx, nf, L):
     return True
 
 
-@kernel
+@kernel(inline="always")
 def cholesky_solve(L, nf, b):
     """b[:nf] <- (L L')^-1 b[:nf] in place (L [>= nf, >= nf] from ``cholesky``)."""
     for i in range(nf):
@@ -142,18 +145,20 @@ def lower_inverse_t(L, n, Li_T):
 
 
 # ------------------------------------------------------------------------------ Riccati recursion
-@kernel
-def q_terms(fx, fu, Vx, Vxx, lx, lu, lxx, luu, lux, VF, VFu, Qx, Qu, Qxx, Quu, Qux):
-    """The Q-function at a knot for any dynamics Jacobians fx [nx, nx], fu [nx, nu]
-    (the module's formulas, before the regularisation of Quu), with Vxx
-    symmetric; VF [nx, nx], VFu [nx, nu]: scratch (Vxx fx, Vxx fu)."""
-    nx, nu = fu.shape
+@kernel(inline="always")
+def q_terms(fxs, fus, k, Vx, Vxx, lx, lu, lxx, luu, lux, VF, VFu, Qx, Qu, Qxx, Quu, Qux):
+    """The Q-function at knot k for any dynamics Jacobians fx = fxs[k] [nx, nx],
+    fu = fus[k] [nx, nu] and the cost derivatives lx[k] .. lux[k] (the module's
+    formulas, before the regularisation of Quu), with Vxx symmetric; VF [nx, nx],
+    VFu [nx, nu]: scratch (Vxx fx, Vxx fu).  (The stacks are indexed here, not
+    sliced by the caller: a view a knot costs more than a small knot's products.)"""
+    nx, nu = fus.shape[1], fus.shape[2]
     for i in range(nu):
-        Qu[i] = lu[i]
+        Qu[i] = lu[k, i]
         for j in range(nx):
-            Qux[i, j] = lux[i, j]
+            Qux[i, j] = lux[k, i, j]
         for j in range(nu):
-            Quu[i, j] = luu[i, j]
+            Quu[i, j] = luu[k, i, j]
     # VF = Vxx fx, VFu = Vxx fu; the products as row updates (axpy over
     # contiguous rows, which the compiler vectorises).
     for i in range(nx):
@@ -164,22 +169,22 @@ def q_terms(fx, fu, Vx, Vxx, lx, lu, lxx, luu, lux, VF, VFu, Qx, Qu, Qxx, Quu, Q
         for p in range(nx):
             a = Vxx[i, p]
             for j in range(nx):
-                VF[i, j] += a * fx[p, j]
+                VF[i, j] += a * fxs[k, p, j]
             for j in range(nu):
-                VFu[i, j] += a * fu[p, j]
+                VFu[i, j] += a * fus[k, p, j]
     for i in range(nx):
-        Qx[i] = lx[i]
+        Qx[i] = lx[k, i]
         for j in range(nx):
-            Qxx[i, j] = lxx[i, j]
+            Qxx[i, j] = lxx[k, i, j]
     for p in range(nx):
         vp = Vx[p]
         for i in range(nx):
-            a = fx[p, i]
+            a = fxs[k, p, i]
             Qx[i] += a * vp
             for j in range(nx):
                 Qxx[i, j] += a * VF[p, j]
         for i in range(nu):
-            a = fu[p, i]
+            a = fus[k, p, i]
             Qu[i] += a * vp
             for j in range(nx):
                 Qux[i, j] += a * VF[p, j]
@@ -187,10 +192,10 @@ def q_terms(fx, fu, Vx, Vxx, lx, lu, lxx, luu, lux, VF, VFu, Qx, Qu, Qxx, Quu, Q
                 Quu[i, j] += a * VFu[p, j]
 
 
-@kernel
-def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T, ZC, Qx, Qu, Qxx, Quu, Qux):
-    """``q_terms`` for the Jacobians of the semi-implicit Euler step of time
-    step dt, whose structure halves the products.
+@kernel(inline="always")
+def q_terms_sie(fxs, fus, k, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T, ZC, Qx, Qu, Qxx, Quu, Qux):
+    """``q_terms`` (knot k of the stacks) for the Jacobians of the semi-implicit
+    Euler step of time step dt, whose structure halves the products.
 
     With M = fx[n:] = [dt da/dq, I + dt da/dv] and Cu = fu[n:] = dt M^-1 B, fx = E + S M
     and fu = S Cu, where E = [[I, 0], [0, 0]] and S = [dt I; I].  With W = Vxx S
@@ -200,14 +205,14 @@ def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T,
         Qux = lux + Cu'([W1', 0] + Z M),  Quu = luu + Cu'Z Cu.
     W [nx, n], Z [n, n], z [n], ZM, W1M, T [n, nx], ZC [n, nu]: scratch.
     """
-    nx, nu = fu.shape
+    nx, nu = fus.shape[1], fus.shape[2]
     n = nx // 2
     for i in range(nu):
-        Qu[i] = lu[i]
+        Qu[i] = lu[k, i]
         for j in range(nx):
-            Qux[i, j] = lux[i, j]
+            Qux[i, j] = lux[k, i, j]
         for j in range(nu):
-            Quu[i, j] = luu[i, j]
+            Quu[i, j] = luu[k, i, j]
     for i in range(nx):
         for j in range(n):
             W[i, j] = dt * Vxx[i, j] + Vxx[i, n + j]
@@ -224,13 +229,13 @@ def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T,
             a = Z[i, p]
             c = W[i, p]
             for j in range(nx):
-                m = fx[n + p, j]
+                m = fxs[k, n + p, j]
                 ZM[i, j] += a * m
                 W1M[i, j] += c * m
     for i in range(nx):
-        Qx[i] = lx[i] + (Vx[i] if i < n else 0.0)
+        Qx[i] = lx[k, i] + (Vx[i] if i < n else 0.0)
         for j in range(nx):
-            Qxx[i, j] = lxx[i, j]
+            Qxx[i, j] = lxx[k, i, j]
     for i in range(n):
         for j in range(n):
             Qxx[i, j] += Vxx[i, j]
@@ -240,7 +245,7 @@ def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T,
     for p in range(n):
         zp = z[p]
         for i in range(nx):
-            a = fx[n + p, i]
+            a = fxs[k, n + p, i]
             Qx[i] += a * zp
             for j in range(nx):
                 Qxx[i, j] += a * ZM[p, j]
@@ -251,12 +256,12 @@ def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T,
         for j in range(nu):
             s = 0.0
             for p in range(n):
-                s += Z[i, p] * fu[n + p, j]
+                s += Z[i, p] * fus[k, n + p, j]
             ZC[i, j] = s
     for p in range(n):
         zp = z[p]
         for i in range(nu):
-            a = fu[n + p, i]
+            a = fus[k, n + p, i]
             Qu[i] += a * zp
             for j in range(nx):
                 Qux[i, j] += a * T[p, j]
@@ -265,6 +270,30 @@ def q_terms_sie(fx, fu, dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T,
 
 
 @kernel
+def q_terms_lq(A, B, Q, R, Vxx, AB, VAB, H, Qxx, Quu, Qux):
+    """``q_terms`` of a quadratic cost (lxx = Q, luu = R, lx = lu = lux = 0) with
+    Vx = 0 (so Qx = Qu = 0): with F = [A, B], H = F'Vxx F (two BLAS products) holds
+    Qxx - Q = A'Vxx A, Qux = B'Vxx A and Quu - R = B'Vxx B.  AB [nx, nx+nu],
+    VAB [nx, nx+nu], H [nx+nu, nx+nu]: scratch."""
+    nx, nu = B.shape
+    for i in range(nx):
+        for j in range(nx):
+            AB[i, j] = A[i, j]
+        for j in range(nu):
+            AB[i, nx + j] = B[i, j]
+    np.dot(Vxx, AB, VAB)
+    np.dot(AB.T, VAB, H)
+    for i in range(nx):
+        for j in range(nx):
+            Qxx[i, j] = Q[i, j] + H[i, j]
+    for i in range(nu):
+        for j in range(nx):
+            Qux[i, j] = H[nx + i, j]
+        for j in range(nu):
+            Quu[i, j] = R[i, j] + H[nx + i, nx + j]
+
+
+@kernel(inline="always")
 def regularise(Quu, reg):
     """Quu <- (Quu + Quu')/2 + reg I, in place."""
     for i in range(Quu.shape[0]):
@@ -275,23 +304,45 @@ def regularise(Quu, reg):
             Quu[j, i] = v
 
 
-@kernel
-def riccati_gains(Qux, L, idx, nf, K, rhs):
+@kernel(inline="always")
+def riccati_gains(Qux, L, idx, nf, K, X):
     """K [nu, nx] = -Quu_ff^-1 Qux_f on the free controls idx[:nf] (L the
-    Cholesky factor of Quu on them), 0 on the others; rhs [nu]: scratch."""
+    Cholesky factor of Quu on them), 0 on the others; X [nu, nx]: scratch.
+
+    Each column is ``cholesky_solve``'s substitution, operation for operation;
+    the columns go together (the divisions of a row pipelined across them).
+    """
     nu, nx = K.shape
-    for i in range(nu):
+    M = K if nf == nu else X  # every control free: idx[:nf] = 0 .. nu-1, solve in K
+    for a in range(nf):
         for j in range(nx):
-            K[i, j] = 0.0
-    for j in range(nx):
+            M[a, j] = -Qux[idx[a], j]
+    for i in range(nf):
+        for p in range(i):
+            c = L[i, p]
+            for j in range(nx):
+                M[i, j] -= c * M[p, j]
+        d = L[i, i]
+        for j in range(nx):
+            M[i, j] /= d
+    for i in range(nf - 1, -1, -1):
+        for p in range(i + 1, nf):
+            c = L[p, i]
+            for j in range(nx):
+                M[i, j] -= c * M[p, j]
+        d = L[i, i]
+        for j in range(nx):
+            M[i, j] /= d
+    if nf < nu:
+        for i in range(nu):
+            for j in range(nx):
+                K[i, j] = 0.0
         for a in range(nf):
-            rhs[a] = -Qux[idx[a], j]
-        cholesky_solve(L, nf, rhs)
-        for a in range(nf):
-            K[idx[a], j] = rhs[a]
+            for j in range(nx):
+                K[idx[a], j] = X[a, j]
 
 
-@kernel
+@kernel(inline="always")
 def riccati_value(Qx, Qu, Qxx, Qux, K, reg, Vx, Vxx, VF):
     """The value at the knot (Crocoddyl's update): Vx = Qx + K'Qu, Vxx = Qxx +
     Qux'K, symmetrised, + reg I; VF [nx, nx]: scratch."""
@@ -335,14 +386,13 @@ def riccati(As, Bs, Qs, Rs, Qf, Ks, Ss, Ls):
         Ks, Ss, Ls are then written only for the knots after it.
     """
     N, nu, nx = Ks.shape
-    Vx = np.zeros(nx)
+    Vx = np.zeros(nx)  # stays 0: no linear terms
     Vxx = Qf.copy()
-    VF, VFu = np.empty((nx, nx)), np.empty((nx, nu))
-    Qx, Qu, Qux = np.empty(nx), np.empty(nu), np.empty((nu, nx))
+    AB, VAB, H, VF = np.empty((nx, nx + nu)), np.empty((nx, nx + nu)), np.empty((nx + nu, nx + nu)), np.empty((nx, nx))
+    Qx, Qu, Qux = np.zeros(nx), np.zeros(nu), np.empty((nu, nx))
     Qxx, Quu = np.empty((nx, nx)), np.empty((nu, nu))
-    lx, lu, lux = np.zeros(nx), np.zeros(nu), np.zeros((nu, nx))
     idx = np.arange(nu)
-    rhs = np.empty(nu)
+    X = np.empty((nu, nx))
     if Ss.shape[0] > 0:
         Ss[N] = Vxx
     for k in range(N - 1, -1, -1):
@@ -350,7 +400,7 @@ def riccati(As, Bs, Qs, Rs, Qf, Ks, Ss, Ls):
         B = Bs[k if Bs.shape[0] > 1 else 0]
         Q = Qs[k if Qs.shape[0] > 1 else 0]
         R = Rs[k if Rs.shape[0] > 1 else 0]
-        q_terms(A, B, Vx, Vxx, lx, lu, Q, R, lux, VF, VFu, Qx, Qu, Qxx, Quu, Qux)
+        q_terms_lq(A, B, Q, R, Vxx, AB, VAB, H, Qxx, Quu, Qux)
         regularise(Quu, 0.0)
         L = Ls[k]
         for i in range(nu):
@@ -358,7 +408,7 @@ def riccati(As, Bs, Qs, Rs, Qf, Ks, Ss, Ls):
                 L[i, j] = 0.0
         if not cholesky(Quu, idx, nu, L):
             return False
-        riccati_gains(Qux, L, idx, nu, Ks[k], rhs)
+        riccati_gains(Qux, L, idx, nu, Ks[k], X)
         riccati_value(Qx, Qu, Qxx, Qux, Ks[k], 0.0, Vx, Vxx, VF)
         if Ss.shape[0] > 0:
             Ss[k] = Vxx

@@ -73,7 +73,8 @@ def factor(As, Bs, Q, R, P):
     LiT = np.empty((N, nu, nu))
     for k in range(N):
         lower_inverse_t(Ls[k], nu, LiT[k])
-        Acl[k] = As[k] + Bs[k] @ nK[k]
+        np.dot(Bs[k], nK[k], Acl[k])
+        Acl[k] += As[k]
     Ginv = np.zeros((nU, nU))
     Scl = np.zeros((N, nx, nU))
     for k in range(N):

@@ -184,16 +184,16 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     lo = np.empty(nu)
     hi = np.empty(nu)
     grad, step, xn = np.empty(nu), np.empty(nu), np.empty(nu)
-    rhs = np.empty(nu)
+    X = np.empty((nu, nx))
     d1 = 0.0
     d2 = 0.0
     n_qp = 0
     for k in range(N - 1, -1, -1):
         if sie:
-            q_terms_sie(fxs[k], fus[k], sie_dt, Vx, Vxx, lx[k], lu[k], lxx[k], luu[k], lux[k], W, Z, z, ZM, W1M, T, ZC,
-                        Qx, Qu, Qxx, Quu, Qux)
+            q_terms_sie(fxs, fus, k, sie_dt, Vx, Vxx, lx, lu, lxx, luu, lux, W, Z, z, ZM, W1M, T, ZC, Qx, Qu, Qxx, Quu,
+                        Qux)
         else:
-            q_terms(fxs[k], fus[k], Vx, Vxx, lx[k], lu[k], lxx[k], luu[k], lux[k], VF, VFu, Qx, Qu, Qxx, Quu, Qux)
+            q_terms(fxs, fus, k, Vx, Vxx, lx, lu, lxx, luu, lux, VF, VFu, Qx, Qu, Qxx, Quu, Qux)
         regularise(Quu, reg)
         # Gains: the unconstrained step first; the box QP where it leaves the box.
         nf = nu
@@ -221,7 +221,7 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
             if not ok:
                 return False, 0.0, 0.0, n_qp
         K = Ks[k]
-        riccati_gains(Qux, L, idx, nf, K, rhs)
+        riccati_gains(Qux, L, idx, nf, K, X)
         for i in range(nu):
             ks[k, i] = kk[i]
             if not math.isfinite(kk[i]):

@@ -168,7 +168,7 @@ ONE_COPY = {
     "policy law": "min(max(s, lower[i]), upper[i])",
     "Cholesky": "s -= L[j, p] * L[j, p]",
     "triangular solves": "/ L[i, i]",
-    "Riccati gains": "rhs[a] = -Qux[idx[a], j]",
+    "Riccati gains": "M[a, j] = -Qux[idx[a], j]",
     "Riccati value update": "VF[i, j] += c * K[a, j]",
 }
 
