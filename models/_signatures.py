@@ -37,8 +37,6 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     "armstack.models._kernels.sie_jacobians_along": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]",
          "float64", "float64[:, ::1]", "float64[:, ::1]"),
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]",
-         "float64", "float64[:, :]", "float64[:, ::1]"),
     ],
     "armstack.models._kernels.sie_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
@@ -115,7 +113,6 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.stack._condensed_kernels.working_rows": [
         ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64", "boolean[::1]"),
-        ("float64[:, :, ::1]", "float64[:, ::1]", "float64[::1, :]", "float64", "boolean[::1]"),
     ],
     "armstack.stack._constraint_kernels.constraint_rows": [
         ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]",

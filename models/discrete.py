@@ -599,7 +599,7 @@ class ArmDynamics(DiscreteDynamicsBase):
         bad_shape = N == 0 or xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1)
         if self.integrator == "rk4" or bad_shape:
             return super().linearize_along(xs, us)  # RK4, or the checked path that names the bad shape
-        xs = expect_finite(xs[:N], "xs")
+        xs = np.ascontiguousarray(expect_finite(xs[:N], "xs"))  # one kernel signature (C rows)
         n = self.nq
         if N == 1:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
             x, u = xs[0], us[0]
@@ -608,7 +608,7 @@ class ArmDynamics(DiscreteDynamicsBase):
                                                self.dt, x, u)
             return fx[None], fu[None], _kernels.sie_update(x, self.data.ddq, self.dt)[0][None]
         fxs, fus, _, a = self._sie_along(xs, us)
-        return fxs, fus, _numerics.sie_step_along(np.ascontiguousarray(xs), a, self.dt)
+        return fxs, fus, _numerics.sie_step_along(xs, a, self.dt)
 
     # ------------------------------------------------------ continuous model
     def _F(self, x, u):

@@ -512,7 +512,8 @@ class DenseQP:
             warm = self._no_warm
         else:
             warm = (lam_full[self.n_fixed_rows:] != 0)[self._knot_pos]
-        return _kernels.working_rows(knot_G, knot_h, self._zeros_c if guess is None else guess, self.screen, warm)
+        return _kernels.working_rows(knot_G, knot_h, self._zeros_c if guess is None else np.ascontiguousarray(guess),
+                                     self.screen, warm)
 
     def _load_slots(self, W, knot_G, k_up, M_fixed, up, lo, lam_full, new_rows):
         """DAQP's rows with the working rows W in the slots (the slots grown when
