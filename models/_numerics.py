@@ -20,7 +20,9 @@ in other modules):
             ``q_terms_lq`` for quadratic costs),
         K = -Quu^-1 Qux on the free controls (``riccati_gains``),
         Vx = Qx + K'Qu,  Vxx = Qxx + Qux'K (symmetrised, + reg I) (``riccati_value``);
-    ``riccati`` runs it over a horizon with quadratic costs (lx = lu = 0, lux = 0).
+    ``riccati`` runs it over a horizon with quadratic costs (lx = lu = 0, lux = 0;
+    the condensed QP's factor); ``stack._ilqr_kernels.backward`` with any costs
+    and a box on the controls (iLQR; finite-horizon LQR).
 
 Shapes: x [nx] = [q, v] with nq = nv = n = nx / 2, u [nu], K [nu, nx].  The
 pieces called once a knot are inlined into their callers (numba IR inlining:
@@ -368,7 +370,7 @@ def riccati_value(Qx, Qu, Qxx, Qux, K, reg, Vx, Vxx, VF):
         Vxx[i, i] += reg
 
 
-@kernel
+@kernel(inline="always")
 def riccati(As, Bs, Qs, Rs, Qf, Ks, Ss, Ls):
     """The Riccati recursion of sum_{k<N} (x'Q_k x + u'R_k u) + x_N' Qf x_N
     under x+ = A_k x + B_k u, backward from S_N = Qf: the module's knot

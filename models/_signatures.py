@@ -48,10 +48,6 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     "armstack.models._numerics.joint_torque": [
         ("int64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
     ],
-    "armstack.models._numerics.riccati": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]",
-         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
-    ],
     "armstack.models._numerics.sie_step_along": [
         ("float64[:, ::1]", "float64[:, ::1]", "float64"),
     ],
@@ -126,7 +122,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[:, ::1]", "float64",
          "boolean", "boolean", "int64", "float64", "float64", "float64[:, ::1]", "float64[:, :, ::1]",
-         "boolean", "float64"),
+         "boolean", "float64", "float64[:, :, ::1]"),
     ],
     "armstack.stack._ilqr_kernels.box_qp": [
         ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "int64",

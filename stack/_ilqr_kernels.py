@@ -25,6 +25,10 @@ from armstack.models._numerics import (cholesky, cholesky_solve, q_terms, q_term
                                        riccati_value)
 
 
+# ``backward``'s Ss when the pass keeps no value Hessians.
+NO_ROWS = np.empty((0, 0, 0))
+
+
 @kernel
 def _box_qp(H, g, lower, upper, x, free, idx, L, grad, step, xn, maxiter, th_grad, accept, armijo=False):
     """min ½ x'Hx + g'x on lower <= x <= upper by projected Newton, in place:
@@ -129,8 +133,9 @@ def box_qp(H, g, lower, upper, x0, maxiter, th_grad, accept):
 
 @kernel
 def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_prev, reg, bounded, shortcut,
-             qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical, sie_dt):
-    """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx).
+             qp_maxiter, qp_th_grad, qp_accept, ks, Ks, classical, sie_dt, Ss):
+    """One backward pass; writes ks [N, nu], Ks [N, nu, nx] (du = k + K dx) and,
+    if Ss has rows (pass ``NO_ROWS`` for none), the value Hessians Ss [N+1, nx, nx].
 
     Vxx is regularised by + reg I (terminal value included) and so is Quu.
     With ``bounded`` the feedforward solves the box QP (skipped, with
@@ -161,6 +166,8 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     Vxx = Vxx_N.copy()
     for i in range(nx):
         Vxx[i, i] += reg
+    if Ss.shape[0] > 0:
+        Ss[N] = Vxx
     VF = np.empty((nx, nx))
     VFu = np.empty((nx, nu))
     nh = nx // 2
@@ -235,6 +242,8 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
                 s += Quu[i, j] * kk[j]
             d2 -= kk[i] * s
         riccati_value(Qx, Qu, Qxx, Qux, K, reg, Vx, Vxx, VF)
+        if Ss.shape[0] > 0:
+            Ss[k] = Vxx
         for i in range(nx):
             if not math.isfinite(Vx[i]):
                 return False, 0.0, 0.0, n_qp

@@ -340,7 +340,7 @@ def solve(
             ok, d1, d2, n_qp = _kernels.backward(
                 ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0], dT.lxx[0], ev.cur.us,
                 lo, hi, ks, reg, bounded and phase != "unconstrained", True, 100, qp_th_grad, 0.1, ks_new, Ks_new,
-                classical, ev.sie_dt)
+                classical, ev.sie_dt, _kernels.NO_ROWS)
             if ok:
                 break
             reg *= 10.0

@@ -18,7 +18,8 @@ complex matrices are refused.
 All return the gain in the convention u = -K x (about an operating point:
 u = u_ref - K (x - x_ref)).  The algebraic Riccati equations are solved by scipy
 (``solve_discrete_are``, ``solve_continuous_are``); the finite-horizon
-recursion is the compiled one the other solvers share (``models._numerics.riccati``).
+recursion is the compiled one the other solvers share (iLQR's backward pass on
+``models._numerics``' Riccati recursion).
 
 ``Stabiliser`` is LQR about an equilibrium (x_g, u_g) -- for an arm (q_g, v = 0)
 with the gravity torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
@@ -54,7 +55,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-from armstack.models import _numerics
+from armstack.stack import _ilqr_kernels
 from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
                                     ShapeError, SolverError,
                                     WeightError)
@@ -190,14 +191,17 @@ def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndar
                                      for k in range(N)]))
     Qs_arr, Rs_arr = checked
     Qf = check_weight(Qf, nx, "Qf", definite=False)
-    # The compiled recursion (``models._numerics.riccati``); a matrix that repeats
-    # at every knot is passed once.
-    knots = [np.require(M[:1] if M.strides[0] == 0 else M, dtype=float, requirements=["C", "W"])
-             for M in (As_arr, Bs_arr, Qs_arr, Rs_arr)]
-    gains = np.empty((N, nu, nx))  # du = gains dx
-    Ss = np.empty((N + 1, nx, nx))
-    if not _numerics.riccati(*knots, np.require(Qf, dtype=float, requirements=["C", "W"]), gains, Ss,
-                             np.empty((N, nu, nu))):
+    # The compiled recursion (iLQR's backward pass, ``models._numerics``' knot
+    # recursion) with lx = lu = 0, lux = 0, no regularisation and no bounds.
+    def f(M):
+        return np.require(M, dtype=float, requirements=["C", "W"])
+
+    zx, zu, inf = np.zeros((N, nx)), np.zeros((N, nu)), np.full(nu, np.inf)
+    gains, Ss = np.empty((N, nu, nx)), np.empty((N + 1, nx, nx))  # du = gains dx
+    ok, _, _, _ = _ilqr_kernels.backward(f(As_arr), f(Bs_arr), zx, zu, f(Qs_arr), f(Rs_arr), np.zeros((N, nu, nx)),
+                                         np.zeros(nx), f(Qf), zu, -inf, inf, zu, 0.0, False, False, 100, 1e-5, 0.1,
+                                         np.empty((N, nu)), gains, False, 0.0, Ss)
+    if not ok:
         raise SolverError("finite_horizon: R_k + B_k' S_k+1 B_k is not positive definite or not finite")
     return -gains, Ss
 

@@ -183,4 +183,4 @@ def test_the_numerics_exist_once():
 
     from armstack.stack.lqr import finite_horizon
 
-    assert "_numerics.riccati(" in inspect.getsource(finite_horizon)
+    assert "_ilqr_kernels.backward(" in inspect.getsource(finite_horizon)

@@ -458,7 +458,7 @@ def test_structured_backward_pass_equals_the_general_one(name):
         ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
         res = _ilqr_kernels.backward(ev.cur.fxs, ev.cur.fus, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux, dT.lx[0],
                                      dT.lxx[0], ev.cur.us, lo, hi, np.zeros((N, nu)), 1e-6, True, True, 100, 1e-5,
-                                     0.1, ks, Ks, False, sie_dt)
+                                     0.1, ks, Ks, False, sie_dt, _ilqr_kernels.NO_ROWS)
         out.append((res, ks, Ks))
     (r0, k0, K0), (r1, k1, K1) = out
     assert r0[0] and r1[0] and r0[3] == r1[3]
