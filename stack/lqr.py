@@ -16,8 +16,10 @@ Q must be PSD up to the rounding of printed data (negative eigenvalues down to
 complex matrices are refused.
 
 All return the gain in the convention u = -K x (about an operating point:
-u = u_ref - K (x - x_ref)).  The Riccati equations are solved by scipy
-(``solve_discrete_are``, ``solve_continuous_are``).
+u = u_ref - K (x - x_ref)).  The algebraic Riccati equations are solved by scipy
+(``solve_discrete_are``, ``solve_continuous_are``); the finite-horizon
+recursion is the compiled one the other solvers share (iLQR's backward pass on
+``models._numerics``' Riccati recursion).
 
 ``Stabiliser`` is LQR about an equilibrium (x_g, u_g) -- for an arm (q_g, v = 0)
 with the gravity torque u_g = g(q_g) as feed-forward; ``TrackingPolicy`` is time-varying LQR
@@ -53,6 +55,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 
+from armstack.stack import _ilqr_kernels
 from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
                                     ShapeError, SolverError,
                                     WeightError)
@@ -188,16 +191,19 @@ def finite_horizon(As, Bs, Qs, Rs, Qf, *, N: int | None = None) -> tuple[np.ndar
                                      for k in range(N)]))
     Qs_arr, Rs_arr = checked
     Qf = check_weight(Qf, nx, "Qf", definite=False)
-    Ks = np.empty((N, nu, nx))
-    Ss = np.empty((N + 1, nx, nx))
-    Ss[N] = Qf
-    for k in range(N - 1, -1, -1):
-        A, B, S = As_arr[k], Bs_arr[k], Ss[k + 1]
-        SB = S @ B
-        Ks[k] = np.linalg.solve(Rs_arr[k] + B.T @ SB, SB.T @ A)
-        Sk = Qs_arr[k] + A.T @ S @ (A - B @ Ks[k])
-        Ss[k] = 0.5 * (Sk + Sk.T)
-    return Ks, Ss
+    # The compiled recursion (iLQR's backward pass, ``models._numerics``' knot
+    # recursion) with lx = lu = 0, lux = 0, no regularisation and no bounds.
+    def f(M):
+        return np.require(M, dtype=float, requirements=["C", "W"])
+
+    zx, zu, inf = np.zeros((N, nx)), np.zeros((N, nu)), np.full(nu, np.inf)
+    gains, Ss = np.empty((N, nu, nx)), np.empty((N + 1, nx, nx))  # du = gains dx
+    ok, _, _, _ = _ilqr_kernels.backward(f(As_arr), f(Bs_arr), zx, zu, f(Qs_arr), f(Rs_arr), np.zeros((N, nu, nx)),
+                                         np.zeros(nx), f(Qf), zu, -inf, inf, zu, 0.0, False, False, 100, 1e-5, 0.1,
+                                         np.empty((N, nu)), gains, False, 0.0, Ss)
+    if not ok:
+        raise SolverError("finite_horizon: R_k + B_k' S_k+1 B_k is not positive definite or not finite")
+    return -gains, Ss
 
 
 # ------------------------------------------------------------- policies
