@@ -62,6 +62,10 @@ THIRD_PARTY_PRIVATE = {
     # osqp's compiled solver: the MPC steps call its update/solve directly (its Python
     # ``solve`` builds a result object of every info field on every call).
     ("stack/qp/sparse.py", "solver._solver"),
+    # numba's on-disk cache keyed on the shared numerics' source too: the cache class
+    # extends numba's FunctionCache index key and is installed on the dispatcher.
+    ("models/_jit.py", "super()._index_key"),
+    ("models/_jit.py", "dispatcher._cache"),
 }
 
 
