@@ -41,13 +41,15 @@ def add_output_arguments(parser: argparse.ArgumentParser, kinds=("html", "plot",
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5",
-                       kinds=("html", "plot", "json")) -> None:
+                       kinds=("html", "plot", "json"), seed: bool = True) -> None:
     """The options every task shares: --robot (unless robot is None), the
-    output paths (``add_output_arguments``) and --seed."""
+    output paths (``add_output_arguments``) and --seed (unless ``seed`` is
+    False: a task without random choices takes none)."""
     if robot is not None:
         parser.add_argument("--robot", default=robot, help="arm to use (example-robot-data name or URDF path)")
     add_output_arguments(parser, kinds)
-    parser.add_argument("--seed", type=cli.seed, default=0, help="seed of every random choice (integer >= 0)")
+    if seed:
+        parser.add_argument("--seed", type=cli.seed, default=0, help="seed of every random choice (integer >= 0)")
 
 
 class Outputs(dict):

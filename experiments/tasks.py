@@ -57,6 +57,21 @@ def load_arm_or_exit(parser, name: str):
         parser.error(str(exc))
 
 
+def check_holding_torque(parser, arm, q_goal, *, option: str = "--torque-limit", goal: str = "the goal") -> None:
+    """A usage error (exit 2, before anything is planned) unless the arm's
+    torque limits can hold ``q_goal`` [nq]: the static holding torque
+    u_g (``arm.equilibrium``) within the limits, as the stabiliser about the
+    goal needs.  The message names the joint and the smallest limit that holds it."""
+    _, u_g = arm.equilibrium(q_goal)
+    limits = np.asarray(arm.torque_limits, dtype=float)
+    over = np.abs(u_g) > limits
+    if over.any():
+        i = int(np.argmax(np.abs(u_g) / limits))
+        names = arm.actuated_joints
+        parser.error(f"{option} {limits[i]:g}: {goal} needs a static holding torque of {abs(u_g[i]):.4g} N·m at "
+                     f"joint {names[i]!r}; expected a limit >= {abs(u_g[i]):.4g} N·m")
+
+
 def perturbed_start(arm, q_goal, rng, scale: float) -> np.ndarray:
     """x0 = [q_goal + scale * N(0, 1), 0], seeded."""
     return np.concatenate((q_goal + scale * rng.standard_normal(arm.nq), np.zeros(arm.nv)))

@@ -40,7 +40,7 @@ from tqdm import tqdm
 from armstack import models
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
-from armstack.experiments.tasks import link_tip, run_loop
+from armstack.experiments.tasks import check_holding_torque, link_tip, run_loop
 from armstack.stack import solve_ilqr, swingup_problem
 from armstack.systems import TrackingController
 
@@ -77,7 +77,7 @@ def catch_level(st, u_max: float) -> float:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
-    add_task_arguments(parser, "acrobot", robot=None)
+    add_task_arguments(parser, "acrobot", robot=None, seed=False)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=20.0,
                         help="|u_elbow| limit (N·m)")
     cli.add_swingup_plan_arguments(parser)
@@ -87,6 +87,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args, variant=("tvlqr", args.integrator))
     arm = models.load_arm("acrobot", torque_limits=[args.torque_limit])
+    check_holding_torque(parser, arm, UPRIGHT_Q, goal="the upright goal")
     dyn = arm.discretize(args.dt, args.integrator)
     dt = dyn.dt
 

@@ -39,7 +39,7 @@ from armstack import models
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finish_task, save_figure, task_outputs,
                                          torque_ok, zoom_window)
-from armstack.experiments.tasks import link_tip, run_loop
+from armstack.experiments.tasks import check_holding_torque, link_tip, run_loop
 from armstack.stack import solve_ilqr, swingup_problem
 from armstack.systems import PlantScenario, TrackingController, build_closed_loop, simulate
 
@@ -74,7 +74,7 @@ def outcome(trace) -> dict:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
-    add_task_arguments(parser, "swingup", robot=None)
+    add_task_arguments(parser, "swingup", robot=None, seed=False)
     parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
     cli.add_swingup_plan_arguments(parser)
     # A mismatch, not another robot: up to ten times the modelled mass.
@@ -90,6 +90,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args, variant=("double_pendulum", args.tracker))
     arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
+    check_holding_torque(parser, arm, np.zeros(arm.nq), goal="the upright goal")
     heavy = models.with_scaled_link(arm, "link2", args.heavier)
     dyn = arm.discretize(args.dt)
     dt = dyn.dt

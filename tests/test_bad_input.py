@@ -324,6 +324,49 @@ def test_bad_numbers_are_usage_errors(script, args, match, tmp_path, monkeypatch
     assert match in err, f"{script} {args}: {err!r}"
 
 
+# A torque limit below the goal's static holding torque is a usage error before
+# anything is planned (it used to plan, then stop in the stabiliser's LimitError).
+@pytest.mark.drake
+def test_swingup_torque_limit_that_cannot_hold_upright_is_a_usage_error(tmp_path, monkeypatch, capsys):
+    err = _usage_error("swingup.py", ["--torque-limit=1e-6"], tmp_path, monkeypatch, capsys)
+    assert ("--torque-limit 1e-06: the upright goal needs a static holding torque of 5.692e-06 N·m at joint "
+            "'joint1'; expected a limit >= 5.692e-06 N·m") in err, err
+
+
+@pytest.mark.drake
+def test_holding_torque_check_names_the_joint_and_the_smallest_limit(capsys):
+    from armstack.experiments.tasks import check_holding_torque
+
+    parser = argparse.ArgumentParser(prog="task")
+    arm = models.load_arm("double_pendulum", torque_limits=[0.1, 0.1])
+    check_holding_torque(parser, arm, np.zeros(2))  # upright: about 6e-6 N·m, held
+    with pytest.raises(SystemExit) as info:
+        check_holding_torque(parser, arm, [0.5, 0.0])
+    g = abs(arm.equilibrium([0.5, 0.0])[1][0])
+    assert info.value.code == 2
+    assert f"--torque-limit 0.1: the goal needs a static holding torque of {g:.4g} N·m at joint 'joint1'" in (
+        capsys.readouterr().err)
+
+
+@pytest.mark.drake
+def test_acrobot_with_a_tiny_torque_limit_is_an_honest_miss(tmp_path):
+    """The acrobot's upright needs no holding torque: a limit of 1e-6 N·m is
+    no usage error but a task that misses, exit 1, no traceback."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "acrobot.py"), "--torque-limit", "1e-6",
+                           "--horizon", "20", "--maxiter", "3", "--hold", "0.1", "--html", "", "--plot", "",
+                           "--json", "", "--no-progress"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1].startswith("goal missed:") and "Traceback" not in proc.stderr
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("script", ["swingup.py", "acrobot.py"])
+def test_tasks_without_random_choices_take_no_seed(script, tmp_path, monkeypatch, capsys):
+    """--seed changed nothing on the swing-ups: it is no option of theirs."""
+    err = _usage_error(script, ["--seed=1"], tmp_path, monkeypatch, capsys)
+    assert "unrecognized arguments: --seed=1" in err, err
+
+
 # One run per script as a real process: exit status 2, no traceback, nothing written.
 BAD_NUMBER_RUNS = [
     ("balance.py", ["--duration=nan"], "--duration"),
