@@ -168,7 +168,8 @@ def load_arm(
     sides and warns (``DampingWarning``) naming the joints; the default is
     True, except for a curated arm whose ``ArmSpec.joint_damping`` is False
     (the double pendulum, undamped as the seed's tasks and problem specs
-    are), which is dropped with the same warning.  Dry friction
+    are; xarm7, z1), which is dropped without a warning: the registry
+    documents it (``ArmSpec.notes``).  Dry friction
     (``<dynamics friction>``) is modelled on neither side.
 
     Inertia is checked at load: a moving link whose inertia no rigid body can
@@ -242,14 +243,16 @@ def _arm_fields(name_or_urdf_path, urdf, locked_joints, torque_limits, ee_frame,
     act_index = np.array([joint_names.index(j) for j in actuated], dtype=np.int64)
     damping_of = urdf_mod.joint_damping(reduced_root, where)
     damping = np.array([damping_of.get(j, 0.0) for j in joint_names])
-    why = "joint_damping=False"
+    # A curated arm's documented default (``ArmSpec.joint_damping``) drops its
+    # damping silently; a caller's own joint_damping=False is warned about.
+    asked = joint_damping is not None
     if joint_damping is None:
         joint_damping = spec.joint_damping if spec is not None else True
-        why = f"armstack registry ({src.name}: joint_damping=False)"
     if not joint_damping and damping.any():
-        warnings.warn(f"{src.name}: URDF joint damping dropped ({why}) on the model and the plant: "
-                      + ", ".join(f"{j!r} {damping_of[j]:g} N·m·s/rad" for j in joint_names if j in damping_of),
-                      DampingWarning, stacklevel=3)
+        if asked:
+            warnings.warn(f"{src.name}: URDF joint damping dropped (joint_damping=False) on the model and the plant: "
+                          + ", ".join(f"{j!r} {damping_of[j]:g} N·m·s/rad" for j in joint_names if j in damping_of),
+                          DampingWarning, stacklevel=3)
         damping = np.zeros(len(joint_names))
 
     source = "urdf"

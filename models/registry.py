@@ -37,7 +37,8 @@ class ArmSpec:
         torque_limits: explicit limits [nu] in N·m overriding the URDF's.
         joint_damping: whether the URDF's joint damping is part of the arm
             (True, ``load_arm``'s rule); False drops it on the model and the
-            plant alike, with a ``DampingWarning`` at load naming the joints.
+            plant alike, silently (a documented default, said in ``notes``;
+            ``load_arm(name, joint_damping=False)`` on another arm warns).
         notes: where the curated numbers come from.
     """
 
@@ -90,7 +91,7 @@ ARMS: dict[str, ArmSpec] = {
             # The URDF's damping (10/10/5/5/5/2/2 N·m·s/rad, a simulator's
             # tuning) is a 1.5e4 1/s mode on the wrist's light links: an
             # explicit step diverges unless dt < 0.14 ms.  Dropped, on the
-            # model and the plant (a DampingWarning says so at load).
+            # model and the plant (the notes say so).
             joint_damping=False,
             notes="URDF effort limits 50/50/30/30/30/20/20 N·m. Joint damping dropped, on the model and the plant.",
         ),
@@ -103,7 +104,7 @@ ARMS: dict[str, ArmSpec] = {
             locked_joints={"jointGripper": 0.0},
             # The URDF's damping (1-2 N·m·s/rad) is a 1.3e3 1/s mode at the
             # wrist: an explicit step diverges unless dt < 1.5 ms.  Dropped, on
-            # the model and the plant (a DampingWarning says so at load).
+            # the model and the plant (the notes say so).
             joint_damping=False,
             notes="Unitree Z1, gripper locked -> 6 dof; URDF effort limits 30/60/30/30/30/30 N·m. "
             "Joint damping dropped, on the model and the plant.",

@@ -101,13 +101,30 @@ def test_damping_dropped_only_with_a_warning():
         arm = models.load_arm("pendulum", joint_damping=False)
     assert not arm.damping.any()
     # The curated double pendulum is undamped (as the seed's tasks and problem
-    # specs): said at load, naming its joints.
-    with pytest.warns(DampingWarning, match=r"armstack registry .*'joint1' 0.05 N·m·s/rad, 'joint2' 0.05"):
+    # specs), by the registry's documented default: no warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
         dp = models.load_arm("double_pendulum")
     assert not dp.damping.any()
+    with pytest.warns(DampingWarning, match=r"double_pendulum: .*\(joint_damping=False\).*'joint1' 0.05 N·m·s/rad, "
+                                            r"'joint2' 0.05"):
+        models.load_arm("double_pendulum", joint_damping=False)  # asked for: warned
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert models.load_arm("double_pendulum", joint_damping=True).damping.tolist() == [0.05, 0.05]
+
+
+@pytest.mark.parametrize("name", ["double_pendulum", "xarm7", "z1"])
+def test_a_curated_arm_that_drops_its_damping_by_design_loads_without_warning(name):
+    """The registry's arms whose URDF damping is dropped by design
+    (``ArmSpec.joint_damping=False``, said in their notes) load silently."""
+    from armstack.models.registry import ARMS
+
+    assert not ARMS[name].joint_damping and "damping" in ARMS[name].notes.lower()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        arm = models.load_arm(name)
+    assert not arm.damping.any()
 
 
 def test_a_step_too_coarse_for_the_damping_warns_naming_the_joints():
