@@ -217,6 +217,7 @@ def _arm_fields(name_or_urdf_path, urdf, locked_joints, torque_limits, ee_frame,
     root = urdf_mod.read_urdf(path)
     where = repr(str(path))
     urdf_mod.check_arm_urdf(root, where)
+    urdf_mod.check_joint_dynamics(root, where)  # before Pinocchio, whose error would not name the joint
     locked = dict(spec.locked_joints if (spec and locked_joints is None) else (locked_joints or {}))
     for jname, val in locked.items():
         if not np.isfinite(val):

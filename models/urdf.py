@@ -110,6 +110,38 @@ def transmission_joints(root: ET.Element) -> list[str]:
     return out
 
 
+#: The largest joint damping (N·m·s/rad, or N·s/m) and dry friction (N·m, or N)
+#: a URDF may give: a hundred times the stiffest damping of a shipped arm
+#: (xarm7's 10 N·m·s/rad, a simulator's tuning), far beyond any physical joint.
+MAX_JOINT_DAMPING = 1e3
+MAX_JOINT_FRICTION = 1e3
+
+
+def check_joint_dynamics(root: ET.Element, source: str = "URDF") -> None:
+    """Check every joint's ``<dynamics damping= friction=>`` before a parser
+    reads them: each a finite number in [0, ``MAX_JOINT_DAMPING``] (N·m·s/rad)
+    or [0, ``MAX_JOINT_FRICTION``] (N·m).
+
+    Raises:
+        URDFError: naming the joint, the attribute and its value.
+    """
+    for j in joints(root):
+        dyn = j.find("dynamics")
+        if dyn is None:
+            continue
+        for attr, hi, unit in (("damping", MAX_JOINT_DAMPING, "N·m·s/rad"), ("friction", MAX_JOINT_FRICTION, "N·m")):
+            text = dyn.get(attr)
+            if text is None:
+                continue
+            try:
+                value = float(text)
+            except ValueError:
+                value = float("nan")
+            if not (np.isfinite(value) and 0 <= value <= hi):
+                raise URDFError(f"{source}: joint {j.get('name')!r}: expected <dynamics {attr}> a finite number "
+                                f">= 0 and <= {hi:g} ({unit}), got {text!r}")
+
+
 def joint_damping(root: ET.Element, source: str = "URDF") -> dict[str, float]:
     """Joint name -> viscous damping ``<dynamics damping="...">`` (N·m·s/rad,
     or N·s/m for prismatic joints) of every 1-dof joint that gives a nonzero one.

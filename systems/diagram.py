@@ -241,6 +241,7 @@ def build_closed_loop(
             a reference for one that takes none; a controller and an outer
             block of one name; a block already in another diagram.
         ShapeError: a disturbance whose tau is not [nv] of the plant arm, a
+            noise_std that is not a scalar or [nx], a friction not a scalar or [nv], a
             plant arm whose size differs from ``arm``, a controller whose
             ports do not fit the arm, a reference of the wrong size.
         TypeError: a scenario that is not a ``PlantScenario``.
@@ -272,6 +273,11 @@ def build_closed_loop(
     disturbances = scenario.disturbances
     for p in disturbances:
         expect_vector(p.tau, plant_arm.nv, "TorquePulse.tau")
+    for attr, n, what in (("noise_std", nx, "nx"), ("friction", plant_arm.nv, "nv")):
+        value = np.asarray(getattr(scenario, attr), dtype=float)
+        if value.ndim == 1 and value.shape != (n,):
+            raise ShapeError(f"scenario.{attr}: expected a scalar or ({n},) (the arm's {what}), "
+                             f"got {value.shape}")
     builder = DiagramBuilder()
     handles = add_arm_plant(builder, plant_arm, time_step=scenario.time_step, payload=scenario.payload,
                             friction=scenario.friction if np.any(scenario.friction) else None)

@@ -148,3 +148,22 @@ def test_malformed_damping_is_a_urdf_error(tmp_path):
     path.write_text(text)
     with pytest.raises(URDFError, match=r"joint 'theta': expected <dynamics damping> a finite number >= 0"):
         models.load_arm(path, torque_limits=1.0)
+
+
+@pytest.mark.parametrize("attr, text", [("damping", "nan"), ("damping", "1e308"), ("damping", "inf"),
+                                        ("friction", "nan"), ("friction", "-0.5"), ("damping", "a lot")])
+def test_bad_joint_dynamics_is_a_urdf_error_naming_the_joint_before_pinocchio(tmp_path, attr, text):
+    """A NaN or non-physical <dynamics damping/friction> is refused before
+    Pinocchio parses the file (whose error would be a generic "not a valid
+    URDF"), naming the joint, the attribute, its range and the value."""
+    text_urdf = models.loading.bundled_path("pendulum").read_text()
+    assert '<dynamics damping="0.1"/>' in text_urdf
+    edited = '<dynamics damping="0.1"/>' if attr == "friction" else f'<dynamics damping="{text}"/>'
+    if attr == "friction":
+        edited = f'<dynamics damping="0.1" friction="{text}"/>'
+    path = tmp_path / "Pendulum.urdf"
+    path.write_text(text_urdf.replace('<dynamics damping="0.1"/>', edited))
+    unit = "N·m·s/rad" if attr == "damping" else "N·m"
+    with pytest.raises(URDFError, match=rf"joint 'theta': expected <dynamics {attr}> a finite number >= 0 and "
+                                        rf"<= 1000 \({unit}\), got '{text}'"):
+        models.load_arm(path, torque_limits=1.0)

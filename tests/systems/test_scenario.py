@@ -105,6 +105,20 @@ def test_plant_arm_comes_from_the_scenario_and_must_match_in_size():
         build_closed_loop(arm, _pd(arm), reference=np.zeros(4), scenario=PlantScenario(plant_arm=models.load_arm("ur5")))
 
 
+@pytest.mark.parametrize("field, value, match", [
+    ("noise_std", (1e-3,) * 3, r"scenario.noise_std: expected a scalar or \(4,\) \(the arm's nx\), got \(3,\)"),
+    ("friction", (0.1, 0.1, 0.1), r"scenario.friction: expected a scalar or \(2,\) \(the arm's nv\), got \(3,\)"),
+])
+def test_scenario_vectors_of_the_wrong_length_are_shape_errors_at_build(double_pendulum, field, value, match):
+    """A noise_std or friction vector is checked against the arm when the loop
+    is built, naming the field and both lengths (not a numpy broadcast error)."""
+    arm = double_pendulum
+    with pytest.raises(ShapeError, match=match):
+        build_closed_loop(arm, _pd(arm), reference=np.zeros(4), scenario=PlantScenario(**{field: value}))
+    ok = {"noise_std": (1e-3,) * 4, "friction": (0.1, 0.1)}[field]
+    build_closed_loop(arm, _pd(arm), reference=np.zeros(4), scenario=PlantScenario(**{field: ok}))
+
+
 def test_pid_block_takes_its_period_from_the_pid(double_pendulum):
     arm = double_pendulum
     pid = PID.for_arm(arm, 0.002, kp=1.0, kd=0.1)
