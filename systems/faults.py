@@ -20,6 +20,34 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from armstack.models.checks import expect_int
+from armstack.models.errors import ParameterError
+from armstack.systems.scenario import MAX_NOISE_STD, MAX_SEED, check_delay_steps, check_noise_period
+
+
+def _floats(value) -> np.ndarray | None:
+    """``value`` as a float array, or None if it is not numeric."""
+    if isinstance(value, bool):
+        return None
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
+def _check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as an int in [0, 2**63 - 1]."""
+    seed = expect_int(seed, name)
+    if seed > MAX_SEED:
+        raise ParameterError(f"{name}: expected an integer in [0, 2**63 - 1], got {seed!r}")
+    return seed
+
+
+def _check_period(period, name: str = "period") -> float:
+    """A sample period in (0, 1] s."""
+    value = _floats(period)
+    if value is None or value.ndim != 0 or not (np.isfinite(value) and 0 < value <= 1.0):
+        raise ParameterError(f"{name}: expected a period in (0, 1] s, got {period!r}")
+    return float(value)
 
 
 def _seed_parameter(system, seed: int) -> int:
@@ -47,8 +75,14 @@ class MeasurementNoise(LeafSystem):
 
     def __init__(self, nx: int, std, seed: int, period: float):
         super().__init__()
-        self._std = np.broadcast_to(np.asarray(std, dtype=float), (nx,)).copy()
-        self._seed, self._period = expect_int(seed, "seed"), float(period)
+        std_arr = _floats(std)
+        if std_arr is None or std_arr.ndim > 1 or not np.all(np.isfinite(std_arr)) or np.any(std_arr < 0) \
+                or np.any(std_arr > MAX_NOISE_STD):
+            raise ParameterError(f"std: expected values in [0, {MAX_NOISE_STD:g}] (a scalar or [{nx}]), got {std!r}")
+        if std_arr.ndim == 1 and std_arr.shape != (nx,):
+            raise ParameterError(f"std: expected a scalar or ({nx},), got {std_arr.shape}")
+        self._std = np.broadcast_to(std_arr, (nx,)).copy()
+        self._seed, self._period = _check_seed(seed), check_noise_period(period, "period")
         self._seed_index = _seed_parameter(self, self._seed)
         self._in = self.DeclareVectorInputPort("state", nx)
         self.DeclareVectorOutputPort("measured_state", nx, self._calc)
@@ -62,7 +96,7 @@ class MeasurementNoise(LeafSystem):
 
     def set_seed(self, context, seed: int) -> None:
         """Seed the noise stream of the run in ``context`` (this block's own Context)."""
-        context.get_mutable_abstract_parameter(self._seed_index).set_value(expect_int(seed, "seed"))
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))
 
     def _calc(self, context, output):
         seed = context.get_abstract_parameter(self._seed_index).get_value()
@@ -87,9 +121,11 @@ class SampleAndHold(LeafSystem):
     def __init__(self, n: int, period: float, *, delay_steps: int = 0, dropout_probability: float = 0.0,
                  seed: int = 0, initial=None, name: str = "sample_and_hold"):
         super().__init__()
-        self._n, self._d, self._p = n, int(delay_steps), float(dropout_probability)
-        self._period = float(period)
-        self._seed_index = _seed_parameter(self, expect_int(seed, "seed"))
+        if not 0.0 <= dropout_probability < 1.0:  # NaN fails too
+            raise ParameterError(f"dropout_probability: expected in [0, 1), got {dropout_probability!r}")
+        self._n, self._d, self._p = n, check_delay_steps(delay_steps), float(dropout_probability)
+        self._period = _check_period(period)
+        self._seed_index = _seed_parameter(self, _check_seed(seed))
         init = np.zeros(n) if initial is None else np.asarray(initial, dtype=float)
         self._in = self.DeclareVectorInputPort("u", n)
         # The last d + 1 delivered samples, oldest first; the output is the oldest.
@@ -113,4 +149,4 @@ class SampleAndHold(LeafSystem):
 
     def set_seed(self, context, seed: int) -> None:
         """Seed the dropout stream of the run in ``context`` (this block's own Context)."""
-        context.get_mutable_abstract_parameter(self._seed_index).set_value(expect_int(seed, "seed"))
+        context.get_mutable_abstract_parameter(self._seed_index).set_value(_check_seed(seed))

@@ -198,8 +198,13 @@ def arm_dof_indices(plant, arm, model_instance=None) -> tuple[np.ndarray, np.nda
     )
 
 
+#: The coarsest discrete plant step (s): ten times the controllers' usual 10 ms.
+MAX_TIME_STEP = 0.1
+
+
 def check_time_step(time_step) -> float:
-    """``time_step`` as a float: 0 (a continuous plant) or a finite step > 0 (s).
+    """``time_step`` as a float: 0 (a continuous plant) or a finite step in
+    (0, ``MAX_TIME_STEP``] (s).
 
     Checked before Drake sees it: MultibodyPlant aborts the process on a
     negative step.
@@ -216,6 +221,9 @@ def check_time_step(time_step) -> float:
     if value is None or not np.isfinite(value) or value < 0:
         raise ParameterError(f"time_step: expected a finite number >= 0 (0 for a continuous plant), "
                              f"got {time_step!r}")
+    if value > MAX_TIME_STEP:
+        raise ParameterError(f"time_step: expected a finite number in [0, {MAX_TIME_STEP:g}] s (0 for a continuous "
+                             f"plant), got {time_step!r}")
     return value
 
 

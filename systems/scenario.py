@@ -26,12 +26,65 @@ from armstack.models.checks import expect_finite
 from armstack.models.errors import ParameterError, ShapeError
 
 
+#: The ranges of the scenario's fields (and of the fault blocks'), each far
+#: beyond any run armstack makes and well inside what Drake and memory take.
+MAX_PULSE_START = 1e6  # s: eleven days of simulated time
+MAX_PULSE_DURATION = 1e9  # s, when finite (``TorquePulse.steady``'s "no end"); inf is allowed too
+MAX_NOISE_STD = 100.0  # rad, rad/s
+MAX_FRICTION = 1e3  # N·m·s/rad, as models.urdf.MAX_JOINT_DAMPING
+MAX_NOISE_PERIOD = 1.0  # s
+MAX_DELAY_STEPS = 1000  # controller periods (the delay line holds d + 1 samples)
+MAX_SEED = 2**63 - 1
+
+
+def check_seed(seed, name: str = "noise_seed") -> int:
+    """``seed`` as an int in [0, ``MAX_SEED``] (numpy's ``default_rng`` takes no negative seed).
+
+    Raises:
+        ParameterError: naming the field, the range and the value.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ParameterError(f"{name}: expected an integer, got {seed!r}")
+    if not 0 <= seed <= MAX_SEED:
+        raise ParameterError(f"{name}: expected an integer in [0, 2**63 - 1], got {seed!r}")
+    return int(seed)
+
+
+def check_delay_steps(delay_steps, name: str = "delay_steps") -> int:
+    """``delay_steps`` as an int in [0, ``MAX_DELAY_STEPS``] (a whole float is taken).
+
+    Raises:
+        ParameterError: naming the field, the range and the value.
+    """
+    if (isinstance(delay_steps, bool) or not isinstance(delay_steps, (int, np.integer, float))
+            or not np.isfinite(delay_steps) or int(delay_steps) != delay_steps or delay_steps < 0):
+        raise ParameterError(f"{name}: expected an integer >= 0, got {delay_steps!r}")
+    if delay_steps > MAX_DELAY_STEPS:
+        raise ParameterError(f"{name}: expected an integer in [0, {MAX_DELAY_STEPS}] (controller periods), "
+                             f"got {delay_steps!r}")
+    return int(delay_steps)
+
+
+def check_noise_period(period, name: str = "noise_period") -> float:
+    """``period`` as a float in (0, ``MAX_NOISE_PERIOD``] (s).
+
+    Raises:
+        ParameterError: naming the field, the range and the value.
+    """
+    value = _floats(period)
+    if value is None or value.ndim != 0 or not (np.isfinite(value) and value > 0):
+        raise ParameterError(f"{name}: expected a finite period > 0 (s), got {period!r}")
+    if value > MAX_NOISE_PERIOD:
+        raise ParameterError(f"{name}: expected a period in (0, {MAX_NOISE_PERIOD:g}] s, got {period!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class TorquePulse:
     """An external joint torque ``tau`` [nv] (N·m) applied on [start, start + duration).
 
-    Checked when made: ``start`` a finite time >= 0 (s), ``duration`` > 0 (s;
-    ``inf`` for a load that never ends), ``tau`` a non-empty sequence of finite
+    Checked when made: ``start`` a time in [0, ``MAX_PULSE_START``] (s),
+    ``duration`` in (0, ``MAX_PULSE_DURATION``] (s; ``inf`` for a load that never ends), ``tau`` a non-empty sequence of finite
     torques, stored as a tuple of floats; its length is checked against the
     plant's nv when the pulse is wired (``build_closed_loop``).
 
@@ -49,9 +102,15 @@ class TorquePulse:
         duration = _pulse_number(self.duration, "duration")
         if not (np.isfinite(start) and start >= 0):
             raise ParameterError(f"TorquePulse.start: expected a finite time >= 0 (s), got {self.start!r}")
+        if start > MAX_PULSE_START:
+            raise ParameterError(f"TorquePulse.start: expected a time in [0, {MAX_PULSE_START:g}] s, "
+                                 f"got {self.start!r}")
         if not duration > 0:  # NaN fails too
             raise ParameterError(f"TorquePulse.duration: expected a time > 0 (s; inf for no end), "
                                  f"got {self.duration!r}")
+        if np.isfinite(duration) and duration > MAX_PULSE_DURATION:
+            raise ParameterError(f"TorquePulse.duration: expected a time in (0, {MAX_PULSE_DURATION:g}] s "
+                                 f"(or inf for no end), got {self.duration!r}")
         try:
             tau = np.asarray(self.tau, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -101,19 +160,20 @@ class PlantScenario:
         plant_arm: the simulated ``models.Arm`` when it differs from the
             controller's (None: the controller's arm), e.g. a heavier link;
             its torque limits saturate the plant input.
-        time_step: plant time step (s); 0 for a continuous plant.
+        time_step: plant time step (s) in [0, ``systems.plant.MAX_TIME_STEP``]; 0 for a continuous plant.
         payload: (mass kg, [3] offset m in the ee frame): an unmodelled point
             mass at the plant arm's end effector, or None.
         friction: [nv] or scalar viscous joint friction of the plant
-            (N·m·s/rad), unknown to the controller's model.
+            (N·m·s/rad, in [0, ``MAX_FRICTION``]), unknown to the controller's model.
         disturbances: ``TorquePulse`` s added to the plant's generalized
             forces (``TorquePulse.steady`` for a steady load).
-        noise_std: [nx] or scalar std of additive Gaussian measurement noise.
-        noise_seed: seed of the noise and dropout streams.
-        noise_period: period at which the noise is resampled (s).
+        noise_std: [nx] or scalar std of additive Gaussian measurement noise,
+            in [0, ``MAX_NOISE_STD``].
+        noise_seed: seed of the noise and dropout streams, in [0, 2**63 - 1].
+        noise_period: period at which the noise is resampled (s), in (0, ``MAX_NOISE_PERIOD``].
         dropout_probability: probability that a sample is lost (the last
             delivered measurement is held instead), in [0, 1).
-        delay_steps: actuator delay in controller periods, an integer >= 0.
+        delay_steps: actuator delay in controller periods, an integer in [0, ``MAX_DELAY_STEPS``].
 
     Vectors are stored as tuples of floats, so a scenario compares and hashes
     by value.
@@ -145,24 +205,18 @@ class PlantScenario:
             object.__setattr__(self, "payload", check_payload(self.payload))
         if not (0.0 <= self.dropout_probability < 1.0):
             raise ParameterError(f"dropout_probability: expected in [0, 1), got {self.dropout_probability!r}")
-        if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer, float))
-                or not np.isfinite(self.delay_steps) or int(self.delay_steps) != self.delay_steps
-                or self.delay_steps < 0):
-            raise ParameterError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
-        object.__setattr__(self, "delay_steps", int(self.delay_steps))
-        if isinstance(self.noise_seed, bool) or not isinstance(self.noise_seed, (int, np.integer)):
-            raise ParameterError(f"noise_seed: expected an integer, got {self.noise_seed!r}")
-        object.__setattr__(self, "noise_seed", int(self.noise_seed))
-        for name in ("noise_std", "friction"):
+        object.__setattr__(self, "delay_steps", check_delay_steps(self.delay_steps))
+        object.__setattr__(self, "noise_seed", check_seed(self.noise_seed))
+        for name, hi, unit in (("noise_std", MAX_NOISE_STD, "rad, rad/s"), ("friction", MAX_FRICTION, "N·m·s/rad")):
             value = getattr(self, name)
             arr = _floats(value)
             if arr is None or arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
                 raise ParameterError(f"{name}: expected finite values >= 0 (a scalar or a vector), got {value!r}")
+            if np.any(arr > hi):
+                raise ParameterError(f"{name}: expected values in [0, {hi:g}] ({unit}; a scalar or a vector), "
+                                     f"got {value!r}")
             object.__setattr__(self, name, _scalar_or_tuple(arr))
-        period = _floats(self.noise_period)
-        if period is None or period.ndim != 0 or not (np.isfinite(period) and period > 0):
-            raise ParameterError(f"noise_period: expected a finite period > 0 (s), got {self.noise_period!r}")
-        object.__setattr__(self, "noise_period", float(period))
+        object.__setattr__(self, "noise_period", check_noise_period(self.noise_period))
         try:
             disturbances = tuple(self.disturbances)
         except TypeError:

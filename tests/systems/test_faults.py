@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from armstack import models
-from armstack.models.errors import SimulationError
+from armstack.models.errors import ParameterError, SimulationError
 from armstack.stack.pid import PID
 from armstack.systems.controllers import PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
-from armstack.systems.scenario import PlantScenario
+from armstack.systems.scenario import PlantScenario, TorquePulse
 
 pytestmark = pytest.mark.drake
 
@@ -206,3 +206,43 @@ def test_scenario_checks_its_disturbances_and_period():
         PlantScenario(noise_seed=1.5)
     with pytest.raises(ParameterError, match=r"friction: expected finite values >= 0 .*got nan"):
         PlantScenario(friction=float("nan"))
+
+
+# Every field has an upper bound too: values far beyond any run used to reach
+# Drake (RuntimeError) or numpy (a 44.7 GiB delay line) before they were refused.
+TOO_LARGE = [
+    (lambda: PlantScenario(time_step=1e308), "time_step: expected a finite number in [0, 0.1] s (0 for a continuous "
+                                             "plant), got 1e+308"),
+    (lambda: PlantScenario(time_step=0.5), "time_step: expected a finite number in [0, 0.1] s"),
+    (lambda: TorquePulse(1e308, 0.1, (1.0,)), "TorquePulse.start: expected a time in [0, 1e+06] s, got 1e+308"),
+    (lambda: TorquePulse(0.0, 1e308, (1.0,)), "TorquePulse.duration: expected a time in (0, 1e+09] s (or inf for no "
+                                              "end), got 1e+308"),
+    (lambda: PlantScenario(delay_steps=10**9), "delay_steps: expected an integer in [0, 1000] (controller periods), "
+                                               "got 1000000000"),
+    (lambda: PlantScenario(noise_std=1e308), "noise_std: expected values in [0, 100] (rad, rad/s; a scalar or a "
+                                             "vector), got 1e+308"),
+    (lambda: PlantScenario(friction=(0.1, 1e308)), "friction: expected values in [0, 1000] (N·m·s/rad"),
+    (lambda: PlantScenario(noise_period=1e308), "noise_period: expected a period in (0, 1] s, got 1e+308"),
+    (lambda: PlantScenario(noise_seed=-1), "noise_seed: expected an integer in [0, 2**63 - 1], got -1"),
+    (lambda: PlantScenario(noise_seed=2**64), "noise_seed: expected an integer in [0, 2**63 - 1], got 18446744073709551616"),
+    (lambda: SampleAndHold(2, 0.01, delay_steps=10**9), "delay_steps: expected an integer in [0, 1000]"),
+    (lambda: SampleAndHold(2, 1e308), "period: expected a period in (0, 1] s, got 1e+308"),
+    (lambda: SampleAndHold(2, 0.01, dropout_probability=float("nan")), "dropout_probability: expected in [0, 1)"),
+    (lambda: MeasurementNoise(2, 0.1, seed=2**64, period=0.01), "seed: expected an integer in [0, 2**63 - 1]"),
+    (lambda: MeasurementNoise(2, 1e308, seed=0, period=0.01), "std: expected values in [0, 100]"),
+    (lambda: MeasurementNoise(2, (0.1,) * 3, seed=0, period=0.01), "std: expected a scalar or (2,), got (3,)"),
+    (lambda: MeasurementNoise(2, 0.1, seed=0, period=1e308), "period: expected a period in (0, 1] s, got 1e+308"),
+]
+
+
+@pytest.mark.parametrize("make, match", TOO_LARGE, ids=[m for _, m in TOO_LARGE])
+def test_every_scenario_and_fault_field_has_a_range(make, match):
+    with pytest.raises(ParameterError, match=re.escape(match)):
+        make()
+
+
+def test_the_largest_values_in_range_are_accepted():
+    s = PlantScenario(time_step=0.1, delay_steps=1000, noise_std=100.0, friction=1e3, noise_period=1.0,
+                      noise_seed=2**63 - 1, disturbances=(TorquePulse(1e6, 1e9, (1.0,)), TorquePulse.steady((1.0,)),
+                                                          TorquePulse(0.0, float("inf"), (1.0,))))
+    assert s.delay_steps == 1000 and s.noise_seed == 2**63 - 1
