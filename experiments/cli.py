@@ -22,7 +22,8 @@ import argparse
 import math
 from dataclasses import dataclass
 
-__all__ = ["HelpFormatter", "NumberArg", "finite_float", "fraction", "int_range", "positive_float", "seed"]
+__all__ = ["HelpFormatter", "NumberArg", "count", "duration", "finite_float", "fraction", "int_range", "length",
+           "positive_float", "seed", "step"]
 
 
 def _g(x) -> str:
@@ -35,6 +36,11 @@ class NumberArg:
 
     ``lo``/``hi`` are the bounds (None: unbounded on that side);
     ``lo_inclusive``/``hi_inclusive`` say whether they are allowed.
+    ``at_most`` is the largest value that makes sense (a simulated hour, a
+    second-long step, ...) for a quantity whose range is stated by ``lo``
+    alone: a larger one is refused as "expected a finite number > 0 and
+    <= 3600, got 1e+308" (other refusals keep naming ``lo``); with no
+    ``lo`` >= 0 it bounds |value|: "expected a finite number in [-100, 100]".
     """
 
     kind: type
@@ -42,6 +48,7 @@ class NumberArg:
     hi: float | int | None = None
     lo_inclusive: bool = True
     hi_inclusive: bool = True
+    at_most: float | int | None = None
 
     def expected(self) -> str:
         """What the option takes, e.g. "a finite number in (0, 1]" or "an integer >= 1"."""
@@ -68,6 +75,11 @@ class NumberArg:
         too_high = hi is not None and (value > hi if self.hi_inclusive else value >= hi)
         if too_low or too_high:
             raise argparse.ArgumentTypeError(f"expected {self.expected()}, got {value!r}")
+        cap = self.at_most
+        if cap is not None and self.lo is not None and self.lo >= 0 and value > cap:
+            raise argparse.ArgumentTypeError(f"expected {self.expected()} and <= {_g(cap)}, got {value!r}")
+        if cap is not None and (self.lo is None or self.lo < 0) and abs(value) > cap:
+            raise argparse.ArgumentTypeError(f"expected {self.expected()} in [{_g(-cap)}, {_g(cap)}], got {value!r}")
         return value
 
     def __repr__(self) -> str:
@@ -75,15 +87,16 @@ class NumberArg:
 
 
 def finite_float(min: float | None = None, max: float | None = None, *, min_inclusive: bool = True,
-                 max_inclusive: bool = True) -> NumberArg:
-    """A finite float, optionally bounded: ``finite_float(0, min_inclusive=False)`` is > 0."""
+                 max_inclusive: bool = True, at_most: float | None = None) -> NumberArg:
+    """A finite float, optionally bounded: ``finite_float(0, min_inclusive=False)`` is > 0
+    (``at_most``: see ``NumberArg``)."""
     return NumberArg(float, None if min is None else float(min), None if max is None else float(max),
-                     min_inclusive, max_inclusive)
+                     min_inclusive, max_inclusive, None if at_most is None else float(at_most))
 
 
-def positive_float(max: float | None = None, *, max_inclusive: bool = True) -> NumberArg:
+def positive_float(max: float | None = None, *, max_inclusive: bool = True, at_most: float | None = None) -> NumberArg:
     """A finite float > 0 (and <= ``max`` if given): durations, periods, gains, limits."""
-    return finite_float(0.0, max, min_inclusive=False, max_inclusive=max_inclusive)
+    return finite_float(0.0, max, min_inclusive=False, max_inclusive=max_inclusive, at_most=at_most)
 
 
 def fraction(*, min_inclusive: bool = True, max_inclusive: bool = True) -> NumberArg:
@@ -91,13 +104,47 @@ def fraction(*, min_inclusive: bool = True, max_inclusive: bool = True) -> Numbe
     return finite_float(0.0, 1.0, min_inclusive=min_inclusive, max_inclusive=max_inclusive)
 
 
-def int_range(lo: int | None = None, hi: int | None = None) -> NumberArg:
-    """An integer in [lo, hi] (None: unbounded on that side)."""
-    return NumberArg(int, lo, hi)
+def int_range(lo: int | None = None, hi: int | None = None, *, at_most: int | None = None) -> NumberArg:
+    """An integer in [lo, hi] (None: unbounded on that side; ``at_most``: see ``NumberArg``)."""
+    return NumberArg(int, lo, hi, at_most=at_most)
 
 
-#: A random seed: numpy's ``default_rng`` takes any integer >= 0.
-seed = int_range(0)
+# The largest values that make sense for the scripts' quantities: far beyond
+# any task armstack runs, well inside what the solvers, Drake and memory take.
+MAX_DURATION_S = 3600.0  #: simulated seconds (durations, holds, pulse times)
+MAX_STEP_S = 1.0  #: a model step or controller period (s)
+MAX_KNOTS = 100_000  #: horizons and simulated steps
+MAX_ITERATIONS = 100_000  #: solver iterations
+MAX_REPEATS = 1_000_000  #: timing repeats, rounds, runs
+MAX_TORQUE_NM = 1e4  #: torque limits (N·m)
+MAX_RATE = 1e4  #: bandwidths (rad/s), speed and turn-rate limits
+MAX_LENGTH = 100.0  #: distances (m), angles and bands (rad)
+MAX_WEIGHT = 1e9  #: cost weights
+MAX_SECONDS_WAIT = 3600.0  #: wall-clock timeouts (s)
+
+
+def duration(*, allow_zero: bool = False) -> NumberArg:
+    """Simulated seconds: > 0 (>= 0 with ``allow_zero``), at most ``MAX_DURATION_S``."""
+    return finite_float(0, min_inclusive=allow_zero, at_most=MAX_DURATION_S)
+
+
+def step() -> NumberArg:
+    """A model step or controller period (s): > 0, at most ``MAX_STEP_S``."""
+    return positive_float(at_most=MAX_STEP_S)
+
+
+def count(lo: int = 1, at_most: int = MAX_KNOTS) -> NumberArg:
+    """An integer >= lo, at most ``at_most``: horizons, steps, iterations, repeats."""
+    return int_range(lo, at_most=at_most)
+
+
+def length(*, allow_zero: bool = False) -> NumberArg:
+    """A distance (m), angle or band (rad): > 0 (>= 0 with ``allow_zero``), at most ``MAX_LENGTH``."""
+    return finite_float(0, min_inclusive=allow_zero, at_most=MAX_LENGTH)
+
+
+#: A random seed: numpy's ``default_rng`` takes any integer >= 0 (kept to 64 bits).
+seed = int_range(0, at_most=2**63 - 1)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -108,12 +155,13 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
 def add_swingup_plan_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of a planned swing-up (``swingup.py``, ``acrobot.py``):
     --dt, --horizon, --plan-margin, --hold and --maxiter."""
-    parser.add_argument("--dt", type=positive_float(), default=0.01,
-                        help="step of the plan, the tracker and the stabiliser (s)")
-    parser.add_argument("--horizon", type=int_range(10), default=300,
-                        help="plan knots (of --dt each), >= 10")
+    parser.add_argument("--dt", type=step(), default=0.01,
+                        help=f"step of the plan, the tracker and the stabiliser (s), in (0, {MAX_STEP_S:g}]")
+    parser.add_argument("--horizon", type=count(10, 10_000), default=300,
+                        help="plan knots (of --dt each), in [10, 10000]")
     parser.add_argument("--plan-margin", type=fraction(min_inclusive=False), default=0.9,
                         help="plan within this fraction of the torque limit, leaving the rest to the feedback")
-    parser.add_argument("--hold", type=finite_float(0), default=2.0,
-                        help="seconds simulated after the plan ends")
-    parser.add_argument("--maxiter", type=int_range(1), default=500, help="iLQR iteration limit")
+    parser.add_argument("--hold", type=duration(allow_zero=True), default=2.0,
+                        help=f"seconds simulated after the plan ends, in [0, {MAX_DURATION_S:g}]")
+    parser.add_argument("--maxiter", type=count(1, MAX_ITERATIONS), default=500,
+                        help=f"iLQR iteration limit, in [1, {MAX_ITERATIONS}]")

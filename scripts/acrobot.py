@@ -78,7 +78,7 @@ def catch_level(st, u_max: float) -> float:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "acrobot", robot=None, seed=False)
-    parser.add_argument("--torque-limit", type=cli.positive_float(), default=20.0,
+    parser.add_argument("--torque-limit", type=cli.positive_float(at_most=cli.MAX_TORQUE_NM), default=20.0,
                         help="|u_elbow| limit (N·m)")
     cli.add_swingup_plan_arguments(parser)
     parser.add_argument("--integrator", choices=models.INTEGRATORS, default="rk4",

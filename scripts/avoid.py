@@ -157,23 +157,23 @@ def plot(path, runs, cs, table_z, args, title):
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "avoid")
-    parser.add_argument("--duration", type=cli.positive_float(), default=3.0, help="simulated seconds")
-    parser.add_argument("--turn", type=cli.finite_float(), default=1.2, help="goal: joint 1 turned by this (rad)")
-    parser.add_argument("--radius", type=cli.positive_float(), default=0.08, help="sphere radius (m)")
-    parser.add_argument("--margin", type=cli.finite_float(0), default=0.05, help="clearance margin (m)")
-    parser.add_argument("--table-gap", type=cli.positive_float(), default=0.1,
+    parser.add_argument("--duration", type=cli.duration(), default=3.0, help="simulated seconds")
+    parser.add_argument("--turn", type=cli.finite_float(at_most=2 * np.pi), default=1.2, help="goal: joint 1 turned by this (rad)")
+    parser.add_argument("--radius", type=cli.length(), default=0.08, help="sphere radius (m)")
+    parser.add_argument("--margin", type=cli.length(allow_zero=True), default=0.05, help="clearance margin (m)")
+    parser.add_argument("--table-gap", type=cli.length(), default=0.1,
                         help="table this far below the end effector's start (m)")
-    parser.add_argument("--table-margin", type=cli.finite_float(0), default=0.02,
+    parser.add_argument("--table-margin", type=cli.length(allow_zero=True), default=0.02,
                         help="tool points stay this far above the table (m)")
-    parser.add_argument("--dt", type=cli.positive_float(), default=0.02, help="nonlinear MPC model step (s)")
-    parser.add_argument("--horizon", type=cli.int_range(1), default=25, help="nonlinear MPC horizon (steps of --dt)")
-    parser.add_argument("--iterations", type=cli.int_range(1), default=1, help="iLQR iterations per solve")
-    parser.add_argument("--substeps", type=cli.int_range(1), default=2,
+    parser.add_argument("--dt", type=cli.step(), default=0.02, help="nonlinear MPC model step (s)")
+    parser.add_argument("--horizon", type=cli.count(1, 1000), default=25, help="nonlinear MPC horizon (steps of --dt)")
+    parser.add_argument("--iterations", type=cli.count(1, cli.MAX_ITERATIONS), default=1, help="iLQR iterations per solve")
+    parser.add_argument("--substeps", type=cli.count(1, 1000), default=2,
                         help="block samples per model step (feedback between solves)")
     parser.add_argument("--qp-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="the LTV-QP MPC's QP backend (stack.mpc)")
-    parser.add_argument("--band", type=cli.positive_float(), default=0.01, help="goal band (rad)")
-    parser.add_argument("--tolerance", type=cli.finite_float(0), default=0.005,
+    parser.add_argument("--band", type=cli.length(), default=0.01, help="goal band (rad)")
+    parser.add_argument("--tolerance", type=cli.length(allow_zero=True), default=0.005,
                         help="allowed shortfall of clearance and table margins on the plant (m)")
     args = parser.parse_args(argv)
     arm = load_arm_or_exit(parser, args.robot)

@@ -139,17 +139,17 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="balance.py", description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "balance", robot=None)
     parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], help="arms for the LQR vs PD vs MPC pulse test")
-    parser.add_argument("--grid", type=cli.int_range(1), default=15,
+    parser.add_argument("--grid", type=cli.count(1, 100), default=15,
                         help="grid points per angle for the region of attraction")
     # Angles wrap at pi: a wider grid covers the same postures twice.
     parser.add_argument("--half-width", type=cli.positive_float(np.pi), default=1.2,
                         help="grid half-width (rad, at most pi)")
-    parser.add_argument("--duration", type=cli.positive_float(), default=4.0,
+    parser.add_argument("--duration", type=cli.duration(), default=4.0,
                         help="simulated seconds per balance run")
-    parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3,
+    parser.add_argument("--torque-limit", type=cli.positive_float(at_most=cli.MAX_TORQUE_NM), default=0.3,
                         help="double-pendulum torque limit (N·m); 0.3 is below the largest static "
                              "holding torque (0.75 N·m), so saturation bounds the region of attraction")
-    parser.add_argument("--neighbourhood", type=cli.positive_float(), default=2.0,
+    parser.add_argument("--neighbourhood", type=cli.length(), default=2.0,
                         help="a stabilised start keeps both angles within this many rad of upright throughout")
     parser.add_argument("--pulse", type=cli.fraction(), default=0.3,
                         help="arm pulse as a fraction (0..1) of its torque limits")

@@ -340,12 +340,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--horizons", nargs="+", type=cli.int_range(1, 400), default=None,
                         help="MPC horizons (steps); default 10 20 40, or 10 20 40 80 120 with --crossover")
     parser.add_argument("--modes", nargs="+", choices=("lti", "ltv"), default=["lti", "ltv"])
-    parser.add_argument("--steps", type=cli.int_range(2), default=None,
+    parser.add_argument("--steps", type=cli.count(2), default=None,
                         help="closed-loop steps timed per run (default 200, 40 with --crossover)")
     parser.add_argument("--seed", type=cli.seed, default=0)
-    parser.add_argument("--q-position", type=cli.positive_float(), default=100.0,
+    parser.add_argument("--q-position", type=cli.positive_float(at_most=cli.MAX_WEIGHT), default=100.0,
                         help="joint-position weight of Q (velocities weigh 1)")
-    parser.add_argument("--r-weight", type=cli.positive_float(), default=0.01, help="R = r I")
+    parser.add_argument("--r-weight", type=cli.positive_float(at_most=cli.MAX_WEIGHT), default=0.01, help="R = r I")
     parser.add_argument("--crossover", action="store_true",
                         help="sweep horizons with and without soft joint limits: dense step vs OSQP step")
     args = parser.parse_args(argv)

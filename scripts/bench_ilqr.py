@@ -99,9 +99,9 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("specs", nargs="*", type=Path, default=DEFAULT_SPECS, help="problem spec files")
-    parser.add_argument("--repeats", type=cli.int_range(1), default=5,
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=5,
                         help="at least this many solves per solver (median wall time)")
-    parser.add_argument("--min-time", type=cli.finite_float(0), default=1.0,
+    parser.add_argument("--min-time", type=cli.finite_float(0, at_most=cli.MAX_SECONDS_WAIT), default=1.0,
                         help="and at least this many seconds of armstack solves per problem (default 1)")
     parser.add_argument("--crocoddyl-python", type=Path, default=None,
                         help=f"python of the Crocoddyl environment (default {DEFAULT_CROCODDYL} if present)")

@@ -80,11 +80,11 @@ def bench_arm(name: str, *, horizon: int, rounds: int, inner: int, seed: int) ->
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], help="arms to benchmark")
-    parser.add_argument("--horizon", type=cli.int_range(1), default=100,
+    parser.add_argument("--horizon", type=cli.count(1), default=100,
                         help="knots in the derivatives_along trajectory")
-    parser.add_argument("--rounds", type=cli.int_range(1), default=15,
+    parser.add_argument("--rounds", type=cli.count(1, cli.MAX_REPEATS), default=15,
                         help="interleaved timing rounds (median taken)")
-    parser.add_argument("--inner", type=cli.int_range(1), default=2000, help="calls per timing sample")
+    parser.add_argument("--inner", type=cli.count(1, cli.MAX_REPEATS), default=2000, help="calls per timing sample")
     parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
     for name in args.robots:

@@ -374,21 +374,21 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default=None, help="one arm (default: --robots)")
     parser.add_argument("--robots", nargs="+", default=["ur5", "panda"])
-    parser.add_argument("--horizon", type=cli.int_range(1), default=None, help="one MPC horizon (steps)")
-    parser.add_argument("--horizons", nargs="+", type=cli.int_range(1), default=[10, 20, 40],
+    parser.add_argument("--horizon", type=cli.count(1, 1000), default=None, help="one MPC horizon (steps)")
+    parser.add_argument("--horizons", nargs="+", type=cli.count(1, 1000), default=[10, 20, 40],
                         help="MPC horizons (steps)")
     parser.add_argument("--backends", nargs="+", choices=BACKENDS, default=list(BACKENDS))
     parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
-    parser.add_argument("--steps", type=cli.int_range(1), default=200,
+    parser.add_argument("--steps", type=cli.count(1), default=200,
                         help="closed-loop steps timed per run")
-    parser.add_argument("--repeats", type=cli.int_range(1), default=3,
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=3,
                         help="fresh runs per backend and cell, interleaved")
     parser.add_argument("--seed", type=cli.seed, default=0)
     parser.add_argument("--no-raw", action="store_true", help="skip the raw solver replays")
     parser.add_argument("--no-constraints", action="store_true", help="skip the constraints section")
-    parser.add_argument("--constraint-horizon", type=cli.int_range(1), default=20,
+    parser.add_argument("--constraint-horizon", type=cli.count(1, 1000), default=20,
                         help="horizon of the constraints section (steps)")
-    parser.add_argument("--velocity-fraction", type=cli.positive_float(), default=0.3,
+    parser.add_argument("--velocity-fraction", type=cli.positive_float(at_most=10.0), default=0.3,
                         help="constraints section: velocity bounds at this fraction of the URDF's limits")
     parser.add_argument("--quick", action="store_true",
                         help="a small grid: the first robot, the first horizon, 1 repeat")

@@ -69,11 +69,11 @@ def run(diagram, plant, x0, duration) -> tuple[float, np.ndarray]:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="ur5")
-    parser.add_argument("--duration", type=cli.positive_float(), default=5.0, help="simulated seconds")
-    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
-    parser.add_argument("--time-step", type=cli.finite_float(0), default=0.001,
+    parser.add_argument("--duration", type=cli.duration(), default=5.0, help="simulated seconds")
+    parser.add_argument("--period", type=cli.step(), default=0.001, help="controller period (s)")
+    parser.add_argument("--time-step", type=cli.finite_float(0, at_most=0.1), default=0.001,
                         help="plant step (s); 0 for continuous")
-    parser.add_argument("--repeats", type=cli.int_range(1), default=5,
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=5,
                         help="runs of each loop (median taken)")
     parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)

@@ -201,7 +201,7 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("--robot", default="ur5", help="arm for the arm tasks (the pendulum task uses its own)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="tasks to run")
-    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
+    parser.add_argument("--ee-offset", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ee_reach: end-effector goal relative to its start (m)")
     add_output_arguments(parser, ("md", "json", "plot"))
     parser.add_argument("--seed", type=cli.seed, default=0, help="seed of the joint-reach goal")

@@ -205,7 +205,7 @@ def initial_guess(spec, problem, model):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("spec")
-    parser.add_argument("--repeats", type=cli.int_range(1), default=10, help="solves (median wall time)")
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=10, help="solves (median wall time)")
     parser.add_argument("--evaluate", default="", help=".npz with xs, us to evaluate Crocoddyl's cost of")
     parser.add_argument("--save", default="", help="write Crocoddyl's xs, us to this .npz")
     args = parser.parse_args(argv)

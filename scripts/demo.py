@@ -61,10 +61,10 @@ def summarise(arm: models.Arm, dt: float, repeats: int) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("--robot", default="ur5", help=f"arm name ({', '.join(models.registered_names())}) or URDF path")
-    parser.add_argument("--dt", type=cli.positive_float(), default=0.01,
+    parser.add_argument("--dt", type=cli.step(), default=0.01,
                         help="time step of the discretised dynamics (s)")
     parser.add_argument("--json", default="auto", help="where to write the summary; 'auto': out/demo_ROBOT.json")
-    parser.add_argument("--repeats", type=cli.int_range(1), default=2000, help="calls per timing")
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=2000, help="calls per timing")
     args = parser.parse_args(argv)
     if args.json == "auto":
         args.json = f"out/demo_{Path(args.robot).stem}.json"

@@ -54,14 +54,14 @@ def controllers(unicycle, x0, goal, args):
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
-    parser.add_argument("--goal", type=cli.finite_float(), nargs=3, default=(1.5, 1.0, 0.0),
+    parser.add_argument("--goal", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(1.5, 1.0, 0.0),
                         help="goal pose x y theta (m, m, rad)")
-    parser.add_argument("--starts", type=cli.int_range(0), default=4,
+    parser.add_argument("--starts", type=cli.count(0, 1000), default=4,
                         help="seeded random start poses besides the one facing away from the goal")
-    parser.add_argument("--duration", type=cli.positive_float(), default=8.0,
+    parser.add_argument("--duration", type=cli.duration(), default=8.0,
                         help="simulated seconds per run")
-    parser.add_argument("--v-max", type=cli.positive_float(), default=1.0, help="speed limit (m/s)")
-    parser.add_argument("--omega-max", type=cli.positive_float(), default=2.0, help="turn-rate limit (rad/s)")
+    parser.add_argument("--v-max", type=cli.positive_float(at_most=cli.MAX_RATE), default=1.0, help="speed limit (m/s)")
+    parser.add_argument("--omega-max", type=cli.positive_float(at_most=cli.MAX_RATE), default=2.0, help="turn-rate limit (rad/s)")
     add_output_arguments(parser)
     parser.add_argument("--seed", type=cli.seed, default=0, help="seed of the random start poses")
     args = parser.parse_args(argv)

@@ -37,21 +37,21 @@ HOLD_TOL = 1e-3  # rad: final joint error of a held pose
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "hold")
-    parser.add_argument("--duration", type=cli.positive_float(), default=3.0,
+    parser.add_argument("--duration", type=cli.duration(), default=3.0,
                         help="simulated seconds per run")
     parser.add_argument("--pulse", type=cli.fraction(), default=0.3,
                         help="pulse size as a fraction (0..1) of the torque limits")
     # After t = 0: settling and overshoot are measured on the samples before the pulse.
-    parser.add_argument("--pulse-start", type=cli.positive_float(), default=1.0, help="pulse start (s), > 0")
-    parser.add_argument("--pulse-duration", type=cli.positive_float(), default=0.1, help="pulse length (s)")
-    parser.add_argument("--payload", type=cli.positive_float(), default=2.0,
+    parser.add_argument("--pulse-start", type=cli.duration(), default=1.0, help="pulse start (s), > 0")
+    parser.add_argument("--pulse-duration", type=cli.duration(), default=0.1, help="pulse length (s)")
+    parser.add_argument("--payload", type=cli.positive_float(at_most=1e3), default=2.0,
                         help="unmodelled payload mass at the end effector (kg)")
-    parser.add_argument("--omega", type=cli.positive_float(), default=30.0, help="PD bandwidth (rad/s)")
+    parser.add_argument("--omega", type=cli.positive_float(at_most=cli.MAX_RATE), default=30.0, help="PD bandwidth (rad/s)")
     # Per joint, M s^3 + Kd s^2 + Kp s + Ki is stable iff Ki M < Kp Kd (Routh-Hurwitz),
     # that is ki_ratio < 2 zeta, and gains_for_bandwidth uses zeta = 1.
     parser.add_argument("--ki-ratio", type=cli.finite_float(0, 2, max_inclusive=False), default=0.3,
                         help="PID: Ki = ki_ratio * omega * Kp, in [0, 2) (stable below 2)")
-    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
+    parser.add_argument("--period", type=cli.step(), default=0.001, help="controller period (s)")
     args = parser.parse_args(argv)
     if not args.pulse_start + args.pulse_duration < args.duration:
         parser.error(f"--pulse-start + --pulse-duration: expected < --duration ({args.duration:g} s), "

@@ -62,13 +62,13 @@ def torque_ripple(u, limits, window: int) -> float:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "layered")
-    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
+    parser.add_argument("--ee-offset", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="goal offset (m)")
-    parser.add_argument("--duration", type=cli.positive_float(), default=1.0, help="plan duration (s)")
-    parser.add_argument("--hold", type=cli.finite_float(0), default=0.5,
+    parser.add_argument("--duration", type=cli.duration(), default=1.0, help="plan duration (s)")
+    parser.add_argument("--hold", type=cli.duration(allow_zero=True), default=0.5,
                         help="seconds simulated after the plan")
-    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help="MPC horizon (steps of 0.01 s)")
-    parser.add_argument("--pd-omega", type=cli.positive_float(), default=40.0,
+    parser.add_argument("--horizon", type=cli.count(1, 1000), default=20, help="MPC horizon (steps of 0.01 s)")
+    parser.add_argument("--pd-omega", type=cli.positive_float(at_most=cli.MAX_RATE), default=40.0,
                         help="inner PD bandwidth (rad/s)")
     parser.add_argument("--adaptive-rho", action="store_true",
                         help="OSQP's adaptive rho, carried from step to step (the MPC's default), "

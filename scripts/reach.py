@@ -46,22 +46,22 @@ EE_TOL = 5e-3  # m: end-effector goal tolerance of --planner ilqr
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "reach")
-    parser.add_argument("--duration", type=cli.positive_float(), default=3.0, help="simulated seconds")
-    parser.add_argument("--offset", type=cli.finite_float(0), default=0.5,
+    parser.add_argument("--duration", type=cli.duration(), default=3.0, help="simulated seconds")
+    parser.add_argument("--offset", type=cli.length(allow_zero=True), default=0.5,
                         help="largest joint offset of the goal (rad)")
-    parser.add_argument("--omega", type=cli.positive_float(), default=15.0, help="PD bandwidth (rad/s)")
-    parser.add_argument("--zeta", type=cli.positive_float(), default=1.0, help="PD damping ratio")
-    parser.add_argument("--period", type=cli.positive_float(), default=0.001, help="controller period (s)")
-    parser.add_argument("--band", type=cli.positive_float(), default=0.01, help="settling band (rad)")
+    parser.add_argument("--omega", type=cli.positive_float(at_most=cli.MAX_RATE), default=15.0, help="PD bandwidth (rad/s)")
+    parser.add_argument("--zeta", type=cli.positive_float(at_most=100.0), default=1.0, help="PD damping ratio")
+    parser.add_argument("--period", type=cli.step(), default=0.001, help="controller period (s)")
+    parser.add_argument("--band", type=cli.length(), default=0.01, help="settling band (rad)")
     parser.add_argument("--planner", choices=("none", "ilqr"), default="none",
                         help="none: joint-space reach by --controller; ilqr: plan an end-effector reach "
                              "and track it with TVLQR")
     parser.add_argument("--controller", choices=("pd", "mpc"), default="pd",
                         help="with --planner none: pd, joint-space PD + gravity; mpc, MPC vs clipped LQR")
-    parser.add_argument("--horizon", type=cli.int_range(1), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
+    parser.add_argument("--horizon", type=cli.count(1, 1000), default=20, help=f"mpc: horizon (steps of {DT:g} s)")
     parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="mpc: QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
-    parser.add_argument("--ee-offset", type=cli.finite_float(), nargs=3, default=(-0.2, 0.2, 0.2),
+    parser.add_argument("--ee-offset", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(-0.2, 0.2, 0.2),
                         help="ilqr: end-effector goal relative to its start (m)")
     args = parser.parse_args(argv)
     if args.planner == "ilqr" and args.controller != "pd":

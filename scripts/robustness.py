@@ -98,14 +98,14 @@ def main(argv=None) -> dict:
                         help="controllers to compare")
     parser.add_argument("--levels", type=cli.fraction(), nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0],
                         help="fault levels, each in [0, 1]")
-    parser.add_argument("--runs", type=cli.int_range(1), default=4, help="runs per (task, controller, level)")
-    parser.add_argument("--duration", type=cli.positive_float(), default=2.0,
+    parser.add_argument("--runs", type=cli.count(1, 10_000), default=4, help="runs per (task, controller, level)")
+    parser.add_argument("--duration", type=cli.duration(), default=2.0,
                         help="simulated seconds per run")
     parser.add_argument("--seed", type=cli.seed, default=0, help="base seed of the runs")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address; none: an embedded local cluster")
-    parser.add_argument("--scheduler-timeout", type=cli.positive_float(), default=5.0,
+    parser.add_argument("--scheduler-timeout", type=cli.positive_float(at_most=cli.MAX_SECONDS_WAIT), default=5.0,
                         help="seconds to wait for --scheduler to answer")
-    parser.add_argument("--workers", type=cli.int_range(1), default=2, help="local cluster worker processes")
+    parser.add_argument("--workers", type=cli.count(1, 256), default=2, help="local cluster worker processes")
     parser.add_argument("--serial", action="store_true", help="run in this process, without Dask")
     add_output_arguments(parser, ("md", "json", "plot"))
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

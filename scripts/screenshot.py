@@ -41,9 +41,9 @@ def _browser():
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     parser.add_argument("pairs", nargs="+", metavar="HTML PNG", help="replay file and the PNG to write, in pairs")
-    parser.add_argument("--size", type=cli.int_range(64), nargs=2, default=(800, 600), metavar=("W", "H"),
+    parser.add_argument("--size", type=cli.count(64, 10_000), nargs=2, default=(800, 600), metavar=("W", "H"),
                         help="viewport in pixels")
-    parser.add_argument("--wait", type=cli.positive_float(), default=60.0,
+    parser.add_argument("--wait", type=cli.positive_float(at_most=cli.MAX_SECONDS_WAIT), default=60.0,
                         help="seconds a replay may take to load and play")
     args = parser.parse_args(argv)
     if len(args.pairs) % 2:

@@ -51,11 +51,11 @@ def main(argv=None) -> dict:
     parser.add_argument("spec", nargs="?", default=str(DEFAULT_SPEC),
                         help=f"problem spec JSON file ({DEFAULT_SPEC.name} is one of the shipped problems/)")
     parser.add_argument("--solver", default="ilqr", choices=SOLVERS, help="solver")
-    parser.add_argument("--goal-tol", type=cli.positive_float(), default=GOAL_TOL,
+    parser.add_argument("--goal-tol", type=cli.length(), default=GOAL_TOL,
                         help="reached when goal_error <= this (m for an end-effector goal, state norm for a "
                              "state goal) and max_u_over_limit <= 1")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--maxiter", type=cli.int_range(1), default=None,
+    parser.add_argument("--maxiter", type=cli.count(1, cli.MAX_ITERATIONS), default=None,
                         help="override solver_settings.maxiter")
     parser.add_argument("--save", default="", help="write xs, us, Ks to this .npz ('' for none)")
     parser.add_argument("--progress", action="store_true", help="progress bar over iterations")

@@ -75,14 +75,14 @@ def outcome(trace) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "swingup", robot=None, seed=False)
-    parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
+    parser.add_argument("--torque-limit", type=cli.positive_float(at_most=cli.MAX_TORQUE_NM), default=0.3, help="|u_i| limit (N·m)")
     cli.add_swingup_plan_arguments(parser)
     # A mismatch, not another robot: up to ten times the modelled mass.
     parser.add_argument("--heavier", type=cli.positive_float(10), default=1.1,
                         help="mass factor of link2 in the mismatched plant, in (0, 10]")
     parser.add_argument("--tracker", choices=("tvlqr", "mpc"), default="tvlqr",
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
-    parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
+    parser.add_argument("--mpc-horizon", type=cli.count(1, 1000), default=20,
                         help="mpc tracker horizon (steps)")
     parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="mpc tracker QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")

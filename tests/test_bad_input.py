@@ -253,6 +253,27 @@ def test_every_numeric_option_rejects_nan_at_parse_time(script, tmp_path, monkey
         assert f"argument {option}: expected " in err and ", got " in err, f"{script} {option} nan: {err!r}"
 
 
+@pytest.mark.drake
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_numeric_option_has_an_upper_bound(script, tmp_path, monkeypatch, capsys):
+    """No numeric option is open-ended: 1e308 (or a 40-digit integer) is a
+    usage error that names the option and its range, not an hour-long run,
+    a Drake error or a MemoryError.  (-1e308 too, for a signed option.)"""
+    parser = _parser_of(script)
+    for action in parser._actions:
+        if not (action.option_strings and hasattr(action.type, "expected")):
+            continue
+        option, kind = max(action.option_strings, key=len), action.type
+        n = action.nargs if isinstance(action.nargs, int) else 1
+        huge = ["1e308"] if kind.kind is float else ["9" * 40]
+        signed = kind.lo is None or kind.lo < 0
+        # -1e300 written so that argparse reads it as a negative number, not an option
+        for value in [huge[0]] + (["-" + "9" * 300 + ".0"] if signed else []):
+            err = _usage_error(script, [option, *[value] * n], tmp_path, monkeypatch, capsys)
+            assert f"argument {option}: expected " in err and (" <= " in err or " in [" in err or " in (" in err), (
+                f"{script} {option} {value}: {err!r}")
+
+
 def test_every_script_has_a_numeric_option_checked():
     """The table above has a case for every script with a numeric option."""
     assert {c[0] for c in BAD_NUMBER_CASES} >= set(SCRIPTS)
@@ -305,6 +326,9 @@ BAD_NUMBER_CASES = [
     ("swingup.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
     ("swingup.py", ["--hold=inf"], "--hold: expected a finite number >= 0, got inf"),
     ("swingup.py", ["--dt=0"], "--dt: expected a finite number > 0, got 0.0"),
+    ("swingup.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
+    ("acrobot.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
+    ("acrobot.py", ["--dt=1e308"], "--dt: expected a finite number > 0 and <= 1, got 1e+308"),
     ("acrobot.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
     ("acrobot.py", ["--plan-margin=1.01"], "--plan-margin: expected a finite number in (0, 1], got 1.01"),
     ("acrobot.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
@@ -413,6 +437,16 @@ def test_option_types_describe_their_range():
         with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message)):
             kind(text)
     assert cli.fraction()("1") == 1.0 and cli.int_range(1, 5)("5") == 5 and cli.finite_float()("-1e308") == -1e308
+    capped = [(cli.duration(), "1e308", "expected a finite number > 0 and <= 3600, got 1e+308"),
+              (cli.step(), "2", "expected a finite number > 0 and <= 1, got 2.0"),
+              (cli.count(1, 1000), "1001", "expected an integer >= 1 and <= 1000, got 1001"),
+              (cli.finite_float(at_most=100), "-1e308", "expected a finite number in [-100, 100], got -1e+308"),
+              (cli.seed, str(2**64), "expected an integer >= 0 and <= 9223372036854775807, got 18446744073709551616"),
+              (cli.duration(), "-1", "expected a finite number > 0, got -1.0")]
+    for kind, text, message in capped:
+        with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message)):
+            kind(text)
+    assert cli.duration()("3600") == 3600.0 and cli.count(1, 1000)("1000") == 1000
 
 
 def _closed_port() -> int:
