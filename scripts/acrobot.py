@@ -38,6 +38,7 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
+from armstack.errors import ParameterError
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
 from armstack.experiments.tasks import check_holding_torque, link_tip, run_loop
@@ -90,6 +91,12 @@ def main(argv=None) -> dict:
     check_holding_torque(parser, arm, UPRIGHT_Q, goal="the upright goal")
     dyn = arm.discretize(args.dt, args.integrator)
     dt = dyn.dt
+    # The stabiliser about upright needs no plan: designed first, so that a
+    # --dt too coarse for it is a usage error before the plan is paid for.
+    try:
+        catch = catalogue.stabiliser(dyn, UPRIGHT_Q, UPRIGHT)
+    except ParameterError as exc:
+        parser.error(f"--dt {args.dt:g}: {exc}")
 
     # 1. Plan hanging -> upright with the elbow alone, within a margin of its limit.
     x0 = np.zeros(arm.nq + arm.nv)
@@ -104,7 +111,6 @@ def main(argv=None) -> dict:
 
     # 2. Feedback: TVLQR along the plan, handing over to LQR about upright.
     policy = catalogue.tvlqr_policy(dyn, plan.xs, plan.us, SWING)
-    catch = catalogue.stabiliser(dyn, UPRIGHT_Q, UPRIGHT)
     level = catch_level(catch, args.plan_margin * arm.torque_limits[0])
     tracker = TrackingController(policy, catch=catch, catch_level=level)
     trace, _ = run_loop(arm, tracker, x0=x0, duration=T + args.hold, html=outputs.get("html"),

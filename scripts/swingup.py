@@ -36,6 +36,7 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
+from armstack.errors import ParameterError
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finish_task, save_figure, task_outputs,
                                          torque_ok, zoom_window)
@@ -94,6 +95,12 @@ def main(argv=None) -> dict:
     heavy = models.with_scaled_link(arm, "link2", args.heavier)
     dyn = arm.discretize(args.dt)
     dt = dyn.dt
+    # The stabiliser about upright needs no plan: designed first, so that a
+    # --dt too coarse for it is a usage error before the plan is paid for.
+    try:
+        catch = catalogue.stabiliser(dyn, np.zeros(2), catalogue.UPRIGHT)
+    except ParameterError as exc:
+        parser.error(f"--dt {args.dt:g}: {exc}")
 
     # 1. Plan, within a margin of the limits so that the feedback has authority left.
     problem = swingup_problem(dyn, N=args.horizon)
@@ -106,7 +113,6 @@ def main(argv=None) -> dict:
 
     # 2. Feedback: TVLQR along the plan, LQR stabiliser upright.
     policy = catalogue.tvlqr_policy(dyn, plan.xs, plan.us, catalogue.SWING)
-    catch = catalogue.stabiliser(dyn, np.zeros(2), catalogue.UPRIGHT)
     open_loop = replace(policy, Ks=np.zeros_like(policy.Ks))
     duration = T + args.hold
     x0 = problem.x0

@@ -329,6 +329,9 @@ BAD_NUMBER_CASES = [
     ("swingup.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
     ("acrobot.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
     ("acrobot.py", ["--dt=1e308"], "--dt: expected a finite number > 0 and <= 1, got 1e+308"),
+    # In range, but too coarse for the stabiliser about upright: said before planning.
+    ("acrobot.py", ["--dt=1"], "--dt 1: dt: 1.0 s is too coarse for this LQR"),
+    ("swingup.py", ["--dt=0.5"], "--dt 0.5: dt: 0.5 s is too coarse for this LQR"),
     ("acrobot.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
     ("acrobot.py", ["--plan-margin=1.01"], "--plan-margin: expected a finite number in (0, 1], got 1.01"),
     ("acrobot.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
