@@ -227,8 +227,14 @@ def check_time_step(time_step) -> float:
     return value
 
 
+#: The heaviest payload (kg) and its farthest offset from the end effector (m, per axis).
+MAX_PAYLOAD_KG = 1e3
+MAX_PAYLOAD_OFFSET_M = 10.0
+
+
 def check_payload(payload) -> tuple[float, tuple[float, float, float]]:
-    """``payload`` as (mass, offset): a mass > 0 (kg) and a finite [3] offset (m).
+    """``payload`` as (mass, offset): a mass in (0, ``MAX_PAYLOAD_KG``] (kg) and a
+    [3] offset within ±``MAX_PAYLOAD_OFFSET_M`` (m).
 
     Raises:
         ParameterError: "payload: expected (mass > 0 kg, [3] finite offset m), got (-1.0, ...)".
@@ -244,6 +250,9 @@ def check_payload(payload) -> tuple[float, tuple[float, float, float]]:
     if (mass is None or offset is None or mass.ndim != 0 or not (np.isfinite(mass) and mass > 0)
             or offset.shape != (3,) or not np.all(np.isfinite(offset))):
         raise ParameterError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    if mass > MAX_PAYLOAD_KG or np.any(np.abs(offset) > MAX_PAYLOAD_OFFSET_M):
+        raise ParameterError(f"payload: expected (mass in (0, {MAX_PAYLOAD_KG:g}] kg, [3] offset within "
+                             f"±{MAX_PAYLOAD_OFFSET_M:g} m), got {payload!r}")
     return float(mass), tuple(float(o) for o in offset)
 
 

@@ -222,6 +222,9 @@ TOO_LARGE = [
     (lambda: PlantScenario(noise_std=1e308), "noise_std: expected values in [0, 100] (rad, rad/s; a scalar or a "
                                              "vector), got 1e+308"),
     (lambda: PlantScenario(friction=(0.1, 1e308)), "friction: expected values in [0, 1000] (N·m·s/rad"),
+    (lambda: PlantScenario(payload=(1e308, (0.0, 0.0, 0.0))), "payload: expected (mass in (0, 1000] kg, [3] offset "
+                                                              "within ±10 m), got (1e+308"),
+    (lambda: PlantScenario(payload=(1.0, (0.0, 0.0, 1e308))), "payload: expected (mass in (0, 1000] kg"),
     (lambda: PlantScenario(noise_period=1e308), "noise_period: expected a period in (0, 1] s, got 1e+308"),
     (lambda: PlantScenario(noise_seed=-1), "noise_seed: expected an integer in [0, 2**63 - 1], got -1"),
     (lambda: PlantScenario(noise_seed=2**64), "noise_seed: expected an integer in [0, 2**63 - 1], got 18446744073709551616"),
