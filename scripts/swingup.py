@@ -36,10 +36,11 @@ import numpy as np
 from tqdm import tqdm
 
 from armstack import models
+from armstack.errors import ParameterError
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finish_task, save_figure, task_outputs,
                                          torque_ok, zoom_window)
-from armstack.experiments.tasks import link_tip, run_loop
+from armstack.experiments.tasks import check_holding_torque, link_tip, run_loop
 from armstack.stack import solve_ilqr, swingup_problem
 from armstack.systems import PlantScenario, TrackingController, build_closed_loop, simulate
 
@@ -74,15 +75,15 @@ def outcome(trace) -> dict:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
-    add_task_arguments(parser, "swingup", robot=None)
-    parser.add_argument("--torque-limit", type=cli.positive_float(), default=0.3, help="|u_i| limit (N·m)")
+    add_task_arguments(parser, "swingup", robot=None, seed=False)
+    parser.add_argument("--torque-limit", type=cli.positive_float(at_most=cli.MAX_TORQUE_NM), default=0.3, help="|u_i| limit (N·m)")
     cli.add_swingup_plan_arguments(parser)
     # A mismatch, not another robot: up to ten times the modelled mass.
     parser.add_argument("--heavier", type=cli.positive_float(10), default=1.1,
                         help="mass factor of link2 in the mismatched plant, in (0, 10]")
     parser.add_argument("--tracker", choices=("tvlqr", "mpc"), default="tvlqr",
                         help="tvlqr: time-varying LQR + LQR catch; mpc: LTV MPC (OSQP) over a moving window of the plan")
-    parser.add_argument("--mpc-horizon", type=cli.int_range(1), default=20,
+    parser.add_argument("--mpc-horizon", type=cli.count(1, 1000), default=20,
                         help="mpc tracker horizon (steps)")
     parser.add_argument("--mpc-backend", choices=("osqp", "dense", "auto"), default="auto",
                         help="mpc tracker QP backend (osqp: sparse OSQP; dense: condensed QP on DAQP; auto: by size)")
@@ -90,9 +91,16 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     outputs = task_outputs(parser, args, variant=("double_pendulum", args.tracker))
     arm = models.load_arm("double_pendulum", torque_limits=[args.torque_limit] * 2)
+    check_holding_torque(parser, arm, np.zeros(arm.nq), goal="the upright goal")
     heavy = models.with_scaled_link(arm, "link2", args.heavier)
     dyn = arm.discretize(args.dt)
     dt = dyn.dt
+    # The stabiliser about upright needs no plan: designed first, so that a
+    # --dt too coarse for it is a usage error before the plan is paid for.
+    try:
+        catch = catalogue.stabiliser(dyn, np.zeros(2), catalogue.UPRIGHT)
+    except ParameterError as exc:
+        parser.error(f"--dt {args.dt:g}: {exc}")
 
     # 1. Plan, within a margin of the limits so that the feedback has authority left.
     problem = swingup_problem(dyn, N=args.horizon)
@@ -105,7 +113,6 @@ def main(argv=None) -> dict:
 
     # 2. Feedback: TVLQR along the plan, LQR stabiliser upright.
     policy = catalogue.tvlqr_policy(dyn, plan.xs, plan.us, catalogue.SWING)
-    catch = catalogue.stabiliser(dyn, np.zeros(2), catalogue.UPRIGHT)
     open_loop = replace(policy, Ks=np.zeros_like(policy.Ks))
     duration = T + args.hold
     x0 = problem.x0

@@ -198,8 +198,13 @@ def arm_dof_indices(plant, arm, model_instance=None) -> tuple[np.ndarray, np.nda
     )
 
 
+#: The coarsest discrete plant step (s): ten times the controllers' usual 10 ms.
+MAX_TIME_STEP = 0.1
+
+
 def check_time_step(time_step) -> float:
-    """``time_step`` as a float: 0 (a continuous plant) or a finite step > 0 (s).
+    """``time_step`` as a float: 0 (a continuous plant) or a finite step in
+    (0, ``MAX_TIME_STEP``] (s).
 
     Checked before Drake sees it: MultibodyPlant aborts the process on a
     negative step.
@@ -216,11 +221,20 @@ def check_time_step(time_step) -> float:
     if value is None or not np.isfinite(value) or value < 0:
         raise ParameterError(f"time_step: expected a finite number >= 0 (0 for a continuous plant), "
                              f"got {time_step!r}")
+    if value > MAX_TIME_STEP:
+        raise ParameterError(f"time_step: expected a finite number in [0, {MAX_TIME_STEP:g}] s (0 for a continuous "
+                             f"plant), got {time_step!r}")
     return value
 
 
+#: The heaviest payload (kg) and its farthest offset from the end effector (m, per axis).
+MAX_PAYLOAD_KG = 1e3
+MAX_PAYLOAD_OFFSET_M = 10.0
+
+
 def check_payload(payload) -> tuple[float, tuple[float, float, float]]:
-    """``payload`` as (mass, offset): a mass > 0 (kg) and a finite [3] offset (m).
+    """``payload`` as (mass, offset): a mass in (0, ``MAX_PAYLOAD_KG``] (kg) and a
+    [3] offset within ±``MAX_PAYLOAD_OFFSET_M`` (m).
 
     Raises:
         ParameterError: "payload: expected (mass > 0 kg, [3] finite offset m), got (-1.0, ...)".
@@ -236,6 +250,9 @@ def check_payload(payload) -> tuple[float, tuple[float, float, float]]:
     if (mass is None or offset is None or mass.ndim != 0 or not (np.isfinite(mass) and mass > 0)
             or offset.shape != (3,) or not np.all(np.isfinite(offset))):
         raise ParameterError(f"payload: expected (mass > 0 kg, [3] finite offset m), got {payload!r}")
+    if mass > MAX_PAYLOAD_KG or np.any(np.abs(offset) > MAX_PAYLOAD_OFFSET_M):
+        raise ParameterError(f"payload: expected (mass in (0, {MAX_PAYLOAD_KG:g}] kg, [3] offset within "
+                             f"±{MAX_PAYLOAD_OFFSET_M:g} m), got {payload!r}")
     return float(mass), tuple(float(o) for o in offset)
 
 

@@ -253,6 +253,27 @@ def test_every_numeric_option_rejects_nan_at_parse_time(script, tmp_path, monkey
         assert f"argument {option}: expected " in err and ", got " in err, f"{script} {option} nan: {err!r}"
 
 
+@pytest.mark.drake
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_numeric_option_has_an_upper_bound(script, tmp_path, monkeypatch, capsys):
+    """No numeric option is open-ended: 1e308 (or a 40-digit integer) is a
+    usage error that names the option and its range, not an hour-long run,
+    a Drake error or a MemoryError.  (-1e308 too, for a signed option.)"""
+    parser = _parser_of(script)
+    for action in parser._actions:
+        if not (action.option_strings and hasattr(action.type, "expected")):
+            continue
+        option, kind = max(action.option_strings, key=len), action.type
+        n = action.nargs if isinstance(action.nargs, int) else 1
+        huge = ["1e308"] if kind.kind is float else ["9" * 40]
+        signed = kind.lo is None or kind.lo < 0
+        # -1e300 written so that argparse reads it as a negative number, not an option
+        for value in [huge[0]] + (["-" + "9" * 300 + ".0"] if signed else []):
+            err = _usage_error(script, [option, *[value] * n], tmp_path, monkeypatch, capsys)
+            assert f"argument {option}: expected " in err and (" <= " in err or " in [" in err or " in (" in err), (
+                f"{script} {option} {value}: {err!r}")
+
+
 def test_every_script_has_a_numeric_option_checked():
     """The table above has a case for every script with a numeric option."""
     assert {c[0] for c in BAD_NUMBER_CASES} >= set(SCRIPTS)
@@ -305,6 +326,12 @@ BAD_NUMBER_CASES = [
     ("swingup.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
     ("swingup.py", ["--hold=inf"], "--hold: expected a finite number >= 0, got inf"),
     ("swingup.py", ["--dt=0"], "--dt: expected a finite number > 0, got 0.0"),
+    ("swingup.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
+    ("acrobot.py", ["--hold=1e308"], "--hold: expected a finite number >= 0 and <= 3600, got 1e+308"),
+    ("acrobot.py", ["--dt=1e308"], "--dt: expected a finite number > 0 and <= 1, got 1e+308"),
+    # In range, but too coarse for the stabiliser about upright: said before planning.
+    ("acrobot.py", ["--dt=1"], "--dt 1: dt: 1.0 s is too coarse for this LQR"),
+    ("swingup.py", ["--dt=0.5"], "--dt 0.5: dt: 0.5 s is too coarse for this LQR"),
     ("acrobot.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
     ("acrobot.py", ["--plan-margin=1.01"], "--plan-margin: expected a finite number in (0, 1], got 1.01"),
     ("acrobot.py", ["--horizon=9"], "--horizon: expected an integer >= 10, got 9"),
@@ -322,6 +349,49 @@ BAD_NUMBER_CASES = [
 def test_bad_numbers_are_usage_errors(script, args, match, tmp_path, monkeypatch, capsys):
     err = _usage_error(script, args, tmp_path, monkeypatch, capsys)
     assert match in err, f"{script} {args}: {err!r}"
+
+
+# A torque limit below the goal's static holding torque is a usage error before
+# anything is planned (it used to plan, then stop in the stabiliser's LimitError).
+@pytest.mark.drake
+def test_swingup_torque_limit_that_cannot_hold_upright_is_a_usage_error(tmp_path, monkeypatch, capsys):
+    err = _usage_error("swingup.py", ["--torque-limit=1e-6"], tmp_path, monkeypatch, capsys)
+    assert ("--torque-limit 1e-06: the upright goal needs a static holding torque of 5.692e-06 N·m at joint "
+            "'joint1'; expected a limit >= 5.692e-06 N·m") in err, err
+
+
+@pytest.mark.drake
+def test_holding_torque_check_names_the_joint_and_the_smallest_limit(capsys):
+    from armstack.experiments.tasks import check_holding_torque
+
+    parser = argparse.ArgumentParser(prog="task")
+    arm = models.load_arm("double_pendulum", torque_limits=[0.1, 0.1])
+    check_holding_torque(parser, arm, np.zeros(2))  # upright: about 6e-6 N·m, held
+    with pytest.raises(SystemExit) as info:
+        check_holding_torque(parser, arm, [0.5, 0.0])
+    g = abs(arm.equilibrium([0.5, 0.0])[1][0])
+    assert info.value.code == 2
+    assert f"--torque-limit 0.1: the goal needs a static holding torque of {g:.4g} N·m at joint 'joint1'" in (
+        capsys.readouterr().err)
+
+
+@pytest.mark.drake
+def test_acrobot_with_a_tiny_torque_limit_is_an_honest_miss(tmp_path):
+    """The acrobot's upright needs no holding torque: a limit of 1e-6 N·m is
+    no usage error but a task that misses, exit 1, no traceback."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "acrobot.py"), "--torque-limit", "1e-6",
+                           "--horizon", "20", "--maxiter", "3", "--hold", "0.1", "--html", "", "--plot", "",
+                           "--json", "", "--no-progress"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1].startswith("goal missed:") and "Traceback" not in proc.stderr
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("script", ["swingup.py", "acrobot.py"])
+def test_tasks_without_random_choices_take_no_seed(script, tmp_path, monkeypatch, capsys):
+    """--seed changed nothing on the swing-ups: it is no option of theirs."""
+    err = _usage_error(script, ["--seed=1"], tmp_path, monkeypatch, capsys)
+    assert "unrecognized arguments: --seed=1" in err, err
 
 
 # One run per script as a real process: exit status 2, no traceback, nothing written.
@@ -370,6 +440,16 @@ def test_option_types_describe_their_range():
         with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message)):
             kind(text)
     assert cli.fraction()("1") == 1.0 and cli.int_range(1, 5)("5") == 5 and cli.finite_float()("-1e308") == -1e308
+    capped = [(cli.duration(), "1e308", "expected a finite number > 0 and <= 3600, got 1e+308"),
+              (cli.step(), "2", "expected a finite number > 0 and <= 1, got 2.0"),
+              (cli.count(1, 1000), "1001", "expected an integer >= 1 and <= 1000, got 1001"),
+              (cli.finite_float(at_most=100), "-1e308", "expected a finite number in [-100, 100], got -1e+308"),
+              (cli.seed, str(2**64), "expected an integer >= 0 and <= 9223372036854775807, got 18446744073709551616"),
+              (cli.duration(), "-1", "expected a finite number > 0, got -1.0")]
+    for kind, text, message in capped:
+        with pytest.raises(argparse.ArgumentTypeError, match=re.escape(message)):
+            kind(text)
+    assert cli.duration()("3600") == 3600.0 and cli.count(1, 1000)("1000") == 1000
 
 
 def _closed_port() -> int:

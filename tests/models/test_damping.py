@@ -101,13 +101,30 @@ def test_damping_dropped_only_with_a_warning():
         arm = models.load_arm("pendulum", joint_damping=False)
     assert not arm.damping.any()
     # The curated double pendulum is undamped (as the seed's tasks and problem
-    # specs): said at load, naming its joints.
-    with pytest.warns(DampingWarning, match=r"armstack registry .*'joint1' 0.05 N·m·s/rad, 'joint2' 0.05"):
+    # specs), by the registry's documented default: no warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
         dp = models.load_arm("double_pendulum")
     assert not dp.damping.any()
+    with pytest.warns(DampingWarning, match=r"double_pendulum: .*\(joint_damping=False\).*'joint1' 0.05 N·m·s/rad, "
+                                            r"'joint2' 0.05"):
+        models.load_arm("double_pendulum", joint_damping=False)  # asked for: warned
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert models.load_arm("double_pendulum", joint_damping=True).damping.tolist() == [0.05, 0.05]
+
+
+@pytest.mark.parametrize("name", ["double_pendulum", "xarm7", "z1"])
+def test_a_curated_arm_that_drops_its_damping_by_design_loads_without_warning(name):
+    """The registry's arms whose URDF damping is dropped by design
+    (``ArmSpec.joint_damping=False``, said in their notes) load silently."""
+    from armstack.models.registry import ARMS
+
+    assert not ARMS[name].joint_damping and "damping" in ARMS[name].notes.lower()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        arm = models.load_arm(name)
+    assert not arm.damping.any()
 
 
 def test_a_step_too_coarse_for_the_damping_warns_naming_the_joints():
@@ -130,4 +147,23 @@ def test_malformed_damping_is_a_urdf_error(tmp_path):
     path = tmp_path / "Pendulum.urdf"
     path.write_text(text)
     with pytest.raises(URDFError, match=r"joint 'theta': expected <dynamics damping> a finite number >= 0"):
+        models.load_arm(path, torque_limits=1.0)
+
+
+@pytest.mark.parametrize("attr, text", [("damping", "nan"), ("damping", "1e308"), ("damping", "inf"),
+                                        ("friction", "nan"), ("friction", "-0.5"), ("damping", "a lot")])
+def test_bad_joint_dynamics_is_a_urdf_error_naming_the_joint_before_pinocchio(tmp_path, attr, text):
+    """A NaN or non-physical <dynamics damping/friction> is refused before
+    Pinocchio parses the file (whose error would be a generic "not a valid
+    URDF"), naming the joint, the attribute, its range and the value."""
+    text_urdf = models.loading.bundled_path("pendulum").read_text()
+    assert '<dynamics damping="0.1"/>' in text_urdf
+    edited = '<dynamics damping="0.1"/>' if attr == "friction" else f'<dynamics damping="{text}"/>'
+    if attr == "friction":
+        edited = f'<dynamics damping="0.1" friction="{text}"/>'
+    path = tmp_path / "Pendulum.urdf"
+    path.write_text(text_urdf.replace('<dynamics damping="0.1"/>', edited))
+    unit = "N·m·s/rad" if attr == "damping" else "N·m"
+    with pytest.raises(URDFError, match=rf"joint 'theta': expected <dynamics {attr}> a finite number >= 0 and "
+                                        rf"<= 1000 \({unit}\), got '{text}'"):
         models.load_arm(path, torque_limits=1.0)
