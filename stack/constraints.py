@@ -364,16 +364,25 @@ class ConstraintSet:
                 names.append(f"{c.name}: {arm.joint_names[i]} {side}")
 
     def _half_space_rows(self, c: HalfSpace, names):
-        n = expect_numbers(c.normal, 3, f"{c.name}: normal", unit=" (m)")
-        norm = float(np.linalg.norm(n))
-        if norm == 0.0:
-            raise SpecError(f"{c.name}: normal: expected a non-zero vector, got {n.tolist()!r}")
+        raw = expect_numbers(c.normal, 3, f"{c.name}: normal", unit=" (m)")
         d = expect_number(c.d, f"{c.name}: d", unit=" (m)")
+        # Normalise in two steps, by the largest entry and then by the norm, so
+        # that squaring neither a huge entry (1e308**2 = inf) nor a tiny one
+        # (1e-200**2 = 0) decides: only an exactly zero normal is zero.
+        big = float(np.max(np.abs(raw)))
+        if big == 0.0:
+            raise SpecError(f"{c.name}: normal: expected a non-zero vector, got {raw.tolist()!r}")
+        n = raw / big
+        norm = float(np.linalg.norm(n))
+        n, d = n / norm, d / big / norm
+        if not (np.all(np.isfinite(n)) and np.isfinite(d)):
+            raise SpecError(f"{c.name}: the plane n' p <= d with normal {raw.tolist()!r} and d = {c.d!r} has no finite "
+                            f"normalised form (d / |n| = {d!r}): expected |d| / |normal| to be a finite distance (m)")
         for j in self._points(c.points, (self.arm.ee_frame,), c.name):
             self._hs_rows.append(len(names))
             self._hs_point.append(j)
-            self._hs_normal.append(n / norm)
-            self._hs_d.append(d / norm)
+            self._hs_normal.append(n)
+            self._hs_d.append(d)
             names.append(f"{c.name}: {self._pts.labels[j]}")
 
     def _clearance_rows(self, c: SphereClearance, names):

@@ -297,3 +297,20 @@ def test_tracking_cost_is_the_quadratic_form(rng):
     assert np.allclose(d.lx, 0.1 * r @ W) and np.allclose(d.lxx, 0.1 * W)
     with pytest.raises(ShapeError, match="refs"):
         TrackingCost(W, np.zeros((N, 3)))
+
+
+@pytest.mark.parametrize("extreme, unit", [((1e308, 1e308, 0.0), (1.0, 1.0, 0.0)), ((1e-200, 0.0, 0.0), (1.0, 0.0, 0.0)),
+                                           ((0.0, -3e-320, 0.0), (0.0, -1.0, 0.0))])
+def test_half_space_normals_at_the_ends_of_the_float_range_are_normalised(ur5, rng, extreme, unit):
+    """n and d are scaled by the largest entry of n before the norm: (1e308, 1e308, 0) does not
+    overflow into 0 <= 0, and (1e-200, 0, 0) is a normal, not zero."""
+    x = _state(ur5, rng)
+    ref = ConstraintSet(ur5, [HalfSpace(unit, 0.0)]).evaluate(x)
+    got = ConstraintSet(ur5, [HalfSpace(extreme, 0.0)]).evaluate(x)
+    assert np.all(np.isfinite(got)) and np.allclose(got, ref, rtol=1e-12, atol=1e-12), \
+        f"HalfSpace({extreme}, 0) evaluates to {got}, expected {ref} as for HalfSpace({unit}, 0)"
+
+
+def test_half_space_whose_distance_overflows_is_refused(ur5):
+    with pytest.raises(SpecError, match=r"no finite normalised form"):
+        ConstraintSet(ur5, [HalfSpace((1e-300, 0, 0), 1e300)])
