@@ -105,6 +105,49 @@ def _checked_problem(A, B, Q, R, *, discrete: bool):
     return A, B, Q, R
 
 
+# The closed loop A - B K a regulator returns must be strictly stable by a margin
+# of CLOSED_LOOP_RTOL times the size of the matrices it is formed from,
+# max(1, ||A||_2, ||B K||_2) (discrete) or max(||A||_2, ||B K||_2) (continuous):
+# eigenvalues of A - B K are computed to about eps times that size (and to
+# sqrt(eps) of it for a defective one), so a real part of +-1e-14 there is a
+# mode on the stability boundary, not a decaying one.  Riccati solvers return
+# such a "solution" when (A, Q) has an undetectable mode on the boundary
+# (Drake's 12x12 undetectable CARE case, issue RobotLocomotion/drake#19191).
+CLOSED_LOOP_RTOL = 1e-10
+
+
+def check_closed_loop(A, B, K, *, discrete: bool) -> np.ndarray:
+    """The eigenvalues [nx] of A - B K, checked strictly stable: max |lambda| <
+    1 - tol (discrete) or max Re(lambda) < -tol (continuous), tol =
+    ``CLOSED_LOOP_RTOL`` * max(1 (discrete only), ||A||_2, ||B K||_2).
+
+    Raises:
+        NotStabilizableError: naming the slowest closed-loop mode, the margin
+            required and the likely cause (a mode of A on the stability boundary
+            that Q does not weigh: (A, Q) not detectable).
+    """
+    BK = B @ K
+    size = max(float(np.linalg.norm(A, 2)), float(np.linalg.norm(BK, 2)), 1.0 if discrete else 0.0)
+    tol = CLOSED_LOOP_RTOL * size
+    eig = np.linalg.eigvals(A - BK)
+    if not eig.size:
+        return eig
+    if discrete:
+        i = int(np.argmax(np.abs(eig)))
+        worst, ok, need = abs(eig[i]), abs(eig[i]) < 1 - tol, f"|lambda| < 1 - {tol:.3g}"
+    else:
+        i = int(np.argmax(eig.real))
+        worst, ok, need = eig[i].real, eig[i].real < -tol, f"Re(lambda) < -{tol:.3g}"
+    if not ok:
+        kind = "|lambda|" if discrete else "Re(lambda)"
+        raise NotStabilizableError(
+            f"the LQR closed loop A - B K is not strictly stable: mode lambda = {complex(eig[i]):.6g} has "
+            f"{kind} = {worst:.6g}, expected {need} ({CLOSED_LOOP_RTOL:g} x the closed loop's scale "
+            f"{size:.4g}); the Riccati solution does not stabilise (A, B) -- typically a mode of A on the "
+            f"stability boundary that Q does not weigh, (A, Q) not detectable: weigh that mode in Q")
+    return eig
+
+
 # ------------------------------------------------------------- regulators
 def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     """Infinite-horizon discrete LQR.
@@ -113,11 +156,14 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
         A: [nx, nx], B: [nx, nu], Q: [nx, nx] PSD, R: [nu, nu] PD.
 
     Returns:
-        (K [nu, nx], S [nx, nx]) with u = -K x.
+        (K [nu, nx], S [nx, nx]) with u = -K x; the closed loop A - B K is
+        checked strictly stable, max |lambda| < 1 - tol with tol =
+        ``CLOSED_LOOP_RTOL`` * max(1, ||A||_2, ||B K||_2) (``check_closed_loop``).
 
     Raises:
         ShapeError, DTypeError (complex input), NonFiniteError, WeightError,
-        NotStabilizableError, SolverError.
+        NotStabilizableError ((A, B) not stabilisable, or the closed loop not
+        strictly stable: (A, Q) not detectable on the unit circle), SolverError.
     """
     A, B, Q, R = _checked_problem(A, B, Q, R, discrete=True)
     try:
@@ -125,17 +171,33 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolverError(f"discrete Riccati equation has no stabilising solution: {exc}") from exc
     K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
+    check_closed_loop(A, B, K, discrete=True)
     return K, 0.5 * (S + S.T)
 
 
 def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
-    """Infinite-horizon continuous LQR: (K [nu, nx], S [nx, nx]), u = -K x."""
+    """Infinite-horizon continuous LQR.
+
+    Args:
+        A: [nx, nx], B: [nx, nu], Q: [nx, nx] PSD, R: [nu, nu] PD.
+
+    Returns:
+        (K [nu, nx], S [nx, nx]) with u = -K x; the closed loop A - B K is
+        checked strictly stable, max Re(lambda) < -tol with tol =
+        ``CLOSED_LOOP_RTOL`` * max(||A||_2, ||B K||_2) (``check_closed_loop``).
+
+    Raises:
+        ShapeError, DTypeError (complex input), NonFiniteError, WeightError,
+        NotStabilizableError ((A, B) not stabilisable, or the closed loop not
+        strictly stable: (A, Q) not detectable on the imaginary axis), SolverError.
+    """
     A, B, Q, R = _checked_problem(A, B, Q, R, discrete=False)
     try:
         S = scipy.linalg.solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolverError(f"continuous Riccati equation has no stabilising solution: {exc}") from exc
     K = np.linalg.solve(R, B.T @ S)
+    check_closed_loop(A, B, K, discrete=False)
     return K, 0.5 * (S + S.T)
 
 

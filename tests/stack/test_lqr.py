@@ -327,3 +327,47 @@ def test_a_coarse_dt_for_the_fastest_mode_warns(double_pendulum):
         warnings.simplefilter("error")
         fine = Stabiliser(arm.discretize(0.5 / MAX_DT_LAMBDA / 20), *up)  # dt |lambda| = 0.5
     assert fine.sampling.dt_lambda < MAX_DT_LAMBDA
+
+
+# ------------------------------------------------------------- closed-loop check
+def _drake_undetectable_12x12():
+    """Drake's must-refuse CARE case (continuous_algebraic_riccati_equation_test.cc,
+    RobotLocomotion/drake#19191): (A, Q) not detectable, modes on the imaginary axis."""
+    A = np.zeros((12, 12))
+    A[:6, 6:] = np.eye(6)
+    A[6, 0], A[6, 4], A[7, 5] = -12.0, 9.0, -9.0
+    B = np.zeros((12, 4))
+    B[8:] = [[1, 1, 1, 1], [7, -7, 7, -7], [-59, 0, 59, 0], [0, 99, 0, -99]]
+    Q = np.zeros((12, 12))
+    Q[0, 0] = Q[1, 1] = Q[2, 2] = 10.0
+    return A, B, Q, np.eye(4)
+
+
+def test_an_undetectable_pair_is_refused_by_its_closed_loop():
+    with pytest.raises(NotStabilizableError, match=r"not strictly stable.*Re\(lambda\).*detectable"):
+        lqr(*_drake_undetectable_12x12())
+    # the double integrator with only its velocity weighed: the position mode stays at 0
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    with pytest.raises(NotStabilizableError, match=r"Re\(lambda\) = 0"):
+        lqr(A, B, np.diag([0.0, 1.0]), np.eye(1))
+    # its discretisation: the position mode stays at lambda = 1
+    Ad, Bd = np.eye(2) + 0.1 * A, np.array([[0.005], [0.1]])
+    with pytest.raises(NotStabilizableError, match=r"\|lambda\| = 1"):
+        dlqr(Ad, Bd, np.diag([0.0, 1.0]), np.eye(1))
+
+
+def test_detectable_and_marginal_but_stable_designs_are_kept():
+    # Drake's detectable-not-observable case (drake#19222) and its undetectable mode off the axis
+    A = np.array([[0.0, 1, 0], [0, 0, 1], [-1, -1, -1]])
+    K, _ = lqr(A, np.array([[0.0], [0], [1]]), np.array([[1.0, 1, 0], [1, 1, 0], [0, 0, 0]]), np.eye(1))
+    assert np.max(np.linalg.eigvals(A - np.array([[0.0], [0], [1]]) @ K).real) < 0
+    A2, B2 = np.array([[1.0, 2], [0, 2]]), np.array([[1.0], [1]])
+    K2, _ = lqr(A2, B2, np.diag([0.0, 1]), np.eye(1))
+    assert np.max(np.linalg.eigvals(A2 - B2 @ K2).real) < 0
+    # a barely weighed integrator: closed loop at -1e-6, slow but strictly stable at its own scale
+    K3, _ = lqr([[0.0]], [[1.0]], [[1e-12]], [[1.0]])
+    np.testing.assert_allclose(K3, [[1e-6]], rtol=1e-8)
+    # a discrete design at dt = 1e-4: |lambda| = 1 - 1e-4 or so
+    Ad, Bd = np.array([[1.0, 1e-4], [0, 1]]), np.array([[5e-9], [1e-4]])
+    Kd, _ = dlqr(Ad, Bd, np.eye(2), np.eye(1))
+    assert np.max(np.abs(np.linalg.eigvals(Ad - Bd @ Kd))) < 1
