@@ -43,12 +43,13 @@ against: docs/mpc.md ("Nonlinear MPC").
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.models.errors import ParameterError, ShapeError
+from armstack.models.errors import ParameterError, ShapeError, UnknownNameError
 from armstack.models.checks import expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
@@ -111,6 +112,32 @@ class NMPCMemory:
     Ks: np.ndarray
 
 
+#: The ``stack.ilqr.solve`` keywords ``NonlinearMPC(ilqr_options=...)`` passes on; the
+#: budget (``maxiter``, set by ``iterations``) and the scratch space (``workspace``) are
+#: the controller's own.
+_OWN_OPTIONS = {"maxiter": "the budget per solve is NonlinearMPC(iterations=...)",
+                "workspace": "the controller keeps its own iLQR scratch space"}
+ILQR_OPTIONS = tuple(name for name, p in inspect.signature(solve).parameters.items()
+                     if p.kind is inspect.Parameter.KEYWORD_ONLY and name not in _OWN_OPTIONS)
+
+
+def _checked_ilqr_options(options) -> dict:
+    """``options`` as a dict of ``ILQR_OPTIONS`` keys: unknown keys are refused listing the
+    valid ones, and the MPC's own (``maxiter``, ``workspace``) saying where they are set."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ParameterError(f"ilqr_options: expected a dict of stack.ilqr.solve keywords, got {options!r}")
+    for key in options:
+        if key in _OWN_OPTIONS:
+            raise ParameterError(f"ilqr_options: {key!r} = {options[key]!r} cannot be set here: "
+                                 f"{_OWN_OPTIONS[key]}")
+        if key not in ILQR_OPTIONS:
+            raise UnknownNameError(f"ilqr_options: unknown key {key!r}; expected one of "
+                                   + ", ".join(repr(k) for k in ILQR_OPTIONS))
+    return dict(options)
+
+
 class NonlinearMPC:
     """Receding-horizon box-iLQR (the ``stack.horizon.RecedingHorizon`` protocol, as ``stack.mpc.MPC``).
 
@@ -128,11 +155,15 @@ class NonlinearMPC:
         substeps: block samples per model step (see the module docstring).
         penalty_growth, penalty_max, violation_tol: the hard penalties'
             schedule (module docstring).
-        ilqr_options: further keyword arguments of ``stack.ilqr.solve``.
+        ilqr_options: further keyword arguments of ``stack.ilqr.solve``
+            (``ILQR_OPTIONS``); the budget is ``iterations``, not ``maxiter``,
+            and the scratch space is the controller's own (``workspace``).
 
     Raises:
         ShapeError, WeightError, LimitError, NotStabilizableError: as ``MPC``.
-        ParameterError: a budget, substeps or schedule setting out of range.
+        ParameterError: a budget, substeps or schedule setting out of range,
+            or ``ilqr_options`` that set the budget (``maxiter``) or the workspace.
+        UnknownNameError: an ``ilqr_options`` key ``stack.ilqr.solve`` does not take.
     """
 
     mode = "nonlinear"
@@ -175,7 +206,7 @@ class NonlinearMPC:
         self.n_groups = len(constraints.descriptions) if constraints is not None else 0
         self._hard_group = np.array([bool(c.hard) for c in constraints.descriptions], dtype=bool) \
             if constraints is not None else np.zeros(0, dtype=bool)
-        self.ilqr_options = dict(ilqr_options or {})
+        self.ilqr_options = _checked_ilqr_options(ilqr_options)
         self.ilqr_options.setdefault("unconstrained_first", False)
         # The regularisation a run's first solve starts from; each later one starts
         # where the previous left it (ILQRResult.reg_next, stack.ilqr.solve's schedule).
@@ -296,7 +327,7 @@ class NonlinearMPC:
         else:
             us_init, reg = self._first_guess(problem, x, us_ref), self._reg0
         options = dict(self.ilqr_options)
-        options.setdefault("maxiter", self.iterations)
+        options["maxiter"] = self.iterations
         options["reg_init"] = reg
         res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), workspace=self._scratch(problem),
                     **options)

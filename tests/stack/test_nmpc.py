@@ -5,7 +5,7 @@ between solves, and (Drake) the MPC block running it on the plant."""
 import numpy as np
 import pytest
 
-from armstack.models.errors import ParameterError, ShapeError
+from armstack.models.errors import ParameterError, ShapeError, UnknownNameError
 from armstack.stack.constraints import ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds
 from armstack.stack.costs import ConstraintPenalty, ControlCost, CostSum, StateCost
 from armstack.stack.ilqr import solve
@@ -159,6 +159,22 @@ def test_bad_settings_raise(ur5):
     nmpc = NonlinearMPC(dyn, N=N, Q=Q, R=R)
     with pytest.raises(ShapeError, match="reference"):
         nmpc.update(nmpc.initial_memory(), np.zeros(12), np.zeros((N, 12)))
+
+
+def test_ilqr_options_are_checked_at_construction(ur5):
+    """The budget is iterations (maxiter=0 used to override it and report "solved" after 0
+    iterations); an unknown key is refused when the controller is built, listing the valid ones."""
+    dyn = ur5.discretize(DT)
+    Q, R, _ = _weights(ur5)
+    with pytest.raises(ParameterError, match=r"'maxiter' = 0 cannot be set here.*iterations"):
+        NonlinearMPC(dyn, N=N, Q=Q, R=R, ilqr_options={"maxiter": 0})
+    with pytest.raises(ParameterError, match="workspace"):
+        NonlinearMPC(dyn, N=N, Q=Q, R=R, ilqr_options={"workspace": None})
+    with pytest.raises(UnknownNameError, match=r"unknown key 'th_stopp'; expected one of .*'th_stop'"):
+        NonlinearMPC(dyn, N=N, Q=Q, R=R, ilqr_options={"th_stopp": 1e-9})
+    nmpc = NonlinearMPC(dyn, N=N, Q=Q, R=R, iterations=2, ilqr_options={"th_stop": 1e-9, "reg_init": 1e-6})
+    _, info, _ = nmpc.update(nmpc.initial_memory(), np.r_[ur5.reference_q + 0.05, np.zeros(ur5.nv)])
+    assert info.status == "solved" and 1 <= info.iterations <= 2, (info.status, info.iterations)
 
 
 # ------------------------------------------------------------------ on the Drake plant
