@@ -9,9 +9,14 @@ refuses unknown keys, naming the valid ones.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 
-from armstack.models.checks import expect_option, expect_positive, expect_positive_int
+import math
+
+import numpy as np
+
+from armstack.models.checks import expect_int, expect_number, expect_option, expect_positive, expect_positive_int
+from armstack.models.errors import ParameterError
 
 __all__ = ["DenseOptions", "OSQPOptions", "OSQP_DEFAULTS", "DENSE_DEFAULTS", "options_of"]
 
@@ -24,6 +29,16 @@ class OSQPOptions:
     polishing, warm starts, 20000 ADMM iterations); the others only when set
     (None: OSQP's own default).  ``settings()`` gives the keyword arguments
     of ``osqp.OSQP.setup``.
+
+    Each set value is checked against OSQP's own ranges (``OSQP_RANGES``):
+    the flags are booleans; eps_abs, eps_rel, eps_prim_inf, eps_dual_inf and
+    time_limit finite and >= 0 (eps_abs and eps_rel not both 0); rho, sigma,
+    delta and adaptive_rho_fraction > 0; alpha in (0, 2);
+    adaptive_rho_tolerance >= 1; max_iter an integer >= 1; scaling,
+    check_termination, adaptive_rho_interval and polish_refine_iter integers >= 0.
+
+    Raises:
+        ParameterError: a value out of its range, naming the setting, the range and the value.
     """
 
     verbose: bool = False
@@ -49,12 +64,16 @@ class OSQPOptions:
     delta: float | None = None
     polish_refine_iter: int | None = None
 
+    def __post_init__(self):
+        _check_osqp(self, "OSQPOptions.{}")
+
     @classmethod
     def from_dict(cls, overrides: dict | None, name: str = "osqp_settings") -> "OSQPOptions":
-        """The defaults with ``overrides`` (OSQP setting names) applied.
+        """The defaults with ``overrides`` (OSQP setting names) applied (values checked under ``name['key']``).
 
         Raises:
             UnknownNameError: a key that is not an OSQP setting of this record, listing the valid ones.
+            ParameterError: a value out of its range (``OSQP_RANGES``).
             TypeError: ``overrides`` is not a dict.
         """
         return _from_dict(cls, overrides, name)
@@ -107,6 +126,53 @@ def _check_dense(opts, label: str) -> dict:
     return values
 
 
+#: OSQP's range for each numeric setting (OSQP's ``validate_settings``):
+#: (kind, lower, lower included, upper) with kind "bool", "int" or "float".
+OSQP_RANGES = {
+    "verbose": ("bool",), "polishing": ("bool",), "warm_starting": ("bool",), "adaptive_rho": ("bool",),
+    "scaled_termination": ("bool",), "check_dualgap": ("bool",),
+    "eps_abs": ("float", 0.0, True, math.inf), "eps_rel": ("float", 0.0, True, math.inf),
+    "eps_prim_inf": ("float", 0.0, True, math.inf), "eps_dual_inf": ("float", 0.0, True, math.inf),
+    "time_limit": ("float", 0.0, True, math.inf),
+    "rho": ("float", 0.0, False, math.inf), "sigma": ("float", 0.0, False, math.inf),
+    "delta": ("float", 0.0, False, math.inf), "adaptive_rho_fraction": ("float", 0.0, False, math.inf),
+    "alpha": ("float", 0.0, False, 2.0), "adaptive_rho_tolerance": ("float", 1.0, True, math.inf),
+    "max_iter": ("int", 1), "scaling": ("int", 0), "check_termination": ("int", 0),
+    "adaptive_rho_interval": ("int", 0), "polish_refine_iter": ("int", 0),
+}
+
+
+def _check_osqp(opts, label: str) -> dict:
+    """Check every set field of ``opts`` against ``OSQP_RANGES`` (messages under ``label.format(key)``)."""
+    values = {}
+    for key, rng in OSQP_RANGES.items():
+        value = getattr(opts, key)
+        name = label.format(key)
+        if value is None:
+            values[key] = None
+            continue
+        kind = rng[0]
+        if kind == "bool":
+            if not isinstance(value, (bool, np.bool_)):
+                raise ParameterError(f"{name}: expected True or False, got {value!r}")
+            values[key] = bool(value)
+        elif kind == "int":
+            values[key] = expect_int(value, name, minimum=rng[1])
+        else:
+            lo, closed, hi = rng[1:]
+            val = expect_number(value, name)
+            if not ((val >= lo if closed else val > lo) and val < hi):
+                span = f"{'>=' if closed else '>'} {lo:g}" + (f" and < {hi:g}" if math.isfinite(hi) else "")
+                raise ParameterError(f"{name}: expected a number {span}, got {value!r}")
+            values[key] = val
+    if values["eps_abs"] == 0.0 and values["eps_rel"] == 0.0:
+        raise ParameterError(f"{label.format('eps_abs')}, {label.format('eps_rel')}: expected at least one > 0 "
+                             f"(OSQP could never stop), got 0 and 0")
+    for key, value in values.items():
+        object.__setattr__(opts, key, value)
+    return values
+
+
 def _from_dict(cls, overrides, name):
     if overrides is None:
         return cls()
@@ -115,12 +181,11 @@ def _from_dict(cls, overrides, name):
     valid = tuple(f.name for f in fields(cls))
     for key in overrides:
         expect_option(key, valid, f"{name} key")
-    if cls is DenseOptions:  # the values named as the caller gave them
-        merged = {**asdict(DENSE_DEFAULTS), **overrides}
-        probe = _Probe(**merged)
-        _check_dense(probe, name + "[{!r}]")
-        return cls(**vars(probe))
-    return replace(cls(), **overrides)
+    # The values are checked on a probe first, so that errors name them as the caller gave them.
+    check = _check_dense if cls is DenseOptions else _check_osqp
+    probe = _Probe(**{**asdict(cls()), **overrides})
+    check(probe, name + "[{!r}]")
+    return cls(**vars(probe))
 
 
 class _Probe:

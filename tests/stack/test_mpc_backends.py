@@ -9,7 +9,8 @@ import pytest
 
 from armstack import models
 from armstack.models import ShapeError, UnknownNameError
-from armstack.stack.qp import auto_backend
+from armstack.models.errors import ParameterError
+from armstack.stack.qp import OSQPOptions, auto_backend
 from armstack.stack.mpc import MPC, MPCMemory
 
 TOL = 1e-6  # on u_0 (N m)
@@ -351,3 +352,20 @@ def test_shape_error_names_for_dense_references(ur5):
     dense = MPC(**_problem(ur5, backend="dense"))
     with pytest.raises(ShapeError, match="reference: expected xs_ref"):
         dense.control(dense.x_goal, np.zeros((3, 12)), np.zeros((5, 6)))
+
+
+@pytest.mark.parametrize("settings, match", [
+    ({"eps_abs": -1}, r"osqp_settings\['eps_abs'\]: expected a number >= 0, got -1"),
+    ({"alpha": 2.5}, r"osqp_settings\['alpha'\]: expected a number > 0 and < 2, got 2.5"),
+    ({"rho": 0.0}, r"osqp_settings\['rho'\]: expected a number > 0, got 0.0"),
+    ({"max_iter": 0}, r"osqp_settings\['max_iter'\]: expected an integer >= 1, got 0"),
+    ({"polishing": "yes"}, r"osqp_settings\['polishing'\]: expected True or False, got 'yes'"),
+    ({"time_limit": float("nan")}, r"osqp_settings\['time_limit'\]: expected a finite number, got nan"),
+    ({"eps_abs": 0.0, "eps_rel": 0.0}, r"eps_abs.*eps_rel.*at least one > 0"),
+])
+def test_a_bad_osqp_setting_is_named_with_its_range(ur5, settings, match):
+    """Refused when the MPC is built, naming the setting and its range (not blamed on the QP at the goal)."""
+    with pytest.raises(ParameterError, match=match):
+        MPC(**_problem(ur5, backend="osqp", osqp_settings=settings))
+    with pytest.raises(ParameterError, match=match.replace(r"osqp_settings\['", r"OSQPOptions\.").replace(r"'\]", "")):
+        OSQPOptions(**settings)
