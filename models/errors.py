@@ -75,6 +75,17 @@ class ActuationError(ArmstackError, ValueError):
     loads an unactuated joint, an actuated-joint name the arm does not have."""
 
 
+class EquilibriumError(ActuationError):
+    """A goal (x_g, u_g) a design linearises about that is not an equilibrium of the
+    model: one step moves it, f(x_g, u_g) != x_g (e.g. a posture whose gravity
+    loads an unactuated joint, or a holding torque that does not hold it)."""
+
+
+class DefectError(ArmstackError, ValueError):
+    """A plan (xs, us) that breaks the dynamics it is said to follow:
+    f(x_k, u_k) != x_{k+1} at some knot."""
+
+
 # Warnings: something a run goes on with, said once.
 class DampingWarning(UserWarning):
     """URDF joint damping is dropped (on the model and the plant alike)."""

@@ -151,10 +151,10 @@ def task_sine_tracking(arm, rng):
 def task_pendulum(progress):
     arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
     dyn = arm.discretize(DT_PLAN)
-    upright, _ = arm.equilibrium(np.zeros(2))
+    upright, u_upright = arm.equilibrium(np.zeros(2))
     blocks = catalogue.blocks_for(arm, upright, PENDULUM, names=("PD", "PID", "LQR"))
-    # Regulates to upright about u = 0 (the pendulum's gravity torque there is ~6e-6 N·m).
-    mpc = MPC(dyn, N=30, Q=UPRIGHT.Q(arm), R=UPRIGHT.R(arm), x_goal=upright)
+    # About the torque that holds upright (the pendulum's gravity torque there is ~6e-6 N·m).
+    mpc = MPC(dyn, N=30, Q=UPRIGHT.Q(arm), R=UPRIGHT.R(arm), x_goal=upright, u_goal=u_upright)
     blocks["MPC"] = Entry(MPCController(mpc), None)
     up_ok = lambda t: np.all(np.abs(t.x[-1, :2]) < 0.05) and np.all(np.abs(t.x[-1, 2:]) < 0.1)  # noqa: E731
 

@@ -31,7 +31,7 @@ from armstack.models.checks import (check_weight, expect_bounds, expect_option, 
                                     expect_positive_int, expect_vector)
 from armstack.models.errors import ShapeError
 from armstack.stack.constraints import ConstraintSet
-from armstack.stack.lqr import dlqr
+from armstack.stack.lqr import check_equilibrium, dlqr
 
 __all__ = ["HORIZON_MODES", "LINEARIZE_ABOUT", "DecisionLayout", "HorizonProblem", "RecedingHorizon", "StepInfo",
            "horizon_problem"]
@@ -130,7 +130,8 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
         dynamics: a ``DiscreteDynamics`` (its ``u_lower``/``u_upper`` are the torque bounds).
         N: horizon (steps, >= 1).
         Q: [nx, nx] PSD, R: [nu, nu] PD; P: [nx, nx] PSD (default: the LQR cost-to-go at the goal).
-        x_goal: [nx] (default 0), u_goal: [nu] (default 0): for an arm ``arm.equilibrium(q_goal)``.
+        x_goal: [nx] (default 0), u_goal: [nu] (default 0): for an arm ``arm.equilibrium(q_goal)``;
+            a goal that is given must be an equilibrium of the model (``stack.lqr.check_equilibrium``).
         mode: one of ``HORIZON_MODES``; linearize_about: one of ``LINEARIZE_ABOUT``.
         x_lower, x_upper: [nx] optional state limits (-inf / inf entries: none), soft unless
             ``soft_limits=False``, with slack weights rho (> 0) and rho1 (>= 0).
@@ -140,6 +141,7 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
         ShapeError: wrong sizes (also a ConstraintSet on another number of states).
         LimitError: NaN bounds, an infinity on the wrong side, lower > upper.
         WeightError, NotStabilizableError: the weights, the LQR terminal cost.
+        EquilibriumError: a given goal that one step of the model moves, naming the joints.
         UnknownNameError: mode, linearize_about.  ValueError: N, rho, rho1.
         TypeError: constraints as descriptions for dynamics without an arm.
     """
@@ -150,8 +152,11 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
     Q = check_weight(Q, nx, "Q", definite=False)
     R = check_weight(R, nu, "R", definite=True)
     u_lower, u_upper = expect_bounds(dynamics.u_lower, dynamics.u_upper, nu, ("u_lower", "u_upper"))
+    given = x_goal is not None or u_goal is not None
     x_goal = np.zeros(nx) if x_goal is None else expect_vector(x_goal, nx, "x_goal")
     u_goal = np.zeros(nu) if u_goal is None else expect_vector(u_goal, nu, "u_goal")
+    if given:  # the default (0, 0) is only a placeholder of a tracking MPC's reference
+        check_equilibrium(dynamics, x_goal, u_goal)
     has_limits = x_lower is not None or x_upper is not None
     x_lower = np.full(nx, -np.inf) if x_lower is None else x_lower
     x_upper = np.full(nx, np.inf) if x_upper is None else x_upper

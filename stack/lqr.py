@@ -53,9 +53,8 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
-                                    ShapeError, SolverError,
-                                    WeightError)
+from armstack.models.errors import (CoarseSamplingWarning, DefectError, EquilibriumError, LimitError,  # noqa: F401
+                                    NotStabilizableError, ParameterError, ShapeError, SolverError, WeightError)
 from armstack.models.checks import (check_weight, expect_finite, expect_real, expect_real_matrix, expect_vector)
 
 
@@ -355,6 +354,59 @@ def sampling_check(A_c, B_c, K, dt: float) -> SamplingCheck:
     return SamplingCheck(dt=float(dt), sampled_radius=radius, open_loop_rate=rate, dt_lambda=float(dt) * rate)
 
 
+# A goal (x_g, u_g) is an equilibrium of the discrete model when one step leaves it
+# where it is, |f(x_g, u_g) - x_g|_inf <= tol with
+#     tol = EQUILIBRIUM_RATE * dt * max(1, |x_g|_inf) + 8 eps max(1, |x_g|_inf):
+# a residual rate of change of 1e-6 per second of the state's scale (for an arm a
+# residual acceleration of 1e-6 rad/s^2 per rad), plus the rounding of the sum x + dt xdot.
+EQUILIBRIUM_RATE = 1e-6
+
+
+def _state_names(dynamics) -> list[str]:
+    """A name for each state entry: "q[joint]"/"v[joint]" for an arm, "x[i]" otherwise."""
+    arm = getattr(dynamics, "arm", None)
+    nx = dynamics.nx
+    if arm is not None and getattr(dynamics, "nq", arm.nq) == arm.nq and arm.nq + arm.nv == nx \
+            and arm.nq == arm.nv:
+        return [f"q[{j!r}]" for j in arm.joint_names] + [f"v[{j!r}]" for j in arm.joint_names]
+    return [f"x[{i}]" for i in range(nx)]
+
+
+def check_equilibrium(dynamics, x_goal, u_goal, name: str = "x_goal, u_goal") -> None:
+    """Check that (x_goal [nx], u_goal [nu]) is an equilibrium of the discrete model,
+    |f(x_g, u_g) - x_g|_inf <= ``EQUILIBRIUM_RATE`` dt max(1, |x_g|) (+ rounding).
+
+    Raises:
+        EquilibriumError: naming the state entries (for an arm the joints whose
+            position or velocity one step changes), their change and the tolerance.
+    """
+    x_goal = np.asarray(x_goal, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(x_goal), initial=0.0)))
+    dt = float(dynamics.dt)
+    tol = (EQUILIBRIUM_RATE * dt + 8 * np.finfo(float).eps) * scale
+    with np.errstate(all="ignore"):
+        step = np.asarray(dynamics.step(x_goal, u_goal), dtype=float)
+    moved = step - x_goal
+    bad = ~(np.abs(moved) <= tol)
+    if not bad.any():
+        return
+    names = _state_names(dynamics)
+    idx = np.flatnonzero(bad)
+    idx = idx[np.argsort(-np.abs(moved[idx]), kind="stable")]  # the largest changes first
+    worst = ", ".join(f"{names[i]} by {moved[i]:.4g} ({moved[i] / dt:.4g}/s)" for i in idx[:6])
+    arm = getattr(dynamics, "arm", None)
+    hint = ""
+    if arm is not None:
+        hint = "; for an arm take (x_g, u_g) = arm.equilibrium(q_g)"
+        if len(arm.actuated_joints) < arm.nv:
+            hint += (f", which refuses a posture whose gravity loads an unactuated joint of {arm.name!r} "
+                     f"(actuated: {list(arm.actuated_joints)})")
+    raise EquilibriumError(
+        f"{name}: x_g = {np.round(x_goal, 6).tolist()}, u_g = {np.round(np.asarray(u_goal, float), 6).tolist()} is "
+        f"no equilibrium of the model: one step of dt = {dt:g} s changes {worst}; expected "
+        f"|f(x_g, u_g) - x_g| <= {tol:.3g} ({EQUILIBRIUM_RATE:g}/s x dt x the state's scale {scale:.3g}){hint}")
+
+
 class Stabiliser:
     """LQR about an equilibrium (x_g, u_g) of a discretised model, with u_g (for
     an arm the gravity torque g(q_g), see ``Arm.equilibrium``) as feed-forward:
@@ -381,6 +433,8 @@ class Stabiliser:
 
     Raises:
         LimitError: u_goal is beyond a torque bound (the joint is named).
+        EquilibriumError: (x_goal, u_goal) is not an equilibrium of the model
+            (``check_equilibrium``), naming the joints that one step moves.
         ParameterError: dt is too coarse: the gain held for dt makes the
             continuous plant diverge, rho(Phi - Gamma K) >= 1.
 
@@ -407,6 +461,7 @@ class Stabiliser:
                 f"u_goal: the goal needs a holding torque of {self.u_goal[i]:.4g} N·m at {joint}, outside "
                 f"its bounds [{self.u_lower[i]:.4g}, {self.u_upper[i]:.4g}] N·m: it cannot be held there"
             )
+        check_equilibrium(dynamics, self.x_goal, self.u_goal)
         self.Q = np.eye(nx) if Q is None else check_weight(Q, nx, "Q", definite=False)
         self.R = np.eye(nu) if R is None else check_weight(R, nu, "R", definite=True)
         self.continuous = continuous

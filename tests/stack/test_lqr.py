@@ -6,7 +6,7 @@ import pytest
 import scipy.linalg
 
 from armstack import models
-from armstack.models import LimitError, NotStabilizableError, ShapeError, WeightError
+from armstack.models import ActuationError, LimitError, NotStabilizableError, ShapeError, WeightError
 from armstack.models.checks import check_weight
 from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr, tvlqr
 
@@ -371,3 +371,54 @@ def test_detectable_and_marginal_but_stable_designs_are_kept():
     Ad, Bd = np.array([[1.0, 1e-4], [0, 1]]), np.array([[5e-9], [1e-4]])
     Kd, _ = dlqr(Ad, Bd, np.eye(2), np.eye(1))
     assert np.max(np.abs(np.linalg.eigvals(Ad - Bd @ Kd))) < 1
+
+
+# ------------------------------------------------------------- goals that are not equilibria
+@pytest.fixture(scope="module")
+def acrobot():
+    return models.load_arm("acrobot")
+
+
+def test_a_goal_that_is_no_equilibrium_is_refused_naming_the_joints(arms, acrobot):
+    """On the acrobot (elbow-only) q = (0.5, 0) is no equilibrium (gravity loads the shoulder):
+    the stabiliser, the MPC and the nonlinear MPC refuse it, naming the shoulder's velocity."""
+    from armstack.errors import EquilibriumError
+    from armstack.stack.mpc import MPC
+    from armstack.stack.nmpc import NonlinearMPC
+
+    arm = acrobot
+    dyn = arm.discretize(0.01)
+    with pytest.raises(ActuationError, match="shoulder"):
+        arm.equilibrium([0.5, 0.0])
+    match = r"no equilibrium of the model: one step of dt = 0.01 s changes v\['elbow'\] by 0.07071 .*v\['shoulder'\]"
+    with pytest.raises(EquilibriumError, match=match):
+        Stabiliser(dyn, [0.5, 0, 0, 0], [0.0], np.eye(4), np.eye(1))
+    with pytest.raises(EquilibriumError, match=match):
+        MPC(dyn, N=10, Q=np.eye(4), R=np.eye(1), x_goal=[0.5, 0, 0, 0])
+    with pytest.raises(EquilibriumError, match=match):
+        NonlinearMPC(dyn, N=10, Q=np.eye(4), R=np.eye(1), x_goal=[0.5, 0, 0, 0], u_goal=[0.0])
+    # a fully actuated arm without its holding torque
+    ur5 = arms["ur5"]
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    with pytest.raises(EquilibriumError, match=r"v\['shoulder_lift_joint'\]"):
+        Stabiliser(ur5.discretize(0.01), x_g, np.zeros(6))
+    # a state with a velocity is no equilibrium either
+    with pytest.raises(EquilibriumError, match=r"changes q\['elbow_joint'\] by 0.0009996 "):
+        MPC(ur5.discretize(0.01), N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g + np.r_[np.zeros(8), 0.1, 0, 0, 0],
+            u_goal=u_g)
+
+
+@pytest.mark.parametrize("name, q", [("ur5", None), ("panda", None), ("double_pendulum", (0.0, 0.0)),
+                                     ("acrobot", (0.0, 0.0))])
+def test_the_tasks_goals_are_equilibria(arms, acrobot, name, q):
+    from armstack.stack.lqr import check_equilibrium
+    from armstack.stack.mpc import MPC
+
+    arm = acrobot if name == "acrobot" else arms[name]
+    x_g, u_g = arm.equilibrium(arm.reference_q if q is None else q)
+    for dt in (0.01, 1e-3):
+        dyn = arm.discretize(dt)
+        check_equilibrium(dyn, x_g, u_g)
+        MPC(dyn, N=5, Q=np.eye(dyn.nx), R=np.eye(dyn.nu), x_goal=x_g, u_goal=u_g)
+    unicycle = models.Unicycle(0.05)
+    check_equilibrium(unicycle, [1.5, -0.5, 0.3], [0.0, 0.0])
