@@ -26,7 +26,10 @@ Anti-windup, when u_raw is clipped:
 Underactuated arms: with ``joints`` (``PID.for_arm`` passes the arm's
 actuated joints) the law runs on those joints only: e, I, D and u have one
 entry per controlled joint [nu], read from the full measured state [2n];
-the gravity feed-forward is the controlled joints' entries of g(q).
+the gravity feed-forward is the controlled joints' entries of g(q).  With
+gravity compensation a set-point (v_ref = 0) whose gravity torque loads an
+uncontrolled joint, |g_i(q_ref)| > 1e-9 max(1, |g(q_ref)|) (``Arm.equilibrium``'s
+tolerance), is refused: no torque of the controlled joints holds it there.
 
 The controller is a pure function of its state: ``update(state, x, x_ref)``
 returns ``(u, new_state)``, so a Drake block can keep the state in its Context.
@@ -39,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models.checks import expect_option, expect_positive, expect_vector, gain_vector
+from armstack.models.errors import ActuationError
 
 ANTI_WINDUP = ("none", "clamp", "back_calculation")
 DERIVATIVE = ("velocity", "difference")
@@ -87,6 +91,11 @@ class PID:
             controller's own model) for gravity-compensation feed-forward.
         joints: [nu] indices (in q order) of the controlled joints, the
             torque output's order; default every joint (nu = n).
+        joint_names: [n] names of the joints (for messages); default "joint i".
+
+    Raises (``update``):
+        ActuationError: with gravity compensation and uncontrolled joints, a
+            set-point x_ref (v_ref = 0) whose gravity loads an uncontrolled joint.
     """
 
     def __init__(
@@ -104,8 +113,10 @@ class PID:
         tau_d: float | None = None,
         gravity=None,
         joints=None,
+        joint_names=None,
     ):
         self.n = int(n)
+        self.joint_names = tuple(joint_names) if joint_names is not None else tuple(f"joint {i}" for i in range(n))
         self.joints = _joint_indices(joints, self.n)
         self.nu = nu = len(self.joints)
         self._all = nu == self.n
@@ -128,6 +139,7 @@ class PID:
         from ``arm`` (the controller's model)."""
         kwargs.setdefault("u_max", arm.torque_limits)
         kwargs.setdefault("joints", getattr(arm, "actuated_index", None))
+        kwargs.setdefault("joint_names", getattr(arm, "joint_names", None))
         return cls(
             arm.nv,
             dt,
@@ -137,6 +149,17 @@ class PID:
             gravity=arm.gravity if gravity_compensation else None,
             **kwargs,
         )
+
+    def _check_set_point(self, q_ref) -> None:
+        """Refuse a set-point q_ref [n] whose gravity loads an uncontrolled joint."""
+        bad, g = _unheld(self, q_ref)
+        if bad.size:
+            joints = ", ".join(f"{self.joint_names[i]!r} ({g[i]:.4g} N·m)" for i in bad)
+            held = [self.joint_names[i] for i in self.joints]
+            raise ActuationError(
+                f"x_ref: the set-point q_ref = {np.round(q_ref, 6).tolist()} cannot be held: gravity loads the "
+                f"uncontrolled joints {joints}, which the PID's torques on {held} cannot hold (expected a posture "
+                f"whose gravity torque on those joints is 0, such as arm.equilibrium accepts)")
 
     def _tracking_time(self, tracking_time):
         if tracking_time is not None:
@@ -193,6 +216,8 @@ class PID:
         if self.gravity is not None:
             g = self.gravity(q_full)
             u_pd += g if self._all else g[self.joints]
+            if not self._all and not np.any(x_ref[n:]):
+                self._check_set_point(x_ref[:n])
         if u_ff is not None:
             u_pd += expect_vector(u_ff, self.nu, "u_ff")
         if not self._has_integral:  # PD: nothing to integrate or wind up
@@ -214,6 +239,15 @@ class PID:
                 bleed = np.where(self.ki > 0, (u - u_raw) / (self.ki * self.tracking_time), 0.0)
             integral = integral + dt * bleed
         return u, PIDState(integral, q.copy(), d, True)
+
+
+def _unheld(pid, q_ref):
+    """Indices of the uncontrolled joints that gravity loads at q_ref, and g(q_ref)."""
+    g = np.asarray(pid.gravity(q_ref), dtype=float)
+    rest = np.ones(pid.n, dtype=bool)
+    rest[pid.joints] = False
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(g), initial=0.0)))
+    return np.flatnonzero(rest & (np.abs(g) > tol)), g
 
 
 def _joint_indices(joints, n: int) -> np.ndarray:

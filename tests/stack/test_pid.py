@@ -162,3 +162,20 @@ def test_bad_measurement_shape():
         pid.update(pid.initial_state(), np.zeros(2), np.zeros(4))
     with pytest.raises(models.NonFiniteError, match="x_ref: expected finite values"):
         pid.update(pid.initial_state(), np.zeros(4), [0, np.inf, 0, 0])
+
+
+def test_a_set_point_gravity_loads_on_an_unactuated_joint_is_refused():
+    """Acrobot (elbow only) with gravity compensation: q_ref = (0.5, 0) cannot be held
+    (the shoulder fell 0.8 rad); upright, a moving reference and no compensation are kept."""
+    from armstack.models import ActuationError
+
+    arm = models.load_arm("acrobot")
+    pid = PID.for_arm(arm, 0.001, kp=50.0, kd=5.0)
+    x = np.zeros(4)
+    with pytest.raises(ActuationError, match=r"x_ref: the set-point q_ref = \[0.5, 0.0\] cannot be held.*'shoulder'"):
+        pid.update(pid.initial_state(), x, [0.5, 0.0, 0.0, 0.0])
+    u, _ = pid.update(pid.initial_state(), x, np.zeros(4))
+    np.testing.assert_allclose(u, [0.0])
+    pid.update(pid.initial_state(), x, [0.5, 0.0, 0.1, 0.0])  # a trajectory point, not a set-point
+    bare = PID.for_arm(arm, 0.001, kp=50.0, kd=5.0, gravity_compensation=False)
+    bare.update(bare.initial_state(), x, [0.5, 0.0, 0.0, 0.0])
