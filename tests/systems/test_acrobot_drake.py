@@ -149,9 +149,19 @@ def test_pid_on_the_elbow_runs_on_the_plant(acrobot):
     from armstack.stack.pid import PID
     from armstack.systems.controllers import PIDController
 
-    block = PIDController(PID.for_arm(acrobot, 0.001, kp=50.0, kd=5.0))
+    import scipy.optimize
+
+    from armstack.errors import ActuationError
+
+    pid = PID.for_arm(acrobot, 0.001, kp=50.0, kd=5.0)
+    # (0, 0.5) is no set-point of the elbow alone (gravity loads the shoulder: refused); the
+    # shoulder angle that balances the elbow at 0.5 is (the PD's law reads only the elbow's entry).
+    with pytest.raises(ActuationError, match="gravity loads the uncontrolled joints 'shoulder'"):
+        pid.update(pid.initial_state(), np.zeros(4), [0.0, 0.5, 0.0, 0.0])
+    q1 = scipy.optimize.brentq(lambda q: acrobot.gravity([q, 0.5])[0], -0.8, 0.0)
+    block = PIDController(pid)
     assert block.nu == 1
-    loop = build_closed_loop(acrobot, block, reference=np.array([0.0, 0.5, 0.0, 0.0]))
+    loop = build_closed_loop(acrobot, block, reference=np.array([q1, 0.5, 0.0, 0.0]))
     trace = simulate(loop, x0=np.zeros(4), duration=3.0)
     assert trace.u_cmd.shape[1] == 1 and np.all(np.isfinite(trace.x))
     assert abs(trace.x[-1, 1] - 0.5) < 0.2  # the elbow moves toward its reference; the shoulder swings along
