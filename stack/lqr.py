@@ -296,17 +296,68 @@ class TrackingPolicy:
         return np.clip(u, self.u_lower, self.u_upper)
 
 
+# A plan (xs, us) follows the model when every knot's defect f(x_k, u_k) - x_{k+1}
+# is at most DEFECT_RATE * dt * max(1, |xs|_inf) + 8 eps max(1, |xs|_inf): the
+# tolerance of ``check_equilibrium`` (1e-6 per second of the state's scale), far
+# above the rounding of a rollout of the same model (iLQR's plans: ~1e-15) and
+# far below the defect of a plan that ignores the dynamics.
+DEFECT_RATE = 1e-6
+
+
+def check_defects(dynamics, xs, us, fxs_next=None) -> np.ndarray:
+    """The defects [N, nx] f(xs[k], us[k]) - xs[k+1] of a plan (xs [N+1, nx], us [N, nu]),
+    checked within ``DEFECT_RATE`` dt max(1, |xs|) (+ rounding); ``fxs_next`` [N, nx]:
+    the next states if already computed.
+
+    Raises:
+        DefectError: naming the worst knot, its defect and the state entries it is in.
+    """
+    xs = np.asarray(xs, dtype=float)
+    N = len(us)
+    if fxs_next is None:
+        fxs_next = np.array([dynamics.step(xs[k], us[k]) for k in range(N)]).reshape(N, -1)
+    defects = fxs_next - xs[1:N + 1]
+    scale = max(1.0, float(np.max(np.abs(xs), initial=0.0)))
+    dt = float(dynamics.dt)
+    tol = (DEFECT_RATE * dt + 8 * np.finfo(float).eps) * scale
+    size = np.max(np.abs(defects), axis=1, initial=0.0)
+    if N and not np.all(size <= tol):
+        k = int(np.argmax(np.where(np.isnan(size), np.inf, size)))
+        names = _state_names(dynamics)
+        order = np.argsort(-np.abs(defects[k]), kind="stable")[:4]
+        where = ", ".join(f"{names[i]} {defects[k, i]:.4g}" for i in order if abs(defects[k, i]) > tol)
+        raise DefectError(
+            f"xs, us: the plan breaks the dynamics: the worst knot k = {k} has defect "
+            f"|f(x_k, u_k) - x_(k+1)| = {size[k]:.4g} ({where}); {int(np.sum(~(size <= tol)))} of {N} knots exceed "
+            f"{tol:.3g} ({DEFECT_RATE:g}/s x dt = {dt:g} s x the state's scale {scale:.3g}); expected a plan of this "
+            f"model, e.g. xs = dynamics.rollout(xs[0], us) or an iLQR solution")
+    return defects
+
+
 def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
     """Time-varying LQR gains about (xs, us) for a ``DiscreteDynamics``.
 
     Args:
-        dynamics: the model (its ``derivatives_along`` linearises it).
-        xs: [N+1, nx], us: [N, nu] nominal trajectory.
+        dynamics: the model (its ``linearize_along`` or ``derivatives_along`` linearises it).
+        xs: [N+1, nx], us: [N, nu] nominal trajectory: a plan of this model,
+            its defects f(x_k, u_k) - x_{k+1} within ``check_defects``' tolerance.
         Q: [nx, nx], R: [nu, nu], Qf: [nx, nx] tracking weights.
+
+    Raises:
+        ShapeError, NonFiniteError: xs, us.
+        DefectError: a plan that breaks the dynamics, naming the worst knot.
     """
     xs = np.asarray(xs, dtype=float)
     us = np.asarray(us, dtype=float)
-    fxs, fus = dynamics.derivatives_along(xs, us)
+    if xs.ndim != 2 or us.ndim != 2 or xs.shape[0] != us.shape[0] + 1:
+        raise ShapeError(f"xs, us: expected [N+1, nx] and [N, nu], got {xs.shape} and {us.shape}")
+    linearize_along = getattr(dynamics, "linearize_along", None)
+    if linearize_along is not None:
+        fxs, fus, nxt = linearize_along(xs, us)
+    else:
+        (fxs, fus), nxt = dynamics.derivatives_along(xs, us), None
+    expect_finite(xs, "xs")
+    check_defects(dynamics, xs, us, nxt)
     Ks, _ = finite_horizon(fxs, fus, Q, R, Qf)
     return TrackingPolicy(xs.copy(), us.copy(), Ks, dynamics.dt,
                           np.asarray(dynamics.u_lower, float), np.asarray(dynamics.u_upper, float))

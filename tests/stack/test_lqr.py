@@ -106,14 +106,15 @@ def test_tvlqr_along_constant_equilibrium_equals_finite_horizon(arms):
     arm = arms["double_pendulum"]
     dyn = arm.discretize(0.01)
     N = 20
-    xs = np.zeros((N + 1, 4))
-    us = np.zeros((N, 2))
+    x_g, u_g = arm.equilibrium([0.0, 0.0])  # upright, held by its gravity torque (~6e-6 N·m)
+    xs = np.tile(x_g, (N + 1, 1))
+    us = np.tile(u_g, (N, 1))
     policy = tvlqr(dyn, xs, us, np.eye(4), np.eye(2), np.eye(4))
     A, B = dyn.derivatives(xs[0], us[0])
     Ks, _ = finite_horizon(A, B, np.eye(4), np.eye(2), np.eye(4), N=N)
     np.testing.assert_allclose(policy.Ks, Ks, rtol=1e-12)
     x = np.array([0.01, -0.01, 0, 0])
-    np.testing.assert_allclose(policy.control(0, x), np.clip(-Ks[0] @ x, -2, 2))
+    np.testing.assert_allclose(policy.control(0, x), np.clip(u_g - Ks[0] @ x, -2, 2))
     assert policy.index(0.095) == 9 and policy.index(10.0) == N - 1
 
 
@@ -422,3 +423,48 @@ def test_the_tasks_goals_are_equilibria(arms, acrobot, name, q):
         MPC(dyn, N=5, Q=np.eye(dyn.nx), R=np.eye(dyn.nu), x_goal=x_g, u_goal=u_g)
     unicycle = models.Unicycle(0.05)
     check_equilibrium(unicycle, [1.5, -0.5, 0.3], [0.0, 0.0])
+
+
+# ------------------------------------------------------------- plans that break the dynamics
+def test_tvlqr_refuses_a_plan_that_breaks_the_dynamics(ur5):
+    """q held with zero torque under gravity is no plan of the model: the worst knot is named."""
+    from armstack.errors import DefectError
+
+    dyn = ur5.discretize(0.01)
+    N = 20
+    xs = np.tile(np.r_[ur5.reference_q, np.zeros(6)], (N + 1, 1))
+    us = np.zeros((N, 6))
+    with pytest.raises(DefectError, match=r"the plan breaks the dynamics: the worst knot k = 0 has defect .*"
+                                          r"v\['wrist_1_joint'\] -0.2445.*20 of 20 knots exceed"):
+        tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+    # one bad knot in an otherwise exact rollout
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    us = np.tile(u_g, (N, 1)) + 0.5
+    xs = dyn.rollout(x_g, us)
+    tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+    xs[7, 3] += 1e-3
+    with pytest.raises(DefectError, match=r"worst knot k = [67] has defect .*q\['wrist_1_joint'\] -?0.001.*2 of 20 knots"):
+        tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+
+
+def test_tvlqr_takes_ilqr_plans(arms, acrobot):
+    """iLQR's plans are rollouts of the model: defects at rounding level (the swing-ups, a reach,
+    the unicycle), far inside the tolerance."""
+    from armstack.stack.ilqr import solve
+    from armstack.stack.lqr import check_defects
+    from armstack.stack.problem import reach_problem, swingup_problem, unicycle_problem
+
+    ur5 = arms["ur5"]
+    unicycle = models.Unicycle(0.05)
+    problems = [swingup_problem(arms["double_pendulum"].discretize(0.01), N=100),
+                swingup_problem(acrobot.discretize(0.01), N=100),
+                reach_problem(ur5.discretize(0.01), ur5.frame_position(ur5.reference_q) + [0.05, 0.0, -0.05], N=30),
+                unicycle_problem(unicycle, np.zeros(3), (1.0, 0.5, 0.0), N=40)]
+    for problem in problems:
+        plan = solve(problem, maxiter=20)
+        dyn = problem.dynamics
+        defects = check_defects(dyn, plan.xs, plan.us)
+        assert np.max(np.abs(defects)) < 1e-12 * max(1.0, np.max(np.abs(plan.xs))), problem.name
+        nx, nu = dyn.nx, dyn.nu
+        policy = tvlqr(dyn, plan.xs, plan.us, np.eye(nx), np.eye(nu), np.eye(nx))
+        assert policy.Ks.shape == (len(plan.us), nu, nx)

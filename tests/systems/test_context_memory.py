@@ -34,8 +34,9 @@ def _tracker(arm):
     dyn = arm.discretize(0.01)
     x_g, u_g = arm.equilibrium(np.zeros(arm.nq))
     x_s = np.r_[0.3 * np.ones(arm.nq), np.zeros(arm.nv)]
-    xs = np.linspace(x_s, x_g, 31)
-    us = np.array([arm.equilibrium(x[: arm.nq])[1] for x in xs[:-1]])
+    # The holding torques along the straight line to the goal, rolled out: a plan of the model.
+    us = np.array([arm.equilibrium(x[: arm.nq])[1] for x in np.linspace(x_s, x_g, 31)[:-1]])
+    xs = dyn.rollout(x_s, us)
     Q = np.eye(arm.nq + arm.nv)
     policy = tvlqr(dyn, xs, us, Q, 0.1 * np.eye(arm.nu), 10 * Q)
     catch = Stabiliser(dyn, x_g, u_g)
