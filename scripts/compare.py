@@ -131,10 +131,18 @@ def task_sine_tracking(arm, rng):
     xs = np.c_[q_ref, v_ref]
     us = np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(q_ref, v_ref, a_ref)])[:-1]
     reference = (xs, dt)  # knots at t = k dt, linearly interpolated
+    # TVLQR needs a plan of the model (x_(k+1) = f(x_k, u_k)): the sampled sine with the
+    # semi-implicit Euler step's velocities (backward differences of q, from q(-dt)) and
+    # the torques of its accelerations (forward differences of those velocities).
+    q_prev = arm.reference_q + np.sin(-2 * dt) * amp
+    v_plan = np.diff(np.vstack((q_prev, q_ref)), axis=0) / dt
+    a_plan = np.diff(v_plan, axis=0) / dt
+    plan = (np.c_[q_ref, v_plan], np.array([arm.inverse_dynamics(q, v, a)
+                                            for q, v, a in zip(q_ref, v_plan, a_plan)]))
     blocks = {
         "PD": Entry(catalogue.pid_block(arm, omega=ARM.omega), reference),
         "PID": Entry(catalogue.pid_block(arm, omega=ARM.omega, ki_ratio=ARM.ki_ratio), reference),
-        "LQR": Entry(catalogue.tvlqr_tracker(dyn, xs, us, MOTION), None),  # with inverse-dynamics feedforward
+        "LQR": Entry(catalogue.tvlqr_tracker(dyn, *plan, MOTION), None),  # with inverse-dynamics feedforward
         "MPC": Entry(catalogue.mpc_tracker(dyn, (xs, us), MOTION), None),
     }
 
