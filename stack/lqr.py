@@ -366,6 +366,12 @@ def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
 # dt max|lambda(A_c)| above which the design model no longer describes the
 # plant's fastest open-loop mode (see the module docstring).
 MAX_DT_LAMBDA = 1.0
+# dt * rate below which a discrete design is decided by rounding, rate = ||A - I||_2 / dt
+# (1/s) the model's fastest rate of change: one step then changes the state by less
+# than 1e-6 of itself, A - I keeps under 10 significant digits (eps / 1e-6), and the
+# discrete Riccati equation and its stabilisability test see a model with |lambda| = 1
+# modes only (e.g. the UR5 at dt = 1e-8 s, rate 45 1/s: "not stabilisable").
+MIN_DT_RATE = 1e-6
 
 
 def zoh(A_c, B_c, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -487,7 +493,9 @@ class Stabiliser:
         EquilibriumError: (x_goal, u_goal) is not an equilibrium of the model
             (``check_equilibrium``), naming the joints that one step moves.
         ParameterError: dt is too coarse: the gain held for dt makes the
-            continuous plant diverge, rho(Phi - Gamma K) >= 1.
+            continuous plant diverge, rho(Phi - Gamma K) >= 1; or too fine for
+            a discrete design, dt ||A - I||_2 / dt < ``MIN_DT_RATE`` (the state
+            changes by less than 1e-6 of itself in one step).
 
     Warns:
         CoarseSamplingWarning: dt max|lambda(A_c)| > ``MAX_DT_LAMBDA``.
@@ -521,8 +529,27 @@ class Stabiliser:
             self.K, self.S = lqr(self.A, self.B, self.Q, self.R)
         else:
             self.A, self.B = dynamics.derivatives(self.x_goal, self.u_goal)
+            self._check_fine_sampling()
             self.K, self.S = dlqr(self.A, self.B, self.Q, self.R)
         self.sampling = self._check_sampling() if check_sampling else None
+
+    def _check_fine_sampling(self) -> None:
+        """Refuse a dt too small for a discrete design: dt * rate < ``MIN_DT_RATE``,
+        rate = ||A - I||_2 / dt (else ||B||_2 / dt), the model's fastest rate of change."""
+        dt = float(self.dt)
+        change = float(np.linalg.norm(self.A - np.eye(len(self.A)), 2)) or float(np.linalg.norm(self.B, 2))
+        rate = change / dt
+        if change and change < MIN_DT_RATE:
+            upper = ""
+            linearise = getattr(self.dynamics, "continuous_derivatives", None)
+            if linearise is not None:  # the coarse end: the sampling rule (module docstring)
+                fastest = float(np.max(np.abs(np.linalg.eigvals(linearise(self.x_goal, self.u_goal)[0]))))
+                upper = f" (and <= {MAX_DT_LAMBDA / fastest:.3g} s, dt·|lambda| <= {MAX_DT_LAMBDA:g})" if fastest else ""
+            raise ParameterError(
+                f"dt: {self.dt!r} s is too small for a discrete LQR design on this model: one step changes the "
+                f"state by {change:.3g} of itself (||A - I|| = dt x {rate:.4g} 1/s, the model's fastest rate), "
+                f"below {MIN_DT_RATE:g}, where rounding decides the discrete Riccati equation; expected dt >= "
+                f"{MIN_DT_RATE / rate:.3g} s{upper}, or design in continuous time (continuous=True)")
 
     def _check_sampling(self) -> SamplingCheck | None:
         """Apply the sampling rules (module docstring) to K held for dt on the

@@ -7,6 +7,7 @@ import scipy.linalg
 
 from armstack import models
 from armstack.models import ActuationError, LimitError, NotStabilizableError, ShapeError, WeightError
+from armstack.models.errors import ParameterError
 from armstack.models.checks import check_weight
 from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr, tvlqr
 
@@ -468,3 +469,13 @@ def test_tvlqr_takes_ilqr_plans(arms, acrobot):
         nx, nu = dyn.nx, dyn.nu
         policy = tvlqr(dyn, plan.xs, plan.us, np.eye(nx), np.eye(nu), np.eye(nx))
         assert policy.Ks.shape == (len(plan.us), nu, nx)
+
+
+def test_a_sample_period_too_small_for_a_discrete_design_is_named(ur5):
+    """dt = 1e-9 s: not "not stabilisable" but a sample period below the design's range."""
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    with pytest.raises(ParameterError, match=r"dt: 1e-09 s is too small for a discrete LQR design.*"
+                                             r"expected dt >= 2.23e-08 s \(and <= .* s"):
+        Stabiliser(ur5.discretize(1e-9), x_g, u_g)
+    Stabiliser(ur5.discretize(1e-7), x_g, u_g)  # still a design
+    Stabiliser(ur5.discretize(1e-9), x_g, u_g, continuous=True)  # the continuous design has no such limit
