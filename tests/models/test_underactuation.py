@@ -138,7 +138,16 @@ def test_pid_drives_the_actuated_joints_only(acrobot):
     kp, _, kd = gains_for_bandwidth(acrobot)
     assert kp.shape == kd.shape == (1,)
     x = np.array([0.4, 0.2, 0.3, -0.1])
-    x_ref = np.array([1.0, 0.5, 0.0, 0.0])
+    # A set-point the elbow alone can hold: the shoulder angle at which gravity leaves it
+    # unloaded ((1.0, 0.5) is refused: gravity loads the shoulder).
+    import scipy.optimize
+
+    from armstack.models import ActuationError
+
+    with pytest.raises(ActuationError, match="'shoulder'"):
+        pid.update(pid.initial_state(), x, np.array([1.0, 0.5, 0.0, 0.0]))
+    q1 = scipy.optimize.brentq(lambda q: acrobot.gravity([q, 0.5])[0], -0.8, 0.0)
+    x_ref = np.array([q1, 0.5, 0.0, 0.0])
     u, state = pid.update(pid.initial_state(), x, x_ref)
     g = acrobot.gravity(x[:2])
     e, d = 0.5 - 0.2, 0.0 - (-0.1)
