@@ -131,10 +131,18 @@ def task_sine_tracking(arm, rng):
     xs = np.c_[q_ref, v_ref]
     us = np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(q_ref, v_ref, a_ref)])[:-1]
     reference = (xs, dt)  # knots at t = k dt, linearly interpolated
+    # TVLQR needs a plan of the model (x_(k+1) = f(x_k, u_k)): the sampled sine with the
+    # semi-implicit Euler step's velocities (backward differences of q, from q(-dt)) and
+    # the torques of its accelerations (forward differences of those velocities).
+    q_prev = arm.reference_q + np.sin(-2 * dt) * amp
+    v_plan = np.diff(np.vstack((q_prev, q_ref)), axis=0) / dt
+    a_plan = np.diff(v_plan, axis=0) / dt
+    plan = (np.c_[q_ref, v_plan], np.array([arm.inverse_dynamics(q, v, a)
+                                            for q, v, a in zip(q_ref, v_plan, a_plan)]))
     blocks = {
         "PD": Entry(catalogue.pid_block(arm, omega=ARM.omega), reference),
         "PID": Entry(catalogue.pid_block(arm, omega=ARM.omega, ki_ratio=ARM.ki_ratio), reference),
-        "LQR": Entry(catalogue.tvlqr_tracker(dyn, xs, us, MOTION), None),  # with inverse-dynamics feedforward
+        "LQR": Entry(catalogue.tvlqr_tracker(dyn, *plan, MOTION), None),  # with inverse-dynamics feedforward
         "MPC": Entry(catalogue.mpc_tracker(dyn, (xs, us), MOTION), None),
     }
 
@@ -151,10 +159,10 @@ def task_sine_tracking(arm, rng):
 def task_pendulum(progress):
     arm = models.load_arm("double_pendulum", torque_limits=[0.3, 0.3])
     dyn = arm.discretize(DT_PLAN)
-    upright, _ = arm.equilibrium(np.zeros(2))
+    upright, u_upright = arm.equilibrium(np.zeros(2))
     blocks = catalogue.blocks_for(arm, upright, PENDULUM, names=("PD", "PID", "LQR"))
-    # Regulates to upright about u = 0 (the pendulum's gravity torque there is ~6e-6 N·m).
-    mpc = MPC(dyn, N=30, Q=UPRIGHT.Q(arm), R=UPRIGHT.R(arm), x_goal=upright)
+    # About the torque that holds upright (the pendulum's gravity torque there is ~6e-6 N·m).
+    mpc = MPC(dyn, N=30, Q=UPRIGHT.Q(arm), R=UPRIGHT.R(arm), x_goal=upright, u_goal=u_upright)
     blocks["MPC"] = Entry(MPCController(mpc), None)
     up_ok = lambda t: np.all(np.abs(t.x[-1, :2]) < 0.05) and np.all(np.abs(t.x[-1, 2:]) < 0.1)  # noqa: E731
 

@@ -56,9 +56,8 @@ import numpy as np
 import scipy.linalg
 
 from armstack.stack import _ilqr_kernels
-from armstack.models.errors import (CoarseSamplingWarning, LimitError, NotStabilizableError, ParameterError,  # noqa: F401
-                                    ShapeError, SolverError,
-                                    WeightError)
+from armstack.models.errors import (CoarseSamplingWarning, DefectError, EquilibriumError, LimitError,  # noqa: F401
+                                    NotStabilizableError, ParameterError, ShapeError, SolverError, WeightError)
 from armstack.models.checks import (check_weight, expect_finite, expect_real, expect_real_matrix, expect_vector)
 
 
@@ -108,6 +107,49 @@ def _checked_problem(A, B, Q, R, *, discrete: bool):
     return A, B, Q, R
 
 
+# The closed loop A - B K a regulator returns must be strictly stable by a margin
+# of CLOSED_LOOP_RTOL times the size of the matrices it is formed from,
+# max(1, ||A||_2, ||B K||_2) (discrete) or max(||A||_2, ||B K||_2) (continuous):
+# eigenvalues of A - B K are computed to about eps times that size (and to
+# sqrt(eps) of it for a defective one), so a real part of +-1e-14 there is a
+# mode on the stability boundary, not a decaying one.  Riccati solvers return
+# such a "solution" when (A, Q) has an undetectable mode on the boundary
+# (Drake's 12x12 undetectable CARE case, issue RobotLocomotion/drake#19191).
+CLOSED_LOOP_RTOL = 1e-10
+
+
+def check_closed_loop(A, B, K, *, discrete: bool) -> np.ndarray:
+    """The eigenvalues [nx] of A - B K, checked strictly stable: max |lambda| <
+    1 - tol (discrete) or max Re(lambda) < -tol (continuous), tol =
+    ``CLOSED_LOOP_RTOL`` * max(1 (discrete only), ||A||_2, ||B K||_2).
+
+    Raises:
+        NotStabilizableError: naming the slowest closed-loop mode, the margin
+            required and the likely cause (a mode of A on the stability boundary
+            that Q does not weigh: (A, Q) not detectable).
+    """
+    BK = B @ K
+    size = max(float(np.linalg.norm(A, 2)), float(np.linalg.norm(BK, 2)), 1.0 if discrete else 0.0)
+    tol = CLOSED_LOOP_RTOL * size
+    eig = np.linalg.eigvals(A - BK)
+    if not eig.size:
+        return eig
+    if discrete:
+        i = int(np.argmax(np.abs(eig)))
+        worst, ok, need = abs(eig[i]), abs(eig[i]) < 1 - tol, f"|lambda| < 1 - {tol:.3g}"
+    else:
+        i = int(np.argmax(eig.real))
+        worst, ok, need = eig[i].real, eig[i].real < -tol, f"Re(lambda) < -{tol:.3g}"
+    if not ok:
+        kind = "|lambda|" if discrete else "Re(lambda)"
+        raise NotStabilizableError(
+            f"the LQR closed loop A - B K is not strictly stable: mode lambda = {complex(eig[i]):.6g} has "
+            f"{kind} = {worst:.6g}, expected {need} ({CLOSED_LOOP_RTOL:g} x the closed loop's scale "
+            f"{size:.4g}); the Riccati solution does not stabilise (A, B) -- typically a mode of A on the "
+            f"stability boundary that Q does not weigh, (A, Q) not detectable: weigh that mode in Q")
+    return eig
+
+
 # ------------------------------------------------------------- regulators
 def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     """Infinite-horizon discrete LQR.
@@ -116,11 +158,14 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
         A: [nx, nx], B: [nx, nu], Q: [nx, nx] PSD, R: [nu, nu] PD.
 
     Returns:
-        (K [nu, nx], S [nx, nx]) with u = -K x.
+        (K [nu, nx], S [nx, nx]) with u = -K x; the closed loop A - B K is
+        checked strictly stable, max |lambda| < 1 - tol with tol =
+        ``CLOSED_LOOP_RTOL`` * max(1, ||A||_2, ||B K||_2) (``check_closed_loop``).
 
     Raises:
         ShapeError, DTypeError (complex input), NonFiniteError, WeightError,
-        NotStabilizableError, SolverError.
+        NotStabilizableError ((A, B) not stabilisable, or the closed loop not
+        strictly stable: (A, Q) not detectable on the unit circle), SolverError.
     """
     A, B, Q, R = _checked_problem(A, B, Q, R, discrete=True)
     try:
@@ -128,17 +173,33 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolverError(f"discrete Riccati equation has no stabilising solution: {exc}") from exc
     K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
+    check_closed_loop(A, B, K, discrete=True)
     return K, 0.5 * (S + S.T)
 
 
 def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
-    """Infinite-horizon continuous LQR: (K [nu, nx], S [nx, nx]), u = -K x."""
+    """Infinite-horizon continuous LQR.
+
+    Args:
+        A: [nx, nx], B: [nx, nu], Q: [nx, nx] PSD, R: [nu, nu] PD.
+
+    Returns:
+        (K [nu, nx], S [nx, nx]) with u = -K x; the closed loop A - B K is
+        checked strictly stable, max Re(lambda) < -tol with tol =
+        ``CLOSED_LOOP_RTOL`` * max(||A||_2, ||B K||_2) (``check_closed_loop``).
+
+    Raises:
+        ShapeError, DTypeError (complex input), NonFiniteError, WeightError,
+        NotStabilizableError ((A, B) not stabilisable, or the closed loop not
+        strictly stable: (A, Q) not detectable on the imaginary axis), SolverError.
+    """
     A, B, Q, R = _checked_problem(A, B, Q, R, discrete=False)
     try:
         S = scipy.linalg.solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolverError(f"continuous Riccati equation has no stabilising solution: {exc}") from exc
     K = np.linalg.solve(R, B.T @ S)
+    check_closed_loop(A, B, K, discrete=False)
     return K, 0.5 * (S + S.T)
 
 
@@ -241,17 +302,68 @@ class TrackingPolicy:
         return np.clip(u, self.u_lower, self.u_upper)
 
 
+# A plan (xs, us) follows the model when every knot's defect f(x_k, u_k) - x_{k+1}
+# is at most DEFECT_RATE * dt * max(1, |xs|_inf) + 8 eps max(1, |xs|_inf): the
+# tolerance of ``check_equilibrium`` (1e-6 per second of the state's scale), far
+# above the rounding of a rollout of the same model (iLQR's plans: ~1e-15) and
+# far below the defect of a plan that ignores the dynamics.
+DEFECT_RATE = 1e-6
+
+
+def check_defects(dynamics, xs, us, fxs_next=None) -> np.ndarray:
+    """The defects [N, nx] f(xs[k], us[k]) - xs[k+1] of a plan (xs [N+1, nx], us [N, nu]),
+    checked within ``DEFECT_RATE`` dt max(1, |xs|) (+ rounding); ``fxs_next`` [N, nx]:
+    the next states if already computed.
+
+    Raises:
+        DefectError: naming the worst knot, its defect and the state entries it is in.
+    """
+    xs = np.asarray(xs, dtype=float)
+    N = len(us)
+    if fxs_next is None:
+        fxs_next = np.array([dynamics.step(xs[k], us[k]) for k in range(N)]).reshape(N, -1)
+    defects = fxs_next - xs[1:N + 1]
+    scale = max(1.0, float(np.max(np.abs(xs), initial=0.0)))
+    dt = float(dynamics.dt)
+    tol = (DEFECT_RATE * dt + 8 * np.finfo(float).eps) * scale
+    size = np.max(np.abs(defects), axis=1, initial=0.0)
+    if N and not np.all(size <= tol):
+        k = int(np.argmax(np.where(np.isnan(size), np.inf, size)))
+        names = _state_names(dynamics)
+        order = np.argsort(-np.abs(defects[k]), kind="stable")[:4]
+        where = ", ".join(f"{names[i]} {defects[k, i]:.4g}" for i in order if abs(defects[k, i]) > tol)
+        raise DefectError(
+            f"xs, us: the plan breaks the dynamics: the worst knot k = {k} has defect "
+            f"|f(x_k, u_k) - x_(k+1)| = {size[k]:.4g} ({where}); {int(np.sum(~(size <= tol)))} of {N} knots exceed "
+            f"{tol:.3g} ({DEFECT_RATE:g}/s x dt = {dt:g} s x the state's scale {scale:.3g}); expected a plan of this "
+            f"model, e.g. xs = dynamics.rollout(xs[0], us) or an iLQR solution")
+    return defects
+
+
 def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
     """Time-varying LQR gains about (xs, us) for a ``DiscreteDynamics``.
 
     Args:
-        dynamics: the model (its ``derivatives_along`` linearises it).
-        xs: [N+1, nx], us: [N, nu] nominal trajectory.
+        dynamics: the model (its ``linearize_along`` or ``derivatives_along`` linearises it).
+        xs: [N+1, nx], us: [N, nu] nominal trajectory: a plan of this model,
+            its defects f(x_k, u_k) - x_{k+1} within ``check_defects``' tolerance.
         Q: [nx, nx], R: [nu, nu], Qf: [nx, nx] tracking weights.
+
+    Raises:
+        ShapeError, NonFiniteError: xs, us.
+        DefectError: a plan that breaks the dynamics, naming the worst knot.
     """
     xs = np.asarray(xs, dtype=float)
     us = np.asarray(us, dtype=float)
-    fxs, fus = dynamics.derivatives_along(xs, us)
+    if xs.ndim != 2 or us.ndim != 2 or xs.shape[0] != us.shape[0] + 1:
+        raise ShapeError(f"xs, us: expected [N+1, nx] and [N, nu], got {xs.shape} and {us.shape}")
+    linearize_along = getattr(dynamics, "linearize_along", None)
+    if linearize_along is not None:
+        fxs, fus, nxt = linearize_along(xs, us)
+    else:
+        (fxs, fus), nxt = dynamics.derivatives_along(xs, us), None
+    expect_finite(xs, "xs")
+    check_defects(dynamics, xs, us, nxt)
     Ks, _ = finite_horizon(fxs, fus, Q, R, Qf)
     return TrackingPolicy(xs.copy(), us.copy(), Ks, dynamics.dt,
                           np.asarray(dynamics.u_lower, float), np.asarray(dynamics.u_upper, float))
@@ -260,6 +372,12 @@ def tvlqr(dynamics, xs, us, Q, R, Qf) -> TrackingPolicy:
 # dt max|lambda(A_c)| above which the design model no longer describes the
 # plant's fastest open-loop mode (see the module docstring).
 MAX_DT_LAMBDA = 1.0
+# dt * rate below which a discrete design is decided by rounding, rate = ||A - I||_2 / dt
+# (1/s) the model's fastest rate of change: one step then changes the state by less
+# than 1e-6 of itself, A - I keeps under 10 significant digits (eps / 1e-6), and the
+# discrete Riccati equation and its stabilisability test see a model with |lambda| = 1
+# modes only (e.g. the UR5 at dt = 1e-8 s, rate 45 1/s: "not stabilisable").
+MIN_DT_RATE = 1e-6
 
 
 def zoh(A_c, B_c, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -299,6 +417,59 @@ def sampling_check(A_c, B_c, K, dt: float) -> SamplingCheck:
     return SamplingCheck(dt=float(dt), sampled_radius=radius, open_loop_rate=rate, dt_lambda=float(dt) * rate)
 
 
+# A goal (x_g, u_g) is an equilibrium of the discrete model when one step leaves it
+# where it is, |f(x_g, u_g) - x_g|_inf <= tol with
+#     tol = EQUILIBRIUM_RATE * dt * max(1, |x_g|_inf) + 8 eps max(1, |x_g|_inf):
+# a residual rate of change of 1e-6 per second of the state's scale (for an arm a
+# residual acceleration of 1e-6 rad/s^2 per rad), plus the rounding of the sum x + dt xdot.
+EQUILIBRIUM_RATE = 1e-6
+
+
+def _state_names(dynamics) -> list[str]:
+    """A name for each state entry: "q[joint]"/"v[joint]" for an arm, "x[i]" otherwise."""
+    arm = getattr(dynamics, "arm", None)
+    nx = dynamics.nx
+    if arm is not None and getattr(dynamics, "nq", arm.nq) == arm.nq and arm.nq + arm.nv == nx \
+            and arm.nq == arm.nv:
+        return [f"q[{j!r}]" for j in arm.joint_names] + [f"v[{j!r}]" for j in arm.joint_names]
+    return [f"x[{i}]" for i in range(nx)]
+
+
+def check_equilibrium(dynamics, x_goal, u_goal, name: str = "x_goal, u_goal") -> None:
+    """Check that (x_goal [nx], u_goal [nu]) is an equilibrium of the discrete model,
+    |f(x_g, u_g) - x_g|_inf <= ``EQUILIBRIUM_RATE`` dt max(1, |x_g|) (+ rounding).
+
+    Raises:
+        EquilibriumError: naming the state entries (for an arm the joints whose
+            position or velocity one step changes), their change and the tolerance.
+    """
+    x_goal = np.asarray(x_goal, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(x_goal), initial=0.0)))
+    dt = float(dynamics.dt)
+    tol = (EQUILIBRIUM_RATE * dt + 8 * np.finfo(float).eps) * scale
+    with np.errstate(all="ignore"):
+        step = np.asarray(dynamics.step(x_goal, u_goal), dtype=float)
+    moved = step - x_goal
+    bad = ~(np.abs(moved) <= tol)
+    if not bad.any():
+        return
+    names = _state_names(dynamics)
+    idx = np.flatnonzero(bad)
+    idx = idx[np.argsort(-np.abs(moved[idx]), kind="stable")]  # the largest changes first
+    worst = ", ".join(f"{names[i]} by {moved[i]:.4g} ({moved[i] / dt:.4g}/s)" for i in idx[:6])
+    arm = getattr(dynamics, "arm", None)
+    hint = ""
+    if arm is not None:
+        hint = "; for an arm take (x_g, u_g) = arm.equilibrium(q_g)"
+        if len(arm.actuated_joints) < arm.nv:
+            hint += (f", which refuses a posture whose gravity loads an unactuated joint of {arm.name!r} "
+                     f"(actuated: {list(arm.actuated_joints)})")
+    raise EquilibriumError(
+        f"{name}: x_g = {np.round(x_goal, 6).tolist()}, u_g = {np.round(np.asarray(u_goal, float), 6).tolist()} is "
+        f"no equilibrium of the model: one step of dt = {dt:g} s changes {worst}; expected "
+        f"|f(x_g, u_g) - x_g| <= {tol:.3g} ({EQUILIBRIUM_RATE:g}/s x dt x the state's scale {scale:.3g}){hint}")
+
+
 class Stabiliser:
     """LQR about an equilibrium (x_g, u_g) of a discretised model, with u_g (for
     an arm the gravity torque g(q_g), see ``Arm.equilibrium``) as feed-forward:
@@ -325,8 +496,12 @@ class Stabiliser:
 
     Raises:
         LimitError: u_goal is beyond a torque bound (the joint is named).
+        EquilibriumError: (x_goal, u_goal) is not an equilibrium of the model
+            (``check_equilibrium``), naming the joints that one step moves.
         ParameterError: dt is too coarse: the gain held for dt makes the
-            continuous plant diverge, rho(Phi - Gamma K) >= 1.
+            continuous plant diverge, rho(Phi - Gamma K) >= 1; or too fine for
+            a discrete design, dt ||A - I||_2 / dt < ``MIN_DT_RATE`` (the state
+            changes by less than 1e-6 of itself in one step).
 
     Warns:
         CoarseSamplingWarning: dt max|lambda(A_c)| > ``MAX_DT_LAMBDA``.
@@ -351,6 +526,7 @@ class Stabiliser:
                 f"u_goal: the goal needs a holding torque of {self.u_goal[i]:.4g} N·m at {joint}, outside "
                 f"its bounds [{self.u_lower[i]:.4g}, {self.u_upper[i]:.4g}] N·m: it cannot be held there"
             )
+        check_equilibrium(dynamics, self.x_goal, self.u_goal)
         self.Q = np.eye(nx) if Q is None else check_weight(Q, nx, "Q", definite=False)
         self.R = np.eye(nu) if R is None else check_weight(R, nu, "R", definite=True)
         self.continuous = continuous
@@ -359,8 +535,27 @@ class Stabiliser:
             self.K, self.S = lqr(self.A, self.B, self.Q, self.R)
         else:
             self.A, self.B = dynamics.derivatives(self.x_goal, self.u_goal)
+            self._check_fine_sampling()
             self.K, self.S = dlqr(self.A, self.B, self.Q, self.R)
         self.sampling = self._check_sampling() if check_sampling else None
+
+    def _check_fine_sampling(self) -> None:
+        """Refuse a dt too small for a discrete design: dt * rate < ``MIN_DT_RATE``,
+        rate = ||A - I||_2 / dt (else ||B||_2 / dt), the model's fastest rate of change."""
+        dt = float(self.dt)
+        change = float(np.linalg.norm(self.A - np.eye(len(self.A)), 2)) or float(np.linalg.norm(self.B, 2))
+        rate = change / dt
+        if change and change < MIN_DT_RATE:
+            upper = ""
+            linearise = getattr(self.dynamics, "continuous_derivatives", None)
+            if linearise is not None:  # the coarse end: the sampling rule (module docstring)
+                fastest = float(np.max(np.abs(np.linalg.eigvals(linearise(self.x_goal, self.u_goal)[0]))))
+                upper = f" (and <= {MAX_DT_LAMBDA / fastest:.3g} s, dt·|lambda| <= {MAX_DT_LAMBDA:g})" if fastest else ""
+            raise ParameterError(
+                f"dt: {self.dt!r} s is too small for a discrete LQR design on this model: one step changes the "
+                f"state by {change:.3g} of itself (||A - I|| = dt x {rate:.4g} 1/s, the model's fastest rate), "
+                f"below {MIN_DT_RATE:g}, where rounding decides the discrete Riccati equation; expected dt >= "
+                f"{MIN_DT_RATE / rate:.3g} s{upper}, or design in continuous time (continuous=True)")
 
     def _check_sampling(self) -> SamplingCheck | None:
         """Apply the sampling rules (module docstring) to K held for dt on the

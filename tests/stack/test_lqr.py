@@ -6,7 +6,8 @@ import pytest
 import scipy.linalg
 
 from armstack import models
-from armstack.models import LimitError, NotStabilizableError, ShapeError, WeightError
+from armstack.models import ActuationError, LimitError, NotStabilizableError, ShapeError, WeightError
+from armstack.models.errors import ParameterError
 from armstack.models.checks import check_weight
 from armstack.stack.lqr import Stabiliser, dlqr, finite_horizon, lqr, tvlqr
 
@@ -106,14 +107,15 @@ def test_tvlqr_along_constant_equilibrium_equals_finite_horizon(arms):
     arm = arms["double_pendulum"]
     dyn = arm.discretize(0.01)
     N = 20
-    xs = np.zeros((N + 1, 4))
-    us = np.zeros((N, 2))
+    x_g, u_g = arm.equilibrium([0.0, 0.0])  # upright, held by its gravity torque (~6e-6 N·m)
+    xs = np.tile(x_g, (N + 1, 1))
+    us = np.tile(u_g, (N, 1))
     policy = tvlqr(dyn, xs, us, np.eye(4), np.eye(2), np.eye(4))
     A, B = dyn.derivatives(xs[0], us[0])
     Ks, _ = finite_horizon(A, B, np.eye(4), np.eye(2), np.eye(4), N=N)
     np.testing.assert_allclose(policy.Ks, Ks, rtol=1e-12)
     x = np.array([0.01, -0.01, 0, 0])
-    np.testing.assert_allclose(policy.control(0, x), np.clip(-Ks[0] @ x, -2, 2))
+    np.testing.assert_allclose(policy.control(0, x), np.clip(u_g - Ks[0] @ x, -2, 2))
     assert policy.index(0.095) == 9 and policy.index(10.0) == N - 1
 
 
@@ -327,3 +329,153 @@ def test_a_coarse_dt_for_the_fastest_mode_warns(double_pendulum):
         warnings.simplefilter("error")
         fine = Stabiliser(arm.discretize(0.5 / MAX_DT_LAMBDA / 20), *up)  # dt |lambda| = 0.5
     assert fine.sampling.dt_lambda < MAX_DT_LAMBDA
+
+
+# ------------------------------------------------------------- closed-loop check
+def _drake_undetectable_12x12():
+    """Drake's must-refuse CARE case (continuous_algebraic_riccati_equation_test.cc,
+    RobotLocomotion/drake#19191): (A, Q) not detectable, modes on the imaginary axis."""
+    A = np.zeros((12, 12))
+    A[:6, 6:] = np.eye(6)
+    A[6, 0], A[6, 4], A[7, 5] = -12.0, 9.0, -9.0
+    B = np.zeros((12, 4))
+    B[8:] = [[1, 1, 1, 1], [7, -7, 7, -7], [-59, 0, 59, 0], [0, 99, 0, -99]]
+    Q = np.zeros((12, 12))
+    Q[0, 0] = Q[1, 1] = Q[2, 2] = 10.0
+    return A, B, Q, np.eye(4)
+
+
+def test_an_undetectable_pair_is_refused_by_its_closed_loop():
+    with pytest.raises(NotStabilizableError, match=r"not strictly stable.*Re\(lambda\).*detectable"):
+        lqr(*_drake_undetectable_12x12())
+    # the double integrator with only its velocity weighed: the position mode stays at 0
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    with pytest.raises(NotStabilizableError, match=r"Re\(lambda\) = 0"):
+        lqr(A, B, np.diag([0.0, 1.0]), np.eye(1))
+    # its discretisation: the position mode stays at lambda = 1
+    Ad, Bd = np.eye(2) + 0.1 * A, np.array([[0.005], [0.1]])
+    with pytest.raises(NotStabilizableError, match=r"\|lambda\| = 1"):
+        dlqr(Ad, Bd, np.diag([0.0, 1.0]), np.eye(1))
+
+
+def test_detectable_and_marginal_but_stable_designs_are_kept():
+    # Drake's detectable-not-observable case (drake#19222) and its undetectable mode off the axis
+    A = np.array([[0.0, 1, 0], [0, 0, 1], [-1, -1, -1]])
+    K, _ = lqr(A, np.array([[0.0], [0], [1]]), np.array([[1.0, 1, 0], [1, 1, 0], [0, 0, 0]]), np.eye(1))
+    assert np.max(np.linalg.eigvals(A - np.array([[0.0], [0], [1]]) @ K).real) < 0
+    A2, B2 = np.array([[1.0, 2], [0, 2]]), np.array([[1.0], [1]])
+    K2, _ = lqr(A2, B2, np.diag([0.0, 1]), np.eye(1))
+    assert np.max(np.linalg.eigvals(A2 - B2 @ K2).real) < 0
+    # a barely weighed integrator: closed loop at -1e-6, slow but strictly stable at its own scale
+    K3, _ = lqr([[0.0]], [[1.0]], [[1e-12]], [[1.0]])
+    np.testing.assert_allclose(K3, [[1e-6]], rtol=1e-8)
+    # a discrete design at dt = 1e-4: |lambda| = 1 - 1e-4 or so
+    Ad, Bd = np.array([[1.0, 1e-4], [0, 1]]), np.array([[5e-9], [1e-4]])
+    Kd, _ = dlqr(Ad, Bd, np.eye(2), np.eye(1))
+    assert np.max(np.abs(np.linalg.eigvals(Ad - Bd @ Kd))) < 1
+
+
+# ------------------------------------------------------------- goals that are not equilibria
+@pytest.fixture(scope="module")
+def acrobot():
+    return models.load_arm("acrobot")
+
+
+def test_a_goal_that_is_no_equilibrium_is_refused_naming_the_joints(arms, acrobot):
+    """On the acrobot (elbow-only) q = (0.5, 0) is no equilibrium (gravity loads the shoulder):
+    the stabiliser, the MPC and the nonlinear MPC refuse it, naming the shoulder's velocity."""
+    from armstack.errors import EquilibriumError
+    from armstack.stack.mpc import MPC
+    from armstack.stack.nmpc import NonlinearMPC
+
+    arm = acrobot
+    dyn = arm.discretize(0.01)
+    with pytest.raises(ActuationError, match="shoulder"):
+        arm.equilibrium([0.5, 0.0])
+    match = r"no equilibrium of the model: one step of dt = 0.01 s changes v\['elbow'\] by 0.07071 .*v\['shoulder'\]"
+    with pytest.raises(EquilibriumError, match=match):
+        Stabiliser(dyn, [0.5, 0, 0, 0], [0.0], np.eye(4), np.eye(1))
+    with pytest.raises(EquilibriumError, match=match):
+        MPC(dyn, N=10, Q=np.eye(4), R=np.eye(1), x_goal=[0.5, 0, 0, 0])
+    with pytest.raises(EquilibriumError, match=match):
+        NonlinearMPC(dyn, N=10, Q=np.eye(4), R=np.eye(1), x_goal=[0.5, 0, 0, 0], u_goal=[0.0])
+    # a fully actuated arm without its holding torque
+    ur5 = arms["ur5"]
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    with pytest.raises(EquilibriumError, match=r"v\['shoulder_lift_joint'\]"):
+        Stabiliser(ur5.discretize(0.01), x_g, np.zeros(6))
+    # a state with a velocity is no equilibrium either
+    with pytest.raises(EquilibriumError, match=r"changes q\['elbow_joint'\] by 0.0009996 "):
+        MPC(ur5.discretize(0.01), N=5, Q=np.eye(12), R=np.eye(6), x_goal=x_g + np.r_[np.zeros(8), 0.1, 0, 0, 0],
+            u_goal=u_g)
+
+
+@pytest.mark.parametrize("name, q", [("ur5", None), ("panda", None), ("double_pendulum", (0.0, 0.0)),
+                                     ("acrobot", (0.0, 0.0))])
+def test_the_tasks_goals_are_equilibria(arms, acrobot, name, q):
+    from armstack.stack.lqr import check_equilibrium
+    from armstack.stack.mpc import MPC
+
+    arm = acrobot if name == "acrobot" else arms[name]
+    x_g, u_g = arm.equilibrium(arm.reference_q if q is None else q)
+    for dt in (0.01, 1e-3):
+        dyn = arm.discretize(dt)
+        check_equilibrium(dyn, x_g, u_g)
+        MPC(dyn, N=5, Q=np.eye(dyn.nx), R=np.eye(dyn.nu), x_goal=x_g, u_goal=u_g)
+    unicycle = models.Unicycle(0.05)
+    check_equilibrium(unicycle, [1.5, -0.5, 0.3], [0.0, 0.0])
+
+
+# ------------------------------------------------------------- plans that break the dynamics
+def test_tvlqr_refuses_a_plan_that_breaks_the_dynamics(ur5):
+    """q held with zero torque under gravity is no plan of the model: the worst knot is named."""
+    from armstack.errors import DefectError
+
+    dyn = ur5.discretize(0.01)
+    N = 20
+    xs = np.tile(np.r_[ur5.reference_q, np.zeros(6)], (N + 1, 1))
+    us = np.zeros((N, 6))
+    with pytest.raises(DefectError, match=r"the plan breaks the dynamics: the worst knot k = 0 has defect .*"
+                                          r"v\['wrist_1_joint'\] -0.2445.*20 of 20 knots exceed"):
+        tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+    # one bad knot in an otherwise exact rollout
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    us = np.tile(u_g, (N, 1)) + 0.5
+    xs = dyn.rollout(x_g, us)
+    tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+    xs[7, 3] += 1e-3
+    with pytest.raises(DefectError, match=r"worst knot k = [67] has defect .*q\['wrist_1_joint'\] -?0.001.*2 of 20 knots"):
+        tvlqr(dyn, xs, us, np.eye(12), np.eye(6), np.eye(12))
+
+
+def test_tvlqr_takes_ilqr_plans(arms, acrobot):
+    """iLQR's plans are rollouts of the model: defects at rounding level (the swing-ups, a reach,
+    the unicycle), far inside the tolerance."""
+    from armstack.stack.ilqr import solve
+    from armstack.stack.lqr import check_defects
+    from armstack.stack.problem import reach_problem, swingup_problem, unicycle_problem
+
+    ur5 = arms["ur5"]
+    unicycle = models.Unicycle(0.05)
+    problems = [swingup_problem(arms["double_pendulum"].discretize(0.01), N=100),
+                swingup_problem(acrobot.discretize(0.01), N=100),
+                reach_problem(ur5.discretize(0.01), ur5.frame_position(ur5.reference_q) + [0.05, 0.0, -0.05], N=30),
+                unicycle_problem(unicycle, np.zeros(3), (1.0, 0.5, 0.0), N=40)]
+    for problem in problems:
+        plan = solve(problem, maxiter=20)
+        dyn = problem.dynamics
+        defects = check_defects(dyn, plan.xs, plan.us)
+        assert np.max(np.abs(defects)) < 1e-12 * max(1.0, np.max(np.abs(plan.xs))), problem.name
+        nx, nu = dyn.nx, dyn.nu
+        policy = tvlqr(dyn, plan.xs, plan.us, np.eye(nx), np.eye(nu), np.eye(nx))
+        assert policy.Ks.shape == (len(plan.us), nu, nx)
+
+
+def test_a_sample_period_too_small_for_a_discrete_design_is_named(ur5):
+    """dt = 1e-9 s: not "not stabilisable" but a sample period below the design's range."""
+    x_g, u_g = ur5.equilibrium(ur5.reference_q)
+    with pytest.raises(ParameterError, match=r"dt: 1e-09 s is too small for a discrete LQR design.*"
+                                             r"expected dt >= 2.23e-08 s \(and <= .* s"):
+        Stabiliser(ur5.discretize(1e-9), x_g, u_g)
+    Stabiliser(ur5.discretize(1e-7), x_g, u_g)  # still a design
+    Stabiliser(ur5.discretize(1e-9), x_g, u_g, continuous=True)  # the continuous design has no such limit
