@@ -14,8 +14,10 @@ traces are read through their fields (``systems.diagram.Trace``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -283,14 +285,48 @@ def update_index(paths) -> Path | None:
     and metrics (plots as thumbnails), then any other files.
 
     An ``index.html`` that armstack did not write (no ``INDEX_MARK``) is
-    never replaced: returns None and says so."""
-    import html
-    import time
-
+    never replaced: returns None and says so.  Runs that finish at once
+    take turns (a lock file, ``.index.lock``, beside the index), so every
+    run is listed."""
     paths = [Path(p) for p in paths if p]
     if not paths:
         return None
-    folder = paths[0].parent
+    with _index_lock(paths[0].parent):
+        return _write_index(paths[0].parent)
+
+
+@contextlib.contextmanager
+def _index_lock(folder: Path):
+    """Hold an exclusive ``flock`` on ``folder/.index.lock`` within the block.
+
+    Runs that finish at once list the folder and replace ``index.html`` one
+    after the other, so the last to write has seen every run written before
+    it (without it, a run that listed the folder early could replace the
+    index after a later run's, dropping that run's entry).  Where the lock
+    cannot be taken (no ``fcntl``, a folder that cannot hold the lock file),
+    the index is written without it."""
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system
+        yield
+        return
+    try:
+        fd = os.open(folder / ".index.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _write_index(folder: Path) -> Path | None:
+    """The body of ``update_index``, run under ``_index_lock``."""
+    import html
+    import time
+
     index = folder / "index.html"
     if index.exists():
         try:

@@ -105,3 +105,48 @@ def test_plots_zoom_on_a_short_transient_and_not_on_a_long_one(tmp_path):
     path = report.plot_runs(tmp_path / "p.png", {"fast": _trace(t, fast, u, [1, 1], q_ref=np.ones((301, 2)))},
                             joint_names=["j1", "j2"], title="a title long enough to need wrapping " * 4)
     assert path.stat().st_size > 10_000
+
+
+def _finish_one_run(folder, i, barrier, seed):
+    """A run in a child process: wait for the others, write its metrics, refresh the index.
+
+    The metrics and the index write are each delayed by a seeded random pause
+    (at most 50 ms), which widens the window between listing the folder and
+    replacing the index."""
+    import random
+    import time
+    from pathlib import Path
+
+    rng = random.Random(seed * 100 + i)
+    write = report.atomic_write_text
+
+    def slow_write(path, text):
+        time.sleep(rng.uniform(0.0, 0.05))
+        return write(path, text)
+
+    report.atomic_write_text = slow_write
+    folder = Path(folder)
+    metrics = folder / f"reach_run{i}.json"
+    barrier.wait(timeout=30)
+    time.sleep(rng.uniform(0.0, 0.05))
+    metrics.write_text(json.dumps({"task": "reach", "options": {"seed": i}, "reached": True}))
+    report.update_index([metrics])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_runs_finishing_at_once_are_all_in_the_index(tmp_path, seed):
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    n = 8
+    barrier = ctx.Barrier(n)
+    procs = [ctx.Process(target=_finish_one_run, args=(str(tmp_path), i, barrier, seed)) for i in range(n)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=60)
+    assert [p.exitcode for p in procs] == [0] * n, f"seed {seed}: a run failed"
+    page = (tmp_path / "index.html").read_text()
+    missing = [i for i in range(n) if f"<b>reach_run{i}</b>" not in page]
+    assert not missing, f"seed {seed}: {n} runs finished at once; the index lost runs {missing}"
+    assert not [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"]
