@@ -10,6 +10,7 @@ URDF variants and the converted mesh and URDF caches are all written so.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import signal
 import tempfile
@@ -25,7 +26,9 @@ def check_writable(path: str | Path) -> Path:
     Call it before an expensive run whose result goes to ``path``.  Missing
     parent folders are fine (``atomic_write`` creates them) as long as they
     can be created; none is created here.  Where the parent folder exists, a
-    temporary file is made and removed in it, which catches read-only mounts.
+    temporary file is made and removed in it, which catches read-only mounts;
+    it leaves nothing behind even when SIGINT or SIGTERM arrives meanwhile
+    (see ``_probe``).
 
     Args:
         path: the output file.
@@ -51,18 +54,48 @@ def check_writable(path: str | Path) -> Path:
             f"output path {str(path)!r} cannot be created: {str(ancestor)!r} is a file, not a directory"
         )
     if ancestor == path.parent:
-        # Probe with a real file: os.access says yes to root even on a read-only mount.
         try:
-            fd, probe = tempfile.mkstemp(dir=ancestor, prefix=f".{path.name}.", suffix=".probe")
+            _probe(ancestor, path.name)
         except OSError as exc:
             raise OutputPathError(f"output path {str(path)!r} is not writable: {exc}") from exc
-        os.close(fd)
-        os.unlink(probe)
     elif not os.access(ancestor, os.W_OK | os.X_OK):
         raise OutputPathError(
             f"output path {str(path)!r} cannot be created: {str(ancestor)!r} is not writable"
         )
     return path
+
+
+#: Errors of ``O_TMPFILE`` that say the folder is not writable (the others: not supported there).
+_NOT_WRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+
+
+def _probe(folder: Path, name: str) -> None:
+    """Create and remove a file in ``folder``, leaving no file behind even on a signal.
+
+    A real file, because ``os.access`` says yes to root even on a read-only
+    mount.  Where the OS allows it the file has no name at all
+    (``O_TMPFILE``: nothing to leave, whatever kills the process); elsewhere
+    a named ``.NAME.*.probe`` is created and removed with SIGINT and SIGTERM
+    held back (``_interrupts_held``), so they arrive once it is gone.
+
+    Raises:
+        OSError: the folder is not writable.
+    """
+    flag = getattr(os, "O_TMPFILE", 0)
+    if flag:
+        try:
+            os.close(os.open(folder, flag | os.O_WRONLY, 0o600))
+            return
+        except OSError as exc:
+            if exc.errno in _NOT_WRITABLE:
+                raise
+            # Not supported by this file system: fall back to a named file.
+    with _interrupts_held():
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".probe")
+        try:
+            os.close(fd)
+        finally:
+            os.unlink(probe)
 
 
 def _raise_terminated(signum, frame):

@@ -681,3 +681,75 @@ def test_bad_robot_names_and_urdfs_in_specs():
     ]:
         with pytest.raises(SpecError, match=match):
             load_problem(spec_with(lambda s: edit(s["robot"])))
+
+
+# Probes in a loop; every file removal takes 10 ms, which widens the window
+# a named probe file would be open to a signal in.
+_PROBE_LOOP = """
+import os
+import sys
+import time
+from armstack.models.files import check_writable
+
+_unlink = os.unlink
+
+
+def slow_unlink(path, *args, **kwargs):
+    time.sleep(0.01)
+    return _unlink(path, *args, **kwargs)
+
+
+os.unlink = slow_unlink
+
+print("probing", flush=True)
+while True:
+    check_writable(sys.argv[1])
+"""
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sigterm_while_checking_an_output_path_leaves_no_probe_file(tmp_path, seed):
+    import random
+
+    rng = random.Random(seed)
+    target = tmp_path / "out" / "reach_ur5_pd.json"
+    target.parent.mkdir()
+    for round_ in range(4):
+        child = subprocess.Popen([sys.executable, "-c", _PROBE_LOOP, str(target)], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        try:
+            line = child.stdout.readline()
+            assert line == "probing\n", (line, child.stderr.read() if child.poll() is not None else "")
+            time.sleep(rng.uniform(0.05, 0.3))
+            child.send_signal(signal.SIGTERM)
+            child.communicate(timeout=60)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        assert child.returncode == -signal.SIGTERM, (seed, round_, child.returncode)
+        left = list(target.parent.iterdir())
+        assert left == [], f"seed {seed}, round {round_}: SIGTERM while probing left {left}"
+
+
+def test_a_named_probe_file_is_made_only_with_sigterm_held(tmp_path, monkeypatch):
+    """``check_writable`` makes no named file where the OS can make a nameless one, and a
+    named one (where it cannot) only while SIGINT and SIGTERM are held back."""
+    import tempfile
+
+    from armstack.models import files
+
+    seen = []
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, **kwargs):
+        seen.append(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", mkstemp)
+    files.check_writable(tmp_path / "a.json")
+    assert all({signal.SIGINT, signal.SIGTERM} <= held for held in seen), seen
+    monkeypatch.delattr(files.os, "O_TMPFILE", raising=False)  # as on an OS without it
+    files.check_writable(tmp_path / "b.json")
+    assert seen and all({signal.SIGINT, signal.SIGTERM} <= held for held in seen), seen
+    assert list(tmp_path.iterdir()) == []
