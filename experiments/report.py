@@ -1,7 +1,8 @@
 """Outputs of scripted tasks: argument plumbing, atomic JSON, plots.
 
 Every task writes ``out/TASK_ROBOT_VARIANT.html`` (Meshcat replay), ``.png``
-(plot) and ``.json`` (metrics) by default; each path can be changed or turned
+(plot) and ``.json`` (metrics) by default, with the options that differ from
+their defaults appended (``out/reach_panda_mpc_offset1.0.json``); each path can be changed or turned
 off, every path is checked for writability before anything runs, and two
 outputs of one run may not share a path.  Every task ends in ``finish_task``,
 which states its success criterion, records ``reached`` beside the solvers'
@@ -36,10 +37,11 @@ _WHAT = {"html": "Meshcat replay", "plot": "plot", "json": "metrics", "md": "mar
 
 def add_output_arguments(parser: argparse.ArgumentParser, kinds=("html", "plot", "json")) -> None:
     """--html/--plot/--json/--md (those in ``kinds``).  The default 'auto' is
-    ``out/TASK_ROBOT_VARIANT.EXT`` (see ``task_outputs``); '' writes none."""
+    ``out/TASK_ROBOT_VARIANT[_OPTIONS].EXT`` (see ``task_outputs``); '' writes none."""
     for kind in kinds:
         parser.add_argument(f"--{kind}", default="auto",
-                            help=f"{_WHAT[kind]} path; 'auto': out/TASK_ROBOT_VARIANT.{_EXT[kind]}, '' for none")
+                            help=f"{_WHAT[kind]} path; 'auto': out/TASK_ROBOT_VARIANT.{_EXT[kind]} "
+                                 "(options not at their defaults appended), '' for none")
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5",
@@ -67,13 +69,68 @@ def output_stem(task: str, *parts) -> str:
     return "_".join([task, *clean])
 
 
+#: Options that do not change what a run computes, so never enter its output name.
+NOT_IN_NAME = frozenset({"robot", "no_progress", "progress", "readme", "scheduler", "scheduler_timeout",
+                         "workers", "serial"})
+#: Longest output stem spelled out; a longer one ends in a hash of its options instead.
+_MAX_STEM = 120
+
+
+def _option_part(key: str, value) -> str:
+    """One option in an output name: ``offset1.0``, ``torque-limit6``, ``robots-ur5,panda``, ``heavier``."""
+    name = key.replace("_", "-")
+    if value is True:
+        return name
+    if isinstance(value, (list, tuple)):
+        value = ",".join(str(v) for v in value)
+    return f"{name}{value}"
+
+
+def _same(value, action) -> bool:
+    """Whether a parsed option equals its default (a string default converted as argparse would;
+    a list and a tuple with the same items are the same)."""
+    default = action.default
+    if isinstance(default, str) and action.type is not None and not isinstance(value, str):
+        try:
+            default = action.type(default)
+        except (TypeError, ValueError, argparse.ArgumentTypeError):
+            pass
+    if isinstance(value, (list, tuple)) and isinstance(default, (list, tuple)):
+        return list(value) == list(default)
+    return value == default
+
+
+def run_parts(parser: argparse.ArgumentParser, args, variant=()) -> list[str]:
+    """The parts an output name takes from the options of the run that differ
+    from the parser's defaults (in the order the parser declares them): the
+    output paths, the options in ``NOT_IN_NAME`` and options whose value is
+    already one of the ``variant`` parts are left out.  Empty for a run at
+    the defaults, so the default runs keep their names."""
+    skip = set(NOT_IN_NAME) | set(_EXT)
+    named = {str(v) for v in variant}
+    parts = []
+    for action in parser._actions:
+        key = action.dest
+        if key in skip or key == "help" or not hasattr(args, key):
+            continue
+        skip.add(key)
+        value = getattr(args, key)
+        if _same(value, action) or value in (None, False) or str(value) in named:
+            continue
+        parts.append(_option_part(key, value))
+    return parts
+
+
 def task_outputs(parser: argparse.ArgumentParser, args, *, task: str | None = None, variant=()) -> Outputs:
     """The requested outputs (those of the task's options that are set).
 
-    'auto' becomes ``out/TASK_ROBOT_VARIANT.EXT``: the task, the arm (an
-    ``args.robot`` given as a URDF path contributes its file stem) and the
-    ``variant`` parts (controller, planner, ...), so variants of one task
-    never overwrite each other.  Every path is checked for writability up
+    'auto' becomes ``out/TASK_ROBOT_VARIANT_OPTIONS.EXT``: the task, the arm
+    (an ``args.robot`` given as a URDF path contributes its file stem), the
+    ``variant`` parts (controller, planner, ...) and the options that differ
+    from their defaults (``run_parts``: ``reach.py --robot panda --controller
+    mpc --offset 1.0`` writes ``out/reach_panda_mpc_offset1.0.*``), so no
+    variant of a task overwrites another's or the default run's outputs, and
+    the index lists each.  Every path is checked for writability up
     front; two outputs on one path, or an output on an ``index.html``, are
     usage errors (exit 2, no traceback, nothing written).
     """
@@ -83,6 +140,14 @@ def task_outputs(parser: argparse.ArgumentParser, args, *, task: str | None = No
         robot = Path(robot).stem if robot.endswith(".urdf") else robot
     variant = (variant,) if isinstance(variant, str) else tuple(variant)
     stem = output_stem(task, robot, *variant)
+    parts = run_parts(parser, args, variant)
+    if parts:
+        stem = output_stem(stem, *parts)
+        if len(stem) > _MAX_STEM:
+            import hashlib
+
+            digest = hashlib.sha1(" ".join(parts).encode()).hexdigest()[:10]
+            stem = output_stem(task, robot, *variant, f"opts{digest}")
     outputs = Outputs()
     for kind in ("html", "plot", "json", "md"):
         path = getattr(args, kind, "")

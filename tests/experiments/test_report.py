@@ -150,3 +150,53 @@ def test_runs_finishing_at_once_are_all_in_the_index(tmp_path, seed):
     missing = [i for i in range(n) if f"<b>reach_run{i}</b>" not in page]
     assert not missing, f"seed {seed}: {n} runs finished at once; the index lost runs {missing}"
     assert not [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+
+
+def _variant_parser():
+    parser = argparse.ArgumentParser(prog="reach.py")
+    report.add_task_arguments(parser, "reach")
+    parser.add_argument("--controller", default="pd")
+    parser.add_argument("--offset", type=float, default=0.3)
+    parser.add_argument("--torque-limit", type=float, default=None)
+    parser.add_argument("--heavier", action="store_true")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+@pytest.mark.parametrize("argv, stem", [
+    ([], "reach_ur5_pd"),
+    (["--no-progress", "--offset", "0.3"], "reach_ur5_pd"),  # at the defaults: the default name
+    (["--robot", "panda", "--controller", "mpc", "--offset", "1.0"], "reach_panda_mpc_offset1.0"),
+    (["--torque-limit", "6"], "reach_ur5_pd_torque-limit6.0"),
+    (["--heavier", "--seed", "3"], "reach_ur5_pd_seed3_heavier"),
+])
+def test_options_that_change_the_run_enter_its_default_name(tmp_path, monkeypatch, argv, stem):
+    monkeypatch.chdir(tmp_path)
+    parser = _variant_parser()
+    args = parser.parse_args(argv)
+    outputs = report.task_outputs(parser, args, variant=args.controller)
+    assert outputs["json"] == f"out/{stem}.json", f"{argv}: {outputs['json']}"
+
+
+def test_a_variant_run_and_the_default_run_are_both_in_the_index(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    parser = _variant_parser()
+    stems = []
+    for argv in ([], ["--robot", "panda", "--controller", "mpc", "--offset", "1.0"], ["--offset", "1.0"]):
+        args = parser.parse_args([*argv, "--html", "", "--plot", ""])
+        outputs = report.task_outputs(parser, args, variant=args.controller)
+        report.finish_task(outputs, {"task": "reach"}, reached=True, criterion="test")
+        stems.append(outputs["json"][len("out/"):-len(".json")])
+    assert len(set(stems)) == 3, stems
+    page = (tmp_path / "out" / "index.html").read_text()
+    assert all(f"<b>{stem}</b>" in page for stem in stems), (stems, page)
+
+
+def test_an_nargs_option_given_at_its_default_keeps_the_default_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    parser = _variant_parser()
+    parser.add_argument("--ee-offset", type=float, nargs=3, default=(-0.2, 0.2, 0.2))
+    args = parser.parse_args(["--ee-offset", "-0.2", "0.2", "0.2"])
+    assert report.task_outputs(parser, args, variant="pd")["json"] == "out/reach_ur5_pd.json"
+    args = parser.parse_args(["--ee-offset", "-0.2", "0.2", "0.3"])
+    assert report.task_outputs(parser, args, variant="pd")["json"] == "out/reach_ur5_pd_ee-offset-0.2,0.2,0.3.json"
