@@ -13,10 +13,10 @@ the state norm for a state goal), reached (the task succeeded: a finite
 trajectory with goal_error <= --goal-tol and max_u_over_limit <= 1) and
 criterion (that test in words), and reason, horizon, finite_trajectory, the
 problem name; otherwise a one-line summary.  A non-finite number is written
-as null.  Exit status: 0 when the solve produced a finite trajectory
-(converged or not, reached or not: read ``reached``), 1 when it did not (a
-diverged rollout: converged and reached false, goal_error null, and the
-reason), 2 for a usage error.
+as null.  Exit status, the tasks' rule: 0 when the goal was reached, 1 when
+it was missed (the report is printed all the same: a finite trajectory that
+misses --goal-tol or the torque limits, or a diverged rollout, converged and
+reached false, goal_error null and the reason), 2 for a usage error.
 """
 
 from __future__ import annotations
@@ -169,8 +169,8 @@ def _num(value, fmt: str) -> str:
 
 
 def exit_status(report: dict) -> int:
-    """0 when the solve produced a finite trajectory, 1 when it did not (a failed task)."""
-    return 0 if report["finite_trajectory"] else 1
+    """0 when the goal was reached, 1 when it was missed (a failed task, as every task exits)."""
+    return 0 if report["reached"] else 1
 
 
 if __name__ == "__main__":

@@ -211,10 +211,13 @@ def test_solve_prints_the_promised_json():
 
 def test_solve_reports_a_missed_goal_apart_from_convergence():
     out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--json", "--goal-tol", "1e-9")
-    assert out.returncode == 0, out.stderr  # a finite trajectory: the report, not the exit status, says missed
+    # A missed goal exits 1, as every task does; the JSON report is printed all the same.
+    assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr
     report = json.loads(out.stdout)
     assert report["converged"] and not report["reached"], report
     assert "1e-09" in report["criterion"]
+    out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--goal-tol", "1e-9")
+    assert out.returncode == 1 and "goal missed" in out.stdout, out.stdout + out.stderr
 
 
 @pytest.mark.parametrize("args, match", [(["/nonexistent.json"], "problem spec not found"),
