@@ -17,13 +17,13 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
-from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue
 from armstack.experiments.sweeps import run
 from armstack.errors import SchedulerError, SimulationError, UnknownNameError
 from armstack.systems import PlantScenario, build_closed_loop
+from armstack.models.progress import progress_bar
 
 CONTROLLERS = ("PD", "LQR", "iLQR+TVLQR", "MPC")
 TASKS = {"hold": "ur5", "balance": "double_pendulum"}
@@ -187,7 +187,8 @@ def run_campaign(specs, *, scheduler: str | None = None, workers: int = 2, seria
     specs = list(specs)
     groups = batches(specs, batch)
     results = [None] * len(specs)
-    bar = tqdm(total=len(specs), desc="runs", disable=None if progress else True)
+    # A bar on a terminal; off one (piped, logged) a plain line every 5 s on stderr.
+    bar = progress_bar(len(specs), "runs", enabled=progress)
     if serial:
         for idx in groups:
             for i, r in zip(idx, run_batch([specs[i] for i in idx])):

@@ -43,7 +43,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
@@ -54,6 +53,7 @@ from armstack.experiments.tasks import link_tip, load_arm_or_exit, run_loop
 from armstack.models.files import atomic_write_text
 from armstack.stack import metrics
 from armstack.systems import LQRController, PlantScenario, build_closed_loop
+from armstack.models.progress import progress_bar
 
 #: LQR weights of the balance: the pendulum's, with R = I.
 BALANCE = catalogue.Weights(q=10.0, v=1.0, r=1.0)
@@ -100,8 +100,12 @@ def region_of_attraction(arm, stabiliser, starts, *, duration, neighbourhood, pr
     One loop, built once, runs every start in a fresh Context, so the
     outcome of a start does not depend on the others."""
     loop = build_closed_loop(arm, LQRController(stabiliser))
-    return [judge_start(run(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration), neighbourhood)
-            for q0 in tqdm(starts, desc="region of attraction", disable=None if progress else True, leave=False)]
+    results = []
+    with progress_bar(len(starts), "region of attraction", enabled=progress, leave=False) as bar:
+        for q0 in starts:
+            results.append(judge_start(run(loop, x0=np.r_[q0, 0.0, 0.0], duration=duration), neighbourhood))
+            bar.update(1)
+    return results
 
 
 def sublevel_estimate(stabiliser, starts, ok):

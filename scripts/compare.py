@@ -26,7 +26,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
@@ -37,6 +36,7 @@ from armstack.models.files import atomic_write_text
 from armstack.stack import metrics
 from armstack.stack import MPC, reach_problem, solve_ilqr, state_goal_problem, swingup_problem
 from armstack.systems import MPCController, PlantScenario, build_closed_loop, simulate
+from armstack.models.progress import progress_bar
 
 DT_PLAN = ARM.mpc_dt  # s: step of the iLQR plans and the MPC (100 Hz)
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -237,9 +237,12 @@ def main(argv=None) -> dict:
         "pendulum": lambda: task_pendulum(not args.no_progress),
     }
     results = {}
-    for task in tqdm(args.tasks, desc="compare", disable=True if args.no_progress else None):
+    bar = progress_bar(len(args.tasks), "compare", enabled=not args.no_progress)
+    for task in args.tasks:
         label = f"{task} ({'double_pendulum' if task == 'pendulum' else arm.name})"
         results[label] = runners[task]()
+        bar.update(1)
+    bar.close()
     table = markdown(results)
     if args.readme:
         update_readme(table)

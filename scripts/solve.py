@@ -70,9 +70,9 @@ def main(argv=None) -> dict:
         parser.error(str(exc))
     callback = None
     if args.progress:
-        from tqdm import tqdm
+        from armstack.models.progress import progress_bar
 
-        bar = tqdm(total=args.maxiter or problem.settings.get("maxiter", 100), desc="iLQR", leave=False)
+        bar = progress_bar(args.maxiter or problem.settings.get("maxiter", 100), "iLQR", leave=False)
 
         def callback(it, record):
             bar.update(1)

@@ -33,7 +33,6 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
@@ -42,6 +41,7 @@ from armstack.experiments.report import (JOINT_STYLES, add_task_arguments, finis
 from armstack.experiments.tasks import link_tip, run_loop
 from armstack.stack import solve_ilqr, swingup_problem
 from armstack.systems import PlantScenario, TrackingController, build_closed_loop, simulate
+from armstack.models.progress import progress_bar
 
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
 
@@ -97,7 +97,7 @@ def main(argv=None) -> dict:
     # 1. Plan, within a margin of the limits so that the feedback has authority left.
     problem = swingup_problem(dyn, N=args.horizon)
     problem = replace(problem, u_lower=args.plan_margin * dyn.u_lower, u_upper=args.plan_margin * dyn.u_upper)
-    bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
+    bar = progress_bar(args.maxiter, "iLQR swing-up", enabled=not args.no_progress, leave=False)
     plan = solve_ilqr(problem, maxiter=args.maxiter,
                       callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
     bar.close()

@@ -473,11 +473,11 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     try:
         simulator.Initialize()
         if progress:
-            from tqdm import tqdm
+            from armstack.models.progress import progress_bar
 
             steps = 50
-            # disable=None: a bar on a terminal only, not in logs.
-            with tqdm(total=steps, desc=f"simulating {duration:g} s", leave=False, disable=None) as bar:
+            # A bar on a terminal; off one (piped, logged) a plain line every 5 s on stderr.
+            with progress_bar(steps, f"simulating {duration:g} s", leave=False) as bar:
                 for i in range(1, steps + 1):
                     simulator.AdvanceTo(duration * i / steps)
                     bar.update(1)

@@ -54,3 +54,16 @@ def test_dask_campaign_equals_serial_run_by_run():
     for batch in (None, 1):  # a task per cell, or a cell spread over the workers
         assert run_campaign(specs, workers=2, progress=False, batch=batch) == serial
     assert all(r["plant_torque_violations"] == 0 for r in serial)
+
+
+def test_a_campaign_off_a_terminal_prints_plain_progress_lines(monkeypatch, capsys):
+    """Piped or logged (stderr not a terminal), a campaign says how far it is,
+    every INTERVAL_S seconds (5 s; 0 here, so every run), on stderr."""
+    from armstack.models import progress
+
+    monkeypatch.setattr(progress, "INTERVAL_S", 0.0)
+    specs = campaign_specs(["balance"], ["PD", "LQR"], [0.0], 1, seed=1, duration=0.1)
+    run_campaign(specs, serial=True, progress=True)
+    out, err = capsys.readouterr()
+    assert "runs: 1/2 (50 %)" in err and "runs: 2/2 (100 %)" in err and "s elapsed" in err, err
+    assert "runs:" not in out
