@@ -74,7 +74,7 @@ readme: install browser
 	$(PY) scripts/avoid.py --html "" --json docs/avoid_ur5.json --plot docs/avoid_ur5.png
 	$(PY) scripts/screenshot.py $(README_REPLAYS)/swingup.html docs/swingup.png \
 	  $(README_REPLAYS)/reach_panda_mpc.html docs/reach_panda_mpc.png $(README_REPLAYS)/layered_ur5.html docs/layered_ur5.png
-	rm -f docs/index.html  # the index of runs belongs with the runs in out/, not with the README's figures
+	rm -f docs/index.html docs/.index.lock  # the index of runs belongs with the runs in out/, not with the README's figures
 
 lint: install
 	$(PY) -m ruff check armstack models stack systems experiments scripts tests

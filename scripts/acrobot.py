@@ -14,6 +14,9 @@ on the RK4 discretisation (--integrator): the semi-implicit Euler plan is
 not one the continuous acrobot can follow with the elbow alone (tracked by
 the same TVLQR it arrives about 0.1 rad off upright at dt = 0.01 s, still
 0.02 rad at dt = 0.002 s), while the RK4 plan is followed to about 1e-6 rad;
+the RK4 plan starts from the Euler plan of the same problem (compiled
+kernels, a fraction of a second), which takes it to the same optimum in a
+fifth of the iterations it needs from rest (about 2 s instead of 17 s);
 the plan is executed on the continuous Drake MultibodyPlant by a tracking
 block at the plan's rate, u = u_k - K_k (x - x_k) with TVLQR gains along the
 plan, which hands over to the LQR stabiliser about upright inside its basin
@@ -35,7 +38,6 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
-from tqdm import tqdm
 
 from armstack import models
 from armstack.experiments import catalogue, cli
@@ -43,6 +45,7 @@ from armstack.experiments.report import add_task_arguments, finish_task, save_fi
 from armstack.experiments.tasks import link_tip, run_loop
 from armstack.stack import solve_ilqr, swingup_problem
 from armstack.systems import TrackingController
+from armstack.models.progress import progress_bar
 
 UPRIGHT_Q = np.array([np.pi, 0.0])
 UPRIGHT_TOL_Q, UPRIGHT_TOL_V = 0.05, 0.1
@@ -95,9 +98,21 @@ def main(argv=None) -> dict:
     problem = swingup_problem(dyn, N=args.horizon, q_goal=UPRIGHT_Q, x0=x0)
     problem = replace(problem, u_lower=args.plan_margin * dyn.u_lower, u_upper=args.plan_margin * dyn.u_upper,
                       name="acrobot_swingup")
-    bar = tqdm(total=args.maxiter, desc="iLQR swing-up", disable=True if args.no_progress else None, leave=False)
-    plan = solve_ilqr(problem, maxiter=args.maxiter,
-                      callback=lambda it, rec: (bar.update(1), bar.set_postfix(cost=f"{rec['cost']:.4g}")))
+    bar = progress_bar(args.maxiter, "iLQR swing-up", enabled=not args.no_progress, leave=False)
+
+    def progress(it, rec):
+        bar.update(1)
+        bar.set_postfix(cost=f"{rec['cost']:.4g}")
+
+    guess = None
+    if args.integrator != "semi_implicit_euler":
+        # The compiled semi-implicit Euler plan (same knots, same bounds) is the initial guess: from it
+        # the RK4 iLQR, whose derivatives go through Pinocchio knot by knot, needs a fifth of the
+        # iterations it needs from rest, to the same optimum (docs: 34 vs 161 at the defaults).
+        euler = replace(problem, dynamics=arm.discretize(args.dt, "semi_implicit_euler"))
+        guess = solve_ilqr(euler, maxiter=args.maxiter, callback=progress)
+        bar.reset()
+    plan = solve_ilqr(problem, None if guess is None else guess.us, maxiter=args.maxiter, callback=progress)
     bar.close()
     T = problem.N * dt
 
@@ -141,6 +156,9 @@ def main(argv=None) -> dict:
             "iterations": plan.iterations,
             "cost": plan.cost,
             "wall_time_s": plan.wall_time_s,
+            "initial_guess": {"plan": "zero torque"} if guess is None else {
+                "plan": "semi_implicit_euler", "iterations": guess.iterations, "cost": guess.cost,
+                "wall_time_s": guess.wall_time_s},
             "goal_error": problem.goal_error(plan.xs),
             "final_angle_error_rad": plan_dq,
             "final_speed_rad_s": plan_v,
@@ -156,13 +174,18 @@ def main(argv=None) -> dict:
     lines = [
         f"iLQR plan (elbow only, |u| <= {problem.u_upper[0]:.3g} N·m): solver "
         f"{'converged' if p['converged'] else 'did NOT converge'} in {p['iterations']} iterations, cost "
-        f"{p['cost']:.4f}, {p['wall_time_s']:.2f} s; the plan {'ends upright' if p['reached'] else 'MISSES upright'} "
+        f"{p['cost']:.4f}, {p['wall_time_s']:.2f} s{_guess_note(guess)}; the plan {'ends upright' if p['reached'] else 'MISSES upright'} "
         f"(|q - up| {plan_dq:.4f} rad, |v| {plan_v:.4f} rad/s, max |u| {p['max_abs_u_Nm']:.2f} N·m)",
         f"Drake plant, TVLQR + LQR catch: {'upright' if run['reached'] else 'missed'} at t = "
         f"{run['final_time_s']:.2f} s: |q - up| {dq:.4f} rad, |v| {v:.4f} rad/s, max |u|/limit {ratio:.2f}",
     ]
     return finish_task(outputs, summary, reached=run["reached"], criterion=CRITERION, lines=lines,
                        plot=lambda path: _plot(path, plan, trace, dt, T, arm))
+
+
+def _guess_note(guess) -> str:
+    return "" if guess is None else (f" from the semi-implicit Euler plan ({guess.iterations} iterations, "
+                                     f"{guess.wall_time_s:.2f} s)")
 
 
 def _plot(path, plan, trace, dt, T, arm):

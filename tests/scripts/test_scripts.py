@@ -291,6 +291,10 @@ def test_acrobot_swings_up_with_the_elbow_alone(tmp_path):
     assert r["reached"] and r["run"]["reached"] and "upright" in r["criterion"]
     assert r["run"]["final_angle_error_rad"] < 0.05 and r["run"]["max_applied_u_over_limit"] <= 1.0 + 1e-9
     assert r["run"]["final_time_s"] == pytest.approx(3.5, abs=0.02)
+    # The RK4 plan starts from the compiled Euler plan: 34 iterations, not 161 from rest (17 s).
+    guess = r["plan"]["initial_guess"]
+    assert guess["plan"] == "semi_implicit_euler" and r["plan"]["iterations"] < 60, r["plan"]
+    assert r["plan"]["wall_time_s"] + guess["wall_time_s"] < 10.0, r["plan"]  # about 2 s; 17 s from rest
     assert (tmp_path / "a.html").stat().st_size > 1_000_000 and (tmp_path / "a.png").stat().st_size > 10_000
     assert "goal reached" in out.stdout
 
