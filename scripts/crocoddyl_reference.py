@@ -202,6 +202,27 @@ def initial_guess(spec, problem, model):
     return list(xs), us
 
 
+def _check_save(parser, save: str) -> None:
+    """Usage error (exit 2) before any solve when ``save`` cannot be written:
+    a folder, an ancestor that is a file, a folder that is not writable.  (armstack's
+    ``check_writable`` is not importable in Crocoddyl's environment.)"""
+    import tempfile
+
+    path = Path(save).expanduser().absolute()
+    if path.is_dir():
+        parser.error(f"--save {save!r} is a directory; expected a file name")
+    ancestor = path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        parser.error(f"--save {save!r} cannot be created: {str(ancestor)!r} is a file, not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=ancestor):  # nameless where the OS allows it
+            pass
+    except OSError as exc:
+        parser.error(f"--save {save!r} is not writable: {exc}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("spec")
@@ -209,6 +230,8 @@ def main(argv=None):
     parser.add_argument("--evaluate", default="", help=".npz with xs, us to evaluate Crocoddyl's cost of")
     parser.add_argument("--save", default="", help="write Crocoddyl's xs, us to this .npz")
     args = parser.parse_args(argv)
+    if args.save:
+        _check_save(parser, args.save)
     _import_reference_stack()
     spec = json.load(open(args.spec))
     s = spec.get("solver_settings", {})

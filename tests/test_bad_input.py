@@ -753,3 +753,33 @@ def test_a_named_probe_file_is_made_only_with_sigterm_held(tmp_path, monkeypatch
     files.check_writable(tmp_path / "b.json")
     assert seen and all({signal.SIGINT, signal.SIGTERM} <= held for held in seen), seen
     assert list(tmp_path.iterdir()) == []
+
+
+def _unwritable_outputs(tmp_path):
+    """Output paths that cannot be created: under /proc, and under a regular file."""
+    (tmp_path / "a_file").write_text("")
+    return {"proc": lambda ext: f"/proc/armstack_x.{ext}", "under a file": lambda ext: str(tmp_path / "a_file" / f"x.{ext}")}
+
+
+_OUTPUT_CASES = [(script, flag, where) for script, flags in sorted(SCRIPT_OUTPUTS.items()) for flag in flags
+                 for where in ("proc", "under a file")]
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("script, flag, where", _OUTPUT_CASES, ids=[f"{s}{f}-{w}" for s, f, w in _OUTPUT_CASES])
+def test_an_output_that_cannot_be_created_is_a_usage_error_before_the_run(tmp_path, monkeypatch, capsys,
+                                                                         script, flag, where):
+    """Every output of every script is checked before the run: exit 2, no traceback, nothing written."""
+    bad = _unwritable_outputs(tmp_path)[where]({"--plot": "png", "--html": "html", "--md": "md"}.get(flag, "json"))
+    monkeypatch.chdir(tmp_path)
+    others = [x for f in SCRIPT_OUTPUTS[script] if f != flag for x in (f, str(tmp_path / "out" / f[2:]))]
+    argv = [*SCRIPT_POSITIONALS.get(script, []), *others, flag, bad]
+    before = sorted(tmp_path.rglob("*"))
+    t0 = time.perf_counter()
+    with pytest.raises(SystemExit) as info:
+        _script(script).main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2, f"{script} {argv}: exit {info.value.code!r}, stderr {err!r}"
+    assert "Traceback" not in err and bad in err, err
+    assert sorted(tmp_path.rglob("*")) == before, f"{script} {argv} wrote files"
+    assert time.perf_counter() - t0 < 30, f"{script} {argv}: the check came after the run"
