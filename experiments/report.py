@@ -444,6 +444,40 @@ def _write_index(folder: Path) -> Path | None:
     return atomic_write_text(index, page)
 
 
+def verdict(checks, *, note: str = "") -> dict:
+    """A benchmark's verdict against its own targets, for its JSON (``verdict``).
+
+    Args:
+        checks: (name, ratio, target) triples; a ratio meets its target when
+            it is finite and <= target.
+        note: where the targets come from, or why there are none.
+
+    Returns:
+        {"checks": [{"ratio", "value", "target", "met"}], "met": n, "missed": n,
+        "all_met": bool (None without targets), "note"}.
+    """
+    rows = [{"ratio": name, "value": float(value), "target": f"<= {target:g}",
+             "met": bool(math.isfinite(value) and value <= target)} for name, value, target in checks]
+    met = sum(r["met"] for r in rows)
+    return {"checks": rows, "met": met, "missed": len(rows) - met, "all_met": (met == len(rows)) if rows else None,
+            "note": note}
+
+
+def print_verdict(v: dict, name: str, stream=None) -> None:
+    """The verdict in lines on ``stream`` (stderr: a benchmark's stdout is its JSON), the summary last."""
+    import sys
+
+    stream = sys.stderr if stream is None else stream
+    for r in v["checks"]:
+        print(f"{name}: {r['ratio']} = {r['value']:.3g} (target {r['target']}): {'met' if r['met'] else 'MISSED'}",
+              file=stream)
+    if v["all_met"] is None:
+        print(f"{name} verdict: no targets{': ' + v['note'] if v['note'] else ''}", file=stream, flush=True)
+    else:
+        print(f"{name} verdict: {v['met']} of {v['met'] + v['missed']} targets met"
+              f"{'' if v['all_met'] else ', ' + str(v['missed']) + ' missed'}", file=stream, flush=True)
+
+
 def torque_ok(max_u_over_limit: float, *, tol: float = 1e-9) -> bool:
     """Whether a max |u|/limit ratio respects the limits (finite and <= 1)."""
     return bool(np.isfinite(max_u_over_limit) and max_u_over_limit <= 1.0 + tol)

@@ -53,6 +53,7 @@ import osqp
 import scipy.sparse as sp
 
 from armstack import models
+from armstack.experiments.report import print_verdict, verdict
 from armstack.stack import dlqr
 from armstack.stack.qp import OSQP_DEFAULTS, DenseQP, condense
 
@@ -363,6 +364,9 @@ def main(argv=None) -> dict:
         _runs(args, arms, horizons, results)
     report = {"benchmark": "dense_mpc_crossover" if args.crossover else "dense_mpc", "steps": args.steps,
               "seed": args.seed, "q_position": args.q_position, "r_weight": args.r_weight, "results": results}
+    report["verdict"] = verdict([], note="no target stated: a measurement (the dense step against raw DAQP and "
+                                "OSQP calls, and the crossover behind the 'auto' backend rule)")
+    print_verdict(report["verdict"], "bench_dense_mpc")
     print(json.dumps(report, indent=2))
     return report
 

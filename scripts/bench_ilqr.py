@@ -28,6 +28,7 @@ from armstack.errors import ArmstackError
 from armstack.problems import spec_names, spec_path
 from armstack.stack import load_problem, solve_ilqr
 from armstack.experiments import cli
+from armstack.experiments.report import print_verdict, verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
@@ -111,13 +112,23 @@ def main(argv=None) -> dict:
     croc = args.crocoddyl_python or (DEFAULT_CROCODDYL if DEFAULT_CROCODDYL.exists() else None)
     if croc is not None and not Path(croc).exists():
         parser.error(f"--crocoddyl-python: {str(croc)!r} does not exist")
+    if croc is None:
+        print(f"Crocoddyl's environment not found ({DEFAULT_CROCODDYL}): timing armstack alone, no "
+              "ratios; make it with `make crocoddyl-venv` (Crocoddyl 3.2.1 needs pin==4.0.0, so it "
+              "lives apart), or pass --crocoddyl-python", file=sys.stderr, flush=True)
     try:
         results = {p.stem: bench_spec(p, args.repeats, croc, args.min_time) for p in args.specs}
     except ArmstackError as exc:
         parser.error(str(exc))
     report = {"benchmark": "ilqr", "crocoddyl": str(croc) if croc else None, "repeats": args.repeats,
               "compile_s": _jit.compile_seconds(), "problems": results, "summary": _summary(results)}
+    if croc is None:
+        report["crocoddyl_missing"] = "make crocoddyl-venv (or --crocoddyl-python PATH) to compare with Crocoddyl"
+    # No target ratio is stated for this comparison: the verdict lists none and says so.
+    report["verdict"] = verdict([], note="no target stated: armstack / Crocoddyl wall-time ratios are a "
+                                "measurement" + ("" if croc else "; Crocoddyl not run (make crocoddyl-venv)"))
     _table(results)
+    print_verdict(report["verdict"], "bench_ilqr")
     print(json.dumps(report, indent=2, default=float))
     return report
 

@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from armstack import models
 from armstack.experiments import cli
+from armstack.experiments.report import print_verdict, verdict
 
 
 def _time_per_call(fn, inner: int) -> float:
@@ -103,6 +104,11 @@ def main(argv=None) -> dict:
             for name in args.robots
         },
     }
+    targets = result["targets"]
+    result["verdict"] = verdict([(f"{name}: {key}", arm["ratios"][key], target)
+                                 for name, arm in result["arms"].items() for key, target in targets.items()],
+                                note="targets of this benchmark's docstring")
+    print_verdict(result["verdict"], "bench_models")
     print(json.dumps(result, indent=2))
     return result
 

@@ -83,6 +83,7 @@ import numpy as np
 
 from armstack import models
 from armstack.experiments import cli
+from armstack.experiments.report import print_verdict, verdict
 from armstack.stack import MPC, ConstraintSet, HalfSpace, NonlinearMPC, Sphere, SphereClearance, VelocityBounds
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -367,6 +368,13 @@ def bench_constraints(arm, N, steps, seed, backends, repeats, fraction) -> dict:
         out["ratios"][f"nmpc/constrained ({b})"] = med["nmpc"] / med[f"constrained/{b}"]
         out["ratios"][f"nmpc_torque_only/torque_only ({b})"] = med["nmpc_torque_only"] / med[f"torque_only/{b}"]
     out["targets"] = {"constrained/torque_only": 1.5, "nmpc/ltv": 2.0}
+    checks = []
+    for b in backends:
+        checks.append((f"constrained/torque_only ({b})", out["ratios"][f"constrained/torque_only ({b})"],
+                       out["targets"]["constrained/torque_only"]))
+        for key in (f"nmpc/constrained ({b})", f"nmpc_torque_only/torque_only ({b})"):  # nmpc / ltv
+            checks.append((key, out["ratios"][key], out["targets"]["nmpc/ltv"]))
+    out["verdict"] = verdict(checks, note="targets of this benchmark's docstring")
     return out
 
 
@@ -439,6 +447,9 @@ def main(argv=None) -> dict:
               "grid": grid}
     if constraints is not None:
         report["constraints"] = constraints
+    report["verdict"] = constraints["verdict"] if constraints is not None else verdict(
+        [], note="--no-constraints: the targets are on the constraint runs' ratios")
+    print_verdict(report["verdict"], "bench_mpc")
     print(json.dumps(report, indent=2))
     return report
 

@@ -28,6 +28,7 @@ from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOut
 from armstack import models
 from armstack.errors import ArmstackError
 from armstack.experiments import cli
+from armstack.experiments.report import print_verdict, verdict
 from armstack.stack import PID, gains_for_bandwidth
 from armstack.systems import PIDController, PlantScenario, add_arm_plant, build_closed_loop, make_arm_plant
 
@@ -110,6 +111,9 @@ def main(argv=None) -> dict:
         "target_ratio": 2.0,
         "final_error_rad": {k: float(np.max(np.abs(v[: arm.nq] - x_ref[: arm.nq]))) for k, v in finals.items()},
     }
+    result["verdict"] = verdict([("armstack/drake_cpp wall time", result["ratio_armstack_over_drake_cpp"],
+                                  result["target_ratio"])], note="target of this benchmark's docstring")
+    print_verdict(result["verdict"], "bench_systems")
     print(json.dumps(result, indent=2))
     return result
 

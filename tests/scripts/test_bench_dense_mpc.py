@@ -28,6 +28,7 @@ def test_bench_dense_mpc_prints_ratios_against_raw_calls():
         # The raw calls solved the same QPs as the dense step.
         assert r["daqp_stateless_du0_vs_dense"] < 1e-6 and r["daqp_model_du0_vs_dense"] < 1e-6
     assert "linearise_ms" in results[1]["dense"]
+    assert report["verdict"]["checks"] == [] and "no target stated" in report["verdict"]["note"]
 
 
 def test_bench_dense_mpc_crossover_names_the_faster_backend():

@@ -52,6 +52,12 @@ def test_bench_mpc_quick_grid_reports_every_backend_against_raw_calls():
     assert set(c["ratios"]) == {f"{k} ({b})" for b in ("osqp", "dense") for k in (
         "constrained/torque_only", "nmpc/constrained", "nmpc_torque_only/torque_only")}
     assert c["targets"] == {"constrained/torque_only": 1.5, "nmpc/ltv": 2.0}
+    # The verdict: each targeted ratio with its target, met or missed.
+    checks = {r["ratio"]: r for r in report["verdict"]["checks"]}
+    assert set(checks) == set(c["ratios"])
+    for name, r in checks.items():
+        assert r["value"] == c["ratios"][name] and r["met"] == (r["value"] <= float(r["target"][3:])), r
+    assert "bench_mpc verdict:" in out.stderr
 
 
 @pytest.mark.parametrize("bad", [["--horizons", "0"], ["--robots", "nope"], ["--backends", "qpoases"],

@@ -50,6 +50,13 @@ def test_bench_models_prints_ratios():
     ratios = result["arms"]["ur5"]["ratios"]
     for key in ("derivatives_over_raw_computeABADerivatives", "derivatives_along_over_raw_computeABADerivatives"):
         assert ratios[key] > 0
+    # The verdict: each targeted ratio with its target, met or missed, also said on stderr.
+    v = result["verdict"]
+    assert [(c["ratio"], c["target"]) for c in v["checks"]] == [
+        ("ur5: derivatives_over_raw_computeABADerivatives", "<= 1.5"),
+        ("ur5: derivatives_along_over_raw_computeABADerivatives", "<= 1.2")]
+    assert all(c["met"] == (c["value"] <= float(c["target"][3:])) for c in v["checks"])
+    assert v["all_met"] == (v["missed"] == 0) and "bench_models verdict:" in out.stderr
 
 
 @pytest.mark.parametrize("bad", [["--horizon", "0"], ["--robots", "nope"]])
@@ -103,6 +110,9 @@ def test_bench_systems_prints_ratio():
     result = json.loads(out.stdout)
     assert result["ratio_armstack_over_drake_cpp"] > 0
     assert max(result["final_error_rad"].values()) < 0.1
+    (check,) = result["verdict"]["checks"]
+    assert check["target"] == "<= 2" and check["met"] == (result["ratio_armstack_over_drake_cpp"] <= 2.0)
+    assert "bench_systems verdict:" in out.stderr
 
 
 def _replay_paths(html: str) -> set:
@@ -317,6 +327,10 @@ def test_bench_ilqr_without_crocoddyl():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)["problems"]["ur5_reach"]["armstack_ilqr"]
     assert r["converged"] and r["wall_time_s"] > 0
+    # Without Crocoddyl's environment it says how to make it, and its verdict says it has no target.
+    if not (ROOT / ".venv-crocoddyl").exists():
+        assert "make crocoddyl-venv" in out.stderr and "make crocoddyl-venv" in json.loads(out.stdout)["crocoddyl_missing"]
+    assert json.loads(out.stdout)["verdict"]["all_met"] is None and "bench_ilqr verdict" in out.stderr
 
 
 @pytest.mark.drake
