@@ -27,7 +27,8 @@ class LineProgress:
     """The bar off a terminal: ``desc: done/total (pct), elapsed, left`` on
     ``stream``, at most every ``interval`` seconds (the first line after
     ``interval`` seconds), and a last line on ``close`` when any was printed
-    or the loop took at least ``interval``."""
+    or the loop took at least ``interval`` (unless the last line printed
+    already gave the final count)."""
 
     def __init__(self, total: int | None, desc: str = "", *, interval: float = INTERVAL_S, stream=None,
                  clock=time.monotonic):
@@ -35,6 +36,7 @@ class LineProgress:
         self.stream = sys.stderr if stream is None else stream
         self.clock = clock
         self.n, self.postfix, self.printed, self.closed = 0, "", 0, False
+        self.shown = None  # the count of the last line printed
         self.start = self.last = clock()
 
     def line(self) -> str:
@@ -51,6 +53,7 @@ class LineProgress:
     def _emit(self) -> None:
         print(self.line(), file=self.stream, flush=True)
         self.printed += 1
+        self.shown = self.n
         self.last = self.clock()
 
     def update(self, n: int = 1) -> None:
@@ -70,7 +73,7 @@ class LineProgress:
         if self.closed:
             return
         self.closed = True
-        if self.printed or self.clock() - self.start >= self.interval:
+        if self.shown != self.n and (self.printed or self.clock() - self.start >= self.interval):
             self._emit()
 
     def __enter__(self):
