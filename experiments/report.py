@@ -86,15 +86,14 @@ def _option_part(key: str, value) -> str:
     return f"{name}{value}"
 
 
-def _same(value, action) -> bool:
-    """Whether a parsed option equals its default (a string default converted as argparse would;
-    a list and a tuple with the same items are the same)."""
-    default = action.default
-    if isinstance(default, str) and action.type is not None and not isinstance(value, str):
+def _same(value, default) -> bool:
+    """Whether a parsed option equals its default (a string default of a
+    number read as one; a list and a tuple with the same items are the same)."""
+    if isinstance(default, str) and isinstance(value, (int, float)) and not isinstance(value, bool):
         try:
-            default = action.type(default)
-        except (TypeError, ValueError, argparse.ArgumentTypeError):
-            pass
+            return float(default) == value
+        except ValueError:
+            return False
     if isinstance(value, (list, tuple)) and isinstance(default, (list, tuple)):
         return list(value) == list(default)
     return value == default
@@ -102,20 +101,15 @@ def _same(value, action) -> bool:
 
 def run_parts(parser: argparse.ArgumentParser, args, variant=()) -> list[str]:
     """The parts an output name takes from the options of the run that differ
-    from the parser's defaults (in the order the parser declares them): the
-    output paths, the options in ``NOT_IN_NAME`` and options whose value is
-    already one of the ``variant`` parts are left out.  Empty for a run at
-    the defaults, so the default runs keep their names."""
+    from the parser's defaults (``parser.get_default``; in the order the
+    options were declared): the output paths, the options in ``NOT_IN_NAME``
+    and options whose value is already one of the ``variant`` parts are left
+    out.  Empty for a run at the defaults, so the default runs keep their names."""
     skip = set(NOT_IN_NAME) | set(_EXT)
     named = {str(v) for v in variant}
     parts = []
-    for action in parser._actions:
-        key = action.dest
-        if key in skip or key == "help" or not hasattr(args, key):
-            continue
-        skip.add(key)
-        value = getattr(args, key)
-        if _same(value, action) or value in (None, False) or str(value) in named:
+    for key, value in vars(args).items():
+        if key in skip or _same(value, parser.get_default(key)) or value in (None, False) or str(value) in named:
             continue
         parts.append(_option_part(key, value))
     return parts
