@@ -1,7 +1,8 @@
 """Outputs of scripted tasks: argument plumbing, atomic JSON, plots.
 
 Every task writes ``out/TASK_ROBOT_VARIANT.html`` (Meshcat replay), ``.png``
-(plot) and ``.json`` (metrics) by default; each path can be changed or turned
+(plot) and ``.json`` (metrics) by default, with the options that differ from
+their defaults appended (``out/reach_panda_mpc_offset1.0.json``); each path can be changed or turned
 off, every path is checked for writability before anything runs, and two
 outputs of one run may not share a path.  Every task ends in ``finish_task``,
 which states its success criterion, records ``reached`` beside the solvers'
@@ -14,8 +15,10 @@ traces are read through their fields (``systems.diagram.Trace``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +37,11 @@ _WHAT = {"html": "Meshcat replay", "plot": "plot", "json": "metrics", "md": "mar
 
 def add_output_arguments(parser: argparse.ArgumentParser, kinds=("html", "plot", "json")) -> None:
     """--html/--plot/--json/--md (those in ``kinds``).  The default 'auto' is
-    ``out/TASK_ROBOT_VARIANT.EXT`` (see ``task_outputs``); '' writes none."""
+    ``out/TASK_ROBOT_VARIANT[_OPTIONS].EXT`` (see ``task_outputs``); '' writes none."""
     for kind in kinds:
         parser.add_argument(f"--{kind}", default="auto",
-                            help=f"{_WHAT[kind]} path; 'auto': out/TASK_ROBOT_VARIANT.{_EXT[kind]}, '' for none")
+                            help=f"{_WHAT[kind]} path; 'auto': out/TASK_ROBOT_VARIANT.{_EXT[kind]} "
+                                 "(options not at their defaults appended), '' for none")
 
 
 def add_task_arguments(parser: argparse.ArgumentParser, name: str, *, robot: str | None = "ur5",
@@ -67,13 +71,62 @@ def output_stem(task: str, *parts) -> str:
     return "_".join([task, *clean])
 
 
+#: Options that do not change what a run computes, so never enter its output name.
+NOT_IN_NAME = frozenset({"robot", "no_progress", "progress", "readme", "scheduler", "scheduler_timeout",
+                         "workers", "serial"})
+#: Longest output stem spelled out; a longer one ends in a hash of its options instead.
+_MAX_STEM = 120
+
+
+def _option_part(key: str, value) -> str:
+    """One option in an output name: ``offset1.0``, ``torque-limit6``, ``robots-ur5,panda``, ``heavier``."""
+    name = key.replace("_", "-")
+    if value is True:
+        return name
+    if isinstance(value, (list, tuple)):
+        value = ",".join(str(v) for v in value)
+    return f"{name}{value}"
+
+
+def _same(value, default) -> bool:
+    """Whether a parsed option equals its default (a string default of a
+    number read as one; a list and a tuple with the same items are the same)."""
+    if isinstance(default, str) and isinstance(value, (int, float)) and not isinstance(value, bool):
+        try:
+            return float(default) == value
+        except ValueError:
+            return False
+    if isinstance(value, (list, tuple)) and isinstance(default, (list, tuple)):
+        return list(value) == list(default)
+    return value == default
+
+
+def run_parts(parser: argparse.ArgumentParser, args, variant=()) -> list[str]:
+    """The parts an output name takes from the options of the run that differ
+    from the parser's defaults (``parser.get_default``; in the order the
+    options were declared): the output paths, the options in ``NOT_IN_NAME``
+    and options whose value is already one of the ``variant`` parts are left
+    out.  Empty for a run at the defaults, so the default runs keep their names."""
+    skip = set(NOT_IN_NAME) | set(_EXT)
+    named = {str(v) for v in variant}
+    parts = []
+    for key, value in vars(args).items():
+        if key in skip or _same(value, parser.get_default(key)) or value in (None, False) or str(value) in named:
+            continue
+        parts.append(_option_part(key, value))
+    return parts
+
+
 def task_outputs(parser: argparse.ArgumentParser, args, *, task: str | None = None, variant=()) -> Outputs:
     """The requested outputs (those of the task's options that are set).
 
-    'auto' becomes ``out/TASK_ROBOT_VARIANT.EXT``: the task, the arm (an
-    ``args.robot`` given as a URDF path contributes its file stem) and the
-    ``variant`` parts (controller, planner, ...), so variants of one task
-    never overwrite each other.  Every path is checked for writability up
+    'auto' becomes ``out/TASK_ROBOT_VARIANT_OPTIONS.EXT``: the task, the arm
+    (an ``args.robot`` given as a URDF path contributes its file stem), the
+    ``variant`` parts (controller, planner, ...) and the options that differ
+    from their defaults (``run_parts``: ``reach.py --robot panda --controller
+    mpc --offset 1.0`` writes ``out/reach_panda_mpc_offset1.0.*``), so no
+    variant of a task overwrites another's or the default run's outputs, and
+    the index lists each.  Every path is checked for writability up
     front; two outputs on one path, or an output on an ``index.html``, are
     usage errors (exit 2, no traceback, nothing written).
     """
@@ -83,6 +136,14 @@ def task_outputs(parser: argparse.ArgumentParser, args, *, task: str | None = No
         robot = Path(robot).stem if robot.endswith(".urdf") else robot
     variant = (variant,) if isinstance(variant, str) else tuple(variant)
     stem = output_stem(task, robot, *variant)
+    parts = run_parts(parser, args, variant)
+    if parts:
+        stem = output_stem(stem, *parts)
+        if len(stem) > _MAX_STEM:
+            import hashlib
+
+            digest = hashlib.sha1(" ".join(parts).encode()).hexdigest()[:10]
+            stem = output_stem(task, robot, *variant, f"opts{digest}")
     outputs = Outputs()
     for kind in ("html", "plot", "json", "md"):
         path = getattr(args, kind, "")
@@ -285,14 +346,48 @@ def update_index(paths) -> Path | None:
     and metrics (plots as thumbnails), then any other files.
 
     An ``index.html`` that armstack did not write (no ``INDEX_MARK``) is
-    never replaced: returns None and says so."""
-    import html
-    import time
-
+    never replaced: returns None and says so.  Runs that finish at once
+    take turns (a lock file, ``.index.lock``, beside the index), so every
+    run is listed."""
     paths = [Path(p) for p in paths if p]
     if not paths:
         return None
-    folder = paths[0].parent
+    with _index_lock(paths[0].parent):
+        return _write_index(paths[0].parent)
+
+
+@contextlib.contextmanager
+def _index_lock(folder: Path):
+    """Hold an exclusive ``flock`` on ``folder/.index.lock`` within the block.
+
+    Runs that finish at once list the folder and replace ``index.html`` one
+    after the other, so the last to write has seen every run written before
+    it (without it, a run that listed the folder early could replace the
+    index after a later run's, dropping that run's entry).  Where the lock
+    cannot be taken (no ``fcntl``, a folder that cannot hold the lock file),
+    the index is written without it."""
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system
+        yield
+        return
+    try:
+        fd = os.open(folder / ".index.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _write_index(folder: Path) -> Path | None:
+    """The body of ``update_index``, run under ``_index_lock``."""
+    import html
+    import time
+
     index = folder / "index.html"
     if index.exists():
         try:
@@ -343,6 +438,40 @@ def update_index(paths) -> Path | None:
             "<body><h1>armstack outputs</h1><p>Runs grouped by task, newest first.  Replays open offline "
             "(self-contained Meshcat HTML).</p>" + "\n".join(body) + "</body></html>\n")
     return atomic_write_text(index, page)
+
+
+def verdict(checks, *, note: str = "") -> dict:
+    """A benchmark's verdict against its own targets, for its JSON (``verdict``).
+
+    Args:
+        checks: (name, ratio, target) triples; a ratio meets its target when
+            it is finite and <= target.
+        note: where the targets come from, or why there are none.
+
+    Returns:
+        {"checks": [{"ratio", "value", "target", "met"}], "met": n, "missed": n,
+        "all_met": bool (None without targets), "note"}.
+    """
+    rows = [{"ratio": name, "value": float(value), "target": f"<= {target:g}",
+             "met": bool(math.isfinite(value) and value <= target)} for name, value, target in checks]
+    met = sum(r["met"] for r in rows)
+    return {"checks": rows, "met": met, "missed": len(rows) - met, "all_met": (met == len(rows)) if rows else None,
+            "note": note}
+
+
+def print_verdict(v: dict, name: str, stream=None) -> None:
+    """The verdict in lines on ``stream`` (stderr: a benchmark's stdout is its JSON), the summary last."""
+    import sys
+
+    stream = sys.stderr if stream is None else stream
+    for r in v["checks"]:
+        print(f"{name}: {r['ratio']} = {r['value']:.3g} (target {r['target']}): {'met' if r['met'] else 'MISSED'}",
+              file=stream)
+    if v["all_met"] is None:
+        print(f"{name} verdict: no targets{': ' + v['note'] if v['note'] else ''}", file=stream, flush=True)
+    else:
+        print(f"{name} verdict: {v['met']} of {v['met'] + v['missed']} targets met"
+              f"{'' if v['all_met'] else ', ' + str(v['missed']) + ' missed'}", file=stream, flush=True)
 
 
 def torque_ok(max_u_over_limit: float, *, tol: float = 1e-9) -> bool:

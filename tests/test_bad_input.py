@@ -761,3 +761,105 @@ def test_bad_robot_names_and_urdfs_in_specs():
     ]:
         with pytest.raises(SpecError, match=match):
             load_problem(spec_with(lambda s: edit(s["robot"])))
+
+
+# Probes in a loop; every file removal takes 10 ms, which widens the window
+# a named probe file would be open to a signal in.
+_PROBE_LOOP = """
+import os
+import sys
+import time
+from armstack.models.files import check_writable
+
+_unlink = os.unlink
+
+
+def slow_unlink(path, *args, **kwargs):
+    time.sleep(0.01)
+    return _unlink(path, *args, **kwargs)
+
+
+os.unlink = slow_unlink
+
+print("probing", flush=True)
+while True:
+    check_writable(sys.argv[1])
+"""
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sigterm_while_checking_an_output_path_leaves_no_probe_file(tmp_path, seed):
+    import random
+
+    rng = random.Random(seed)
+    target = tmp_path / "out" / "reach_ur5_pd.json"
+    target.parent.mkdir()
+    for round_ in range(4):
+        child = subprocess.Popen([sys.executable, "-c", _PROBE_LOOP, str(target)], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        try:
+            line = child.stdout.readline()
+            assert line == "probing\n", (line, child.stderr.read() if child.poll() is not None else "")
+            time.sleep(rng.uniform(0.05, 0.3))
+            child.send_signal(signal.SIGTERM)
+            child.communicate(timeout=60)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        assert child.returncode == -signal.SIGTERM, (seed, round_, child.returncode)
+        left = list(target.parent.iterdir())
+        assert left == [], f"seed {seed}, round {round_}: SIGTERM while probing left {left}"
+
+
+def test_a_named_probe_file_is_made_only_with_sigterm_held(tmp_path, monkeypatch):
+    """``check_writable`` makes no named file where the OS can make a nameless one, and a
+    named one (where it cannot) only while SIGINT and SIGTERM are held back."""
+    import tempfile
+
+    from armstack.models import files
+
+    seen = []
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, **kwargs):
+        seen.append(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", mkstemp)
+    files.check_writable(tmp_path / "a.json")
+    assert all({signal.SIGINT, signal.SIGTERM} <= held for held in seen), seen
+    monkeypatch.delattr(files.os, "O_TMPFILE", raising=False)  # as on an OS without it
+    files.check_writable(tmp_path / "b.json")
+    assert seen and all({signal.SIGINT, signal.SIGTERM} <= held for held in seen), seen
+    assert list(tmp_path.iterdir()) == []
+
+
+def _unwritable_outputs(tmp_path):
+    """Output paths that cannot be created: under /proc, and under a regular file."""
+    (tmp_path / "a_file").write_text("")
+    return {"proc": lambda ext: f"/proc/armstack_x.{ext}", "under a file": lambda ext: str(tmp_path / "a_file" / f"x.{ext}")}
+
+
+_OUTPUT_CASES = [(script, flag, where) for script, flags in sorted(SCRIPT_OUTPUTS.items()) for flag in flags
+                 for where in ("proc", "under a file")]
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("script, flag, where", _OUTPUT_CASES, ids=[f"{s}{f}-{w}" for s, f, w in _OUTPUT_CASES])
+def test_an_output_that_cannot_be_created_is_a_usage_error_before_the_run(tmp_path, monkeypatch, capsys,
+                                                                         script, flag, where):
+    """Every output of every script is checked before the run: exit 2, no traceback, nothing written."""
+    bad = _unwritable_outputs(tmp_path)[where]({"--plot": "png", "--html": "html", "--md": "md"}.get(flag, "json"))
+    monkeypatch.chdir(tmp_path)
+    others = [x for f in SCRIPT_OUTPUTS[script] if f != flag for x in (f, str(tmp_path / "out" / f[2:]))]
+    argv = [*SCRIPT_POSITIONALS.get(script, []), *others, flag, bad]
+    before = sorted(tmp_path.rglob("*"))
+    t0 = time.perf_counter()
+    with pytest.raises(SystemExit) as info:
+        _script(script).main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2, f"{script} {argv}: exit {info.value.code!r}, stderr {err!r}"
+    assert "Traceback" not in err and bad in err, err
+    assert sorted(tmp_path.rglob("*")) == before, f"{script} {argv} wrote files"
+    assert time.perf_counter() - t0 < 30, f"{script} {argv}: the check came after the run"

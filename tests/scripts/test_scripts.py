@@ -50,6 +50,13 @@ def test_bench_models_prints_ratios():
     ratios = result["arms"]["ur5"]["ratios"]
     for key in ("derivatives_over_raw_computeABADerivatives", "derivatives_along_over_raw_computeABADerivatives"):
         assert ratios[key] > 0
+    # The verdict: each targeted ratio with its target, met or missed, also said on stderr.
+    v = result["verdict"]
+    assert [(c["ratio"], c["target"]) for c in v["checks"]] == [
+        ("ur5: derivatives_over_raw_computeABADerivatives", "<= 1.5"),
+        ("ur5: derivatives_along_over_raw_computeABADerivatives", "<= 1.2")]
+    assert all(c["met"] == (c["value"] <= float(c["target"][3:])) for c in v["checks"])
+    assert v["all_met"] == (v["missed"] == 0) and "bench_models verdict:" in out.stderr
 
 
 @pytest.mark.parametrize("bad", [["--horizon", "0"], ["--robots", "nope"]])
@@ -103,6 +110,9 @@ def test_bench_systems_prints_ratio():
     result = json.loads(out.stdout)
     assert result["ratio_armstack_over_drake_cpp"] > 0
     assert max(result["final_error_rad"].values()) < 0.1
+    (check,) = result["verdict"]["checks"]
+    assert check["target"] == "<= 2" and check["met"] == (result["ratio_armstack_over_drake_cpp"] <= 2.0)
+    assert "bench_systems verdict:" in out.stderr
 
 
 def _replay_paths(html: str) -> set:
@@ -211,10 +221,13 @@ def test_solve_prints_the_promised_json():
 
 def test_solve_reports_a_missed_goal_apart_from_convergence():
     out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--json", "--goal-tol", "1e-9")
-    assert out.returncode == 0, out.stderr  # a finite trajectory: the report, not the exit status, says missed
+    # A missed goal exits 1, as every task does; the JSON report is printed all the same.
+    assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr
     report = json.loads(out.stdout)
     assert report["converged"] and not report["reached"], report
     assert "1e-09" in report["criterion"]
+    out = run_script("solve.py", str(PROBLEMS / "ur5_reach.json"), "--goal-tol", "1e-9")
+    assert out.returncode == 1 and "goal missed" in out.stdout, out.stdout + out.stderr
 
 
 @pytest.mark.parametrize("args, match", [(["/nonexistent.json"], "problem spec not found"),
@@ -288,6 +301,10 @@ def test_acrobot_swings_up_with_the_elbow_alone(tmp_path):
     assert r["reached"] and r["run"]["reached"] and "upright" in r["criterion"]
     assert r["run"]["final_angle_error_rad"] < 0.05 and r["run"]["max_applied_u_over_limit"] <= 1.0 + 1e-9
     assert r["run"]["final_time_s"] == pytest.approx(3.5, abs=0.02)
+    # The RK4 plan starts from the compiled Euler plan: 34 iterations, not 161 from rest (17 s).
+    guess = r["plan"]["initial_guess"]
+    assert guess["plan"] == "semi_implicit_euler" and r["plan"]["iterations"] < 60, r["plan"]
+    assert r["plan"]["wall_time_s"] + guess["wall_time_s"] < 10.0, r["plan"]  # about 2 s; 17 s from rest
     assert (tmp_path / "a.html").stat().st_size > 1_000_000 and (tmp_path / "a.png").stat().st_size > 10_000
     assert "goal reached" in out.stdout
 
@@ -310,6 +327,10 @@ def test_bench_ilqr_without_crocoddyl():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)["problems"]["ur5_reach"]["armstack_ilqr"]
     assert r["converged"] and r["wall_time_s"] > 0
+    # Without Crocoddyl's environment it says how to make it, and its verdict says it has no target.
+    if not (ROOT / ".venv-crocoddyl").exists():
+        assert "make crocoddyl-venv" in out.stderr and "make crocoddyl-venv" in json.loads(out.stdout)["crocoddyl_missing"]
+    assert json.loads(out.stdout)["verdict"]["all_met"] is None and "bench_ilqr verdict" in out.stderr
 
 
 @pytest.mark.drake
