@@ -79,10 +79,13 @@ def scene(arm, args):
 
 def draw_scene(meshcat, sphere, table_z, arm) -> None:
     """The obstacle (translucent red sphere) and the table top (a thin grey box
-    under the arc the end effector sweeps) in the Meshcat scene, so the replay shows them."""
+    under the arc the end effector sweeps) in the Meshcat scene, so the replay shows them
+    (and frames them: ``add_scene_points``)."""
     from pydrake.geometry import Box, Rgba
     from pydrake.geometry import Sphere as DrakeSphere
     from pydrake.math import RigidTransform
+
+    from armstack.systems import add_scene_points
 
     meshcat.SetObject("/scene/obstacle", DrakeSphere(sphere.radius), Rgba(0.85, 0.15, 0.1, 0.6))
     meshcat.SetTransform("/scene/obstacle", RigidTransform(np.asarray(sphere.center, dtype=float)))
@@ -90,6 +93,9 @@ def draw_scene(meshcat, sphere, table_z, arm) -> None:
     size = 2.0 * max(0.3, float(np.linalg.norm(c[:2])))
     meshcat.SetObject("/scene/table", Box(size, size, 0.02), Rgba(0.6, 0.6, 0.6, 0.5))
     meshcat.SetTransform("/scene/table", RigidTransform([c[0], c[1], table_z - 0.01]))
+    corners = np.array([[sx, sy, 0.0] for sx in (-1, 1) for sy in (-1, 1)]) * (size / 2)
+    add_scene_points(meshcat, np.vstack([c + sphere.radius * np.vstack([np.eye(3), -np.eye(3)]),
+                                         corners + [c[0], c[1], table_z]]))
 
 
 def time_to_goal(t, q, q_goal, band: float) -> float:

@@ -17,8 +17,9 @@ from armstack.systems.controllers import LQRController, MPCController, PIDContro
 from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
 from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
-from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, camera_pose, frame_camera,
-                                     frame_path, make_meshcat, start_recording, write_replay)
+from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, add_scene_points,
+                                     camera_pose, frame_camera, frame_path, frame_run, make_meshcat, start_recording,
+                                     write_replay)
 from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
 
@@ -41,11 +42,13 @@ __all__ = [
     "add_goal_marker",
     "add_meshcat_visualizer",
     "add_replay_recorder",
+    "add_scene_points",
     "arm_dof_indices",
     "build_closed_loop",
     "camera_pose",
     "frame_camera",
     "frame_path",
+    "frame_run",
     "make_meshcat",
     "make_arm_plant",
     "simulate",

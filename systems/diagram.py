@@ -412,14 +412,17 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     Args:
         x0: [nx] initial plant state [q, v].
         duration: simulated time (s).
-        html: write a Meshcat static-HTML replay here (needs ``meshcat``).
+        html: write a Meshcat static-HTML replay here (needs ``meshcat``),
+            its camera framed on the volume the run swept (``replay.frame_run``:
+            every logged posture, the goal marker, the scene's objects).
         progress: show a progress bar over simulated time.
         context: a fresh Context of ``loop.diagram`` (at t = 0) to run in,
             with per-run parameters already set (e.g. a noise seed); default
             a new default Context.  The plant state in it is set to x0.
 
     Raises:
-        ParameterError: a ``context`` of another system, or not at t = 0.
+        ParameterError: a ``context`` of another system, or not at t = 0;
+            ``html`` on a loop built without ``meshcat`` (the message names the fix).
         SimulationError: the run ran away (``runaway``: a non-finite state,
             a joint faster than ``RUNAWAY_SPEED``, or beyond
             ``runaway_bounds``); the message names the time, the controller,
@@ -434,7 +437,10 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         from armstack.systems.files import check_writable
 
         if loop.visualizer is None:
-            raise ValueError("html replay requested but the loop was built without meshcat")
+            raise ParameterError(f"simulate(html={str(html)!r}): html replay requested but the loop was built "
+                                 f"without meshcat, so it records nothing; build it with build_closed_loop(..., "
+                                 f"meshcat=make_meshcat()) (from armstack.systems import make_meshcat), or pass "
+                                 f"html=None")
         check_writable(html)
     if context is not None:
         try:
@@ -499,7 +505,8 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             f"last finite state {trace.x[k - 1] if k else x0}"
         )
     if html is not None:
-        from armstack.systems.replay import write_replay
+        from armstack.systems.replay import frame_run, write_replay
 
+        frame_run(loop.meshcat, loop.plant_arm, trace.x[:, : loop.plant_arm.nq])
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace

@@ -17,6 +17,13 @@ html=PATH)`` writes the replay.  In a diagram of one's own, one call before
 ``add_goal_marker`` draws a task's goal (a sphere and a triad) into the scene,
 and ``frame_path`` frames the camera on a ground robot's path.
 
+Framing: before a run the camera is framed on the arm's reference posture
+(``frame_camera``); ``frame_run`` re-frames it, before the replay is written,
+on the volume the run swept -- every logged posture (the body origins and link
+ends along the logged trajectory), the goal marker and every object drawn
+with ``add_scene_points`` -- so the arm stays in view from the first frame to
+the last.  ``simulate(..., html=PATH)`` does it with the run's trace.
+
 ``write_replay`` refuses (``SimulationError``) a recording without frames --
 recording never started, or nothing simulated -- instead of writing a replay
 that does not move.
@@ -34,6 +41,7 @@ from __future__ import annotations
 
 import base64
 import re
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -42,16 +50,24 @@ from armstack.models.errors import SimulationError
 from armstack.models.files import atomic_write_text, check_writable
 
 # Meshcat's default camera (three.js PerspectiveCamera in meshcat's index.js) has a
-# 75 degree vertical field of view; a sphere of radius r fits in it at distance
-# r / sin(37.5 deg) = 1.64 r (the 4:3 window is wider than tall).  The bounding
-# sphere is loose around an arm, so a little less still shows all of it.
-_FIT_DISTANCE_PER_RADIUS = 1.5
+# 75 degree vertical field of view; windows are taken as 4:3 (wider than tall, the
+# README's 800 x 600 screenshots).  A framed run fills this fraction of the view
+# (tan of the half-angles), leaving a border.
+_FIELD_OF_VIEW_DEG = 75.0
+_ASPECT = 4.0 / 3.0
+_FILL = 0.8
 # Frames sit at joint origins: link geometry reaches past them by about this much (m).
 _GEOMETRY_MARGIN = 0.1
 # Viewing direction, from the target towards the camera, in Drake's z-up world:
 # in front (+x), to the right (-y) and above (+z) the arm: 45 deg azimuth, 28 deg
 # elevation, which shows an arm stretched along x and a pendulum swinging in y-z.
 _VIEW_DIRECTION = np.array([1.0, -1.0, 0.75])
+# At most this many logged postures enter the swept volume (evenly spaced, the
+# first and last always): the box of a few hundred is the box of all of them.
+_MAX_FRAMED_POSTURES = 400
+# Points (m) of the objects drawn into each Meshcat's scene (goal markers, scene
+# objects) that ``frame_run`` keeps in view, per Meshcat (gone with it).
+_SCENE_POINTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def make_meshcat(*, port: int | None = None):
@@ -148,28 +164,122 @@ def _posture_points(arm, q) -> np.ndarray:
     return np.vstack([np.zeros((1, 3)), arm.frame_position(q, arm.frame_names), far])
 
 
-def camera_pose(arm) -> tuple[np.ndarray, np.ndarray]:
-    """Camera position and target that frame ``arm`` at its reference posture.
+def points_camera_pose(points) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame a cloud of world points.
 
-    The target is the centre of the bounding box of every Pinocchio frame at
-    ``arm.reference_q``, the world origin (where the arm is mounted) and an
-    estimate of each link's far end (twice its centre of mass).  The camera
-    looks at it from in front, to the right and above (``_VIEW_DIRECTION``),
-    from a distance proportional to the box's half-diagonal plus a margin for
-    link geometry.
+    The target is the centre of the points' bounding box; the camera looks at
+    it from in front, to the right and above (``_VIEW_DIRECTION``), from the
+    nearest distance at which every point, padded by a margin for link
+    geometry (``_GEOMETRY_MARGIN``), projects inside ``_FILL`` of Meshcat's
+    view (75 deg vertical field of view, a 4:3 window).
 
     Args:
-        arm: a ``models.Arm``.
+        points: [n, 3] world points (m), n >= 1.
 
     Returns:
         (p_WC [3], p_WT [3]): camera and target positions in the world (m).
     """
-    points = _posture_points(arm, arm.reference_q)
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
     lo, hi = points.min(axis=0), points.max(axis=0)
     p_WT = 0.5 * (lo + hi)
-    radius = 0.5 * float(np.linalg.norm(hi - lo)) + _GEOMETRY_MARGIN
-    direction = _VIEW_DIRECTION / np.linalg.norm(_VIEW_DIRECTION)
-    p_WC = p_WT + _FIT_DISTANCE_PER_RADIUS * radius * direction
+    back = _VIEW_DIRECTION / np.linalg.norm(_VIEW_DIRECTION)  # from the target towards the camera
+    right = np.cross(-back, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -back)
+    d = points - p_WT
+    # A point at (x, y) across the view and z towards the camera is inside the
+    # view from distance D when |y| + margin <= tan_v (D - z), and likewise x.
+    tan_v = _FILL * np.tan(np.radians(_FIELD_OF_VIEW_DEG / 2))
+    tan_h = tan_v * _ASPECT
+    z = d @ back
+    need = np.maximum((np.abs(d @ up) + _GEOMETRY_MARGIN) / tan_v, (np.abs(d @ right) + _GEOMETRY_MARGIN) / tan_h)
+    distance = float(np.max(z + need))
+    return p_WT + distance * back, p_WT
+
+
+def swept_points(arm, qs) -> np.ndarray:
+    """[n, 3] world points (m) that outline ``arm`` at every posture of ``qs``.
+
+    ``_posture_points`` (the world origin, every frame, each body's centre of
+    mass and far end) at up to ``_MAX_FRAMED_POSTURES`` postures evenly
+    spaced along ``qs``, the first and the last included; non-finite rows are
+    skipped.
+
+    Args:
+        arm: a ``models.Arm``.
+        qs: [T, nq] joint positions (rad), e.g. ``trace.x[:, :arm.nq]``.
+    """
+    qs = np.asarray(qs, dtype=float).reshape(-1, arm.nq)
+    qs = qs[np.all(np.isfinite(qs), axis=1)]
+    if not len(qs):
+        return _posture_points(arm, arm.reference_q)
+    keep = np.unique(np.linspace(0, len(qs) - 1, min(len(qs), _MAX_FRAMED_POSTURES)).round().astype(int))
+    return np.vstack([_posture_points(arm, q) for q in qs[keep]])
+
+
+def camera_pose(arm, qs=None, *, extra_points=None) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame ``arm`` at its reference posture,
+    or over every posture of a run (``qs``), with ``extra_points`` in view too.
+
+    The points framed (``points_camera_pose``) are every Pinocchio frame, the
+    world origin (where the arm is mounted) and an estimate of each link's far
+    end (twice its centre of mass), at ``arm.reference_q`` or along ``qs``
+    (``swept_points``).
+
+    Args:
+        arm: a ``models.Arm``.
+        qs: [T, nq] joint positions (rad) the run passed through; None: the
+            reference posture alone.
+        extra_points: [m, 3] further world points (m) to keep in view (a goal,
+            the scene's objects).
+
+    Returns:
+        (p_WC [3], p_WT [3]): camera and target positions in the world (m).
+    """
+    points = _posture_points(arm, arm.reference_q) if qs is None else swept_points(arm, qs)
+    if extra_points is not None and len(extra_points):
+        points = np.vstack([points, np.asarray(extra_points, dtype=float).reshape(-1, 3)])
+    return points_camera_pose(points)
+
+
+def add_scene_points(meshcat, points) -> None:
+    """Keep ``points`` in view of the replays ``meshcat`` writes (``frame_run``).
+
+    Call it for each object drawn into the scene by hand (an obstacle, a
+    table): e.g. its centre plus and minus its half-extent on each axis.
+    ``add_goal_marker`` calls it for the goal.
+
+    Args:
+        meshcat: the ``Meshcat`` the object is drawn in.
+        points: [m, 3] world points (m) of the object.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    _SCENE_POINTS[meshcat] = np.vstack([scene_points(meshcat), points])
+
+
+def scene_points(meshcat) -> np.ndarray:
+    """[m, 3] the points (m) of the objects drawn into ``meshcat``'s scene
+    (``add_scene_points``, ``add_goal_marker``); [0, 3] when none."""
+    return _SCENE_POINTS.get(meshcat, np.zeros((0, 3)))
+
+
+def frame_run(meshcat, arm, qs) -> tuple[np.ndarray, np.ndarray]:
+    """Point Meshcat's camera at the volume a run swept: every posture of ``qs``
+    and the objects drawn into the scene (``scene_points``).
+
+    Call it after the simulation and before ``write_replay``; the pose is part
+    of the scene, so the ``StaticHtml`` replay opens with it.
+
+    Args:
+        meshcat: the ``Meshcat``.
+        arm: the ``models.Arm`` drawn.
+        qs: [T, nq] the logged joint positions of the run (rad).
+
+    Returns:
+        (p_WC [3], p_WT [3]) the camera pose set (m).
+    """
+    p_WC, p_WT = camera_pose(arm, qs, extra_points=scene_points(meshcat))
+    meshcat.SetCameraPose(p_WC, p_WT)
     return p_WC, p_WT
 
 
@@ -213,7 +323,8 @@ def add_goal_marker(meshcat, p_WG, *, radius: float = 0.03, path: str = "/goal",
     of red, green and blue rods) at ``p_WG``.
 
     The marker is part of the scene, not of the animation, so every frame of
-    a ``StaticHtml`` replay shows where the end effector should go.
+    a ``StaticHtml`` replay shows where the end effector should go; its
+    points are kept in view by ``frame_run`` (``add_scene_points``).
 
     Args:
         meshcat: the ``Meshcat``.
@@ -227,6 +338,7 @@ def add_goal_marker(meshcat, p_WG, *, radius: float = 0.03, path: str = "/goal",
     from pydrake.math import RigidTransform, RotationMatrix
 
     p_WG = np.asarray(p_WG, dtype=float).reshape(3)
+    add_scene_points(meshcat, p_WG[None, :] + 3.0 * radius * np.vstack([np.zeros(3), np.eye(3)]))
     meshcat.SetObject(f"{path}/sphere", Sphere(radius), Rgba(0.9, 0.1, 0.1, 0.6))
     meshcat.SetTransform(path, RigidTransform(p_WG))
     if axes:
@@ -317,14 +429,19 @@ __all__ = [
     "add_goal_marker",
     "add_meshcat_visualizer",
     "add_replay_recorder",
+    "add_scene_points",
     "atomic_write_text",
     "camera_pose",
     "check_writable",
     "frame_camera",
     "frame_path",
+    "frame_run",
     "make_meshcat",
     "path_camera_pose",
+    "points_camera_pose",
     "recorded_frames",
+    "scene_points",
     "start_recording",
+    "swept_points",
     "write_replay",
 ]

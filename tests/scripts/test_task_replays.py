@@ -1,0 +1,96 @@
+"""Every task's replay shows the arm from its first frame to its last.
+
+Each task runs with short settings and writes its replay; headless Chromium
+(network off, tests/browser.py) plays it to the end and is captured at the last
+frame and, after seeking the animation back to t = 0, at the first -- each time
+once with the arm and once with the arm's geometry hidden, so the pixels that
+differ are the arm's.  The camera is framed on the volume the run sweeps
+(``systems.replay.frame_run``), so the arm is in view, off the window's edges
+and not a speck, in both.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.drake, pytest.mark.browser, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+WINDOW = (800, 600)
+# Short runs of every task that writes a replay (options as in tests/scripts/test_scripts.py).
+TASKS = {
+    "acrobot": ["--hold", "0.5", "--no-progress"],
+    "swingup": ["--no-progress"],
+    "reach": ["--duration", "1.5"],
+    "avoid": ["--duration", "1.5"],
+    "layered": ["--duration", "0.6"],
+    "hold": ["--duration", "1.5", "--pulse-start", "0.6"],
+}
+# The least fraction of the window the arm covers: the pendulums are thin rods
+# (about 0.2-0.4 % of an 800 x 600 view even when framed), the 6-7 joint arms
+# solid links (1-8 %).
+MIN_COVER = {"acrobot": 0.001, "swingup": 0.001}
+MIN_COVER_ARM = 0.005
+# A pixel belongs to the arm when some channel differs by more than this (of 255)
+# between the view with the arm and the same view with the arm hidden.
+PIXEL_TOLERANCE = 24
+# Two animation frames and a little more: the viewer has drawn what was set.
+_DRAWN = "new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 100))))"
+
+
+def _run(js: str) -> str:
+    return f"(async () => {{ {js}; viewer.set_dirty(); await {_DRAWN}; return true; }})()"
+
+
+def _show_arm(visible: bool) -> str:
+    return _run(f'viewer.scene_tree.find(["drake", "visualizer"]).object.visible = {str(visible).lower()}')
+
+
+def _load_rgb(path):
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return np.asarray(image.convert("RGB"), dtype=np.int16)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    import browser as helper
+
+    if helper.chromium() is None:
+        pytest.skip(f"chromium not available: none of {helper.CHROMIUM_CANDIDATES} is installed (`make browser`)")
+    return helper
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_task_replay_shows_the_arm_at_the_first_and_the_last_frame(task, browser, tmp_path):
+    html = tmp_path / f"{task}.html"
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{task}.py"), *TASKS[task], "--html", str(html),
+                          "--plot", "", "--json", ""], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, f"{task}: {out.stdout}\n{out.stderr}"
+    shots = {}
+    with browser.open_page(size=WINDOW) as page:
+        page.open(html)
+        page.wait_for(browser.MESHCAT_READY, timeout_s=60)  # loaded, and the animation played to its end
+        for when, seek in (("last", "0"), ("first", "viewer.animator.seek(0)")):
+            page.evaluate(_run(seek))
+            for visible in (True, False):
+                page.evaluate(_show_arm(visible))
+                shots[when, visible] = page.screenshot(tmp_path / f"{task}_{when}{'' if visible else '_hidden'}.png")
+        assert not page.errors, f"{task}: JavaScript errors {page.errors}"
+        assert not [u for u in page.requests if not u.startswith(browser.LOCAL_SCHEMES)], page.requests
+    least = MIN_COVER.get(task, MIN_COVER_ARM)
+    for when in ("last", "first"):
+        with_arm, without = _load_rgb(shots[when, True]), _load_rgb(shots[when, False])
+        arm = np.abs(with_arm - without).max(axis=2) > PIXEL_TOLERANCE
+        where = f"{task}, {when} frame: see {shots[when, True]}"
+        assert arm.mean() > least, f"{where}: the arm covers {arm.mean():.2%} of the view, expected > {least:.1%}"
+        rows, cols = np.nonzero(arm)
+        height, width = arm.shape
+        assert rows.min() > 2 and cols.min() > 2 and rows.max() < height - 3 and cols.max() < width - 3, (
+            f"{where}: the arm is cut off (rows {rows.min()}-{rows.max()}, cols {cols.min()}-{cols.max()})")
+        extent = max(np.ptp(rows), np.ptp(cols))
+        assert extent > 0.15 * min(height, width), f"{where}: the arm is a speck ({extent} px across)"
