@@ -1,13 +1,14 @@
 # armstack: two commands set up everything on a fresh machine.
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
-#   make test   same venv, run the whole test suite
+#   make test   same venv, run the whole test suite (about 11 min on 2 cores)
+#   make test-quick   the suite without the tests marked slow (pytest -m "not slow")
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.armstack-installed
 
-.PHONY: demo test install browser bench lint readme crocoddyl-venv clean
+.PHONY: demo test test-quick install browser bench lint readme crocoddyl-venv clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +36,9 @@ demo: install
 
 test: install browser
 	$(PY) -m pytest
+
+test-quick: install
+	$(PY) -m pytest -m "not slow"
 
 bench: install
 	$(PY) scripts/bench_models.py

@@ -319,3 +319,29 @@ def test_prose_json_is_what_the_scripts_produce(name, args, tmp_path):
     _run(ROOT / "scripts" / args[0], *args[1:], "--html", "", "--plot", "", "--json", tmp_path / "r.json")
     fresh = json.loads((tmp_path / "r.json").read_text())
     _same(fresh, committed, name, skip=PROSE_SKIP)
+
+
+# ------------------------------------------------------------ code blocks
+# Every ```python block of the README runs as shown, each on its own (imports
+# included), in a fresh interpreter in an empty folder.
+_PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
+README_BLOCKS = _PYTHON_BLOCK.findall(README.read_text())
+BLOCK_TIMEOUT_S = 240
+
+
+def _block_id(block: str) -> str:
+    line = README.read_text()[: README.read_text().index(block)].count("\n") + 1
+    return f"README.md:{line}"
+
+
+def test_the_readme_has_python_blocks():
+    assert len(README_BLOCKS) >= 4, f"found {len(README_BLOCKS)} ```python blocks in {README}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("block", README_BLOCKS, ids=[_block_id(b) for b in README_BLOCKS])
+def test_readme_python_block_runs_as_shown(block, tmp_path):
+    (tmp_path / "block.py").write_text(block)
+    out = subprocess.run([sys.executable, "block.py"], capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S,
+                         cwd=tmp_path)
+    assert out.returncode == 0, f"{_block_id(block)} fails as shown:\n{block}\n--- stderr:\n{out.stderr[-3000:]}"

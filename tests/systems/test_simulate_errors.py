@@ -95,3 +95,15 @@ def test_foreseeable_mistakes_are_typed_errors_not_exits(double_pendulum):
     other = build_closed_loop(arm, LQRController(st, name="other"))
     with pytest.raises(ParameterError, match="context: expected a Context of 'closed_loop_double_pendulum_lqr'"):
         simulate(loop, x0=np.zeros(4), duration=0.02, context=other.diagram.CreateDefaultContext())
+
+
+def test_html_without_a_meshcat_is_a_typed_error_that_names_the_fix(double_pendulum, tmp_path):
+    from armstack.errors import ParameterError
+
+    arm = double_pendulum
+    loop = build_closed_loop(arm, PIDController(PID.for_arm(arm, 0.01, kp=5.0, kd=1.0)), reference=np.zeros(4))
+    path = tmp_path / "run.html"
+    with pytest.raises(ParameterError, match=r"simulate\(html=.*run\.html.*\): .*built without meshcat.*"
+                                             r"build_closed_loop\(\.\.\., meshcat=make_meshcat\(\)\)"):
+        simulate(loop, x0=np.zeros(4), duration=0.01, html=path)
+    assert not path.exists()
