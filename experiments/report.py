@@ -183,23 +183,48 @@ def zoom_window(runs: dict, *, positions: str = "absolute", share: float = 0.6) 
 
 
 def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "absolute",
-              zoom: float | str | None = "auto") -> Path:
+              zoom: float | str | None = "auto", compare=None) -> Path:
+    """``runs_figure`` written as a PNG to ``path``; returns the path."""
+    fig = runs_figure(runs, joint_names=joint_names, title=title, positions=positions, zoom=zoom, compare=compare)
+    return save_figure(path, fig, dpi=90)
+
+
+def _legend_columns(labels, width_in: float, fontsize: float = 8) -> int:
+    """How many legend entries of ``labels`` fit side by side in ``width_in``
+    inches: each takes its text (about 0.55 em per character) plus the line
+    handle and the gaps (about 3.5 em)."""
+    em = fontsize / 72.0
+    entry = (0.55 * max(len(str(lb)) for lb in labels) + 3.5) * em
+    return max(1, min(len(labels), int(0.95 * width_in / entry)))
+
+
+def runs_figure(runs: dict, *, joint_names, title: str, positions: str = "absolute",
+                zoom: float | str | None = "auto", compare=None):
     """Joint positions vs reference and torques vs limits, one column per run.
 
-    Where a run's action ends early (``zoom_window`` of that run), its
-    positions and torques are drawn over the transient only, and a third row
-    shows its positions over the full run, with the zoomed window shaded.
+    Where the action ends early (``zoom_window``), positions and torques are
+    drawn over the transient only, and a third row shows the positions over
+    the full run, with the zoomed window shaded.  Runs side by side are
+    compared: they share one zoomed window (``zoom_window`` of all the runs),
+    each row its x axis across the columns, and the runs of each ``compare``
+    group their y axes, row by row.  The joints'
+    legend, under the panels, wraps into as many rows as the figure's width
+    needs, so it is never cut off.
 
     Args:
-        path: PNG path.
         runs: label -> ``systems.diagram.Trace``; torques are drawn as a
             fraction of each trace's ``torque_limits`` (the plant's).
         joint_names: [n] labels.
         title: figure title (wrapped to the figure's width).
         positions: "absolute" plots q and q_ref; "error" plots q - q_ref
             (mrad), for tasks that hold a pose.
-        zoom: end (s) of the zoomed window of every run, "auto" (each run's
-            own ``zoom_window``) or None (the full runs only).
+        zoom: end (s) of the zoomed window of every run, "auto"
+            (``zoom_window`` of all the runs) or None (the full runs only).
+        compare: groups of run labels whose panels share y axes (e.g. the
+            two runs of one scenario); default one group of every run.
+
+    Returns:
+        The matplotlib ``Figure``.
     """
     import textwrap
 
@@ -210,13 +235,22 @@ def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "ab
 
     n = len(joint_names)
     if zoom == "auto":
-        zooms = {label: zoom_window({label: tr}, positions=positions) for label, tr in runs.items()}
-    else:
-        zooms = dict.fromkeys(runs, zoom)
-    rows = 3 if any(z is not None for z in zooms.values()) else 2
+        zoom = zoom_window(runs, positions=positions)
+    zooms = dict.fromkeys(runs, zoom)
+    rows = 3 if zoom is not None else 2
     width = 5.5 * len(runs)
-    fig, axes = plt.subplots(rows, len(runs), figsize=(width, 3.4 * rows + 0.6), squeeze=False,
-                             gridspec_kw={"height_ratios": [3, 3, 2][:rows]})
+    ncol = _legend_columns(joint_names, width)
+    legend_rows = -(-n // ncol)
+    legend_in = 0.15 + 0.2 * legend_rows  # the legend's height under the panels (in)
+    height = 3.4 * rows + 0.6 + legend_in
+    fig, axes = plt.subplots(rows, len(runs), figsize=(width, height), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 3, 2][:rows]}, sharex="row")
+    labels = list(runs)
+    for group in ([labels] if compare is None else compare):
+        cols = [labels.index(label) for label in group]
+        for row in range(rows):
+            for col in cols[1:]:
+                axes[row, col].sharey(axes[row, cols[0]])
 
     def q_of(tr, i):
         return 1e3 * (tr.x[:, i] - tr.x_ref[:, i]) if positions == "error" else tr.x[:, i]
@@ -257,12 +291,11 @@ def plot_runs(path, runs: dict, *, joint_names, title: str, positions: str = "ab
             ax_f.grid(alpha=0.3)
             ax_f.legend(fontsize=7, loc="best")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(n, 8), fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     chars = int(width * 11)  # about 11 characters of a 12 pt title per inch
     fig.suptitle("\n".join(line for part in title.split("\n") for line in textwrap.wrap(part, chars)), fontsize=12)
-    fig.tight_layout(rect=(0, 0.045, 1, 1))
-
-    return save_figure(path, fig, dpi=90)
+    fig.tight_layout(rect=(0, legend_in / height, 1, 1))
+    return fig
 
 
 def _run_of(path: Path):

@@ -114,7 +114,8 @@ def main(argv=None) -> dict:
     criterion = (f"pulse run and PID payload run end within {HOLD_TOL:g} rad of the pose, "
                  "|u| <= limit throughout")
     return finish_task(outputs, summary, reached=reached, criterion=criterion, lines=lines, plot=lambda path: plot_runs(
-        path, runs, joint_names=arm.joint_names, title=title, positions="error"))
+        path, runs, joint_names=arm.joint_names, title=title, positions="error",
+        compare=[[k for k in runs if "payload" not in k], [k for k in runs if "payload" in k]]))
 
 
 def _slice(trace, mask):

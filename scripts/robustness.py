@@ -148,33 +148,47 @@ def main(argv=None) -> dict:
     return {"summary": summary, "runs": results}
 
 
-def _plot(path, summary, levels):
+def robustness_figure(summary, levels):
+    """Success rate (%) against fault level, one panel per task, one line per
+    controller; returns the matplotlib figure.
+
+    The y axis is [0, 100] %, shared by the panels; rates are drawn as they
+    are, straight segments between the levels (no smoothing, so no line passes
+    100 % or 0).  Lines that coincide stay apart by a small shift along the
+    level axis (colour, dash and marker differ too), and markers on 0 and
+    100 % are drawn whole (not clipped by the axes).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tasks = sorted({s["task"] for s in summary.values()})
-    fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
-    # Success rates often coincide: colour, dash, marker and a small vertical
-    # offset per controller keep every line visible; the legend names each.
+    fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False, sharey=True)
     styles = [("tab:blue", "-", "o"), ("tab:orange", "--", "s"), ("tab:green", ":", "^"), ("tab:red", "-.", "v")]
+    levels = np.asarray(levels, dtype=float)
+    step = float(np.min(np.diff(levels))) if len(levels) > 1 else 1.0
     for ax, task in zip(axes[0], tasks):
         rows = [s for s in summary.values() if s["task"] == task]
         for j, s in enumerate(rows):
             c, ls, mk = styles[j % len(styles)]
-            shift = 0.015 * (j - (len(rows) - 1) / 2)
-            ys = [np.nan if s["success_by_level"][f"{lv:g}"] is None else s["success_by_level"][f"{lv:g}"] + shift
+            shift = 0.06 * step * (j - (len(rows) - 1) / 2)
+            ys = [np.nan if s["success_by_level"][f"{lv:g}"] is None else 100.0 * s["success_by_level"][f"{lv:g}"]
                   for lv in levels]
-            ax.plot(levels, ys, color=c, ls=ls, marker=mk, ms=6, label=s["controller"])
+            ax.plot(levels + shift, np.clip(ys, 0.0, 100.0), color=c, ls=ls, marker=mk, ms=6, clip_on=False,
+                    label=s["controller"])
         ax.set_title(task)
-        ax.set_xlabel("fault level")
-        ax.set_ylabel("success rate (lines offset to stay apart)")
-        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel("fault level (lines shifted sideways to stay apart)")
+        ax.set_ylim(0.0, 100.0)
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(loc="best")
+    axes[0, 0].set_ylabel("success rate (%)")
     fig.tight_layout()
-    save_figure(path, fig, dpi=80)
+    return fig
+
+
+def _plot(path, summary, levels):
+    save_figure(path, robustness_figure(summary, levels), dpi=80)
 
 
 if __name__ == "__main__":

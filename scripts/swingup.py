@@ -177,6 +177,51 @@ def main(argv=None) -> dict:
                        lines=lines, plot=lambda path: _plot(path, plan, runs, dt, T))
 
 
+# What each phase of the iLQR solve is (stack/ilqr.py, ``history[i]["phase"]``).
+PHASE_LABELS = {
+    "unconstrained": "without the bounds",
+    "box": "box-DDP",
+    "restart": "from the initial guess, classical rules",
+}
+PHASE_COLOURS = {"unconstrained": "tab:green", "box": "tab:blue", "restart": "tab:orange"}
+
+
+def draw_cost_history(ax, history) -> None:
+    """The iLQR cost per iteration on ``ax``, one colour per solver phase.
+
+    Each phase (``ILQRResult.history[i]["phase"]``) is drawn in its own
+    colour and shaded, and the legend names it; where a phase starts afresh
+    (the box phase from the best iterate inside the bounds, the restart from
+    the initial guess) a dotted line marks the iteration, so the cost's jump
+    there reads as a restart, not as divergence.
+    """
+    its = np.array([h["iteration"] for h in history], dtype=float)
+    costs = np.array([h["cost"] for h in history], dtype=float)
+    phases = [h.get("phase", "box") for h in history]
+    starts = [k for k in range(len(phases)) if k == 0 or phases[k] != phases[k - 1]]
+    for j, k in enumerate(starts):
+        end = starts[j + 1] if j + 1 < len(starts) else len(phases)
+        phase = phases[k]
+        colour = PHASE_COLOURS.get(phase, "tab:grey")
+        span = slice(k, end)
+        ax.plot(its[span], costs[span], color=colour, marker="o", ms=3,
+                markevery=max(1, (end - k) // 8), label=f"{phase}: {PHASE_LABELS.get(phase, phase)}")
+        if len(starts) > 1:
+            ax.axvspan(its[k] - 0.5, its[end - 1] + 0.5, color=colour, alpha=0.08, lw=0)
+        if k:
+            ax.axvline(its[k] - 0.5, color=colour, ls=":", lw=1.0)
+            ax.annotate(f"{phase} at {its[k]:.0f}", xy=(its[k] - 0.5, 1.0), xycoords=("data", "axes fraction"),
+                        xytext=(3, -3), textcoords="offset points", ha="left", va="top", fontsize=7, color=colour)
+    finite = costs[np.isfinite(costs) & (costs > 0)]
+    if len(finite) and finite.max() / finite.min() >= 10:  # log only across a decade or more
+        ax.set_yscale("log")
+    ax.set_xlabel("iLQR iteration")
+    ax.set_ylabel("cost")
+    ax.grid(alpha=0.3)
+    # Lower left: under the first phase's plateau, where a solve that converges has no points.
+    ax.legend(fontsize=6, loc="lower left", title="solver phase" if len(starts) > 1 else None, title_fontsize=6)
+
+
 def _plot(path, plan, runs, dt, T):
     import textwrap
 
@@ -186,21 +231,14 @@ def _plot(path, plan, runs, dt, T):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, len(runs), figsize=(5.5 * len(runs), 9.5), squeeze=False)
-    costs = np.array([h["cost"] for h in plan.history])
     # The time axis ends where the last run's action does (plus a margin), not
     # after seconds of holding still; the hold is summarised in the titles.
     zoom = zoom_window(runs, share=0.9)
     for col, (label, tr) in enumerate(runs.items()):
         ax_c, ax_q, ax_u = axes[:, col]
         if col == 0:
-            ax_c.plot(costs, color="tab:blue", marker="o", ms=3, markevery=max(1, len(costs) // 15))
-            finite = costs[np.isfinite(costs) & (costs > 0)]
-            if len(finite) and finite.max() / finite.min() >= 10:  # log only across a decade or more
-                ax_c.set_yscale("log")
-            ax_c.set_xlabel("iLQR iteration")
-            ax_c.set_ylabel("cost")
+            draw_cost_history(ax_c, plan.history)
             ax_c.set_title(f"plan: {plan.iterations} iterations, cost {plan.cost:.4g}", fontsize=10)
-            ax_c.grid(alpha=0.3)
         else:
             ax_c.axis("off")
         every = max(1, len(tr.t) // 15)

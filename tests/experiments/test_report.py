@@ -105,3 +105,67 @@ def test_plots_zoom_on_a_short_transient_and_not_on_a_long_one(tmp_path):
     path = report.plot_runs(tmp_path / "p.png", {"fast": _trace(t, fast, u, [1, 1], q_ref=np.ones((301, 2)))},
                             joint_names=["j1", "j2"], title="a title long enough to need wrapping " * 4)
     assert path.stat().st_size > 10_000
+
+
+# ------------------------------------------------------------------ figures
+def _inside(inner, outer, tol=1.0):
+    """Display-space box ``inner`` lies within ``outer`` (pixels, ``tol`` of slack)."""
+    return (inner.x0 >= outer.x0 - tol and inner.y0 >= outer.y0 - tol
+            and inner.x1 <= outer.x1 + tol and inner.y1 <= outer.y1 + tol)
+
+
+def _seven_joint_runs(labels):
+    import numpy as np
+
+    t = np.linspace(0, 3, 301)
+    scales = {label: 1.0 + 4.0 * k for k, label in enumerate(labels)}  # the runs differ in size ...
+    ends = {label: 0.3 + 0.6 * k for k, label in enumerate(labels)}  # ... and in how long they move
+    runs = {}
+    for label in labels:
+        q = scales[label] * np.minimum(t / ends[label], 1.0)[:, None] * np.linspace(0.2, 1.0, 7)
+        runs[label] = _trace(t, q, np.zeros((301, 7)), np.ones(7), q_ref=np.zeros((301, 7)))
+    return runs
+
+
+@pytest.mark.parametrize("labels", [["single run"], ["MPC (hard torque bounds)", "clipped LQR"]])
+def test_the_joint_legend_of_a_runs_figure_is_inside_the_figure(labels):
+    import matplotlib.pyplot as plt
+
+    names = [f"panda_joint{i + 1}" for i in range(7)]  # seven long labels under one 5.5 in column
+    fig = report.runs_figure(_seven_joint_runs(labels), joint_names=names, title="t")
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        (legend,) = fig.legends
+        assert [t.get_text() for t in legend.get_texts()] == names
+        box, page = legend.get_window_extent(renderer), fig.bbox
+        assert _inside(box, page), f"{labels}: legend {box} leaves the figure {page}"
+        for ax in fig.axes:  # ... and below every panel, not over one
+            assert box.y1 <= ax.get_tightbbox(renderer).y0 + 1.0, f"{labels}: legend {box} overlaps {ax.get_title()!r}"
+    finally:
+        plt.close(fig)
+
+
+def test_runs_side_by_side_share_their_axes():
+    import matplotlib.pyplot as plt
+
+    runs = _seven_joint_runs(["a", "b", "c"])
+    fig = report.runs_figure(runs, joint_names=[f"j{i}" for i in range(7)], title="t")
+    try:
+        axes = fig.axes
+        rows = len(axes) // 3
+        for row in range(rows):
+            first, *others = axes[3 * row: 3 * row + 3]
+            for ax in others:
+                assert ax.get_xlim() == first.get_xlim(), f"row {row}: x {ax.get_xlim()} vs {first.get_xlim()}"
+                assert ax.get_ylim() == first.get_ylim(), f"row {row}: y {ax.get_ylim()} vs {first.get_ylim()}"
+    finally:
+        plt.close(fig)
+    # Groups: only the runs compared share their y axes.
+    fig = report.runs_figure(runs, joint_names=[f"j{i}" for i in range(7)], title="t", compare=[["a"], ["b", "c"]])
+    try:
+        a, b, c = fig.axes[:3]
+        assert b.get_ylim() == c.get_ylim() and a.get_ylim() != b.get_ylim(), (a.get_ylim(), b.get_ylim())
+        assert a.get_xlim() == b.get_xlim() == c.get_xlim()
+    finally:
+        plt.close(fig)
