@@ -530,3 +530,39 @@ def test_path_camera_frames_the_bounding_box(points):
     assert 0.9 * half < distance < 1.3 * half, (distance, half)
     far_p_WC, _ = path_camera_pose(pts * 4, margin=0.25)
     assert np.linalg.norm(far_p_WC - path_camera_pose(pts * 4)[1]) > 3 * distance  # scales with the path
+
+
+# ------------------------------------------------------ framing a whole run
+def _in_view(p_WC, p_WT, points, fill=0.95):
+    """(x, y) of ``points`` over depth, and whether all are inside ``fill`` of Meshcat's 75 deg 4:3 view."""
+    R_CW = _look_at(p_WC, p_WT)
+    x, y, depth = (R_CW @ (np.asarray(points) - p_WC).T)
+    tan_half = np.tan(np.radians(75.0 / 2))
+    inside = np.all(depth > 0.05) and np.all(np.abs(y / depth) < fill * tan_half) and np.all(
+        np.abs(x / depth) < fill * tan_half * 4 / 3)
+    return y / depth, inside
+
+
+def test_frame_run_keeps_every_logged_posture_the_goal_and_the_scene_in_view(arms):
+    from armstack.systems.replay import add_goal_marker, add_scene_points, frame_run, scene_points, swept_points
+
+    arm = arms["double_pendulum"]
+    # A swing-up: hanging (pi, 0) through a full turn to upright (0, 0), as scripts/swingup.py does.
+    qs = np.c_[np.linspace(np.pi, 0.0, 200), 0.5 * np.sin(np.linspace(0, 6, 200))]
+    meshcat = make_meshcat()
+    goal, obstacle = np.array([0.0, 0.0, 0.34]), np.array([[0.3, -0.2, 0.1]])
+    add_goal_marker(meshcat, goal, radius=0.01)
+    add_scene_points(meshcat, obstacle)
+    assert any(np.allclose(p, goal) for p in scene_points(meshcat)) and len(scene_points(make_meshcat())) == 0
+    p_WC, p_WT = frame_run(meshcat, arm, qs)
+    everything = np.vstack([swept_points(arm, qs), goal, obstacle])
+    _, inside = _in_view(p_WC, p_WT, everything)
+    assert inside, f"camera {p_WC} -> {p_WT}: part of the run is out of view"
+    hanging = replay._posture_points(arm, np.array([np.pi, 0.0]))
+    upright = replay._posture_points(arm, np.zeros(2))
+    assert _in_view(p_WC, p_WT, hanging)[1] and _in_view(p_WC, p_WT, upright)[1]
+    # ... and fills the view: the swept box spans a fair part of its height.
+    y, _ = _in_view(p_WC, p_WT, everything)
+    assert np.ptp(y) > 0.6 * np.tan(np.radians(75.0 / 2)), f"the run is a speck in the view ({np.ptp(y):.2f})"
+    # The replay written holds that camera target (Meshcat's y-up frame: (x, z, -y)).
+    np.testing.assert_allclose(_camera_target(meshcat.StaticHtml()), [p_WT[0], p_WT[2], -p_WT[1]])
