@@ -7,8 +7,9 @@ unicycle's ``DriveController``), the fault blocks (``MeasurementNoise``,
 ``PlantScenario`` with ``TorquePulse`` disturbances, ``simulate`` giving a
 ``Trace``), the plant (``add_arm_plant``, ``make_arm_plant``) and the replay
 of a run (``make_meshcat``, ``add_replay_recorder`` or
-``add_meshcat_visualizer`` with ``start_recording``, then ``write_replay``;
-``add_goal_marker``, ``camera_pose``, ``frame_camera``, ``frame_path``).
+``add_meshcat_visualizer`` with ``start_recording``, then ``frame_run`` and
+``write_replay``; ``add_goal_marker``, ``add_scene_points``, ``camera_pose``,
+``frame_camera``, ``frame_path``).
 Meshes and URDF rewriting for Drake are imported from their modules
 (``systems.meshes``, ``systems.urdf_for_drake``).
 """

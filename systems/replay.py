@@ -8,11 +8,13 @@ JavaScript in one file, loading nothing from the network) is written to disk.
 
 ``systems.diagram.build_closed_loop(..., meshcat=...)`` does all of it: it
 frames the camera on the arm and starts recording, and ``simulate(...,
-html=PATH)`` writes the replay.  In a diagram of one's own, one call before
-``Build()`` and one after the simulation suffice::
+html=PATH)`` frames the run and writes the replay.  In a diagram of one's
+own, one call before ``Build()`` and two after the simulation suffice::
 
     visualizer = add_replay_recorder(builder, scene_graph, meshcat, arm=arm)
-    ...; simulator.AdvanceTo(T); write_replay(meshcat, visualizer, "run.html")
+    ...; simulator.AdvanceTo(T)
+    frame_run(meshcat, arm, qs)  # qs [T, nq]: the logged postures
+    write_replay(meshcat, visualizer, "run.html")
 
 ``add_goal_marker`` draws a task's goal (a sphere and a triad) into the scene,
 and ``frame_path`` frames the camera on a ground robot's path.
