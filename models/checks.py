@@ -284,3 +284,53 @@ def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
         M = (vecs * np.maximum(eig, PSD_FLOOR * norm)) @ vecs.T
         M = 0.5 * (M + M.T)
     return M
+
+
+# ------------------------------------------------- horizons of arrays
+def expect_dynamics_stacks(A, B, N, *, nx=None, nu=None):
+    """A, B as contiguous [N, nx, nx], [N, nx, nu] stacks (one matrix is repeated N times; N None: A is a stack)."""
+    A = np.asarray(expect_real(A, "A"), dtype=float)
+    B = np.asarray(expect_real(B, "B"), dtype=float)
+    if N is None:
+        if A.ndim != 3:
+            raise ShapeError(f"As: expected (N, nx, nx), got {A.shape}")
+        N = A.shape[0]
+    if nx is None:
+        nx = A.shape[-1]
+    if nu is None:
+        nu = B.shape[-1] if B.ndim >= 2 else -1
+    if A.shape == (nx, nx):
+        A = np.broadcast_to(A, (N, nx, nx))
+    if B.shape == (nx, nu):
+        B = np.broadcast_to(B, (N, nx, nu))
+    if A.shape != (N, nx, nx) or nx < 1:
+        raise ShapeError(f"A: expected ({nx}, {nx}) or ({N}, {nx}, {nx}), got {A.shape}")
+    if B.shape != (N, nx, nu) or nu < 1:
+        raise ShapeError(f"B: expected ({nx}, nu) or ({N}, {nx}, nu), got {B.shape}")
+    return np.ascontiguousarray(A), np.ascontiguousarray(B)
+
+
+def expect_grid(a, N: int, n: int, name: str) -> np.ndarray:
+    """A [n] or [N, n] array as [N, n] (a [n] one broadcast, read-only)."""
+    arr = np.asarray(expect_real(a, name), dtype=float)
+    if arr.shape == (n,):
+        return np.broadcast_to(arr, (N, n))
+    return expect_shape(arr, (N, n), name)
+
+
+def expect_grid_bounds(lower, upper, N: int, n: int, names) -> tuple[np.ndarray, np.ndarray]:
+    """Checked [N, n] bounds (``expect_bounds`` on every knot)."""
+    lo, hi = expect_grid(lower, N, n, names[0]), expect_grid(upper, N, n, names[1])
+    for k in range(N if (lo.strides[0] or hi.strides[0]) else 1):
+        try:
+            expect_bounds(lo[k], hi[k], n, names)
+        except LimitError as exc:
+            raise LimitError(f"step {k}: {exc}") from None
+    return np.array(lo), np.array(hi)
+
+
+def expect_array(a, shape, name) -> np.ndarray:
+    """``a`` as a float array of ``shape`` (fast path for arrays that already are)."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape:
+        return a
+    return expect_shape(expect_real(a, name), shape, name)

@@ -26,12 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.models.checks import expect_bounds, expect_real, expect_shape
-from armstack.models.errors import LimitError, ShapeError
+from armstack.models.checks import expect_array, expect_dynamics_stacks
 from armstack.stack import _condensed_kernels as kernels
 
-__all__ = ["Condensed", "DenseSolution", "KnotRows", "as_array", "condense", "dynamics_stacks", "grid",
-           "grid_bounds"]
+__all__ = ["Condensed", "DenseSolution", "KnotRows", "condense"]
+
 
 @dataclass(frozen=True)
 class KnotRows:
@@ -80,13 +79,14 @@ def condense(As, Bs, Q, R, P, *, x0=None, cs=None, rx=None, ru=None) -> Condense
     Returns:
         ``Condensed`` (Su, H, g, xf).
     """
-    As, Bs = dynamics_stacks(As, Bs, None)
+    As, Bs = expect_dynamics_stacks(As, Bs, None)
     N, nx, nu = Bs.shape
-    Q, R, P = _matrix(Q, (nx, nx), "Q"), _matrix(R, (nu, nu), "R"), _matrix(P, (nx, nx), "P")
-    x0 = np.zeros(nx) if x0 is None else _matrix(x0, (nx,), "x0")
-    cs = np.zeros((N, nx)) if cs is None else _matrix(cs, (N, nx), "cs")
-    rx = np.zeros((N + 1, nx)) if rx is None else _matrix(rx, (N + 1, nx), "rx")
-    ru = np.zeros((N, nu)) if ru is None else _matrix(ru, (N, nu), "ru")
+    Q, R, P = (np.ascontiguousarray(expect_array(M, (nx, nx) if n != "R" else (nu, nu), n))
+               for M, n in ((Q, "Q"), (R, "R"), (P, "P")))
+    x0 = np.zeros(nx) if x0 is None else np.ascontiguousarray(expect_array(x0, (nx,), "x0"))
+    cs = np.zeros((N, nx)) if cs is None else np.ascontiguousarray(expect_array(cs, (N, nx), "cs"))
+    rx = np.zeros((N + 1, nx)) if rx is None else np.ascontiguousarray(expect_array(rx, (N + 1, nx), "rx"))
+    ru = np.zeros((N, nu)) if ru is None else np.ascontiguousarray(expect_array(ru, (N, nu), "ru"))
     Su, H = kernels.condense(As, Bs, Q, R, P)
     xf, g = kernels.linear_term(As, Bs, cs, Q, R, P, x0, rx, ru)
     return Condensed(Su=Su, H=H, g=g, xf=xf)
@@ -142,57 +142,3 @@ class DenseSolution:
     knot_slack: np.ndarray | None = None
     qp_knot_rows: int = 0
     solves: int = 1
-
-
-# ------------------------------------------------------------------ checks
-def _matrix(M, shape, name) -> np.ndarray:
-    return np.ascontiguousarray(expect_shape(expect_real(M, name), shape, name))
-
-
-def dynamics_stacks(A, B, N, *, nx=None, nu=None):
-    """A, B as contiguous [N, nx, nx], [N, nx, nu] stacks (one matrix is repeated N times)."""
-    A = np.asarray(expect_real(A, "A"), dtype=float)
-    B = np.asarray(expect_real(B, "B"), dtype=float)
-    if N is None:
-        if A.ndim != 3:
-            raise ShapeError(f"As: expected (N, nx, nx), got {A.shape}")
-        N = A.shape[0]
-    if nx is None:
-        nx = A.shape[-1]
-    if nu is None:
-        nu = B.shape[-1] if B.ndim >= 2 else -1
-    if A.shape == (nx, nx):
-        A = np.broadcast_to(A, (N, nx, nx))
-    if B.shape == (nx, nu):
-        B = np.broadcast_to(B, (N, nx, nu))
-    if A.shape != (N, nx, nx) or nx < 1:
-        raise ShapeError(f"A: expected ({nx}, {nx}) or ({N}, {nx}, {nx}), got {A.shape}")
-    if B.shape != (N, nx, nu) or nu < 1:
-        raise ShapeError(f"B: expected ({nx}, nu) or ({N}, {nx}, nu), got {B.shape}")
-    return np.ascontiguousarray(A), np.ascontiguousarray(B)
-
-
-def grid(a, N: int, n: int, name: str) -> np.ndarray:
-    """A [n] or [N, n] array as [N, n]."""
-    arr = np.asarray(expect_real(a, name), dtype=float)
-    if arr.shape == (n,):
-        return np.broadcast_to(arr, (N, n))
-    return expect_shape(arr, (N, n), name)
-
-
-def grid_bounds(lower, upper, N: int, n: int, names) -> tuple[np.ndarray, np.ndarray]:
-    """Checked [N, n] bounds (``expect_bounds`` on every knot)."""
-    lo, hi = grid(lower, N, n, names[0]), grid(upper, N, n, names[1])
-    for k in range(N if (lo.strides[0] or hi.strides[0]) else 1):
-        try:
-            expect_bounds(lo[k], hi[k], n, names)
-        except LimitError as exc:
-            raise LimitError(f"step {k}: {exc}") from None
-    return np.array(lo), np.array(hi)
-
-
-def as_array(a, shape, name) -> np.ndarray:
-    """``a`` as a float array of ``shape`` (fast path for arrays that already are)."""
-    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape:
-        return a
-    return expect_shape(expect_real(a, name), shape, name)

@@ -20,12 +20,12 @@ import time
 import daqp
 import numpy as np
 
-from armstack.models.checks import (check_weight, expect_option, expect_positive, expect_positive_int, expect_real,
-                                    expect_shape)
+from armstack.models.checks import (check_weight, expect_array, expect_dynamics_stacks, expect_grid, expect_grid_bounds,
+                                    expect_option, expect_positive, expect_positive_int, expect_real, expect_shape)
 from armstack.models.errors import LimitError, ShapeError
 from armstack.stack import _condensed_kernels as kernels
 from armstack.stack.qp.base import ACTIVE_RTOL
-from armstack.stack.qp.condense import DenseSolution, KnotRows, as_array, dynamics_stacks, grid, grid_bounds
+from armstack.stack.qp.condense import DenseSolution, KnotRows
 from armstack.stack.qp.screening import ACTIVE, DAQP_INFINITY, LOWER, SCREEN_SLOTS, SOFT, RowScreening
 
 __all__ = ["DAQP_INFINITY", "DenseQP", "MODES"]
@@ -84,7 +84,7 @@ class DenseQP(RowScreening):
                  max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=(), screen: float | None = 0.1):
         self.N = N = expect_positive_int(N, "N")
         self.mode = expect_option(mode, MODES, "mode")
-        As, Bs = dynamics_stacks(A, B, N)
+        As, Bs = expect_dynamics_stacks(A, B, N)
         self.nx, self.nu = nx, nu = Bs.shape[1:]
         self.Q = check_weight(Q, nx, "Q", definite=False)
         self.R = check_weight(R, nu, "R", definite=True)
@@ -94,13 +94,13 @@ class DenseQP(RowScreening):
         self.rho1 = expect_positive(rho1, "rho1", allow_zero=True)
         self.max_iter = expect_positive_int(max_iter, "max_iter")
         self.primal_tol = expect_positive(primal_tol, "primal_tol")
-        self.u_lower, self.u_upper = grid_bounds(u_lower, u_upper, N, nu, ("u_lower", "u_upper"))
+        self.u_lower, self.u_upper = expect_grid_bounds(u_lower, u_upper, N, nu, ("u_lower", "u_upper"))
         if x_lower is None and x_upper is None:
             self.x_lower, self.x_upper = np.full((N, nx), -np.inf), np.full((N, nx), np.inf)
         else:
             x_lower = np.full(nx, -np.inf) if x_lower is None else x_lower
             x_upper = np.full(nx, np.inf) if x_upper is None else x_upper
-            self.x_lower, self.x_upper = grid_bounds(x_lower, x_upper, N, nx, ("x_lower", "x_upper"))
+            self.x_lower, self.x_upper = expect_grid_bounds(x_lower, x_upper, N, nx, ("x_lower", "x_upper"))
         # Constraint rows: the bounded entries of the flattened [N*nu] torque and
         # [N*nx] state bounds, torque rows first.
         self._u_sel = np.flatnonzero(np.isfinite(self.u_lower) | np.isfinite(self.u_upper))
@@ -279,14 +279,14 @@ class DenseQP(RowScreening):
         """
         t0 = time.perf_counter()
         N, nx, nu = self.N, self.nx, self.nu
-        x0 = as_array(x0, (nx,), "x0")
-        rx = self._zeros_rx if rx is None else as_array(rx, (N + 1, nx), "rx")
-        ru = self._zeros_ru if ru is None else as_array(ru, (N, nu), "ru")
-        cs = self._zeros_c if cs is None else as_array(cs, (N, nx), "cs")
-        u_lo = self._u_lo_f if u_lower is None else grid(u_lower, N, nu, "u_lower").reshape(-1)
-        u_hi = self._u_hi_f if u_upper is None else grid(u_upper, N, nu, "u_upper").reshape(-1)
-        x_lo = self._x_lo_f if x_lower is None else grid(x_lower, N, nx, "x_lower").reshape(-1)
-        x_hi = self._x_hi_f if x_upper is None else grid(x_upper, N, nx, "x_upper").reshape(-1)
+        x0 = expect_array(x0, (nx,), "x0")
+        rx = self._zeros_rx if rx is None else expect_array(rx, (N + 1, nx), "rx")
+        ru = self._zeros_ru if ru is None else expect_array(ru, (N, nu), "ru")
+        cs = self._zeros_c if cs is None else expect_array(cs, (N, nx), "cs")
+        u_lo = self._u_lo_f if u_lower is None else expect_grid(u_lower, N, nu, "u_lower").reshape(-1)
+        u_hi = self._u_hi_f if u_upper is None else expect_grid(u_upper, N, nu, "u_upper").reshape(-1)
+        x_lo = self._x_lo_f if x_lower is None else expect_grid(x_lower, N, nx, "x_lower").reshape(-1)
+        x_hi = self._x_hi_f if x_upper is None else expect_grid(x_upper, N, nx, "x_upper").reshape(-1)
         new_bounds = not (u_lower is None and u_upper is None and x_lower is None and x_upper is None)
         new_dynamics = As is not None or Bs is not None
         if new_dynamics and self.mode != "ltv":
@@ -295,7 +295,7 @@ class DenseQP(RowScreening):
         self._pending, self._pending_W, self._rejected = None, None, None
         rejected = loaded = None
         if new_dynamics:
-            A_new, B_new = dynamics_stacks(self._As if As is None else As, self._Bs if Bs is None else Bs, N,
+            A_new, B_new = expect_dynamics_stacks(self._As if As is None else As, self._Bs if Bs is None else Bs, N,
                                             nx=nx, nu=nu)
             # The same matrices again (LTV about a fixed reference): nothing to factorise.
             if not (np.array_equal(A_new, self._As) and np.array_equal(B_new, self._Bs)):
@@ -306,8 +306,8 @@ class DenseQP(RowScreening):
         if knot is not None:
             if not self.n_knot:
                 raise ValueError("DenseQP.update: knot rows given to a QP built without knot_rows")
-            knot_G = as_array(knot[0], (N, self.n_knot, nx), "knot G")
-            knot_h = as_array(knot[1], (N, self.n_knot), "knot h")
+            knot_G = expect_array(knot[0], (N, self.n_knot, nx), "knot G")
+            knot_h = expect_array(knot[1], (N, self.n_knot), "knot h")
         if rejected is None:
             As_, Bs_, Ginv = loaded[:3] if loaded else (self._As, self._Bs, self._Ginv)
             xf, f, up, lo, code, i = kernels.step_vectors(
@@ -344,7 +344,7 @@ class DenseQP(RowScreening):
                     data["A"] = self._M
         if self._screening:
             if knot_guess is not None:
-                knot_guess = as_array(knot_guess, (N, nx), "knot_guess")
+                knot_guess = expect_array(knot_guess, (N, nx), "knot_guess")
             nf = self.n_fixed_rows
             W = self._working_rows(knot_G, knot_h, knot_guess, self._lam_full)
             new_rows = new_knot_M or not np.array_equal(W, self._W)
