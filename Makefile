@@ -1,7 +1,7 @@
 # armstack: two commands set up everything on a fresh machine.
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
-#   make test   same venv, run the whole test suite (about 11 min on 2 cores)
+#   make test   same venv, run the whole test suite (about 14 min on a fresh clone, 2 cores)
 #   make test-quick   the suite without the tests marked slow (pytest -m "not slow")
 PYTHON ?= python3
 VENV   ?= .venv
