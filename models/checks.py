@@ -286,6 +286,17 @@ def check_weight(M, n: int, name: str, *, definite: bool) -> np.ndarray:
     return M
 
 
+
+def as_floats(value) -> np.ndarray | None:
+    """``value`` as a float array, or None if it is not numeric (a bool is not a number here)."""
+    if isinstance(value, bool):
+        return None
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
 # ------------------------------------------------- horizons of arrays
 def expect_dynamics_stacks(A, B, N, *, nx=None, nu=None):
     """A, B as contiguous [N, nx, nx], [N, nx, nu] stacks (one matrix is repeated N times; N None: A is a stack)."""

@@ -19,19 +19,9 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from armstack.models.checks import expect_int
+from armstack.models.checks import as_floats, expect_int
 from armstack.models.errors import ParameterError
 from armstack.systems.scenario import MAX_NOISE_STD, MAX_SEED, check_delay_steps, check_noise_period
-
-
-def _floats(value) -> np.ndarray | None:
-    """``value`` as a float array, or None if it is not numeric."""
-    if isinstance(value, bool):
-        return None
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
 
 
 def _check_seed(seed, name: str = "seed") -> int:
@@ -44,7 +34,7 @@ def _check_seed(seed, name: str = "seed") -> int:
 
 def _check_period(period, name: str = "period") -> float:
     """A sample period in (0, 1] s."""
-    value = _floats(period)
+    value = as_floats(period)
     if value is None or value.ndim != 0 or not (np.isfinite(value) and 0 < value <= 1.0):
         raise ParameterError(f"{name}: expected a period in (0, 1] s, got {period!r}")
     return float(value)
@@ -75,7 +65,7 @@ class MeasurementNoise(LeafSystem):
 
     def __init__(self, nx: int, std, seed: int, period: float):
         super().__init__()
-        std_arr = _floats(std)
+        std_arr = as_floats(std)
         if std_arr is None or std_arr.ndim > 1 or not np.all(np.isfinite(std_arr)) or np.any(std_arr < 0) \
                 or np.any(std_arr > MAX_NOISE_STD):
             raise ParameterError(f"std: expected values in [0, {MAX_NOISE_STD:g}] (a scalar or [{nx}]), got {std!r}")

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.models.checks import expect_finite
+from armstack.models.checks import as_floats, expect_finite
 from armstack.models.errors import ParameterError, ShapeError
 
 
@@ -71,7 +71,7 @@ def check_noise_period(period, name: str = "noise_period") -> float:
     Raises:
         ParameterError: naming the field, the range and the value.
     """
-    value = _floats(period)
+    value = as_floats(period)
     if value is None or value.ndim != 0 or not (np.isfinite(value) and value > 0):
         raise ParameterError(f"{name}: expected a finite period > 0 (s), got {period!r}")
     if value > MAX_NOISE_PERIOD:
@@ -137,16 +137,6 @@ def _pulse_number(value, field: str) -> float:
         raise ParameterError(f"TorquePulse.{field}: expected a number of seconds, got {value!r}") from exc
 
 
-def _floats(value) -> np.ndarray | None:
-    """``value`` as a float array, or None if it is not numeric."""
-    if isinstance(value, bool):
-        return None
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-
-
 def _scalar_or_tuple(arr: np.ndarray):
     """A checked scalar as a float, a checked vector as a tuple of floats."""
     return float(arr) if arr.ndim == 0 else tuple(float(a) for a in arr)
@@ -209,7 +199,7 @@ class PlantScenario:
         object.__setattr__(self, "noise_seed", check_seed(self.noise_seed))
         for name, hi, unit in (("noise_std", MAX_NOISE_STD, "rad, rad/s"), ("friction", MAX_FRICTION, "N·m·s/rad")):
             value = getattr(self, name)
-            arr = _floats(value)
+            arr = as_floats(value)
             if arr is None or arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
                 raise ParameterError(f"{name}: expected finite values >= 0 (a scalar or a vector), got {value!r}")
             if np.any(arr > hi):
