@@ -13,7 +13,9 @@ STAMP  := $(VENV)/.armstack-installed
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	@# (setuptools warns at every editable install that a folder named like the package, armstack/,
+	@# may take precedence on imports: that folder is the package, on purpose.)
+	PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
 # The numba kernels compile once, here, into numba's on-disk cache (models/ and
