@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels of ``stack.condensed``: the condensing and the
+"""Compiled (numba) kernels of the dense QP (``stack.qp``): the condensing and the
 Riccati factorisation documented there, as a few block products per knot
 instead of ~100 small numpy calls per horizon."""
 
