@@ -1,21 +1,10 @@
 """The scripts' own figures: robustness success rates stay within [0, 100] %,
 and the swing-up's cost curve names the solver's phases where they change."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _script(name):
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
+from script_modules import script_module
 
 
 @pytest.fixture
@@ -30,7 +19,7 @@ def plt():
 
 
 def test_robustness_lines_stay_within_0_and_100_percent(plt):
-    robustness = _script("robustness")
+    robustness = script_module("robustness")
     levels = [0.0, 0.25, 0.5, 0.75, 1.0]
     rates = {"PD": [1, 1, 1, 1, 1], "LQR": [1, 1, 0, 0, 0], "iLQR+TVLQR": [1, 1, 1, 1, 1], "MPC": [1, 0, 0, 0, None]}
     summary = {f"{task}/{c}": {"task": task, "controller": c,
@@ -65,7 +54,7 @@ def _history(phases):
 
 
 def test_swingup_cost_curve_marks_the_restart(plt):
-    swingup = _script("swingup")
+    swingup = script_module("swingup")
     fig, ax = plt.subplots()
     swingup.draw_cost_history(ax, _history([("unconstrained", 2), ("box", 148), ("restart", 100)]))
     labels = [line.get_label() for line in ax.get_lines() if not line.get_label().startswith("_")]
@@ -84,7 +73,7 @@ def test_swingup_cost_curve_marks_the_restart(plt):
 
 
 def test_swingup_cost_curve_of_one_phase_has_no_marks(plt):
-    swingup = _script("swingup")
+    swingup = script_module("swingup")
     fig, ax = plt.subplots()
     swingup.draw_cost_history(ax, _history([("box", 30)]))
     assert not ax.texts and not [line for line in ax.get_lines() if line.get_linestyle() == ":"]

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from script_modules import script_module
+
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 README = ROOT / "README.md"
@@ -36,14 +38,6 @@ TIMING_KEYS = {"compute_ms_median", "compute_ms_p99"}
 # *time*, so iterates (not results) can differ in the 9th digit between runs.
 # 1e-6 is three digits finer than any number the README shows.
 RTOL = 1e-6
-
-
-def _script(name):
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        return __import__(name)
-    finally:
-        sys.path.pop(0)
 
 
 def _json(name) -> dict:
@@ -114,7 +108,7 @@ COMPARE_TASKS = {"hold_pulse (ur5)", "joint_reach (ur5)", "ee_reach (ur5)", "sin
 
 
 def test_readme_compare_tables_are_the_committed_json():
-    compare = _script("compare")
+    compare = script_module("compare")
     committed = _json("compare")
     assert set(committed["results"]) == COMPARE_TASKS
     assert committed["robot"] == "ur5" and committed["seed"] == 0
@@ -127,7 +121,7 @@ def test_readme_compare_tables_are_the_committed_json():
 def test_compare_json_is_what_compare_produces(tmp_path):
     """A fresh run at the committed options (every task, about 10 s) gives
     the committed numbers, timings excluded, and the README's cells."""
-    compare = _script("compare")
+    compare = script_module("compare")
     committed = _json("compare")["results"]
     out = _run(ROOT / "scripts" / "compare.py", "--json", tmp_path / "c.json", "--md", tmp_path / "c.md",
                "--plot", "", "--no-progress")
@@ -142,7 +136,7 @@ def test_compare_json_is_what_compare_produces(tmp_path):
 
 # ----------------------------------------------------------------- balance
 def test_readme_balance_paragraph_is_the_committed_json():
-    balance = _script("balance")
+    balance = script_module("balance")
     committed = _json("balance")
     dp = committed["double_pendulum"]
     assert balance.readme_text(README.read_text()) == balance.readme_block(dp), (
@@ -172,7 +166,7 @@ def test_readme_balance_paragraph_is_the_committed_json():
 def test_balance_json_is_what_balance_produces():
     """Every committed start re-simulated: the same outcome, excursion and
     torque ratio (the whole 15 x 15 grid takes about 15 s)."""
-    balance = _script("balance")
+    balance = script_module("balance")
     from armstack import models
     from armstack.experiments import catalogue
 
@@ -189,7 +183,7 @@ def test_balance_json_is_what_balance_produces():
 
 # -------------------------------------------------------------- robustness
 def test_readme_robustness_table_is_the_committed_json():
-    robustness = _script("robustness")
+    robustness = script_module("robustness")
     from armstack.experiments.campaign import campaign_specs
     from armstack.experiments.report import jsonable
 
