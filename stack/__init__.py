@@ -13,14 +13,15 @@ The face: PID/PD (``PID``), LQR (``lqr``, ``dlqr``, ``finite_horizon``,
 on a ``Problem`` from ``load_problem`` or the builders), MPC (``MPC``) and
 nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
 (``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` of ``Sphere``
-obstacles, on points ``ArmPoint``; stacked by ``ConstraintSet``), the
+obstacles, on points ``ArmPoint``; ``Clearance`` between the arm's collision
+geometry and a ``models.scene.Scene``; stacked by ``ConstraintSet``), the
 diagonal cost ``Weights`` and the unicycle's ``DriveToGoal``.  Cost terms,
 QP backends and metrics are imported from their modules (``stack.costs``,
 ``stack.qp``, ``stack.metrics``); the receding-horizon problem record and
 protocol (``HorizonProblem``, ``horizon_problem``, ``RecedingHorizon``) are here.
 """
 
-from armstack.stack.constraints import ArmPoint, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
+from armstack.stack.constraints import ArmPoint, Clearance, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
 from armstack.stack.drive import DriveToGoal, wrap_angle
 from armstack.stack.horizon import HorizonProblem, RecedingHorizon, horizon_problem
 from armstack.stack.ilqr import ILQRResult
@@ -36,6 +37,7 @@ __all__ = [
     "MPC",
     "PID",
     "ArmPoint",
+    "Clearance",
     "ConstraintSet",
     "DriveToGoal",
     "HalfSpace",

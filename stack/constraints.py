@@ -1,6 +1,7 @@
 """State constraints of an arm, their evaluation along a trajectory and their
-linearisation: joint velocity bounds, half-spaces on points of the arm, and
-clearance from sphere obstacles.
+linearisation: joint velocity bounds, half-spaces on points of the arm,
+clearance from sphere obstacles, and (``Clearance``, ``stack.clearance``)
+signed distances between the arm's own collision geometry and a scene.
 
 Every constraint is written g(x) <= 0, one row per scalar condition, with
 x = [q, v] [nx] (nq = nv):
@@ -9,6 +10,7 @@ x = [q, v] [nx] (nq = nv):
     half-space          g = n' p(q) - d              for each point p      (m)
     sphere clearance    g = margin - (|p(q) - c| - r)  for each sphere (c, r)
                                                      and each point p      (m)
+    collision           g = margin - phi_ab(q)       for each pair (a, b) of shapes (m)
 
 A ``ConstraintSet`` stacks the rows of a list of descriptions for one arm in
 a fixed order (``names`` labels each row); its number of rows ``m`` never
@@ -75,8 +77,10 @@ import numpy as np
 from armstack.models.checks import expect_int, expect_number, expect_numbers
 from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
 from armstack.stack import _constraint_kernels
+from armstack.stack.clearance import Clearance, ClearanceRows
 
-__all__ = ["ArmPoint", "ConstraintSet", "HalfSpace", "Sphere", "SphereClearance", "VelocityBounds", "arm_points"]
+__all__ = ["ArmPoint", "Clearance", "ConstraintSet", "HalfSpace", "Sphere", "SphereClearance", "VelocityBounds",
+           "arm_points"]
 
 #: Default clearance margin (m): a link's half-thickness plus a safety distance.
 DEFAULT_MARGIN = 0.05
@@ -205,14 +209,14 @@ class ConstraintSet:
 
     Args:
         arm: the ``models.Arm`` (its own kinematics; the controller's model).
-        constraints: ``VelocityBounds``, ``HalfSpace``, ``SphereClearance``
-            descriptions, stacked in this order.
+        constraints: ``VelocityBounds``, ``HalfSpace``, ``SphereClearance``,
+            ``Clearance`` descriptions, stacked in this order.
 
     Attributes:
         m: number of rows.  names: [m] row labels.  group: [m] index of the
         description each row comes from.  hard: [m] bool.  weights: [m]
         penalty weights.  pattern: [m, nx] structural non-zeros of G.
-        kinds: [len(constraints)] "velocity" / "half_space" / "clearance".
+        kinds: [len(constraints)] "velocity" / "half_space" / "clearance" / "collision".
 
     Raises:
         TypeError: an entry that is not a description.
@@ -237,10 +241,11 @@ class ConstraintSet:
         self._vel_rows, self._vel_joint, self._vel_sign, self._vel_limit = [], [], [], []
         self._hs_rows, self._hs_point, self._hs_normal, self._hs_d = [], [], [], []
         self._cl_rows, self._cl_point, self._cl_center, self._cl_reach, self._cl_margin = [], [], [], [], []
+        self._collision = []  # (row indices, stack.clearance.ClearanceRows) of each Clearance
         for gi, c in enumerate(self.descriptions):
-            if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance)):
-                raise TypeError(f"constraints[{gi}]: expected a VelocityBounds, HalfSpace or SphereClearance, "
-                                f"got {c!r}")
+            if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance, Clearance)):
+                raise TypeError(f"constraints[{gi}]: expected a VelocityBounds, HalfSpace, SphereClearance or "
+                                f"Clearance, got {c!r}")
             weight = expect_number(c.weight, f"{c.name}: weight", positive=True)
             start = len(names)
             if isinstance(c, VelocityBounds):
@@ -249,6 +254,11 @@ class ConstraintSet:
             elif isinstance(c, HalfSpace):
                 kinds.append("half_space")
                 self._half_space_rows(c, names)
+            elif isinstance(c, Clearance):  # pairs of collision shapes (stack.clearance)
+                kinds.append("collision")
+                rows = ClearanceRows(self.arm, c)
+                self._collision.append((np.arange(len(names), len(names) + rows.m), rows))
+                names += rows.names
             else:
                 kinds.append("clearance")
                 self._clearance_rows(c, names)
@@ -307,7 +317,13 @@ class ConstraintSet:
         pattern = np.zeros((self.m, self.nx), dtype=bool)
         pattern[self._vel_rows, self.nq + self._vel_joint] = True
         pattern[np.r_[self._hs_rows, self._cl_rows].astype(int), : self.nq] = True
+        for rows, _ in self._collision:
+            pattern[rows, : self.nq] = True
         self.pattern = pattern
+        #: The rows of the ``Clearance`` descriptions (pairs of collision shapes), and their margins (m).
+        self.collision_rows = np.concatenate([r for r, _ in self._collision]) if self._collision else np.zeros(0, int)
+        self._collision_margin = np.concatenate([c.margins for _, c in self._collision]) if self._collision \
+            else np.zeros(0)
 
     # ---------------------------------------------------------------- building
     def _point(self, point, where: str) -> int:
@@ -512,8 +528,7 @@ class ConstraintSet:
         return self._rows(xs, frame_p, frame_J, True)
 
     def rows(self, xs) -> tuple[np.ndarray, np.ndarray]:
-        """(G [K, m, nx], h [K, m]) with G_k dx_k <= h_k the constraints
-        linearised about xs [K, nx] (h = -g(xs))."""
+        """(G [K, m, nx], h = -g [K, m]): G_k dx_k <= h_k linearised about xs [K, nx]."""
         g, G = self.linearize(xs)
         return G, -g
 
@@ -523,13 +538,25 @@ class ConstraintSet:
         return np.maximum(g.max(axis=1, initial=-np.inf), 0.0) if self.m else np.zeros(len(g))
 
     def clearance(self, xs) -> np.ndarray:
-        """[K] smallest signed distance |p - c| - r (m) over the clearance rows'
-        points and spheres (the margin not subtracted); inf without such rows."""
+        """[K] smallest signed distance (m) over the clearance rows: |p - c| - r of
+        the points and spheres, and the collision pairs' distances (the margins
+        not subtracted); inf without such rows."""
         xs = self._check_xs(xs)
-        if not len(self._cl_rows):
+        rows, margins = np.r_[self._cl_rows, self.collision_rows].astype(int), np.r_[self._cl_margin,
+                                                                                     self._collision_margin]
+        if not len(rows):
             return np.full(len(xs), np.inf)
-        # g = margin + r - |p - c|, so |p - c| - r = margin - g.
-        return np.min(self._cl_margin[None, :] - self.evaluate(xs)[:, self._cl_rows], axis=1)
+        # g = margin + r - |p - c| (g = margin - phi), so the distance is margin - g.
+        return np.min(margins[None, :] - self.evaluate(xs)[:, rows], axis=1)
+
+    def worst_pair(self, g) -> tuple[str, float]:
+        """(name, distance (m)) of the collision pair closest over the rows g
+        [K, m] (``evaluate``'s), or ("", inf) without ``Clearance`` rows."""
+        if not len(self.collision_rows):
+            return "", float("inf")
+        d = self._collision_margin[None, :] - np.asarray(g)[:, self.collision_rows]
+        k, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        return self.names[self.collision_rows[j]], float(d[k, j])
 
     def _rows(self, xs, frame_p, frame_J, jacobians: bool):
         """(g [K, m], G [K, m, nx] or None) at xs [K, nx], in one compiled pass
@@ -563,9 +590,10 @@ class ConstraintSet:
                 JRo = self._unused_J
         _constraint_kernels.constraint_rows(xs, self.nq, Pf, Jf, Ro, JRo, offsets, self._A, jacobians, *self._tables,
                                             g, G)
+        for rows, clearance in self._collision:
+            clearance.fill(xs, rows, g, G, jacobians)
         return g, (G if jacobians else None)
 
 
-def _skew(r) -> np.ndarray:
-    """[r]x [3, 3]: _skew(r) @ w = r x w."""
+def _skew(r) -> np.ndarray:  # [r]x: _skew(r) @ w = r x w
     return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])

@@ -111,6 +111,11 @@ class MPCInfo:
         worst_violation: max over the plan's knots 1..N and rows of the true
             g(x_k) (``ConstraintSet.evaluate``; <= 0: every constraint holds
             along the predicted plan); nan unless solved with constraints.
+        worst_pair: the ``Clearance`` pair closest along the solved plan
+            ("a / b"); "" without such rows or unless solved.
+        worst_pair_distance_m: its signed distance (m; inf when none).
+        active_pairs: ``Clearance`` pairs with a row at its linearised bound at
+            some knot of the plan (counted as ``active_constraint_rows``).
     """
 
     status: str
@@ -129,6 +134,9 @@ class MPCInfo:
     constraint_slack: float = 0.0
     worst_linearised_violation: float = float("nan")
     worst_violation: float = float("nan")
+    worst_pair: str = ""
+    worst_pair_distance_m: float = float("inf")
+    active_pairs: int = 0
 
 
 
@@ -484,7 +492,12 @@ class MPC:
             ws.rows_cache = (X, G_plan, -g)
         else:
             g = cs.evaluate(X)
-        return dict(active_constraint_rows=int(np.count_nonzero(active)),
+        pair = {}
+        if len(cs.collision_rows):
+            name, dist = cs.worst_pair(g)
+            pair = dict(worst_pair=name, worst_pair_distance_m=dist,
+                        active_pairs=int(np.count_nonzero(active[:, cs.collision_rows].any(axis=0))))
+        return dict(**pair, active_constraint_rows=int(np.count_nonzero(active)),
                     active_constraint_kinds=tuple(dict.fromkeys(kinds)), constraint_slack=max(slack, 0.0),
                     worst_linearised_violation=float(values.max()), worst_violation=float(g.max()))
 

@@ -78,6 +78,8 @@ class NMPCInfo:
         worst_violation: max over the plan's knots and rows of g (<= 0: all
             hold; nan between solves).
         multipliers: [n_descriptions] the penalty multipliers after this step.
+        worst_pair, worst_pair_distance_m: the ``Clearance`` pair closest along
+            the plan and its signed distance (m); "" and inf when none.
     """
 
     status: str
@@ -89,6 +91,8 @@ class NMPCInfo:
     converged: bool = False
     worst_violation: float = float("nan")
     multipliers: tuple = ()
+    worst_pair: str = ""
+    worst_pair_distance_m: float = float("inf")
 
 
 @dataclass(frozen=True, eq=False)
@@ -339,18 +343,21 @@ class NonlinearMPC:
             info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
-        worst = float("nan")
+        worst, pair = float("nan"), {}
         cs = self.constraints
         if cs is not None and cs.m:
             g = self._plan_rows(res, x)
             worst = float(g.max())
+            if len(cs.collision_rows):
+                pair = dict(zip(("worst_pair", "worst_pair_distance_m"), cs.worst_pair(g)))
             per_group = np.array([g[:, cs.group == i].max(initial=-np.inf) for i in range(self.n_groups)])
             grow = self._hard_group & (per_group > self.violation_tol)
             mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
         u = self._clip(res.us[0])
         new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
         info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
-                        float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult))
+                        float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult),
+                        **pair)
         return u, info, new
 
     def _hold(self, q) -> np.ndarray | None:
