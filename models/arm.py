@@ -55,6 +55,7 @@ class Arm:
     Attributes:
         name: the robot name it was loaded by, or the URDF file's stem.
         urdf_path: the URDF file the arm was loaded from.
+        srdf_path: the robot's SRDF (disabled collision pairs, postures), or None.
         model: the Pinocchio model (locked joints removed).
         nq, nv, nu: dimensions (nu <= nv: the actuated joints).
         joint_names: names of the movable joints, in q order.
@@ -86,9 +87,11 @@ class Arm:
         reference_q: np.ndarray,
         actuated_joints=None,
         damping=None,
+        srdf_path=None,
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
+        self.srdf_path = None if srdf_path is None else Path(srdf_path)
         self.model = model
         self.data = model.createData()
         self.nq, self.nv = model.nq, model.nv
@@ -365,6 +368,7 @@ class Arm:
             reference_q=self.reference_q,
             actuated_joints=self.actuated_joints,
             damping=self.damping,
+            srdf_path=self.srdf_path,
         )
 
     def body_origins_and_coms(self, q) -> tuple[np.ndarray, np.ndarray]:

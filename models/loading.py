@@ -273,7 +273,21 @@ def _arm_fields(name_or_urdf_path, urdf, locked_joints, torque_limits, ee_frame,
     frame = ee_frame or (spec.ee_frame if spec else bundled.ee_frame if bundled else _default_ee_frame(model))
     return dict(name=src.name, urdf_path=path, model=model, locked_joints=locked, torque_limits=limits,
                 torque_limit_source=source, ee_frame=frame, reference_q=ref, actuated_joints=actuated,
-                damping=damping)
+                damping=damping, srdf_path=_srdf_path(src))
+
+
+def _srdf_path(src: _Source) -> Path | None:
+    """The source's SRDF (its disabled collision pairs): the curated or loader
+    SRDF, else, for a curated arm without one, example-robot-data's loader's
+    SRDF of the same name (UR5's ``ur5.srdf``), when the file exists."""
+    path = src.srdf
+    if path is None and src.spec is not None:
+        erd = registry.erd_robots().get(src.name)
+        try:
+            path = erd.srdf_path() if erd is not None else None
+        except OSError:
+            path = None
+    return Path(path) if path is not None and Path(path).is_file() else None
 
 
 def _posture(src: _Source, root) -> dict[str, float] | None:
@@ -343,5 +357,5 @@ def with_scaled_link(arm: Arm, link: str, factor: float, *, cache_dir=None) -> A
         warnings.simplefilter("ignore", DampingWarning)
         fields = _arm_fields(path, None, arm.locked_joints, arm.torque_limits, arm.ee_frame, arm.actuated_joints,
                              bool(arm.damping.any()) or not urdf_mod.joint_damping(root))
-    fields.update(name=f"{arm.name} ({link} x{factor:g})", reference_q=arm.reference_q)
+    fields.update(name=f"{arm.name} ({link} x{factor:g})", reference_q=arm.reference_q, srdf_path=arm.srdf_path)
     return Arm(**fields)
