@@ -90,7 +90,7 @@ class ClearanceRows:
         SpecError: no pair at all (no scene and no self-collision).
     """
 
-    def __init__(self, arm, c: Clearance):
+    def __init__(self, arm, c: Clearance, start: int = 0):
         from armstack.models.collision import CollisionModel
         from armstack.models.errors import SpecError
         from armstack.models.scene import Scene
@@ -115,6 +115,8 @@ class ClearanceRows:
         self.names = tuple(f"{c.name}: {p.name}" for p in self.model.pairs)
         self.pair_names = tuple(p.name for p in self.model.pairs)
         self.nq = arm.nq
+        #: the rows' indices in their ConstraintSet (from ``start``)
+        self.rows = np.arange(start, start + len(self.names))
 
     @property
     def m(self) -> int:

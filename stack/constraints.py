@@ -256,8 +256,8 @@ class ConstraintSet:
                 self._half_space_rows(c, names)
             elif isinstance(c, Clearance):  # pairs of collision shapes (stack.clearance)
                 kinds.append("collision")
-                rows = ClearanceRows(self.arm, c)
-                self._collision.append((np.arange(len(names), len(names) + rows.m), rows))
+                rows = ClearanceRows(self.arm, c, start=len(names))
+                self._collision.append((rows.rows, rows))
                 names += rows.names
             else:
                 kinds.append("clearance")
@@ -320,10 +320,10 @@ class ConstraintSet:
         for rows, _ in self._collision:
             pattern[rows, : self.nq] = True
         self.pattern = pattern
-        #: The rows of the ``Clearance`` descriptions (pairs of collision shapes), and their margins (m).
-        self.collision_rows = np.concatenate([r for r, _ in self._collision]) if self._collision else np.zeros(0, int)
-        self._collision_margin = np.concatenate([c.margins for _, c in self._collision]) if self._collision \
-            else np.zeros(0)
+        #: The rows of the ``Clearance`` descriptions (pairs of collision shapes), their margins (m) and kinds.
+        self.collision_rows, self.collision_margins, self.collision_kinds = (
+            np.concatenate([getattr(c, a) for r, c in self._collision] or [np.zeros(0, t)])
+            for a, t in (("rows", int), ("margins", float), ("kinds", str)))
 
     # ---------------------------------------------------------------- building
     def _point(self, point, where: str) -> int:
@@ -543,7 +543,7 @@ class ConstraintSet:
         not subtracted); inf without such rows."""
         xs = self._check_xs(xs)
         rows, margins = np.r_[self._cl_rows, self.collision_rows].astype(int), np.r_[self._cl_margin,
-                                                                                     self._collision_margin]
+                                                                                     self.collision_margins]
         if not len(rows):
             return np.full(len(xs), np.inf)
         # g = margin + r - |p - c| (g = margin - phi), so the distance is margin - g.
@@ -554,7 +554,7 @@ class ConstraintSet:
         [K, m] (``evaluate``'s), or ("", inf) without ``Clearance`` rows."""
         if not len(self.collision_rows):
             return "", float("inf")
-        d = self._collision_margin[None, :] - np.asarray(g)[:, self.collision_rows]
+        d = self.collision_margins[None, :] - np.asarray(g)[:, self.collision_rows]
         k, j = np.unravel_index(int(np.argmin(d)), d.shape)
         return self.names[self.collision_rows[j]], float(d[k, j])
 
