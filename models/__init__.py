@@ -12,6 +12,11 @@ Actuation and damping (``models.arm``): u [nu] drives the actuated joints
 (default: the URDF's transmissions, else every joint), tau = B u - D v; the
 URDF's joint damping D is honoured by default, as the Drake plant honours it
 (``load_arm(joint_damping=False)`` drops it on both sides, with a warning).
+
+Obstacles: a ``Scene`` of shapes (``models.scene``; ``load_scene`` reads a URDF /
+SDF world or a shipped scene, ``models.scene_files``) and the arm's own collision
+geometry with the signed distances of the pairs to keep apart (``CollisionModel``,
+``models.collision``).
 """
 
 from armstack.models.arm import Arm
@@ -38,9 +43,25 @@ from armstack.models.errors import (
     WeightError,
 )
 from armstack.models.registry import ARMS, ArmSpec, registered_names
+from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Shape, Sphere
+from armstack.models.scene_files import SCENES, load_scene
+from armstack.models.collision import CollisionModel, CollisionPair, LinkShape, PairDistances
 
 __all__ = [
     "ARMS",
+    "Box",
+    "Capsule",
+    "CollisionModel",
+    "CollisionPair",
+    "ConvexMesh",
+    "Cylinder",
+    "LinkShape",
+    "PairDistances",
+    "SCENES",
+    "Scene",
+    "Shape",
+    "Sphere",
+    "load_scene",
     "ActuationError",
     "DampingWarning",
     "INTEGRATORS",

@@ -71,8 +71,11 @@ __all__ = ["CollisionModel", "CollisionPair", "LinkShape", "PairDistances", "fit
 
 #: Self pairs closer than this at the reference posture are taken as in contact (srdf=None) (m).
 CONTACT_TOLERANCE = 1e-3
-#: coal's GJK / EPA tolerances: tight, so that finite differences of phi are meaningful.
-GJK_TOLERANCE = 1e-10
+#: coal's GJK / EPA tolerances: tight, so that finite differences of phi are meaningful
+#: (at 1e-10 coal's EPA fails on some deep hull-cylinder penetrations and returns -DBL_MAX).
+GJK_TOLERANCE = 1e-8
+#: The tolerance of the second try, when coal's first answer is no distance (EPA failed).
+GJK_FALLBACK_TOLERANCE = 1e-6
 
 
 # --------------------------------------------------------------------------- shapes
@@ -398,6 +401,9 @@ class CollisionModel:
         self._req.gjk_tolerance = GJK_TOLERANCE
         self._req.epa_tolerance = GJK_TOLERANCE
         self._res = coal.DistanceResult()
+        self._req_fallback = coal.DistanceRequest()
+        self._req_fallback.enable_signed_distance = True
+        self._req_fallback.gjk_tolerance = self._req_fallback.epa_tolerance = GJK_FALLBACK_TOLERANCE
         self._shape_geom = [_coal_geometry(s.shape) for s in shapes]
         self._shape_joint = np.array([s.joint for s in shapes], dtype=np.int64)
         X = np.array([s.shape.transform for s in shapes]).reshape(-1, 4, 4)
@@ -604,10 +610,14 @@ class CollisionModel:
         for m in range(len(idx)):
             k, a, b = k_of[m], pair_a[m], pair_b[m]
             res.clear()
-            if is_self[m]:
-                d = coal.distance(geom[a], T[k, a], geom[b], T[k, b], req, res)
-            else:
-                d = coal.distance(geom[a], T[k, a], obs_geom[b], obs_T[b], req, res)
+            ga, Ta = geom[a], T[k, a]
+            gb, Tb = (geom[b], T[k, b]) if is_self[m] else (obs_geom[b], obs_T[b])
+            d = coal.distance(ga, Ta, gb, Tb, req, res)
+            if not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
+                res.clear()
+                d = coal.distance(ga, Ta, gb, Tb, self._req_fallback, res)
+                if not -1e3 < d < 1e6:  # pragma: no cover - not seen
+                    raise RuntimeError(f"coal gave no distance for {self.pairs[idx[m]].name}: {d!r}")
             r = rows[m]
             phi[r] = d
             pa[r] = res.getNearestPoint1()

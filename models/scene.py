@@ -215,6 +215,24 @@ class Scene:
             seen[o.name] = i
         object.__setattr__(self, "obstacles", tuple(named))
 
+    @classmethod
+    def from_spheres(cls, spheres, *, name: str = "scene", prefix: str = "sphere") -> "Scene":
+        """A scene of spheres from (centre [3] (m), radius (m)) pairs, named
+        "<prefix>_<i>" (hand-placed obstacles, as ``scripts/avoid.py`` places them).
+
+        Raises:
+            ParameterError: a centre that is not three finite numbers or a radius that is not > 0.
+        """
+        out = []
+        for i, item in enumerate(spheres):
+            try:
+                centre, radius = item
+            except (TypeError, ValueError):
+                raise ParameterError(f"{name}: spheres[{i}]: expected (centre, radius), got {item!r}") from None
+            out.append(Sphere(radius=radius, position=tuple(np.asarray(centre, dtype=float).reshape(-1)),
+                              name=f"{prefix}_{i}"))
+        return cls(tuple(out), name=name)
+
     def __len__(self) -> int:
         return len(self.obstacles)
 
