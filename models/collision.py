@@ -363,6 +363,7 @@ class CollisionModel:
         n_pairs: P.
         sphere_centres, sphere_radii, sphere_shape: ("spheres") the spheres, their
             centres in their joint's frame [S, 3] (m), radii [S] and robot shape index [S].
+        approximation_error: [n_shapes] how far the spheres reach beyond each shape (m).
 
     Raises:
         UnknownNameError: a link of ``disabled_pairs`` the arm does not have, or
@@ -473,6 +474,24 @@ class CollisionModel:
             self._elem_joint = self._shape_joint[self.sphere_shape]
             self._elem_c, self._elem_r = self.sphere_centres, self.sphere_radii
             self._sphere_names = tuple(names)
+            self._sphere_geom = [coal.Sphere(float(r)) for r in self.sphere_radii]
+        # the obstacles as the closed forms take them (models._collision_kernels.sphere_pairs)
+        from armstack.models import _collision_kernels as ck
+
+        codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}
+        No = len(obstacles)
+        self._obs_mesh = np.array([isinstance(o, ConvexMesh) for o in obstacles], dtype=bool)
+        self._ob_kind = np.array([codes.get(type(o), -1) for o in obstacles], dtype=np.int64)
+        self._ob_R = np.ascontiguousarray(np.array([o.rotation for o in obstacles], dtype=float).reshape(No, 3, 3))
+        self._ob_p = np.ascontiguousarray(np.array([o.position for o in obstacles], dtype=float).reshape(No, 3))
+        self._ob_dim = np.zeros((No, 3))
+        for i, o in enumerate(obstacles):
+            if isinstance(o, Box):
+                self._ob_dim[i] = np.asarray(o.size) / 2
+            elif isinstance(o, Sphere):
+                self._ob_dim[i, 0] = o.radius
+            elif isinstance(o, (Cylinder, Capsule)):
+                self._ob_dim[i, :2] = o.radius, o.length / 2
         self.n_pairs = len(self.pairs)
         self.kinds = np.array([p.kind for p in self.pairs], dtype=object)
         self._pa = np.array(pa, dtype=np.int64)
@@ -487,6 +506,39 @@ class CollisionModel:
                     self._support[j, model.joints[s].idx_v] = True
         self._data = model.createData()
         self._approximation_error = None
+
+    @property
+    def approximation_error(self) -> np.ndarray:
+        """[n_shapes] ("spheres") how far each robot shape's spheres reach beyond
+        the shape (m): the largest distance from a point of the spheres' surfaces
+        to the shape's polytope (``shape_points``' hull), estimated on 200 points a
+        sphere (Fibonacci lattice); the spheres contain the shape, so this is the
+        one-sided Hausdorff distance of the union from the shape.  Zeros in "hull" mode."""
+        if self._approximation_error is None:
+            import coal
+
+            err = np.zeros(len(self.robot_shapes))
+            if self.approximation == "spheres":
+                n = 200
+                i = np.arange(n) + 0.5
+                z, a = 1 - 2 * i / n, np.pi * (1 + 5 ** 0.5) * i
+                u = np.c_[np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z]
+                point, req, res = coal.Sphere(1e-12), coal.DistanceRequest(), coal.DistanceResult()
+                for s, ls in enumerate(self.robot_shapes):
+                    if isinstance(ls.shape, Sphere):
+                        continue
+                    X = ls.shape.transform
+                    V, F = hulls.convex_hull(shape_points(ls.shape) @ X[:3, :3].T + X[:3, 3], ls.shape.label)
+                    poly = _coal_geometry(ConvexMesh(vertices=V))
+                    Tp = coal.Transform3s(np.eye(3), np.zeros(3))
+                    for e in np.flatnonzero(self.sphere_shape == s):
+                        for x in self.sphere_centres[e] + self.sphere_radii[e] * u:
+                            res.clear()
+                            d = coal.distance(point, coal.Transform3s(np.eye(3), x), poly, Tp, req, res)
+                            err[s] = max(err[s], d)
+            err.setflags(write=False)
+            self._approximation_error = err
+        return self._approximation_error
 
     # ------------------------------------------------------------ kinematics
     def _placements(self, qs: np.ndarray):
@@ -625,7 +677,32 @@ class CollisionModel:
             nrm[r] = res.normal
 
     def _narrow_spheres(self, oR, op, k_of, idx, phi, pa, pb, nrm):
-        raise NotImplementedError  # filled below
+        """Sphere-mode distances: closed forms (``_collision_kernels.sphere_pairs``),
+        coal for spheres against ConvexMesh obstacles."""
+        import coal
+
+        from armstack.models._collision_kernels import sphere_pairs
+
+        centres = np.ascontiguousarray(self._element_centres(oR, op))
+        is_self = self._self[idx]
+        by_coal = ~is_self & self._obs_mesh[np.where(is_self, 0, self._pb[idx])] if len(self._obs_mesh) else \
+            np.zeros(len(idx), dtype=bool)
+        fast = np.flatnonzero(~by_coal)
+        if len(fast):
+            out = np.empty(len(fast)), np.empty((len(fast), 3)), np.empty((len(fast), 3)), np.empty((len(fast), 3))
+            sphere_pairs(centres, self._elem_r, np.ascontiguousarray(self._pa[idx[fast]]),
+                         np.ascontiguousarray(self._pb[idx[fast]]), np.ascontiguousarray(is_self[fast]),
+                         self._ob_kind, self._ob_R, self._ob_p, self._ob_dim,
+                         np.ascontiguousarray(k_of[fast], dtype=np.int64), *out)
+            phi[fast], pa[fast], pb[fast], nrm[fast] = out
+        slow = np.flatnonzero(by_coal)
+        req, res, eye = self._req, self._res, np.eye(3)
+        for r in slow:
+            a, b, k = self._pa[idx[r]], self._pb[idx[r]], k_of[r]
+            res.clear()
+            phi[r] = coal.distance(self._sphere_geom[a], coal.Transform3s(eye, centres[k, a]), self._obs_geom[b],
+                                   self._obs_T[b], req, res)
+            pa[r], pb[r], nrm[r] = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def distances_along(self, qs, *, jacobians: bool = False, activation: float = np.inf):
         """Signed distances of every pair at each of K postures, and their gradients.
