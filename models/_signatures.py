@@ -10,6 +10,16 @@ add (``_jit.signatures_in_use()`` lists those of a process).
 """
 
 SIGNATURES: dict[str, list[tuple[str, ...]]] = {
+    "armstack.models._collision_kernels.joint_frames_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]"),
+    ],
+    "armstack.models._collision_kernels.sphere_pairs": [
+        ("float64[:, :, ::1]", "float64[::1]", "int64[::1]", "int64[::1]", "boolean[::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
     "armstack.models._kernels.derivative_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "boolean[::1]", "float64[:, :, ::1]",

@@ -55,7 +55,6 @@ and ``exact`` False.
 from __future__ import annotations
 
 import dataclasses
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -66,6 +65,8 @@ import pinocchio as pin
 from armstack.models import hulls
 from armstack.models.errors import NonFiniteError, ParameterError, ShapeError, SpecError, UnknownNameError, URDFError
 from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Shape, Sphere
+from armstack.models.shapes_geometry import (srdf_disabled_pairs, bounding_box, bounding_sphere, coal_geometry, cover_excess, fit_spheres,
+                                             signed_box_distance)
 
 __all__ = ["CollisionModel", "CollisionPair", "LinkShape", "PairDistances", "fit_spheres", "robot_shapes"]
 
@@ -140,7 +141,6 @@ class PairDistances(NamedTuple):
 def _pose(X) -> dict:
     return dict(position=tuple(float(a) for a in X[:3, 3]), rpy=tuple(float(a) for a in pin.rpy.matrixToRpy(X[:3, :3])))
 
-
 def _package_dirs() -> list[str]:
     from armstack.models import registry
 
@@ -171,7 +171,7 @@ def robot_shapes(arm) -> tuple[LinkShape, ...]:
         link = frame.name
         X_JL = frame.placement.homogeneous if frame.parentJoint == go.parentJoint else np.eye(4)
         place = dict(name=go.name, **_pose(X_JS))
-        if isinstance(g, __import__("coal").Box):
+        if type(g).__name__ == "Box":
             shape = Box(size=tuple(2 * np.asarray(g.halfSide)), **place)
         elif type(g).__name__ == "Sphere":
             shape = Sphere(radius=float(g.radius), **place)
@@ -180,10 +180,8 @@ def robot_shapes(arm) -> tuple[LinkShape, ...]:
         elif type(g).__name__ == "Capsule":
             shape = Capsule(radius=float(g.radius), length=2 * float(g.halfLength), **place)
         elif type(g).__name__.startswith("BVHModel") or type(g).__name__ in ("Convex", "ConvexBase"):
-            if type(g).__name__.startswith("BVHModel"):
-                V = np.array(g.vertices(), dtype=float).reshape(-1, 3)  # scaled by the URDF's mesh scale
-            else:
-                V = np.array(g.points(), dtype=float).reshape(-1, 3)
+            # a BVH's vertices are scaled by the URDF's mesh scale already
+            V = np.array(g.vertices() if type(g).__name__.startswith("BVHModel") else g.points()).reshape(-1, 3)
             if len(V) == 0 and go.meshPath:
                 V = hulls.read_mesh_vertices(go.meshPath, go.meshScale, closed=False)
             try:
@@ -197,148 +195,7 @@ def robot_shapes(arm) -> tuple[LinkShape, ...]:
     return tuple(out)
 
 
-# ------------------------------------------------------------- bounding volumes
-def shape_points(shape: Shape, *, sides: int = 16) -> np.ndarray | None:
-    """[n, 3] points in the shape's frame whose convex hull contains the shape
-    (a box's corners, a prism circumscribing a cylinder or capsule, a hull's
-    vertices), or None for a sphere."""
-    if isinstance(shape, Box):
-        h = np.asarray(shape.size) / 2
-        return np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    if isinstance(shape, (Cylinder, Capsule)):
-        R = shape.radius / np.cos(np.pi / sides)  # the circumscribed polygon holds the circle
-        hz = shape.length / 2 + (shape.radius if isinstance(shape, Capsule) else 0.0)
-        a = 2 * np.pi * np.arange(sides) / sides
-        ring = np.c_[R * np.cos(a), R * np.sin(a)]
-        return np.r_[np.c_[ring, np.full(sides, -hz)], np.c_[ring, np.full(sides, hz)]]
-    if isinstance(shape, ConvexMesh):
-        return np.asarray(shape.vertices)
-    return None
-
-
-def _enclosing_sphere(P: np.ndarray, iterations: int = 200) -> tuple[np.ndarray, float]:
-    """A small sphere (c [3], r) holding the points P [n, 3] (Badoiu-Clarkson
-    iterations from the bounding box's centre; r = max |p - c|, so it holds them exactly)."""
-    c = (P.max(axis=0) + P.min(axis=0)) / 2
-    for i in range(1, iterations + 1):
-        far = P[np.argmax(np.einsum("ij,ij->i", P - c, P - c))]
-        c = c + (far - c) / (i + 1)
-    c0 = (P.max(axis=0) + P.min(axis=0)) / 2
-    r, r0 = np.linalg.norm(P - c, axis=1).max(), np.linalg.norm(P - c0, axis=1).max()
-    return (c, float(r)) if r <= r0 else (c0, float(r0))
-
-
-def bounding_sphere(shape: Shape) -> tuple[np.ndarray, float]:
-    """(centre [3] in the frame the shape is posed in, radius) of a sphere holding the shape."""
-    X = shape.transform
-    if isinstance(shape, Sphere):
-        return X[:3, 3].copy(), float(shape.radius)
-    if isinstance(shape, Capsule):
-        return X[:3, 3].copy(), shape.length / 2 + shape.radius
-    if isinstance(shape, Cylinder):
-        return X[:3, 3].copy(), float(np.hypot(shape.radius, shape.length / 2))
-    if isinstance(shape, Box):
-        return X[:3, 3].copy(), float(np.linalg.norm(shape.size) / 2)
-    P = shape_points(shape) @ X[:3, :3].T + X[:3, 3]
-    return _enclosing_sphere(P)
-
-
-def bounding_box(shape: Shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(centre [3], R [3, 3], half extents [3]) of an oriented box holding the
-    shape, in the frame the shape is posed in."""
-    X = shape.transform
-    R, p = X[:3, :3], X[:3, 3]
-    if isinstance(shape, Box):
-        return p.copy(), R.copy(), np.asarray(shape.size) / 2
-    if isinstance(shape, Sphere):
-        return p.copy(), R.copy(), np.full(3, shape.radius)
-    if isinstance(shape, (Cylinder, Capsule)):
-        hz = shape.length / 2 + (shape.radius if isinstance(shape, Capsule) else 0.0)
-        return p.copy(), R.copy(), np.array([shape.radius, shape.radius, hz])
-    V = np.asarray(shape.vertices)
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    return R @ ((lo + hi) / 2) + p, R.copy(), (hi - lo) / 2
-
-
-def fit_spheres(shape: Shape, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """At most ``count`` spheres whose union contains ``shape``.
-
-    Method: the convex polytope holding the shape (``shape_points``) is cut
-    into slabs of equal thickness along its principal axis (as many as its
-    length over its width allows, at most ``count``); each slab of the
-    polytope is itself convex, with vertices the polytope's vertices inside
-    the slab and the points where its edges cross the slab's planes, so a
-    sphere holding those vertices (``_enclosing_sphere``) holds the slab, and
-    the spheres together hold the whole polytope.
-
-    Returns:
-        (centres [s, 3] in the frame the shape is posed in (m), radii [s] (m)).
-    """
-    if isinstance(shape, Sphere):
-        return np.asarray(shape.position, dtype=float)[None].copy(), np.array([shape.radius])
-    X = shape.transform
-    P = shape_points(shape) @ X[:3, :3].T + X[:3, 3]
-    V, F = hulls.convex_hull(P, shape.label)
-    mean = V.mean(axis=0)
-    _, sv, Vt = np.linalg.svd(V - mean, full_matrices=False)
-    axis = Vt[0]
-    t = (V - mean) @ axis
-    width = max(float(np.ptp((V - mean) @ Vt[1])), float(np.ptp((V - mean) @ Vt[2])), 1e-9)
-    n = int(np.clip(round(float(np.ptp(t)) / width), 1, max(1, int(count))))
-    cuts = np.linspace(t.min(), t.max(), n + 1)
-    edges = np.unique(np.sort(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1), axis=0)
-    ta, tb = t[edges[:, 0]], t[edges[:, 1]]
-    centres, radii = [], []
-    for lo, hi in zip(cuts[:-1], cuts[1:]):
-        pts = [V[(t >= lo - 1e-12) & (t <= hi + 1e-12)]]
-        for plane in (lo, hi):
-            cross = (np.minimum(ta, tb) < plane) & (np.maximum(ta, tb) > plane)
-            if cross.any():
-                e = edges[cross]
-                s = ((plane - t[e[:, 0]]) / (t[e[:, 1]] - t[e[:, 0]]))[:, None]
-                pts.append(V[e[:, 0]] + s * (V[e[:, 1]] - V[e[:, 0]]))
-        c, r = _enclosing_sphere(np.concatenate(pts))
-        centres.append(c)
-        radii.append(r * (1 + 1e-12) + 1e-12)
-    return np.array(centres), np.array(radii)
-
-
-def _coal_geometry(shape: Shape):
-    import coal
-
-    if isinstance(shape, Box):
-        return coal.Box(*shape.size)
-    if isinstance(shape, Sphere):
-        return coal.Sphere(shape.radius)
-    if isinstance(shape, Cylinder):
-        return coal.Cylinder(shape.radius, shape.length)
-    if isinstance(shape, Capsule):
-        return coal.Capsule(shape.radius, shape.length)
-    vs = coal.StdVec_Vec3s()
-    for v in np.asarray(shape.vertices, dtype=float):
-        vs.append(v)
-    ts = coal.StdVec_Triangle()
-    for a, b, c in np.asarray(shape.faces):
-        ts.append(coal.Triangle(int(a), int(b), int(c)))
-    return coal.Convex(vs, ts)
-
-
-def _signed_box_distance(x, c, R, h):
-    """Signed distance of points x [..., 3] to oriented boxes (c, R, h) [..., 3], [..., 3, 3], [..., 3]."""
-    d = np.abs(np.einsum("...ji,...j->...i", R, x - c)) - h
-    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-    return outside + np.minimum(d.max(axis=-1), 0.0)
-
-
 # ------------------------------------------------------------------ the model
-def _srdf_pairs(path: Path) -> set[frozenset]:
-    try:
-        root = ET.parse(path).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise URDFError(f"cannot read the SRDF {str(path)!r}: {exc}") from exc
-    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
-
-
 class CollisionModel:
     """The pairs of shapes to keep apart on one arm in one scene, and their
     signed distances (see the module docstring for the conventions).
@@ -394,18 +251,16 @@ class CollisionModel:
                                            + ", ".join(links))
             dropped.add(frozenset(pair))
         srdf_path = getattr(arm, "srdf_path", None) if srdf == "auto" else srdf
-        srdf_off = _srdf_pairs(Path(srdf_path)) if srdf_path is not None else None
+        srdf_off = srdf_disabled_pairs(Path(srdf_path)) if srdf_path is not None else None
 
         shapes = self.robot_shapes
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
         self._req.gjk_tolerance = GJK_TOLERANCE
         self._req.epa_tolerance = GJK_TOLERANCE
-        self._res = coal.DistanceResult()
-        self._req_fallback = coal.DistanceRequest()
-        self._req_fallback.enable_signed_distance = True
+        self._res, self._req_fallback = coal.DistanceResult(), coal.DistanceRequest()
         self._req_fallback.gjk_tolerance = self._req_fallback.epa_tolerance = GJK_FALLBACK_TOLERANCE
-        self._shape_geom = [_coal_geometry(s.shape) for s in shapes]
+        self._shape_geom = [coal_geometry(s.shape) for s in shapes]
         self._shape_joint = np.array([s.joint for s in shapes], dtype=np.int64)
         X = np.array([s.shape.transform for s in shapes]).reshape(-1, 4, 4)
         self._shape_R, self._shape_p = np.ascontiguousarray(X[:, :3, :3]), np.ascontiguousarray(X[:, :3, 3])
@@ -414,7 +269,7 @@ class CollisionModel:
         self._shape_r = np.array([b[1] for b in bs])
 
         obstacles = self.scene.obstacles
-        self._obs_geom = [_coal_geometry(o) for o in obstacles]
+        self._obs_geom = [coal_geometry(o) for o in obstacles]
         self._obs_T = [coal.Transform3s(np.array(o.rotation), np.array(o.position, dtype=float)) for o in obstacles]
         boxes = [bounding_box(o) for o in obstacles]
         self._obs_bc = np.array([b[0] for b in boxes]).reshape(-1, 3)
@@ -479,7 +334,7 @@ class CollisionModel:
         from armstack.models import _collision_kernels as ck
 
         codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}
-        No = len(obstacles)
+        No = len(obstacles)  # noqa: N806
         self._obs_mesh = np.array([isinstance(o, ConvexMesh) for o in obstacles], dtype=bool)
         self._ob_kind = np.array([codes.get(type(o), -1) for o in obstacles], dtype=np.int64)
         self._ob_R = np.ascontiguousarray(np.array([o.rotation for o in obstacles], dtype=float).reshape(No, 3, 3))
@@ -515,27 +370,11 @@ class CollisionModel:
         sphere (Fibonacci lattice); the spheres contain the shape, so this is the
         one-sided Hausdorff distance of the union from the shape.  Zeros in "hull" mode."""
         if self._approximation_error is None:
-            import coal
-
             err = np.zeros(len(self.robot_shapes))
             if self.approximation == "spheres":
-                n = 200
-                i = np.arange(n) + 0.5
-                z, a = 1 - 2 * i / n, np.pi * (1 + 5 ** 0.5) * i
-                u = np.c_[np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z]
-                point, req, res = coal.Sphere(1e-12), coal.DistanceRequest(), coal.DistanceResult()
-                for s, ls in enumerate(self.robot_shapes):
-                    if isinstance(ls.shape, Sphere):
-                        continue
-                    X = ls.shape.transform
-                    V, F = hulls.convex_hull(shape_points(ls.shape) @ X[:3, :3].T + X[:3, 3], ls.shape.label)
-                    poly = _coal_geometry(ConvexMesh(vertices=V))
-                    Tp = coal.Transform3s(np.eye(3), np.zeros(3))
-                    for e in np.flatnonzero(self.sphere_shape == s):
-                        for x in self.sphere_centres[e] + self.sphere_radii[e] * u:
-                            res.clear()
-                            d = coal.distance(point, coal.Transform3s(np.eye(3), x), poly, Tp, req, res)
-                            err[s] = max(err[s], d)
+                for i, ls in enumerate(self.robot_shapes):
+                    own = self.sphere_shape == i
+                    err[i] = cover_excess(ls.shape, self.sphere_centres[own], self.sphere_radii[own])
             err.setflags(write=False)
             self._approximation_error = err
         return self._approximation_error
@@ -570,7 +409,7 @@ class CollisionModel:
         p = np.einsum("sij,sj->si", oR[0, self._shape_joint], self._shape_p) + op[0, self._shape_joint]
         T = [coal.Transform3s(R[s], p[s]) for s in range(len(R))]
         out = []
-        for i, j in pairs:
+        for i, j in pairs:  # exact shape distances (coal)
             self._res.clear()
             out.append(coal.distance(self._shape_geom[i], T[i], self._shape_geom[j], T[j], self._req, self._res))
         return out
@@ -606,7 +445,7 @@ class CollisionModel:
         if len(si):
             a, o = self._pa[si], self._pb[si]
             x = c[:, a]  # [K, M, 3]
-            box = _signed_box_distance(x, self._obs_bc[o], self._obs_bR[o], self._obs_bh[o])
+            box = signed_box_distance(x, self._obs_bc[o], self._obs_bR[o], self._obs_bh[o])
             ball = np.linalg.norm(x - self._obs_sc[o], axis=-1) - self._obs_sr[o]
             lb[:, si] = np.maximum(box, ball) - self._elem_r[a]
         if len(ti):

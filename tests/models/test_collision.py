@@ -126,7 +126,7 @@ def test_sphere_fit_contains_the_shape(rng):
     for shape in shapes:
         c, r = fit_spheres(shape, 4)
         # sample the shape: points of its polytope (convex combinations of its hull's vertices)
-        from armstack.models.collision import shape_points
+        from armstack.models.shapes_geometry import shape_points
 
         X = shape.transform
         P = shape_points(shape) @ X[:3, :3].T + X[:3, 3]
