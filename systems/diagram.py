@@ -57,6 +57,8 @@ class ClosedLoop:
     extras: dict = field(default_factory=dict)
     scenario: PlantScenario | None = None
     sample_loggers: dict = field(default_factory=dict)
+    model_instance: object | None = None
+    geometry: object | None = None  # systems.scene.PlantGeometry of a scene's run
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,9 @@ class Trace:
             ``compute_time`` output, logged at the block's own period).
         diagnostics: block name -> [K, 5] the MPC block's ``diagnostics``
             for each sample (columns ``MPCController.DIAGNOSTICS``).
+        clearance: Drake's signed distances of the collision pairs along the
+            run (``systems.clearance.Clearance``: ``min_scene``, ``min_self``,
+            ``summary()``), for a loop with a scene; else None.
     """
 
     t: np.ndarray
@@ -85,6 +90,7 @@ class Trace:
     torque_limits: np.ndarray
     compute_time: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
+    clearance: object | None = None
 
     @classmethod
     def from_logs(cls, loggers: dict, context, torque_limits, samples: dict | None = None) -> Trace:
@@ -207,6 +213,7 @@ def build_closed_loop(
     outer=None,
     meshcat=None,
     log_period: float | None = None,
+    collision=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, faults, disturbances,
     visualiser, loggers).
@@ -235,6 +242,13 @@ def build_closed_loop(
         log_period: logging period (s); default the controller's period.
             Each block's ``compute_time`` (and an MPC's ``diagnostics``) is
             logged at the block's own period (``Trace.compute_time``).
+        collision: with ``scenario.scene``: the plant arm's collision model
+            (``models.collision.CollisionModel``) whose shapes the plant holds
+            and whose pairs ``simulate`` measures; default one of the plant arm
+            and the scene with its defaults (``systems.scene.arm_collision_model``).
+            The obstacles and the robot's shapes are welded in before the plant
+            is finalized (``systems.scene.add_plant_geometry``); the loop keeps
+            their ids and pairs (``ClosedLoop.geometry``).
 
     Raises:
         ParameterError: a controller that needs a reference and got none, or
@@ -248,6 +262,9 @@ def build_closed_loop(
     """
     if not isinstance(scenario, PlantScenario):
         raise TypeError(f"scenario: expected a PlantScenario, got {scenario!r}")
+    if collision is not None and scenario.scene is None:
+        raise ParameterError("collision: a collision model is used with a scene; expected none without "
+                             "scenario.scene, or PlantScenario(scene=...)")
     plant_arm = arm if scenario.plant_arm is None else scenario.plant_arm
     if (plant_arm.nq, plant_arm.nv) != (arm.nq, arm.nv):
         raise ShapeError(f"scenario.plant_arm: expected an arm of nq = {arm.nq}, nv = {arm.nv} like the "
@@ -280,7 +297,8 @@ def build_closed_loop(
                              f"got {value.shape}")
     builder = DiagramBuilder()
     handles = add_arm_plant(builder, plant_arm, time_step=scenario.time_step, payload=scenario.payload,
-                            friction=scenario.friction if np.any(scenario.friction) else None)
+                            friction=scenario.friction if np.any(scenario.friction) else None,
+                            scene=scenario.scene, collision=collision)
     plant = handles.plant
     builder.AddSystem(controller)
     lim = plant_arm.torque_limits
@@ -340,6 +358,11 @@ def build_closed_loop(
         from armstack.systems.replay import add_replay_recorder
 
         visualizer = add_replay_recorder(builder, handles.scene_graph, meshcat, arm=plant_arm)
+        if scenario.scene is not None:
+            from armstack.systems.replay import add_scene_points
+            from armstack.systems.scene import framing_points
+
+            add_scene_points(meshcat, framing_points(scenario.scene, plant_arm))
     diagram = build_diagram(builder, name=f"closed_loop_{arm.name}_{name}" + (f"_{outer.get_name()}" if outer else ""))
     return ClosedLoop(
         diagram=diagram,
@@ -354,6 +377,8 @@ def build_closed_loop(
         meshcat=meshcat,
         scenario=scenario,
         sample_loggers=sample_loggers,
+        model_instance=handles.model_instance,
+        geometry=handles.geometry,
     )
 
 
@@ -407,7 +432,7 @@ def runaway(arm, x) -> str | None:
 
 
 def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None,
-             progress: bool = False, context=None) -> Trace:
+             progress: bool = False, context=None, clearance_stride: int | None = 1) -> Trace:
     """Run the loop from x0 for ``duration`` seconds and return its trace.
 
     Every call runs in a new Simulator on ``loop.diagram``: one built loop
@@ -425,6 +450,10 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         context: a fresh Context of ``loop.diagram`` (at t = 0) to run in,
             with per-run parameters already set (e.g. a noise seed); default
             a new default Context.  The plant state in it is set to x0.
+        clearance_stride: on a loop with a scene, measure Drake's clearance
+            (``systems.clearance.measure_clearance``, ``Trace.clearance``) at
+            every ``clearance_stride``-th logged sample (and the last); None
+            skips it.  Default 1: every sample.
 
     Raises:
         ParameterError: a ``context`` of another system, or not at t = 0;
@@ -439,6 +468,10 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     arm = loop.plant_arm
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
     duration = expect_positive(duration, "duration")
+    if clearance_stride is not None:
+        from armstack.systems.clearance import check_stride
+
+        check_stride(clearance_stride)
     if html is not None:
         from armstack.systems.files import check_writable
 
@@ -510,6 +543,12 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             f"state became non-finite at t = {trace.t[k]:.4f} s under {loop.controller.get_name()!r}; "
             f"last finite state {trace.x[k - 1] if k else x0}"
         )
+    if clearance_stride is not None and loop.geometry is not None and loop.geometry.pairs:
+        import dataclasses
+
+        from armstack.systems.clearance import measure_clearance
+
+        trace = dataclasses.replace(trace, clearance=measure_clearance(loop, trace, stride=clearance_stride))
     if html is not None:
         from armstack.systems.replay import frame_run, write_replay
 

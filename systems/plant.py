@@ -49,11 +49,14 @@ class ArmPlant(NamedTuple):
         plant: the finalized ``MultibodyPlant`` (named as ``add_arm_plant`` says).
         scene_graph: its ``SceneGraph``.
         model_instance: the arm's ``ModelInstanceIndex``.
+        geometry: the scene and robot collision geometry added
+            (``systems.scene.PlantGeometry``), or None: a plant without contact.
     """
 
     plant: object
     scene_graph: object
     model_instance: object
+    geometry: object | None = None
 
 
 def _root_link(root: ET.Element) -> str:
@@ -149,14 +152,17 @@ def check_arm_dofs(plant, arm, instance) -> None:
         )
 
 
-def _populate(plant, arm, *, gravity: bool, cache_dir=None, visuals: bool = True, payload=None, friction=None):
-    """The arm alone in ``plant``: added, gravity set, finalized, dofs checked."""
+def _populate(plant, arm, *, gravity: bool, cache_dir=None, visuals: bool = True, payload=None, friction=None,
+              add_geometry=None):
+    """The arm in ``plant``: added, gravity set, ``add_geometry(instance)`` called
+    (the scene and the collision shapes), finalized, dofs checked."""
     instance = add_arm_model(plant, arm, cache_dir=cache_dir, visuals=visuals, payload=payload, friction=friction)
     g = arm.gravity_vector if gravity else np.zeros(3)
     plant.mutable_gravity_field().set_gravity_vector(g)
+    geometry = None if add_geometry is None else add_geometry(instance)
     plant.Finalize()
     check_arm_dofs(plant, arm, instance)
-    return instance
+    return instance, geometry
 
 
 def _add_payload(plant, arm, instance, payload) -> None:
@@ -266,6 +272,8 @@ def add_arm_plant(
     cache_dir: str | Path | None = None,
     payload=None,
     friction=None,
+    scene=None,
+    collision=None,
 ) -> ArmPlant:
     """Add the arm's MultibodyPlant and a SceneGraph to ``builder``.
 
@@ -289,9 +297,18 @@ def add_arm_plant(
             to the end effector, unknown to the arm's own model.
         friction: scalar or [nv] viscous joint friction (N·m·s/rad) the
             arm's own model lacks, added to the damping it has.
+        scene: a ``models.scene.Scene`` welded to the world
+            (``systems.scene.add_scene``), or None.
+        collision: the robot's collision geometry (``systems.scene.add_arm_collision``):
+            a ``models.collision.CollisionModel`` of ``arm`` (with or without
+            a scene of its own), True to build one of ``arm`` and ``scene``
+            (``systems.scene.arm_collision_model``), or None (the default:
+            True when a scene is given, so the arm can hit it).
 
     Returns:
-        ``ArmPlant(plant, scene_graph, model_instance)``, plant finalized.
+        ``ArmPlant(plant, scene_graph, model_instance, geometry)``, plant
+        finalized; ``geometry`` (``systems.scene.PlantGeometry``) is None
+        without scene and collision.
 
     Raises:
         URDFError: the URDF or a mesh cannot be prepared or parsed.
@@ -311,8 +328,17 @@ def add_arm_plant(
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
     plant.set_name(name)
     scene_graph.set_name(graph_name)
-    instance = _populate(plant, arm, gravity=gravity, cache_dir=cache_dir, payload=payload, friction=friction)
-    return ArmPlant(plant, scene_graph, instance)
+    add_geometry = None
+    if scene is not None or collision not in (None, False):
+        from armstack.systems.scene import add_plant_geometry
+
+        def add_geometry(instance):
+            return add_plant_geometry(plant, scene_graph, arm, instance, scene=scene,
+                                      collision=True if collision is None else collision, cache_dir=cache_dir)
+
+    instance, geometry = _populate(plant, arm, gravity=gravity, cache_dir=cache_dir, payload=payload,
+                                   friction=friction, add_geometry=add_geometry)
+    return ArmPlant(plant, scene_graph, instance, geometry)
 
 
 def make_arm_plant(

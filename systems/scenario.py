@@ -4,8 +4,9 @@ the controller does not choose, in one frozen, checked object.
 ``PlantScenario`` says which arm is simulated (by default the controller's
 own), its plant time step, what the controller's model does not know (a
 payload at the end effector, viscous joint friction), the external torques
-that hit it (``TorquePulse`` s) and the sensor and actuator faults between
-plant and controller.  ``systems.diagram.build_closed_loop`` turns it into
+that hit it (``TorquePulse`` s), the obstacles around it (a ``models.scene.Scene``,
+welded into the plant with the arm's collision geometry) and the sensor and
+actuator faults between plant and controller.  ``systems.diagram.build_closed_loop`` turns it into
 the diagram::
 
     plant state --[MeasurementNoise]--[SensorDropout]--> controller
@@ -24,6 +25,7 @@ import numpy as np
 
 from armstack.models.checks import as_floats, expect_finite
 from armstack.models.errors import ParameterError, ShapeError
+from armstack.models.scene import Scene
 
 
 #: The ranges of the scenario's fields (and of the fault blocks'), each far
@@ -164,14 +166,18 @@ class PlantScenario:
         dropout_probability: probability that a sample is lost (the last
             delivered measurement is held instead), in [0, 1).
         delay_steps: actuator delay in controller periods, an integer in [0, ``MAX_DELAY_STEPS``].
+        scene: the obstacles (``models.scene.Scene``) welded into the plant, with
+            the plant arm's collision geometry (``systems.scene``), or None:
+            no contact at all.
 
     Vectors are stored as tuples of floats, so a scenario compares and hashes
-    by value.
+    by value (the scene by identity: a ``Scene`` compares as the object it is).
 
     Raises:
         ParameterError: a field out of its range, named with its value.
         TypeError: a disturbance that is not a ``TorquePulse`` (each pulse
-            checks its own fields when made), or a plant_arm that is not an arm.
+            checks its own fields when made), a plant_arm that is not an arm,
+            or a scene that is not a ``models.scene.Scene``.
     """
 
     plant_arm: object | None = None
@@ -184,9 +190,13 @@ class PlantScenario:
     noise_period: float = 0.001
     dropout_probability: float = 0.0
     delay_steps: int = 0
+    scene: Scene | None = None
 
     def __post_init__(self):
         from armstack.systems.plant import check_payload, check_time_step
+
+        if self.scene is not None and not isinstance(self.scene, Scene):
+            raise TypeError(f"scene: expected a models.scene.Scene (or None for no obstacles), got {self.scene!r}")
 
         if self.plant_arm is not None and not all(hasattr(self.plant_arm, a) for a in ("nq", "nv", "torque_limits")):
             raise TypeError(f"plant_arm: expected a models.Arm (or None for the controller's), got {self.plant_arm!r}")
