@@ -358,11 +358,6 @@ def build_closed_loop(
         from armstack.systems.replay import add_replay_recorder
 
         visualizer = add_replay_recorder(builder, handles.scene_graph, meshcat, arm=plant_arm)
-        if scenario.scene is not None:
-            from armstack.systems.replay import add_scene_points
-            from armstack.systems.scene import framing_points
-
-            add_scene_points(meshcat, framing_points(scenario.scene, plant_arm))
     diagram = build_diagram(builder, name=f"closed_loop_{arm.name}_{name}" + (f"_{outer.get_name()}" if outer else ""))
     return ClosedLoop(
         diagram=diagram,
@@ -445,7 +440,8 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         duration: simulated time (s).
         html: write a Meshcat static-HTML replay here (needs ``meshcat``),
             its camera framed on the volume the run swept (``replay.frame_run``:
-            every logged posture, the goal marker, the scene's objects).
+            every logged posture, the goal marker, the scene's objects, and
+            the obstacles near the arm, ``systems.scene.framing_points``).
         progress: show a progress bar over simulated time.
         context: a fresh Context of ``loop.diagram`` (at t = 0) to run in,
             with per-run parameters already set (e.g. a noise seed); default
@@ -552,6 +548,13 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     if html is not None:
         from armstack.systems.replay import frame_run, write_replay
 
-        frame_run(loop.meshcat, loop.plant_arm, trace.x[:, : loop.plant_arm.nq])
+        qs = trace.x[:, : loop.plant_arm.nq]
+        scene = loop.scenario.scene if loop.scenario is not None else None
+        if scene is not None:
+            from armstack.systems.scene import framing_points
+
+            frame_run(loop.meshcat, loop.plant_arm, qs, extra_points=framing_points(scene, loop.plant_arm, qs))
+        else:
+            frame_run(loop.meshcat, loop.plant_arm, qs)
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace

@@ -265,9 +265,10 @@ def scene_points(meshcat) -> np.ndarray:
     return _SCENE_POINTS.get(meshcat, np.zeros((0, 3)))
 
 
-def frame_run(meshcat, arm, qs) -> tuple[np.ndarray, np.ndarray]:
-    """Point Meshcat's camera at the volume a run swept: every posture of ``qs``
-    and the objects drawn into the scene (``scene_points``).
+def frame_run(meshcat, arm, qs, *, extra_points=None) -> tuple[np.ndarray, np.ndarray]:
+    """Point Meshcat's camera at the volume a run swept: every posture of ``qs``,
+    the objects drawn into the scene (``scene_points``) and ``extra_points``
+    (e.g. the obstacles near the arm, ``systems.scene.framing_points``).
 
     Call it after the simulation and before ``write_replay``; the pose is part
     of the scene, so the ``StaticHtml`` replay opens with it.
@@ -276,11 +277,15 @@ def frame_run(meshcat, arm, qs) -> tuple[np.ndarray, np.ndarray]:
         meshcat: the ``Meshcat``.
         arm: the ``models.Arm`` drawn.
         qs: [T, nq] the logged joint positions of the run (rad).
+        extra_points: [m, 3] further world points (m) to keep in view, or None.
 
     Returns:
         (p_WC [3], p_WT [3]) the camera pose set (m).
     """
-    p_WC, p_WT = camera_pose(arm, qs, extra_points=scene_points(meshcat))
+    points = scene_points(meshcat)
+    if extra_points is not None:
+        points = np.vstack([points, np.asarray(extra_points, dtype=float).reshape(-1, 3)])
+    p_WC, p_WT = camera_pose(arm, qs, extra_points=points)
     meshcat.SetCameraPose(p_WC, p_WT)
     return p_WC, p_WT
 

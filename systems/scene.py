@@ -39,7 +39,7 @@ from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Sha
 from armstack.systems.meshes import default_cache_dir
 
 __all__ = ["OBSTACLE_RGBA", "ROBOT_FRICTION", "PlantGeometry", "add_arm_collision", "add_plant_geometry",
-           "add_scene", "arm_collision_model", "convex_obj", "drake_shape", "framing_points", "shape_corners"]
+           "add_scene", "arm_collision_model", "convex_obj", "drake_shape", "framing_points", "shape_corners", "FRAMING_MARGIN"]
 
 #: The obstacles' colour (RGBA in [0, 1]): a half-transparent orange, so the
 #: arm stays visible behind a shelf.
@@ -163,9 +163,8 @@ def _check_plant(plant, who: str) -> None:
 
 
 def _placement_in_link(link_shape) -> np.ndarray:
-    """X_LG [4, 4] of a robot collision shape in its link's frame."""
-    placement = getattr(link_shape, "in_link_frame")
-    return np.asarray(placement() if callable(placement) else placement, dtype=float)
+    """X_LG [4, 4] of a robot collision shape in its link's frame (``LinkShape.in_link_frame()``)."""
+    return np.asarray(link_shape.in_link_frame().transform, dtype=float)
 
 
 def add_arm_collision(plant, arm, instance, collision_model, *, scene_graph,
@@ -233,21 +232,30 @@ def shape_corners(shape: Shape) -> np.ndarray:
     return local @ X[:3, :3].T + X[:3, 3]
 
 
-def framing_points(scene: Scene, arm) -> np.ndarray:
+#: How far (m) past the volume the arm sweeps an obstacle is still framed in a replay.
+FRAMING_MARGIN = 0.3
+
+
+def framing_points(scene: Scene, arm, qs=None, *, margin: float = FRAMING_MARGIN) -> np.ndarray:
     """[m, 3] world points (m) of the obstacles to keep in a replay's view.
 
-    Each obstacle's bounding box, clipped to the box of the arm's reach: the
-    base (world origin) plus and minus the length of its kinematic chain at
-    the reference posture, plus 0.2 m.  A floor or a wall much larger than the
-    arm then frames only the part the arm could touch, so the arm stays large
-    in view; an obstacle beyond reach frames nothing.
+    Each obstacle's bounding box, clipped to the box the arm sweeps
+    (``systems.replay.swept_points`` along ``qs``, or at its reference
+    posture) grown by ``margin`` on every side: the part of a floor, a wall
+    or a shelf the arm could touch is framed, the rest is not, so a large
+    obstacle never shrinks the arm to a speck; an obstacle farther away
+    frames nothing.
+
+    Args:
+        scene: the ``models.scene.Scene``.
+        arm: the ``models.Arm`` drawn.
+        qs: [T, nq] the run's postures (rad), or None (the reference posture).
+        margin: the growth of the arm's box (m).
     """
-    p_WJ, p_WC = arm.body_origins_and_coms(arm.reference_q)
-    chain = np.vstack([np.zeros((1, 3)), p_WJ])
-    reach = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).sum()
-                  + 2.0 * np.linalg.norm(p_WC[-1] - p_WJ[-1])) + 0.2
-    base = p_WJ[0]
-    lo, hi = base - reach, base + reach
+    from armstack.systems.replay import swept_points
+
+    arm_points = swept_points(arm, np.asarray(arm.reference_q if qs is None else qs, dtype=float))
+    lo, hi = arm_points.min(axis=0) - margin, arm_points.max(axis=0) + margin
     points = []
     for obstacle in scene:
         corners = shape_corners(obstacle)
