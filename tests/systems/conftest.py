@@ -23,8 +23,7 @@ POST = np.array([[x, y, z] for x in (-0.04, 0.04) for y in (-0.04, 0.04) for z i
                 + [[0.04, 0.04, 0.02], [0.04, 0.0, 0.1], [0.0, 0.04, 0.1]])
 
 
-@pytest.fixture(scope="session")
-def workspace_scene():
+def make_workspace_scene():
     """Obstacles of every kind around a Panda at its base: a shelf, a ball, a rod,
     a capsule and a post (a convex mesh), posed with rotations."""
     from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Sphere
@@ -36,3 +35,9 @@ def workspace_scene():
         Capsule(name="pill", radius=0.04, length=0.2, position=(-0.3, 0.3, 0.7), rpy=(0.0, 0.7, 0.0)),
         ConvexMesh(name="post", vertices=POST, position=(-0.35, -0.35, 0.3), rpy=(0.2, 0.1, -0.5)),
     ), name="workspace")
+
+
+@pytest.fixture(scope="session")
+def workspace_scene():
+    """``make_workspace_scene()``, once per session."""
+    return make_workspace_scene()
