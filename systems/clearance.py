@@ -13,6 +13,12 @@ excludes their contact.  Pairs of kind "scene" (robot shape, obstacle) and
 "self" (two robot shapes) are reported apart: per kind the minimum over its
 pairs at each sample, and the worst pair, its value and when.
 
+Accuracy: Drake computes a sphere against a sphere, box, cylinder or capsule
+in closed form and every other pair with FCL's GJK/EPA, which on separated
+pairs stops early, above the true distance (by up to about 1e-3 m, rarely
+1e-2 m, on the Panda; coal is exact there): a negative clearance is a real
+contact, a near miss may read slightly too safe (docs/clearance.md).
+
 Samples: every ``stride``-th logged sample, the last one always.  Each
 sample costs one kinematics update plus one query per pair (Drake's GJK/EPA
 through FCL for hulls; closed forms for spheres); measurements in

@@ -167,3 +167,43 @@ def test_a_run_driven_into_a_box_has_a_negative_drake_clearance(panda):
                                                                                len(trace.t) - 1])])
     with pytest.raises(ParameterError, match="clearance stride: expected an integer >= 1"):
         measure_clearance(loop, trace, stride=0)
+
+
+def _world_vertices(panda, shape, joint, q):
+    """[n, 3] world vertices (m) of a box or hull posed in its joint's frame (joint 0: the world)."""
+    import pinocchio as pin
+
+    if isinstance(shape, Box):
+        local = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * np.asarray(shape.size) / 2
+    else:
+        local = shape.vertices
+    data = panda.model.createData()
+    pin.forwardKinematics(panda.model, data, q)
+    X = data.oMi[joint].homogeneous @ shape.transform
+    return local @ X[:3, :3].T + X[:3, 3]
+
+
+def test_an_exact_polytope_distance_sides_with_coal(panda, workspace, compared):
+    """Where Drake and coal disagree most on separated polytope pairs (boxes and hulls),
+    an exact vertex-face / edge-edge distance agrees with coal to 1e-9 m: the
+    difference is Drake's (FCL's GJK stopping early), not a convention or a placement."""
+    from polytope_distance import signed_distance
+
+    model, scene = workspace["model"], workspace["scene"]
+    robot = {s.geometry: s for s in model.robot_shapes}
+
+    def vertices(name, q):
+        if name in robot:
+            return _world_vertices(panda, robot[name].shape, robot[name].joint, q)
+        return _world_vertices(panda, scene[name], 0, q)
+
+    polytope = np.array([all(isinstance(robot[n].shape if n in robot else scene[n], (Box, ConvexMesh))
+                             for n in (p.a, p.b)) for p in model.pairs])
+    excess = np.where(polytope & (compared["coal"] > 0), compared["drake"] - compared["coal"], 0.0)
+    worst = np.argsort(excess, axis=None)[::-1][:5]
+    for k, j in zip(*np.unravel_index(worst, excess.shape)):
+        pair, q = model.pairs[j], compared["qs"][k]
+        exact = signed_distance(vertices(pair.a, q), vertices(pair.b, q))
+        drake, coal = compared["drake"][k, j], compared["coal"][k, j]
+        assert abs(coal - exact) <= 1e-9, f"{pair.name} at posture {k}: coal {coal!r}, exact {exact!r}"
+        assert drake - exact > PRIMITIVE_TOL, f"{pair.name} at posture {k}: Drake {drake!r}, exact {exact!r}"
