@@ -138,8 +138,11 @@ def add_scene(plant, scene: Scene, *, color=OBSTACLE_RGBA, cache_dir: str | Path
 
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a models.scene.Scene, got {scene!r}")
-    rgba = np.asarray(color, dtype=float).reshape(-1) if np.size(color) == 4 else None
-    if rgba is None or not np.all((rgba >= 0) & (rgba <= 1)):
+    try:
+        rgba = np.asarray(color, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        rgba = None
+    if rgba is None or rgba.shape != (4,) or not np.all((rgba >= 0) & (rgba <= 1)):
         raise ParameterError(f"color: expected RGBA, four numbers in [0, 1], got {color!r}")
     _check_plant(plant, "add_scene")
     world = plant.world_body()
@@ -332,13 +335,20 @@ def add_plant_geometry(plant, scene_graph, arm, instance, *, scene=None, collisi
     Raises:
         TypeError: ``scene`` is not a ``Scene`` (or None).
         ParameterError: a pair of the collision model names geometry the
-            plant does not hold (a model of another scene).
+            plant does not hold (a model of another scene), or a model whose
+            approximation is not "hull".
     """
+    from armstack.models.errors import ParameterError
+
     if scene is not None and not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a models.scene.Scene or None, got {scene!r}")
     scene_ids = {} if scene is None else add_scene(plant, scene, cache_dir=cache_dir)
     model = arm_collision_model(arm, scene) if collision is True else (collision or None)
     robot_ids, pairs = {}, ()
+    if model is not None and getattr(model, "approximation", "hull") != "hull":
+        raise ParameterError(f"collision: expected a CollisionModel of approximation 'hull' (the shapes the plant "
+                             f"holds; its pairs are the ones measured), got {model.approximation!r}; build "
+                             f"CollisionModel(arm, scene) for the plant and keep the other for the controller")
     if model is not None:
         robot_ids = add_arm_collision(plant, arm, instance, model, scene_graph=scene_graph, cache_dir=cache_dir)
         pairs = _pair_ids(model, scene_ids, robot_ids)

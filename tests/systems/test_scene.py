@@ -8,7 +8,6 @@ import re
 import numpy as np
 import pytest
 
-from armstack import models
 from armstack.models.errors import ParameterError
 from armstack.models.scene import Box, ConvexMesh, Scene, Sphere
 from armstack.systems.plant import add_arm_plant
