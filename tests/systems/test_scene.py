@@ -163,3 +163,53 @@ def test_a_closed_loop_with_a_scene_simulates_and_its_replay_draws_the_obstacles
         offsets = _in_view(p_WC, p_WT, swept_points(panda, trace.x[[k], :panda.nq]))
         assert np.all(np.abs(offsets) <= 1.0), f"sample {k}: arm points out of view: {np.abs(offsets).max(axis=0)}"
         assert np.ptp(offsets[:, 1]) > 0.3, f"sample {k}: the arm spans {np.ptp(offsets[:, 1]):.2f} of the view height"
+
+
+def test_robot_shapes_sit_on_their_links_where_the_controller_puts_them(panda, workspace_scene, cache_dir, rng):
+    """At any posture each robot collision shape's pose in Drake is Pinocchio's
+    X_WJ X_JS (the joint's pose, then the shape's placement in it), welded fingers
+    and hand included; self-contact is filtered, robot-scene contact is not."""
+    import pinocchio as pin
+    from pydrake.geometry import Role
+
+    from armstack.models.collision import CollisionModel
+
+    model = CollisionModel(panda, workspace_scene)
+    handles, diagram, context = _built(panda, cache_dir, scene=workspace_scene, collision=model)
+    robot_ids = handles.geometry.robot_ids
+    assert list(robot_ids) == [s.geometry for s in model.robot_shapes]
+    plant_context = handles.plant.GetMyMutableContextFromRoot(context)
+    data = panda.model.createData()
+    lo, hi = np.asarray(panda.position_lower), np.asarray(panda.position_upper)
+    for q in lo + (hi - lo) * rng.random((5, panda.nq)):
+        handles.plant.SetPositions(plant_context, handles.model_instance, q)
+        query = handles.plant.get_geometry_query_input_port().Eval(plant_context)
+        pin.forwardKinematics(panda.model, data, q)
+        for s in model.robot_shapes:
+            X_WS = data.oMi[s.joint].homogeneous @ s.shape.transform
+            np.testing.assert_allclose(query.GetPoseInWorld(robot_ids[s.geometry]).GetAsMatrix4(), X_WS,
+                                       atol=1e-12, err_msg=f"{s.geometry} at q = {q.tolist()}")
+    inspector = query.inspector()
+    assert len(inspector.GetAllGeometryIds(Role.kProximity)) == len(robot_ids) + len(workspace_scene)
+    # Only robot-scene pairs remain candidates for contact (and not the base link's, welded to the world).
+    candidates = {frozenset((a, b)) for a, b in inspector.GetCollisionCandidates()}
+    robot, scene = set(robot_ids.values()), set(handles.geometry.scene_ids.values())
+    assert candidates and all(len(p & robot) == 1 and len(p & scene) == 1 for p in candidates)
+    assert len(candidates) == sum(p.kind == "scene" for p in model.pairs)
+
+
+def test_a_collision_model_must_be_the_plant_s_in_hull_mode(panda, workspace_scene, cache_dir):
+    from armstack.models.collision import CollisionModel
+    from armstack.stack.pid import PID
+    from armstack.systems.controllers import PIDController
+    from armstack.systems.diagram import build_closed_loop
+
+    spheres = CollisionModel(panda, workspace_scene, approximation="spheres")
+    with pytest.raises(ParameterError, match="collision: expected a CollisionModel of approximation 'hull'"):
+        _built(panda, cache_dir, scene=workspace_scene, collision=spheres)
+    other = CollisionModel(panda, Scene((Box(name="crate", position=(0.5, 0.0, 0.2)),)))
+    with pytest.raises(ParameterError, match="the plant holds no geometry 'crate'"):
+        _built(panda, cache_dir, scene=workspace_scene, collision=other)
+    pd = PIDController(PID.for_arm(panda, 0.01, kp=5.0, kd=1.0))
+    with pytest.raises(ParameterError, match="collision: a collision model is used with a scene"):
+        build_closed_loop(panda, pd, reference=np.zeros(2 * panda.nq), collision=other)
