@@ -43,7 +43,13 @@ __all__ = ["RUNAWAY_SPEED", "RUNAWAY_TURNS_PAST_LIMIT", "RUNAWAY_TURNS_UNBOUNDED
 
 @dataclass
 class ClosedLoop:
-    """A built closed loop and the handles to its parts."""
+    """A built closed loop and the handles to its parts.
+
+    ``model_instance`` is the plant arm's ``ModelInstanceIndex``; ``geometry``
+    (``systems.scene.PlantGeometry``), for a scenario with a scene, holds the
+    obstacles' and the robot shapes' GeometryIds by name and the collision
+    model's pairs that ``simulate`` measures (``Trace.clearance``); else None.
+    """
 
     diagram: object
     plant: object
