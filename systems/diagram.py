@@ -43,7 +43,13 @@ __all__ = ["RUNAWAY_SPEED", "RUNAWAY_TURNS_PAST_LIMIT", "RUNAWAY_TURNS_UNBOUNDED
 
 @dataclass
 class ClosedLoop:
-    """A built closed loop and the handles to its parts."""
+    """A built closed loop and the handles to its parts.
+
+    ``model_instance`` is the plant arm's ``ModelInstanceIndex``; ``geometry``
+    (``systems.scene.PlantGeometry``), for a scenario with a scene, holds the
+    obstacles' and the robot shapes' GeometryIds by name and the collision
+    model's pairs that ``simulate`` measures (``Trace.clearance``); else None.
+    """
 
     diagram: object
     plant: object
@@ -57,6 +63,8 @@ class ClosedLoop:
     extras: dict = field(default_factory=dict)
     scenario: PlantScenario | None = None
     sample_loggers: dict = field(default_factory=dict)
+    model_instance: object | None = None
+    geometry: object | None = None  # systems.scene.PlantGeometry of a scene's run
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,9 @@ class Trace:
             ``compute_time`` output, logged at the block's own period).
         diagnostics: block name -> [K, 5] the MPC block's ``diagnostics``
             for each sample (columns ``MPCController.DIAGNOSTICS``).
+        clearance: Drake's signed distances of the collision pairs along the
+            run (``systems.clearance.Clearance``: ``min_scene``, ``min_self``,
+            ``summary()``), for a loop with a scene; else None.
     """
 
     t: np.ndarray
@@ -85,6 +96,7 @@ class Trace:
     torque_limits: np.ndarray
     compute_time: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
+    clearance: object | None = None
 
     @classmethod
     def from_logs(cls, loggers: dict, context, torque_limits, samples: dict | None = None) -> Trace:
@@ -207,6 +219,7 @@ def build_closed_loop(
     outer=None,
     meshcat=None,
     log_period: float | None = None,
+    collision=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, faults, disturbances,
     visualiser, loggers).
@@ -235,6 +248,13 @@ def build_closed_loop(
         log_period: logging period (s); default the controller's period.
             Each block's ``compute_time`` (and an MPC's ``diagnostics``) is
             logged at the block's own period (``Trace.compute_time``).
+        collision: with ``scenario.scene``: the plant arm's collision model
+            (``models.collision.CollisionModel``) whose shapes the plant holds
+            and whose pairs ``simulate`` measures; default one of the plant arm
+            and the scene with its defaults (``systems.scene.arm_collision_model``).
+            The obstacles and the robot's shapes are welded in before the plant
+            is finalized (``systems.scene.add_plant_geometry``); the loop keeps
+            their ids and pairs (``ClosedLoop.geometry``).
 
     Raises:
         ParameterError: a controller that needs a reference and got none, or
@@ -248,6 +268,9 @@ def build_closed_loop(
     """
     if not isinstance(scenario, PlantScenario):
         raise TypeError(f"scenario: expected a PlantScenario, got {scenario!r}")
+    if collision is not None and scenario.scene is None:
+        raise ParameterError("collision: a collision model is used with a scene; expected none without "
+                             "scenario.scene, or PlantScenario(scene=...)")
     plant_arm = arm if scenario.plant_arm is None else scenario.plant_arm
     if (plant_arm.nq, plant_arm.nv) != (arm.nq, arm.nv):
         raise ShapeError(f"scenario.plant_arm: expected an arm of nq = {arm.nq}, nv = {arm.nv} like the "
@@ -280,7 +303,8 @@ def build_closed_loop(
                              f"got {value.shape}")
     builder = DiagramBuilder()
     handles = add_arm_plant(builder, plant_arm, time_step=scenario.time_step, payload=scenario.payload,
-                            friction=scenario.friction if np.any(scenario.friction) else None)
+                            friction=scenario.friction if np.any(scenario.friction) else None,
+                            scene=scenario.scene, collision=collision)
     plant = handles.plant
     builder.AddSystem(controller)
     lim = plant_arm.torque_limits
@@ -354,6 +378,8 @@ def build_closed_loop(
         meshcat=meshcat,
         scenario=scenario,
         sample_loggers=sample_loggers,
+        model_instance=handles.model_instance,
+        geometry=handles.geometry,
     )
 
 
@@ -407,7 +433,7 @@ def runaway(arm, x) -> str | None:
 
 
 def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None = None,
-             progress: bool = False, context=None) -> Trace:
+             progress: bool = False, context=None, clearance_stride: int | None = 1) -> Trace:
     """Run the loop from x0 for ``duration`` seconds and return its trace.
 
     Every call runs in a new Simulator on ``loop.diagram``: one built loop
@@ -420,11 +446,16 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
         duration: simulated time (s).
         html: write a Meshcat static-HTML replay here (needs ``meshcat``),
             its camera framed on the volume the run swept (``replay.frame_run``:
-            every logged posture, the goal marker, the scene's objects).
+            every logged posture, the goal marker, the scene's objects, and
+            the obstacles near the arm, ``systems.scene.framing_points``).
         progress: show a progress bar over simulated time.
         context: a fresh Context of ``loop.diagram`` (at t = 0) to run in,
             with per-run parameters already set (e.g. a noise seed); default
             a new default Context.  The plant state in it is set to x0.
+        clearance_stride: on a loop with a scene, measure Drake's clearance
+            (``systems.clearance.measure_clearance``, ``Trace.clearance``) at
+            every ``clearance_stride``-th logged sample (and the last); None
+            skips it.  Default 1: every sample.
 
     Raises:
         ParameterError: a ``context`` of another system, or not at t = 0;
@@ -439,6 +470,10 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     arm = loop.plant_arm
     x0 = expect_vector(x0, arm.nq + arm.nv, "x0")
     duration = expect_positive(duration, "duration")
+    if clearance_stride is not None:
+        from armstack.systems.clearance import check_stride
+
+        check_stride(clearance_stride)
     if html is not None:
         from armstack.systems.files import check_writable
 
@@ -510,9 +545,22 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
             f"state became non-finite at t = {trace.t[k]:.4f} s under {loop.controller.get_name()!r}; "
             f"last finite state {trace.x[k - 1] if k else x0}"
         )
+    if clearance_stride is not None and loop.geometry is not None and loop.geometry.pairs:
+        import dataclasses
+
+        from armstack.systems.clearance import measure_clearance
+
+        trace = dataclasses.replace(trace, clearance=measure_clearance(loop, trace, stride=clearance_stride))
     if html is not None:
         from armstack.systems.replay import frame_run, write_replay
 
-        frame_run(loop.meshcat, loop.plant_arm, trace.x[:, : loop.plant_arm.nq])
+        qs = trace.x[:, : loop.plant_arm.nq]
+        scene = loop.scenario.scene if loop.scenario is not None else None
+        if scene is not None:
+            from armstack.systems.scene import framing_points
+
+            frame_run(loop.meshcat, loop.plant_arm, qs, extra_points=framing_points(scene, loop.plant_arm, qs))
+        else:
+            frame_run(loop.meshcat, loop.plant_arm, qs)
         write_replay(loop.meshcat, loop.visualizer, html)
     return trace
