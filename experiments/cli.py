@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = ["HelpFormatter", "NumberArg", "count", "duration", "finite_float", "fraction", "int_range", "length",
-           "positive_float", "seed", "step"]
+           "positive_float", "seed", "step", "vector"]
 
 
 def _g(x) -> str:
@@ -92,6 +92,19 @@ def finite_float(min: float | None = None, max: float | None = None, *, min_incl
     (``at_most``: see ``NumberArg``)."""
     return NumberArg(float, None if min is None else float(min), None if max is None else float(max),
                      min_inclusive, max_inclusive, None if at_most is None else float(at_most))
+
+
+def vector(text: str) -> tuple[float, ...]:
+    """Comma-separated finite floats, e.g. a joint vector "0,-0.785,0" (rad); its
+    length is the caller's to check against the arm.  "0,nan" is refused:
+    "expected comma-separated finite numbers, got '0,nan'"."""
+    try:
+        values = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers, got {text!r}")
+    return values
 
 
 def positive_float(max: float | None = None, *, max_inclusive: bool = True, at_most: float | None = None) -> NumberArg:
