@@ -78,7 +78,7 @@ def test_shelf_miss_exits_1_and_says_so(tmp_path):
     (["--goal", "0,0,0"], "--goal: expected 7 joint positions"),
     (["--goal", "0,nan"], "argument --goal: expected comma-separated finite numbers"),
     (["--goal", "0,-0.785,0,-2.356,0,1.571,0.785", "--start", "0,-0.1427,0,-2.2308,0,2.8822,0.7853"],
-     "--start: the posture is -0.03),
+     "--start: the posture is -0.03"),
 ])
 def test_shelf_usage_errors_exit_2(tmp_path, args, match):
     if args[-1] == "{bad}":
