@@ -73,7 +73,7 @@ def test_shelf_miss_exits_1_and_says_so(tmp_path):
 
 @pytest.mark.parametrize("args, match", [
     (["--scene", "no_such_scene"], "--scene 'no_such_scene': unknown scene"),
-    (["--scene", "{bad}"], "--scene"),
+    (["--scene", "{bad}"], "expected type 'fixed'"),
     (["--robot", "ur5"], "--goal: 'ur5' in scene 'shelf' has no task postures"),
     (["--goal", "0,0,0"], "--goal: expected 7 joint positions"),
     (["--goal", "0,nan"], "argument --goal: expected comma-separated finite numbers"),
