@@ -82,19 +82,16 @@ NMPC_LABEL = "nonlinear MPC (clearance penalties)"
 KIND_TITLES = {"scene": "arm-scene", "self": "self"}
 
 
-def postures(parser, arm, args, scene) -> tuple[np.ndarray, np.ndarray]:
+def postures(parser, arm, args, model) -> tuple[np.ndarray, np.ndarray]:
     """(q_start, q_goal) [nq] from the options or the task postures; usage
     errors for a missing goal, a wrong length, a posture beyond the joint
-    limits or closer than --margin to the scene."""
+    limits or closer than --margin to collision (``model``, a ``CollisionModel``)."""
     default = POSTURES.get((args.robot, args.scene))
     if args.goal is None and default is None:
         parser.error(f"--goal: {args.robot!r} in scene {args.scene!r} has no task postures (only "
                      f"{', '.join(f'{r} in {s}' for r, s in POSTURES)} do); expected --goal Q1,...,Q{arm.nq} (rad)")
     q_start = args.start if args.start is not None else (default[0] if default else arm.reference_q)
     q_goal = args.goal if args.goal is not None else default[1]
-    from armstack.models.collision import CollisionModel
-
-    model = CollisionModel(arm, scene, self_collision=True)
     out = []
     for option, q in (("--start", q_start), ("--goal", q_goal)):
         q = np.asarray(q, dtype=float)
@@ -157,11 +154,13 @@ def guide(arm, waypoints, dt: float, speed: float) -> tuple[np.ndarray, np.ndarr
     return np.hstack([qs, vs]), us
 
 
-def coal_clearance(cs, xs) -> dict:
-    """{kind: [T] the smallest coal distance (m) of the pairs of that kind} along xs [T, nx]."""
-    d = cs.collision_margins[None, :] - cs.evaluate(xs)[:, cs.collision_rows]
-    return {kind: (d[:, cs.collision_kinds == kind].min(axis=1) if np.any(cs.collision_kinds == kind)
-                   else np.full(len(xs), np.inf)) for kind in KIND_TITLES}
+def coal_clearance(model, xs) -> dict:
+    """{kind: [T] the smallest coal distance (m) of the pairs of that kind} along xs [T, nx]
+    (``model``: the ``CollisionModel``, every pair measured, none screened)."""
+    phi, _, _ = model.distances_along(np.ascontiguousarray(np.asarray(xs)[:, : model.arm.nq]))
+    kinds = np.asarray(model.kinds)
+    return {kind: (phi[:, kinds == kind].min(axis=1) if np.any(kinds == kind) else np.full(len(xs), np.inf))
+            for kind in KIND_TITLES}
 
 
 def time_to_goal(t, q, q_goal, band: float) -> float:
@@ -173,10 +172,10 @@ def time_to_goal(t, q, q_goal, band: float) -> float:
     return float(t[0] if not len(outside) else t[min(outside[-1] + 1, len(t) - 1)])
 
 
-def run_metrics(trace, cs, name: str, q_goal, args, *, solving=None) -> dict:
+def run_metrics(trace, model, name: str, q_goal, args, *, solving=None) -> dict:
     """One run's numbers: Drake's clearance per kind (the criterion), coal's, goal, torque, compute."""
     drake = trace.clearance.summary()
-    coal = coal_clearance(cs, trace.x)
+    coal = coal_clearance(model, trace.x)
     nq = len(q_goal)
     ms = 1e3 * np.asarray(trace.compute_time.get(name, []))
     if solving is not None and len(solving) == len(ms):
@@ -252,7 +251,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=cli.duration(), default=4.0, help="simulated seconds")
     parser.add_argument("--margin", type=cli.length(allow_zero=True), default=0.02,
                         help="clearance margin to the scene and between links (m)")
-    parser.add_argument("--activation", type=cli.length(), default=0.15,
+    parser.add_argument("--activation", type=cli.length(), default=0.1,
                         help="pairs farther apart than this (m) are left out of a solve")
     parser.add_argument("--approach", type=cli.length(allow_zero=True), default=0.2,
                         help="the guide's approach posture: the end effector this far back from its goal (m); "
@@ -283,7 +282,10 @@ def main(argv=None) -> dict:
                                            activation=args.activation, name="clearance")])
     except ArmstackError as exc:
         parser.error(f"--robot {args.robot!r} in --scene {args.scene!r}: {exc}")
-    q0, q_goal = postures(parser, arm, args, scene)
+    from armstack.models.collision import CollisionModel
+
+    model = CollisionModel(arm, scene, self_collision=True)  # the pairs of the Clearance rows, for reports
+    q0, q_goal = postures(parser, arm, args, model)
     outputs = task_outputs(parser, args)
 
     x0 = np.r_[q0, np.zeros(arm.nv)]
@@ -318,15 +320,16 @@ def main(argv=None) -> dict:
         runs[label] = trace
         name = block.get_name()
         solving = trace.diagnostics[name][:, 1] > 0 if label == NMPC_LABEL else None  # samples that ran iLQR
-        results[label] = run_metrics(trace, cs, name, q_goal, args, solving=solving)
+        results[label] = run_metrics(trace, model, name, q_goal, args, solving=solving)
 
-    guide_clearance = coal_clearance(cs, reference[0]) if reference is not None else None
+    guide_clearance = coal_clearance(model, reference[0]) if reference is not None else None
     summary = {"task": "shelf", "robot": arm.name, "scene": scene.name, "obstacles": len(scene),
                "q_start": q0, "q_goal": q_goal, "q_approach": q_approach,
                "approach_m": args.approach if q_approach is not None else None,
                "margin_m": args.margin, "tolerance_m": args.tolerance, "plant_time_step_s": PLANT_STEP,
                "collision_pairs": {kind: int(np.sum(cs.collision_kinds == kind)) for kind in KIND_TITLES},
-               "straight_path_coal_min_clearance_m": {k: float(v.min()) for k, v in coal_clearance(cs, straight).items()},
+               "constraint_rows": cs.m,
+               "straight_path_coal_min_clearance_m": {k: float(v.min()) for k, v in coal_clearance(model, straight).items()},
                "guide_coal_min_clearance_m": None if guide_clearance is None else
                {k: float(v.min()) for k, v in guide_clearance.items()},
                "guide_duration_s": None if reference is None else len(reference[1]) * args.dt,
