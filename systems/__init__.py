@@ -12,13 +12,13 @@ of a run (``make_meshcat``, ``add_replay_recorder`` or
 ``frame_camera``, ``frame_path``); the scene in the plant (``add_scene``,
 ``add_arm_collision``; ``PlantScenario(scene=...)`` does both) and the
 clearance of a run with Drake's own queries (``measure_clearance``, a
-``Clearance``; ``simulate`` fills ``Trace.clearance``).
+``MeasuredClearance``; ``simulate`` fills ``Trace.clearance``).
 Meshes and URDF rewriting for Drake are imported from their modules
 (``systems.meshes``, ``systems.urdf_for_drake``).
 """
 
 from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
-from armstack.systems.clearance import Clearance, measure_clearance
+from armstack.systems.clearance import MeasuredClearance, measure_clearance
 from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
 from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
@@ -31,7 +31,7 @@ from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_u
 
 __all__ = [
     "ArmPlant",
-    "Clearance",
+    "MeasuredClearance",
     "ClosedLoop",
     "DriveController",
     "LQRController",

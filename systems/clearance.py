@@ -33,14 +33,14 @@ import numpy as np
 
 from armstack.models.errors import ParameterError
 
-__all__ = ["KINDS", "Clearance", "check_stride", "measure_clearance", "signed_distances"]
+__all__ = ["KINDS", "MeasuredClearance", "check_stride", "measure_clearance", "signed_distances"]
 
 #: The kinds of pair, as ``models.collision.CollisionPair.kind``.
 KINDS = ("scene", "self")
 
 
 @dataclass(frozen=True)
-class Clearance:
+class MeasuredClearance:
     """Drake's signed distances of every collision pair along a run.
 
     Attributes:
@@ -142,7 +142,7 @@ def check_stride(stride) -> int:
     return int(stride)
 
 
-def measure_clearance(loop, trace, *, stride: int = 1) -> Clearance:
+def measure_clearance(loop, trace, *, stride: int = 1) -> MeasuredClearance:
     """The clearance of a finished run of ``loop`` (``systems.diagram.simulate``'s trace).
 
     Args:
@@ -152,7 +152,7 @@ def measure_clearance(loop, trace, *, stride: int = 1) -> Clearance:
             integer >= 1; 1 (the default) measures every one.
 
     Returns:
-        The ``Clearance`` (``.summary()`` for a task's JSON).
+        The ``MeasuredClearance`` (``.summary()`` for a task's JSON).
 
     Raises:
         ParameterError: a loop without collision geometry, or a bad stride.
@@ -168,5 +168,5 @@ def measure_clearance(loop, trace, *, stride: int = 1) -> Clearance:
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
     nq = loop.plant_arm.nq
     phi = signed_distances(loop.plant, plant_context, geometry.pairs, loop.model_instance, trace.x[keep, :nq])
-    return Clearance(t=np.asarray(trace.t)[keep].copy(), names=tuple(p[0] for p in geometry.pairs),
+    return MeasuredClearance(t=np.asarray(trace.t)[keep].copy(), names=tuple(p[0] for p in geometry.pairs),
                      kinds=tuple(p[1] for p in geometry.pairs), phi=phi, stride=int(stride))

@@ -84,7 +84,7 @@ class Trace:
         diagnostics: block name -> [K, 5] the MPC block's ``diagnostics``
             for each sample (columns ``MPCController.DIAGNOSTICS``).
         clearance: Drake's signed distances of the collision pairs along the
-            run (``systems.clearance.Clearance``: ``min_scene``, ``min_self``,
+            run (``systems.clearance.MeasuredClearance``: ``min_scene``, ``min_self``,
             ``summary()``), for a loop with a scene; else None.
     """
 

@@ -12,7 +12,7 @@ import pytest
 
 from armstack.models.errors import ParameterError
 from armstack.models.scene import Box, ConvexMesh, Scene, Sphere
-from armstack.systems.clearance import Clearance, measure_clearance, signed_distances
+from armstack.systems.clearance import MeasuredClearance, measure_clearance, signed_distances
 from armstack.systems.plant import add_arm_plant
 from armstack.systems.scenario import PlantScenario
 
@@ -116,7 +116,7 @@ def test_drake_only_overestimates_a_separated_pair_and_by_a_bounded_amount(compa
 
 
 def test_the_clearance_record_reports_the_worst_pair_of_each_kind():
-    clearance = Clearance(t=np.array([0.0, 0.1, 0.2]), names=("a~b", "a~shelf", "c~shelf"),
+    clearance = MeasuredClearance(t=np.array([0.0, 0.1, 0.2]), names=("a~b", "a~shelf", "c~shelf"),
                           kinds=("self", "scene", "scene"),
                           phi=np.array([[0.3, 0.2, 0.5], [0.1, -0.01, 0.4], [0.2, 0.05, 0.02]]))
     np.testing.assert_array_equal(clearance.min_scene, [0.2, -0.01, 0.02])
@@ -125,7 +125,7 @@ def test_the_clearance_record_reports_the_worst_pair_of_each_kind():
     assert summary["scene"] == {"min_m": -0.01, "pair": "a~shelf", "t_s": 0.1, "pairs": 2}
     assert summary["self"] == {"min_m": 0.1, "pair": "a~b", "t_s": 0.1, "pairs": 1}
     assert summary["samples"] == 3
-    none = Clearance(t=np.zeros(1), names=("a~b",), kinds=("self",), phi=np.ones((1, 1)))
+    none = MeasuredClearance(t=np.zeros(1), names=("a~b",), kinds=("self",), phi=np.ones((1, 1)))
     assert none.summary()["scene"] == {"min_m": None, "pair": None, "t_s": None, "pairs": 0}
     with pytest.raises(ParameterError, match="clearance kind: expected one of 'scene', 'self', got 'world'"):
         clearance.of_kind("world")
