@@ -152,3 +152,20 @@ def test_bad_descriptions_are_refused(panda, kw, error):
     kw = {"scene": Scene((Sphere(radius=0.1, position=(0.5, 0.5, 0.5)),)), **kw}
     with pytest.raises(error):
         ConstraintSet(panda, [Clearance(**kw)])
+
+
+@pytest.mark.parametrize("backend", ["dense", "osqp"])
+def test_soft_rows_take_a_start_inside_the_margin(panda, backend):
+    """From a start 1.6 cm from the ball with a 10 cm margin the hard rows at the
+    first knots cannot hold; soft rows are solved with slack and push the arm out."""
+    q0, qg, scene = _ball_scene(panda, radius=0.045)
+    cs = ConstraintSet(panda, [Clearance(scene, margin=0.1, activation=0.2, hard=False)])
+    x0 = np.r_[q0, np.zeros(panda.nv)]
+    assert cs.clearance(x0).min() < 0.02
+    assert not cs.hard.any()
+    mpc = _mpc(panda, cs, qg, backend)
+    u, info = mpc.control(x0)
+    assert info.status == "solved" and not info.fallback
+    assert info.constraint_slack > 1e-3  # the rows at the first knots use their slack
+    xs, infos = _closed_loop(panda, _mpc(panda, cs, qg, backend), q0, 30)
+    assert cs.clearance(xs[-10:]).min() > cs.clearance(x0).min()  # pushed out of the margin
