@@ -63,7 +63,7 @@ from armstack.errors import ArmstackError
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
 from armstack.experiments.tasks import load_arm_or_exit
-from armstack.models import scene_files
+from armstack.models import CollisionModel, scene_files
 from armstack.stack import MPC, Clearance, ConstraintSet, NonlinearMPC
 from armstack.systems import MPCController, PlantScenario, build_closed_loop, simulate
 
@@ -282,8 +282,6 @@ def main(argv=None) -> dict:
                                            activation=args.activation, name="clearance")])
     except ArmstackError as exc:
         parser.error(f"--robot {args.robot!r} in --scene {args.scene!r}: {exc}")
-    from armstack.models.collision import CollisionModel
-
     model = CollisionModel(arm, scene, self_collision=True)  # the pairs of the Clearance rows, for reports
     q0, q_goal = postures(parser, arm, args, model)
     outputs = task_outputs(parser, args)

@@ -175,7 +175,7 @@ SCRIPT_POSITIONALS = {"crocoddyl_reference.py": ["spec.json"]}
 # The options naming the files a script writes.
 SCRIPT_OUTPUTS = {
     **{s: ["--html", "--plot", "--json"] for s in ("acrobot.py", "avoid.py", "balance.py", "drive.py", "hold.py", "layered.py",
-                                                 "reach.py", "swingup.py")},
+                                                 "reach.py", "shelf.py", "swingup.py")},
     "compare.py": ["--md", "--json", "--plot"],
     "robustness.py": ["--md", "--json", "--plot"],
     "demo.py": ["--json"],
@@ -338,6 +338,10 @@ BAD_NUMBER_CASES = [
     ("avoid.py", ["--radius=0"], "--radius: expected a finite number > 0, got 0.0"),
     ("avoid.py", ["--horizon=0"], "--horizon: expected an integer >= 1, got 0"),
     ("avoid.py", ["--margin=-0.01"], "--margin: expected a finite number >= 0, got -0.01"),
+    ("shelf.py", ["--margin=-0.01"], "--margin: expected a finite number >= 0, got -0.01"),
+    ("shelf.py", ["--activation=0"], "--activation: expected a finite number > 0, got 0.0"),
+    ("shelf.py", ["--guide-speed=20"], "--guide-speed: expected a finite number > 0 and <= 10, got 20.0"),
+    ("shelf.py", ["--goal=0,inf"], "--goal: expected comma-separated finite numbers, got '0,inf'"),
     ("screenshot.py", ["a.html", "a.png", "--size", "10", "600"], "--size: expected an integer >= 64, got 10"),
     ("screenshot.py", ["a.html", "a.png", "--wait=inf"], "--wait: expected a finite number > 0, got inf"),
 ]
