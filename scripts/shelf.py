@@ -239,7 +239,7 @@ def table(results: dict) -> list[str]:
     return lines
 
 
-def main(argv=None) -> dict:
+def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=cli.HelpFormatter)
     add_task_arguments(parser, "shelf", robot="panda", seed=False)
     parser.add_argument("--scene", default="shelf",
@@ -269,7 +269,11 @@ def main(argv=None) -> dict:
     parser.add_argument("--band", type=cli.length(), default=0.01, help="goal band (rad)")
     parser.add_argument("--tolerance", type=cli.length(allow_zero=True), default=0.002,
                         help="allowed shortfall of Drake's clearance below the margin (m)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def task(parser, args):
+    """(arm, scene, ConstraintSet, CollisionModel, q_start, q_goal) of the options, or a usage error."""
     arm = load_arm_or_exit(parser, args.robot)
     try:
         scene = scene_files.load_scene(args.scene)
@@ -282,28 +286,85 @@ def main(argv=None) -> dict:
                                            activation=args.activation, name="clearance")])
     except ArmstackError as exc:
         parser.error(f"--robot {args.robot!r} in --scene {args.scene!r}: {exc}")
-    model = CollisionModel(arm, scene, self_collision=True)  # the pairs of the Clearance rows, for reports
+    model = CollisionModel(arm, scene, self_collision=True)  # the Clearance rows' pairs, measured for reports
     q0, q_goal = postures(parser, arm, args, model)
-    outputs = task_outputs(parser, args)
+    return arm, scene, cs, model, q0, q_goal
 
-    x0 = np.r_[q0, np.zeros(arm.nv)]
+
+def controllers(arm, cs, q_goal, reference, args) -> dict:
+    """{label: catalogue.Entry}: PD and clipped LQR to the goal, the LTV-QP MPC and the
+    nonlinear MPC on ``cs`` tracking ``reference`` (or regulating to the goal)."""
     x_goal, u_goal = arm.equilibrium(q_goal)
-    straight = np.array([np.r_[q0 + s * (q_goal - q0), np.zeros(arm.nv)] for s in np.linspace(0, 1, 201)])
-    q_approach = approach_posture(arm, q_goal, args.approach) if args.approach > 0 else None
-    waypoints = [q0, q_goal] if q_approach is None else [q0, q_approach, q_goal]
-    reference = guide(arm, np.array(waypoints), args.dt, args.guide_speed) if q_approach is not None else None
-
     blocks = dict(zip(STRAIGHT, catalogue.blocks_for(arm, x_goal, names=("PD", "LQR")).values()))
     dyn = arm.discretize(args.dt)
-    qp = MPC(dyn, N=args.horizon, Q=WEIGHTS.Q(arm), R=WEIGHTS.R(arm), x_goal=x_goal, u_goal=u_goal, mode="ltv",
-             linearize_about="previous", constraints=cs, backend=args.qp_backend)
+    weights = dict(N=args.horizon, Q=WEIGHTS.Q(arm), R=WEIGHTS.R(arm), x_goal=x_goal, u_goal=u_goal, constraints=cs)
+    qp = MPC(dyn, mode="ltv", linearize_about="previous", backend=args.qp_backend, **weights)
     blocks[QP_LABEL] = catalogue.Entry(MPCController(qp, name="ltv_qp", reference=reference), None)
-    nmpc = NonlinearMPC(dyn, N=args.horizon, Q=WEIGHTS.Q(arm), R=WEIGHTS.R(arm), x_goal=x_goal, u_goal=u_goal,
-                        constraints=cs, iterations=args.iterations, substeps=args.substeps)
+    nmpc = NonlinearMPC(dyn, iterations=args.iterations, substeps=args.substeps, **weights)
     blocks[NMPC_LABEL] = catalogue.Entry(
         MPCController(nmpc, period=args.dt / args.substeps, name="nmpc", reference=reference), None)
+    return blocks
 
+
+def report(arm, scene, cs, model, q0, q_goal, q_approach, reference, results, args, outputs, qp_backend):
+    """(summary, printed lines, {MPC label: reached}) of the runs' ``results``."""
+    straight = np.array([np.r_[q0 + s * (q_goal - q0), np.zeros(arm.nv)] for s in np.linspace(0, 1, 201)])
+    straight_min = {k: float(v.min()) for k, v in coal_clearance(model, straight).items()}
+    guide_min = None if reference is None else {k: float(v.min()) for k, v in coal_clearance(model, reference[0]).items()}
+    summary = {"task": "shelf", "robot": arm.name, "scene": scene.name, "obstacles": len(scene),
+               "q_start": q0, "q_goal": q_goal, "q_approach": q_approach,
+               "approach_m": args.approach if q_approach is not None else None,
+               "margin_m": args.margin, "tolerance_m": args.tolerance, "plant_time_step_s": PLANT_STEP,
+               "collision_pairs": {kind: int(np.sum(cs.collision_kinds == kind)) for kind in KIND_TITLES},
+               "constraint_rows": cs.m, "straight_path_coal_min_clearance_m": straight_min,
+               "guide_coal_min_clearance_m": guide_min,
+               "guide_duration_s": None if reference is None else len(reference[1]) * args.dt,
+               "mpc": {"dt": args.dt, "horizon": args.horizon, "weights": WEIGHTS.__dict__,
+                       "activation_m": args.activation, "qp_backend": qp_backend,
+                       "nmpc_iterations": args.iterations, "nmpc_substeps": args.substeps},
+               "runs": results, "outputs": outputs,
+               "straight_paths_collided": all(results[label]["collided"] for label in STRAIGHT)}
+    guide_text = ("; no guide (the MPCs regulate to the goal)" if reference is None else
+                  f"; guide via the approach posture {args.approach:g} m back ({summary['guide_duration_s']:.2f} s, "
+                  f"coal clearance {guide_min['scene']:+.3f} m)")
+    if args.approach > 0 and q_approach is None:
+        guide_text = f"; no approach posture {args.approach:g} m back (IK failed): no guide"
+    lines = [f"{arm.name} in {scene.name!r} ({len(scene)} obstacles; {summary['collision_pairs']['scene']} "
+             f"arm-scene and {summary['collision_pairs']['self']} self pairs): the straight joint path's coal "
+             f"clearance is {straight_min['scene']:+.3f} m; margin {args.margin:g} m, MPC dt {args.dt:g} s, "
+             f"N = {args.horizon}, QP backend {qp_backend}{guide_text}", *table(results)]
+    for label in (QP_LABEL, NMPC_LABEL):
+        m = results[label]
+        if not m["margin_kept"]:
+            why = " (its clearance rows are penalties, not constraints)" if label == NMPC_LABEL else ""
+            lines.append(f"{label}: Drake's arm-scene clearance {m['drake_min_clearance_m']['scene']:+.4f} m is "
+                         f"below the margin {args.margin:g} - {args.tolerance:g} m{why}")
+    for label in STRAIGHT:
+        if not results[label]["collided"]:
+            lines.append(f"{label}: did not collide (Drake clearance "
+                         f"{results[label]['drake_min_clearance_m']['scene']:+.4f} m)")
+    ok = {}
+    for label in (QP_LABEL, NMPC_LABEL):
+        m = results[label]
+        self_min = m["drake_min_clearance_m"]["self"]
+        ok[label] = bool(m["final_error_rad"] < args.band and m["margin_kept"] and (self_min is None or self_min > 0)
+                         and m["torque_limits_respected"])
+    summary["mpc_reached"] = ok
+    return summary, lines, ok
+
+
+def main(argv=None) -> dict:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    arm, scene, cs, model, q0, q_goal = task(parser, args)
+    outputs = task_outputs(parser, args)
+
+    q_approach = approach_posture(arm, q_goal, args.approach) if args.approach > 0 else None
+    reference = None if q_approach is None else guide(arm, np.array([q0, q_approach, q_goal]), args.dt,
+                                                      args.guide_speed)
+    blocks = controllers(arm, cs, q_goal, reference, args)
     scenario = PlantScenario(scene=scene, time_step=PLANT_STEP)
+    x0 = np.r_[q0, np.zeros(arm.nv)]
     runs, results = {}, {}
     for label, (block, ref) in blocks.items():
         record = label == QP_LABEL and "html" in outputs
@@ -313,52 +374,15 @@ def main(argv=None) -> dict:
 
             meshcat = make_meshcat()
             frame_camera(meshcat, arm)
-        loop = build_closed_loop(arm, block, reference=ref, scenario=scenario, meshcat=meshcat, log_period=LOG_PERIOD)
-        trace = simulate(loop, x0=x0, duration=args.duration, html=outputs["html"] if record else None)
-        runs[label] = trace
+        loop = build_closed_loop(arm, block, reference=ref, scenario=scenario, meshcat=meshcat,
+                                 log_period=LOG_PERIOD)
+        runs[label] = trace = simulate(loop, x0=x0, duration=args.duration, html=outputs["html"] if record else None)
         name = block.get_name()
         solving = trace.diagnostics[name][:, 1] > 0 if label == NMPC_LABEL else None  # samples that ran iLQR
         results[label] = run_metrics(trace, model, name, q_goal, args, solving=solving)
 
-    guide_clearance = coal_clearance(model, reference[0]) if reference is not None else None
-    summary = {"task": "shelf", "robot": arm.name, "scene": scene.name, "obstacles": len(scene),
-               "q_start": q0, "q_goal": q_goal, "q_approach": q_approach,
-               "approach_m": args.approach if q_approach is not None else None,
-               "margin_m": args.margin, "tolerance_m": args.tolerance, "plant_time_step_s": PLANT_STEP,
-               "collision_pairs": {kind: int(np.sum(cs.collision_kinds == kind)) for kind in KIND_TITLES},
-               "constraint_rows": cs.m,
-               "straight_path_coal_min_clearance_m": {k: float(v.min()) for k, v in coal_clearance(model, straight).items()},
-               "guide_coal_min_clearance_m": None if guide_clearance is None else
-               {k: float(v.min()) for k, v in guide_clearance.items()},
-               "guide_duration_s": None if reference is None else len(reference[1]) * args.dt,
-               "mpc": {"dt": args.dt, "horizon": args.horizon, "weights": WEIGHTS.__dict__,
-                       "activation_m": args.activation, "qp_backend": qp.backend,
-                       "nmpc_iterations": args.iterations, "nmpc_substeps": args.substeps},
-               "runs": results, "outputs": outputs}
-    mpcs = (QP_LABEL, NMPC_LABEL)
-    summary["straight_paths_collided"] = all(results[label]["collided"] for label in STRAIGHT)
-    lines = [f"{arm.name} in {scene.name!r} ({len(scene)} obstacles; {summary['collision_pairs']['scene']} arm-scene "
-             f"and {summary['collision_pairs']['self']} self pairs): the straight joint path's coal clearance is "
-             f"{summary['straight_path_coal_min_clearance_m']['scene']:+.3f} m; margin {args.margin:g} m, "
-             f"MPC dt {args.dt:g} s, N = {args.horizon}, QP backend {qp.backend}"
-             + ("" if q_approach is None else f"; guide via the approach posture {args.approach:g} m back "
-                f"({summary['guide_duration_s']:.2f} s, coal clearance "
-                f"{summary['guide_coal_min_clearance_m']['scene']:+.3f} m)"), *table(results)]
-    for label in mpcs:
-        m = results[label]
-        if not m["margin_kept"]:
-            why = (" (its clearance rows are penalties, not constraints)" if label == NMPC_LABEL else "")
-            lines.append(f"{label}: Drake's arm-scene clearance {m['drake_min_clearance_m']['scene']:+.4f} m is below "
-                         f"the margin {args.margin:g} - {args.tolerance:g} m{why}")
-    for label in STRAIGHT:
-        if not results[label]["collided"]:
-            lines.append(f"{label}: did not collide (Drake clearance "
-                         f"{results[label]['drake_min_clearance_m']['scene']:+.4f} m)")
-    ok = {label: bool(results[label]["final_error_rad"] < args.band and results[label]["margin_kept"]
-                      and (results[label]["drake_min_clearance_m"]["self"] is None
-                           or results[label]["drake_min_clearance_m"]["self"] > 0)
-                      and results[label]["torque_limits_respected"]) for label in mpcs}
-    summary["mpc_reached"] = ok
+    summary, lines, ok = report(arm, scene, cs, model, q0, q_goal, q_approach, reference, results, args, outputs,
+                                blocks[QP_LABEL].block.mpc.backend)
     criterion = (f"both MPC runs: final joint error < {args.band:g} rad, Drake's arm-scene clearance >= "
                  f"{args.margin:g} - {args.tolerance:g} m and self clearance > 0 throughout, |u| <= limit")
     title = f"{arm.name} into {scene.name!r}: Drake clearance per pair kind"
