@@ -33,7 +33,9 @@ back from its goal pose, horizontally along the hand's approach axis (the
 same orientation; damped least-squares IK from the goal).  --approach 0
 drops the guide: the MPCs then regulate straight to the goal, and in the
 shelf they stall against the upper board (a local minimum of the
-joint-space cost under the clearance rows).
+joint-space cost under the clearance rows).  Where the IK does not converge
+(an approach pose out of reach) there is no guide either, and the first
+printed line says so.  Measurements: docs/shelf.md.
 
 The clearance that counts is Drake's: ``Trace.clearance``
 (``systems.clearance.measure_clearance``: SceneGraph's signed distance of
