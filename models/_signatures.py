@@ -82,7 +82,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
     ],
     "armstack.stack._condensed_kernels.factor": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
     ],
     "armstack.stack._condensed_kernels.fill_slots": [
         ("float64[:, :, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]", "int64", "boolean",
@@ -106,14 +106,16 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "int64"),
     ],
     "armstack.stack._condensed_kernels.solution": [
-        ("float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[::1]",
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[::1]",
          "float64[::1]", "float64[::1]", "float64[::1]", "int64[::1]", "boolean", "float64", "float64",
          "float64"),
     ],
     "armstack.stack._condensed_kernels.step_vectors": [
-        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
          "float64[:, ::1]", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]",
          "float64[::1]", "float64[::1]", "int64[::1]", "boolean[::1]", "float64[::1]", "float64[::1]",
          "int64[::1]", "boolean[::1]", "boolean", "float64"),
     ],

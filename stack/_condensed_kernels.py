@@ -46,12 +46,13 @@ def condense(As, Bs, Q, R, P):
 
 
 @kernel
-def factor(As, Bs, Q, R, P):
+def factor(As, Bs, Qs, R, P):
     """The LDP factor of the condensed Hessian by the backward Riccati recursion
-    (``models._numerics.riccati``, as ``stack.lqr.finite_horizon``):
+    (``models._numerics.riccati``, as ``stack.lqr.finite_horizon``), with stage
+    weights Qs [1 or N, nx, nx] (one Q for every knot, or Q_k of knots 0..N-1):
 
         S_N = P;  Hh_k = R + B_k' S_{k+1} B_k = L_k L_k';  K_k = Hh_k^-1 B_k' S_{k+1} A_k;
-        S_k = Q + A_k' S_{k+1} A_k - (B_k' S_{k+1} A_k)' K_k.
+        S_k = Q_k + A_k' S_{k+1} A_k - (B_k' S_{k+1} A_k)' K_k.
   With v_k = L_k' (du_k + K_k dx_k)
     the quadratic part of the cost is 1/2 |v|^2 (completing the squares,
     x0 = 0), so v = G U with G block lower triangular, H = G' G; G^-1 is the
@@ -66,7 +67,7 @@ def factor(As, Bs, Q, R, P):
     nU = N * nu
     nK = np.empty((N, nu, nx))  # -K_k
     Ls = np.empty((N, nu, nu))
-    Qs, Rs = np.ascontiguousarray(Q).reshape(1, nx, nx), np.ascontiguousarray(R).reshape(1, nu, nu)
+    Rs = np.ascontiguousarray(R).reshape(1, nu, nu)
     if not riccati(As, Bs, Qs, Rs, P, nK, np.empty((0, nx, nx)), Ls):
         return np.zeros((nU, nU)), np.zeros((N * nx, nU)), False
     Acl = np.empty((N, nx, nx))
@@ -89,12 +90,13 @@ def factor(As, Bs, Q, R, P):
 
 
 @kernel
-def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
+def linear_term(As, Bs, cs, Qs, R, P, x0, rx, ru, lx):
     """Free response xf [N+1, nx] and linear cost term g [N*nu] of the condensed QP.
 
-    xf_0 = x0, xf_{k+1} = A_k xf_k + c_k;  g = Su' Qb (xf - rX) - Rb rU by
-    lam_N = P (xf_N - rx_N), lam_k = Q (xf_k - rx_k) + A_k' lam_{k+1},
-    g_j = B_j' lam_{j+1} - R ru_j.
+    Stage weights Qs [1 or N, nx, nx] (``factor``), lx [N+1, nx] linear state
+    terms (the cost's lx_k' dx_k; zeros without).  xf_0 = x0, xf_{k+1} = A_k xf_k + c_k;
+    g = Su' (Qb (xf - rX) + lX) - Rb rU by lam_N = P (xf_N - rx_N) + lx_N,
+    lam_k = Q_k (xf_k - rx_k) + lx_k + A_k' lam_{k+1}, g_j = B_j' lam_{j+1} - R ru_j.
     """
     N, nx, nu = Bs.shape
     xf = np.empty((N + 1, nx))
@@ -108,8 +110,9 @@ def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
     g = np.empty(N * nu)
     lam = np.empty(nx)
     tmp = np.empty(nx)
+    one_q = Qs.shape[0] == 1
     for i in range(nx):
-        t = 0.0
+        t = lx[N, i]
         for m in range(nx):
             t += P[i, m] * (xf[N, m] - rx[N, m])
         lam[i] = t
@@ -122,8 +125,9 @@ def linear_term(As, Bs, cs, Q, R, P, x0, rx, ru):
                 t -= R[r, c] * ru[j, c]
             g[j * nu + r] = t
         if j > 0:
+            Q = Qs[0 if one_q else j]
             for i in range(nx):
-                t = 0.0
+                t = lx[j, i]
                 for m in range(nx):
                     t += Q[i, m] * (xf[j, m] - rx[j, m]) + As[j, m, i] * lam[m]
                 tmp[i] = t
@@ -152,11 +156,11 @@ def _check_bounds(lo, hi, bounded, check_pattern):
 
 
 @kernel
-def step_vectors(As, Bs, cs, Q, R, P, x0, rx, ru, Ginv, u_lo, u_hi, u_sel, u_bounded, x_lo, x_hi, x_sel,
+def step_vectors(As, Bs, cs, Qs, R, P, x0, rx, ru, lx, Ginv, u_lo, u_hi, u_sel, u_bounded, x_lo, x_hi, x_sel,
                  x_bounded, check_bounds, infinity):
     """One step's DAQP data in the LDP variables v (U = Ginv v).
 
-    ``linear_term``'s xf and g, then f = Ginv' g and the bounds of the rows:
+    ``linear_term``'s xf and g (stage weights Qs, linear terms lx), then f = Ginv' g and the bounds of the rows:
     torque rows (entries ``u_sel`` of the flattened [N*nu] bounds) first, then
     state rows (entries ``x_sel`` of the flattened [N*nx] bounds of knots
     1..N, less the free response), clipped to +-``infinity``.  With
@@ -184,9 +188,9 @@ def step_vectors(As, Bs, cs, Q, R, P, x0, rx, ru, Ginv, u_lo, u_hi, u_sel, u_bou
         if code != OK:
             return xf, f, up, lo, code, q
     if not (math.isfinite(np.sum(x0)) and math.isfinite(np.sum(rx)) and math.isfinite(np.sum(ru))
-            and math.isfinite(np.sum(cs))):
+            and math.isfinite(np.sum(cs)) and math.isfinite(np.sum(lx))):
         return xf, f, up, lo, NON_FINITE, -1
-    xf, g = linear_term(As, Bs, cs, Q, R, P, x0, rx, ru)
+    xf, g = linear_term(As, Bs, cs, Qs, R, P, x0, rx, ru, lx)
     # f = Ginv' g; Ginv is block lower triangular: row block k has columns < (k+1) nu.
     for c in range(N * nu):
         f[c] = 0.0
@@ -224,12 +228,13 @@ def _activity(val, lo, hi, rtol):
 
 
 @kernel
-def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, soft, rho, rho1, rtol):
+def solution(Ginv, Scl, v, xf, Qs, R, P, rx, ru, lx, u_lo, u_hi, x_lo, x_hi, x_sel, soft, rho, rho1, rtol):
     """The step's solution from DAQP's v.
 
     U = Ginv v, X_0 = xf_0, X_{1..N} = Scl v + xf_{1..N}; the slack of a soft
     row is its bound violation; the objective is the QP's in the scaling of
-    ``stack.mpc`` (OSQP's 1/2 z'Pz + q'z over dx_0 .. dx_N, du, s).
+    ``stack.mpc`` (OSQP's 1/2 z'Pz + q'z over dx_0 .. dx_N, du, s), with the
+    stage weights Qs [1 or N, nx, nx] and linear state terms lx [N+1, nx].
 
     Returns:
         (U [N, nu], X [N+1, nx], slack [N, nx], objective, u_active [N, nu],
@@ -256,12 +261,14 @@ def solution(Ginv, Scl, v, xf, Q, R, P, rx, ru, u_lo, u_hi, x_lo, x_hi, x_sel, s
                 t += Scl[row, c] * v[c]
             X[k + 1, i] = t
     obj = 0.0
+    one_q = Qs.shape[0] == 1
     for k in range(N + 1):
+        W = P if k == N else Qs[0 if one_q else k]
         for i in range(nx):
             t = 0.0
             for m in range(nx):
-                t += (P[i, m] if k == N else Q[i, m]) * X[k, m]
-            obj += (0.5 * X[k, i] - rx[k, i]) * t
+                t += W[i, m] * X[k, m]
+            obj += (0.5 * X[k, i] - rx[k, i]) * t + lx[k, i] * X[k, i]
     for k in range(N):
         for i in range(nu):
             t = 0.0

@@ -32,6 +32,7 @@ from armstack.models.checks import (check_weight, expect_bounds, expect_option, 
 from armstack.models.errors import ShapeError
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.lqr import check_equilibrium, dlqr
+from armstack.stack.task import TaskTerms
 
 __all__ = ["HORIZON_MODES", "LINEARIZE_ABOUT", "DecisionLayout", "HorizonProblem", "RecedingHorizon", "StepInfo",
            "horizon_problem"]
@@ -86,6 +87,7 @@ class HorizonProblem:
         K_goal: [nu, nx] the LQR gain at the goal when P is its cost-to-go (None when P was given).
         xbar0: [N+1, nx], ubar0: [N, nu] the goal held over the horizon.
         layout: the ``DecisionLayout`` of the linear problem's QP.
+        task: the ``stack.task.TaskTerms`` of the task-space objectives (None: joint space only).
     """
 
     dynamics: Any
@@ -114,6 +116,7 @@ class HorizonProblem:
     xbar0: np.ndarray
     ubar0: np.ndarray
     layout: DecisionLayout
+    task: TaskTerms | None = None
 
     @property
     def n_c(self) -> int:
@@ -123,7 +126,7 @@ class HorizonProblem:
 
 def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, mode: str = "lti",
                     linearize_about: str = "reference", x_lower=None, x_upper=None, soft_limits: bool = True,
-                    rho: float = 1e4, rho1: float = 1e3, constraints=None) -> HorizonProblem:
+                    rho: float = 1e4, rho1: float = 1e3, constraints=None, task=None) -> HorizonProblem:
     """Check and freeze a horizon problem.
 
     Args:
@@ -136,6 +139,7 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
         x_lower, x_upper: [nx] optional state limits (-inf / inf entries: none), soft unless
             ``soft_limits=False``, with slack weights rho (> 0) and rho1 (>= 0).
         constraints: a ``ConstraintSet``, or a list of its descriptions on the dynamics' arm.
+        task: a ``stack.task.FrameTarget`` or a sequence of them (task-space objectives on the dynamics' arm).
 
     Raises:
         ShapeError: wrong sizes (also a ConstraintSet on another number of states).
@@ -177,11 +181,17 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
     if constraints is not None and constraints.nx != nx:
         raise ShapeError(f"constraints: expected a ConstraintSet on {nx} states, got one on {constraints.nx}")
     layout = _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, constraints)
+    if task is not None:
+        arm = getattr(dynamics, "arm", None)
+        if arm is None:
+            raise TypeError(f"task: expected dynamics of an arm, got {dynamics!r}")
+        task = TaskTerms(arm, task, N, nx)
     return HorizonProblem(dynamics=dynamics, N=N, nx=nx, nu=nu, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal,
                           u_lower=u_lower, u_upper=u_upper, x_lower=x_lower, x_upper=x_upper, has_limits=has_limits,
                           soft=soft, rho=rho, rho1=rho1, constraints=constraints, mode=mode,
                           linearize_about=linearize_about, A0=A0, B0=B0, K_goal=K_goal,
-                          xbar0=np.tile(x_goal, (N + 1, 1)), ubar0=np.tile(u_goal, (N, 1)), layout=layout)
+                          xbar0=np.tile(x_goal, (N + 1, 1)), ubar0=np.tile(u_goal, (N, 1)), layout=layout,
+                          task=task)
 
 
 def _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, cs) -> DecisionLayout:
@@ -240,6 +250,8 @@ class RecedingHorizon(Protocol):
         dyn: the ``DiscreteDynamics`` (its dt is the step).
         x_goal: [nx], u_goal: [nu] the goal; u_lower, u_upper: [nu] torque bounds (N·m).
         memory_size: length of a packed memory.
+        task_size: length of the target vector ``update`` takes (0: no task-space objective;
+            3: a position, 7 or 12: a pose, ``stack.task.TaskTerms.resolve``).
     """
 
     nx: int
@@ -251,12 +263,16 @@ class RecedingHorizon(Protocol):
     u_lower: np.ndarray
     u_upper: np.ndarray
     memory_size: int
+    task_size: int
 
     def initial_memory(self) -> Any:
         """The memory of a run before its first step."""
 
-    def update(self, memory, x, xs_ref=None, us_ref=None, *, workspace=None) -> tuple[np.ndarray, StepInfo, Any]:
-        """One step: x [nx], window xs_ref [N+1, nx], us_ref [N, nu] -> (u [nu], info, memory after)."""
+    def update(self, memory, x, xs_ref=None, us_ref=None, *, workspace=None,
+               target=None) -> tuple[np.ndarray, StepInfo, Any]:
+        """One step: x [nx], window xs_ref [N+1, nx], us_ref [N, nu] -> (u [nu], info, memory after);
+        ``target`` the task-space target of the step (``stack.task.TaskTerms.resolve``; None:
+        the problem's own; only with ``task_size`` > 0)."""
 
     def pack_memory(self, memory) -> np.ndarray:
         """``memory`` as one vector [memory_size]."""

@@ -45,6 +45,15 @@ bounds beyond 1e30, l > u), or the constraint rows cannot be linearised, the
 output falls back to clipped LQR, u = clip(ubar_0 - K (x - xbar_0)), and the
 step's ``MPCInfo`` says so (``fallback=True``, ``status`` names the reason).
 The torque is always clipped into its bounds.
+
+Task-space objectives (``task=``, ``stack.task.FrameTarget``: a frame's
+position, optionally its orientation, running and terminal) enter as
+Gauss-Newton terms 1/2 |W^{1/2} (r_k + J_k dx_k)|^2 of the frame residual
+linearised about the predicted plan (``stack.task``): per-knot Hessians
+J_k' W J_k on the q block of Q_k and linear terms, in both backends; Q, R
+are the joint-space regularisation, and the default reference torques are
+then the gravity torques of the predicted postures.  The target may change
+at every step (``update(..., target=)``).
 """
 
 from __future__ import annotations
@@ -116,6 +125,8 @@ class MPCInfo:
         worst_pair_distance_m: its signed distance (m; inf when none).
         active_pairs: ``Clearance`` pairs with a row at its linearised bound at
             some knot of the plan (counted as ``active_constraint_rows``).
+        task_cost: the task-space cost at the step's prediction (nan without a task).
+        task_position_error: the first position target's |p_WF - p*| at knot 1 of the prediction (m).
     """
 
     status: str
@@ -137,6 +148,8 @@ class MPCInfo:
     worst_pair: str = ""
     worst_pair_distance_m: float = float("inf")
     active_pairs: int = 0
+    task_cost: float = float("nan")
+    task_position_error: float = float("nan")
 
 
 
@@ -169,6 +182,9 @@ class MPC:
         constraints: a ``stack.constraints.ConstraintSet`` (or a list of its
             descriptions, on the dynamics' arm): rows G_k dx_k <= h_k on knots
             1..N, linearised each step (module docstring).
+        task: a ``stack.task.FrameTarget`` or a sequence of them: task-space
+            objectives (module docstring); ``self.task_size`` is then 3 (a
+            position target) or 12 (a pose) for the Drake block's target port.
 
     Attributes:
         horizon: the ``stack.horizon.HorizonProblem`` (its fields are also attributes of the MPC).
@@ -186,10 +202,11 @@ class MPC:
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, mode: str = "lti",
                  linearize_about: str = "reference", x_lower=None, x_upper=None, soft_limits: bool = True,
                  rho: float = 1e4, rho1: float = 1e3, osqp_settings: OSQPOptions | dict | None = None,
-                 backend: str = "auto", dense_settings: DenseOptions | dict | None = None, constraints=None):
+                 backend: str = "auto", dense_settings: DenseOptions | dict | None = None, constraints=None,
+                 task=None):
         problem = horizon_problem(dynamics, N=N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, mode=mode,
                                   linearize_about=linearize_about, x_lower=x_lower, x_upper=x_upper,
-                                  soft_limits=soft_limits, rho=rho, rho1=rho1, constraints=constraints)
+                                  soft_limits=soft_limits, rho=rho, rho1=rho1, constraints=constraints, task=task)
         expect_option(problem.mode, MODES, "mode")  # (not "nonlinear": that is NonlinearMPC's)
         self.osqp_options = (osqp_settings if isinstance(osqp_settings, OSQPOptions)
                              else OSQPOptions.from_dict(osqp_settings))
@@ -218,6 +235,8 @@ class MPC:
         self.has_limits, self.x_lower, self.x_upper = pb.has_limits, pb.x_lower, pb.x_upper
         self.soft, self.rho, self.rho1 = pb.soft, pb.rho, pb.rho1
         self._K_goal = pb.K_goal
+        self.task = pb.task
+        self.task_size = 0 if pb.task is None else (12 if pb.task.targets[0].rotation is not None else 3)
         lay = pb.layout
         #: The ``ConstraintSet`` (None without constraints, or with no rows).
         self.constraints = pb.constraints if lay.n_c else None
@@ -339,32 +358,39 @@ class MPC:
         return np.concatenate((fxs.reshape(K, -1), fus.reshape(K, -1)), axis=1), nxt
 
     # ---------------------------------------------------------------- control
-    def control(self, x, xs_ref=None, us_ref=None) -> tuple[np.ndarray, MPCInfo]:
+    def control(self, x, xs_ref=None, us_ref=None, target=None) -> tuple[np.ndarray, MPCInfo]:
         """One MPC step of this object's own run (see ``update``; ``reset`` starts a new run).
 
         Args:
             x: [nx] measured state.
             xs_ref: [N+1, nx] reference window (default the goal).
             us_ref: [N, nu] reference torques (default ``u_goal``).
+            target: the step's task-space target (see ``update``).
 
         Returns:
             (u [nu] within the bounds, ``MPCInfo``).
         """
-        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref, workspace=self._workspace)
+        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref, workspace=self._workspace,
+                                            target=target)
         return u, info
 
     def update(self, memory: MPCMemory, x, xs_ref=None, us_ref=None, *,
-               workspace: OSQPWorkspace | DenseWorkspace | None = None) -> tuple[np.ndarray, MPCInfo, MPCMemory]:
+               workspace: OSQPWorkspace | DenseWorkspace | None = None,
+               target=None) -> tuple[np.ndarray, MPCInfo, MPCMemory]:
         """One MPC step from ``memory``: the step as a function of a run's memory.
 
         Args:
             memory: the run's ``MPCMemory`` (``initial_memory()`` for its first step).
             x: [nx] measured state.
             xs_ref: [N+1, nx] reference window (default the goal).
-            us_ref: [N, nu] reference torques (default ``u_goal``).
+            us_ref: [N, nu] reference torques (default ``u_goal``; with a task, the
+                gravity torques of the predicted postures).
             workspace: the run's workspace (``make_workspace()``); by
                 default a new one.  A workspace that did not produce
                 ``memory`` is set up again and loaded from it.
+            target: with a task, the step's target (``stack.task.TaskTerms.resolve``:
+                a position [3], a window [N+1, 3], a pose [7] or [12], ...; None: the
+                ``FrameTarget`` 's own).
 
         Returns:
             (u [nu] within the bounds, ``MPCInfo``, the memory after the step).
@@ -373,10 +399,17 @@ class MPC:
 
         Raises:
             ShapeError, NonFiniteError: x or the window of the wrong shape, x not finite.
+            ValueError: a target without a task (or of the wrong kind).
         """
         N, nx, nu = self.N, self.nx, self.nu
         x = expect_vector(x, nx, "x")
+        task = self.task
+        if task is None and target is not None:
+            raise ValueError("target: this MPC has no task-space objective (MPC(task=...))")
+        goals = task.resolve(target) if task is not None else None
         xs_ref = self._xbar0 if xs_ref is None else np.asarray(xs_ref, dtype=float)
+        if us_ref is None and task is not None:
+            us_ref = task.gravity_reference(self._plan_prediction(memory, x, N)[:N])
         us_ref = self._ubar0 if us_ref is None else np.asarray(us_ref, dtype=float)
         if xs_ref.shape != (N + 1, nx) or us_ref.shape != (N, nu):
             raise ShapeError(f"reference: expected xs_ref ({N + 1}, {nx}) and us_ref ({N}, {nu}), "
@@ -402,10 +435,13 @@ class MPC:
             d = x - xbar[0]
             if not (np.abs(d) <= OSQP_INFTY).all():
                 rejected = bad_vectors(None, d, d, row_name=self._row_name)
-        rows = None
+        rows = cost = None
         if self.n_c and rejected is None:
             rows, rejected = self._constraint_rows(ws, memory, x, lin)
-        step = self.qp.solve_step(ws, memory, x, lin, xs_ref, us_ref, rejected, rows)
+        if task is not None:
+            cost = task.gauss_newton(self._plan_prediction(memory, x, N + 1)[1:], xbar, goals)
+        # (the task's terms only to a backend of a task problem: the protocol's older signature stays valid)
+        step = self.qp.solve_step(ws, memory, x, lin, xs_ref, us_ref, rejected, rows, *(() if cost is None else (cost,)))
         report = {}
         if step.ok:
             u_cmd = ubar[0] + step.z[self.nX : self.nX + nu]
@@ -419,6 +455,8 @@ class MPC:
             n_u = n_x = 0
         ws.memory = new
         u_cmd = np.minimum(np.maximum(u_cmd, self.u_lower), self.u_upper)
+        if cost is not None:
+            report.update(task_cost=cost.cost, task_position_error=float(cost.position_error[0]))
         info = MPCInfo(status=step.status, iterations=step.iterations, solve_time_s=step.solve_time,
                        fallback=not step.ok, bound_active=self._at_bound(u_cmd),
                        objective=step.objective if step.ok else float("nan"), polish_time_s=step.polish_time,
@@ -435,13 +473,18 @@ class MPC:
         (LTI) the previous plan shifted by one knot (the last repeated), or,
         with no plan (a run's first step, after a fallback), x held over the
         horizon."""
-        N, nx = self.N, self.nx
         if self.mode == "ltv" and (self.linearize_about == "reference" or memory.solved):
             return lin.xbar[1:]
+        return self._plan_prediction(memory, x, self.N + 1)[1:]
+
+    def _plan_prediction(self, memory, x, n) -> np.ndarray:
+        """[n, nx] knots 0..n-1 of the previous plan shifted by one knot (the last
+        repeated), or with no plan x held (where a task's terms are linearised)."""
+        N, nx = self.N, self.nx
         if memory.solved:
             X = memory.xbar + memory.z[: self.nX].reshape(N + 1, nx)
-            return np.vstack((X[2:], X[-1:]))
-        return np.broadcast_to(x, (N, nx))
+            return np.vstack((X[1:], X[-1:]))[:n]
+        return np.broadcast_to(x, (n, nx))
 
     def _constraint_rows(self, ws, memory, x, lin):
         """((G [N, m, nx], hc [N, m], P [N, nx]), None) -- the constraint rows

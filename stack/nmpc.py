@@ -223,6 +223,7 @@ class NonlinearMPC:
         frames = () if constraints is None or constraints.needs_rotation else tuple(constraints.frames)
         self._traj = dynamics.trajectory(self.N, frames) if hasattr(dynamics, "trajectory") else None
         self._ilqr_scratch = None  # scratch of the iLQR solves (``_scratch``)
+        self.task_size = 0  # no task-space target (``RecedingHorizon``)
         self.memory_size = 3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
         self._memory = self.initial_memory()
 

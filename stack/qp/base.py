@@ -204,9 +204,11 @@ class QPBackend(Protocol):
         """Give ``ws`` a new LTV linearisation (``ws.lin``); None, or why the solver refused it."""
 
     def solve_step(self, ws: Workspace, memory: MPCMemory, x: np.ndarray, lin: Linearisation, xs_ref, us_ref,
-                   rejected: str | None, rows) -> StepResult:
+                   rejected: str | None, rows, cost=None) -> StepResult:
         """Load and solve one step (``rejected``: why the step's data cannot be used, or None;
-        ``rows``: (G [N, m, nx], hc [N, m], P [N, nx]) of the constraint rows, or None)."""
+        ``rows``: (G [N, m, nx], hc [N, m], P [N, nx]) of the constraint rows, or None;
+        ``cost``: a task problem's ``stack.task.TaskCost`` of the step (time-varying
+        state weights Q_k + dQ_k and linear terms dq_k), passed only for problems with a task)."""
 
     def row_name(self, i: int) -> str:
         """What row i of the backend's QP is, for messages."""

@@ -88,7 +88,7 @@ def condense(As, Bs, Q, R, P, *, x0=None, cs=None, rx=None, ru=None) -> Condense
     rx = np.zeros((N + 1, nx)) if rx is None else np.ascontiguousarray(expect_array(rx, (N + 1, nx), "rx"))
     ru = np.zeros((N, nu)) if ru is None else np.ascontiguousarray(expect_array(ru, (N, nu), "ru"))
     Su, H = kernels.condense(As, Bs, Q, R, P)
-    xf, g = kernels.linear_term(As, Bs, cs, Q, R, P, x0, rx, ru)
+    xf, g = kernels.linear_term(As, Bs, cs, np.ascontiguousarray(Q[None]), R, P, x0, rx, ru, np.zeros((N + 1, nx)))
     return Condensed(Su=Su, H=H, g=g, xf=xf)
 
 

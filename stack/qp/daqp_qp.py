@@ -172,15 +172,20 @@ class DenseQP(RowScreening):
         self._M_next = 1
         self._zeros_rx, self._zeros_ru = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self._zeros_c = np.zeros((N, nx))
-        loaded = self._factor(As, Bs)
+        # The stage weights the factor was made with: one Q ([1, nx, nx]) and P, or
+        # the last ``update``'s per-knot weights; lx the linear state terms.
+        self._Qs1 = np.ascontiguousarray(self.Q[None])
+        self._Qs, self._PN, self._zeros_lx = self._Qs1, self.P, np.zeros((N + 1, nx))
+        loaded = self._factor(As, Bs, self._Qs, self._PN)
         if isinstance(loaded, str):
             raise ValueError(f"DenseQP: the condensed QP of the given A, B cannot be set up: {loaded}")
         self._As, self._Bs, self._Ginv, self._Scl, self._M = loaded
         if self.n_k_rows:
             self._M_bufs[0][: self.n_fixed_rows] = self._M
             self._M = self._M_bufs[0]
-        _, f, up, lo, _, _ = kernels.step_vectors(self._As, self._Bs, self._zeros_c, self.Q, self.R, self.P,
-                                                   np.zeros(nx), self._zeros_rx, self._zeros_ru, self._Ginv,
+        _, f, up, lo, _, _ = kernels.step_vectors(self._As, self._Bs, self._zeros_c, self._Qs, self.R, self._PN,
+                                                   np.zeros(nx), self._zeros_rx, self._zeros_ru, self._zeros_lx,
+                                                   self._Ginv,
                                                    self._u_lo_f, self._u_hi_f, self._u_sel, self._u_bounded,
                                                    self._x_lo_f, self._x_hi_f, self._x_sel, self._x_bounded,
                                                    False, np.inf)
@@ -221,8 +226,9 @@ class DenseQP(RowScreening):
 
     # ------------------------------------------------------------ screening
     # ---------------------------------------------------------------- data
-    def _factor(self, As, Bs):
-        """(As, Bs, Ginv, Scl, M) of new dynamics, or why they cannot be used."""
+    def _factor(self, As, Bs, Qs, PN):
+        """(As, Bs, Ginv, Scl, M) of new dynamics or stage weights (Qs [1 or N, nx, nx],
+        terminal PN [nx, nx]), or why they cannot be used."""
         if not (math.isfinite(np.add.reduce(As, axis=None)) and math.isfinite(np.add.reduce(Bs, axis=None))):
             for name, arr in (("As", As), ("Bs", Bs)):
                 bad = ~np.isfinite(arr)
@@ -230,7 +236,7 @@ class DenseQP(RowScreening):
                     idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), arr.shape))
                     where = ", ".join(map(str, idx))
                     return f"non-finite dynamics entry {name}[{where}] = {float(arr[idx])!r}"
-        Ginv, Scl, ok = kernels.factor(As, Bs, self.Q, self.R, self.P)
+        Ginv, Scl, ok = kernels.factor(As, Bs, Qs, self.R, PN)
         if not ok:
             return ("the Riccati factorisation of the condensed Hessian failed "
                     "(R + B'SB not positive definite)")
@@ -244,7 +250,7 @@ class DenseQP(RowScreening):
         return As, Bs, Ginv, Scl, M
 
     def update(self, x0, *, rx=None, ru=None, u_lower=None, u_upper=None, x_lower=None, x_upper=None,
-               As=None, Bs=None, cs=None, knot=None, knot_guess=None) -> str | None:
+               As=None, Bs=None, cs=None, knot=None, knot_guess=None, stage=None) -> str | None:
         """Load one step's data; the next ``solve`` solves it.
 
         Args:
@@ -266,6 +272,11 @@ class DenseQP(RowScreening):
             knot_guess: [N, nx] the guess of dx_1 .. dx_N the screening of the
                 knot rows measures their distance at (default 0: the
                 linearisation itself).
+            stage: (Qs [N, nx, nx], PN [nx, nx], lx [N+1, nx]): this step's stage
+                weights Q_k of knots 0..N-1, terminal weight and linear state
+                terms lx_k' dx_k (time-varying costs, e.g. Gauss-Newton task
+                terms; factorised now unless equal to the last ones); default:
+                Q, P of the construction, no linear terms.
 
         Returns:
             None if the data were loaded, otherwise why not (non-finite
@@ -289,17 +300,25 @@ class DenseQP(RowScreening):
         x_hi = self._x_hi_f if x_upper is None else expect_grid(x_upper, N, nx, "x_upper").reshape(-1)
         new_bounds = not (u_lower is None and u_upper is None and x_lower is None and x_upper is None)
         new_dynamics = As is not None or Bs is not None
+        Qs, PN, lx = (self._Qs1, self.P, self._zeros_lx) if stage is None else stage
+        if stage is not None:
+            Qs = expect_array(Qs, (N, nx, nx), "Qs")
+            PN, lx = expect_array(PN, (nx, nx), "PN"), expect_array(lx, (N + 1, nx), "lx")
+        new_stage = not (Qs is self._Qs or np.array_equal(Qs, self._Qs)) or not (
+            PN is self._PN or np.array_equal(PN, self._PN))
         if new_dynamics and self.mode != "ltv":
             raise ValueError("DenseQP.update: As/Bs are taken in mode='ltv' only "
                              "(mode='lti' is factorised once)")
         self._pending, self._pending_W, self._rejected = None, None, None
         rejected = loaded = None
-        if new_dynamics:
-            A_new, B_new = expect_dynamics_stacks(self._As if As is None else As, self._Bs if Bs is None else Bs, N,
-                                            nx=nx, nu=nu)
+        if new_dynamics or new_stage:
+            A_new, B_new = self._As, self._Bs
+            if new_dynamics:
+                A_new, B_new = expect_dynamics_stacks(self._As if As is None else As,
+                                                      self._Bs if Bs is None else Bs, N, nx=nx, nu=nu)
             # The same matrices again (LTV about a fixed reference): nothing to factorise.
-            if not (np.array_equal(A_new, self._As) and np.array_equal(B_new, self._Bs)):
-                loaded = self._factor(A_new, B_new)
+            if new_stage or not (np.array_equal(A_new, self._As) and np.array_equal(B_new, self._Bs)):
+                loaded = self._factor(A_new, B_new, Qs, PN)
                 if isinstance(loaded, str):
                     rejected, loaded = loaded, None
         knot_G, knot_h = self._knot_G, self._knot_h
@@ -311,7 +330,7 @@ class DenseQP(RowScreening):
         if rejected is None:
             As_, Bs_, Ginv = loaded[:3] if loaded else (self._As, self._Bs, self._Ginv)
             xf, f, up, lo, code, i = kernels.step_vectors(
-                As_, Bs_, cs, self.Q, self.R, self.P, x0, rx, ru, Ginv, u_lo, u_hi, self._u_sel,
+                As_, Bs_, cs, Qs, self.R, PN, x0, rx, ru, lx, Ginv, u_lo, u_hi, self._u_sel,
                 self._u_bounded, x_lo, x_hi, self._x_sel, self._x_bounded, new_bounds, DAQP_INFINITY)
             if code != kernels.OK:
                 rejected = self._reason(code, i, x0, rx, ru, cs, u_lo, u_hi, x_lo, x_hi, lo, up)
@@ -338,6 +357,7 @@ class DenseQP(RowScreening):
         data = {"f": f, "bupper": up, "blower": lo} if self.n_rows else {"f": f}
         if loaded:
             self._As, self._Bs, self._Ginv, self._Scl, M_fixed = loaded
+            self._Qs, self._PN = Qs, PN
             if not self.n_k_rows:
                 self._M = M_fixed
                 if self.n_rows:
@@ -370,7 +390,7 @@ class DenseQP(RowScreening):
         if knot is not None:
             self._knot_G, self._knot_h = np.array(knot_G), np.array(knot_h)  # (copies: compared with the next)
         self._pending = data
-        self._step = (xf, rx, ru, u_lo, u_hi, x_lo, x_hi)
+        self._step = (xf, rx, ru, u_lo, u_hi, x_lo, x_hi, lx)
         self._condense_time = time.perf_counter() - t0
         return None
 
@@ -426,9 +446,9 @@ class DenseQP(RowScreening):
                 self.reset()
                 return self._unsolved("non-finite solution" if status == "solved" else status, flag, iterations,
                                       self._daqp_time, self._lam_layout(lam, W))
-            xf, rx, ru, u_lo, u_hi, x_lo, x_hi = self._step
+            xf, rx, ru, u_lo, u_hi, x_lo, x_hi, lx = self._step
             du, dx, slack, objective, u_active, x_active = kernels.solution(
-                self._Ginv, self._Scl, v, xf, self.Q, self.R, self.P, rx, ru, u_lo, u_hi, x_lo, x_hi, self._x_sel,
+                self._Ginv, self._Scl, v, xf, self._Qs, self.R, self._PN, rx, ru, lx, u_lo, u_hi, x_lo, x_hi, self._x_sel,
                 self._soft_rows, self.rho, self.rho1, ACTIVE_RTOL)
             knot_values = knot_slack = None
             if not self.n_knot:

@@ -107,8 +107,9 @@ class DenseBackend:
         nx = self.problem.nx
         return f"row {i}: initial state x[{i}]" if i < nx else f"row {i}"
 
-    def solve_step(self, ws, memory, x, lin, xs_ref, us_ref, rejected, rows=None) -> StepResult:
-        """Load and solve one step on the dense QP (its update time is the condensing time)."""
+    def solve_step(self, ws, memory, x, lin, xs_ref, us_ref, rejected, rows=None, cost=None) -> StepResult:
+        """Load and solve one step on the dense QP (its update time is the condensing time;
+        ``cost``: the step's ``stack.task.TaskCost``, or None)."""
         pb = self.problem
         if rejected is not None:
             ws.qp.reset()  # the working set follows the memory: none after a step that was not solved
@@ -122,11 +123,15 @@ class DenseBackend:
         knot = guess = None
         if rows is not None:  # the rows, and the prediction they were linearised about (screening's guess)
             knot, guess = rows[:2], rows[2] - xbar[1:]
+        stage = None
+        if cost is not None:  # Q_k = Q + dQ_k, terminal P + dQ_N; linear terms dq + dQ rx (DenseQP's rx is Q_k's)
+            lx = cost.dq if rx is None else cost.dq + np.einsum("kij,kj->ki", cost.dQ, rx)
+            stage = (pb.Q + cost.dQ[: pb.N], pb.P + cost.dQ[pb.N], np.ascontiguousarray(lx))
         if pb.mode == "lti":
-            qp.update(d, rx=rx, ru=ru, knot=knot, knot_guess=guess)
+            qp.update(d, rx=rx, ru=ru, knot=knot, knot_guess=guess, stage=stage)
         else:
             data = dict(u_lower=pb.u_lower - ubar, u_upper=pb.u_upper - ubar, cs=lin.c, knot=knot,
-                        knot_guess=guess)
+                        knot_guess=guess, stage=stage)
             if pb.has_limits:
                 data.update(x_lower=pb.x_lower - xbar[1:], x_upper=pb.x_upper - xbar[1:])
             new_dynamics = lin is not ws.loaded

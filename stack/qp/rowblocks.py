@@ -10,6 +10,9 @@ written in place through CSC positions (``stack.qp.sparse``).
                    slack: s >= 0 (N nx);  (hard limits: one block state of N nx rows on dx_k)
     constraints (N m): G_k dx_k (- t_k on the soft rows) <= h_k, knot-major;
     constraint_slack (N m_soft): t >= 0
+
+With a task-space objective the state blocks of the cost matrix are structural ones
+on ``task_pattern`` at every knot (time-varying Q_k, written in place each step).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["RowBlock", "osqp_constraint_blocks"]
+__all__ = ["RowBlock", "osqp_constraint_blocks", "task_pattern"]
 
 
 @dataclass(frozen=True)
@@ -31,12 +34,23 @@ class RowBlock:
     size: int
 
 
+def task_pattern(pb) -> np.ndarray:
+    """[nx, nx] bool: the entries of a knot's state weight in the cost matrix of a problem with a
+    task (those of Q or P, and the whole q block, where the Gauss-Newton terms J' W J go)."""
+    mask = (pb.Q != 0) | (pb.P != 0)
+    mask[: pb.task.nq, : pb.task.nq] = True
+    return mask
+
+
 def osqp_constraint_blocks(pb):
     """(P [nz, nz] upper-triangular CSC, A [n_con, nz] CSC with sorted indices (structural ones),
     the ``RowBlock`` list) of the sparse QP of the ``HorizonProblem`` ``pb``."""
     N, nx, nu, lay = pb.N, pb.nx, pb.nu, pb.layout
     nX, nU, nS, nT, nz = lay.nX, lay.nU, lay.nS, lay.nT, lay.nz
-    blocks = [sp.kron(sp.eye(N), pb.Q), pb.P, sp.kron(sp.eye(N), pb.R)]
+    if pb.task is None:
+        blocks = [sp.kron(sp.eye(N), pb.Q), pb.P, sp.kron(sp.eye(N), pb.R)]
+    else:  # structural ones on the pattern of every knot's Q_k (the values are written in place each step)
+        blocks = [sp.kron(sp.eye(N + 1), sp.csr_matrix(task_pattern(pb).astype(float))), sp.kron(sp.eye(N), pb.R)]
     if nS:
         blocks.append(pb.rho * sp.eye(nS))
     if nT:

@@ -25,7 +25,7 @@ from armstack.models.errors import SolverError
 from armstack.stack.qp.base import (OSQP_INFTY, MPCMemory, StepResult, bad_vectors, bound_activity,
                                     register_backend, same_memory)
 from armstack.stack.qp.options import OSQPOptions, options_of
-from armstack.stack.qp.rowblocks import RowBlock, osqp_constraint_blocks
+from armstack.stack.qp.rowblocks import RowBlock, osqp_constraint_blocks, task_pattern
 
 __all__ = ["OSQPBackend", "OSQPWorkspace"]
 
@@ -121,15 +121,15 @@ class OSQPWorkspace:
         return self.send(q=q, l=None if l is None else np.maximum(l, -OSQP_INFTY),
                          u=None if u is None else np.minimum(u, OSQP_INFTY), Ax=data.get("Ax"))
 
-    def send(self, *, q=None, l=None, u=None, Ax=None) -> str | None:  # noqa: E741
-        """Hand validated data to OSQP (l, u already within +-OSQP_INFTY; Ax
-        the whole [nnz] value vector); None, or why OSQP did not take them."""
+    def send(self, *, q=None, l=None, u=None, Ax=None, Px=None) -> str | None:  # noqa: E741
+        """Hand validated data to OSQP (l, u already within +-OSQP_INFTY; Ax, Px
+        the whole value vectors of A, P); None, or why OSQP did not take them."""
         try:
             code = 0
             if q is not None or l is not None or u is not None:
                 code = self.osqp.update_data_vec(q, l, u)
-            if not code and Ax is not None:
-                code = self.osqp.update_data_mat(None, None, Ax, None)
+            if not code and (Ax is not None or Px is not None):
+                code = self.osqp.update_data_mat(Px, None, Ax, None)
         except (*_OSQP_ERRORS, ValueError, TypeError) as exc:
             return f"OSQP update raised {type(exc).__name__}: {exc}"
         if code not in (None, 0):
@@ -175,6 +175,18 @@ class OSQPBackend:
         N, nx, nu = pb.N, pb.nx, pb.nu
         self.N, self.nx, self.nu = N, nx, nu
         self.P, self.A, self.row_blocks = osqp_constraint_blocks(pb)
+        if pb.task is not None:
+            # CSC positions of the upper entries (iu, ju) of every knot's state weight
+            # [N+1, n], and their values without the task (Q, and P at knot N).
+            self.P.sort_indices()
+            iu, ju = np.nonzero(np.triu(task_pattern(pb)))
+            self.P_rc = (iu, ju)
+            Pcols = np.repeat(np.arange(lay.nz), np.diff(self.P.indptr))
+            pkeys = Pcols * lay.nz + self.P.indices
+            k = np.arange(N + 1)[:, None] * nx
+            self.P_pos = np.searchsorted(pkeys, (k + ju[None, :]) * lay.nz + k + iu[None, :])
+            self.P_base = np.vstack([np.broadcast_to(pb.Q[iu, ju], (N, len(iu))), pb.P[iu, ju][None, :]])
+            self.P.data[self.P_pos] = self.P_base
         self.rows = {b.name: slice(b.start, b.start + b.size) for b in self.row_blocks}
         self.n_con = self.A.shape[0]
         n_con = self.n_con
@@ -332,12 +344,31 @@ class OSQPBackend:
                 ws.dirty = False
         return rejected
 
-    def solve_step(self, ws, memory, x, lin, xs_ref, us_ref, rejected, rows=None) -> StepResult:
-        """Load and solve one step on OSQP (``rejected``: why the step's data cannot be used, or None)."""
+    def _load_task(self, ws, lin, xs_ref, us_ref, cost) -> str | None:
+        """Send the step's task terms (``stack.task.TaskCost``): the knots' state weights
+        Q_k + dQ_k into P's values, and q with the linear terms dq; None, or why not."""
+        pb, nX = self.problem, self.problem.layout.nX
+        xbar, ubar = lin.xbar, lin.ubar
+        if (xs_ref is xbar or np.array_equal(xs_ref, xbar)) and (us_ref is ubar or np.array_equal(us_ref, ubar)):
+            q = self._q_zero.copy()
+        else:
+            q = self._cost_vector(xs_ref - xbar, us_ref - ubar)
+        q[:nX] += cost.dq.ravel()
+        Px = self.P.data.copy()
+        Px[self.P_pos] = self.P_base + cost.dQ[:, self.P_rc[0], self.P_rc[1]]
+        if not (np.isfinite(q).all() and np.isfinite(Px).all()):
+            return "non-finite task-space cost terms"
+        return ws.send(q=q, Px=Px)
+
+    def solve_step(self, ws, memory, x, lin, xs_ref, us_ref, rejected, rows=None, cost=None) -> StepResult:
+        """Load and solve one step on OSQP (``rejected``: why the step's data cannot be used, or None;
+        ``cost``: the step's ``stack.task.TaskCost``, or None)."""
         if self.problem.layout.n_c:
             rejected = self._load_constraint_matrix(ws, rows, rejected)
         if rejected is None:
             rejected = self._load_vectors(ws, x, lin, xs_ref, us_ref, None if rows is None else rows[1])
+        if rejected is None and cost is not None:
+            rejected = self._load_task(ws, lin, xs_ref, us_ref, cost)
         solver = ws.osqp
         if rejected is not None:
             # OSQP kept (part of) an earlier problem: never solve or report it.
