@@ -135,6 +135,7 @@ class TaskTerms:
             raise ShapeError(f"task: expected an arm with nq = nv and nx = nq + nv, got nq {arm.nq}, nv {arm.nv}, "
                              f"nx {nx}")
         self.arm, self.targets, self.N, self.nx, self.nq = arm, targets, N, nx, arm.nq
+        self._data = arm.make_data()  # scratch of the gravity reference (Pinocchio data)
         for t in targets:
             arm.frame_id(t.frame)
             self._window(t.position, t)
@@ -250,13 +251,13 @@ class TaskTerms:
             cost += 0.5 * float(np.sum(W * r * r))
             if resolved[i][0] is not None:
                 err[i] = float(np.linalg.norm(r[0, :3]))
-            WJ = W[:, :, None] * J
-            dQ[1:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), WJ)
-            rl = r + np.einsum("kni,ki->kn", J, shift)
-            dq[1:, :nq] += np.einsum("kni,kn->ki", WJ, rl)
+            WJt = (W[:, :, None] * J).transpose(0, 2, 1)  # [N, nq, n]
+            dQ[1:, :nq, :nq] += WJt @ J
+            rl = r + (J @ shift[:, :, None])[:, :, 0]
+            dq[1:, :nq] += (WJt @ rl[:, :, None])[:, :, 0]
         return TaskCost(dQ=dQ, dq=dq, cost=cost, position_error=err)
 
     def gravity_reference(self, xs) -> np.ndarray:
         """us_ref [N, nu]: the actuated gravity torques of the postures xs [N, nx] (N·m)."""
-        arm = self.arm
-        return np.array([arm.actuated_part(arm.gravity(x[: self.nq])) for x in xs])
+        model, data, act, nq = self.arm.model, self._data, self.arm.actuated_index, self.nq
+        return np.array([pin.computeGeneralizedGravity(model, data, x[:nq])[act] for x in xs])

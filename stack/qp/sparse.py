@@ -347,7 +347,7 @@ class OSQPBackend:
     def _load_task(self, ws, lin, xs_ref, us_ref, cost) -> str | None:
         """Send the step's task terms (``stack.task.TaskCost``): the knots' state weights
         Q_k + dQ_k into P's values, and q with the linear terms dq; None, or why not."""
-        pb, nX = self.problem, self.problem.layout.nX
+        nX = self.problem.layout.nX
         xbar, ubar = lin.xbar, lin.ubar
         if (xs_ref is xbar or np.array_equal(xs_ref, xbar)) and (us_ref is ubar or np.array_equal(us_ref, ubar)):
             q = self._q_zero.copy()
