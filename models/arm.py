@@ -180,6 +180,11 @@ class Arm:
         """g(q) [nv]: the torque that holds the arm still at q (N·m)."""
         return pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
 
+    def actuated_gravity_along(self, qs) -> np.ndarray:
+        """[K, nu] B' g(q_k): the actuated joints' gravity torques at the K postures qs [K, nq] (N·m)."""
+        model, data, act = self.model, self.data, self.actuated_index
+        return np.array([pin.computeGeneralizedGravity(model, data, q)[act] for q in np.asarray(qs, dtype=float)])
+
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) [nv, nv], symmetric positive definite (CRBA)."""
         M = pin.crba(self.model, self.data, self._q(q))

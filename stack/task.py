@@ -28,10 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from armstack.models.checks import expect_finite, expect_positive
 from armstack.models.errors import ShapeError
+from armstack.models.rotations import jlog3, log3
 
 __all__ = ["FrameTarget", "TaskCost", "TaskTerms", "rotation_of"]
 
@@ -135,7 +135,6 @@ class TaskTerms:
             raise ShapeError(f"task: expected an arm with nq = nv and nx = nq + nv, got nq {arm.nq}, nv {arm.nv}, "
                              f"nx {nx}")
         self.arm, self.targets, self.N, self.nx, self.nq = arm, targets, N, nx, arm.nq
-        self._data = arm.make_data()  # scratch of the gravity reference (Pinocchio data)
         for t in targets:
             arm.frame_id(t.frame)
             self._window(t.position, t)
@@ -214,8 +213,8 @@ class TaskTerms:
             for i, q in enumerate(qs):
                 p, J6, R_WF = self.arm.frame_position(q, t.frame, jacobian=True, rotation=True)
                 Re = R.T @ R_WF
-                e = pin.log3(Re)
-                Jo = pin.Jlog3(Re) @ R_WF.T @ J6[3:]
+                e = log3(Re)
+                Jo = jlog3(Re) @ R_WF.T @ J6[3:]
                 if P is not None:
                     r[i, :3], Jr[i, :3] = p - P[knots[i]], J6[:3]
                 r[i, n - 3 :], Jr[i, n - 3 :] = e, Jo
@@ -259,5 +258,4 @@ class TaskTerms:
 
     def gravity_reference(self, xs) -> np.ndarray:
         """us_ref [N, nu]: the actuated gravity torques of the postures xs [N, nx] (N·m)."""
-        model, data, act, nq = self.arm.model, self._data, self.arm.actuated_index, self.nq
-        return np.array([pin.computeGeneralizedGravity(model, data, x[:nq])[act] for x in xs])
+        return self.arm.actuated_gravity_along(xs[:, : self.nq])

@@ -306,6 +306,7 @@ class MPCController(SampledController):
         name: MPCController
         input_ports:
         - state
+        - target (when the MPC has a task-space objective)
         output_ports:
         - torque
         - compute_time
@@ -315,7 +316,11 @@ class MPCController(SampledController):
     Regulates to the MPC's goal, or, with a ``reference`` (xs [M+1, nx],
     us [M, nu] at the MPC's dt), tracks it over a moving window (knot
     k = floor(t / dt); past its end the window repeats the last knot;
-    subclasses may override ``reference_window``).  The ``diagnostics`` port
+    subclasses may override ``reference_window``).  An MPC with a task-space
+    objective (``mpc.task_size`` > 0, ``stack.task``) gets a ``target`` input
+    port of that size -- a position p_WF [3] (m), or a pose [12] (p, then R_WF
+    row-major) -- read at each sample and held until the next (unconnected:
+    the ``FrameTarget`` 's own target).  The ``diagnostics`` port
     holds, for the last sample, [solved (1/0), solver iterations, solve time (s),
     fallback used (1/0), a torque at its bound (1/0)] (``DIAGNOSTICS`` names
     them; NaN before the first sample).
@@ -385,6 +390,8 @@ class MPCController(SampledController):
         # [t_k, x̂_0, x̂_1]: the last sample's time (s) and its prediction's first two knots.
         self._knots_index = self.DeclareDiscreteState(np.r_[0.0, x_init, x_init])
         self._scratch_index = self.DeclareAbstractState(AbstractValue.Make(ContextScratch()))
+        task_size = getattr(mpc, "task_size", 0)
+        self._target_port = self.DeclareVectorInputPort("target", task_size) if task_size else None
         self._diagnostics_port = self.DeclareStateOutputPort("diagnostics", self._diag_index)
         self._setpoint_port = self.DeclareVectorOutputPort(
             "desired_state", mpc.nx, self._calc_desired_state,
@@ -417,7 +424,11 @@ class MPCController(SampledController):
         else:
             state = self.mpc.unpack_memory(memory)
         window = self.reference_window(t)
-        u, info, state = self.mpc.update(state, x, *(() if window is None else window), workspace=work.workspace)
+        task = {}
+        if self._target_port is not None and self._target_port.HasValue(context):
+            task["target"] = self._target_port.Eval(context)
+        u, info, state = self.mpc.update(state, x, *(() if window is None else window), workspace=work.workspace,
+                                         **task)
         work.memory, work.vector = state, self.mpc.pack_memory(state)
         discrete_state.set_value(self._diag_index, np.array(
             [info.status == "solved", info.iterations, info.solve_time_s, info.fallback, info.bound_active], float))
@@ -448,6 +459,12 @@ class MPCController(SampledController):
 
     def get_desired_state_output_port(self):
         return self._setpoint_port
+
+    def get_target_input_port(self):
+        """The ``target`` input port (ValueError when the MPC has no task-space objective)."""
+        if self._target_port is None:
+            raise ValueError(f"{self.get_name()!r} has no target input port (its MPC has no task)")
+        return self._target_port
 
 
 class _MPCScratch:

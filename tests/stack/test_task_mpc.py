@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from armstack.models.errors import ShapeError
+from armstack.models.rotations import log3
 from armstack.stack.horizon import RecedingHorizon
 from armstack.stack.mpc import MPC
 from armstack.stack.qp.daqp_qp import DenseQP
@@ -148,7 +149,7 @@ def test_closed_loop_reaches_a_point_without_ik(name, orientation):
     p, R = arm.frame_position(x[: arm.nq], rotation=True)
     assert np.linalg.norm(p - p_t) < 2e-3, (name, p, p_t)
     if orientation:
-        assert np.linalg.norm(pin.log3(R_t.T @ R)) < 0.01, (name, pin.log3(R_t.T @ R))
+        assert np.linalg.norm(log3(R_t.T @ R)) < 0.01, (name, log3(R_t.T @ R))
     assert u_max == pytest.approx(1.0)  # the torque bounds were used (and held)
 
 

@@ -1,0 +1,49 @@
+"""The MPC block with a task-space objective: its target port, sampled as the
+MPC's own step, and a closed loop on the Drake plant that reaches a point."""
+
+import numpy as np
+import pytest
+
+from armstack.stack.mpc import MPC
+from armstack.stack.task import FrameTarget
+from armstack.systems.controllers import MPCController
+from armstack.systems.diagram import build_closed_loop, simulate
+
+pytestmark = pytest.mark.drake
+
+
+def _task_mpc(arm, target):
+    x_g, u_g = arm.equilibrium(arm.reference_q)
+    Q = np.diag(np.r_[1e-2 * np.ones(arm.nq), np.ones(arm.nv)])
+    return MPC(arm.discretize(0.01), N=20, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=u_g, mode="ltv",
+               linearize_about="previous", task=target)
+
+
+def test_target_port_feeds_the_step(arms):
+    arm = arms["ur5"]
+    p0, R0 = arm.frame_position(arm.reference_q, rotation=True)
+    mpc = _task_mpc(arm, FrameTarget(arm.ee_frame, position=p0, rotation=R0))
+    block = MPCController(mpc)
+    port = block.get_target_input_port()
+    assert port.get_name() == "target" and port.size() == 12
+    x = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    target = np.r_[p0 + [0.05, 0.0, 0.02], R0.ravel()]
+    context = block.CreateDefaultContext()
+    block.get_state_input_port().FixValue(context, x)
+    port.FixValue(context, target)
+    context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+    u_block = block.get_torque_output_port().Eval(context)
+    u, _, _ = mpc.update(mpc.initial_memory(), x, target=target)
+    np.testing.assert_allclose(u_block, u, atol=1e-12)
+    with pytest.raises(ValueError, match="no target input port"):
+        MPCController(MPC(mpc.dyn, N=5, Q=mpc.Q, R=mpc.R, x_goal=mpc.x_goal, u_goal=mpc.u_goal)).get_target_input_port()
+
+
+def test_task_mpc_reaches_a_point_on_the_plant(arms):
+    arm = arms["ur5"]
+    p_t = arm.frame_position(arm.reference_q) + np.array([0.1, -0.1, 0.1])
+    block = MPCController(_task_mpc(arm, FrameTarget(arm.ee_frame, position=p_t, weight=1e4, terminal_weight=10.0)))
+    trace = simulate(build_closed_loop(arm, block), x0=np.r_[arm.reference_q, np.zeros(arm.nv)], duration=2.0)
+    error = np.linalg.norm(arm.frame_position(trace.x[-1, : arm.nq]) - p_t)
+    assert error < 2e-3, error
+    assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9)
