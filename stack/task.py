@@ -192,7 +192,9 @@ class TaskTerms:
                     raise ValueError(f"target of {t.frame!r}: a rotation for a FrameTarget without one")
                 R = rotation_of(R, f"target of {t.frame!r}")
             if p is not None and t.position is None:
-                raise ValueError(f"target of {t.frame!r}: a position for a FrameTarget without one")
+                if R is None:
+                    raise ValueError(f"target of {t.frame!r}: a position for a FrameTarget without one")
+                p = None  # a pose for an orientation-only target: its rotation
             out.append((self._window(p, t) if p is not None else d[0], R if R is not None else d[1]))
         return tuple(out)
 

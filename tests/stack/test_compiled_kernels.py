@@ -66,6 +66,19 @@ TASK_PATHS = textwrap.dedent(
     script("reach", "--planner", "ilqr", "--duration", "0.2")
     script("avoid", "--duration", "0.2")
     script("avoid", "--duration", "0.2", "--qp-backend", "osqp")
+    from armstack.stack.mpc import MPC
+    from armstack.stack.task import FrameTarget
+    ur5 = models.load_arm("ur5")
+    xg, ug = ur5.equilibrium(ur5.reference_q)
+    p0, R0 = ur5.frame_position(ur5.reference_q, rotation=True)
+    for backend in ("dense", "osqp"):  # task-space MPC: per-knot stage weights
+        for mode in ("lti", "ltv"):
+            mpc = MPC(ur5.discretize(0.01), N=10, Q=1e-2 * np.eye(12), R=1e-3 * np.eye(6), x_goal=xg, u_goal=ug,
+                      mode=mode, linearize_about="previous", backend=backend,
+                      task=FrameTarget(ur5.ee_frame, position=p0 + 0.05, rotation=R0))
+            x = xg.copy()
+            for _ in range(3):
+                x = mpc.dyn.step(x, mpc.control(x)[0])
     after = _jit.signatures_in_use()
     new = {k: sorted(set(v) - set(before.get(k, ()))) for k, v in after.items()}
     new = {k: v for k, v in new.items() if v}

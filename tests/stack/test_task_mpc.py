@@ -213,3 +213,24 @@ def test_lti_mode_takes_the_task_terms_too():
               task=mpc.task.targets)
     x, _ = _closed_loop(lti, x_g.copy(), 200)
     assert np.linalg.norm(arm.frame_position(x[: arm.nq]) - p_t) < 5e-3
+
+
+def test_several_targets_and_an_orientation_only_one():
+    """A tuple of FrameTargets: the tool's position and the wrist's orientation; both backends."""
+    arm, _, x_g, _, _, _, p0, _ = _setup("ur5")
+    wrist = "wrist_3_link"
+    _, R_w = arm.frame_position(arm.reference_q, wrist, rotation=True)
+    targets = (FrameTarget(arm.ee_frame, position=p0 + [0.02, 0.0, 0.01], weight=1e3),
+               FrameTarget(wrist, rotation=R_w @ _rot_z(0.05), orientation_weight=10.0))
+    dense = _task_mpc("ur5", targets, backend="dense")
+    osqp = _task_mpc("ur5", targets, backend="osqp", osqp_settings=dict(eps_abs=1e-9, eps_rel=1e-9))
+    assert dense.task_size == 3
+    ud, di = dense.control(x_g)
+    uo, oi = osqp.control(x_g)
+    assert di.status == oi.status == "solved" and np.abs(ud - uo).max() < 1e-6
+    assert np.isfinite(di.task_cost) and di.task_position_error == pytest.approx(np.linalg.norm([0.02, 0.0, 0.01]))
+    resolved = dense.task.resolve((p0, np.r_[p0, (R_w @ _rot_z(0.1)).ravel()]))
+    assert np.allclose(resolved[0][0], p0) and resolved[1][0] is None
+    assert np.allclose(resolved[1][1], R_w @ _rot_z(0.1))
+    with pytest.raises(ShapeError, match="one per FrameTarget"):
+        dense.control(x_g, target=(p0,))
