@@ -287,6 +287,18 @@ class Arm:
             out.append(np.array([data.oMf[i].rotation for i in ids], dtype=float).reshape(n, 3, 3))
         return out[0] if len(out) == 1 else tuple(out)
 
+    def frame_rotations_along(self, qs, frame: str | None = None):
+        """(R_WF [K, 3, 3], J_w [K, 3, nv]): the frame's orientation and the angular rows of its
+        LOCAL_WORLD_ALIGNED Jacobian (``frame_position``) at the K postures qs [K, nq]."""
+        fid, model, data = self.frame_id(frame), self.model, self.data
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        qs = np.asarray(qs, dtype=float)
+        R, J = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3, self.nv))
+        for k, q in enumerate(qs):
+            J[k] = np.asarray(pin.computeFrameJacobian(model, data, q, fid, lwa)).reshape(6, self.nv)[3:]
+            R[k] = data.oMf[fid].rotation
+        return R, J
+
     def frames_along(self, qs, frames, *, jacobian: bool = False):
         """World positions of ``frames`` at each of K postures.
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from armstack.models.checks import expect_finite, expect_positive
 from armstack.models.errors import ShapeError
-from armstack.models.rotations import jlog3, log3
+from armstack.models.rotations import log3_along
 
 __all__ = ["FrameTarget", "TaskCost", "TaskTerms", "rotation_of"]
 
@@ -204,23 +204,20 @@ class TaskTerms:
         out = []
         qs = np.ascontiguousarray(qs)
         for t, (P, R) in zip(self.targets, resolved):
-            if R is None:
-                p, J = self.arm.frames_along(qs, (t.frame,), jacobian=True) if jacobian else (
+            parts = []
+            if P is not None:
+                p, Jp = self.arm.frames_along(qs, (t.frame,), jacobian=True) if jacobian else (
                     self.arm.frames_along(qs, (t.frame,)), None)
-                out.append((p[:, 0] - P[knots], None if J is None else J[:, 0]))
-                continue
-            K = len(qs)
-            n = 6 if P is not None else 3
-            r, Jr = np.empty((K, n)), np.empty((K, n, self.nq))
-            for i, q in enumerate(qs):
-                p, J6, R_WF = self.arm.frame_position(q, t.frame, jacobian=True, rotation=True)
-                Re = R.T @ R_WF
-                e = log3(Re)
-                Jo = jlog3(Re) @ R_WF.T @ J6[3:]
-                if P is not None:
-                    r[i, :3], Jr[i, :3] = p - P[knots[i]], J6[:3]
-                r[i, n - 3 :], Jr[i, n - 3 :] = e, Jo
-            out.append((r, Jr if jacobian else None))
+                parts.append((p[:, 0] - P[knots], None if Jp is None else Jp[:, 0]))
+            if R is not None:
+                R_WF, Jw = self.arm.frame_rotations_along(qs, t.frame)
+                e, Jl = log3_along(np.matmul(R.T[None], R_WF), jacobian)
+                parts.append((e, (Jl @ R_WF.transpose(0, 2, 1) @ Jw) if jacobian else None))
+            if len(parts) == 1:
+                out.append(parts[0])
+            else:
+                out.append((np.concatenate([a for a, _ in parts], axis=1),
+                            np.concatenate([b for _, b in parts], axis=1) if jacobian else None))
         return out
 
     def _weights(self, i) -> np.ndarray:

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from armstack.models.errors import ShapeError
-from armstack.models.rotations import log3
+from armstack.models.rotations import log3, log3_along
 from armstack.stack.horizon import RecedingHorizon
 from armstack.stack.mpc import MPC
 from armstack.stack.qp.daqp_qp import DenseQP
@@ -234,3 +234,14 @@ def test_several_targets_and_an_orientation_only_one():
     assert np.allclose(resolved[1][1], R_w @ _rot_z(0.1))
     with pytest.raises(ShapeError, match="one per FrameTarget"):
         dense.control(x_g, target=(p0,))
+
+
+def test_batched_log3_and_its_jacobian_match_pinocchio(rng):
+    angles = np.r_[0.0, 1e-6, 1e-3, 0.5, 2.0, 3.0, np.pi - 1e-4, np.pi]
+    axes = rng.standard_normal((len(angles), 3))
+    Rs = np.array([pin.exp3(a * ax / np.linalg.norm(ax)) for a, ax in zip(angles, axes)])
+    w, J = log3_along(Rs)
+    for k, R in enumerate(Rs):
+        assert np.allclose(w[k], pin.log3(R), atol=1e-10), (angles[k], w[k], pin.log3(R))
+        if angles[k] < np.pi:  # (at pi log3 is not differentiable; both give a value)
+            assert np.allclose(J[k], pin.Jlog3(R), atol=1e-8), (angles[k], J[k] - pin.Jlog3(R))
