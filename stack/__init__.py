@@ -15,7 +15,8 @@ nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
 (``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` of ``Sphere``
 obstacles, on points ``ArmPoint``; ``Clearance`` between the arm's collision
 geometry and a ``models.scene.Scene``; stacked by ``ConstraintSet``), the
-diagonal cost ``Weights`` and the unicycle's ``DriveToGoal``.  Cost terms,
+diagonal cost ``Weights``, the MPC's task-space objective ``FrameTarget``
+and the unicycle's ``DriveToGoal``.  Cost terms,
 QP backends and metrics are imported from their modules (``stack.costs``,
 ``stack.qp``, ``stack.metrics``); the receding-horizon problem record and
 protocol (``HorizonProblem``, ``horizon_problem``, ``RecedingHorizon``) are here.
@@ -31,6 +32,7 @@ from armstack.stack.mpc import MPC, MPCInfo
 from armstack.stack.nmpc import NMPCInfo, NonlinearMPC
 from armstack.stack.pid import PID, PIDState, gains_for_bandwidth
 from armstack.stack.problem import Problem, load_problem, reach_problem, state_goal_problem, swingup_problem, unicycle_problem
+from armstack.stack.task import FrameTarget
 from armstack.stack.weights import Weights
 
 __all__ = [
@@ -40,6 +42,7 @@ __all__ = [
     "Clearance",
     "ConstraintSet",
     "DriveToGoal",
+    "FrameTarget",
     "HalfSpace",
     "HorizonProblem",
     "ILQRResult",
