@@ -42,6 +42,8 @@ import numpy as np
 
 from armstack.models.errors import ShapeError, UnknownNameError
 from armstack.models.checks import expect_finite, expect_option, expect_vector
+from armstack.models.rotations import log3_along
+from armstack.stack.task import rotation_of
 
 COST_TYPES = ("state", "control", "control_gravity", "frame_translation")
 
@@ -236,22 +238,61 @@ class ControlGravityCost(CostTerm):
 
 class FrameTranslationCost(CostTerm):
     """r = p_WF(q) - target; Rq = translational rows of the frame Jacobian
-    (LOCAL_WORLD_ALIGNED)."""
+    (LOCAL_WORLD_ALIGNED).  ``target``: [3] (m), or [n, 3] one point per knot
+    of the n knots the term is evaluated at (a receding horizon's moving target)."""
 
     def __init__(self, arm, frame, target, weight=1.0, activation_weights=None, name="frame_translation"):
         self.name, self.weight, self.arm = name, float(weight), arm
         self.frame_id = arm.frame_id(frame)
         self.frame = frame
         self.frames = (frame,)
-        self.target = expect_vector(np.asarray(target, dtype=float).reshape(-1), 3, f"{name}: target")
+        target = np.asarray(target, dtype=float)
+        if target.ndim == 2:
+            if target.shape[1] != 3:
+                raise ShapeError(f"{name}: target: expected (3,) or (n, 3), got {target.shape}")
+            self.target = expect_finite(target, f"{name}: target")
+        else:
+            self.target = expect_vector(target.reshape(-1), 3, f"{name}: target")
         self.a = _activation(activation_weights, 3, name)
 
     def knot_residuals(self, knots):
-        return knots.p[self.frame] - self.target
+        p = knots.p[self.frame]
+        if self.target.ndim == 2 and len(self.target) != len(p):
+            raise ShapeError(f"{self.name}: target: expected ({len(p)}, 3) for {len(p)} knots, "
+                             f"got {self.target.shape}")
+        return p - self.target
 
     def add_knot_derivatives(self, d, knots, w, r):
         nq = self.arm.nq
         J = knots.J[self.frame]
+        d.lx[:, :nq] += np.matmul((w * r)[:, None, :], J)[:, 0]
+        d.lxx[:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), w[:, None] * J)
+
+
+class FrameRotationCost(CostTerm):
+    """r = log3(R*' R_WF(q)) (rad), R* the target orientation [3, 3];
+    Rq = Jlog3(R*' R_WF) R_WF' J_w, J_w the angular rows of the frame's
+    LOCAL_WORLD_ALIGNED Jacobian (as ``stack.task``).  The rotations come from
+    the arm (``Arm.frame_rotations_along``): a rollout tracks positions only."""
+
+    def __init__(self, arm, frame, rotation, weight=1.0, activation_weights=None, name="frame_rotation"):
+        self.name, self.weight, self.arm = name, float(weight), arm
+        self.frame_id = arm.frame_id(frame)
+        self.frame = frame
+        self.rotation = rotation_of(rotation, f"{name}: rotation")
+        self.a = _activation(activation_weights, 3, name)
+
+    def _residuals(self, xs, jacobian: bool):
+        R_WF, Jw = self.arm.frame_rotations_along(np.ascontiguousarray(xs[:, : self.arm.nq]), self.frame)
+        e, Jl = log3_along(np.matmul(self.rotation.T[None], R_WF), jacobian)
+        return e, (np.matmul(Jl, np.matmul(R_WF.transpose(0, 2, 1), Jw)) if jacobian else None)
+
+    def knot_residuals(self, knots):
+        return self._residuals(knots.xs, False)[0]
+
+    def add_knot_derivatives(self, d, knots, w, r):
+        nq = self.arm.nq
+        r, J = self._residuals(knots.xs, True)
         d.lx[:, :nq] += np.matmul((w * r)[:, None, :], J)[:, 0]
         d.lxx[:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), w[:, None] * J)
 
@@ -311,7 +352,7 @@ class CostSum:
         is of a type it does not cover."""
         kinds = {StateCost: [], ControlCost: [], ControlGravityCost: [], FrameTranslationCost: []}
         for t in self.terms:
-            if type(t) not in kinds:
+            if type(t) not in kinds or (type(t) is FrameTranslationCost and t.target.ndim == 2):
                 return None
             kinds[type(t)].append(t)
 
@@ -391,24 +432,39 @@ class TrackingCost(CostTerm):
 
 
 class ConstraintPenalty(CostTerm):
-    """½ Σ_j a_j max(0, g_j(x))², the squared hinge of a constraint set's rows.
+    """The rows g(x) <= 0 of a constraint set as an augmented-Lagrangian term
+    (Powell-Hestenes-Rockafellar), with penalties μ_j (``weights``) and
+    multipliers λ_kj >= 0 per knot (``lambdas``, default 0):
 
-    The value and gradient are continuous; the Hessian is the Gauss-Newton
-    one, Gᵀ diag(a_j [g_j > 0]) G, G = dg/dx.  Where the constraint set's
-    points have no offsets, the term reads its frames' positions and
-    Jacobians from the knots (the rollout's tracked frames, ``frames``);
-    otherwise the set computes them from its arm.
+        Σ_j (max(0, μ_j g_j + λ_kj)² - λ_kj²) / (2 μ_j)
+            = ½ μ_j max(0, g_j + λ_kj/μ_j)² - λ_kj²/(2 μ_j),
+
+    with λ = 0 the squared hinge ½ Σ_j μ_j max(0, g_j)².  The value and
+    gradient Σ_j max(0, μ_j g_j + λ_kj) G_j are continuous; the Hessian is the
+    Gauss-Newton one, Gᵀ diag(μ_j [μ_j g_j + λ_kj > 0]) G, G = dg/dx.  Where
+    the constraint set's points have no offsets, the term reads its frames'
+    positions and Jacobians from the knots (the rollout's tracked frames,
+    ``frames``); otherwise the set computes them from its arm.
 
     Args:
         constraints: a ``stack.constraints.ConstraintSet`` (anything with
             ``m``, ``frames``, ``needs_rotation``, ``evaluate`` and ``linearize``).
-        weights: [m] per-row weights a_j (default ``constraints.weights``).
+        weights: [m] per-row penalties μ_j > 0 (default ``constraints.weights``).
+        lambdas: [n, m] multipliers of the n knots the term is evaluated at
+            (>= 0; default none: the squared hinge).
     """
 
-    def __init__(self, constraints, weights=None, name: str = "constraint_penalty"):
+    def __init__(self, constraints, weights=None, name: str = "constraint_penalty", lambdas=None):
         self.name, self.weight, self.constraints = name, 1.0, constraints
         m = constraints.m
         self.a = _activation(constraints.weights if weights is None else weights, m, name)
+        if lambdas is not None:
+            lambdas = expect_finite(np.asarray(lambdas, dtype=float), f"{name}: lambdas")
+            if lambdas.ndim != 2 or lambdas.shape[1] != m or np.any(lambdas < 0):
+                raise ShapeError(f"{name}: lambdas: expected (n, {m}) multipliers >= 0, got {lambdas.shape}")
+            if m and np.any(self.a <= 0):
+                raise ValueError(f"{name}: weights must be > 0 with multipliers")
+        self.lambdas = lambdas
         self.frames = () if constraints.needs_rotation else tuple(constraints.frames)
         self._rows_in = {}  # a trajectory's frame names -> the rows of self.frames in them
 
@@ -433,18 +489,47 @@ class ConstraintPenalty(CostTerm):
             return None, None
         return p, np.stack([knots.J[f] for f in self.frames], axis=1)
 
+    def rows_along(self, traj, jacobians: bool):
+        """(g [N+1, m], G [N+1, m, nx] or None) at every knot of a ``models.Trajectory``
+        (its tracked frames where they serve, linearised for G)."""
+        knots = Knots(traj.xs, None)
+        knots.frames, knots.P, knots.PJ = tuple(traj.frames), traj.p, (traj.J if traj.linearized else None)
+        p, J = self._frame_data(knots, jacobians)
+        if jacobians:
+            return self.constraints.linearize(traj.xs, p, J)
+        return self.constraints.evaluate(traj.xs, p), None
+
+    def _lambdas(self, n):
+        if self.lambdas is None:
+            return 0.0
+        if len(self.lambdas) != n:
+            raise ShapeError(f"{self.name}: lambdas: expected ({n}, {self.constraints.m}) for {n} knots, "
+                             f"got {self.lambdas.shape}")
+        return self.lambdas
+
     def knot_residuals(self, knots):
         p, _ = self._frame_data(knots, False)
         return np.maximum(self.constraints.evaluate(knots.xs, p), 0.0)
+
+    def knot_values(self, knots, scale):
+        if self.lambdas is None:
+            return super().knot_values(knots, scale)
+        p, _ = self._frame_data(knots, False)
+        g = self.constraints.evaluate(knots.xs, p)
+        lam, mu = self._lambdas(len(g)), self.weight * self.a
+        c = np.maximum(mu * g + lam, 0.0)
+        return 0.5 * scale * ((c * c - lam * lam) / mu).sum(axis=1)
 
     def add_knot_derivatives(self, d, knots, w, r):
         if not self.constraints.m:
             return
         p, J = self._frame_data(knots, True)
         g, G = self.constraints.linearize(knots.xs, p, J)
-        r = np.maximum(g, 0.0)
-        d.lx += np.matmul((w * r)[:, None, :], G)[:, 0]
-        active = w * (g > 0)
+        # w = scale · μ; the multiplier term scaled alike: scale · max(0, μ g + λ) = max(0, w g + scale λ).
+        s = w / (self.weight * self.a) if self.lambdas is not None else 0.0
+        c = np.maximum(w * g + s * self._lambdas(len(g)), 0.0)
+        d.lx += np.matmul(c[:, None, :], G)[:, 0]
+        active = w * (c > 0)
         d.lxx += np.matmul(G.transpose(0, 2, 1), active[:, :, None] * G)
 
 

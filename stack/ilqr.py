@@ -83,7 +83,9 @@ import numpy as np
 from armstack.models import _jit
 from armstack.models.arm_dynamics import ArmDynamicsEuler
 from armstack.models.discrete import DiscreteDynamicsBase
+from armstack.stack import _cost_kernels
 from armstack.stack import _ilqr_kernels as _kernels
+from armstack.stack.cost_packing import split_sum
 from armstack.models.checks import expect_shape
 from armstack.stack.costs import Derivatives, Knots
 
@@ -195,8 +197,18 @@ class _Evaluator:
         # The cost sums as arrays for the compiled evaluation (None: a term
         # type it does not cover, evaluated by the terms themselves).
         self.packed = (self.running.packed(nx, nu, self.cur.frames), self.terminal.packed(nx, nu, self.cur.frames))
+        self.split = None
         if None in self.packed:
             self.packed = None
+            # Otherwise the terms the compiled kernels cover (``stack.cost_packing``), the
+            # constraint rows filled once for all knots (one constraint set), and the rest.
+            N, frames = problem.N, self.cur.frames
+            split = (split_sum(self.running, nx, nu, frames, N), split_sum(self.terminal, nx, nu, frames, 1))
+            pens = [sp.penalty for sp in split if sp.penalty is not None]
+            if len({id(t.constraints) for t in pens}) <= 1:
+                self.split = split
+                self.penalty = pens[0] if pens else None
+                self.no_rows = (np.zeros((N + 1, 0)), np.zeros((N + 1, 0, nx)))
 
     def retarget(self, problem) -> bool:
         """Take ``problem`` if it has this one's structure (dynamics, horizon,
@@ -214,6 +226,8 @@ class _Evaluator:
             N, (pr, pT) = out.N, self.packed
             J = (_kernels.cost_sum(out.xs, out.us, out.p, out.g, 0, N, *pr)
                  + _kernels.cost_sum(out.xs, out.us, out.p, out.g, N, N + 1, *pT))
+        elif self.split is not None:
+            J = self._split_cost(out)
         else:
             J = float(self.running.values_at(Knots.from_trajectory(out, False)).sum()
                       + self.terminal.values_at(Knots.from_trajectory(out, True)).sum())
@@ -229,6 +243,9 @@ class _Evaluator:
             _kernels.cost_derivatives(*args, 0, N, *pr, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux)
             _kernels.cost_derivatives(*args, N, N + 1, *pT, dT.lx, dT.lu, dT.lxx, dT.luu, dT.lux)
             return
+        if self.split is not None:
+            self._split_derivatives(traj)
+            return
         for d in (dr, dT):
             d.lx.fill(0.0)
             d.lu.fill(0.0)
@@ -237,6 +254,40 @@ class _Evaluator:
             d.lux.fill(0.0)
         self.running.add_derivatives_at(dr, Knots.from_trajectory(traj, False))
         self.terminal.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
+
+    def _rows(self, traj, jacobians: bool):
+        if self.penalty is None:
+            return self.no_rows
+        g, G = self.penalty.rows_along(traj, jacobians)
+        return g, (G if jacobians else self.no_rows[1])
+
+    def _split_cost(self, out) -> float:
+        """The cost of ``out`` from the parts of ``split_sum``: two compiled sums per part, then the rest."""
+        N, (sr, sT) = out.N, self.split
+        rows, _ = self._rows(out, False)
+        J = (_kernels.cost_sum(out.xs, out.us, out.p, out.g, 0, N, *sr.base)
+             + _kernels.cost_sum(out.xs, out.us, out.p, out.g, N, N + 1, *sT.base)
+             + _cost_kernels.extra_sum(out.xs, out.us, out.p, rows, 0, N, *sr.extra)
+             + _cost_kernels.extra_sum(out.xs, out.us, out.p, rows, N, N + 1, *sT.extra))
+        if sr.rest.terms:
+            J += float(sr.rest.values_at(Knots.from_trajectory(out, False)).sum())
+        if sT.rest.terms:
+            J += float(sT.rest.values_at(Knots.from_trajectory(out, True)).sum())
+        return J
+
+    def _split_derivatives(self, traj) -> None:
+        N, (sr, sT), dr, dT = traj.N, self.split, self.dr, self.dT
+        rows, G = self._rows(traj, True)
+        args = (traj.xs, traj.us, traj.p, traj.J, traj.g, traj.dg)
+        _kernels.cost_derivatives(*args, 0, N, *sr.base, dr.lx, dr.lu, dr.lxx, dr.luu, dr.lux)
+        _kernels.cost_derivatives(*args, N, N + 1, *sT.base, dT.lx, dT.lu, dT.lxx, dT.luu, dT.lux)
+        for (k0, k1, sp, d) in ((0, N, sr, dr), (N, N + 1, sT, dT)):
+            _cost_kernels.extra_derivatives(traj.xs, traj.us, traj.p, traj.J, rows, G, k0, k1, *sp.extra, d.lx, d.lu,
+                                            d.lxx, d.luu)
+        if sr.rest.terms:
+            sr.rest.add_derivatives_at(dr, Knots.from_trajectory(traj, False))
+        if sT.rest.terms:
+            sT.rest.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
 
     def swap(self):
         self.cur, self.trial = self.trial, self.cur

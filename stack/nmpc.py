@@ -52,7 +52,7 @@ import numpy as np
 from armstack.models.errors import ParameterError, ShapeError, UnknownNameError
 from armstack.models.checks import expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
-from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
+from armstack.stack.costs import ConstraintPenalty, CostSum, FrameRotationCost, FrameTranslationCost, TrackingCost
 from armstack.stack.horizon import horizon_problem
 from armstack.stack.ilqr import make_workspace, solve
 from armstack.stack.lqr import dlqr
@@ -105,6 +105,8 @@ class NMPCMemory:
         reg: the regularisation the next solve starts from.
         multipliers: [n_descriptions] penalty multipliers of the descriptions.
         us: [N, nu] plan controls (N·m); xs: [N+1, nx] plan states; Ks: [N, nu, nx] gains.
+        lambdas: [N+1, m] the augmented Lagrangian's multipliers of the rows at
+            the plan's knots (>= 0; 0 on soft rows).
     """
 
     solved: bool
@@ -114,6 +116,7 @@ class NMPCMemory:
     us: np.ndarray
     xs: np.ndarray
     Ks: np.ndarray
+    lambdas: np.ndarray
 
 
 #: The ``stack.ilqr.solve`` keywords ``NonlinearMPC(ilqr_options=...)`` passes on; the
@@ -174,7 +177,7 @@ class NonlinearMPC:
 
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
                  iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
-                 violation_tol: float = 1e-3, ilqr_options: dict | None = None):
+                 violation_tol: float = 1e-3, lagrangian: bool = True, task=None, ilqr_options: dict | None = None):
         self.dyn = dynamics
         nx, nu = dynamics.nx, dynamics.nu
         self.nx, self.nu = nx, nu
@@ -193,7 +196,7 @@ class NonlinearMPC:
             raise ParameterError(f"penalty_growth, penalty_max: expected numbers >= 1, got {penalty_growth!r}, "
                                  f"{penalty_max!r}")
         horizon = horizon_problem(dynamics, N=self.N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, mode="nonlinear",
-                                  constraints=constraints)
+                                  constraints=constraints, task=task)
         #: The ``stack.horizon.HorizonProblem`` (checked once; the weights, goal and bounds below are its).
         self.horizon = horizon
         self.Q, self.R, self.P = horizon.Q, horizon.R, horizon.P
@@ -210,6 +213,10 @@ class NonlinearMPC:
         self.n_groups = len(constraints.descriptions) if constraints is not None else 0
         self._hard_group = np.array([bool(c.hard) for c in constraints.descriptions], dtype=bool) \
             if constraints is not None else np.zeros(0, dtype=bool)
+        self.m = constraints.m if constraints is not None else 0
+        #: Whether the hard rows carry augmented-Lagrangian multipliers (else plain squared hinges).
+        self.lagrangian = bool(lagrangian)
+        self._hard_rows = constraints.hard.astype(float) if self.m else np.zeros(0)
         self.ilqr_options = _checked_ilqr_options(ilqr_options)
         self.ilqr_options.setdefault("unconstrained_first", False)
         # The regularisation a run's first solve starts from; each later one starts
@@ -221,23 +228,29 @@ class NonlinearMPC:
         # Scratch trajectory of the warm-start and plan-evaluation rollouts (its
         # contents are rewritten by every use; nothing of a run is kept in it).
         frames = () if constraints is None or constraints.needs_rotation else tuple(constraints.frames)
+        #: The ``stack.task.TaskTerms`` of ``task`` (None without): frame costs of the iLQR problem.
+        self.task = horizon.task
         self._traj = dynamics.trajectory(self.N, frames) if hasattr(dynamics, "trajectory") else None
         self._ilqr_scratch = None  # scratch of the iLQR solves (``_scratch``)
-        self.task_size = 0  # no task-space target (``RecedingHorizon``)
-        self.memory_size = 3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
+        # The length of ``update``'s target (``RecedingHorizon``): 0 without a task, 3 a position, 12 a pose.
+        self.task_size = 0 if self.task is None else (12 if self.task.targets[0].rotation is not None else 3)
+        self.memory_size = (3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
+                            + (self.N + 1) * self.m)
         self._memory = self.initial_memory()
 
     # ------------------------------------------------------------- memory
     def initial_memory(self) -> NMPCMemory:
-        """The memory of a run before its first sample: no plan, regularisation reg_init, multipliers 1."""
+        """The memory of a run before its first sample: no plan, regularisation reg_init, multipliers 1, λ = 0."""
         N, nx, nu = self.N, self.nx, self.nu
         return NMPCMemory(solved=False, since=0, reg=self._reg0, multipliers=np.ones(self.n_groups),
-                          us=self._ubar0.copy(), xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)))
+                          us=self._ubar0.copy(), xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)),
+                          lambdas=np.zeros((N + 1, self.m)))
 
     def pack_memory(self, memory: NMPCMemory) -> np.ndarray:
-        """``memory`` as one vector [memory_size]: [solved, since, reg | multipliers | us | xs | Ks]."""
+        """``memory`` as one vector [memory_size]: [solved, since, reg | multipliers | us | xs | Ks | lambdas]."""
         head = [float(memory.solved), float(memory.since), float(memory.reg)]
-        return np.concatenate((head, memory.multipliers, memory.us.ravel(), memory.xs.ravel(), memory.Ks.ravel()))
+        return np.concatenate((head, memory.multipliers, memory.us.ravel(), memory.xs.ravel(), memory.Ks.ravel(),
+                               memory.lambdas.ravel()))
 
     def unpack_memory(self, v) -> NMPCMemory:
         """The ``NMPCMemory`` packed in ``v`` [memory_size] (see ``pack_memory``)."""
@@ -248,9 +261,10 @@ class NonlinearMPC:
         mult, a = v[a: a + self.n_groups], a + self.n_groups
         us, a = v[a: a + N * nu].reshape(N, nu), a + N * nu
         xs, a = v[a: a + (N + 1) * nx].reshape(N + 1, nx), a + (N + 1) * nx
-        Ks = v[a:].reshape(N, nu, nx)
+        Ks, a = v[a: a + N * nu * nx].reshape(N, nu, nx), a + N * nu * nx
+        lambdas = v[a:].reshape(N + 1, self.m)
         return NMPCMemory(solved=bool(v[0] > 0.5), since=int(round(v[1])), reg=float(v[2]), multipliers=mult,
-                          us=us, xs=xs, Ks=Ks)
+                          us=us, xs=xs, Ks=Ks, lambdas=lambdas)
 
     def make_workspace(self):
         """No solver state outside the memory (the protocol of ``MPC``): None."""
@@ -265,9 +279,11 @@ class NonlinearMPC:
         return self._memory
 
     # ------------------------------------------------------------- problem
-    def problem(self, x, xs_ref=None, us_ref=None, multipliers=None) -> Problem:
+    def problem(self, x, xs_ref=None, us_ref=None, multipliers=None, lambdas=None, target=None) -> Problem:
         """The optimal-control problem of one solve from x [nx] (see the module
-        docstring), with the penalty multipliers [n_descriptions] (default 1)."""
+        docstring), with the penalty multipliers [n_descriptions] (default 1),
+        the rows' multipliers λ [N+1, m] (default 0) and the task's target
+        (``update``'s; None: the ``FrameTarget`` 's own)."""
         N = self.N
         x = expect_vector(x, self.nx, "x")
         xs_ref, us_ref = self._reference(xs_ref, us_ref)
@@ -275,13 +291,29 @@ class NonlinearMPC:
         terminal = [TrackingCost(self.P, xs_ref[N:], "state", "x_ref_N")]
         cs = self.constraints
         if cs is not None and cs.m:
-            mult = np.ones(self.n_groups) if multipliers is None else np.asarray(multipliers, dtype=float)
-            w = cs.weights * mult[cs.group]
-            running.append(ConstraintPenalty(cs, w, "constraints"))
-            terminal.append(ConstraintPenalty(cs, w, "constraints"))
+            w = self._row_weights(multipliers)
+            lam = np.zeros((N + 1, cs.m)) if lambdas is None else np.asarray(lambdas, dtype=float)
+            running.append(ConstraintPenalty(cs, w, "constraints", lambdas=lam[:N]))
+            terminal.append(ConstraintPenalty(cs, w, "constraints", lambdas=lam[N:]))
+        if self.task is not None:
+            arm = self.task.arm
+            for t, (p, R) in zip(self.task.targets, self.task.resolve(target)):
+                tw, name = t.terminal_weight, f"task {t.frame}"
+                if p is not None:
+                    running.append(FrameTranslationCost(arm, t.frame, p[:N], t.weight, name=name))
+                    terminal.append(FrameTranslationCost(arm, t.frame, p[N:], t.weight * tw, name=name))
+                if R is not None:
+                    running.append(FrameRotationCost(arm, t.frame, R, t.orientation_weight, name=name))
+                    terminal.append(FrameRotationCost(arm, t.frame, R, t.orientation_weight * tw, name=name))
         us_init = np.clip(us_ref, self.u_lower, self.u_upper)
         return Problem(self.dyn, x, N, CostSum(running, scale=1.0), CostSum(terminal), self.u_lower, self.u_upper,
                        us_init, arm=getattr(self.dyn, "arm", None), name="nmpc")
+
+    def _row_weights(self, multipliers) -> np.ndarray:
+        """[m] the rows' penalties μ: each description's weight times its multiplier (default 1)."""
+        cs = self.constraints
+        mult = np.ones(self.n_groups) if multipliers is None else np.asarray(multipliers, dtype=float)
+        return cs.weights * mult[cs.group]
 
     def _reference(self, xs_ref, us_ref):
         N, nx, nu = self.N, self.nx, self.nu
@@ -293,42 +325,59 @@ class NonlinearMPC:
         return xs_ref, us_ref
 
     # ------------------------------------------------------------- stepping
-    def control(self, x, xs_ref=None, us_ref=None):
+    def control(self, x, xs_ref=None, us_ref=None, target=None):
         """One sample of this object's own run (``reset`` starts a new one): (u [nu], ``NMPCInfo``)."""
-        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref)
+        u, info, self._memory = self.update(self._memory, x, xs_ref, us_ref, target=target)
         return u, info
 
-    def update(self, memory: NMPCMemory, x, xs_ref=None, us_ref=None, *, workspace=None):
+    def update(self, memory: NMPCMemory, x, xs_ref=None, us_ref=None, *, workspace=None, target=None):
         """One sample from ``memory``: solve (or, between solves, the plan's feedback).
 
         Args:
             memory: the run's ``NMPCMemory`` (``initial_memory()`` first).
             x: [nx] measured state.
-            xs_ref: [N+1, nx], us_ref: [N, nu] reference window (default the goal).
+            xs_ref: [N+1, nx], us_ref: [N, nu] reference window (default the goal;
+                with a task, us_ref defaults to the gravity torques of the
+                previous plan's postures shifted by one knot, x's without a plan).
             workspace: unused (the protocol of ``MPC.update``).
+            target: with a task, the step's target (``stack.task.TaskTerms.resolve``:
+                a position [3] or window [N+1, 3], a pose [7] or [12]; None: the
+                ``FrameTarget`` 's own).
 
         Returns:
             (u [nu] within the torque bounds, ``NMPCInfo``, the memory after the sample).
+
+        Raises:
+            ValueError: a target without a task (or of the wrong kind); ShapeError: its shape.
         """
         t0 = time.perf_counter()
         x = expect_vector(x, self.nx, "x")
+        if target is not None and self.task is None:
+            raise ValueError("target: this NonlinearMPC has no task-space objective (NonlinearMPC(task=...))")
+        if us_ref is None and self.task is not None:
+            plan = np.vstack((memory.xs[1:], memory.xs[-1:]))[: self.N] if memory.solved else \
+                np.broadcast_to(x, (self.N, self.nx))
+            us_ref = self.task.gravity_reference(plan)
         xs_ref, us_ref = self._reference(xs_ref, us_ref)
         if memory.solved and memory.since + 1 < self.substeps:
             since = memory.since + 1
             tau = since / self.substeps  # fraction of the plan's first interval
             x_ref = (1.0 - tau) * memory.xs[0] + tau * memory.xs[1]
             u = self._clip(memory.us[0] - memory.Ks[0] @ (x - x_ref))
-            new = NMPCMemory(True, since, memory.reg, memory.multipliers, memory.us, memory.xs, memory.Ks)
+            new = NMPCMemory(True, since, memory.reg, memory.multipliers, memory.us, memory.xs, memory.Ks,
+                             memory.lambdas)
             info = NMPCInfo("feedback", 0, time.perf_counter() - t0, False, self._at_bound(u), float("nan"),
                             multipliers=tuple(memory.multipliers))
             return u, info, new
         N = self.N
         mult = np.array(memory.multipliers, dtype=float)
-        problem = self.problem(x, xs_ref, us_ref, mult)
+        # The multipliers of the plan's knots, shifted by one knot as the plan is (the last repeated).
+        lam = np.concatenate((memory.lambdas[1:], memory.lambdas[-1:])) if memory.solved and self.lagrangian \
+            else np.zeros((N + 1, self.m))
+        problem = self.problem(x, xs_ref, us_ref, mult, lam, target)
         if memory.solved:
-            cs = self.constraints
-            weights = cs.weights * mult[cs.group] if cs is not None and cs.m else None
-            us_init, reg = self._warm_start(memory, x, xs_ref, us_ref, weights), memory.reg
+            rows = (self._row_weights(mult), lam[N]) if self.m else None
+            us_init, reg = self._warm_start(memory, x, xs_ref, us_ref, rows), memory.reg
         else:
             us_init, reg = self._first_guess(problem, x, us_ref), self._reg0
         options = dict(self.ilqr_options)
@@ -340,7 +389,7 @@ class NonlinearMPC:
         if not finite:
             u = self._clip(np.nan_to_num(us_ref[0] - self._K_goal @ (x - xs_ref[0])))
             new = NMPCMemory(False, 0, self._reg0, mult, self._ubar0.copy(), self._xbar0.copy(),
-                             np.zeros((N, self.nu, self.nx)))
+                             np.zeros((N, self.nu, self.nx)), np.zeros((N + 1, self.m)))
             info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
@@ -351,11 +400,13 @@ class NonlinearMPC:
             worst = float(g.max())
             if len(cs.collision_rows):
                 pair = dict(zip(("worst_pair", "worst_pair_distance_m"), cs.worst_pair(g)))
+            if self.lagrangian:  # the PHR update of the hard rows: λ <- max(0, λ + μ g)
+                lam = np.maximum(lam + self._row_weights(mult) * g, 0.0) * self._hard_rows
             per_group = np.array([g[:, cs.group == i].max(initial=-np.inf) for i in range(self.n_groups)])
             grow = self._hard_group & (per_group > self.violation_tol)
             mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
         u = self._clip(res.us[0])
-        new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy())
+        new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy(), lam)
         info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
                         float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult),
                         **pair)
@@ -380,7 +431,7 @@ class NonlinearMPC:
                        workspace=self._scratch(problem)).cost for us in (us_ref, us_hold)]
         return us_hold if costs[1] < costs[0] else us_ref
 
-    def _warm_start(self, memory: NMPCMemory, x, xs_ref, us_ref, weights) -> np.ndarray:
+    def _warm_start(self, memory: NMPCMemory, x, xs_ref, us_ref, rows) -> np.ndarray:
         """[N, nu] the controls of the previous plan shifted by one knot, rolled
         out from x under the plan's feedback: u_k = clip(us_k - K_k (x_k - xs_k))
         (the shifted policy, so that a start off the plan does not drift).  The
@@ -388,8 +439,8 @@ class NonlinearMPC:
         cost) of: the last one repeated under its gain; the goal's LQR policy
         about the reference, u_ref - K_g (x - x_ref); for an arm, holding the
         posture q reached there, and braking to rest at q under the plan's
-        last gain (u = hold(q) - K_{N-1} (x - [q, 0])).  ``weights``: the
-        penalty's row weights [m] (None without constraints)."""
+        last gain (u = hold(q) - K_{N-1} (x - [q, 0])).  ``rows``: the rows'
+        penalties μ [m] and the last knot's multipliers λ_N [m] (None without constraints)."""
         shift = lambda a: np.concatenate((a[1:], a[-1:]))  # noqa: E731
         us, xs, Ks = shift(memory.us), shift(memory.xs), shift(memory.Ks)
         traj = self._traj
@@ -406,7 +457,7 @@ class NonlinearMPC:
             rest = np.r_[x_last[:nq], np.zeros(self.nx - nq)]
             candidates += [hold, self._clip(hold - Ks[-1] @ (x_last - rest))]
         best, best_cost = candidates[0], np.inf
-        for u, cost in zip(candidates, self._tail_costs(x_last, candidates, xs_ref[N], us_ref[N - 1], weights)):
+        for u, cost in zip(candidates, self._tail_costs(x_last, candidates, xs_ref[N], us_ref[N - 1], rows)):
             if cost < best_cost:
                 best, best_cost = u, cost
         us_init = traj.us.copy()
@@ -420,7 +471,7 @@ class NonlinearMPC:
             self._ilqr_scratch = make_workspace(problem)
         return self._ilqr_scratch
 
-    def _tail_costs(self, x, us, x_ref, u_ref, weights) -> list[float]:
+    def _tail_costs(self, x, us, x_ref, u_ref, rows) -> list[float]:
         """For each last control u in ``us``, the costs that depend on it from
         the last knot's state x: its control term and the terminal cost of
         f(x, u) (inf if not finite); the constraint rows of all the f(x, u)
@@ -435,10 +486,11 @@ class NonlinearMPC:
             du, dx = u - u_ref, x_next - x_ref
             costs.append(0.5 * (du @ self.R @ du + dx @ self.P @ dx))
             nexts.append((len(costs) - 1, x_next))
-        if weights is not None and nexts:
-            g = np.maximum(self.constraints.evaluate(np.array([xn for _, xn in nexts])), 0.0)
-            for (i, _), gi in zip(nexts, g):
-                costs[i] += 0.5 * float(weights @ gi**2)
+        if rows is not None and nexts:
+            mu, lam = rows  # the constraint term's value at each f(x, u) (``ConstraintPenalty``)
+            c = np.maximum(mu * self.constraints.evaluate(np.array([xn for _, xn in nexts])) + lam, 0.0)
+            for (i, _), ci in zip(nexts, c):
+                costs[i] += 0.5 * float(np.sum((ci * ci - lam * lam) / mu))
         return [float(c) if np.isfinite(c) else np.inf for c in costs]
 
     def _plan_rows(self, res, x) -> np.ndarray:
