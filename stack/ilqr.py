@@ -197,7 +197,7 @@ class _Evaluator:
         # The cost sums as arrays for the compiled evaluation (None: a term
         # type it does not cover, evaluated by the terms themselves).
         self.packed = (self.running.packed(nx, nu, self.cur.frames), self.terminal.packed(nx, nu, self.cur.frames))
-        self.split = None
+        self.split, self.violation, self.last_rows = None, -np.inf, None
         if None in self.packed:
             self.packed = None
             # Otherwise the terms the compiled kernels cover (``stack.cost_packing``), the
@@ -220,14 +220,17 @@ class _Evaluator:
 
     def rollout(self, us_ff, xs_ref, Ks, lower, upper, out) -> float:
         """Roll the policy out into ``out``; its cost (inf if not finite)."""
+        self.violation = np.inf  # until a finite rollout's rows say otherwise
         if not self.dyn.rollout_policy(self.problem.x0, us_ff, xs_ref, Ks, lower, upper, out):
             return np.inf
+        self.violation = -np.inf
         if self.packed is not None:
             N, (pr, pT) = out.N, self.packed
             J = (_kernels.cost_sum(out.xs, out.us, out.p, out.g, 0, N, *pr)
                  + _kernels.cost_sum(out.xs, out.us, out.p, out.g, N, N + 1, *pT))
         elif self.split is not None:
             J = self._split_cost(out)
+            self.violation = self.hard_max(out)
         else:
             J = float(self.running.values_at(Knots.from_trajectory(out, False)).sum()
                       + self.terminal.values_at(Knots.from_trajectory(out, True)).sum())
@@ -255,10 +258,22 @@ class _Evaluator:
         self.running.add_derivatives_at(dr, Knots.from_trajectory(traj, False))
         self.terminal.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
 
+    def hard_max(self, traj) -> float:
+        """The worst hard constraint row (``ConstraintPenalty``'s set) at the knots the last
+        rollout into ``traj`` reached (-inf without one; the rows are those ``_split_cost`` filled)."""
+        if self.penalty is None or self.last_rows is None:
+            return -np.inf
+        g = self.last_rows
+        hard = getattr(self.penalty.constraints, "hard", None)
+        g = g if hard is None else g[:, hard]
+        return float(g.max(initial=-np.inf)) if np.all(np.isfinite(g)) else np.inf
+
     def _rows(self, traj, jacobians: bool):
         if self.penalty is None:
             return self.no_rows
         g, G = self.penalty.rows_along(traj, jacobians)
+        if not jacobians:
+            self.last_rows = g
         return g, (G if jacobians else self.no_rows[1])
 
     def _split_cost(self, out) -> float:
@@ -326,6 +341,7 @@ def solve(
     free_margin: float = 2.0,
     qp_th_grad: float = 1e-5,
     stop_count: int = 2,
+    violation_cap: float | None = None,
     callback=None,
     workspace=None,
 ) -> ILQRResult:
@@ -336,7 +352,12 @@ def solve(
     the module docstring; ``th_grad``: a step is taken whatever its cost when
     |d1| is below it; ``qp_th_grad`` is the box QP's gradient tolerance (both
     Crocoddyl's defaults); ``stop_count``: how many iterations in a row must
-    meet th_stop where it is not below 1e-6 of the cost.  ``callback(iteration, record)`` is called after
+    meet th_stop where it is not below 1e-6 of the cost.  ``violation_cap``: with a
+    ``ConstraintPenalty`` among the costs (compiled: ``stack.cost_packing``), a step is
+    accepted only if the worst hard row g of its rollout is <= max(violation_cap, the
+    current iterate's) (m or rad/s; a filter on the line search, as constrained DDP's:
+    a single Gauss-Newton step sees no curvature of the rows inside their bounds and
+    can push them far past); None: no such test.  ``callback(iteration, record)`` is called after
     every iteration (e.g. a progress bar).  ``workspace``: a ``make_workspace``
     scratch space to reuse (one of another structure is not used).  Never raises for a numerical
     failure: the result says ``converged=False`` with the reason.
@@ -360,6 +381,7 @@ def solve(
     ks, Ks = np.zeros((N, nu)), np.zeros((N, nu, nx))
     ks_new, Ks_new = np.zeros((N, nu)), np.zeros((N, nu, nx))
     J = ev.rollout(us, ev.trial.xs, Ks, lo, hi, ev.cur)
+    viol = ev.violation
     history = []
 
     def result(converged, reason, it):
@@ -423,12 +445,14 @@ def solve(
                 accepted = J_new < J and J - J_new > accept_ratio * max(expected, 0.0)
             else:
                 accepted = bool(np.isfinite(J_new)) and (abs(d1) < th_grad or J - J_new > accept_ratio * expected)
+            if accepted and violation_cap is not None and ev.violation > max(violation_cap, viol):
+                accepted = False
             if accepted:
                 break
         record["step"] = float(alpha) if accepted else 0.0
         if accepted:
             ev.swap()
-            J = J_new
+            J, viol = J_new, ev.violation
             record["cost_after"] = J
             if alpha > step_dec:
                 reg = max(reg / 10.0, reg_min)
@@ -458,6 +482,7 @@ def solve(
                 ks.fill(0.0)
                 Ks.fill(0.0)
                 J = ev.rollout(best_us, ev.trial.xs, Ks, lo, hi, ev.cur)
+                viol = ev.violation
             continue
         if done:
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g}"
@@ -472,6 +497,7 @@ def solve(
                 ks.fill(0.0)
                 Ks.fill(0.0)
                 J = ev.rollout(us0, ev.trial.xs, Ks, lo, hi, ev.cur)
+                viol = ev.violation
                 continue
             break
     if first is not None and not converged and first.cost <= J:

@@ -177,13 +177,15 @@ class NonlinearMPC:
 
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
                  iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
-                 violation_tol: float = 1e-3, lagrangian: bool = True, task=None, ilqr_options: dict | None = None):
+                 violation_tol: float = 1e-3, lagrangian: bool = True, violation_cap: float | None = 1e-3, first_iterations: int | None = None, task=None, ilqr_options: dict | None = None):
         self.dyn = dynamics
         nx, nu = dynamics.nx, dynamics.nu
         self.nx, self.nu = nx, nu
         try:
             self.N = expect_positive_int(N, "N")
             self.iterations = expect_positive_int(iterations, "iterations")
+            self.first_iterations = self.iterations if first_iterations is None else expect_positive_int(
+                first_iterations, "first_iterations")
             self.substeps = expect_positive_int(substeps, "substeps")
             self.penalty_growth = expect_positive(penalty_growth, "penalty_growth")
             self.penalty_max = expect_positive(penalty_max, "penalty_max")
@@ -216,6 +218,9 @@ class NonlinearMPC:
         self.m = constraints.m if constraints is not None else 0
         #: Whether the hard rows carry augmented-Lagrangian multipliers (else plain squared hinges).
         self.lagrangian = bool(lagrangian)
+        #: The iLQR line search's filter (``stack.ilqr.solve(violation_cap=)``; None: off).
+        self.violation_cap = None if violation_cap is None else expect_positive(violation_cap, "violation_cap",
+                                                                                 allow_zero=True)
         self._hard_rows = constraints.hard.astype(float) if self.m else np.zeros(0)
         self.ilqr_options = _checked_ilqr_options(ilqr_options)
         self.ilqr_options.setdefault("unconstrained_first", False)
@@ -381,7 +386,9 @@ class NonlinearMPC:
         else:
             us_init, reg = self._first_guess(problem, x, us_ref), self._reg0
         options = dict(self.ilqr_options)
-        options["maxiter"] = self.iterations
+        options["maxiter"] = self.iterations if memory.solved else self.first_iterations
+        if self.m:
+            options.setdefault("violation_cap", self.violation_cap)
         options["reg_init"] = reg
         res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), workspace=self._scratch(problem),
                     **options)
