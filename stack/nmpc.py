@@ -177,13 +177,16 @@ class NonlinearMPC:
 
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
                  iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
-                 violation_tol: float = 1e-3, lagrangian: bool = True, violation_cap: float | None = 1e-3, first_iterations: int | None = None, task=None, ilqr_options: dict | None = None):
+                 violation_tol: float = 1e-3, lagrangian: bool = True, violation_cap: float | None = 1e-3,
+                 repair_iterations: int = 4, first_iterations: int | None = None, task=None, ilqr_options: dict | None = None):
         self.dyn = dynamics
         nx, nu = dynamics.nx, dynamics.nu
         self.nx, self.nu = nx, nu
         try:
             self.N = expect_positive_int(N, "N")
             self.iterations = expect_positive_int(iterations, "iterations")
+            self.repair_iterations = expect_positive_int(repair_iterations, "repair_iterations") \
+                if repair_iterations != 0 else 0
             self.first_iterations = self.iterations if first_iterations is None else expect_positive_int(
                 first_iterations, "first_iterations")
             self.substeps = expect_positive_int(substeps, "substeps")
@@ -400,6 +403,21 @@ class NonlinearMPC:
             info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
+        iterations = res.iterations
+        # While the plan breaks a hard row by more than violation_tol, up to repair_iterations
+        # outer steps of the augmented Lagrangian: the multipliers' update from the plan's rows,
+        # then one iteration from the plan (whose open-loop rollout it is).
+        for _ in range(self.repair_iterations if self.m else 0):
+            if self._hard_worst(res.xs) <= self.violation_tol:
+                break
+            if self.lagrangian:
+                lam = np.maximum(lam + self._row_weights(mult) * self._plan_rows(res, x), 0.0) * self._hard_rows
+                problem = self.problem(x, xs_ref, us_ref, mult, lam, target)
+            more = solve(problem, res.us, workspace=self._scratch(problem), **dict(options, maxiter=1,
+                                                                                   reg_init=res.reg_next))
+            if more.iterations == 0 or not (np.isfinite(more.cost) and np.all(np.isfinite(more.us))):
+                break
+            res, iterations = more, iterations + more.iterations
         worst, pair = float("nan"), {}
         cs = self.constraints
         if cs is not None and cs.m:
@@ -414,10 +432,15 @@ class NonlinearMPC:
             mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
         u = self._clip(res.us[0])
         new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy(), lam)
-        info = NMPCInfo("solved", res.iterations, time.perf_counter() - t0, False, self._at_bound(u),
+        info = NMPCInfo("solved", iterations, time.perf_counter() - t0, False, self._at_bound(u),
                         float(res.cost), converged=res.converged, worst_violation=worst, multipliers=tuple(mult),
                         **pair)
         return u, info, new
+
+    def _hard_worst(self, xs) -> float:
+        """The worst hard row g at the knots 1..N of the states xs [N+1, nx] (m or rad/s)."""
+        cs = self.constraints
+        return float(cs.evaluate(xs[1:])[:, cs.hard].max(initial=-np.inf))
 
     def _hold(self, q) -> np.ndarray | None:
         """[nu] the clipped torque that holds posture q (the actuated part of
@@ -495,9 +518,13 @@ class NonlinearMPC:
             nexts.append((len(costs) - 1, x_next))
         if rows is not None and nexts:
             mu, lam = rows  # the constraint term's value at each f(x, u) (``ConstraintPenalty``)
-            c = np.maximum(mu * self.constraints.evaluate(np.array([xn for _, xn in nexts])) + lam, 0.0)
-            for (i, _), ci in zip(nexts, c):
+            g = self.constraints.evaluate(np.array([xn for _, xn in nexts]))
+            hard = self.constraints.hard
+            for (i, _), gi in zip(nexts, g):
+                ci = np.maximum(mu * gi + lam, 0.0)
                 costs[i] += 0.5 * float(np.sum((ci * ci - lam * lam) / mu))
+                # a candidate that breaks a hard row by more than violation_tol only where all do
+                costs[i] += 1e12 * max(0.0, float(gi[hard].max(initial=-np.inf)) - self.violation_tol)
         return [float(c) if np.isfinite(c) else np.inf for c in costs]
 
     def _plan_rows(self, res, x) -> np.ndarray:
