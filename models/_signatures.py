@@ -129,6 +129,18 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "int64[::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]",
          "float64[:, :, ::1]"),
     ],
+    "armstack.stack._cost_kernels.extra_derivatives": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]", "int64", "int64", "float64", "float64[:, :, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]",
+         "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, :, ::1]"),
+    ],
+    "armstack.stack._cost_kernels.extra_sum": [
+        ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64", "int64",
+         "float64", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]",
+         "int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, ::1]"),
+    ],
     "armstack.stack._ilqr_kernels.backward": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[::1]",

@@ -11,7 +11,7 @@ import time
 from armstack.models import _jit
 from armstack.models import _collision_kernels, _kernels, _numerics, _rbd_kernels  # noqa: F401  (kernel modules)
 from armstack.models._signatures import SIGNATURES
-from armstack.stack import _condensed_kernels, _constraint_kernels, _ilqr_kernels  # noqa: F401
+from armstack.stack import _condensed_kernels, _constraint_kernels, _cost_kernels, _ilqr_kernels  # noqa: F401
 
 
 def main() -> float:

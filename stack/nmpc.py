@@ -1,20 +1,39 @@
 """Nonlinear model-predictive control: receding-horizon box-iLQR on the full
-nonlinear dynamics, with state constraints as penalties.
+nonlinear dynamics, with state constraints by an augmented Lagrangian.
 
 At every solve, with the measured state x and a reference window
 (xs_ref [N+1, nx], us_ref [N, nu]; default the goal), a few iterations of
 ``stack.ilqr.solve`` (box-DDP) are run on the ``stack.horizon.HorizonProblem``
 
     minimise  sum_{k<N} ½|x_k - xs_ref_k|²_Q + ½|u_k - us_ref_k|²_R + ½|x_N - xs_ref_N|²_P
-              + sum_{k<=N} ½ sum_j w_j max(0, g_j(x_k))²
+              + sum_{k<=N} sum_j (max(0, w_j g_j(x_k) + λ_kj)² - λ_kj²) / (2 w_j)
+              + (with a task) sum_{k<=N} ½|p_WF(q_k) - p*_k|²_w + ½|log3(R*' R_WF(q_k))|²_{w_R}
     s.t.      x_0 = x,  x_{k+1} = f(x_k, u_k)  (the model's discrete dynamics, nonlinear),
               u_lower <= u_k <= u_upper        (hard: the box QP of the backward pass)
 
 with g(x) <= 0 the rows of a ``stack.constraints.ConstraintSet`` and the
-squared-hinge penalty ``stack.costs.ConstraintPenalty`` (w: each row's
-``weight`` times its description's multiplier).  Units: x in rad, rad/s; u in N·m.
+augmented-Lagrangian (PHR) term ``stack.costs.ConstraintPenalty`` (w: each
+row's ``weight`` times its description's multiplier; λ >= 0 the rows'
+multipliers at the knots, kept in the memory; λ = 0 is the squared hinge
+½ w max(0, g)²).  The task terms are ``stack.costs.FrameTranslationCost``
+(a target per knot) and ``FrameRotationCost`` of ``task`` 's
+``stack.task.FrameTarget`` s (weights w, w_R; times ``terminal_weight`` at
+knot N), the target given per step (``update(..., target=)``).  All but the
+orientation term are evaluated over all knots in compiled kernels
+(``stack.cost_packing``).  Units: x in rad, rad/s; u in N·m.
 
-Each solve runs at most ``iterations`` iLQR iterations from a plan rolled
+Constraints (``lagrangian``, default True): after each solve the hard rows'
+multipliers take the PHR update λ <- max(0, λ + w g) at the plan's knots
+(soft rows keep λ = 0), and are shifted by one knot with the plan for the
+next solve.  The line search of every solve accepts a step only if its worst
+hard row is <= max(``violation_cap``, the current plan's) (``stack.ilqr.solve``'s
+filter); while the plan still breaks a hard row at knots 1..N by more than
+``violation_tol``, up to ``repair_iterations`` outer steps follow (λ updated,
+one iteration from the plan).  The new last knot of a warm start prefers a
+control whose next state keeps the hard rows within ``violation_tol``.
+
+Each solve runs ``iterations`` iLQR iterations (a run's first solve
+``first_iterations``; the repairs above may add some) from a plan rolled
 out from the measured state: a run's first solve (and the first after a
 fallback) from the cheaper of us_ref and, for an arm, holding the measured
 posture; every later one from the previous plan's policy shifted by one
@@ -36,8 +55,8 @@ The memory (``NMPCMemory``; the ``stack.horizon.RecedingHorizon`` protocol:
 ``initial_memory``, ``pack_memory``, ``unpack_memory``,
 ``update(memory, x, xs_ref, us_ref) -> (u, info, memory)``) holds whether a
 plan exists, the samples since its solve, the regularisation of the next
-solve, the penalty multipliers and the plan (us [N, nu], xs [N+1, nx],
-Ks [N, nu, nx]).  Why each of these choices, and what they were measured
+solve, the penalty multipliers, the plan (us [N, nu], xs [N+1, nx],
+Ks [N, nu, nx]) and the rows' multipliers λ [N+1, m].  Why each of these choices, and what they were measured
 against: docs/mpc.md ("Nonlinear MPC").
 """
 
@@ -162,6 +181,13 @@ class NonlinearMPC:
         substeps: block samples per model step (see the module docstring).
         penalty_growth, penalty_max, violation_tol: the hard penalties'
             schedule (module docstring).
+        lagrangian: the hard rows' multipliers λ (else plain squared hinges).
+        violation_cap: the line search's filter (m or rad/s; None: off).
+        repair_iterations: at most this many outer steps per solve while the
+            plan breaks a hard row by more than violation_tol (0: none).
+        first_iterations: the budget of a run's first solve (default ``iterations``).
+        task: a ``stack.task.FrameTarget`` or a sequence of them (module
+            docstring); ``task_size`` is then 3 (a position target) or 12 (a pose).
         ilqr_options: further keyword arguments of ``stack.ilqr.solve``
             (``ILQR_OPTIONS``); the budget is ``iterations``, not ``maxiter``,
             and the scratch space is the controller's own (``workspace``).
@@ -178,7 +204,8 @@ class NonlinearMPC:
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
                  iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
                  violation_tol: float = 1e-3, lagrangian: bool = True, violation_cap: float | None = 1e-3,
-                 repair_iterations: int = 4, first_iterations: int | None = None, task=None, ilqr_options: dict | None = None):
+                 repair_iterations: int = 12, first_iterations: int | None = None, task=None,
+                 ilqr_options: dict | None = None):
         self.dyn = dynamics
         nx, nu = dynamics.nx, dynamics.nu
         self.nx, self.nu = nx, nu

@@ -42,7 +42,8 @@ def test_generous_budget_equals_open_loop_ilqr(ur5):
     x0 = np.r_[q0, np.zeros(ur5.nv)]
     options = {"th_stop": 1e-12}
     nmpc = NonlinearMPC(dyn, N=N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, constraints=constraints,
-                        iterations=500, ilqr_options=options)
+                        iterations=500, repair_iterations=0, violation_cap=None, ilqr_options=options)
+    # (no outer augmented-Lagrangian steps and no line-search filter: the plain penalty problem)
     u, info, _ = nmpc.update(nmpc.initial_memory(), x0)
     # The same problem built independently from the diagonal cost terms.
     cs = ConstraintSet(ur5, constraints)
@@ -107,22 +108,25 @@ def test_one_iteration_regulation_keeps_velocity_bounds_and_converges(ur5, q_wei
     # broke the bounds by up to 4 rad/s), and repeating the plan's last control
     # at every shift kept accelerating it: with the first weights the arm
     # reached 7.8 rad/s and ended 0.92 rad from the goal after 2 s, with the
-    # second it broke the bounds by 3.6 rad/s.  Measured now: worst violation
-    # 0.010 and 0.006 rad/s, within 1e-3 rad of the goal after 1.34 and 1.93 s.
+    # second it broke the bounds by 3.6 rad/s.  With the squared hinges alone:
+    # worst violation 0.010 and 0.006 rad/s; with the augmented Lagrangian, its
+    # line-search filter and repairs: 0.00097 and 0.00098 rad/s, 0 and 12 of the
+    # 300 solves taking more than one iteration.
     dyn = ur5.discretize(0.01)
     x_goal, u_goal = ur5.equilibrium(ur5.reference_q)
     Q = np.diag(np.r_[q_weight * np.ones(6), np.ones(6)])
     cs = ConstraintSet(ur5, [VelocityBounds(fraction=0.3)])
     nmpc = NonlinearMPC(dyn, N=20, Q=Q, R=r_weight * np.eye(6), x_goal=x_goal, u_goal=u_goal, constraints=cs)
     x = x_goal + np.r_[0.5 * np.ones(6), np.zeros(6)]
-    worst, errors = -np.inf, []
+    worst, errors, repaired = -np.inf, [], 0
     for _ in range(300):
         u, info = nmpc.control(x)
-        assert info.status == "solved" and info.iterations == 1
+        assert info.status == "solved" and 1 <= info.iterations <= 1 + nmpc.repair_iterations
         x = dyn.step(x, u)
         worst = max(worst, float(cs.evaluate(x).max()))
+        repaired += info.iterations > 1
         errors.append(np.max(np.abs(x[:6] - x_goal[:6])))
-    assert worst < 0.05, worst
+    assert worst < 1e-3 and repaired < 30, (worst, repaired)  # one iteration per solve at most solves
     assert np.max(errors[250:]) < 1e-3, np.max(errors[250:])
     assert errors[-1] < 1e-4, errors[-1]
 
