@@ -67,6 +67,18 @@ polish + update times; DAQP's update and solve), fallbacks, the steps with
 an active constraint row, and the ratios ``constrained / torque_only`` (target
 <= 1.5) and ``nmpc / ltv`` (1 iteration, target <= 2; the LTV step of the
 same constraints, and the torque-only ones) of the step medians.
+
+``scene`` (skipped with ``--no-scene``; ``scripts/bench_scene.py``, whose
+docstring describes it): the UR5 and the Panda reaching across a scene of
+collision shapes (Panda: the "shelf"), N = ``--scene-horizon`` (default 20),
+the LTV-QP MPC and the nonlinear MPC with ``stack.clearance.Clearance``
+(self-collision on), exact hulls against the sphere fit: step times, the
+distance queries' share of them, pairs watched, measured and active, and a
+sweep of the step time against the number of pairs.
+
+``--sections`` runs some of ``grid`` (the per-backend cells above),
+``constraints`` and ``scene`` alone (default: all three).  The verdict
+holds the targets of the constraints and the scene sections that ran.
 """
 
 from __future__ import annotations
@@ -88,10 +100,12 @@ from armstack.stack import MPC, ConstraintSet, HalfSpace, NonlinearMPC, Sphere, 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_dense_mpc as _raw  # noqa: E402  (the raw solver calls on the condensed and sparse QPs)
+import bench_scene as _scene  # noqa: E402  (the scene section)
 
 MODES = ("lti", "ltv")
 WINDOWS = ("constant", "moving")
 BACKENDS = ("osqp", "dense", "auto")
+SECTIONS = ("grid", "constraints", "scene")
 Q_POSITION, R_WEIGHT = 1e3, 1e-3
 
 
@@ -378,6 +392,14 @@ def bench_constraints(arm, N, steps, seed, backends, repeats, fraction) -> dict:
     return out
 
 
+def merged_verdict(parts) -> dict:
+    """One verdict of the sections' verdicts (``experiments.report.verdict`` records): their checks in order."""
+    rows = [r for v in parts for r in v["checks"]]
+    met = sum(r["met"] for r in rows)
+    return {"checks": rows, "met": met, "missed": len(rows) - met, "all_met": (met == len(rows)) if rows else None,
+            "note": "; ".join(v["note"] for v in parts if v["note"])}
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default=None, help="one arm (default: --robots)")
@@ -398,6 +420,13 @@ def main(argv=None) -> dict:
                         help="horizon of the constraints section (steps)")
     parser.add_argument("--velocity-fraction", type=cli.positive_float(at_most=10.0), default=0.3,
                         help="constraints section: velocity bounds at this fraction of the URDF's limits")
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+                        help="the sections to run (default: all)")
+    parser.add_argument("--no-scene", action="store_true", help="skip the scene section")
+    parser.add_argument("--scene-horizon", type=cli.count(1, 1000), default=20,
+                        help="horizon of the scene section (steps)")
+    parser.add_argument("--scene-sweep-steps", type=cli.count(0, 100000), default=50,
+                        help="scene section: steps of each run of the sweep over the number of pairs (0: no sweep)")
     parser.add_argument("--quick", action="store_true",
                         help="a small grid: the first robot, the first horizon, 1 repeat")
     args = parser.parse_args(argv)
@@ -413,10 +442,11 @@ def main(argv=None) -> dict:
             arms.append(models.load_arm(name))
         except models.ArmstackError as exc:
             parser.error(str(exc))
+    sections = [s for s in SECTIONS if s in args.sections and not getattr(args, f"no_{s}", False)]
     load_before = os.getloadavg()
     grid = []
     with _raw.c_stdout_to_stderr():  # OSQP 1.x prints to C stdout even with verbose=False
-        for arm in arms:
+        for arm in arms if "grid" in sections else ():
             for N in horizons:
                 for window in WINDOWS:
                     for mode in args.modes:
@@ -427,8 +457,8 @@ def main(argv=None) -> dict:
                         print(f"{arm.name} N={N} {mode} {window}: "
                               + ", ".join(f"{r['backend']} {r['step_ms']['median']:.3f} ms" for r in cell)
                               + f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    constraints = None
-    if not args.no_constraints:
+    constraints = scene = None
+    if "constraints" in sections:
         N_c = horizons[0] if args.quick else args.constraint_horizon
         t0 = time.perf_counter()
         with _raw.c_stdout_to_stderr():
@@ -437,6 +467,13 @@ def main(argv=None) -> dict:
         print(f"{arms[0].name} N={N_c} constraints: "
               + ", ".join(f"{k} {v['step_ms']['median']:.3f} ms" for k, v in constraints["runs"].items())
               + f" ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    if "scene" in sections:
+        N_s = horizons[0] if args.quick else args.scene_horizon
+        with _raw.c_stdout_to_stderr():
+            sweep_steps = min(args.scene_sweep_steps, args.steps) if args.quick else args.scene_sweep_steps
+            # (the first step of a run is reported apart: the times need two)
+            scene = _scene.bench_scene(arms, N=N_s, steps=max(args.steps, 2), seed=args.seed, repeats=args.repeats,
+                                       backend="auto", sweep_steps=sweep_steps and max(sweep_steps, 2))
     first = [r for r in grid if r["robot"] == arms[0].name and r["horizon"] == horizons[0]
              and r["backend"] == "osqp"]
     report = {"benchmark": "mpc", "robot": arms[0].name, "horizon": horizons[0], "steps": args.steps,
@@ -445,10 +482,13 @@ def main(argv=None) -> dict:
               "results": [r for r in first if r["window"] == "constant"],
               "tracking": [r for r in first if r["window"] == "moving"],
               "grid": grid}
-    if constraints is not None:
-        report["constraints"] = constraints
-    report["verdict"] = constraints["verdict"] if constraints is not None else verdict(
-        [], note="--no-constraints: the targets are on the constraint runs' ratios")
+    parts = []
+    for name, section in (("constraints", constraints), ("scene", scene)):
+        if section is not None:
+            report[name] = section
+            parts.append(section["verdict"])
+    report["verdict"] = merged_verdict(parts) if parts else verdict(
+        [], note="no constraints or scene section: the targets are on their runs")
     print_verdict(report["verdict"], "bench_mpc")
     print(json.dumps(report, indent=2))
     return report

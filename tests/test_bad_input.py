@@ -291,6 +291,7 @@ BAD_NUMBER_CASES = [
     ("bench_dense_mpc.py", ["--steps=0"], "--steps: expected an integer >= 2, got 0"),
     ("bench_mpc.py", ["--steps=0"], "--steps: expected an integer >= 1, got 0"),
     ("bench_mpc.py", ["--seed=-1"], "--seed: expected an integer >= 0, got -1"),
+    ("bench_scene.py", ["--steps=1"], "--steps: expected an integer >= 2, got 1"),
     ("bench_systems.py", ["--time-step=-0.001"], "--time-step: expected a finite number >= 0, got -0.001"),
     ("bench_systems.py", ["--period=inf"], "--period: expected a finite number > 0, got inf"),
     ("bench_systems.py", ["--repeats=-5"], "--repeats: expected an integer >= 1, got -5"),

@@ -61,7 +61,39 @@ def test_bench_mpc_quick_grid_reports_every_backend_against_raw_calls():
 
 
 @pytest.mark.parametrize("bad", [["--horizons", "0"], ["--robots", "nope"], ["--backends", "qpoases"],
-                                 ["--repeats", "0"], ["--velocity-fraction", "2"]])
+                                 ["--repeats", "0"], ["--velocity-fraction", "2"],
+                                 ["--sections", "nope"]])
 def test_bench_mpc_rejects_bad_arguments(bad):
     out = run_script(*bad)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+
+
+def test_bench_mpc_scene_section_alone_reports_steps_distances_and_pairs():
+    out = run_script("--sections", "scene", "--robots", "panda", "--scene-horizon", "5", "--steps", "4",
+                     "--scene-sweep-steps", "3", "--repeats", "1")
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report["grid"] == [] and "constraints" not in report
+    s = report["scene"]
+    assert s["horizon"] == 5 and s["steps"] == 4 and list(s["robots"]) == ["panda"]
+    r = s["robots"]["panda"]
+    assert r["scene"] == "shelf" and r["n_pairs"]["hull"] > 0 and r["n_pairs"]["spheres"] > 0
+    assert set(r["runs"]) == {f"{k}/{a}" for k in ("ltv", "nmpc") for a in ("hull", "spheres")}
+    for name, run in r["runs"].items():
+        assert run["step_ms"]["p99"] >= run["step_ms"]["median"] > 0, name
+        assert run["distance_ms"]["median"] > 0 and 0 < run["distance_share"] < 1, name
+        assert run["queries_median"] >= 1 and run["pair_knots_median"] >= run["pairs_measured_median"], name
+        assert run["n_pairs"] == r["n_pairs"][name.split("/")[1]] and len(run["first_step_ms"]) == 1, name
+    assert r["runs"]["ltv/hull"]["backend"] in ("osqp", "dense") and "active_pairs" in r["runs"]["ltv/hull"]
+    assert set(r["ratios"]) == {"nmpc/ltv (hull)", "nmpc/ltv (spheres)"}
+    # The sweep: every variant in both approximations, self-collision adding pairs.
+    sweep = {(row["variant"], row["approximation"]): row for row in r["sweep"]}
+    assert {v for v, _ in sweep} >= {"no scene, self", "all obstacles", "all obstacles, self"}
+    for a in ("hull", "spheres"):
+        assert sweep[("all obstacles, self", a)]["n_pairs"] == r["n_pairs"][a]
+        assert sweep[("all obstacles, self", a)]["n_pairs"] > sweep[("all obstacles", a)]["n_pairs"]
+    # The verdict: the scene's four checks (no timing asserted, only the bookkeeping).
+    checks = report["verdict"]["checks"]
+    assert [c["target"] for c in checks] == ["<= 3", "<= 1.5", "<= 2", "<= 2"]
+    assert checks[0]["value"] == r["runs"]["ltv/hull"]["step_ms"]["median"]
+    assert "bench_mpc verdict:" in out.stderr
