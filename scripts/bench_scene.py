@@ -25,7 +25,8 @@ the steps after the first (``first_step_ms`` apart: it builds the first plan):
   distance_ms     the time inside ``models.collision.CollisionModel.distances_along``
                   during the step (the bounds, the exact queries and their
                   Jacobians), by a timing wrapper installed on the class for the
-                  benchmark only; ``distance_share`` its sum over the step times' sum;
+                  benchmark only; ``rest_ms`` the step less it (the QP, the
+                  dynamics' linearisation); ``distance_share`` its sum over the step times' sum;
   queries, knots, pair_knots, pairs_measured   per step (medians): the calls,
                   the postures queried, the (posture, pair) distances measured
                   exactly (within the activation distance), the distinct pairs among them;
@@ -34,6 +35,9 @@ the steps after the first (``first_step_ms`` apart: it builds the first plan):
 
 with fallbacks, the final joint error and the smallest clearance along the
 executed run.  ``ratios``: nmpc / ltv of the step medians, per approximation.
+The loops of an arm start alike but need not end alike (one that stops
+against an obstacle keeps its pairs active, one at its goal has none): read
+the times with ``active_pairs``, ``pairs_measured`` and ``final_error_rad``.
 ``sweep`` (skipped with ``--no-sweep``): the LTV-QP step alone (``--sweep-steps``
 steps, all variants in one lockstep) against the number of pairs, over
 self-collision off / on and the scene's first obstacle, its first half and all of it.
@@ -203,15 +207,19 @@ def summary(loops, n_pairs: int) -> dict:
     cat = {k: np.concatenate([np.asarray(lp.cols[k][1:], dtype=float) for lp in loops]) for k in loops[0].cols}
     wall, dist = 1e3 * cat["wall"], 1e3 * cat["distance"]
     out = {"backend": loops[0].backend(), "n_pairs": n_pairs, "steps": len(loops[0].cols["wall"]),
-           "repeats": len(loops), "step_ms": _stats(wall), "first_step_ms": [1e3 * lp.cols["wall"][0] for lp in loops],
-           "distance_ms": _stats(dist), "distance_share": float(dist.sum() / wall.sum()),
-           **{f"{k}_median": float(np.median(cat[k])) for k in ("queries", "knots", "pair_knots", "pairs_measured")},
+           "repeats": len(loops), "step_ms": _stats(wall),
+           "first_step_ms": [1e3 * lp.cols["wall"][0] for lp in loops],
+           "distance_ms": _stats(dist), "rest_ms": _stats(wall - dist),
+           "distance_share": float(dist.sum() / wall.sum()),
+           **{f"{k}_median": float(np.median(cat[k]))
+              for k in ("queries", "knots", "pair_knots", "pairs_measured")},
            "fallbacks": int(sum(lp.fallbacks for lp in loops)),
            "statuses": {s: sum(lp.statuses.get(s, 0) for lp in loops) for s in loops[0].statuses},
            "final_error_rad": max(lp.error() for lp in loops),
            "min_clearance_m": min(lp.clearance for lp in loops)}
     if loops[0].kind == "ltv":
-        out["active_pairs"] = {"median": float(np.median(cat["active_pairs"])), "max": int(cat["active_pairs"].max())}
+        active = cat["active_pairs"]
+        out["active_pairs"] = {"median": float(np.median(active)), "max": int(active.max())}
     return out
 
 
@@ -262,16 +270,18 @@ def sweep(arm, N, steps, seed, backend, clock) -> list[dict]:
     for (label, a, cs), lp in zip(cells, loops):
         r = summary([lp], cs.m)
         rows.append({"variant": label, "approximation": a, "n_pairs": cs.m, "step_ms": r["step_ms"],
-                     "distance_ms": r["distance_ms"], "distance_share": r["distance_share"],
-                     "pairs_measured_median": r["pairs_measured_median"], "pair_knots_median": r["pair_knots_median"],
+                     **{k: r[k] for k in ("distance_ms", "rest_ms", "distance_share", "pairs_measured_median",
+                                          "pair_knots_median")},
                      "active_pairs": r["active_pairs"], "fallbacks": r["fallbacks"]})
     return sorted(rows, key=lambda r: (r["approximation"], r["n_pairs"]))
 
 
-def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", sweep_steps=50, progress=True) -> dict:
+def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", sweep_steps=50,
+                progress=True) -> dict:
     """The ``scene`` section (module docstring) for the arms with a task (``TASKS``)."""
     out = {"horizon": N, "dt": DT, "steps": steps, "repeats": repeats, "backend_requested": backend,
-           "weights": {"q": Q_POSITION, "v": Q_VELOCITY, "R": R_WEIGHT}, "margin_m": MARGIN, "self_collision": True,
+           "weights": {"q": Q_POSITION, "v": Q_VELOCITY, "R": R_WEIGHT}, "margin_m": MARGIN,
+           "self_collision": True,
            "robots": {}}
     with DistanceClock() as clock:
         for arm in arms:
@@ -301,7 +311,8 @@ def scene_verdict(section: dict) -> dict:
     checks = [(f"scene {where}: {name}", runs[f"ltv/{a}"]["step_ms"]["median"], TARGETS[name])
               for a, name in zip(APPROXIMATIONS, list(TARGETS)[:2])]
     checks += [(f"scene {where}: {name}", v, TARGETS["nmpc/ltv"]) for name, v in r["ratios"].items()]
-    note = "the issue's targets (N = 20)" + ("" if section["horizon"] == 20 else f"; this run has N = {section['horizon']}")
+    N = section["horizon"]
+    note = "the issue's targets (N = 20)" + ("" if N == 20 else f"; this run has N = {N}")
     return verdict(checks, note=note)
 
 

@@ -81,7 +81,7 @@ def test_bench_mpc_scene_section_alone_reports_steps_distances_and_pairs():
     assert set(r["runs"]) == {f"{k}/{a}" for k in ("ltv", "nmpc") for a in ("hull", "spheres")}
     for name, run in r["runs"].items():
         assert run["step_ms"]["p99"] >= run["step_ms"]["median"] > 0, name
-        assert run["distance_ms"]["median"] > 0 and 0 < run["distance_share"] < 1, name
+        assert run["distance_ms"]["median"] > 0 and 0 < run["distance_share"] < 1 and "rest_ms" in run, name
         assert run["queries_median"] >= 1 and run["pair_knots_median"] >= run["pairs_measured_median"], name
         assert run["n_pairs"] == r["n_pairs"][name.split("/")[1]] and len(run["first_step_ms"]) == 1, name
     assert r["runs"]["ltv/hull"]["backend"] in ("osqp", "dense") and "active_pairs" in r["runs"]["ltv/hull"]
