@@ -4,7 +4,9 @@ Each arm reaches across a scene on its discrete model (dt 0.02 s) in closed
 loop, from its start posture (seeded: +- 0.01 rad on every joint) to its goal
 posture at rest, N = ``--horizon`` (default 20), Q = diag(100 on q, 1 on v),
 R = 0.01 I, torque bounds, and ``stack.clearance.Clearance(scene, margin
-0.02 m, self_collision=True, hard)``:
+0.02 m, self_collision=True, activation 0.1 m, hard)`` (scripts/shelf.py's
+settings; it tracks a guide into the shelf, this regulates straight to the
+goal, which in the shelf stalls against the upper board: docs/shelf.md):
 
 * Panda: the shipped "shelf" scene (``models.scene_files``), ``SHELF_START_Q``
   -> ``SHELF_GOAL_Q`` (the straight joint path cuts into the upper board);
@@ -68,7 +70,7 @@ from armstack.stack import MPC, ConstraintSet, NonlinearMPC
 from armstack.stack.clearance import Clearance
 
 DT, Q_POSITION, Q_VELOCITY, R_WEIGHT = 0.02, 100.0, 1.0, 0.01
-MARGIN = 0.02
+MARGIN, ACTIVATION = 0.02, 0.1  # (m) as scripts/shelf.py
 APPROXIMATIONS = ("hull", "spheres")
 KINDS = ("ltv", "nmpc")
 BACKENDS = ("osqp", "dense", "auto")
@@ -143,7 +145,7 @@ class DistanceClock:
 
 
 def clearance_set(arm, scene, approximation: str, self_collision: bool = True) -> ConstraintSet:
-    return ConstraintSet(arm, [Clearance(scene, margin=MARGIN, self_collision=self_collision,
+    return ConstraintSet(arm, [Clearance(scene, margin=MARGIN, self_collision=self_collision, activation=ACTIVATION,
                                          approximation=approximation)])
 
 
@@ -280,7 +282,7 @@ def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", swe
                 progress=True) -> dict:
     """The ``scene`` section (module docstring) for the arms with a task (``TASKS``)."""
     out = {"horizon": N, "dt": DT, "steps": steps, "repeats": repeats, "backend_requested": backend,
-           "weights": {"q": Q_POSITION, "v": Q_VELOCITY, "R": R_WEIGHT}, "margin_m": MARGIN,
+           "weights": {"q": Q_POSITION, "v": Q_VELOCITY, "R": R_WEIGHT}, "margin_m": MARGIN, "activation_m": ACTIVATION,
            "self_collision": True,
            "robots": {}}
     with DistanceClock() as clock:
