@@ -423,6 +423,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
                         help="the sections to run (default: all)")
     parser.add_argument("--no-scene", action="store_true", help="skip the scene section")
+    parser.add_argument("--no-scene-guide", action="store_true",
+                        help="scene section: the Panda regulates straight to the shelf goal (no guide)")
     parser.add_argument("--scene-horizon", type=cli.count(1, 1000), default=20,
                         help="horizon of the scene section (steps)")
     parser.add_argument("--scene-sweep-steps", type=cli.count(0, 100000), default=50,
@@ -473,7 +475,8 @@ def main(argv=None) -> dict:
             sweep_steps = min(args.scene_sweep_steps, args.steps) if args.quick else args.scene_sweep_steps
             # (the first step of a run is reported apart: the times need two)
             scene = _scene.bench_scene(arms, N=N_s, steps=max(args.steps, 2), seed=args.seed, repeats=args.repeats,
-                                       backend="auto", sweep_steps=sweep_steps and max(sweep_steps, 2))
+                                       backend="auto", sweep_steps=sweep_steps and max(sweep_steps, 2),
+                                       guided=not args.no_scene_guide)
     first = [r for r in grid if r["robot"] == arms[0].name and r["horizon"] == horizons[0]
              and r["backend"] == "osqp"]
     report = {"benchmark": "mpc", "robot": arms[0].name, "horizon": horizons[0], "steps": args.steps,

@@ -5,11 +5,14 @@ loop, from its start posture (seeded: +- 0.01 rad on every joint) to its goal
 posture at rest, N = ``--horizon`` (default 20), Q = diag(100 on q, 1 on v),
 R = 0.01 I, torque bounds, and ``stack.clearance.Clearance(scene, margin
 0.02 m, self_collision=True, activation 0.1 m, hard)`` (scripts/shelf.py's
-settings; it tracks a guide into the shelf, this regulates straight to the
-goal, which in the shelf stalls against the upper board: docs/shelf.md):
+settings):
 
 * Panda: the shipped "shelf" scene (``models.scene_files``), ``SHELF_START_Q``
-  -> ``SHELF_GOAL_Q`` (the straight joint path cuts into the upper board);
+  -> ``SHELF_GOAL_Q`` (the straight joint path cuts into the upper board),
+  tracking scripts/shelf.py's guide (minimum-jerk joint segments at 2 rad/s
+  peak through the approach posture 0.2 m back from the goal; ``--no-guide``
+  regulates straight to the goal, which stalls against the upper board:
+  docs/shelf.md);
 * UR5: a table and a post (a cylinder, r = 4 cm) built here about its own
   path: the shoulder pan swung from -0.6 to +0.6 rad about the reference
   posture, the post standing 3 cm beyond the hand's mid-path position (so the
@@ -56,6 +59,7 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -69,8 +73,12 @@ from armstack.models.scene_files import SHELF_GOAL_Q, SHELF_START_Q, load_scene
 from armstack.stack import MPC, ConstraintSet, NonlinearMPC
 from armstack.stack.clearance import Clearance
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import shelf as _shelf  # noqa: E402  (the shelf task's guide)
+
 DT, Q_POSITION, Q_VELOCITY, R_WEIGHT = 0.02, 100.0, 1.0, 0.01
 MARGIN, ACTIVATION = 0.02, 0.1  # (m) as scripts/shelf.py
+APPROACH, GUIDE_SPEED = 0.2, 2.0  # (m, rad/s) scripts/shelf.py's guide
 APPROXIMATIONS = ("hull", "spheres")
 KINDS = ("ltv", "nmpc")
 BACKENDS = ("osqp", "dense", "auto")
@@ -80,20 +88,27 @@ TARGET_ROBOT = "panda"
 
 
 class Task(NamedTuple):
-    """A scene and the postures (rad) [nq] of one arm's reach across it."""
+    """A scene, the postures (rad) [nq] of one arm's reach across it and the
+    reference it tracks ((xs [M+1, nx], us [M, nu]), or None: regulation)."""
 
     scene_name: str
     scene: Scene
     q_start: np.ndarray
     q_goal: np.ndarray
+    reference: tuple | None = None
 
 
-def shelf_task(arm) -> Task:
-    return Task("shelf", load_scene("shelf"), np.array(SHELF_START_Q), np.array(SHELF_GOAL_Q))
+def shelf_task(arm, guided: bool = True) -> Task:
+    q0, q_goal = np.array(SHELF_START_Q), np.array(SHELF_GOAL_Q)
+    q_approach = _shelf.approach_posture(arm, q_goal, APPROACH) if guided else None
+    reference = None if q_approach is None else _shelf.guide(arm, np.array([q0, q_approach, q_goal]), DT,
+                                                             GUIDE_SPEED)
+    return Task("shelf", load_scene("shelf"), q0, q_goal, reference)
 
 
-def post_task(arm) -> Task:
-    """A table and a post about the arm's own shoulder-pan swing (module docstring)."""
+def post_task(arm, guided: bool = True) -> Task:
+    """A table and a post about the arm's own shoulder-pan swing (module docstring);
+    no guide whatever ``guided`` (the regulated arm goes round the post)."""
     q_start, q_goal = arm.reference_q.copy(), arm.reference_q.copy()
     q_start[0] -= 0.6
     q_goal[0] += 0.6
@@ -164,7 +179,7 @@ class SceneLoop:
     """One closed loop of a cell from the seeded start, a step at a time, read by ``clock``."""
 
     def __init__(self, arm, kind, N, task, cs, backend, seed):
-        self.kind, self.cs, self.nq = kind, cs, arm.nq
+        self.kind, self.cs, self.nq, self.N, self.reference = kind, cs, arm.nq, N, task.reference
         self.ctrl = controller(arm, kind, N, task, cs, backend)
         rng = np.random.default_rng(seed)
         self.x = np.r_[task.q_start + 0.01 * rng.uniform(-1, 1, arm.nq), np.zeros(arm.nv)]
@@ -172,10 +187,20 @@ class SceneLoop:
                                      "active_pairs")}
         self.fallbacks, self.statuses, self.clearance = 0, {}, np.inf
 
+    def window(self) -> tuple:
+        """The step's (xs_ref [N+1, nx], us_ref [N, nu]) of the reference, held at its end
+        (as ``systems.MPCController``), or () to regulate."""
+        if self.reference is None:
+            return ()
+        xs, us = self.reference
+        k, M = len(self.cols["wall"]), len(us)
+        return xs[np.minimum(np.arange(k, k + self.N + 1), M)], us[np.minimum(np.arange(k, k + self.N), M - 1)]
+
     def step(self, clock: DistanceClock):
+        window = self.window()
         clock.reset()
         t0 = time.perf_counter()
-        u, info = self.ctrl.control(self.x)
+        u, info = self.ctrl.control(self.x, *window)
         wall = time.perf_counter() - t0
         seconds, queries, knots, pair_knots, pairs = clock.reading()
         for k, v in zip(self.cols, (wall, seconds, queries, knots, pair_knots, pairs,
@@ -225,9 +250,8 @@ def summary(loops, n_pairs: int) -> dict:
     return out
 
 
-def bench_arm(arm, N, steps, seed, repeats, backend, clock) -> dict:
+def bench_arm(arm, task, N, steps, seed, repeats, backend, clock) -> dict:
     """The four lockstep loops of one arm (``repeats`` fresh runs) and their ratios."""
-    task = TASKS[arm.name](arm)
     sets = {a: clearance_set(arm, task.scene, a) for a in APPROXIMATIONS}
     cells = [(k, a) for k in KINDS for a in APPROXIMATIONS]
     runs = {c: [] for c in cells}
@@ -237,7 +261,7 @@ def bench_arm(arm, N, steps, seed, repeats, backend, clock) -> dict:
         for c, lp in zip(cells, loops):
             runs[c].append(lp)
     out = {"robot": arm.name, "scene": task.scene_name, "obstacles": [o.name for o in task.scene.obstacles],
-           "q_start": task.q_start.tolist(), "q_goal": task.q_goal.tolist(),
+           "q_start": task.q_start.tolist(), "q_goal": task.q_goal.tolist(), "guided": task.reference is not None,
            "n_pairs": {a: sets[a].m for a in APPROXIMATIONS},
            "runs": {f"{k}/{a}": summary(runs[(k, a)], sets[a].m) for k, a in cells}}
     med = {name: r["step_ms"]["median"] for name, r in out["runs"].items()}
@@ -261,9 +285,8 @@ def variants(scene) -> list[tuple[str, Scene | None, bool]]:
     return out
 
 
-def sweep(arm, N, steps, seed, backend, clock) -> list[dict]:
+def sweep(arm, task, N, steps, seed, backend, clock) -> list[dict]:
     """The LTV-QP step of every variant and approximation, in one lockstep, by n_pairs."""
-    task = TASKS[arm.name](arm)
     cells = [(label, a, clearance_set(arm, sc, a, own)) for label, sc, own in variants(task.scene)
              for a in APPROXIMATIONS]
     loops = [SceneLoop(arm, "ltv", N, task, cs, backend, seed) for _, _, cs in cells]
@@ -278,7 +301,7 @@ def sweep(arm, N, steps, seed, backend, clock) -> list[dict]:
     return sorted(rows, key=lambda r: (r["approximation"], r["n_pairs"]))
 
 
-def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", sweep_steps=50,
+def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", sweep_steps=50, guided=True,
                 progress=True) -> dict:
     """The ``scene`` section (module docstring) for the arms with a task (``TASKS``)."""
     out = {"horizon": N, "dt": DT, "steps": steps, "repeats": repeats, "backend_requested": backend,
@@ -290,9 +313,10 @@ def bench_scene(arms, *, N=20, steps=200, seed=0, repeats=3, backend="auto", swe
             if arm.name not in TASKS:
                 continue
             t0 = time.perf_counter()
-            r = bench_arm(arm, N, steps, seed, repeats, backend, clock)
+            task = TASKS[arm.name](arm, guided)
+            r = bench_arm(arm, task, N, steps, seed, repeats, backend, clock)
             if sweep_steps:
-                r["sweep"] = sweep(arm, N, sweep_steps, seed, backend, clock)
+                r["sweep"] = sweep(arm, task, N, sweep_steps, seed, backend, clock)
             out["robots"][arm.name] = r
             if progress:
                 print(f"{arm.name} N={N} scene {r['scene']}: "
@@ -327,12 +351,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--no-sweep", action="store_true", help="skip the sweep over the number of pairs")
     parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=3, help="fresh runs per cell")
     parser.add_argument("--backend", choices=BACKENDS, default="auto", help="the LTV-QP MPC's backend")
+    parser.add_argument("--no-guide", action="store_true", help="the Panda regulates straight to the shelf goal")
     parser.add_argument("--seed", type=cli.seed, default=0)
     args = parser.parse_args(argv)
     arms = [models.load_arm(name) for name in args.robots]
     load_before = os.getloadavg()
     report = bench_scene(arms, N=args.horizon, steps=args.steps, seed=args.seed, repeats=args.repeats,
-                         backend=args.backend, sweep_steps=0 if args.no_sweep else args.sweep_steps)
+                         backend=args.backend, sweep_steps=0 if args.no_sweep else args.sweep_steps,
+                         guided=not args.no_guide)
     report = {"benchmark": "mpc scene", "load": {"before": list(load_before), "after": list(os.getloadavg())},
               "cpus": os.cpu_count(), **report}
     print_verdict(report["verdict"], "bench_scene")

@@ -77,7 +77,7 @@ def test_bench_mpc_scene_section_alone_reports_steps_distances_and_pairs():
     s = report["scene"]
     assert s["horizon"] == 5 and s["steps"] == 4 and list(s["robots"]) == ["panda"]
     r = s["robots"]["panda"]
-    assert r["scene"] == "shelf" and r["n_pairs"]["hull"] > 0 and r["n_pairs"]["spheres"] > 0
+    assert r["scene"] == "shelf" and r["guided"] and r["n_pairs"]["hull"] > 0 and r["n_pairs"]["spheres"] > 0
     assert set(r["runs"]) == {f"{k}/{a}" for k in ("ltv", "nmpc") for a in ("hull", "spheres")}
     for name, run in r["runs"].items():
         assert run["step_ms"]["p99"] >= run["step_ms"]["median"] > 0, name
