@@ -45,11 +45,30 @@ def _copy_repo(dest: Path) -> Path:
     return repo
 
 
+def _seed_numba_cache(repo: Path) -> int:
+    """The checkout's numba cache (``__pycache__/*.nbi, *.nbc`` beside the kernels'
+    modules, as ``make install`` fills it) copied beside the copy's modules; returns
+    the number of files copied.  numba keys an entry on the source's contents (and
+    ``models._jit`` on the shared numerics'), so the copy loads the kernels instead
+    of compiling them again; an entry that does not match is compiled, as without
+    it.  Compiling into an empty cache is tests/scripts/test_solve_compile.py's."""
+    copied = 0
+    for cached in [*ROOT.glob("*/__pycache__/*.nb[ic]"), *ROOT.glob("*/*/__pycache__/*.nb[ic]")]:
+        rel = cached.relative_to(ROOT)
+        if (repo / rel.parent.parent).is_dir():
+            (repo / rel).parent.mkdir(exist_ok=True)
+            (repo / rel).write_bytes(cached.read_bytes())
+            copied += 1
+    return copied
+
+
 @pytest.mark.slow
 def test_copy_without_shared_runs_its_spec_tests(tmp_path):
     repo = _copy_repo(tmp_path)
     assert not (repo.parent / "shared").exists()
-    env = dict(os.environ, PYTHONPATH=str(repo), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    _seed_numba_cache(repo)
+    env = dict(os.environ, PYTHONPATH=str(repo))
+    env.pop("NUMBA_CACHE_DIR", None)  # the copy's cache: its own __pycache__ folders
     probe = "import armstack.problems as p, armstack.stack as s; print(p.SPEC_DIR, s.__file__)"
     where = subprocess.run([sys.executable, "-c", probe], cwd=repo, env=env, capture_output=True, text=True,
                            check=True).stdout.strip()
