@@ -1,8 +1,9 @@
 # armstack: two commands set up everything on a fresh machine.
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
-#   make test   same venv, run the whole test suite (about 14 min on a fresh clone, 2 cores)
-#   make test-quick   the suite without the tests marked slow (pytest -m "not slow")
+#   make test   same venv, run the whole test suite on every core (pytest -n auto, pytest-xdist;
+#               about 14 min on a fresh clone, 2 cores)
+#   make test-quick   the suite without the tests marked slow (pytest -n auto -m "not slow")
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -36,11 +37,16 @@ demo: install
 	$(PY) scripts/demo.py
 	$(PY) scripts/swingup.py
 
+# One pytest-xdist worker per core; `--dist load` hands out tests as workers free
+# up, the tests marked slow first (tests/conftest.py), and --durations lists the
+# ten slowest at the end.  Plain `pytest` (one process) runs the same tests.
+PYTEST_XDIST := -n auto --dist load
+
 test: install browser
-	$(PY) -m pytest
+	$(PY) -m pytest $(PYTEST_XDIST) --durations=10
 
 test-quick: install
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest $(PYTEST_XDIST) -m "not slow"
 
 bench: install
 	$(PY) scripts/bench_models.py

@@ -4,6 +4,15 @@ import numpy as np
 import pytest
 
 
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``make test`` runs ``pytest -n auto``), the tests marked
+    ``slow`` go first, so that the long ones are spread over the workers and the
+    many short ones fill in behind them, rather than one long test starting last
+    while the other workers sit idle.  A run on one process keeps the file order."""
+    if getattr(config.option, "numprocesses", None) or hasattr(config, "workerinput"):
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: file order within each
+
+
 @pytest.fixture
 def rng():
     """Seeded generator: every random test is reproducible."""
