@@ -20,6 +20,23 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
     ],
+    "armstack.models._gjk_kernels.convex_pairs": [
+        ("int64[::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]", "int64[::1]",
+         "int64[::1]", "int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, :, ::1]",
+         "float64[:, :, ::1]", "int64[::1]", "int64[::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]",
+         "float64", "float64", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "boolean[::1]"),
+    ],
+    "armstack.models._gjk_kernels.pair_bounds": [
+        ("float64[:, :, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",
+         "int64[::1]", "int64[::1]", "boolean[::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[::1]", "float64[:, :, ::1]", "float64[:, ::1]"),
+    ],
+    "armstack.models._gjk_kernels.pair_gradients": [
+        ("float64[:, :, ::1]", "int64[::1]", "int64[::1]", "int64[::1]", "int64[::1]", "int64[::1]",
+         "boolean[::1]", "boolean[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, :, ::1]"),
+    ],
     "armstack.models._kernels.derivative_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "boolean[::1]", "float64[:, :, ::1]",

@@ -65,18 +65,14 @@ import pinocchio as pin
 from armstack.models import hulls
 from armstack.models.errors import NonFiniteError, ParameterError, ShapeError, SpecError, UnknownNameError, URDFError
 from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Shape, Sphere
-from armstack.models.shapes_geometry import (srdf_disabled_pairs, bounding_box, bounding_sphere, coal_geometry, cover_excess, fit_spheres,
-                                             signed_box_distance)
+from armstack.models.narrow_phase import GJK_FALLBACK_TOLERANCE, GJK_TOLERANCE, NarrowPhase
+from armstack.models.shapes_geometry import bounding_sphere, coal_geometry, cover_excess, fit_spheres, srdf_disabled_pairs
 
-__all__ = ["CollisionModel", "CollisionPair", "LinkShape", "PairDistances", "fit_spheres", "robot_shapes"]
+__all__ = ["CollisionModel", "CollisionPair", "GJK_FALLBACK_TOLERANCE", "GJK_TOLERANCE", "LinkShape", "PairDistances",
+           "fit_spheres", "robot_shapes"]
 
 #: Self pairs closer than this at the reference posture are taken as in contact (srdf=None) (m).
 CONTACT_TOLERANCE = 1e-3
-#: coal's GJK / EPA tolerances: tight, so that finite differences of phi are meaningful
-#: (at 1e-10 coal's EPA fails on some deep hull-cylinder penetrations and returns -DBL_MAX).
-GJK_TOLERANCE = 1e-8
-#: The tolerance of the second try, when coal's first answer is no distance (EPA failed).
-GJK_FALLBACK_TOLERANCE = 1e-6
 
 
 # --------------------------------------------------------------------------- shapes
@@ -230,7 +226,6 @@ class CollisionModel:
 
     def __init__(self, arm, scene: Scene | None = None, *, self_collision: bool = True, srdf="auto",
                  disabled_pairs=(), approximation: str = "hull", spheres_per_shape: int = 4):
-        import coal
 
         if approximation not in ("hull", "spheres"):
             raise UnknownNameError(f"approximation: expected 'hull' or 'spheres', got {approximation!r}")
@@ -254,12 +249,6 @@ class CollisionModel:
         srdf_off = srdf_disabled_pairs(Path(srdf_path)) if srdf_path is not None else None
 
         shapes = self.robot_shapes
-        self._req = coal.DistanceRequest()
-        self._req.enable_signed_distance = True
-        self._req.gjk_tolerance = GJK_TOLERANCE
-        self._req.epa_tolerance = GJK_TOLERANCE
-        self._res, self._req_fallback = coal.DistanceResult(), coal.DistanceRequest()
-        self._req_fallback.gjk_tolerance = self._req_fallback.epa_tolerance = GJK_FALLBACK_TOLERANCE
         self._shape_geom = [coal_geometry(s.shape) for s in shapes]
         self._shape_joint = np.array([s.joint for s in shapes], dtype=np.int64)
         X = np.array([s.shape.transform for s in shapes]).reshape(-1, 4, 4)
@@ -269,15 +258,6 @@ class CollisionModel:
         self._shape_r = np.array([b[1] for b in bs])
 
         obstacles = self.scene.obstacles
-        self._obs_geom = [coal_geometry(o) for o in obstacles]
-        self._obs_T = [coal.Transform3s(np.array(o.rotation), np.array(o.position, dtype=float)) for o in obstacles]
-        boxes = [bounding_box(o) for o in obstacles]
-        self._obs_bc = np.array([b[0] for b in boxes]).reshape(-1, 3)
-        self._obs_bR = np.array([b[1] for b in boxes]).reshape(-1, 3, 3)
-        self._obs_bh = np.array([b[2] for b in boxes]).reshape(-1, 3)
-        sph = [bounding_sphere(o) for o in obstacles]
-        self._obs_sc = np.array([b[0] for b in sph]).reshape(-1, 3)
-        self._obs_sr = np.array([b[1] for b in sph])
 
         # shape-level pairs: (a, b, self?)
         parents = list(model.parents)
@@ -329,24 +309,6 @@ class CollisionModel:
             self._elem_joint = self._shape_joint[self.sphere_shape]
             self._elem_c, self._elem_r = self.sphere_centres, self.sphere_radii
             self._sphere_names = tuple(names)
-            self._sphere_geom = [coal.Sphere(float(r)) for r in self.sphere_radii]
-        # the obstacles as the closed forms take them (models._collision_kernels.sphere_pairs)
-        from armstack.models import _collision_kernels as ck
-
-        codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}
-        No = len(obstacles)  # noqa: N806
-        self._obs_mesh = np.array([isinstance(o, ConvexMesh) for o in obstacles], dtype=bool)
-        self._ob_kind = np.array([codes.get(type(o), -1) for o in obstacles], dtype=np.int64)
-        self._ob_R = np.ascontiguousarray(np.array([o.rotation for o in obstacles], dtype=float).reshape(No, 3, 3))
-        self._ob_p = np.ascontiguousarray(np.array([o.position for o in obstacles], dtype=float).reshape(No, 3))
-        self._ob_dim = np.zeros((No, 3))
-        for i, o in enumerate(obstacles):
-            if isinstance(o, Box):
-                self._ob_dim[i] = np.asarray(o.size) / 2
-            elif isinstance(o, Sphere):
-                self._ob_dim[i, 0] = o.radius
-            elif isinstance(o, (Cylinder, Capsule)):
-                self._ob_dim[i, :2] = o.radius, o.length / 2
         self.n_pairs = len(self.pairs)
         self.kinds = np.array([p.kind for p in self.pairs], dtype=object)
         self._pa = np.array(pa, dtype=np.int64)
@@ -360,6 +322,12 @@ class CollisionModel:
                 if s > 0:
                     self._support[j, model.joints[s].idx_v] = True
         self._data = model.createData()
+        sphere_mode = approximation == "spheres"
+        self._narrow_phase = NarrowPhase(None if sphere_mode else [s.shape for s in shapes], self._elem_joint,
+                                         self._elem_c, self._elem_r, obstacles, self._pa, self._pb, self._self,
+                                         self._support, [p.name for p in self.pairs],
+                                         centres=self.sphere_centres if sphere_mode else None,
+                                         radii=self.sphere_radii if sphere_mode else None)
         self._approximation_error = None
 
     @property
@@ -408,10 +376,12 @@ class CollisionModel:
         R = np.einsum("sij,sjk->sik", oR[0, self._shape_joint], self._shape_R)
         p = np.einsum("sij,sj->si", oR[0, self._shape_joint], self._shape_p) + op[0, self._shape_joint]
         T = [coal.Transform3s(R[s], p[s]) for s in range(len(R))]
-        out = []
+        req, res, out = coal.DistanceRequest(), coal.DistanceResult(), []
+        req.enable_signed_distance = True
+        req.gjk_tolerance = req.epa_tolerance = GJK_TOLERANCE
         for i, j in pairs:  # exact shape distances (coal)
-            self._res.clear()
-            out.append(coal.distance(self._shape_geom[i], T[i], self._shape_geom[j], T[j], self._req, self._res))
+            res.clear()
+            out.append(coal.distance(self._shape_geom[i], T[i], self._shape_geom[j], T[j], req, res))
         return out
 
     # ------------------------------------------------------------- queries
@@ -431,27 +401,7 @@ class CollisionModel:
         """[K, P] the cheap lower bounds on phi (m) at the postures qs [K, nq] (module docstring)."""
         qs = self._check_qs(qs)
         oR, op, _ = self._placements(qs)
-        return self._bounds(oR, op)
-
-    def _element_centres(self, oR, op):
-        j = self._elem_joint
-        return np.einsum("kscd,sd->ksc", oR[:, j], self._elem_c) + op[:, j]
-
-    def _bounds(self, oR, op):
-        c = self._element_centres(oR, op)  # [K, E, 3]
-        K = len(oR)
-        lb = np.empty((K, self.n_pairs))
-        si, ti = self._scene_idx, self._self_idx
-        if len(si):
-            a, o = self._pa[si], self._pb[si]
-            x = c[:, a]  # [K, M, 3]
-            box = signed_box_distance(x, self._obs_bc[o], self._obs_bR[o], self._obs_bh[o])
-            ball = np.linalg.norm(x - self._obs_sc[o], axis=-1) - self._obs_sr[o]
-            lb[:, si] = np.maximum(box, ball) - self._elem_r[a]
-        if len(ti):
-            a, b = self._pa[ti], self._pb[ti]
-            lb[:, ti] = np.linalg.norm(c[:, a] - c[:, b], axis=-1) - self._elem_r[a] - self._elem_r[b]
-        return lb
+        return self._narrow_phase.bounds(oR, op)[0]
 
     def distances(self, q) -> PairDistances:
         """Every pair's signed distance and witness points at the posture q [nq]
@@ -466,82 +416,9 @@ class CollisionModel:
         qs = self._check_qs(q[None])
         oR, op, _ = self._placements(qs)
         k = np.zeros(self.n_pairs, dtype=np.int64)
-        phi, pa, pb, n = self._narrow(oR, op, k, np.arange(self.n_pairs))
+        _, centres = self._narrow_phase.bounds(oR, op)
+        phi, pa, pb, n = self._narrow_phase.measure(oR, op, centres, k, np.arange(self.n_pairs))
         return PairDistances(phi, pa, pb, n)
-
-    def _narrow(self, oR, op, k_of, idx):
-        """(phi [M], p_a, p_b, n [M, 3]) of the pairs idx [M] at the knots k_of [M]."""
-        M = len(idx)
-        phi, pa, pb, nrm = np.empty(M), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, 3))
-        if M == 0:
-            return phi, pa, pb, nrm
-        if self.approximation == "hull":
-            self._narrow_coal(oR, op, k_of, idx, np.arange(M), phi, pa, pb, nrm)
-        else:
-            self._narrow_spheres(oR, op, k_of, idx, phi, pa, pb, nrm)
-        return phi, pa, pb, nrm
-
-    def _narrow_coal(self, oR, op, k_of, idx, rows, phi, pa, pb, nrm):
-        """coal's distances of the hull-mode pairs idx at k_of, into rows of phi, pa, pb, nrm."""
-        import coal
-
-        req, res = self._req, self._res
-        geom, obs_geom, obs_T = self._shape_geom, self._obs_geom, self._obs_T
-        used = np.unique(np.r_[self._pa[idx], self._pb[idx][self._self[idx]]])
-        # world poses of the shapes used, per knot
-        ks = np.unique(k_of)
-        T = {}
-        for k in ks:
-            j = self._shape_joint[used]
-            R = np.einsum("sij,sjk->sik", oR[k, j], self._shape_R[used])
-            p = np.einsum("sij,sj->si", oR[k, j], self._shape_p[used]) + op[k, j]
-            for s, Rs, ps in zip(used, R, p):
-                T[k, s] = coal.Transform3s(Rs, ps)
-        pair_a, pair_b, is_self = self._pa[idx], self._pb[idx], self._self[idx]
-        for m in range(len(idx)):
-            k, a, b = k_of[m], pair_a[m], pair_b[m]
-            res.clear()
-            ga, Ta = geom[a], T[k, a]
-            gb, Tb = (geom[b], T[k, b]) if is_self[m] else (obs_geom[b], obs_T[b])
-            d = coal.distance(ga, Ta, gb, Tb, req, res)
-            if not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
-                res.clear()
-                d = coal.distance(ga, Ta, gb, Tb, self._req_fallback, res)
-                if not -1e3 < d < 1e6:  # pragma: no cover - not seen
-                    raise RuntimeError(f"coal gave no distance for {self.pairs[idx[m]].name}: {d!r}")
-            r = rows[m]
-            phi[r] = d
-            pa[r] = res.getNearestPoint1()
-            pb[r] = res.getNearestPoint2()
-            nrm[r] = res.normal
-
-    def _narrow_spheres(self, oR, op, k_of, idx, phi, pa, pb, nrm):
-        """Sphere-mode distances: closed forms (``_collision_kernels.sphere_pairs``),
-        coal for spheres against ConvexMesh obstacles."""
-        import coal
-
-        from armstack.models._collision_kernels import sphere_pairs
-
-        centres = np.ascontiguousarray(self._element_centres(oR, op))
-        is_self = self._self[idx]
-        by_coal = ~is_self & self._obs_mesh[np.where(is_self, 0, self._pb[idx])] if len(self._obs_mesh) else \
-            np.zeros(len(idx), dtype=bool)
-        fast = np.flatnonzero(~by_coal)
-        if len(fast):
-            out = np.empty(len(fast)), np.empty((len(fast), 3)), np.empty((len(fast), 3)), np.empty((len(fast), 3))
-            sphere_pairs(centres, self._elem_r, np.ascontiguousarray(self._pa[idx[fast]]),
-                         np.ascontiguousarray(self._pb[idx[fast]]), np.ascontiguousarray(is_self[fast]),
-                         self._ob_kind, self._ob_R, self._ob_p, self._ob_dim,
-                         np.ascontiguousarray(k_of[fast], dtype=np.int64), *out)
-            phi[fast], pa[fast], pb[fast], nrm[fast] = out
-        slow = np.flatnonzero(by_coal)
-        req, res, eye = self._req, self._res, np.eye(3)
-        for r in slow:
-            a, b, k = self._pa[idx[r]], self._pb[idx[r]], k_of[r]
-            res.clear()
-            phi[r] = coal.distance(self._sphere_geom[a], coal.Transform3s(eye, centres[k, a]), self._obs_geom[b],
-                                   self._obs_T[b], req, res)
-            pa[r], pb[r], nrm[r] = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def distances_along(self, qs, *, jacobians: bool = False, activation: float = np.inf):
         """Signed distances of every pair at each of K postures, and their gradients.
@@ -569,31 +446,15 @@ class CollisionModel:
             raise ParameterError(f"activation: expected a distance >= 0 (m, inf for every pair), got {activation!r}")
         K, P, nv = len(qs), self.n_pairs, self.arm.nv
         oR, op, S = self._placements(qs)
-        if np.isinf(act):
-            exact = np.ones((K, P), dtype=bool)
-            phi = np.empty((K, P))
-        else:
-            phi = self._bounds(oR, op)
-            exact = phi <= act
+        narrow = self._narrow_phase
+        phi, centres = narrow.bounds(oR, op)
+        exact = np.ones((K, P), dtype=bool) if np.isinf(act) else phi <= act
         kk, ii = np.nonzero(exact)
-        d, pa, pb, n = self._narrow(oR, op, kk, ii)
+        d, pa, pb, n = narrow.measure(oR, op, centres, kk, ii)
         phi[kk, ii] = d
         J = None
         if jacobians:
             J = np.zeros((K, P, nv))
             if len(kk):
-                J[kk, ii] = self._gradients(S, kk, ii, pa, pb, n)
+                narrow.gradients(S, kk, ii, pa, pb, n, J)
         return phi, J, exact
-
-    def _gradients(self, S, kk, ii, pa, pb, n):
-        """[M, nv] n' (J_b(p_b) - J_a(p_a)) of the measured pairs (module docstring)."""
-        v0, w = S[kk, :, :3], S[kk, :, 3:]  # [M, nv, 3]
-        ja = self._elem_joint[self._pa[ii]]
-        jb = np.zeros(len(ii), dtype=np.int64)  # obstacles: the universe
-        own = self._self[ii]
-        jb[own] = self._elem_joint[self._pb[ii][own]]
-        ma, mb = self._support[ja], self._support[jb]  # [M, nv]
-        nv0 = np.einsum("mcx,mx->mc", v0, n)
-        ga = nv0 + np.einsum("mcx,mx->mc", w, np.cross(pa, n))
-        gb = nv0 + np.einsum("mcx,mx->mc", w, np.cross(pb, n))
-        return np.where(mb, gb, 0.0) - np.where(ma, ga, 0.0)

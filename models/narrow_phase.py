@@ -1,0 +1,201 @@
+"""The queries behind ``models.collision.CollisionModel.distances_along``: the
+screening bounds of every pair at every knot, the signed distances of the
+measured pairs, and their Jacobian rows (conventions: ``models.collision``).
+
+Methods: bounds and Jacobian rows in compiled kernels (``_gjk_kernels``),
+one call for all knots; distances of separated convex pairs by a compiled GJK
+on support functions (``_gjk_kernels.convex_pairs``), spheres against spheres,
+boxes, cylinders and capsules by closed forms (``_collision_kernels.sphere_pairs``),
+and coal's GJK/EPA for what GJK leaves (penetration, touching cores, no
+convergence): ``GJK_TOLERANCE`` first, ``GJK_FALLBACK_TOLERANCE`` when coal's
+EPA gives no distance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armstack.models import _collision_kernels as ck
+from armstack.models import _gjk_kernels as gk
+from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Sphere
+from armstack.models.shapes_geometry import bounding_box, bounding_sphere, coal_geometry
+
+__all__ = ["GJK_FALLBACK_TOLERANCE", "GJK_TOLERANCE", "GJK_ACCURACY", "NarrowPhase"]
+
+#: coal's GJK / EPA tolerances: tight, so that finite differences of phi are meaningful
+#: (at 1e-10 coal's EPA fails on some deep hull-cylinder penetrations and returns -DBL_MAX).
+GJK_TOLERANCE = 1e-8
+#: The tolerance of the second try, when coal's first answer is no distance (EPA failed).
+GJK_FALLBACK_TOLERANCE = 1e-6
+#: The compiled GJK's distance accuracy (m) and the core distance below which coal measures (m).
+GJK_ACCURACY, GJK_TOUCH = 1e-10, 1e-6
+
+
+def _geometry_table(shapes, joints, centres=None, radii=None):
+    """The ``convex_pairs`` arrays of shapes (posed in their joint's frame, joint -1:
+    the world), or of spheres (centres [E, 3] in their joint's frame, radii [E])."""
+    G = len(joints)
+    kind, dim = np.zeros(G, dtype=np.int64), np.zeros((G, 3))
+    v0, nv, R, p, V = np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64), np.tile(np.eye(3), (G, 1, 1)), \
+        np.zeros((G, 3)), [np.zeros((0, 3))]
+    edges = [np.zeros((0, 2), dtype=np.int64)]
+    count = 0
+    for g in range(G):
+        if shapes is None:
+            kind[g], dim[g, 0], p[g] = gk.SPHERE, radii[g], centres[g]
+            continue
+        s = shapes[g]
+        R[g], p[g] = s.rotation, s.position
+        if isinstance(s, Box):
+            kind[g], dim[g] = gk.BOX, np.asarray(s.size) / 2
+        elif isinstance(s, Sphere):
+            kind[g], dim[g, 0] = gk.SPHERE, s.radius
+        elif isinstance(s, (Cylinder, Capsule)):
+            kind[g] = gk.CYLINDER if isinstance(s, Cylinder) else gk.CAPSULE
+            dim[g, :2] = s.radius, s.length / 2
+        else:
+            kind[g], v0[g], nv[g] = gk.HULL, count, len(s.vertices)
+            V.append(np.asarray(s.vertices, dtype=float))
+            F = np.asarray(s.faces, dtype=np.int64) + count
+            edges.append(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+            count += len(s.vertices)
+    return [kind, dim, v0, nv, np.ascontiguousarray(np.concatenate(V)), np.concatenate(edges),
+            np.asarray(joints, dtype=np.int64), np.ascontiguousarray(R), np.ascontiguousarray(p)]
+
+
+def _adjacency(edges, n):
+    """(start [n + 1], neighbours) of the undirected edges [e, 2] over n vertices (CSR)."""
+    e = np.unique(np.r_[edges, edges[:, ::-1]], axis=0) if len(edges) else np.zeros((0, 2), dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(start, e[:, 0] + 1, 1)
+    return np.cumsum(start), np.ascontiguousarray(e[:, 1], dtype=np.int64)
+
+
+class NarrowPhase:
+    """Bounds, distances and Jacobian rows of a ``CollisionModel``'s pairs.
+
+    Args:
+        elements: the robot's elements, shapes posed in their joint's frame
+            ("hull"), or None with ``centres`` [E, 3], ``radii`` [E] ("spheres").
+        elem_joint: [E] the joint moving each element.
+        elem_c, elem_r: [E, 3], [E] their bounding spheres (joint frame).
+        obstacles: the scene's shapes (world frame).
+        pair_a, pair_b, pair_self: [P] the pairs (element a; element or obstacle b).
+        support: [nj, nv] bool, the velocity coordinates moving each joint.
+        names: [P] the pairs' names (for errors).
+    """
+
+    def __init__(self, elements, elem_joint, elem_c, elem_r, obstacles, pair_a, pair_b, pair_self, support, names,
+                 *, centres=None, radii=None):
+        import coal
+
+        self.elem_joint, self.elem_c, self.elem_r = (np.ascontiguousarray(elem_joint, dtype=np.int64),
+                                                     np.ascontiguousarray(elem_c, dtype=float).reshape(-1, 3),
+                                                     np.ascontiguousarray(elem_r, dtype=float))
+        self.pair_a, self.pair_b = np.ascontiguousarray(pair_a, dtype=np.int64), np.ascontiguousarray(pair_b, dtype=np.int64)
+        self.pair_self, self.support, self.names = np.ascontiguousarray(pair_self, dtype=bool), support, names
+        self.spheres = elements is None
+        E, No = len(self.elem_joint), len(obstacles)  # noqa: N806
+        boxes = [bounding_box(o) for o in obstacles]
+        self.obs_bc = np.ascontiguousarray(np.array([b[0] for b in boxes]).reshape(-1, 3))
+        self.obs_bR = np.ascontiguousarray(np.array([b[1] for b in boxes]).reshape(-1, 3, 3))
+        self.obs_bh = np.ascontiguousarray(np.array([b[2] for b in boxes]).reshape(-1, 3))
+        sph = [bounding_sphere(o) for o in obstacles]
+        self.obs_sc = np.ascontiguousarray(np.array([b[0] for b in sph]).reshape(-1, 3))
+        self.obs_sr = np.ascontiguousarray(np.array([b[1] for b in sph]))
+        # the geometry table of convex_pairs: the elements, then the obstacles
+        robot = _geometry_table(None if self.spheres else elements, self.elem_joint, centres, radii)
+        scene = _geometry_table(list(obstacles), -np.ones(No, dtype=np.int64))
+        scene[2], scene[5] = scene[2] + len(robot[4]), scene[5] + len(robot[4])
+        table = [np.ascontiguousarray(np.concatenate([r, s])) for r, s in zip(robot, scene)]
+        self.table = [*table[:5], *_adjacency(table[5], len(table[4])), *table[6:]]
+        self.pair_ga = self.pair_a
+        self.pair_gb = np.ascontiguousarray(np.where(self.pair_self, self.pair_b, E + self.pair_b))
+        # coal, for what GJK leaves
+        self.req = coal.DistanceRequest()
+        self.req.enable_signed_distance = True
+        self.req.gjk_tolerance = self.req.epa_tolerance = GJK_TOLERANCE
+        self.req_fallback = coal.DistanceRequest()
+        self.req_fallback.gjk_tolerance = self.req_fallback.epa_tolerance = GJK_FALLBACK_TOLERANCE
+        self.res = coal.DistanceResult()
+        self.geom = [coal.Sphere(float(r)) for r in radii] if self.spheres else [coal_geometry(s) for s in elements]
+        self.obs_geom = [coal_geometry(o) for o in obstacles]
+        self.obs_T = [coal.Transform3s(np.array(o.rotation), np.array(o.position, dtype=float)) for o in obstacles]
+        # the obstacles as the closed forms take them (spheres)
+        codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}
+        self.obs_mesh = np.array([isinstance(o, ConvexMesh) for o in obstacles], dtype=bool)
+        self.ob_kind = np.array([codes.get(type(o), -1) for o in obstacles], dtype=np.int64)
+        self.ob_R = np.ascontiguousarray(np.array([o.rotation for o in obstacles], dtype=float).reshape(No, 3, 3))
+        self.ob_p = np.ascontiguousarray(np.array([o.position for o in obstacles], dtype=float).reshape(No, 3))
+        self.ob_dim = np.ascontiguousarray(self.table[1][E:])
+        # the closed forms' pairs: sphere-sphere, and spheres against primitives
+        self.closed_form = self.spheres & (self.pair_self | ~self.obs_mesh[np.where(self.pair_self, 0, self.pair_b)]
+                                           if No else self.pair_self)
+
+    def bounds(self, oR, op):
+        """([K, P] the lower bounds on phi (m), [K, E, 3] the elements' world centres)."""
+        K = len(oR)
+        lb, centres = np.empty((K, len(self.pair_a))), np.empty((K, len(self.elem_joint), 3))
+        gk.pair_bounds(oR, op, self.elem_joint, self.elem_c, self.elem_r, self.pair_a, self.pair_b, self.pair_self,
+                       self.obs_bc, self.obs_bR, self.obs_bh, self.obs_sc, self.obs_sr, centres, lb)
+        return lb, centres
+
+    def measure(self, oR, op, centres, k_of, idx):
+        """(phi [M], p_a, p_b, n [M, 3]) of the pairs idx [M] at the knots k_of [M]."""
+        M = len(idx)
+        phi, pa, pb, nrm = np.empty(M), np.empty((M, 3)), np.empty((M, 3)), np.empty((M, 3))
+        if M == 0:
+            return phi, pa, pb, nrm
+        k_of, idx = np.ascontiguousarray(k_of, dtype=np.int64), np.ascontiguousarray(idx, dtype=np.int64)
+        ok = np.zeros(M, dtype=bool)
+        if self.spheres:
+            fast = self.closed_form[idx]
+            if fast.any():
+                f = np.flatnonzero(fast)
+                out = np.empty(len(f)), np.empty((len(f), 3)), np.empty((len(f), 3)), np.empty((len(f), 3))
+                ck.sphere_pairs(centres, self.elem_r, self.pair_a[idx[f]], self.pair_b[idx[f]], self.pair_self[idx[f]],
+                                self.ob_kind, self.ob_R, self.ob_p, self.ob_dim, k_of[f], *out)
+                phi[f], pa[f], pb[f], nrm[f] = out
+                ok[f] = True
+        gjk = np.flatnonzero(~ok)
+        if len(gjk):
+            sub = gjk if len(gjk) < M else slice(None)
+            g_idx, g_k = idx[sub], k_of[sub]
+            out = np.empty(len(gjk)), np.empty((len(gjk), 3)), np.empty((len(gjk), 3)), np.empty((len(gjk), 3))
+            g_ok = np.zeros(len(gjk), dtype=bool)
+            last = np.full((len(self.pair_a), 6), -1.0)
+            gk.convex_pairs(*self.table, oR, op, np.ascontiguousarray(self.pair_ga[g_idx]),
+                            np.ascontiguousarray(self.pair_gb[g_idx]), np.ascontiguousarray(g_k),
+                            np.ascontiguousarray(g_idx), last, GJK_ACCURACY, GJK_TOUCH, *out, g_ok)
+            phi[sub], pa[sub], pb[sub], nrm[sub] = out
+            ok[sub] = g_ok
+        for r in np.flatnonzero(~ok):
+            phi[r], pa[r], pb[r], nrm[r] = self._coal(oR, op, k_of[r], idx[r])
+        return phi, pa, pb, nrm
+
+    def _coal(self, oR, op, k, i):
+        """coal's (phi, p_a, p_b, n) of pair i at knot k."""
+        import coal
+
+        joint, R_J, p_J = self.table[-3:]
+        T = []
+        for g in (self.pair_ga[i], self.pair_gb[i]):
+            j = joint[g]
+            R, p = (R_J[g], p_J[g]) if j < 0 else (oR[k, j] @ R_J[g], oR[k, j] @ p_J[g] + op[k, j])
+            T.append(coal.Transform3s(np.array(R), np.array(p)))
+        ga = self.geom[self.pair_a[i]]
+        gb = self.geom[self.pair_b[i]] if self.pair_self[i] else self.obs_geom[self.pair_b[i]]
+        res = self.res
+        res.clear()
+        d = coal.distance(ga, T[0], gb, T[1], self.req, res)
+        if not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
+            res.clear()
+            d = coal.distance(ga, T[0], gb, T[1], self.req_fallback, res)
+            if not -1e3 < d < 1e6:  # pragma: no cover - not seen
+                raise RuntimeError(f"coal gave no distance for {self.names[i]}: {d!r}")
+        return d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
+
+    def gradients(self, S, kk, ii, pa, pb, nrm, J):
+        """Writes J[kk, ii] = n' (J_b(p_b) - J_a(p_a)) (``_gjk_kernels.pair_gradients``)."""
+        gk.pair_gradients(S, np.ascontiguousarray(kk, dtype=np.int64), np.ascontiguousarray(ii, dtype=np.int64),
+                          self.elem_joint, self.pair_a, self.pair_b, self.pair_self, self.support, pa, pb, nrm, J)
