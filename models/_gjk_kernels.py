@@ -229,13 +229,14 @@ def closest_on_simplex(W, n, lam, idx, mu, G):
 
 
 @kernel(deps=_DEPS)
-def convex_pairs(kind, dim, v0, nvert, verts, adj_start, adj, joint, R_J, p_J, oR, op, pair_ga, pair_gb, k_of, slot, last, tol,
-                 touch, phi, pa, pb, nrm, ok):
+def convex_pairs(kind, dim, v0, nvert, verts, adj_start, adj, mid, joint, R_J, p_J, oR, op, pair_ga, pair_gb, k_of, slot, last, tol,
+                 touch, phi, pa, pb, nrm, ok, R_W, p_W):
     """GJK signed distances of M pairs of convex geometries (module docstring).
 
     Args:
         kind, dim, v0, nvert, verts: [G], [G, 3], [G], [G], [Nv, 3] the geometries;
-            adj_start [Nv + 1], adj: the hulls' vertex neighbours (CSR, global vertex rows).
+            adj_start [Nv + 1], adj: the hulls' vertex neighbours (CSR, global vertex rows);
+            mid [G, 3]: a point inside each core (its own frame), where GJK starts.
         joint, R_J, p_J: [G], [G, 3, 3], [G, 3] the joint moving each (-1: the world)
             and its pose in that joint's frame (or the world).
         oR, op: [K, nj, 3, 3], [K, nj, 3] the joints' world placements.
@@ -247,6 +248,7 @@ def convex_pairs(kind, dim, v0, nvert, verts, adj_start, adj, joint, R_J, p_J, o
         tol: the distance accuracy (m); touch: cores closer than this go to coal (m).
         phi [M], pa, pb, nrm [M, 3]: written where ok.
         ok: [M] written: False where GJK leaves the pair to coal.
+        R_W, p_W: [M, 2, 3, 3], [M, 2, 3] written: the world poses of the two geometries.
     """
     Ra, Rb = np.empty((3, 3)), np.empty((3, 3))
     ta, tb = np.empty(3), np.empty(3)
@@ -272,7 +274,21 @@ def convex_pairs(kind, dim, v0, nvert, verts, adj_start, adj, joint, R_J, p_J, o
                         Rs[r, c] = (oR[k, j, r, 0] * R_J[g, 0, c] + oR[k, j, r, 1] * R_J[g, 1, c]
                                     + oR[k, j, r, 2] * R_J[g, 2, c])
         ga, gb = pair_ga[m], pair_gb[m]
-        x0, x1, x2 = ta[0] - tb[0], ta[1] - tb[1], ta[2] - tb[2]
+        for r in range(3):
+            p_W[m, 0, r], p_W[m, 1, r] = ta[r], tb[r]
+            for c in range(3):
+                R_W[m, 0, r, c], R_W[m, 1, r, c] = Ra[r, c], Rb[r, c]
+        # the first direction: between the cores' centres (their vertices' mean for hulls)
+        x0 = x1 = x2 = 0.0
+        for r in range(3):
+            d = (ta[r] + Ra[r, 0] * mid[ga, 0] + Ra[r, 1] * mid[ga, 1] + Ra[r, 2] * mid[ga, 2]
+                 - tb[r] - Rb[r, 0] * mid[gb, 0] - Rb[r, 1] * mid[gb, 1] - Rb[r, 2] * mid[gb, 2])
+            if r == 0:
+                x0 = d
+            elif r == 1:
+                x1 = d
+            else:
+                x2 = d
         sl = slot[m]
         ha, hb = int(last[sl, 4]), int(last[sl, 5])
         if last[sl, 3] == k - 1 and k > 0:

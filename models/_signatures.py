@@ -22,10 +22,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.models._gjk_kernels.convex_pairs": [
         ("int64[::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]", "int64[::1]",
-         "int64[::1]", "int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, :, ::1]",
-         "float64[:, :, ::1]", "int64[::1]", "int64[::1]", "int64[::1]", "int64[::1]", "float64[:, ::1]",
-         "float64", "float64", "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
-         "boolean[::1]"),
+         "int64[::1]", "float64[:, ::1]", "int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]",
+         "float64[:, :, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "int64[::1]", "int64[::1]",
+         "int64[::1]", "float64[:, ::1]", "float64", "float64", "float64[::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "boolean[::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]"),
     ],
     "armstack.models._gjk_kernels.pair_bounds": [
         ("float64[:, :, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]",

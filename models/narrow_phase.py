@@ -108,7 +108,10 @@ class NarrowPhase:
         scene = _geometry_table(list(obstacles), -np.ones(No, dtype=np.int64))
         scene[2], scene[5] = scene[2] + len(robot[4]), scene[5] + len(robot[4])
         table = [np.ascontiguousarray(np.concatenate([r, s])) for r, s in zip(robot, scene)]
-        self.table = [*table[:5], *_adjacency(table[5], len(table[4])), *table[6:]]
+        mid = np.zeros((len(table[0]), 3))  # the hulls' vertex means, the primitives' centres (0)
+        for g in np.flatnonzero(table[0] == gk.HULL):
+            mid[g] = table[4][table[2][g]:table[2][g] + table[3][g]].mean(axis=0)
+        self.table = [*table[:5], *_adjacency(table[5], len(table[4])), mid, *table[6:]]
         self.pair_ga = self.pair_a
         self.pair_gb = np.ascontiguousarray(np.where(self.pair_self, self.pair_b, E + self.pair_b))
         # coal, for what GJK leaves
@@ -120,7 +123,6 @@ class NarrowPhase:
         self.res = coal.DistanceResult()
         self.geom = [coal.Sphere(float(r)) for r in radii] if self.spheres else [coal_geometry(s) for s in elements]
         self.obs_geom = [coal_geometry(o) for o in obstacles]
-        self.obs_T = [coal.Transform3s(np.array(o.rotation), np.array(o.position, dtype=float)) for o in obstacles]
         # the obstacles as the closed forms take them (spheres)
         codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}
         self.obs_mesh = np.array([isinstance(o, ConvexMesh) for o in obstacles], dtype=bool)
@@ -158,39 +160,36 @@ class NarrowPhase:
                 phi[f], pa[f], pb[f], nrm[f] = out
                 ok[f] = True
         gjk = np.flatnonzero(~ok)
-        if len(gjk):
-            sub = gjk if len(gjk) < M else slice(None)
-            g_idx, g_k = idx[sub], k_of[sub]
-            out = np.empty(len(gjk)), np.empty((len(gjk), 3)), np.empty((len(gjk), 3)), np.empty((len(gjk), 3))
-            g_ok = np.zeros(len(gjk), dtype=bool)
-            last = np.full((len(self.pair_a), 6), -1.0)
-            gk.convex_pairs(*self.table, oR, op, np.ascontiguousarray(self.pair_ga[g_idx]),
-                            np.ascontiguousarray(self.pair_gb[g_idx]), np.ascontiguousarray(g_k),
-                            np.ascontiguousarray(g_idx), last, GJK_ACCURACY, GJK_TOUCH, *out, g_ok)
-            phi[sub], pa[sub], pb[sub], nrm[sub] = out
-            ok[sub] = g_ok
-        for r in np.flatnonzero(~ok):
-            phi[r], pa[r], pb[r], nrm[r] = self._coal(oR, op, k_of[r], idx[r])
+        if len(gjk) == 0:
+            return phi, pa, pb, nrm
+        sub = gjk if len(gjk) < M else slice(None)
+        g_idx = idx[sub]
+        G = len(gjk)  # noqa: N806
+        out = np.empty(G), np.empty((G, 3)), np.empty((G, 3)), np.empty((G, 3)), np.zeros(G, dtype=bool)
+        R_W, p_W = np.empty((G, 2, 3, 3)), np.empty((G, 2, 3))
+        gk.convex_pairs(*self.table, oR, op, np.ascontiguousarray(self.pair_ga[g_idx]),
+                        np.ascontiguousarray(self.pair_gb[g_idx]), np.ascontiguousarray(k_of[sub]),
+                        np.ascontiguousarray(g_idx), np.full((len(self.pair_a), 6), -1.0), GJK_ACCURACY, GJK_TOUCH,
+                        *out, R_W, p_W)
+        phi[sub], pa[sub], pb[sub], nrm[sub] = out[:4]
+        for r in np.flatnonzero(~out[4]):
+            rows = gjk[r]
+            phi[rows], pa[rows], pb[rows], nrm[rows] = self._coal(idx[rows], R_W[r], p_W[r])
         return phi, pa, pb, nrm
 
-    def _coal(self, oR, op, k, i):
-        """coal's (phi, p_a, p_b, n) of pair i at knot k."""
+    def _coal(self, i, R_W, p_W):
+        """coal's (phi, p_a, p_b, n) of pair i, its geometries at the world poses R_W [2, 3, 3], p_W [2, 3]."""
         import coal
 
-        joint, R_J, p_J = self.table[-3:]
-        T = []
-        for g in (self.pair_ga[i], self.pair_gb[i]):
-            j = joint[g]
-            R, p = (R_J[g], p_J[g]) if j < 0 else (oR[k, j] @ R_J[g], oR[k, j] @ p_J[g] + op[k, j])
-            T.append(coal.Transform3s(np.array(R), np.array(p)))
+        Ta, Tb = coal.Transform3s(R_W[0], p_W[0]), coal.Transform3s(R_W[1], p_W[1])
         ga = self.geom[self.pair_a[i]]
         gb = self.geom[self.pair_b[i]] if self.pair_self[i] else self.obs_geom[self.pair_b[i]]
         res = self.res
         res.clear()
-        d = coal.distance(ga, T[0], gb, T[1], self.req, res)
+        d = coal.distance(ga, Ta, gb, Tb, self.req, res)
         if not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
             res.clear()
-            d = coal.distance(ga, T[0], gb, T[1], self.req_fallback, res)
+            d = coal.distance(ga, Ta, gb, Tb, self.req_fallback, res)
             if not -1e3 < d < 1e6:  # pragma: no cover - not seen
                 raise RuntimeError(f"coal gave no distance for {self.names[i]}: {d!r}")
         return d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
