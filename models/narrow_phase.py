@@ -9,6 +9,18 @@ boxes, cylinders and capsules by closed forms (``_collision_kernels.sphere_pairs
 and coal's GJK/EPA for what GJK leaves (penetration, touching cores, no
 convergence): ``GJK_TOLERANCE`` first, ``GJK_FALLBACK_TOLERANCE`` when coal's
 EPA gives no distance.
+
+coal's EPA at the tight tolerance sometimes fails on a curved shape (a
+cylinder's support is not a polytope's, so EPA cannot finish at 1e-8): it
+returns -DBL_MAX, or, more quietly, stops on a face of its polytope that is not
+the nearest, a depth several times the true one (a Panda link-6 hull 2 cm into
+the post reported 22 cm deep, its overlap along that normal; the minimum of
+h_A(u) + h_B(-u) over directions u, and coal at 1e-6 or 1e-7, give 1.9 cm).
+Each EPA answer is the overlap along its normal, an upper bound on the depth
+when it is wrong, so a penetrating pair with a curved shape is measured at
+both tolerances and the shallower answer is kept when they disagree by more
+than ``CURVED_EPA_SLACK`` (they agree to ~1e-6 m otherwise, and the tight one
+is kept, for finite differences).
 """
 
 from __future__ import annotations
@@ -27,6 +39,9 @@ __all__ = ["GJK_FALLBACK_TOLERANCE", "GJK_TOLERANCE", "GJK_ACCURACY", "NarrowPha
 GJK_TOLERANCE = 1e-8
 #: The tolerance of the second try, when coal's first answer is no distance (EPA failed).
 GJK_FALLBACK_TOLERANCE = 1e-6
+#: A penetrating pair with a curved shape whose EPA at ``GJK_FALLBACK_TOLERANCE`` is
+#: shallower than at ``GJK_TOLERANCE`` by more than this (m) takes the shallower answer.
+CURVED_EPA_SLACK = 1e-4
 #: The compiled GJK's distance accuracy (m) and the core distance below which coal measures (m).
 GJK_ACCURACY, GJK_TOUCH = 1e-10, 1e-6
 
@@ -112,6 +127,7 @@ class NarrowPhase:
         for g in np.flatnonzero(table[0] == gk.HULL):
             mid[g] = table[4][table[2][g]:table[2][g] + table[3][g]].mean(axis=0)
         self.table = [*table[:5], *_adjacency(table[5], len(table[4])), mid, *table[6:]]
+        self.curved = np.isin(table[0], (gk.SPHERE, gk.CYLINDER, gk.CAPSULE))
         self.pair_ga = self.pair_a
         self.pair_gb = np.ascontiguousarray(np.where(self.pair_self, self.pair_b, E + self.pair_b))
         # coal, for what GJK leaves
@@ -187,11 +203,19 @@ class NarrowPhase:
         res = self.res
         res.clear()
         d = coal.distance(ga, Ta, gb, Tb, self.req, res)
-        if not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
+        curved = self.curved[self.pair_ga[i]] or self.curved[self.pair_gb[i]]
+        if -1e3 < d < 0.0 and curved:
+            out = d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
+            res.clear()
+            d2 = coal.distance(ga, Ta, gb, Tb, self.req_fallback, res)
+            if not d2 > d + CURVED_EPA_SLACK:
+                return out
+            d = d2  # the tight EPA stopped on a face too deep: the looser one's (see the module docstring)
+        elif not -1e3 < d < 1e6:  # EPA failed (-DBL_MAX): once more, less tight
             res.clear()
             d = coal.distance(ga, Ta, gb, Tb, self.req_fallback, res)
-            if not -1e3 < d < 1e6:  # pragma: no cover - not seen
-                raise RuntimeError(f"coal gave no distance for {self.names[i]}: {d!r}")
+        if not -1e3 < d < 1e6:  # pragma: no cover - not seen
+            raise RuntimeError(f"coal gave no distance for {self.names[i]}: {d!r}")
         return d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal
 
     def gradients(self, S, kk, ii, pa, pb, nrm, J):

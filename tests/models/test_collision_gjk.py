@@ -85,9 +85,13 @@ def test_gjk_matches_coal_on_separated_pairs(kinds, rng):
             d = coal.distance(coal_geometry(a), Ta, coal_geometry(b), Tb, tight, res)
         if not -1e3 < d < 1e6:
             continue  # coal's EPA failed at this tolerance (the model retries looser)
-        assert phi[i] == pytest.approx(d, abs=1e-8 if d > 0 else 1e-6), (kinds, i, d, phi[i])
         if d <= 1e-6:
+            # penetrating: never deeper than coal's tight EPA, and the depth is the overlap along the normal
+            assert phi[i] >= d - 1e-6, (kinds, i, d, phi[i])
+            overlap = _support_value(a, nrm[i]) + _support_value(b, -nrm[i])
+            assert overlap == pytest.approx(-phi[i], abs=1e-5), (kinds, i, overlap, phi[i])
             continue
+        assert phi[i] == pytest.approx(d, abs=1e-8), (kinds, i, d, phi[i])
         separated += 1
         tol_n = 1e-4 if "cylinder" in curved else 1e-6
         assert np.linalg.norm(nrm[i] - res.normal) < tol_n, (kinds, i, nrm[i], res.normal)
@@ -136,6 +140,26 @@ def test_model_distances_match_coal_along_the_task_path(scene):
                 d = coal.distance(*posed(pair.a), *posed(pair.b), tight, res)
             if not -1e3 < d < 1e6:
                 continue  # coal's EPA failed at this tolerance (the model retries looser)
-            assert phi[k, i] == pytest.approx(d, abs=1e-8 if d > 0 else 1e-6), (scene, k, pair.name, d)
+            if d > 0:
+                assert phi[k, i] == pytest.approx(d, abs=1e-8), (scene, k, pair.name, d)
+            else:  # coal's tight EPA may stop too deep on the post (cylinder): never deeper than it
+                assert d - 1e-6 <= phi[k, i] <= d + (1.0 if pair.b == "post" else 1e-6), (scene, k, pair.name, d)
             seen_pen += d < 0
     assert seen_pen > 0, scene
+
+
+def test_a_hull_two_cm_into_the_post_is_two_cm_deep():
+    """coal's EPA at 1e-8 stops on a face 22 cm deep for this pose of the Panda's
+    link-6 hull in the table_post scene's post (radius 4 cm); the overlap
+    h_A(u) + h_B(-u) minimised over directions, and coal at 1e-6, give 1.930 cm."""
+    hull = next(s.shape for s in robot_shapes(load_arm("panda")) if s.geometry == "panda_link6_0")
+    post = load_scene("table_post")["post"]
+    link = ConvexMesh(vertices=np.asarray(hull.vertices), position=(0.557535350466, -0.020614678393, 0.252767860105),
+                      rpy=(2.012987323313, -0.110705941976, 0.539218772152))
+    narrow = NarrowPhase([link], np.zeros(1, dtype=np.int64), np.zeros((1, 3)), np.ones(1), [post], np.zeros(1),
+                         np.zeros(1), np.zeros(1, dtype=bool), np.zeros((1, 1), dtype=bool), ["link6 / post"])
+    phi, pa, pb, nrm = narrow.measure(np.eye(3)[None, None].copy(), np.zeros((1, 1, 3)), np.zeros((1, 1, 3)),
+                                      np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+    assert phi[0] == pytest.approx(-0.019298, abs=2e-5), phi
+    overlap = _support_value(link, nrm[0]) + _support_value(post, -nrm[0])
+    assert overlap == pytest.approx(-phi[0], abs=1e-5)
