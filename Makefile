@@ -56,11 +56,14 @@ bench: install
 	$(PY) scripts/bench_mpc.py
 
 # Crocoddyl 3.2.1, the reference solver of scripts/bench_ilqr.py, needs exactly
-# pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.
+# pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.  With
+# mim-solvers 0.3.0, whose CSQP scripts/bench_csqp.py compares with (its module
+# imports only after crocoddyl's: crocoddyl 3.2.1's wheel ships libcrocoddyl.so
+# without a RUNPATH).
 crocoddyl-venv:
 	test -x .venv-crocoddyl/bin/python || $(PYTHON) -m venv .venv-crocoddyl
 	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
-	  "example-robot-data-loaders==5.0.0" numpy
+	  "example-robot-data-loaders==5.0.0" "mim-solvers==0.3.0" numpy
 
 # Regenerate every table and figure of the README at the committed seeds and
 # options (rerun after solver changes; tests/scripts/test_readme.py checks the

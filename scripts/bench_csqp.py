@@ -1,0 +1,333 @@
+"""Benchmark armstack's constrained MPCs against mim-solvers' CSQP on one UR5 scene, in the same run.
+
+The scene: the UR5 starts at its reference posture and takes its tool0 frame
+to a goal position (--goal-offset m from its start) past a sphere (--radius m,
+centred on the straight line at --sphere-at of the way, moved by
+--sphere-shift), above a horizontal plane (--plane-below m under the goal),
+with both clearances >= --margin.  Every controller has the same model
+(example-robot-data's UR5 URDF, no armature), horizon (N = --horizon knots of
+--dt s), cost and constraints:
+
+    running    w/2 |p_WE(q) - p*|^2 + 1/2 |x - x_ref|^2_Q + 1/2 |u - g|^2_R        (x_ref the start posture at rest)
+    terminal   c w/2 |p_WE(q_N) - p*|^2 + 1/2 |x_N - x_ref|^2_Q
+    subject to |tau| <= the URDF's limits;  z_WE >= z_plane + margin;  |p_WE - c| >= r + margin  (knots 1..N)
+
+- CSQP (``scripts/csqp_reference.py``, in Crocoddyl's environment, a
+  subprocess): mim_solvers.SolverCSQP, --sqp-iterations SQP iteration(s) per
+  step (at most --max-qp-iters ADMM iterations, eps 1e-4), warm-started from
+  the shifted previous solution; the sphere as a small Python residual;
+- LTV-QP MPC (``stack.mpc.MPC``): ``task=FrameTarget("tool0", goal)``,
+  ``constraints=ConstraintSet(arm, [HalfSpace, SphereClearance(points=("tool0",))])``,
+  LTV about the previous plan, backend "auto", g the gravity torques of the
+  predicted postures;
+- nonlinear MPC (``stack.nmpc.NonlinearMPC``, box-iLQR, --nmpc-iterations
+  per step, the constraints as penalties): it has no task-space objective
+  yet, so it regulates to a JOINT goal, the posture a damped least-squares
+  IK gives for p* (from the start posture), with its own joint weights.
+
+Plants.  "pin plant": the same simple simulator in each environment
+(``csqp_reference.plant_step``: Pinocchio's ABA, semi-implicit Euler at
+--plant-dt, the torque held over each dt) -- Pinocchio 4.0.0 on the CSQP
+side, the armstack environment's Pinocchio on the other, the same URDF.
+Every controller runs on it, the runs interleaved (CSQP, LTV-QP, NMPC,
+CSQP, ...) for --repeats rounds from the same start(s).  "Drake plant":
+the LTV-QP MPC once more, in its ``MPCController`` block on armstack's
+MultibodyPlant (``systems.build_closed_loop``, default ``PlantScenario``);
+CSQP cannot run there (another Pinocchio in another process).
+
+Per controller: step time (the whole controller call: linearisation, QP,
+warm start; median and p99 over every step of every round, ms), solver
+iterations (CSQP: SQP iterations and ADMM iterations; LTV-QP: the dense QP's
+working-set changes or OSQP's iterations; NMPC: iLQR iterations), and on the
+plant (sampled every plant step): goal error |p_WE - p*| at --goal-time s,
+the smallest sphere clearance |p - c| - r and plane margin z - z_plane (m).
+Prints one JSON object (with the load average before and after) and the
+verdict lines on stderr: LTV-QP step <= 0.5x CSQP's and NMPC <= 1.0x, clearances
+on the plant >= margin - 1 mm, goal error at --goal-time <= CSQP's + 1 mm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from armstack.experiments import cli
+from armstack.experiments.report import print_verdict, verdict
+from armstack.experiments.tasks import load_arm_or_exit
+from armstack.stack import MPC, ConstraintSet, FrameTarget, HalfSpace, NonlinearMPC, Sphere, SphereClearance
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
+REFERENCE = ROOT / "scripts" / "csqp_reference.py"
+# The plant and the metrics of the CSQP side, loaded by file path (its solver imports wait for its main()).
+_spec = importlib.util.spec_from_file_location("_csqp_reference", REFERENCE)
+ref = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(ref)
+
+#: Joint-space regularisation of both task-space controllers (docs/mpc.md's task runs): Q = diag(q I, v I), R = r I.
+REG = {"q": 1e-2, "v": 1.0, "r": 1e-3}
+#: The nonlinear MPC's joint-goal weights (scripts/avoid.py's NMPC_WEIGHTS).
+NMPC_REG = {"q": 100.0, "v": 1.0, "r": 0.01}
+#: The shortfalls the verdict allows (m): clearance below the margin, goal error above CSQP's.
+TOLERANCE = 1e-3
+
+
+def scene(arm, args) -> dict:
+    """The scene as the CSQP side reads it (JSON-able; see csqp_reference.build_problem)."""
+    q0 = arm.reference_q.copy()
+    p0 = arm.frame_position(q0)
+    goal = p0 + np.asarray(args.goal_offset)
+    center = p0 + args.sphere_at * (goal - p0) + np.asarray(args.sphere_shift)
+    nq = arm.nq
+    Q = np.r_[REG["q"] * np.ones(nq), REG["v"] * np.ones(arm.nv)]
+    return {"urdf": str(arm.urdf_path), "frame": arm.ee_frame, "x0": np.r_[q0, np.zeros(arm.nv)].tolist(),
+            "x_ref": np.r_[q0, np.zeros(arm.nv)].tolist(), "goal": goal.tolist(),
+            "plane_z": float(goal[2] - args.plane_below), "sphere_center": center.tolist(),
+            "sphere_radius": args.radius, "margin": args.margin, "dt": args.dt, "N": args.horizon,
+            "plant_dt": args.plant_dt, "duration": args.duration, "goal_time": args.goal_time,
+            "task_weight": args.task_weight, "terminal_weight": args.terminal_weight, "Q_diag": Q.tolist(),
+            "P_diag": Q.tolist(), "R_diag": (REG["r"] * np.ones(arm.nu)).tolist(),
+            "torque_limits": arm.torque_limits.tolist(), "max_qp_iters": args.max_qp_iters, "eps_abs": 1e-4,
+            "eps_rel": 1e-4, "termination_tolerance": 1e-4, "sqp_iterations": args.sqp_iterations}
+
+
+def constraint_set(arm, sc) -> ConstraintSet:
+    return ConstraintSet(arm, [
+        HalfSpace((0.0, 0.0, -1.0), -(sc["plane_z"] + sc["margin"]), points=(sc["frame"],), name="plane"),
+        SphereClearance([Sphere(tuple(sc["sphere_center"]), sc["sphere_radius"], "sphere")],
+                        points=(sc["frame"],), margin=sc["margin"], name="sphere"),
+    ])
+
+
+def ik_posture(arm, q_start, p_goal, *, iterations: int = 200, tol: float = 1e-9) -> np.ndarray:
+    """Damped least-squares IK for the tool position p_goal [3] from q_start [nq]
+    (position only: the least-norm joint step each iteration), within the joint limits."""
+    q = np.asarray(q_start, dtype=float).copy()
+    for _ in range(iterations):
+        p, J = arm.frame_position(q, jacobian=True)
+        e = p_goal - p
+        if np.linalg.norm(e) < tol:
+            break
+        Jp = J[:3]
+        q = np.clip(q + Jp.T @ np.linalg.solve(Jp @ Jp.T + 1e-6 * np.eye(3), e), arm.position_lower,
+                    arm.position_upper)
+    return q
+
+
+def controllers(arm, sc, args) -> dict:
+    """{label: a RecedingHorizon with ``control(x)``} of the armstack side, and the IK posture."""
+    dyn = arm.discretize(sc["dt"])
+    cs = constraint_set(arm, sc)
+    x_ref = np.asarray(sc["x_ref"])
+    _, u_ref = arm.equilibrium(x_ref[: arm.nq])
+    Q, R = np.diag(sc["Q_diag"]), np.diag(sc["R_diag"])
+    task = FrameTarget(sc["frame"], position=sc["goal"], weight=sc["task_weight"],
+                       terminal_weight=sc["terminal_weight"])
+    ltv = MPC(dyn, N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref, mode="ltv", linearize_about="previous",
+              constraints=cs, task=task, backend=args.qp_backend)
+    q_ik = ik_posture(arm, x_ref[: arm.nq], np.asarray(sc["goal"]))
+    x_ik, u_ik = arm.equilibrium(q_ik)
+    nq = arm.nq
+    Qn = np.diag(np.r_[NMPC_REG["q"] * np.ones(nq), NMPC_REG["v"] * np.ones(arm.nv)])
+    nmpc = NonlinearMPC(dyn, N=sc["N"], Q=Qn, R=NMPC_REG["r"] * np.eye(arm.nu), x_goal=x_ik, u_goal=u_ik,
+                        constraints=cs, iterations=args.nmpc_iterations)
+    return {"ltv_qp": ltv, "nmpc_joint_goal": nmpc}, q_ik
+
+
+def run_pin_plant(mpc, sc, model, data, fid) -> dict:
+    """One closed loop of ``mpc`` on the Pinocchio plant (``ref.plant_step``) from sc["x0"]."""
+    import pinocchio as pin
+
+    mpc.reset()
+    x = np.asarray(sc["x0"], dtype=float)
+    substeps = int(round(sc["dt"] / sc["plant_dt"]))
+    ms, iters, fallbacks, xs = [], [], 0, [x.copy()]
+    for _ in range(int(round(sc["duration"] / sc["dt"]))):
+        t0 = time.perf_counter()
+        u, info = mpc.control(x)
+        ms.append(1e3 * (time.perf_counter() - t0))
+        iters.append(int(info.iterations))
+        fallbacks += bool(info.fallback)
+        for _ in range(substeps):
+            x = ref.plant_step(pin, model, data, x, u, sc["plant_dt"], 1)
+            xs.append(x)
+    xs = np.array(xs)
+    p = ref.tool_positions(pin, model, data, fid, xs[:, : model.nq])
+    return {**ref.step_stats(ms), "iterations_median": float(np.median(iters)), "iterations_max": int(max(iters)),
+            "fallbacks": fallbacks, **ref.scene_metrics(p, sc), "_ms": ms}
+
+
+def run_drake_plant(arm, mpc, sc) -> dict:
+    """The LTV-QP MPC in its MPCController block on armstack's Drake plant."""
+    from armstack.systems import MPCController, build_closed_loop, simulate
+
+    mpc.reset()
+    block = MPCController(mpc, name="ltv_qp")
+    loop = build_closed_loop(arm, block, log_period=sc["plant_dt"])
+    trace = simulate(loop, x0=np.asarray(sc["x0"]), duration=sc["duration"])
+    p = np.array([arm.frame_position(x[: arm.nq]) for x in trace.x])
+    k = int(np.argmin(np.abs(trace.t - sc["goal_time"])))  # the logged sample nearest the goal time
+    metrics = ref.scene_metrics(p, {**sc, "goal_time": float(k), "plant_dt": 1.0})
+    ms = 1e3 * np.asarray(trace.compute_time.get("ltv_qp", []))
+    return {**ref.step_stats(ms), **metrics, "samples_logged": int(len(trace.t))}
+
+
+class CSQPServer:
+    """scripts/csqp_reference.py --serve in Crocoddyl's environment: one scene a line in, one result a line out."""
+
+    def __init__(self, python: Path):
+        self.proc = subprocess.Popen([str(python), str(REFERENCE), "--serve"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
+        first = self.proc.stdout.readline()
+        if not first.strip():
+            err = self.proc.stderr.read().strip().splitlines()
+            raise RuntimeError(f"CSQP side did not start: {(err or ['no output'])[-1]}")
+
+    def run(self, sc) -> dict:
+        self.proc.stdin.write(json.dumps(sc) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line.strip():
+            raise RuntimeError("CSQP side ended: " + (self.proc.stderr.read().strip().splitlines() or ["?"])[-1])
+        return json.loads(line)
+
+    def close(self):
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def pooled(runs: list[dict]) -> dict:
+    """One controller's rounds: step times pooled, the worst plant metrics, the first round's iterations."""
+    ms = np.concatenate([r.pop("_ms") if "_ms" in r else r.pop("trace")["step_ms"] for r in runs])
+    out = dict(runs[0])
+    out.update(ref.step_stats(ms), rounds=len(runs),
+               goal_error_m=max(r["goal_error_m"] for r in runs),
+               min_clearance_m=min(r["min_clearance_m"] for r in runs),
+               min_plane_margin_m=min(r["min_plane_margin_m"] for r in runs),
+               round_medians_ms=[r["step_ms_median"] for r in runs])
+    return out
+
+
+def checks(results: dict, margin: float) -> list:
+    """The verdict's (name, value, target) triples (value <= target)."""
+    c = results.get("csqp")
+    rows = []
+    if c is not None:
+        rows += [("ltv_qp step median / csqp", results["ltv_qp"]["step_ms_median"] / c["step_ms_median"], 0.5),
+                 ("nmpc step median / csqp", results["nmpc_joint_goal"]["step_ms_median"] / c["step_ms_median"], 1.0)]
+    for name in ("ltv_qp", "nmpc_joint_goal", "ltv_qp_drake_plant"):
+        r = results[name]
+        rows.append((f"{name} (margin - min sphere clearance) mm", 1e3 * (margin - r["min_clearance_m"]), 1.0))
+        rows.append((f"{name} (margin - min plane margin) mm", 1e3 * (margin - r["min_plane_margin_m"]), 1.0))
+        if c is not None:
+            rows.append((f"{name} goal error at 2 s - csqp's, mm", 1e3 * (r["goal_error_m"] - c["goal_error_m"]), 1.0))
+    return rows
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dt", type=cli.step(), default=0.01, help="MPC step (s)")
+    parser.add_argument("--horizon", type=cli.count(1, 1000), default=20, help="N (knots of --dt)")
+    parser.add_argument("--plant-dt", type=cli.step(), default=0.001, help="plant step of the pin plant (s)")
+    parser.add_argument("--duration", type=cli.duration(), default=2.0, help="simulated seconds")
+    parser.add_argument("--goal-time", type=cli.duration(), default=2.0, help="goal error at this time (s)")
+    parser.add_argument("--goal-offset", type=float, nargs=3, default=(-0.05, 0.30, -0.05),
+                        help="goal = tool start + this (m)")
+    parser.add_argument("--radius", type=cli.length(), default=0.05, help="sphere radius (m)")
+    parser.add_argument("--sphere-at", type=float, default=0.5, help="sphere centre at this fraction of the line")
+    parser.add_argument("--sphere-shift", type=float, nargs=3, default=(0.01, 0.0, 0.0), help="and moved by this (m)")
+    parser.add_argument("--plane-below", type=cli.length(allow_zero=True), default=0.03,
+                        help="plane this far below the goal (m)")
+    parser.add_argument("--margin", type=cli.length(allow_zero=True), default=0.02, help="clearance margin (m)")
+    parser.add_argument("--task-weight", type=cli.finite_float(0), default=1e4, help="w (per m^2)")
+    parser.add_argument("--terminal-weight", type=cli.finite_float(0), default=10.0, help="c")
+    parser.add_argument("--sqp-iterations", type=cli.count(1, 100), default=1, help="CSQP SQP iterations per step")
+    parser.add_argument("--max-qp-iters", type=cli.count(1, 100000), default=1000, help="CSQP ADMM iterations cap")
+    parser.add_argument("--nmpc-iterations", type=cli.count(1, 100), default=1, help="NMPC iLQR iterations per step")
+    parser.add_argument("--qp-backend", choices=("osqp", "dense", "auto"), default="auto")
+    parser.add_argument("--repeats", type=cli.count(1, 100), default=3, help="interleaved rounds on the pin plant")
+    parser.add_argument("--no-drake", action="store_true", help="skip the run on the Drake plant")
+    parser.add_argument("--crocoddyl-python", type=Path, default=None,
+                        help=f"python of the Crocoddyl environment (default {DEFAULT_CROCODDYL} if present)")
+    parser.add_argument("--no-csqp", action="store_true", help="armstack's side alone")
+    args = parser.parse_args(argv)
+    if args.goal_time > args.duration:
+        parser.error(f"--goal-time {args.goal_time:g} is after the end of the run (--duration {args.duration:g})")
+    if abs(args.dt / args.plant_dt - round(args.dt / args.plant_dt)) > 1e-9:
+        parser.error(f"--dt {args.dt:g} is not a multiple of --plant-dt {args.plant_dt:g}")
+    croc = None if args.no_csqp else (args.crocoddyl_python or (DEFAULT_CROCODDYL if DEFAULT_CROCODDYL.exists()
+                                                                  else None))
+    if croc is not None and not Path(croc).exists():
+        parser.error(f"--crocoddyl-python: {str(croc)!r} does not exist")
+    load_before = os.getloadavg()
+    arm = load_arm_or_exit(parser, "ur5")
+    sc = scene(arm, args)
+    mpcs, q_ik = controllers(arm, sc, args)
+    import pinocchio as pin
+
+    model = ref.load_model(sc["urdf"])
+    data = model.createData()
+    fid = model.getFrameId(sc["frame"])
+    for mpc in mpcs.values():  # loads the compiled kernels: not step time
+        mpc.reset()
+        mpc.control(np.asarray(sc["x0"]))
+    server, csqp_error = None, None
+    if croc is not None:
+        try:
+            server = CSQPServer(croc)
+        except RuntimeError as exc:
+            csqp_error = str(exc)
+    rounds = {"csqp": [], **{k: [] for k in mpcs}}
+    for _ in range(args.repeats):
+        if server is not None:
+            r = server.run({**sc, "trace": True})
+            if "error" in r:
+                csqp_error = r["error"]
+                server.close()
+                server = None
+            else:
+                rounds["csqp"].append(r)
+        for label, mpc in mpcs.items():
+            rounds[label].append(run_pin_plant(mpc, sc, model, data, fid))
+    if server is not None:
+        server.close()
+    results = {k: pooled(v) for k, v in rounds.items() if v}
+    for k in mpcs:
+        results[k]["plant"] = f"pinocchio {pin.__version__} ABA, semi-implicit Euler at plant_dt, ZOH at dt (armstack venv)"
+    results["ltv_qp"].update(controller=f"stack.mpc.MPC ltv/previous, task FrameTarget, backend {mpcs['ltv_qp'].backend}")
+    results["nmpc_joint_goal"].update(controller="stack.nmpc.NonlinearMPC on the JOINT goal from IK "
+                                      f"(no task-space objective in NonlinearMPC yet), {args.nmpc_iterations} it/step",
+                                      q_goal_ik=q_ik.tolist())
+    if not args.no_drake:
+        results["ltv_qp_drake_plant"] = run_drake_plant(arm, mpcs["ltv_qp"], sc) | {
+            "plant": "armstack Drake MultibodyPlant (systems.build_closed_loop, default PlantScenario)",
+            "controller": "the ltv_qp MPC in systems.MPCController"}
+    else:
+        results["ltv_qp_drake_plant"] = results["ltv_qp"]
+    report = {"benchmark": "csqp", "scene": {k: v for k, v in sc.items() if k not in ("urdf",)},
+              "urdf": sc["urdf"], "results": results,
+              "load_average_before": list(load_before), "load_average_after": list(os.getloadavg())}
+    if "csqp" in results:
+        report["ratio_step_median_ltv_qp_over_csqp"] = results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median"]
+        report["ratio_step_median_nmpc_over_csqp"] = (results["nmpc_joint_goal"]["step_ms_median"]
+                                                      / results["csqp"]["step_ms_median"])
+    if csqp_error or croc is None:
+        report["csqp_missing"] = csqp_error or "no Crocoddyl environment: make crocoddyl-venv (or --crocoddyl-python)"
+    report["verdict"] = verdict(checks(results, args.margin), note=(
+        "issue item 4's targets; clearance and goal-error rows in mm (margin - clearance <= 1, "
+        "goal error - CSQP's <= 1)" + ("" if "csqp" in results else "; CSQP not run: no ratios")))
+    print_verdict(report["verdict"], "bench_csqp")
+    print(json.dumps(report, indent=2, default=float))
+    return report
+
+
+if __name__ == "__main__":
+    main()
