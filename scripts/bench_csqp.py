@@ -15,7 +15,11 @@ with both clearances >= --margin.  Every controller has the same model
 - CSQP (``scripts/csqp_reference.py``, in Crocoddyl's environment, a
   subprocess): mim_solvers.SolverCSQP, --sqp-iterations SQP iteration(s) per
   step (at most --max-qp-iters ADMM iterations, eps 1e-4), warm-started from
-  the shifted previous solution; the sphere as a small Python residual;
+  the shifted previous solution; the sphere, and the torque bounds scaled to
+  |u_i / tau_max_i| <= 1, as small Python residuals (unscaled, in N m, the
+  torque rows stall CSQP's ADMM -- it has one rho for all rows and no
+  equilibration -- at its iteration cap, and the plan cuts into the sphere);
+  the time inside those residuals is reported (``python_residuals_ms_*``);
 - LTV-QP MPC (``stack.mpc.MPC``): ``task=FrameTarget("tool0", goal)``,
   ``constraints=ConstraintSet(arm, [HalfSpace, SphereClearance(points=("tool0",))])``,
   LTV about the previous plan, backend "auto", g the gravity torques of the
@@ -87,14 +91,14 @@ def scene(arm, args) -> dict:
     goal = p0 + np.asarray(args.goal_offset)
     center = p0 + args.sphere_at * (goal - p0) + np.asarray(args.sphere_shift)
     nq = arm.nq
-    Q = np.r_[REG["q"] * np.ones(nq), REG["v"] * np.ones(arm.nv)]
+    Q = np.r_[args.q_weight * np.ones(nq), args.v_weight * np.ones(arm.nv)]
     return {"urdf": str(arm.urdf_path), "frame": arm.ee_frame, "x0": np.r_[q0, np.zeros(arm.nv)].tolist(),
             "x_ref": np.r_[q0, np.zeros(arm.nv)].tolist(), "goal": goal.tolist(),
             "plane_z": float(goal[2] - args.plane_below), "sphere_center": center.tolist(),
             "sphere_radius": args.radius, "margin": args.margin, "dt": args.dt, "N": args.horizon,
             "plant_dt": args.plant_dt, "duration": args.duration, "goal_time": args.goal_time,
             "task_weight": args.task_weight, "terminal_weight": args.terminal_weight, "Q_diag": Q.tolist(),
-            "P_diag": Q.tolist(), "R_diag": (REG["r"] * np.ones(arm.nu)).tolist(),
+            "P_diag": Q.tolist(), "R_diag": (args.r_weight * np.ones(arm.nu)).tolist(),
             "torque_limits": arm.torque_limits.tolist(), "max_qp_iters": args.max_qp_iters, "eps_abs": 1e-4,
             "eps_rel": 1e-4, "termination_tolerance": 1e-4, "sqp_iterations": args.sqp_iterations}
 
@@ -206,8 +210,12 @@ class CSQPServer:
 
 def pooled(runs: list[dict]) -> dict:
     """One controller's rounds: step times pooled, the worst plant metrics, the first round's iterations."""
-    ms = np.concatenate([r.pop("_ms") if "_ms" in r else r.pop("trace")["step_ms"] for r in runs])
+    traces = [r.pop("trace", None) for r in runs]
+    ms = np.concatenate([r.pop("_ms") if "_ms" in r else tr["step_ms"] for r, tr in zip(runs, traces)])
     out = dict(runs[0])
+    if traces[0] is not None:  # CSQP: the share of its step spent in its Python residuals
+        py = np.concatenate([tr["python_residuals_ms"] for tr in traces])
+        out.update(python_residuals_ms_median=float(np.median(py)), python_residuals_ms_p99=float(np.percentile(py, 99)))
     out.update(ref.step_stats(ms), rounds=len(runs),
                goal_error_m=max(r["goal_error_m"] for r in runs),
                min_clearance_m=min(r["min_clearance_m"] for r in runs),
@@ -249,6 +257,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--margin", type=cli.length(allow_zero=True), default=0.02, help="clearance margin (m)")
     parser.add_argument("--task-weight", type=cli.finite_float(0), default=1e4, help="w (per m^2)")
     parser.add_argument("--terminal-weight", type=cli.finite_float(0), default=10.0, help="c")
+    parser.add_argument("--q-weight", type=cli.finite_float(0), default=REG["q"], help="Q on q (per rad^2)")
+    parser.add_argument("--v-weight", type=cli.finite_float(0), default=REG["v"], help="Q on v (per (rad/s)^2)")
+    parser.add_argument("--r-weight", type=cli.finite_float(0), default=REG["r"], help="R (per (N m)^2)")
     parser.add_argument("--sqp-iterations", type=cli.count(1, 100), default=1, help="CSQP SQP iterations per step")
     parser.add_argument("--max-qp-iters", type=cli.count(1, 100000), default=1000, help="CSQP ADMM iterations cap")
     parser.add_argument("--nmpc-iterations", type=cli.count(1, 100), default=1, help="NMPC iLQR iterations per step")

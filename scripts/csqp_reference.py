@@ -41,6 +41,8 @@ import numpy as np
 # Imported in main(), so that bench_csqp.py can load ``plant_step`` and the
 # metrics from this file in armstack's environment (no Crocoddyl there).
 crocoddyl = mim_solvers = None
+#: Seconds spent in the Python residuals' calc / calcDiff (the part of CSQP's step that is Python, not C++).
+PYTHON_RESIDUAL_S = [0.0]
 
 
 def load_model(urdf: str):
@@ -119,23 +121,54 @@ def sphere_residual_class():
             self.pin_model = state.pinocchio
 
         def calc(self, data, x, u=None):
+            t0 = time.perf_counter()
             # Placements of the joints are up to date after the action model's calc
             # (updateGlobalPlacements), as for Crocoddyl's frame residuals.
             pin.updateFramePlacement(self.pin_model, data.pinocchio, self.frame_id)
             data.r[0] = np.linalg.norm(data.pinocchio.oMf[self.frame_id].translation - self.center)
+            PYTHON_RESIDUAL_S[0] += time.perf_counter() - t0
 
         def calcDiff(self, data, x, u=None):
+            t0 = time.perf_counter()
             # Joint Jacobians are up to date after calcDiff's ABA derivatives, as for ResidualModelFrameTranslation.
             d = data.pinocchio.oMf[self.frame_id].translation - self.center
             n = d / max(np.linalg.norm(d), 1e-12)
             J = pin.getFrameJacobian(self.pin_model, data.pinocchio, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
             Rx = data.Rx  # (eigenpy gives the 1 x nx matrix as a 1-d view)
             Rx[..., : self.pin_model.nv] = n @ J[:3]
+            PYTHON_RESIDUAL_S[0] += time.perf_counter() - t0
 
         def createData(self, collector):
             return ResidualDataSphereDistance(self, collector)
 
     return ResidualModelSphereDistance
+
+
+def scaled_control_residual_class():
+    """``ResidualModelScaledControl``: r = u / tau_max (nr = nu, u-dependent only), so that the
+    torque rows are of the order of one, as the metre-sized plane and sphere rows: CSQP's ADMM
+    has one step size rho for every row, and does not equilibrate them (OSQP does)."""
+
+    class ResidualModelScaledControl(crocoddyl.ResidualModelAbstract):
+        def __init__(self, state, scale, nu: int):
+            crocoddyl.ResidualModelAbstract.__init__(self, state, nu, nu, False, False, True)
+            self.inv = 1.0 / np.asarray(scale, dtype=float)
+
+        def calc(self, data, x, u=None):
+            t0 = time.perf_counter()
+            if u is not None:
+                data.r[:] = self.inv * u
+            PYTHON_RESIDUAL_S[0] += time.perf_counter() - t0
+
+        def calcDiff(self, data, x, u=None):
+            pass  # Ru is constant: written when the data is created
+
+        def createData(self, collector):
+            data = crocoddyl.ResidualDataAbstract(self, collector)
+            data.Ru[:, :] = np.diag(self.inv)
+            return data
+
+    return ResidualModelScaledControl
 
 
 def build_problem(scene, model, x0):
@@ -148,7 +181,7 @@ def build_problem(scene, model, x0):
     x_ref = np.asarray(scene["x_ref"], dtype=float)
     tau = np.asarray(scene["torque_limits"], dtype=float)
     margin = scene["margin"]
-    Sphere = sphere_residual_class()
+    Sphere, ScaledControl = sphere_residual_class(), scaled_control_residual_class()
     big = np.inf  # "no bound" on a component
 
     def costs(terminal: bool):
@@ -165,12 +198,17 @@ def build_problem(scene, model, x0):
                 crocoddyl.ResidualModelControlGrav(state, nu)), 1.0)
         return cm
 
+    kinds = scene.get("constraints", ("torque", "plane", "sphere"))
+
     def constraints(k: int, terminal: bool):
         cm = crocoddyl.ConstraintModelManager(state, nu)
-        if not terminal:
-            cm.addConstraint("torque", crocoddyl.ConstraintModelResidual(
-                state, crocoddyl.ResidualModelControl(state, nu), -tau, tau))
-        kinds = scene.get("constraints", ("plane", "sphere"))
+        if not terminal and "torque" in kinds:
+            if scene.get("scale_torque_rows", True):
+                cm.addConstraint("torque", crocoddyl.ConstraintModelResidual(
+                    state, ScaledControl(state, tau, nu), -np.ones(nu), np.ones(nu)))
+            else:
+                cm.addConstraint("torque", crocoddyl.ConstraintModelResidual(
+                    state, crocoddyl.ResidualModelControl(state, nu), -tau, tau))
         if k > 0 and "plane" in kinds:  # (knot 0 is the measured state)
             cm.addConstraint("plane", crocoddyl.ConstraintModelResidual(
                 state, crocoddyl.ResidualModelFrameTranslation(state, fid, np.zeros(3), nu),
@@ -207,6 +245,10 @@ def run(scene) -> dict:
     solver.eps_rel = scene["eps_rel"]
     solver.termination_tolerance = scene["termination_tolerance"]
     solver.with_callbacks = False
+    for name, value in scene.get("csqp_options", {}).items():  # further SolverCSQP settings, by attribute name
+        if not hasattr(solver, name):
+            raise ValueError(f"csqp_options: SolverCSQP has no setting {name!r}")
+        setattr(solver, name, value)
     N = scene["N"]
     # The first guess: the start held, with the holding torques.
     g0 = pin.computeGeneralizedGravity(model, data, x[: model.nq])
@@ -215,7 +257,9 @@ def run(scene) -> dict:
     steps = int(round(scene["duration"] / scene["dt"]))
     ms, qp_iters, sqp_iters, xs_plant = [], [], [], [x.copy()]
     tau = np.asarray(scene["torque_limits"], dtype=float)
+    py_ms = []
     for _ in range(steps):
+        PYTHON_RESIDUAL_S[0] = 0.0
         t0 = time.perf_counter()
         problem.x0 = x
         xs[0] = x
@@ -227,6 +271,7 @@ def run(scene) -> dict:
         xs = list(np.vstack((xs_sol[1:], xs_sol[-1:])))
         us = list(np.vstack((us_sol[1:], us_sol[-1:])))
         ms.append(1e3 * (time.perf_counter() - t0))
+        py_ms.append(1e3 * PYTHON_RESIDUAL_S[0])
         qp_iters.append(int(solver.qp_iters))
         sqp_iters.append(int(solver.iter))
         for _ in range(substeps):
@@ -238,11 +283,14 @@ def run(scene) -> dict:
            "plant": "pinocchio ABA, semi-implicit Euler at plant_dt, ZOH at dt (crocoddyl venv)",
            **step_stats(ms), "qp_iterations_median": float(np.median(qp_iters)),
            "qp_iterations_max": int(max(qp_iters)), "sqp_iterations_median": float(np.median(sqp_iters)),
-           **scene_metrics(p, scene),
+           "python_residuals_ms_median": float(np.median(py_ms)),
+           "torque_rows": "u / tau_max (Python residual)" if scene.get("scale_torque_rows", True)
+           else "ResidualModelControl (C++)", **scene_metrics(p, scene),
            "versions": {"crocoddyl": crocoddyl.__version__, "pinocchio": pin.__version__,
                         "mim_solvers": getattr(mim_solvers, "__version__", "0.3.0")}}
     if scene.get("trace"):
-        out["trace"] = {"p": p[:: substeps].tolist(), "qp_iterations": qp_iters, "step_ms": ms}
+        out["trace"] = {"p": p[:: substeps].tolist(), "qp_iterations": qp_iters, "step_ms": ms,
+                        "python_residuals_ms": py_ms}
     return out
 
 
