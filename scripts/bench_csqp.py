@@ -80,6 +80,8 @@ _spec.loader.exec_module(ref)
 REG = {"q": 1e-2, "v": 1.0, "r": 1e-3}
 #: The nonlinear MPC's joint-goal weights (scripts/avoid.py's NMPC_WEIGHTS).
 NMPC_REG = {"q": 100.0, "v": 1.0, "r": 0.01}
+#: The task weight w: FrameTarget's default (per m^2).
+TASK_WEIGHT = FrameTarget.__dataclass_fields__["weight"].default
 #: The shortfalls the verdict allows (m): clearance below the margin, goal error above CSQP's.
 TOLERANCE = 1e-3
 
@@ -247,19 +249,21 @@ def main(argv=None) -> dict:
     parser.add_argument("--plant-dt", type=cli.step(), default=0.001, help="plant step of the pin plant (s)")
     parser.add_argument("--duration", type=cli.duration(), default=2.0, help="simulated seconds")
     parser.add_argument("--goal-time", type=cli.duration(), default=2.0, help="goal error at this time (s)")
-    parser.add_argument("--goal-offset", type=float, nargs=3, default=(-0.05, 0.30, -0.05),
+    parser.add_argument("--goal-offset", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(-0.05, 0.30, -0.05),
                         help="goal = tool start + this (m)")
     parser.add_argument("--radius", type=cli.length(), default=0.05, help="sphere radius (m)")
-    parser.add_argument("--sphere-at", type=float, default=0.5, help="sphere centre at this fraction of the line")
-    parser.add_argument("--sphere-shift", type=float, nargs=3, default=(0.01, 0.0, 0.0), help="and moved by this (m)")
+    parser.add_argument("--sphere-at", type=cli.fraction(), default=0.5, help="sphere centre at this fraction of the line")
+    parser.add_argument("--sphere-shift", type=cli.finite_float(at_most=cli.MAX_LENGTH), nargs=3, default=(0.01, 0.0, 0.0), help="and moved by this (m)")
     parser.add_argument("--plane-below", type=cli.length(allow_zero=True), default=0.03,
                         help="plane this far below the goal (m)")
     parser.add_argument("--margin", type=cli.length(allow_zero=True), default=0.02, help="clearance margin (m)")
-    parser.add_argument("--task-weight", type=cli.finite_float(0), default=1e4, help="w (per m^2)")
-    parser.add_argument("--terminal-weight", type=cli.finite_float(0), default=10.0, help="c")
-    parser.add_argument("--q-weight", type=cli.finite_float(0), default=REG["q"], help="Q on q (per rad^2)")
-    parser.add_argument("--v-weight", type=cli.finite_float(0), default=REG["v"], help="Q on v (per (rad/s)^2)")
-    parser.add_argument("--r-weight", type=cli.finite_float(0), default=REG["r"], help="R (per (N m)^2)")
+    parser.add_argument("--task-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=TASK_WEIGHT,
+                        help="w (per m^2; default FrameTarget's)")
+    parser.add_argument("--terminal-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=10.0,
+                        help="c, the terminal factor of w")
+    parser.add_argument("--q-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=REG["q"], help="Q on q (per rad^2)")
+    parser.add_argument("--v-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=REG["v"], help="Q on v (per (rad/s)^2)")
+    parser.add_argument("--r-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=REG["r"], help="R (per (N m)^2)")
     parser.add_argument("--sqp-iterations", type=cli.count(1, 100), default=1, help="CSQP SQP iterations per step")
     parser.add_argument("--max-qp-iters", type=cli.count(1, 100000), default=1000, help="CSQP ADMM iterations cap")
     parser.add_argument("--nmpc-iterations", type=cli.count(1, 100), default=1, help="NMPC iLQR iterations per step")

@@ -32,11 +32,20 @@ over each control step dt (zero-order hold), the same URDF as the controller.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+# The option types of every script, loaded by file path: armstack itself is not
+# installed in Crocoddyl's environment (and experiments/cli.py needs only argparse).
+_CLI_PATH = Path(__file__).resolve().parents[1] / "experiments" / "cli.py"
+_spec = importlib.util.spec_from_file_location("_armstack_cli", _CLI_PATH)
+cli = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cli)
 
 # Imported in main(), so that bench_csqp.py can load ``plant_step`` and the
 # metrics from this file in armstack's environment (no Crocoddyl there).
@@ -298,12 +307,16 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("scene", nargs="?", help="a scene (JSON file) to run once")
     parser.add_argument("--serve", action="store_true", help="read scenes (JSON lines) from stdin, answer each")
+    parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=1,
+                        help="SCENE: runs (the last one's result, with every run's step-time median)")
     args = parser.parse_args(argv)
     if not args.serve and not args.scene:
         parser.error("give a SCENE file or --serve")
     _import_solvers()
     if not args.serve:
-        print(json.dumps(run(json.load(open(args.scene)))))
+        scene = json.load(open(args.scene))
+        results = [run(scene) for _ in range(args.repeats)]
+        print(json.dumps({**results[-1], "round_medians_ms": [r["step_ms_median"] for r in results]}))
         return
     print(json.dumps({"ready": True}), flush=True)
     for line in sys.stdin:

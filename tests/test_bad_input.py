@@ -285,6 +285,7 @@ BAD_NUMBER_CASES = [
     ("balance.py", ["--pulse=1.5"], "--pulse: expected a finite number in [0, 1], got 1.5"),
     ("balance.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
     ("balance.py", ["--grid=-2"], "--grid: expected an integer >= 1, got -2"),
+    ("bench_csqp.py", ["--sphere-at=1.5"], "--sphere-at: expected a finite number in [0, 1], got 1.5"),
     ("bench_ilqr.py", ["--repeats=0"], "--repeats: expected an integer >= 1, got 0"),
     ("bench_models.py", ["--inner=-3"], "--inner: expected an integer >= 1, got -3"),
     ("bench_models.py", ["--horizon=1e3"], "--horizon: expected an integer >= 1, got '1e3'"),
@@ -297,6 +298,7 @@ BAD_NUMBER_CASES = [
     ("compare.py", ["--ee-offset", "0", "inf", "0"], "--ee-offset: expected a finite number, got inf"),
     ("compare.py", ["--seed=-1"], "--seed: expected an integer >= 0, got -1"),
     ("crocoddyl_reference.py", ["--repeats=-5"], "--repeats: expected an integer >= 1, got -5"),
+    ("csqp_reference.py", ["--repeats=0"], "--repeats: expected an integer >= 1, got 0"),
     ("demo.py", ["--repeats=-5"], "--repeats: expected an integer >= 1, got -5"),
     ("demo.py", ["--dt=0"], "--dt: expected a finite number > 0, got 0.0"),
     ("demo.py", ["--dt=1e999"], "--dt: expected a finite number > 0, got inf"),
@@ -401,6 +403,7 @@ def test_tasks_without_random_choices_take_no_seed(script, tmp_path, monkeypatch
 # One run per script as a real process: exit status 2, no traceback, nothing written.
 BAD_NUMBER_RUNS = [
     ("balance.py", ["--duration=nan"], "--duration"),
+    ("bench_csqp.py", ["--margin=nan"], "--margin"),
     ("bench_ilqr.py", ["--repeats=-5"], "--repeats"),
     ("bench_models.py", ["--rounds=0"], "--rounds"),
     ("bench_mpc.py", ["--horizon=nan"], "--horizon"),
