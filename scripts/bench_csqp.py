@@ -102,7 +102,8 @@ def scene(arm, args) -> dict:
             "task_weight": args.task_weight, "terminal_weight": args.terminal_weight, "Q_diag": Q.tolist(),
             "P_diag": Q.tolist(), "R_diag": (args.r_weight * np.ones(arm.nu)).tolist(),
             "torque_limits": arm.torque_limits.tolist(), "max_qp_iters": args.max_qp_iters, "eps_abs": 1e-4,
-            "eps_rel": 1e-4, "termination_tolerance": 1e-4, "sqp_iterations": args.sqp_iterations}
+            "eps_rel": 1e-4, "termination_tolerance": 1e-4, "sqp_iterations": args.sqp_iterations,
+            "scale_torque_rows": args.csqp_torque_rows == "scaled"}
 
 
 def constraint_set(arm, sc) -> ConstraintSet:
@@ -217,7 +218,10 @@ def pooled(runs: list[dict]) -> dict:
     out = dict(runs[0])
     if traces[0] is not None:  # CSQP: the share of its step spent in its Python residuals
         py = np.concatenate([tr["python_residuals_ms"] for tr in traces])
-        out.update(python_residuals_ms_median=float(np.median(py)), python_residuals_ms_p99=float(np.percentile(py, 99)))
+        out.update(python_residuals_ms_median=float(np.median(py)), python_residuals_ms_p99=float(np.percentile(py, 99)),
+                   # a lower bound of the step as it would be with those residuals in C++ (the
+                   # Python-call overhead around them is not measured, so it stays in)
+                   step_ms_median_less_python_residuals=float(np.median(ms - py)))
     out.update(ref.step_stats(ms), rounds=len(runs),
                goal_error_m=max(r["goal_error_m"] for r in runs),
                min_clearance_m=min(r["min_clearance_m"] for r in runs),
@@ -266,6 +270,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--r-weight", type=cli.finite_float(0, at_most=cli.MAX_WEIGHT), default=REG["r"], help="R (per (N m)^2)")
     parser.add_argument("--sqp-iterations", type=cli.count(1, 100), default=1, help="CSQP SQP iterations per step")
     parser.add_argument("--max-qp-iters", type=cli.count(1, 100000), default=1000, help="CSQP ADMM iterations cap")
+    parser.add_argument("--csqp-torque-rows", choices=("scaled", "newton-metres"), default="scaled",
+                        help="CSQP's torque rows: |u/tau_max| <= 1 (Python residual) or |u| <= tau_max "
+                        "(Crocoddyl's ResidualModelControl, on which its ADMM stalls)")
     parser.add_argument("--nmpc-iterations", type=cli.count(1, 100), default=1, help="NMPC iLQR iterations per step")
     parser.add_argument("--qp-backend", choices=("osqp", "dense", "auto"), default="auto")
     parser.add_argument("--repeats", type=cli.count(1, 100), default=3, help="interleaved rounds on the pin plant")
@@ -334,6 +341,9 @@ def main(argv=None) -> dict:
         report["ratio_step_median_ltv_qp_over_csqp"] = results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median"]
         report["ratio_step_median_nmpc_over_csqp"] = (results["nmpc_joint_goal"]["step_ms_median"]
                                                       / results["csqp"]["step_ms_median"])
+        # context, not a target: against CSQP's step less the time inside its Python residuals
+        report["ratio_step_median_ltv_qp_over_csqp_less_python_residuals"] = (
+            results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median_less_python_residuals"])
     if csqp_error or croc is None:
         report["csqp_missing"] = csqp_error or "no Crocoddyl environment: make crocoddyl-venv (or --crocoddyl-python)"
     report["verdict"] = verdict(checks(results, args.margin), note=(
