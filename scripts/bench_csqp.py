@@ -237,13 +237,25 @@ def checks(results: dict, margin: float) -> list:
     if c is not None:
         rows += [("ltv_qp step median / csqp", results["ltv_qp"]["step_ms_median"] / c["step_ms_median"], 0.5),
                  ("nmpc step median / csqp", results["nmpc_joint_goal"]["step_ms_median"] / c["step_ms_median"], 1.0)]
-    for name in ("ltv_qp", "nmpc_joint_goal", "ltv_qp_drake_plant"):
+    for name in [n for n in ("ltv_qp", "nmpc_joint_goal", "ltv_qp_drake_plant") if n in results]:
         r = results[name]
         rows.append((f"{name} (margin - min sphere clearance) mm", 1e3 * (margin - r["min_clearance_m"]), 1.0))
         rows.append((f"{name} (margin - min plane margin) mm", 1e3 * (margin - r["min_plane_margin_m"]), 1.0))
         if c is not None:
             rows.append((f"{name} goal error at 2 s - csqp's, mm", 1e3 * (r["goal_error_m"] - c["goal_error_m"]), 1.0))
     return rows
+
+
+def _table(results: dict, margin: float) -> None:
+    """One line per run on stderr (CSQP's included: the verdict judges armstack's runs only)."""
+    print(f"{'run':<20} {'ms median':>9} {'ms p99':>8} {'iters':>9} {'goal err mm':>11} "
+          f"{'sphere mm':>9} {'plane mm':>8}  (margin {1e3 * margin:g} mm)", file=sys.stderr)
+    for name, r in results.items():
+        iters = (f"{r['sqp_iterations_median']:g}/{r['qp_iterations_median']:g}" if "qp_iterations_median" in r
+                 else f"{r.get('iterations_median', float('nan')):g}")
+        print(f"{name:<20} {r['step_ms_median']:>9.3f} {r['step_ms_p99']:>8.2f} {iters:>9} "
+              f"{1e3 * r['goal_error_m']:>11.3f} {1e3 * r['min_clearance_m']:>9.2f} {1e3 * r['min_plane_margin_m']:>8.2f}",
+              file=sys.stderr)
 
 
 def main(argv=None) -> dict:
@@ -332,8 +344,6 @@ def main(argv=None) -> dict:
         results["ltv_qp_drake_plant"] = run_drake_plant(arm, mpcs["ltv_qp"], sc) | {
             "plant": "armstack Drake MultibodyPlant (systems.build_closed_loop, default PlantScenario)",
             "controller": "the ltv_qp MPC in systems.MPCController"}
-    else:
-        results["ltv_qp_drake_plant"] = results["ltv_qp"]
     report = {"benchmark": "csqp", "scene": {k: v for k, v in sc.items() if k not in ("urdf",)},
               "urdf": sc["urdf"], "results": results,
               "load_average_before": list(load_before), "load_average_after": list(os.getloadavg())}
@@ -349,6 +359,7 @@ def main(argv=None) -> dict:
     report["verdict"] = verdict(checks(results, args.margin), note=(
         "issue item 4's targets; clearance and goal-error rows in mm (margin - clearance <= 1, "
         "goal error - CSQP's <= 1)" + ("" if "csqp" in results else "; CSQP not run: no ratios")))
+    _table(results, args.margin)
     print_verdict(report["verdict"], "bench_csqp")
     print(json.dumps(report, indent=2, default=float))
     return report

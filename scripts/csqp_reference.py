@@ -12,7 +12,7 @@ The optimal control problem, every knot k of the horizon N at step dt:
               + c w/2 |p_WE(q_N) - p*|^2 + 1/2 |x_N - x_ref|^2_P
     s.t.      x_{k+1} = Euler(x_k, ABA(q_k, v_k, u_k), dt)   (IntegratedActionModelEuler on
                                                              DifferentialActionModelFreeFwdDynamics)
-              -tau_max <= u_k <= tau_max                      (k = 0..N-1)
+              -1 <= u_k / tau_max <= 1                        (k = 0..N-1; ``ResidualModelScaledControl``)
               z_WE(q_k) >= z_plane + margin                  (ResidualModelFrameTranslation, k = 1..N)
               |p_WE(q_k) - c| >= r + margin                   (``ResidualModelSphereDistance``, k = 1..N)
 
@@ -22,7 +22,12 @@ from its previous solution shifted by one knot (the last knot repeated).
 Crocoddyl has no point-to-sphere distance residual, so the sphere is a small
 Python residual (the scalar distance and its gradient n' J_p, as the
 ``ResidualDistanceCollision`` of colmpc, the obstacle-avoidance package built on
-mim-solvers): its Python calls are part of CSQP's step time.
+mim-solvers).  The torque rows are scaled to about one, also in Python: in N m
+(``ResidualModelControl``, scene key ``scale_torque_rows: false``) CSQP's
+ADMM, with one rho for every row and no equilibration, runs to its iteration
+cap through the whole reach and the tool cuts into the sphere.  The time
+inside both Python residuals is part of CSQP's step time and is reported
+apart (``python_residuals_ms_median``; the Python-call overhead around them not included).
 
 The plant (``plant_step``, shared with the armstack side of bench_csqp.py):
 Pinocchio's ABA with semi-implicit Euler at plant_dt (1 ms), the torque held

@@ -39,6 +39,7 @@ def test_bench_csqp_armstack_side_alone():
     report = json.loads(out.stdout)
     _check_armstack_side(report["results"])
     assert "csqp" not in report["results"] and "make crocoddyl-venv" in report["csqp_missing"]
+    assert "ltv_qp_drake_plant" not in report["results"]  # --no-drake
     assert set(report) >= {"load_average_before", "load_average_after", "scene", "verdict"}
     # Without CSQP no ratio and no goal-error row: only the clearance rows, each with its target.
     names = [c["ratio"] for c in report["verdict"]["checks"]]
