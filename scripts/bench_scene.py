@@ -10,7 +10,7 @@ settings):
 * Panda: the shipped "shelf" scene (``models.scene_files``), ``SHELF_START_Q``
   -> ``SHELF_GOAL_Q`` (the straight joint path cuts into the upper board),
   tracking scripts/shelf.py's guide (minimum-jerk joint segments at 2 rad/s
-  peak through the approach posture 0.2 m back from the goal; ``--no-guide``
+  peak through the approach posture 0.05 m back from the goal; ``--no-guide``
   regulates straight to the goal, which stalls against the upper board:
   docs/shelf.md);
 * UR5: a table and a post (a cylinder, r = 4 cm) built here about its own
@@ -78,7 +78,7 @@ import shelf as _shelf  # noqa: E402  (the shelf task's guide)
 
 DT, Q_POSITION, Q_VELOCITY, R_WEIGHT = 0.02, 100.0, 1.0, 0.01
 MARGIN, ACTIVATION = 0.02, 0.1  # (m) as scripts/shelf.py
-APPROACH, GUIDE_SPEED = 0.2, 2.0  # (m, rad/s) scripts/shelf.py's guide
+APPROACH, GUIDE_SPEED = 0.05, 2.0  # (m, rad/s) scripts/shelf.py's guide (it cuts into the upper board)
 APPROXIMATIONS = ("hull", "spheres")
 KINDS = ("ltv", "nmpc")
 BACKENDS = ("osqp", "dense", "auto")

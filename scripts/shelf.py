@@ -30,7 +30,9 @@ R = 0.01 I, and track a guide: the joint path from the start to an approach
 posture and on into the goal (minimum-jerk segments, peak joint speed
 --guide-speed rad/s).  The approach posture has the end effector --approach m
 back from its goal pose, horizontally along the hand's approach axis (the
-same orientation; damped least-squares IK from the goal).  --approach 0
+same orientation; damped least-squares IK from the goal).  At the default
+0.05 m the guide itself cuts into the upper board (coal -0.006 m): the
+clearance rows bind and the MPCs leave the guide to keep the margin.  --approach 0
 drops the guide: the MPCs then regulate straight to the goal, and in the
 shelf they stall against the upper board (a local minimum of the
 joint-space cost under the clearance rows).  Where the IK does not converge
@@ -255,7 +257,7 @@ def make_parser() -> argparse.ArgumentParser:
                         help="clearance margin to the scene and between links (m)")
     parser.add_argument("--activation", type=cli.length(), default=0.1,
                         help="pairs farther apart than this (m) are left out of a solve")
-    parser.add_argument("--approach", type=cli.length(allow_zero=True), default=0.2,
+    parser.add_argument("--approach", type=cli.length(allow_zero=True), default=0.05,
                         help="the guide's approach posture: the end effector this far back from its goal (m); "
                              "0: no guide")
     parser.add_argument("--guide-speed", type=cli.positive_float(at_most=10.0), default=2.0,
