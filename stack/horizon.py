@@ -30,6 +30,7 @@ import numpy as np
 from armstack.models.checks import (check_weight, expect_bounds, expect_option, expect_positive,
                                     expect_positive_int, expect_vector)
 from armstack.models.errors import ShapeError
+from armstack.stack.acceleration import AccelerationRows, acceleration_rows
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.lqr import check_equilibrium, dlqr
 from armstack.stack.task import TaskTerms
@@ -46,14 +47,16 @@ LINEARIZE_ABOUT = ("reference", "previous")
 class DecisionLayout:
     """The layout of the QP decision vector of a linear horizon problem (both backends' ``MPCMemory.z``):
 
-        z = [dx_0 .. dx_N | du_0 .. du_{N-1} | s_1 .. s_N | t_1 .. t_N]
+        z = [dx_0 .. dx_N | du_0 .. du_{N-1} | s_1 .. s_N | t_1 .. t_N | r_0 .. r_{N-1}]
 
     Attributes:
         nX: (N+1) nx state deviations; nU: N nu control deviations.
         nS: N nx slacks of soft joint limits (0 without); nT: N m_soft slacks of soft constraint rows.
+        nA: N nv slacks r_k of soft acceleration rows (``stack.acceleration``; 0 without, or hard).
         nz: their sum.
         n_c: constraint rows per knot (m); c_soft_idx: [m_soft] indices of the soft ones.
-        n_state_rows: state-bound rows plus constraint rows over knots 1..N (the ``auto`` rule's count).
+        n_state_rows: state-bound rows plus constraint rows over knots 1..N, plus the N nv acceleration
+            rows (the ``auto`` rule's count).
         shift_idx: [nz] positions such that ``z[shift_idx]`` is z advanced by one stage (each block's last
             stage repeated: the warm start).
     """
@@ -67,6 +70,7 @@ class DecisionLayout:
     c_soft_idx: np.ndarray
     n_state_rows: int
     shift_idx: np.ndarray
+    nA: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,6 +92,7 @@ class HorizonProblem:
         xbar0: [N+1, nx], ubar0: [N, nu] the goal held over the horizon.
         layout: the ``DecisionLayout`` of the linear problem's QP.
         task: the ``stack.task.TaskTerms`` of the task-space objectives (None: joint space only).
+        acceleration: the ``stack.acceleration.AccelerationRows`` (None: no acceleration bounds).
     """
 
     dynamics: Any
@@ -117,6 +122,7 @@ class HorizonProblem:
     ubar0: np.ndarray
     layout: DecisionLayout
     task: TaskTerms | None = None
+    acceleration: AccelerationRows | None = None
 
     @property
     def n_c(self) -> int:
@@ -126,7 +132,8 @@ class HorizonProblem:
 
 def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, mode: str = "lti",
                     linearize_about: str = "reference", x_lower=None, x_upper=None, soft_limits: bool = True,
-                    rho: float = 1e4, rho1: float = 1e3, constraints=None, task=None) -> HorizonProblem:
+                    rho: float = 1e4, rho1: float = 1e3, constraints=None, task=None,
+                    acceleration=None) -> HorizonProblem:
     """Check and freeze a horizon problem.
 
     Args:
@@ -140,6 +147,7 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
             ``soft_limits=False``, with slack weights rho (> 0) and rho1 (>= 0).
         constraints: a ``ConstraintSet``, or a list of its descriptions on the dynamics' arm.
         task: a ``stack.task.FrameTarget`` or a sequence of them (task-space objectives on the dynamics' arm).
+        acceleration: a ``stack.acceleration.AccelerationBounds`` (joint accelerations (v_{k+1} - v_k) / dt).
 
     Raises:
         ShapeError: wrong sizes (also a ConstraintSet on another number of states).
@@ -147,7 +155,7 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
         WeightError, NotStabilizableError: the weights, the LQR terminal cost.
         EquilibriumError: a given goal that one step of the model moves, naming the joints.
         UnknownNameError: mode, linearize_about.  ValueError: N, rho, rho1.
-        TypeError: constraints as descriptions for dynamics without an arm.
+        TypeError: constraints as descriptions for dynamics without an arm; acceleration of another type.
     """
     nx, nu = dynamics.nx, dynamics.nu
     N = expect_positive_int(N, "N")
@@ -180,7 +188,10 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
         constraints = ConstraintSet(arm, constraints)
     if constraints is not None and constraints.nx != nx:
         raise ShapeError(f"constraints: expected a ConstraintSet on {nx} states, got one on {constraints.nx}")
-    layout = _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, constraints)
+    if acceleration is not None:
+        arm = getattr(dynamics, "arm", None)
+        acceleration = acceleration_rows(acceleration, nx=nx, nv=nx // 2 if arm is None else arm.nv, dt=dynamics.dt)
+    layout = _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, constraints, acceleration)
     if task is not None:
         arm = getattr(dynamics, "arm", None)
         if arm is None:
@@ -191,26 +202,29 @@ def horizon_problem(dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None,
                           soft=soft, rho=rho, rho1=rho1, constraints=constraints, mode=mode,
                           linearize_about=linearize_about, A0=A0, B0=B0, K_goal=K_goal,
                           xbar0=np.tile(x_goal, (N + 1, 1)), ubar0=np.tile(u_goal, (N, 1)), layout=layout,
-                          task=task)
+                          task=task, acceleration=acceleration)
 
 
-def _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, cs) -> DecisionLayout:
+def _layout(N, nx, nu, x_lower, x_upper, has_limits, soft, cs, acc=None) -> DecisionLayout:
     n_c = cs.m if cs is not None else 0
     c_soft_idx = np.flatnonzero(~cs.hard) if n_c else np.zeros(0, dtype=np.int64)
     nX, nU = (N + 1) * nx, N * nu
     nS = N * nx if (has_limits and soft) else 0
     nT = N * len(c_soft_idx)
-    nz = nX + nU + nS + nT
+    nA = N * acc.nv if acc is not None and not acc.hard else 0
+    nz = nX + nU + nS + nT + nA
     bounded = np.isfinite(x_lower) | np.isfinite(x_upper)
-    n_state_rows = (N * int(bounded.sum()) if has_limits else 0) + N * n_c
+    n_state_rows = (N * int(bounded.sum()) if has_limits else 0) + N * n_c + (N * acc.nv if acc is not None else 0)
     blocks = [np.arange(nX).reshape(N + 1, nx), nX + np.arange(nU).reshape(N, nu)]
     if nS:
         blocks.append(nX + nU + np.arange(nS).reshape(N, nx))
     if nT:
         blocks.append(nX + nU + nS + np.arange(nT).reshape(N, -1))
+    if nA:
+        blocks.append(nX + nU + nS + nT + np.arange(nA).reshape(N, -1))
     shift_idx = np.concatenate([np.vstack((b[1:], b[-1:])).ravel() for b in blocks])
     return DecisionLayout(nX=nX, nU=nU, nS=nS, nT=nT, nz=nz, n_c=n_c, c_soft_idx=c_soft_idx,
-                          n_state_rows=n_state_rows, shift_idx=shift_idx)
+                          n_state_rows=n_state_rows, shift_idx=shift_idx, nA=nA)
 
 
 @runtime_checkable

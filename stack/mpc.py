@@ -127,6 +127,10 @@ class MPCInfo:
             some knot of the plan (counted as ``active_constraint_rows``).
         task_cost: the task-space cost at the step's prediction (nan without a task).
         task_position_error: the first position target's |p_WF - p*| at knot 1 of the prediction (m).
+        active_acceleration_rows: acceleration rows (``stack.acceleration``; steps 0..N-1, joints) of the
+            plan at or beyond their bound (within 1e-6 (1 + bound)); 0 unless solved.
+        worst_acceleration_violation: max_k,i |a_k,i| - bound_i along the plan (rad/s²; <= 0: the bounds
+            hold); nan unless solved with acceleration bounds.
     """
 
     status: str
@@ -150,6 +154,8 @@ class MPCInfo:
     active_pairs: int = 0
     task_cost: float = float("nan")
     task_position_error: float = float("nan")
+    active_acceleration_rows: int = 0
+    worst_acceleration_violation: float = float("nan")
 
 
 
@@ -185,6 +191,8 @@ class MPC:
         task: a ``stack.task.FrameTarget`` or a sequence of them: task-space
             objectives (module docstring); ``self.task_size`` is then 3 (a
             position target) or 12 (a pose) for the Drake block's target port.
+        acceleration: a ``stack.acceleration.AccelerationBounds``: |(v_{k+1} - v_k) / dt| <= its bounds,
+            k = 0..N-1, rows linear in the predicted states (hard or soft), in both backends.
 
     Attributes:
         horizon: the ``stack.horizon.HorizonProblem`` (its fields are also attributes of the MPC).
@@ -203,10 +211,11 @@ class MPC:
                  linearize_about: str = "reference", x_lower=None, x_upper=None, soft_limits: bool = True,
                  rho: float = 1e4, rho1: float = 1e3, osqp_settings: OSQPOptions | dict | None = None,
                  backend: str = "auto", dense_settings: DenseOptions | dict | None = None, constraints=None,
-                 task=None):
+                 task=None, acceleration=None):
         problem = horizon_problem(dynamics, N=N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, mode=mode,
                                   linearize_about=linearize_about, x_lower=x_lower, x_upper=x_upper,
-                                  soft_limits=soft_limits, rho=rho, rho1=rho1, constraints=constraints, task=task)
+                                  soft_limits=soft_limits, rho=rho, rho1=rho1, constraints=constraints, task=task,
+                                  acceleration=acceleration)
         expect_option(problem.mode, MODES, "mode")  # (not "nonlinear": that is NonlinearMPC's)
         self.osqp_options = (osqp_settings if isinstance(osqp_settings, OSQPOptions)
                              else OSQPOptions.from_dict(osqp_settings))
@@ -236,6 +245,7 @@ class MPC:
         self.soft, self.rho, self.rho1 = pb.soft, pb.rho, pb.rho1
         self._K_goal = pb.K_goal
         self.task = pb.task
+        self.acceleration = pb.acceleration  # the ``AccelerationRows`` (None without bounds)
         self.task_size = 0 if pb.task is None else (12 if pb.task.targets[0].rotation is not None else 3)
         lay = pb.layout
         #: The ``ConstraintSet`` (None without constraints, or with no rows).
@@ -449,6 +459,9 @@ class MPC:
             n_u, n_x = step.active
             if rows is not None:
                 report = self._constraint_report(ws, step.z, xbar, rows, step.values)
+            if self.acceleration is not None:
+                n_a, worst = self.acceleration.report(xbar + step.z[: self.nX].reshape(N + 1, nx))
+                report.update(active_acceleration_rows=n_a, worst_acceleration_violation=worst)
         else:
             u_cmd = self._fallback(x, xbar[0], ubar[0])
             new = MPCMemory(solved=False, rho=step.rho, z=memory.z, y=memory.y, xbar=xbar, ubar=ubar)

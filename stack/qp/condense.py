@@ -123,6 +123,8 @@ class DenseSolution:
         qp_knot_rows: knot rows DAQP was given (all of them without screening).
         solves: DAQP solves of the step (1, plus one for each round of
             screened rows that had to join; 0 if DAQP was not run).
+        diff_values: [N, m] D (dx_{k+1} - dx_k) of the difference rows (None without).
+        diff_slack: [N, m] their violations of their bounds (None without).
     """
 
     du: np.ndarray
@@ -142,3 +144,5 @@ class DenseSolution:
     knot_slack: np.ndarray | None = None
     qp_knot_rows: int = 0
     solves: int = 1
+    diff_values: np.ndarray | None = None
+    diff_slack: np.ndarray | None = None

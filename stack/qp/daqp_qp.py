@@ -26,6 +26,7 @@ from armstack.models.errors import LimitError, ShapeError
 from armstack.stack import _condensed_kernels as kernels
 from armstack.stack.qp.base import ACTIVE_RTOL
 from armstack.stack.qp.condense import DenseSolution, KnotRows
+from armstack.stack.qp.difference import DifferenceRowsPart
 from armstack.stack.qp.screening import ACTIVE, DAQP_INFINITY, LOWER, SCREEN_SLOTS, SOFT, RowScreening
 
 __all__ = ["DAQP_INFINITY", "DenseQP", "MODES"]
@@ -48,7 +49,7 @@ _STATUS = {
 _RETRY_COLD = (-2, -6)
 
 
-class DenseQP(RowScreening):
+class DenseQP(RowScreening, DifferenceRowsPart):
     """The condensed MPC QP of a horizon, set up once and solved by DAQP at every step.
 
     Args:
@@ -70,6 +71,9 @@ class DenseQP(RowScreening):
         knot_rows: ``KnotRows`` blocks of rows G_k dx_k <= h_k on knots
             1..N (module docstring); their G and h come with every ``update``
             (until then every row is G = 0, h = +inf).
+        diff_rows: a ``stack.qp.difference.DifferenceRows`` block of rows on
+            D (dx_{k+1} - dx_k), k = 0..N-1, after the state-bound rows; their
+            bounds come with every ``update`` (until then -inf, inf).
         screen: knot rows farther than this from their bound at the guess
             (state-space distance, module docstring) are left out of DAQP's
             QP until a solution violates them; None: every row always.
@@ -81,7 +85,8 @@ class DenseQP(RowScreening):
 
     def __init__(self, *, N: int, Q, R, P, A, B, u_lower, u_upper, x_lower=None, x_upper=None,
                  mode: str = "lti", soft: bool = True, rho: float = 1e4, rho1: float = 1e3,
-                 max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=(), screen: float | None = 0.1):
+                 max_iter: int = 10000, primal_tol: float = 1e-8, knot_rows=(), screen: float | None = 0.1,
+                 diff_rows=None):
         self.N = N = expect_positive_int(N, "N")
         self.mode = expect_option(mode, MODES, "mode")
         As, Bs = expect_dynamics_stacks(A, B, N)
@@ -129,13 +134,16 @@ class DenseQP(RowScreening):
         self._any_knot_soft = bool(self._knot_soft.any())
         self._knot_w = np.concatenate(weight_k) if weight_k else np.zeros(0)
         self.n_k_rows = N * self.n_knot
-        self.n_fixed_rows = self.n_u_rows + self.n_x_rows
+        self._diff_init(diff_rows)
+        self.n_fixed_rows = self.n_u_rows + self.n_x_rows + self.n_d_rows
         self.n_rows = self.n_fixed_rows + self.n_k_rows
         self.n_vars = N * nu
         self._soft_rows = self.soft and self.n_x_rows > 0
         self._sense = np.zeros(self.n_rows, dtype=np.intc)
         if self.soft:
-            self._sense[self.n_u_rows:self.n_fixed_rows] = SOFT
+            self._sense[self.n_u_rows:self.n_u_rows + self.n_x_rows] = SOFT
+        if self._diff_soft:
+            self._sense[self.n_u_rows + self.n_x_rows:self.n_fixed_rows] = SOFT
         # DAQP rows of the knot rows: block-major, then knot, then row; the map
         # from the [N, n_knot] layout (blocks side by side) to DAQP's order.
         order, a = [], 0
@@ -191,12 +199,17 @@ class DenseQP(RowScreening):
                                                    False, np.inf)
         np.clip(up, -DAQP_INFINITY, DAQP_INFINITY, out=up)
         np.clip(lo, -DAQP_INFINITY, DAQP_INFINITY, out=lo)
+        if self.n_d_rows:
+            up = np.concatenate((up, np.full(self.n_d_rows, DAQP_INFINITY)))
+            lo = np.concatenate((lo, np.full(self.n_d_rows, -DAQP_INFINITY)))
         if self.n_k_rows:
             up = np.concatenate((up, np.full(self._cap, DAQP_INFINITY)))
             lo = np.concatenate((lo, np.full(self._cap, -DAQP_INFINITY)))
         # Soft rows' quadratic weights (DAQP's rho = 1/w), in the full layout.
-        self._has_soft = bool((self.soft and self.n_x_rows) or self._knot_soft.any())
+        self._has_soft = bool((self.soft and self.n_x_rows) or self._knot_soft.any() or self._diff_soft)
         self._rho_s = np.full(self.n_rows, 1.0 / self.rho)
+        if self._diff_soft:
+            self._rho_s[self.n_u_rows + self.n_x_rows:self.n_fixed_rows] = 1.0 / diff_rows.weight
         w_knot = np.broadcast_to(self._knot_w, (N, self.n_knot)).ravel()[self._knot_order]
         self._rho_s[self.n_fixed_rows:] = np.where(w_knot > 0, 1.0 / np.where(w_knot > 0, w_knot, 1.0), 1.0 / self.rho)
         self._full_sense = self._sense
@@ -246,11 +259,13 @@ class DenseQP(RowScreening):
             rows = [Ginv[self._u_sel]]
         if self.n_x_rows:
             rows.append(Scl[self._x_sel])
+        if self.n_d_rows:
+            rows.append(self._diff_matrix(Scl))
         M = rows[0] if len(rows) == 1 else np.concatenate(rows)
         return As, Bs, Ginv, Scl, M
 
     def update(self, x0, *, rx=None, ru=None, u_lower=None, u_upper=None, x_lower=None, x_upper=None,
-               As=None, Bs=None, cs=None, knot=None, knot_guess=None, stage=None) -> str | None:
+               As=None, Bs=None, cs=None, knot=None, knot_guess=None, stage=None, diff=None) -> str | None:
         """Load one step's data; the next ``solve`` solves it.
 
         Args:
@@ -277,6 +292,7 @@ class DenseQP(RowScreening):
                 terms lx_k' dx_k (time-varying costs, e.g. Gauss-Newton task
                 terms; factorised now unless equal to the last ones); default:
                 Q, P of the construction, no linear terms.
+            diff: (lo [N, m], hi [N, m]) the bounds of the difference rows (default: the last given).
 
         Returns:
             None if the data were loaded, otherwise why not (non-finite
@@ -334,6 +350,9 @@ class DenseQP(RowScreening):
                 self._u_bounded, x_lo, x_hi, self._x_sel, self._x_bounded, new_bounds, DAQP_INFINITY)
             if code != kernels.OK:
                 rejected = self._reason(code, i, x0, rx, ru, cs, u_lo, u_hi, x_lo, x_hi, lo, up)
+            elif self.n_d_rows:
+                d_lo, d_up, rejected = self._diff_bounds(xf, diff, DAQP_INFINITY)
+                up, lo = np.concatenate((up, d_up)), np.concatenate((lo, d_lo))
         new_knot_M = False
         if rejected is None and self.n_k_rows:
             # G_k dx_k <= h_k with dx_{1..N} = Scl v + xf_{1..N}: rows G_k Scl_k, bounds h_k - G_k xf_k.
@@ -477,6 +496,8 @@ class DenseQP(RowScreening):
         lam = self._lam_layout(lam, W)
         if self._screening:
             self._lam_full = lam
+        diff_values, diff_slack, penalty = self._diff_solution(dx)
+        objective += penalty
         if self.n_knot:
             if self._any_knot_soft:
                 knot_slack = np.where(self._knot_soft, np.maximum(knot_values, 0.0), 0.0)
@@ -487,7 +508,8 @@ class DenseQP(RowScreening):
                              solve_time_s=solve_time, condense_time_s=self._condense_time,
                              objective=float(objective), u_active=u_active, x_active=x_active, lam=lam,
                              exitflag=int(flag), knot_values=knot_values, knot_slack=knot_slack,
-                             qp_knot_rows=len(W) if self._screening else self.n_k_rows, solves=solves)
+                             qp_knot_rows=len(W) if self._screening else self.n_k_rows, solves=solves,
+                             diff_values=diff_values, diff_slack=diff_slack)
 
     def _daqp_solve(self, pending, W):
         """Send ``pending`` to DAQP (a new model when the slots grew) and solve:
@@ -570,19 +592,3 @@ class DenseQP(RowScreening):
         sense[active & (lam < 0)] |= LOWER
         if self.n_rows:
             self._daqp.update(sense=sense)
-
-    def _row_name(self, i: int) -> str:
-        """What constraint row i is, for messages."""
-        if i >= self.n_fixed_rows:
-            r = i - self.n_fixed_rows
-            for b in self.knot_rows:
-                if r < self.N * b.m:
-                    k, j = divmod(r, b.m)
-                    return f"row {i}: {b.name} row {j} of knot {k + 1}"
-                r -= self.N * b.m
-        if i < self.n_u_rows:
-            k, j = divmod(int(self._u_sel[i]), self.nu)
-            return f"row {i}: torque bound of step {k}, joint {j}"
-        k, j = divmod(int(self._x_sel[i - self.n_u_rows]), self.nx)
-        return f"row {i}: state bound of knot {k + 1}, state {j}"
-

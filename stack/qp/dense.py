@@ -3,7 +3,8 @@
 ``mode="lti"`` condenses (factorises) once; ``mode="ltv"`` re-condenses
 whenever the Jacobians change (not when the window did not move).  Its rows:
 every torque bound, then the bounded state entries of knots 1..N (DAQP soft
-rows), then the constraint rows as knot rows.  The step's solution is given
+rows), then the acceleration rows (``stack.acceleration``, difference rows
+on consecutive knots, ``stack.qp.difference``), then the constraint rows as knot rows.  The step's solution is given
 back in the horizon's ``DecisionLayout`` (the slacks are the rows'
 violations), so that the memories of both backends compare; ``MPCMemory.y``
 holds DAQP's multipliers (the working set a solve starts from) and ``rho``
@@ -18,6 +19,7 @@ from armstack.models.errors import SolverError
 from armstack.stack.qp.base import MPCMemory, StepResult, register_backend, same_memory
 from armstack.stack.qp.condense import KnotRows
 from armstack.stack.qp.daqp_qp import DenseQP
+from armstack.stack.qp.difference import DifferenceRows
 from armstack.stack.qp.options import DenseOptions, options_of
 
 __all__ = ["DenseBackend", "DenseWorkspace"]
@@ -44,6 +46,10 @@ class DenseWorkspace:
         if m.n_c:
             cs = m.constraints
             limits["knot_rows"] = [KnotRows("constraints", cs.m, ~cs.hard, np.where(cs.hard, 0.0, cs.weights))]
+        acc = m.acceleration
+        if acc is not None:
+            limits["diff_rows"] = DifferenceRows(acc.spec.name, acc.D, soft=not acc.hard, weight=acc.weight)
+            self.diff_bounds = acc.bounds(m.xbar0)  # (lo, hi) about the goal (LTI: every step's)
         self.qp = DenseQP(N=m.N, Q=m.Q, R=m.R, P=m.P, A=m.A0, B=m.B0, u_lower=m.u_lower - m.u_goal,
                           u_upper=m.u_upper - m.u_goal, mode=m.mode, soft=m.soft, rho=m.rho, rho1=m.rho1,
                           max_iter=options.max_iter, primal_tol=options.primal_tol, screen=options.screen, **limits)
@@ -127,11 +133,14 @@ class DenseBackend:
         if cost is not None:  # Q_k = Q + dQ_k, terminal P + dQ_N; linear terms dq + dQ rx (DenseQP's rx is Q_k's)
             lx = cost.dq if rx is None else cost.dq + np.einsum("kij,kj->ki", cost.dQ, rx)
             stage = (pb.Q + cost.dQ[: pb.N], pb.P + cost.dQ[pb.N], np.ascontiguousarray(lx))
+        diff = None
+        if pb.acceleration is not None:
+            diff = ws.diff_bounds if pb.mode == "lti" else pb.acceleration.bounds(xbar)
         if pb.mode == "lti":
-            qp.update(d, rx=rx, ru=ru, knot=knot, knot_guess=guess, stage=stage)
+            qp.update(d, rx=rx, ru=ru, knot=knot, knot_guess=guess, stage=stage, diff=diff)
         else:
             data = dict(u_lower=pb.u_lower - ubar, u_upper=pb.u_upper - ubar, cs=lin.c, knot=knot,
-                        knot_guess=guess, stage=stage)
+                        knot_guess=guess, stage=stage, diff=diff)
             if pb.has_limits:
                 data.update(x_lower=pb.x_lower - xbar[1:], x_upper=pb.x_upper - xbar[1:])
             new_dynamics = lin is not ws.loaded
@@ -149,6 +158,8 @@ class DenseBackend:
         parts = [sol.dx.ravel(), sol.du.ravel()] + ([sol.slack.ravel()] if lay.nS else [])
         if lay.nT:
             parts.append(sol.knot_slack[:, lay.c_soft_idx].ravel())
+        if lay.nA:
+            parts.append(sol.diff_slack.ravel())
         return StepResult(status="solved", ok=True, z=np.concatenate(parts), y=sol.lam, rho=0.0,
                           solve_time=sol.solve_time_s, polish_time=0.0, update_time=sol.condense_time_s,
                           iterations=sol.iterations, objective=sol.objective,

@@ -10,6 +10,9 @@ written in place through CSC positions (``stack.qp.sparse``).
                    slack: s >= 0 (N nx);  (hard limits: one block state of N nx rows on dx_k)
     constraints (N m): G_k dx_k (- t_k on the soft rows) <= h_k, knot-major;
     constraint_slack (N m_soft): t >= 0
+    with acceleration bounds (``stack.acceleration``): acceleration (N nv): D (dx_{k+1} - dx_k) within
+                   [lo_k, hi_k], k = 0..N-1, hard -- or, soft, acceleration_lower (.. + r_k >= lo_k),
+                   acceleration_upper (.. - r_k <= hi_k) and acceleration_slack (r >= 0)
 
 With a task-space objective the state blocks of the cost matrix are structural ones
 on ``task_pattern`` at every knot (time-varying Q_k, written in place each step).
@@ -47,6 +50,7 @@ def osqp_constraint_blocks(pb):
     the ``RowBlock`` list) of the sparse QP of the ``HorizonProblem`` ``pb``."""
     N, nx, nu, lay = pb.N, pb.nx, pb.nu, pb.layout
     nX, nU, nS, nT, nz = lay.nX, lay.nU, lay.nS, lay.nT, lay.nz
+    acc = pb.acceleration
     if pb.task is None:
         blocks = [sp.kron(sp.eye(N), pb.Q), pb.P, sp.kron(sp.eye(N), pb.R)]
     else:  # structural ones on the pattern of every knot's Q_k (the values are written in place each step)
@@ -55,6 +59,8 @@ def osqp_constraint_blocks(pb):
         blocks.append(pb.rho * sp.eye(nS))
     if nT:
         blocks.append(sp.diags(np.tile(pb.constraints.weights[lay.c_soft_idx], N)))
+    if lay.nA:
+        blocks.append(acc.weight * sp.eye(lay.nA))
     Pmat = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
     Ax = (sp.kron(sp.diags(np.r_[1.0, -np.ones(N)]), sp.eye(nx))
           + sp.kron(sp.eye(N + 1, k=-1), np.ones((nx, nx))))
@@ -82,6 +88,16 @@ def osqp_constraint_blocks(pb):
                        ("constraint_slack", sp.hstack([sp.csr_matrix((nT, nz - nT)), sp.eye(nT)]))]
         else:
             blocks.append(("constraints", Gx))
+    if acc is not None:
+        # D (dx_{k+1} - dx_k) for k = 0..N-1 (velocity rows over dt; constant values)
+        Dx = sp.hstack([sp.kron(sp.eye(N, N + 1, k=1) - sp.eye(N, N + 1), sp.csr_matrix(acc.D)),
+                        sp.csr_matrix((N * acc.nv, nU + nS + nT))])
+        if lay.nA:
+            R = sp.eye(lay.nA)
+            blocks += [("acceleration_lower", sp.hstack([Dx, R])), ("acceleration_upper", sp.hstack([Dx, -R])),
+                       ("acceleration_slack", sp.hstack([sp.csr_matrix((lay.nA, nz - lay.nA)), R]))]
+        else:
+            blocks.append(("acceleration", Dx))
     blocks = [(name, rows if rows.shape[1] == nz else sp.hstack([rows, sp.csr_matrix((rows.shape[0],
                                                                                        nz - rows.shape[1]))]))
               for name, rows in blocks]

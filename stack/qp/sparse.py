@@ -239,7 +239,7 @@ class OSQPBackend:
         pb, N = self.problem, self.N
         lay = pb.layout
         return np.concatenate(((-(rx[:N] @ pb.Q)).ravel(), -(pb.P @ rx[N]), (-(ru @ pb.R)).ravel(),
-                               pb.rho1 * np.ones(lay.nS + lay.nT)))
+                               pb.rho1 * np.ones(lay.nS + lay.nT + lay.nA)))
 
     def _vectors(self, x, xbar, ubar, c, xs_ref, us_ref, hc=None):
         """q, l, u for measured x, linearisation (xbar, ubar, defects c) and
@@ -270,6 +270,14 @@ class OSQPBackend:
             u[rows["constraints"]] = np.inf if hc is None else hc.ravel()
             if pb.layout.nT:
                 l[rows["constraint_slack"]], u[rows["constraint_slack"]] = 0.0, np.inf
+        if pb.acceleration is not None:
+            lo, hi = (b.ravel() for b in pb.acceleration.bounds(xbar))
+            if pb.layout.nA:
+                l[rows["acceleration_lower"]], u[rows["acceleration_lower"]] = lo, np.inf
+                l[rows["acceleration_upper"]], u[rows["acceleration_upper"]] = -np.inf, hi
+                l[rows["acceleration_slack"]], u[rows["acceleration_slack"]] = 0.0, np.inf
+            else:
+                l[rows["acceleration"]], u[rows["acceleration"]] = lo, hi
         return q, l, u
 
     def _load_vectors(self, ws, x, lin, xs_ref, us_ref, hc=None):
@@ -435,6 +443,9 @@ class OSQPBackend:
         if block.name == "constraints":
             k, j = divmod(r, self.problem.layout.n_c)
             return f"row {i}: constraint {self.problem.constraints.names[j]!r} at knot {k + 1}"
+        if block.name in ("acceleration", "acceleration_lower", "acceleration_upper"):
+            k, j = divmod(r, self.problem.acceleration.nv)
+            return f"row {i}: {self.problem.acceleration.spec.name} bound of step {k}, joint {j}"
         return f"row {i}: {block.name.replace('_', ' ')}"
 
 
