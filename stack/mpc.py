@@ -54,6 +54,9 @@ J_k' W J_k on the q block of Q_k and linear terms, in both backends; Q, R
 are the joint-space regularisation, and the default reference torques are
 then the gravity torques of the predicted postures.  The target may change
 at every step (``update(..., target=)``).
+
+Joint acceleration bounds (``acceleration=``, ``stack.acceleration``): rows on
+(dv_{k+1} - dv_k) / dt, exact in the states, hard or soft, in both backends.
 """
 
 from __future__ import annotations
