@@ -5,8 +5,9 @@ previous working set) solves the QP in its LDP form: with a factor H = G'G
 from the backward Riccati recursion and v = G U, DAQP gets an identity
 Hessian and rows a' G^-1 (the closed-loop response to v).  Rows: every
 bounded torque entry, then the bounded state entries of knots 1..N (soft:
-DAQP soft rows, a violation v costing rho/2 v^2 + rho1 v), then the knot
-rows (``KnotRows``: G_k dx_k <= h_k, screened, ``stack.qp.screening``).
+DAQP soft rows, a violation v costing rho/2 v^2 + rho1 v), then the difference
+rows (``stack.qp.difference``), then the knot rows (``KnotRows``: G_k dx_k <= h_k,
+screened, ``stack.qp.screening``).
 DAQP's exit flags are reported in OSQP's words where OSQP has one; a step
 whose data are refused reports "update rejected: <why>".  Derivation,
 measurements and the choice of DAQP: docs/mpc.md.
