@@ -15,13 +15,14 @@ nonlinear MPC (``NonlinearMPC``), the constraint descriptions they take
 (``VelocityBounds``, ``HalfSpace``, ``SphereClearance`` of ``Sphere``
 obstacles, on points ``ArmPoint``; ``Clearance`` between the arm's collision
 geometry and a ``models.scene.Scene``; stacked by ``ConstraintSet``), the
-diagonal cost ``Weights``, the MPC's task-space objective ``FrameTarget``
-and the unicycle's ``DriveToGoal``.  Cost terms,
+diagonal cost ``Weights``, the MPC's task-space objective ``FrameTarget``,
+its joint acceleration bounds ``AccelerationBounds`` and the unicycle's ``DriveToGoal``.  Cost terms,
 QP backends and metrics are imported from their modules (``stack.costs``,
 ``stack.qp``, ``stack.metrics``); the receding-horizon problem record and
 protocol (``HorizonProblem``, ``horizon_problem``, ``RecedingHorizon``) are here.
 """
 
+from armstack.stack.acceleration import AccelerationBounds
 from armstack.stack.constraints import ArmPoint, Clearance, ConstraintSet, HalfSpace, Sphere, SphereClearance, VelocityBounds, arm_points
 from armstack.stack.drive import DriveToGoal, wrap_angle
 from armstack.stack.horizon import HorizonProblem, RecedingHorizon, horizon_problem
@@ -38,6 +39,7 @@ from armstack.stack.weights import Weights
 __all__ = [
     "MPC",
     "PID",
+    "AccelerationBounds",
     "ArmPoint",
     "Clearance",
     "ConstraintSet",
