@@ -1,8 +1,10 @@
 # armstack: two commands set up everything on a fresh machine.
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
-#   make test   same venv, run the whole test suite (about 14 min on a fresh clone, 2 cores)
-#   make test-quick   the suite without the tests marked slow (pytest -m "not slow")
+#   make test   same venv, run the whole test suite on every core (pytest -n auto, pytest-xdist;
+#               1239 tests in 18 min on 2 cores under load average 5-11 from other jobs,
+#               14.7 min in one process before; README.md says more)
+#   make test-quick   the suite without the tests marked slow (pytest -n auto -m "not slow")
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -36,11 +38,16 @@ demo: install
 	$(PY) scripts/demo.py
 	$(PY) scripts/swingup.py
 
+# One pytest-xdist worker per core; `--dist load` hands out tests as workers free
+# up, the tests marked slow first (tests/conftest.py), and --durations lists the
+# ten slowest at the end.  Plain `pytest` (one process) runs the same tests.
+PYTEST_XDIST := -n auto --dist load
+
 test: install browser
-	$(PY) -m pytest
+	$(PY) -m pytest $(PYTEST_XDIST) --durations=10
 
 test-quick: install
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest $(PYTEST_XDIST) -m "not slow"
 
 bench: install
 	$(PY) scripts/bench_models.py
@@ -49,11 +56,14 @@ bench: install
 	$(PY) scripts/bench_mpc.py
 
 # Crocoddyl 3.2.1, the reference solver of scripts/bench_ilqr.py, needs exactly
-# pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.
+# pin 4.0.0 (newer Pinocchio gives wrong answers silently): its own venv.  With
+# mim-solvers 0.3.0, whose CSQP scripts/bench_csqp.py compares with (its module
+# imports only after crocoddyl's: crocoddyl 3.2.1's wheel ships libcrocoddyl.so
+# without a RUNPATH).
 crocoddyl-venv:
 	test -x .venv-crocoddyl/bin/python || $(PYTHON) -m venv .venv-crocoddyl
 	.venv-crocoddyl/bin/pip install --quiet "crocoddyl==3.2.1" "pin==4.0.0" "libpinocchio==4.0.0" \
-	  "example-robot-data-loaders==5.0.0" numpy
+	  "example-robot-data-loaders==5.0.0" "mim-solvers==0.3.0" numpy
 
 # Regenerate every table and figure of the README at the committed seeds and
 # options (rerun after solver changes; tests/scripts/test_readme.py checks the
