@@ -10,6 +10,8 @@
   and one ``ConstraintPenalty``, its augmented-Lagrangian multipliers included),
   packed as ``ExtraCost``; the penalty's constraint rows are knot quantities
   the caller fills (``ConstraintPenalty.rows_along``);
+- trajectory terms (``trajectory_term``: e.g. ``stack.nmpc_costs.AccelerationPenalty``,
+  which reads the next knot), evaluated on the whole rollout;
 - the rest (e.g. ``FrameRotationCost``, whose rotations a rollout does not
   track), evaluated by the terms themselves.
 
@@ -48,23 +50,26 @@ class ExtraCost(NamedTuple):
 
 class SplitSum(NamedTuple):
     """``split_sum``'s parts: base (``PackedCost``), extra (``ExtraCost``), penalty
-    (the ``ConstraintPenalty`` in extra, or None) and rest (a ``CostSum`` of the
-    other terms, same scale)."""
+    (the ``ConstraintPenalty`` in extra, or None), rest (a ``CostSum`` of the
+    other terms, same scale) and trajectory (the trajectory terms)."""
 
     base: PackedCost
     extra: ExtraCost
     penalty: ConstraintPenalty | None
     rest: CostSum
+    trajectory: tuple = ()
 
 
 def split_sum(costs: CostSum, nx: int, nu: int, frames: tuple, n: int) -> SplitSum:
     """The parts of ``costs`` (module docstring), evaluated at n knots, the frames
     numbered as in ``frames`` (a trajectory's)."""
-    base, rest, xt, ut, ft = [], [], [], [], []
+    base, rest, xt, ut, ft, whole = [], [], [], [], [], []
     penalty = None
     for t in costs.terms:
         kind = type(t)
-        if kind in (StateCost, ControlCost, ControlGravityCost) or (kind is FrameTranslationCost
+        if getattr(t, "trajectory_term", False):
+            whole.append(t)
+        elif kind in (StateCost, ControlCost, ControlGravityCost) or (kind is FrameTranslationCost
                                                                      and t.target.ndim == 1):
             base.append(t)
         elif kind is TrackingCost and len(t.refs) == n:
@@ -90,4 +95,5 @@ def split_sum(costs: CostSum, nx: int, nu: int, frames: tuple, n: int) -> SplitS
         stack([t.target for t in ft], (n, 3)), stack([t.weight * t.a for t in ft], (3,)),
         np.ascontiguousarray(penalty.weight * penalty.a if penalty is not None else np.zeros(0), dtype=float),
         np.ascontiguousarray(lam, dtype=float))
-    return SplitSum(CostSum(base, costs.scale).packed(nx, nu, frames), extra, penalty, CostSum(rest, costs.scale))
+    return SplitSum(CostSum(base, costs.scale).packed(nx, nu, frames), extra, penalty, CostSum(rest, costs.scale),
+                    tuple(whole))

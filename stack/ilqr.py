@@ -205,7 +205,7 @@ class _Evaluator:
             N, frames = problem.N, self.cur.frames
             split = (split_sum(self.running, nx, nu, frames, N), split_sum(self.terminal, nx, nu, frames, 1))
             pens = [sp.penalty for sp in split if sp.penalty is not None]
-            if len({id(t.constraints) for t in pens}) <= 1:
+            if len({id(t.constraints) for t in pens}) <= 1 and not split[1].trajectory:
                 self.split = split
                 self.penalty = pens[0] if pens else None
                 self.no_rows = (np.zeros((N + 1, 0)), np.zeros((N + 1, 0, nx)))
@@ -259,14 +259,16 @@ class _Evaluator:
         self.terminal.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
 
     def hard_max(self, traj) -> float:
-        """The worst hard constraint row (``ConstraintPenalty``'s set) at the knots the last
-        rollout into ``traj`` reached (-inf without one; the rows are those ``_split_cost`` filled)."""
+        """The worst hard constraint row (``ConstraintPenalty``'s set, and the trajectory terms'
+        ``worst_hard``) of the last rollout, into ``traj`` (-inf without; the rows ``_split_cost`` filled)."""
+        worst = max([t.worst_hard(traj) for t in self.split[0].trajectory if hasattr(t, "worst_hard")],
+                    default=-np.inf)
         if self.penalty is None or self.last_rows is None:
-            return -np.inf
+            return worst
         g = self.last_rows
         hard = getattr(self.penalty.constraints, "hard", None)
         g = g if hard is None else g[:, hard]
-        return float(g.max(initial=-np.inf)) if np.all(np.isfinite(g)) else np.inf
+        return max(worst, float(g.max(initial=-np.inf))) if np.all(np.isfinite(g)) else np.inf
 
     def _rows(self, traj, jacobians: bool):
         if self.penalty is None:
@@ -288,6 +290,8 @@ class _Evaluator:
             J += float(sr.rest.values_at(Knots.from_trajectory(out, False)).sum())
         if sT.rest.terms:
             J += float(sT.rest.values_at(Knots.from_trajectory(out, True)).sum())
+        for t in sr.trajectory:
+            J += sr.extra.scale * t.trajectory_value(out)
         return J
 
     def _split_derivatives(self, traj) -> None:
@@ -303,6 +307,8 @@ class _Evaluator:
             sr.rest.add_derivatives_at(dr, Knots.from_trajectory(traj, False))
         if sT.rest.terms:
             sT.rest.add_derivatives_at(dT, Knots.from_trajectory(traj, True))
+        for t in sr.trajectory:
+            t.add_trajectory_derivatives(dr, traj, sr.extra.scale)
 
     def swap(self):
         self.cur, self.trial = self.trial, self.cur

@@ -71,7 +71,8 @@ import numpy as np
 from armstack.models.errors import ParameterError, ShapeError, UnknownNameError
 from armstack.models.checks import expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
-from armstack.stack.costs import ConstraintPenalty, CostSum, FrameRotationCost, FrameTranslationCost, TrackingCost
+from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
+from armstack.stack.nmpc_costs import AccelerationPenalty, task_costs
 from armstack.stack.horizon import horizon_problem
 from armstack.stack.ilqr import make_workspace, solve
 from armstack.stack.lqr import dlqr
@@ -188,6 +189,10 @@ class NonlinearMPC:
         first_iterations: the budget of a run's first solve (default ``iterations``).
         task: a ``stack.task.FrameTarget`` or a sequence of them (module
             docstring); ``task_size`` is then 3 (a position target) or 12 (a pose).
+        acceleration: a ``stack.acceleration.AccelerationBounds``: the rows on
+            a_k = (v_{k+1} - v_k) / dt, k < N, by the augmented Lagrangian as the
+            constraints' (``stack.nmpc_costs.AccelerationPenalty``, μ its ``weight``;
+            not in the line-search filter).
         ilqr_options: further keyword arguments of ``stack.ilqr.solve``
             (``ILQR_OPTIONS``); the budget is ``iterations``, not ``maxiter``,
             and the scratch space is the controller's own (``workspace``).
@@ -204,7 +209,8 @@ class NonlinearMPC:
     def __init__(self, dynamics, *, N: int, Q, R, P=None, x_goal=None, u_goal=None, constraints=None,
                  iterations: int = 1, substeps: int = 1, penalty_growth: float = 1.0, penalty_max: float = 100.0,
                  violation_tol: float = 1e-3, lagrangian: bool = True, violation_cap: float | None = 1e-3,
-                 repair_iterations: int = 12, first_iterations: int | None = None, task=None,
+                 repair_iterations: int = 12, first_iterations: int | None = None, task=None, acceleration=None,
+                 acceleration_penalty: float = 1e2,
                  ilqr_options: dict | None = None):
         self.dyn = dynamics
         nx, nu = dynamics.nx, dynamics.nu
@@ -220,15 +226,13 @@ class NonlinearMPC:
             self.penalty_growth = expect_positive(penalty_growth, "penalty_growth")
             self.penalty_max = expect_positive(penalty_max, "penalty_max")
             self.violation_tol = expect_positive(violation_tol, "violation_tol", allow_zero=True)
-        except ParameterError:
-            raise
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
+        except ValueError as exc:  # (ParameterError passes unchanged)
+            raise exc if isinstance(exc, ParameterError) else ParameterError(str(exc)) from None
         if self.penalty_growth < 1.0 or self.penalty_max < 1.0:
             raise ParameterError(f"penalty_growth, penalty_max: expected numbers >= 1, got {penalty_growth!r}, "
                                  f"{penalty_max!r}")
         horizon = horizon_problem(dynamics, N=self.N, Q=Q, R=R, P=P, x_goal=x_goal, u_goal=u_goal, mode="nonlinear",
-                                  constraints=constraints, task=task)
+                                  constraints=constraints, task=task, acceleration=acceleration)
         #: The ``stack.horizon.HorizonProblem`` (checked once; the weights, goal and bounds below are its).
         self.horizon = horizon
         self.Q, self.R, self.P = horizon.Q, horizon.R, horizon.P
@@ -252,6 +256,10 @@ class NonlinearMPC:
         self.violation_cap = None if violation_cap is None else expect_positive(violation_cap, "violation_cap",
                                                                                  allow_zero=True)
         self._hard_rows = constraints.hard.astype(float) if self.m else np.zeros(0)
+        #: The ``stack.acceleration.AccelerationRows`` of ``acceleration`` (None without).
+        self.acceleration = horizon.acceleration
+        self.acceleration_penalty = expect_positive(acceleration_penalty, "acceleration_penalty")
+        self.n_lam = self.m + (2 * self.nu if self.acceleration is not None else 0)  # λ's columns
         self.ilqr_options = _checked_ilqr_options(ilqr_options)
         self.ilqr_options.setdefault("unconstrained_first", False)
         # The regularisation a run's first solve starts from; each later one starts
@@ -270,7 +278,7 @@ class NonlinearMPC:
         # The length of ``update``'s target (``RecedingHorizon``): 0 without a task, 3 a position, 12 a pose.
         self.task_size = 0 if self.task is None else (12 if self.task.targets[0].rotation is not None else 3)
         self.memory_size = (3 + self.n_groups + self.N * nu + (self.N + 1) * nx + self.N * nu * nx
-                            + (self.N + 1) * self.m)
+                            + (self.N + 1) * self.n_lam)
         self._memory = self.initial_memory()
 
     # ------------------------------------------------------------- memory
@@ -279,7 +287,7 @@ class NonlinearMPC:
         N, nx, nu = self.N, self.nx, self.nu
         return NMPCMemory(solved=False, since=0, reg=self._reg0, multipliers=np.ones(self.n_groups),
                           us=self._ubar0.copy(), xs=self._xbar0.copy(), Ks=np.zeros((N, nu, nx)),
-                          lambdas=np.zeros((N + 1, self.m)))
+                          lambdas=np.zeros((N + 1, self.n_lam)))
 
     def pack_memory(self, memory: NMPCMemory) -> np.ndarray:
         """``memory`` as one vector [memory_size]: [solved, since, reg | multipliers | us | xs | Ks | lambdas]."""
@@ -297,7 +305,7 @@ class NonlinearMPC:
         us, a = v[a: a + N * nu].reshape(N, nu), a + N * nu
         xs, a = v[a: a + (N + 1) * nx].reshape(N + 1, nx), a + (N + 1) * nx
         Ks, a = v[a: a + N * nu * nx].reshape(N, nu, nx), a + N * nu * nx
-        lambdas = v[a:].reshape(N + 1, self.m)
+        lambdas = v[a:].reshape(N + 1, self.n_lam)
         return NMPCMemory(solved=bool(v[0] > 0.5), since=int(round(v[1])), reg=float(v[2]), multipliers=mult,
                           us=us, xs=xs, Ks=Ks, lambdas=lambdas)
 
@@ -327,19 +335,16 @@ class NonlinearMPC:
         cs = self.constraints
         if cs is not None and cs.m:
             w = self._row_weights(multipliers)
-            lam = np.zeros((N + 1, cs.m)) if lambdas is None else np.asarray(lambdas, dtype=float)
+            lam = np.zeros((N + 1, cs.m)) if lambdas is None else np.asarray(lambdas, dtype=float)[:, : cs.m]
             running.append(ConstraintPenalty(cs, w, "constraints", lambdas=lam[:N]))
             terminal.append(ConstraintPenalty(cs, w, "constraints", lambdas=lam[N:]))
+        if self.acceleration is not None:
+            lam = None if lambdas is None else np.asarray(lambdas, dtype=float)[:N, self.m:]
+            running.append(AccelerationPenalty(self.acceleration, self.acceleration_penalty, lam))
         if self.task is not None:
-            arm = self.task.arm
-            for t, (p, R) in zip(self.task.targets, self.task.resolve(target)):
-                tw, name = t.terminal_weight, f"task {t.frame}"
-                if p is not None:
-                    running.append(FrameTranslationCost(arm, t.frame, p[:N], t.weight, name=name))
-                    terminal.append(FrameTranslationCost(arm, t.frame, p[N:], t.weight * tw, name=name))
-                if R is not None:
-                    running.append(FrameRotationCost(arm, t.frame, R, t.orientation_weight, name=name))
-                    terminal.append(FrameRotationCost(arm, t.frame, R, t.orientation_weight * tw, name=name))
+            r, t = task_costs(self.task, self.task.resolve(target), N)
+            running += r
+            terminal += t
         us_init = np.clip(us_ref, self.u_lower, self.u_upper)
         return Problem(self.dyn, x, N, CostSum(running, scale=1.0), CostSum(terminal), self.u_lower, self.u_upper,
                        us_init, arm=getattr(self.dyn, "arm", None), name="nmpc")
@@ -408,17 +413,16 @@ class NonlinearMPC:
         mult = np.array(memory.multipliers, dtype=float)
         # The multipliers of the plan's knots, shifted by one knot as the plan is (the last repeated).
         lam = np.concatenate((memory.lambdas[1:], memory.lambdas[-1:])) if memory.solved and self.lagrangian \
-            else np.zeros((N + 1, self.m))
+            else np.zeros((N + 1, self.n_lam))
         problem = self.problem(x, xs_ref, us_ref, mult, lam, target)
         if memory.solved:
-            rows = (self._row_weights(mult), lam[N]) if self.m else None
+            rows = (self._row_weights(mult), lam[N, : self.m]) if self.m else None
             us_init, reg = self._warm_start(memory, x, xs_ref, us_ref, rows), memory.reg
         else:
             us_init, reg = self._first_guess(problem, x, us_ref), self._reg0
         options = dict(self.ilqr_options)
         options["maxiter"] = self.iterations if memory.solved else self.first_iterations
-        if self.m:
-            options.setdefault("violation_cap", self.violation_cap)
+        options.setdefault("violation_cap", self.violation_cap if self.n_lam else None)
         options["reg_init"] = reg
         res = solve(problem, np.clip(us_init, self.u_lower, self.u_upper), workspace=self._scratch(problem),
                     **options)
@@ -426,7 +430,7 @@ class NonlinearMPC:
         if not finite:
             u = self._clip(np.nan_to_num(us_ref[0] - self._K_goal @ (x - xs_ref[0])))
             new = NMPCMemory(False, 0, self._reg0, mult, self._ubar0.copy(), self._xbar0.copy(),
-                             np.zeros((N, self.nu, self.nx)), np.zeros((N + 1, self.m)))
+                             np.zeros((N, self.nu, self.nx)), np.zeros((N + 1, self.n_lam)))
             info = NMPCInfo(f"fallback: {res.reason}", res.iterations, time.perf_counter() - t0, True,
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
@@ -434,29 +438,30 @@ class NonlinearMPC:
         # While the plan breaks a hard row by more than violation_tol, up to repair_iterations
         # outer steps of the augmented Lagrangian: the multipliers' update from the plan's rows,
         # then one iteration from the plan (whose open-loop rollout it is).
-        for _ in range(self.repair_iterations if self.m else 0):
+        for _ in range(self.repair_iterations if self.n_lam else 0):
             if self._hard_worst(res.xs) <= self.violation_tol:
                 break
             if self.lagrangian:
-                lam = np.maximum(lam + self._row_weights(mult) * self._plan_rows(res, x), 0.0) * self._hard_rows
+                lam = self._dual_update(lam, mult, res.xs, self._plan_rows(res, x) if self.m else None)
                 problem = self.problem(x, xs_ref, us_ref, mult, lam, target)
             more = solve(problem, res.us, workspace=self._scratch(problem), **dict(options, maxiter=1,
                                                                                    reg_init=res.reg_next))
             if more.iterations == 0 or not (np.isfinite(more.cost) and np.all(np.isfinite(more.us))):
                 break
             res, iterations = more, iterations + more.iterations
-        worst, pair = float("nan"), {}
+        worst, pair, g, grown = float("nan"), {}, None, mult
         cs = self.constraints
         if cs is not None and cs.m:
             g = self._plan_rows(res, x)
             worst = float(g.max())
             if len(cs.collision_rows):
                 pair = dict(zip(("worst_pair", "worst_pair_distance_m"), cs.worst_pair(g)))
-            if self.lagrangian:  # the PHR update of the hard rows: λ <- max(0, λ + μ g)
-                lam = np.maximum(lam + self._row_weights(mult) * g, 0.0) * self._hard_rows
             per_group = np.array([g[:, cs.group == i].max(initial=-np.inf) for i in range(self.n_groups)])
             grow = self._hard_group & (per_group > self.violation_tol)
-            mult = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
+            grown = np.where(grow, np.minimum(mult * self.penalty_growth, self.penalty_max), mult)
+        if self.lagrangian and self.n_lam:  # with the penalties of this solve, then their growth
+            lam = self._dual_update(lam, mult, res.xs, g)
+        mult = grown
         u = self._clip(res.us[0])
         new = NMPCMemory(True, 0, res.reg_next, mult, res.us.copy(), res.xs.copy(), res.Ks.copy(), lam)
         info = NMPCInfo("solved", iterations, time.perf_counter() - t0, False, self._at_bound(u),
@@ -465,9 +470,25 @@ class NonlinearMPC:
         return u, info, new
 
     def _hard_worst(self, xs) -> float:
-        """The worst hard row g at the knots 1..N of the states xs [N+1, nx] (m or rad/s)."""
-        cs = self.constraints
-        return float(cs.evaluate(xs[1:])[:, cs.hard].max(initial=-np.inf))
+        """The worst hard row g at the knots 1..N of the states xs [N+1, nx] (m, rad/s; rad/s² for
+        the acceleration rows)."""
+        cs, acc = self.constraints, self.acceleration
+        worst = float(cs.evaluate(xs[1:])[:, cs.hard].max(initial=-np.inf)) if self.m else -np.inf
+        if acc is not None and acc.hard:
+            worst = max(worst, float(AccelerationPenalty(acc, 1.0).residuals_along(xs).max()))
+        return worst
+
+    def _dual_update(self, lam, mult, xs, g) -> np.ndarray:
+        """λ [N+1, n_lam] after the PHR update λ <- max(0, λ + μ g) of the hard rows (soft: 0) at the
+        plan's states xs [N+1, nx], g [N+1, m] its constraint rows (None without)."""
+        lam = lam.copy()
+        m, acc = self.m, self.acceleration
+        if m:
+            lam[:, :m] = np.maximum(lam[:, :m] + self._row_weights(mult) * g, 0.0) * self._hard_rows
+        if acc is not None:
+            ga = AccelerationPenalty(acc, 1.0).residuals_along(xs)
+            lam[:-1, m:] = np.maximum(lam[:-1, m:] + self.acceleration_penalty * ga, 0.0) * float(acc.hard)
+        return lam
 
     def _hold(self, q) -> np.ndarray | None:
         """[nu] the clipped torque that holds posture q (the actuated part of
@@ -542,6 +563,11 @@ class NonlinearMPC:
                 continue
             du, dx = u - u_ref, x_next - x_ref
             costs.append(0.5 * (du @ self.R @ du + dx @ self.P @ dx))
+            acc = self.acceleration
+            if acc is not None:  # its acceleration rows, as a hinge (hard: only where all candidates break them)
+                ga = AccelerationPenalty(acc, 1.0).residuals_along(np.array([x, x_next]))[0]
+                costs[-1] += 0.5 * self.acceleration_penalty * float(np.sum(np.maximum(ga, 0.0) ** 2))
+                costs[-1] += 1e12 * acc.hard * max(0.0, float(ga.max()) - self.violation_tol)
             nexts.append((len(costs) - 1, x_next))
         if rows is not None and nexts:
             mu, lam = rows  # the constraint term's value at each f(x, u) (``ConstraintPenalty``)

@@ -168,3 +168,38 @@ def test_task_follows_a_moving_target_given_per_step(ur5_regulation):
     with pytest.raises(ValueError, match="no task-space objective"):
         _nmpc_without_task = NonlinearMPC(nmpc.dyn, N=5, Q=nmpc.Q, R=nmpc.R, x_goal=nmpc.x_goal, u_goal=nmpc.u_goal)
         _nmpc_without_task.update(_nmpc_without_task.initial_memory(), x0, target=p0)
+
+
+# ------------------------------------------------------------------ joint accelerations
+def test_acceleration_bounds_hold_along_plans_and_run(ur5_regulation):
+    """UR5 regulation from 0.5 rad off on every joint with |a| <= 5 rad/s² (dt 0.01 s): without
+    the bounds the run reaches several times that; with them every plan and the run keep
+    within 1e-3 rad/s², the multipliers in the memory (and through pack/unpack)."""
+    from armstack.stack.acceleration import AccelerationBounds, accelerations
+
+    arm = ur5_regulation["arm"]
+    dyn = arm.discretize(0.01)
+    x_goal, u_goal = arm.equilibrium(arm.reference_q)
+    Q = np.diag(np.r_[100.0 * np.ones(6), np.ones(6)])
+    x0 = x_goal + np.r_[0.5 * np.ones(6), np.zeros(6)]
+
+    def run(**kw):
+        nmpc = NonlinearMPC(dyn, N=20, Q=Q, R=0.01 * np.eye(6), x_goal=x_goal, u_goal=u_goal, **kw)
+        memory, x, xs, plan_worst = nmpc.initial_memory(), x0, [x0], -np.inf
+        for _ in range(200):
+            u, info, memory = nmpc.update(memory, x)
+            assert info.status == "solved"
+            plan_worst = max(plan_worst, float(np.abs(accelerations(memory.xs, 0.01, 6)).max()))
+            x = dyn.step(x, u)
+            xs.append(x)
+        return nmpc, memory, np.array(xs), plan_worst
+
+    _, _, free, _ = run()
+    assert np.abs(accelerations(free, 0.01, 6)).max() > 20.0
+    nmpc, memory, xs, plan_worst = run(acceleration=AccelerationBounds(5.0))
+    assert nmpc.n_lam == 12 and memory.lambdas.shape == (21, 12)
+    assert plan_worst <= 5.0 + 1e-3, plan_worst
+    assert np.abs(accelerations(xs, 0.01, 6)).max() <= 5.0 + 1e-3
+    assert np.max(np.abs(xs[-1, :6] - x_goal[:6])) < 1e-2
+    back = nmpc.unpack_memory(nmpc.pack_memory(memory))
+    assert np.array_equal(back.lambdas, memory.lambdas)
