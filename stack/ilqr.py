@@ -75,6 +75,7 @@ the public convention u = u_ref - K_pub (x - x_ref), i.e. K_pub = -K.
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass
 
@@ -87,6 +88,7 @@ from armstack.stack import _cost_kernels
 from armstack.stack import _ilqr_kernels as _kernels
 from armstack.stack.cost_packing import split_sum
 from armstack.models.checks import expect_shape
+from armstack.models.errors import ParameterError, UnknownNameError
 from armstack.stack.costs import Derivatives, Knots
 
 
@@ -509,3 +511,28 @@ def solve(
     if first is not None and not converged and first.cost <= J:
         return first
     return result(converged, reason, it)
+
+
+#: The keyword options of ``solve``.
+SOLVE_OPTIONS = tuple(name for name, p in inspect.signature(solve).parameters.items()
+                      if p.kind is inspect.Parameter.KEYWORD_ONLY)
+
+
+def checked_options(options, own: dict, name: str) -> dict:
+    """``options`` as a dict of ``SOLVE_OPTIONS`` keys: unknown keys are refused listing the
+    valid ones, and a caller's own keys (``own``: key -> where it is set) saying where.
+
+    Raises:
+        ParameterError: not a dict, or one of ``own``.  UnknownNameError: another key.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ParameterError(f"{name}: expected a dict of stack.ilqr.solve keywords, got {options!r}")
+    valid = [k for k in SOLVE_OPTIONS if k not in own]
+    for key in options:
+        if key in own:
+            raise ParameterError(f"{name}: {key!r} = {options[key]!r} cannot be set here: {own[key]}")
+        if key not in valid:
+            raise UnknownNameError(f"{name}: unknown key {key!r}; expected one of " + ", ".join(repr(k) for k in valid))
+    return dict(options)

@@ -62,19 +62,18 @@ against: docs/mpc.md ("Nonlinear MPC").
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from armstack.models.errors import ParameterError, ShapeError, UnknownNameError
+from armstack.models.errors import ParameterError, ShapeError
 from armstack.models.checks import expect_positive, expect_positive_int, expect_vector
 from armstack.stack.constraints import ConstraintSet
 from armstack.stack.costs import ConstraintPenalty, CostSum, TrackingCost
 from armstack.stack.nmpc_costs import AccelerationPenalty, task_costs
 from armstack.stack.horizon import horizon_problem
-from armstack.stack.ilqr import make_workspace, solve
+from armstack.stack.ilqr import SOLVE_OPTIONS, checked_options, make_workspace, solve
 from armstack.stack.lqr import dlqr
 from armstack.stack.problem import Problem
 
@@ -144,25 +143,7 @@ class NMPCMemory:
 #: the controller's own.
 _OWN_OPTIONS = {"maxiter": "the budget per solve is NonlinearMPC(iterations=...)",
                 "workspace": "the controller keeps its own iLQR scratch space"}
-ILQR_OPTIONS = tuple(name for name, p in inspect.signature(solve).parameters.items()
-                     if p.kind is inspect.Parameter.KEYWORD_ONLY and name not in _OWN_OPTIONS)
-
-
-def _checked_ilqr_options(options) -> dict:
-    """``options`` as a dict of ``ILQR_OPTIONS`` keys: unknown keys are refused listing the
-    valid ones, and the MPC's own (``maxiter``, ``workspace``) saying where they are set."""
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ParameterError(f"ilqr_options: expected a dict of stack.ilqr.solve keywords, got {options!r}")
-    for key in options:
-        if key in _OWN_OPTIONS:
-            raise ParameterError(f"ilqr_options: {key!r} = {options[key]!r} cannot be set here: "
-                                 f"{_OWN_OPTIONS[key]}")
-        if key not in ILQR_OPTIONS:
-            raise UnknownNameError(f"ilqr_options: unknown key {key!r}; expected one of "
-                                   + ", ".join(repr(k) for k in ILQR_OPTIONS))
-    return dict(options)
+ILQR_OPTIONS = tuple(name for name in SOLVE_OPTIONS if name not in _OWN_OPTIONS)
 
 
 class NonlinearMPC:
@@ -260,7 +241,7 @@ class NonlinearMPC:
         self.acceleration = horizon.acceleration
         self.acceleration_penalty = expect_positive(acceleration_penalty, "acceleration_penalty")
         self.n_lam = self.m + (2 * self.nu if self.acceleration is not None else 0)  # λ's columns
-        self.ilqr_options = _checked_ilqr_options(ilqr_options)
+        self.ilqr_options = checked_options(ilqr_options, _OWN_OPTIONS, "ilqr_options")
         self.ilqr_options.setdefault("unconstrained_first", False)
         # The regularisation a run's first solve starts from; each later one starts
         # where the previous left it (ILQRResult.reg_next, stack.ilqr.solve's schedule).
