@@ -51,13 +51,15 @@ class ExtraCost(NamedTuple):
 class SplitSum(NamedTuple):
     """``split_sum``'s parts: base (``PackedCost``), extra (``ExtraCost``), penalty
     (the ``ConstraintPenalty`` in extra, or None), rest (a ``CostSum`` of the
-    other terms, same scale) and trajectory (the trajectory terms)."""
+    other terms, same scale), trajectory (the trajectory terms) and base_only (every
+    term is of the base types: ``base`` is ``CostSum.packed``)."""
 
     base: PackedCost
     extra: ExtraCost
     penalty: ConstraintPenalty | None
     rest: CostSum
     trajectory: tuple = ()
+    base_only: bool = False
 
 
 def split_sum(costs: CostSum, nx: int, nu: int, frames: tuple, n: int) -> SplitSum:
@@ -96,4 +98,4 @@ def split_sum(costs: CostSum, nx: int, nu: int, frames: tuple, n: int) -> SplitS
         np.ascontiguousarray(penalty.weight * penalty.a if penalty is not None else np.zeros(0), dtype=float),
         np.ascontiguousarray(lam, dtype=float))
     return SplitSum(CostSum(base, costs.scale).packed(nx, nu, frames), extra, penalty, CostSum(rest, costs.scale),
-                    tuple(whole))
+                    tuple(whole), len(base) == len(costs.terms))

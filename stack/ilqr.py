@@ -192,20 +192,20 @@ class _Evaluator:
         self._target(problem)
 
     def _target(self, problem) -> None:
-        """Evaluate ``problem``'s costs from now on."""
+        """Evaluate ``problem``'s costs from now on (the problem already targeted: nothing to do)."""
+        if problem is getattr(self, "problem", None):
+            return
         self.problem = problem
         self.running, self.terminal = problem.running, problem.terminal
-        nx, nu = problem.nx, problem.nu
-        # The cost sums as arrays for the compiled evaluation (None: a term
-        # type it does not cover, evaluated by the terms themselves).
-        self.packed = (self.running.packed(nx, nu, self.cur.frames), self.terminal.packed(nx, nu, self.cur.frames))
+        nx, nu, N, frames = problem.nx, problem.nu, problem.N, self.cur.frames
+        # The cost sums as arrays for the compiled evaluation: ``packed`` where every term
+        # is of the four base types; otherwise the terms the compiled kernels cover
+        # (``stack.cost_packing``), the constraint rows filled once for all knots (one
+        # constraint set), and the rest; neither (None): the terms evaluate themselves.
+        split = (split_sum(self.running, nx, nu, frames, N), split_sum(self.terminal, nx, nu, frames, 1))
+        self.packed = (split[0].base, split[1].base) if all(sp.base_only for sp in split) else None
         self.split, self.violation, self.last_rows = None, -np.inf, None
-        if None in self.packed:
-            self.packed = None
-            # Otherwise the terms the compiled kernels cover (``stack.cost_packing``), the
-            # constraint rows filled once for all knots (one constraint set), and the rest.
-            N, frames = problem.N, self.cur.frames
-            split = (split_sum(self.running, nx, nu, frames, N), split_sum(self.terminal, nx, nu, frames, 1))
+        if self.packed is None:
             pens = [sp.penalty for sp in split if sp.penalty is not None]
             if len({id(t.constraints) for t in pens}) <= 1 and not split[1].trajectory:
                 self.split = split

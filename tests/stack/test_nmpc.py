@@ -88,7 +88,7 @@ def test_memory_round_trips_through_pack_and_unpack(ur5):
     v = nmpc.pack_memory(memory)
     assert v.shape == (nmpc.memory_size,)
     back = nmpc.unpack_memory(v)
-    for field in ("us", "xs", "Ks", "multipliers", "reg"):
+    for field in ("us", "xs", "Ks", "multipliers", "reg", "lambdas"):
         assert np.array_equal(getattr(back, field), getattr(memory, field)), field
     assert (back.solved, back.since) == (memory.solved, memory.since) == (True, 0)
     # the next step from the unpacked memory is the same step
