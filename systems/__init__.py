@@ -19,7 +19,7 @@ Meshes and URDF rewriting for Drake are imported from their modules
 
 from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
 from armstack.systems.clearance import MeasuredClearance, measure_clearance
-from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
+from armstack.systems.diagram import ClosedLoop, Trace, TrajectoryPreview, build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
 from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
 from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, add_scene_points,
@@ -44,6 +44,7 @@ __all__ = [
     "TorquePulse",
     "Trace",
     "TrackingController",
+    "TrajectoryPreview",
     "UnicyclePlant",
     "add_arm_collision",
     "add_arm_plant",

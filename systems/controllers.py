@@ -320,7 +320,12 @@ class MPCController(SampledController):
     objective (``mpc.task_size`` > 0, ``stack.task``) gets a ``target`` input
     port of that size -- a position p_WF [3] (m), or a pose [12] (p, then R_WF
     row-major) -- read at each sample and held until the next (unconnected:
-    the ``FrameTarget`` 's own target).  The ``diagnostics`` port
+    the ``FrameTarget`` 's own target).  With ``target_window`` (a position
+    target) the port carries a window instead, the target at every knot of the
+    horizon: [3 (N+1)] (m), knot k's point p*_k (at t + k dt) in entries
+    3k..3k+2 -- a preview of a known motion (``systems.diagram.TrajectoryPreview``),
+    so the plan leads a moving target instead of chasing its present point.
+    The ``diagnostics`` port
     holds, for the last sample, [solved (1/0), solver iterations, solve time (s),
     fallback used (1/0), a torque at its bound (1/0)] (``DIAGNOSTICS`` names
     them; NaN before the first sample).
@@ -372,11 +377,16 @@ class MPCController(SampledController):
             ``predicted_state``; its step info a ``stack.horizon.StepInfo``).
         period: sample period (s); default the model's dt.
         reference: optional (xs, us) trajectory to track.
+        target_window: the ``target`` port takes a window of N+1 points (above),
+            for an MPC whose task is one position target (``task_size`` 3).
+
+    Raises:
+        ParameterError: ``target_window`` for an MPC without a position task.
     """
 
     DIAGNOSTICS = ("solved", "iterations", "solve_time_s", "fallback", "bound_active")
 
-    def __init__(self, mpc, *, period=None, reference=None, name: str = "mpc"):
+    def __init__(self, mpc, *, period=None, reference=None, target_window: bool = False, name: str = "mpc"):
         self.mpc = mpc
         self.reference = None
         if reference is not None:
@@ -391,7 +401,12 @@ class MPCController(SampledController):
         self._knots_index = self.DeclareDiscreteState(np.r_[0.0, x_init, x_init])
         self._scratch_index = self.DeclareAbstractState(AbstractValue.Make(ContextScratch()))
         task_size = getattr(mpc, "task_size", 0)
-        self._target_port = self.DeclareVectorInputPort("target", task_size) if task_size else None
+        if target_window and task_size != 3:
+            raise ParameterError(f"target_window: expected an MPC with one position target (task_size 3), got "
+                                 f"task_size {task_size}")
+        self._window_shape = (mpc.N + 1, 3) if target_window else None
+        size = 3 * (mpc.N + 1) if target_window else task_size
+        self._target_port = self.DeclareVectorInputPort("target", size) if task_size else None
         self._diagnostics_port = self.DeclareStateOutputPort("diagnostics", self._diag_index)
         self._setpoint_port = self.DeclareVectorOutputPort(
             "desired_state", mpc.nx, self._calc_desired_state,
@@ -427,6 +442,8 @@ class MPCController(SampledController):
         task = {}
         if self._target_port is not None and self._target_port.HasValue(context):
             task["target"] = self._target_port.Eval(context)
+            if self._window_shape is not None:
+                task["target"] = task["target"].reshape(self._window_shape)
         u, info, state = self.mpc.update(state, x, *(() if window is None else window), workspace=work.workspace,
                                          **task)
         work.memory, work.vector = state, self.mpc.pack_memory(state)

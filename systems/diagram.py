@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, System
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Saturation, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
@@ -37,7 +37,7 @@ from armstack.systems.plant import add_arm_plant
 from armstack.systems.scenario import PlantScenario, TorquePulse
 
 __all__ = ["RUNAWAY_SPEED", "RUNAWAY_TURNS_PAST_LIMIT", "RUNAWAY_TURNS_UNBOUNDED", "ClosedLoop", "PlantScenario",
-           "TorquePulse", "Trace", "build_closed_loop", "log_samples", "pulses_trajectory", "reference_source",
+           "TorquePulse", "Trace", "TrajectoryPreview", "build_closed_loop", "log_samples", "pulses_trajectory", "reference_source",
            "runaway", "runaway_bounds", "simulate"]
 
 
@@ -86,6 +86,8 @@ class Trace:
         clearance: Drake's signed distances of the collision pairs along the
             run (``systems.clearance.MeasuredClearance``: ``min_scene``, ``min_self``,
             ``summary()``), for a loop with a scene; else None.
+        target: [T, m] what the controller's ``target`` port received (a
+            loop built with ``target=``); else None.
     """
 
     t: np.ndarray
@@ -97,13 +99,14 @@ class Trace:
     compute_time: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
     clearance: object | None = None
+    target: np.ndarray | None = None
 
     @classmethod
     def from_logs(cls, loggers: dict, context, torque_limits, samples: dict | None = None) -> Trace:
         """The trace of a finished run from its ``VectorLogSink`` s.
 
         Args:
-            loggers: "x", "u_cmd", "u" and optionally "x_ref" -> the logger
+            loggers: "x", "u_cmd", "u" and optionally "x_ref" and "target" -> the logger
                 (``LogVectorOutput``) of that signal; all log at one period.
             context: the simulator's root context.
             torque_limits: [nu] the plant's limits (N·m).
@@ -131,7 +134,8 @@ class Trace:
         return cls(t=t, x=x, u_cmd=data("u_cmd"), u=data("u"),
                    x_ref=data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan),
                    torque_limits=np.array(torque_limits, dtype=float),
-                   compute_time=compute_time, diagnostics=diagnostics)
+                   compute_time=compute_time, diagnostics=diagnostics,
+                   target=data("target") if "target" in logs else None)
 
 
 def log_samples(builder, block) -> dict:
@@ -210,6 +214,64 @@ def reference_source(reference, nx: int):
     return ConstantVectorSource(expect_vector(reference, nx, "reference"))
 
 
+class TrajectoryPreview(LeafSystem):
+    """The window of a trajectory's values over a horizon: a moving target
+    previewed for an MPC (``MPCController(..., target_window=True)``).
+
+    .. pydrake_system::
+
+        name: TrajectoryPreview
+        output_ports:
+        - window
+
+    At time t the output is [p(t), p(t + dt), ..., p(t + N dt)] flattened
+    ([m (N+1)], m the trajectory's rows; knot k in entries m k..m k + m - 1),
+    each value the trajectory's (held at its end past it).  It depends on time
+    only.
+
+    Args:
+        trajectory: a pydrake ``Trajectory`` [m, 1] (e.g. a ``PiecewisePolynomial``).
+        N: the horizon (knots 1..N after the present one).
+        dt: the knots' spacing (s), the MPC's model step.
+    """
+
+    def __init__(self, trajectory, N: int, dt: float, *, name: str = "target_preview"):
+        super().__init__()
+        if trajectory.cols() != 1:
+            raise ShapeError(f"trajectory: expected a column trajectory ({trajectory.rows()}, 1), got "
+                             f"({trajectory.rows()}, {trajectory.cols()})")
+        self.trajectory, self.N = trajectory, int(N)
+        self.dt = expect_positive(dt, "dt")
+        self._m = trajectory.rows()
+        self.DeclareVectorOutputPort("window", self._m * (self.N + 1), self._calc_window,
+                                     prerequisites_of_calc={self.time_ticket()})
+        self.set_name(name)
+
+    def window(self, t: float) -> np.ndarray:
+        """[N+1, m] the trajectory at t, t + dt, ..., t + N dt."""
+        end = self.trajectory.end_time()
+        return np.array([self.trajectory.value(min(t + k * self.dt, end))[:, 0] for k in range(self.N + 1)])
+
+    def _calc_window(self, context, output):
+        output.SetFromVector(self.window(context.get_time()).ravel())
+
+
+def target_source(target, size: int):
+    """A Drake system whose output 0 feeds a ``target`` port of ``size``: a pydrake
+    ``Trajectory`` (a ``TrajectorySource``) or a ``System`` with one output of that size."""
+    if isinstance(target, Trajectory):
+        if (target.rows(), target.cols()) != (size, 1):
+            raise ShapeError(f"target: expected a trajectory of shape ({size}, 1) for the target port, "
+                             f"got ({target.rows()}, {target.cols()})")
+        return TrajectorySource(target)
+    if not isinstance(target, System) or target.num_output_ports() < 1:
+        raise TypeError(f"target: expected a pydrake Trajectory or a System with an output port, got {target!r}")
+    if target.get_output_port(0).size() != size:
+        raise ShapeError(f"target: expected an output of size {size} for the target port, got "
+                         f"{target.get_output_port(0).size()} ({target.get_name()!r})")
+    return target
+
+
 def build_closed_loop(
     arm,
     controller,
@@ -220,6 +282,7 @@ def build_closed_loop(
     meshcat=None,
     log_period: float | None = None,
     collision=None,
+    target=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, faults, disturbances,
     visualiser, loggers).
@@ -255,6 +318,11 @@ def build_closed_loop(
             The obstacles and the robot's shapes are welded in before the plant
             is finalized (``systems.scene.add_plant_geometry``); the loop keeps
             their ids and pairs (``ClosedLoop.geometry``).
+        target: for a controller with a ``target`` input (an MPC with a
+            task-space objective): a Drake source of its target, wired into
+            that port and logged (``Trace.target``) -- a pydrake
+            ``Trajectory`` of the port's size, or a ``System`` whose output 0
+            has it (e.g. a ``TrajectoryPreview`` for a window port).
 
     Raises:
         ParameterError: a controller that needs a reference and got none, or
@@ -343,6 +411,17 @@ def build_closed_loop(
         src = builder.AddNamedSystem("reference", reference_source(reference, nx))
         ref_port = src.get_output_port()
         builder.Connect(ref_port, controller.get_desired_state_input_port())
+    target_port = None
+    if target is not None:
+        if not hasattr(controller, "get_target_input_port"):
+            raise ParameterError(f"target: controller {name!r} has no target input port; expected none")
+        port = controller.get_target_input_port()
+        src = target_source(target, port.size())
+        if not src.get_name() or src.get_name().startswith("drake/"):
+            src.set_name("target")
+        builder.AddSystem(src)
+        target_port = src.get_output_port(0)
+        builder.Connect(target_port, port)
     if disturbances:
         dist = builder.AddNamedSystem("disturbance", TrajectorySource(pulses_trajectory(disturbances, plant_arm.nv)))
         builder.Connect(dist.get_output_port(), plant.get_applied_generalized_force_input_port())
@@ -354,6 +433,8 @@ def build_closed_loop(
     }
     if ref_port is not None:
         loggers["x_ref"] = LogVectorOutput(ref_port, builder, period)
+    if target_port is not None:
+        loggers["target"] = LogVectorOutput(target_port, builder, period)
     for key, logger in loggers.items():
         logger.set_name(f"log_{key}")
     sample_loggers = {block.get_name(): log_samples(builder, block) for block in (controller, outer)
