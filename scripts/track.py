@@ -85,11 +85,9 @@ LOG_PERIOD = 0.005
 IK_DT = 0.01
 #: The links the obstacle sits above: (joint, joint) whose origins span the forearm.
 FOREARM = {"ur5": ("elbow_joint", "wrist_1_joint"), "panda": ("panda_joint4", "panda_joint6")}
-#: The nonlinear MPC's weights on the IK joint reference (as scripts/avoid.py's).
-NMPC_WEIGHTS = catalogue.Weights(q=100.0, v=1.0, r=0.01)
 PD_LABEL = "PD + gravity on the IK reference"
 QP_LABEL = "LTV-QP MPC (task cost, clearance rows)"
-NMPC_LABEL = "nonlinear MPC (IK joint reference, clearance penalties)"
+NMPC_LABEL = "nonlinear MPC (task cost, clearance rows as augmented Lagrangian)"
 MPCS = (QP_LABEL, NMPC_LABEL)
 KINDS = ("scene", "self")
 
@@ -262,6 +260,11 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def qp_task(arm, p0, args) -> FrameTarget:
+    """Both MPCs' task: the tool at the target, w = --weight per m^2, 10 w at the last knot."""
+    return FrameTarget(arm.ee_frame, position=p0, weight=args.weight, terminal_weight=10.0)
+
+
 def controllers(arm, cs, q0, p0, reference, args) -> dict:
     """{label: (block, joint reference or None, target source or None)}."""
     x0, u0 = arm.equilibrium(q0)
@@ -270,20 +273,19 @@ def controllers(arm, cs, q0, p0, reference, args) -> dict:
     nq = arm.nq
     qp = MPC(dyn, N=args.horizon, Q=np.diag(np.r_[1e-2 * np.ones(nq), np.ones(arm.nv)]), R=1e-3 * np.eye(arm.nu),
              x_goal=x0, u_goal=u0, mode="ltv", linearize_about="previous", constraints=cs, backend=args.qp_backend,
-             task=FrameTarget(arm.ee_frame, position=p0, weight=args.weight, terminal_weight=10.0))
+             task=qp_task(arm, p0, args))
     from pydrake.trajectories import PiecewisePolynomial
 
     ts = np.arange(0.0, args.duration + (args.horizon + 2) * args.dt, 0.005)
     path = PiecewisePolynomial.FirstOrderHold(ts, circle(ts, p0, args.radius, args.frequency).T)
-    preview = TrajectoryPreview(path, args.horizon, args.dt)
-    nmpc = NonlinearMPC(dyn, N=args.horizon, Q=NMPC_WEIGHTS.Q(arm), R=NMPC_WEIGHTS.R(arm), x_goal=x0, u_goal=u0,
-                        constraints=cs, iterations=args.iterations, substeps=args.substeps)
-    xs_mpc, us_mpc = reference(args.dt)
+    nmpc = NonlinearMPC(dyn, N=args.horizon, Q=qp.Q, R=qp.R, x_goal=x0, u_goal=u0, constraints=cs,
+                        iterations=args.iterations, substeps=args.substeps, task=qp_task(arm, p0, args))
     return {
         PD_LABEL: (pd, (reference(IK_DT)[0], IK_DT), None),
-        QP_LABEL: (MPCController(qp, name="ltv_qp", target_window=True), None, preview),
-        NMPC_LABEL: (MPCController(nmpc, period=args.dt / args.substeps, name="nmpc", reference=(xs_mpc, us_mpc)),
-                     None, None),
+        QP_LABEL: (MPCController(qp, name="ltv_qp", target_window=True), None,
+                   TrajectoryPreview(path, args.horizon, args.dt)),
+        NMPC_LABEL: (MPCController(nmpc, period=args.dt / args.substeps, name="nmpc", target_window=True), None,
+                     TrajectoryPreview(path, args.horizon, args.dt)),
     }
 
 
@@ -382,7 +384,7 @@ def main(argv=None) -> dict:
                "mpc": {"dt": args.dt, "horizon": args.horizon, "task_weight": args.weight,
                        "qp_backend": blocks[QP_LABEL][0].mpc.backend, "activation_m": args.activation,
                        "nmpc_iterations": args.iterations, "nmpc_substeps": args.substeps,
-                       "nmpc_objective": "IK joint reference", "nmpc_weights": NMPC_WEIGHTS.__dict__},
+                       "nmpc_lagrangian": blocks[NMPC_LABEL][0].mpc.lagrangian},
                "constraint_rows": cs.m, "runs": results, "mpc_reached": ok,
                "baseline_worse": baseline_worse, "outputs": outputs}
     lines = [f"{arm.name}: target on a circle r = {args.radius:g} m at {args.frequency:g} Hz "
