@@ -14,9 +14,9 @@ points (the MPC's knots), at every sample.
 
 The obstacle: a sphere of --obstacle-radius m above the forearm (UR5: elbow
 to wrist 1; Panda: joint 4 to joint 6) of the inverse-kinematics posture
-where the target is half-way round (t = 1 / (2 f)), raised until that IK
-path's deepest penetration of the arm's collision geometry into it is
---depth m.  The tool point itself stays clear of it (its distance is in the
+where the target is half-way round (t = 1 / (2 f)), raised until the
+deepest penetration of the arm's collision geometry into it along the IK
+path of the first turn is --depth m.  The tool point itself stays clear of it (its distance is in the
 JSON); the arm is redundant for a position target (6 and 7 joints for 3
 coordinates), so it can follow the target and keep its forearm away.
 
@@ -124,7 +124,7 @@ def ik_reference(arm, qs, dt: float) -> tuple[np.ndarray, np.ndarray]:
 def place_obstacle(arm, qs, t, args) -> tuple[Sphere, float]:
     """(the sphere, its offset above the forearm (m)): above the forearm of the IK
     posture half-way round, raised (bisection) until the IK path qs [K, nq] at
-    times t [K] penetrates it by --depth."""
+    times t [K] (one turn) penetrates it by --depth."""
     joints = FOREARM.get(arm.name, (arm.joint_names[arm.nq // 2 - 1], arm.joint_names[arm.nq // 2]))
     k = int(np.argmin(np.abs(t - 0.5 / args.frequency)))
     a, b = arm.frame_position(qs[k], joints)
@@ -194,12 +194,12 @@ def plot(path, runs, results, args, title):
 
     fig, (ax_e, ax_c) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for label, tr in runs.items():
-        ax_e.plot(tr.t, 1e3 * results[label]["_error_m"], label=label)
+        ax_e.plot(tr.t, np.maximum(1e3 * results[label]["_error_m"], 1e-2), label=label)
         ax_c.plot(tr.clearance.t, tr.clearance.of_kind("scene"), label=label)
     ax_e.axvline(args.settle, color="grey", ls=":", lw=0.8, label=f"settled ({args.settle:g} s)")
     ax_e.axhline(1e3 * args.rms_limit, color="k", ls="--", lw=0.8, label=f"RMS limit {1e3 * args.rms_limit:g} mm")
-    ax_e.set_ylabel("|tool - target| (mm)")
-    ax_e.set_yscale("symlog", linthresh=1.0)
+    ax_e.set_ylabel("|tool - target| (mm, from 0.01)")
+    ax_e.set_yscale("log")
     ax_c.axhline(args.margin, color="k", ls="--", lw=0.8, label=f"margin {args.margin:g} m")
     ax_c.axhline(0.0, color="r", ls=":", lw=0.8)
     ax_c.set_ylabel("arm-obstacle clearance, Drake (m)")
@@ -324,7 +324,8 @@ def main(argv=None) -> dict:
     qs_ik = ik_path(arm, q0, circle(t_ik, p0, args.radius, args.frequency))
     p_ik = arm.frames_along(np.ascontiguousarray(qs_ik), (arm.ee_frame,))[:, 0]
     ik_error = float(np.linalg.norm(p_ik - circle(t_ik, p0, args.radius, args.frequency), axis=1).max())
-    sphere, offset = place_obstacle(arm, qs_ik, t_ik, args)
+    turn = t_ik <= 1.0 / args.frequency + 1e-9  # one turn places the sphere, whatever the duration
+    sphere, offset = place_obstacle(arm, qs_ik[turn], t_ik[turn], args)
     scene = Scene((sphere,), name="track")
     cs = ConstraintSet(arm, [Clearance(scene, margin=args.margin, self_collision=True, activation=args.activation,
                                        name="clearance")])

@@ -175,7 +175,7 @@ SCRIPT_POSITIONALS = {"crocoddyl_reference.py": ["spec.json"]}
 # The options naming the files a script writes.
 SCRIPT_OUTPUTS = {
     **{s: ["--html", "--plot", "--json"] for s in ("acrobot.py", "avoid.py", "balance.py", "drive.py", "hold.py", "layered.py",
-                                                 "reach.py", "shelf.py", "swingup.py")},
+                                                 "reach.py", "shelf.py", "swingup.py", "track.py")},
     "compare.py": ["--md", "--json", "--plot"],
     "robustness.py": ["--md", "--json", "--plot"],
     "demo.py": ["--json"],
@@ -342,6 +342,11 @@ BAD_NUMBER_CASES = [
     ("shelf.py", ["--activation=0"], "--activation: expected a finite number > 0, got 0.0"),
     ("shelf.py", ["--guide-speed=20"], "--guide-speed: expected a finite number > 0 and <= 10, got 20.0"),
     ("shelf.py", ["--goal=0,inf"], "--goal: expected comma-separated finite numbers, got '0,inf'"),
+    ("track.py", ["--radius=0"], "--radius: expected a finite number > 0, got 0.0"),
+    ("track.py", ["--frequency=6"], "--frequency: expected a finite number > 0 and <= 5, got 6.0"),
+    ("track.py", ["--margin=-0.01"], "--margin: expected a finite number >= 0, got -0.01"),
+    ("track.py", ["--depth=0"], "--depth: expected a finite number > 0, got 0.0"),
+    ("track.py", ["--settle=2", "--duration=1"], "--settle 2: expected a time before --duration 1 s"),
     ("screenshot.py", ["a.html", "a.png", "--size", "10", "600"], "--size: expected an integer >= 64, got 10"),
     ("screenshot.py", ["a.html", "a.png", "--wait=inf"], "--wait: expected a finite number > 0, got inf"),
 ]

@@ -27,6 +27,7 @@ TASKS = {
     "reach": ["--duration", "1.5"],
     "avoid": ["--duration", "1.5"],
     "shelf": ["--duration", "3.0"],  # the guide takes 2.6 s: a shorter run misses (exit 1)
+    "track": ["--duration", "1.5", "--settle", "0.5"],
     "layered": ["--duration", "0.6"],
     "hold": ["--duration", "1.5", "--pulse-start", "0.6"],
 }
