@@ -16,9 +16,10 @@ The obstacle: a sphere of --obstacle-radius m above the forearm (UR5: elbow
 to wrist 1; Panda: joint 4 to joint 6) of the inverse-kinematics posture
 where the target is half-way round (t = 1 / (2 f)), raised until the
 deepest penetration of the arm's collision geometry into it along the IK
-path of the first turn is --depth m.  The tool point itself stays clear of it (its distance is in the
-JSON); the arm is redundant for a position target (6 and 7 joints for 3
-coordinates), so it can follow the target and keep its forearm away.
+path of the first turn is --depth m.  The tool point itself stays clear of
+it (its distance is in the JSON); the arm is redundant for a position
+target (6 and 7 joints for 3 coordinates), so it can follow the target and
+keep its forearm away.
 
 Side by side, from the same start, on the same plant (discrete, 1 ms, the
 sphere welded in and the arm's collision geometry: ``PlantScenario(scene=)``):

@@ -47,3 +47,44 @@ def test_task_mpc_reaches_a_point_on_the_plant(arms):
     error = np.linalg.norm(arm.frame_position(trace.x[-1, : arm.nq]) - p_t)
     assert error < 2e-3, error
     assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9)
+
+
+def test_a_preview_feeds_a_window_of_targets_and_is_logged(arms):
+    """``TrajectoryPreview`` of a moving point into a ``target_window`` port: the
+    window is the trajectory at the MPC's knots, the step gets it as [N+1, 3], and
+    ``build_closed_loop(target=)`` logs what the port received (``Trace.target``)."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from armstack.models.errors import ParameterError, ShapeError
+    from armstack.systems.diagram import TrajectoryPreview
+
+    arm = arms["ur5"]
+    p0 = arm.frame_position(arm.reference_q)
+    ts = np.linspace(0.0, 2.0, 201)
+    points = p0 + np.c_[np.zeros_like(ts), 0.05 * ts, np.zeros_like(ts)]  # 5 cm/s along y
+    path = PiecewisePolynomial.FirstOrderHold(ts, points.T)
+    mpc = _task_mpc(arm, FrameTarget(arm.ee_frame, position=p0, weight=1e4, terminal_weight=10.0))
+    preview = TrajectoryPreview(path, mpc.N, mpc.dyn.dt)
+    window = preview.window(0.5)
+    assert window.shape == (mpc.N + 1, 3)
+    np.testing.assert_allclose(window[:, 1] - p0[1], 0.05 * (0.5 + mpc.dyn.dt * np.arange(mpc.N + 1)), atol=1e-12)
+    block = MPCController(mpc, target_window=True)
+    assert block.get_target_input_port().size() == 3 * (mpc.N + 1)
+    context = block.CreateDefaultContext()
+    x = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    block.get_state_input_port().FixValue(context, x)
+    block.get_target_input_port().FixValue(context, window.ravel())
+    context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+    u, _, _ = mpc.update(mpc.initial_memory(), x, target=window)
+    np.testing.assert_allclose(block.get_torque_output_port().Eval(context), u, atol=1e-12)
+    with pytest.raises(ParameterError, match="target_window: expected an MPC with one position target"):
+        MPCController(_task_mpc(arm, FrameTarget(arm.ee_frame, position=p0, rotation=np.eye(3))), target_window=True)
+
+    loop = build_closed_loop(arm, MPCController(mpc, target_window=True), log_period=0.01,
+                             target=TrajectoryPreview(path, mpc.N, mpc.dyn.dt))
+    trace = simulate(loop, x0=x, duration=1.0)
+    np.testing.assert_allclose(trace.target[:, :3], p0 + np.c_[0 * trace.t, 0.05 * trace.t, 0 * trace.t], atol=1e-12)
+    error = np.linalg.norm(arm.frame_position(trace.x[-1, : arm.nq]) - (p0 + [0, 0.05, 0]))
+    assert error < 2e-3, error
+    with pytest.raises(ShapeError, match="target: expected an output of size 63"):
+        build_closed_loop(arm, MPCController(mpc, target_window=True), target=TrajectoryPreview(path, 3, 0.01))
