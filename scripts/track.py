@@ -378,7 +378,8 @@ def main(argv=None) -> dict:
                "circle": {"radius_m": args.radius, "frequency_hz": args.frequency, "plane": "x = x0",
                           "speed_m_s": 2 * np.pi * args.radius * args.frequency},
                "obstacle": {"center_m": sphere.position, "radius_m": sphere.radius,
-                            "above_forearm_m": offset, "ik_path_min_clearance_m": ik_clearance,
+                            "above_forearm_m": offset, "placement_depth_m": args.depth,
+                            "ik_path_min_clearance_m": ik_clearance,
                             "ik_tool_point_clearance_m": tool_to_sphere},
                "ik_reference": {"dt": IK_DT, "max_error_m": ik_error},
                "margin_m": args.margin, "tolerance_m": args.tolerance, "settle_s": args.settle,
@@ -391,8 +392,8 @@ def main(argv=None) -> dict:
                "baseline_worse": baseline_worse, "outputs": outputs}
     lines = [f"{arm.name}: target on a circle r = {args.radius:g} m at {args.frequency:g} Hz "
              f"({summary['circle']['speed_m_s']:.3f} m/s) from p0 = {np.round(p0, 3).tolist()}; sphere r = "
-             f"{sphere.radius:g} m at {np.round(sphere.position, 3).tolist()} (the IK path's clearance "
-             f"{ik_clearance:+.3f} m, its tool point {tool_to_sphere:+.3f} m); margin {args.margin:g} m, tracking "
+             f"{sphere.radius:g} m at {np.round(sphere.position, 3).tolist()} (the IK reference's clearance "
+             f"{ik_clearance:+.3f} m over the run, its tool point's {tool_to_sphere:+.3f} m); margin {args.margin:g} m, tracking "
              f"from t = {args.settle:g} s", *table(results)]
     if ik_error > 1e-3:
         lines.append(f"the IK reference misses the circle by up to {1e3 * ik_error:.1f} mm: out of reach")

@@ -30,7 +30,8 @@ def run_track(*args, timeout=600):
 def _assert_tracked(summary):
     runs, margin = summary["runs"], summary["margin_m"]
     assert margin == 0.02 and summary["settle_s"] == 1.0 and summary["rms_limit_mm"] == 10.0
-    assert summary["obstacle"]["ik_path_min_clearance_m"] == pytest.approx(-0.03, abs=1e-4)  # placed by --depth
+    assert summary["obstacle"]["placement_depth_m"] == 0.03  # the first turn's IK path goes 3 cm into it
+    assert summary["obstacle"]["ik_path_min_clearance_m"] <= -0.03 + 1e-4
     assert summary["obstacle"]["ik_tool_point_clearance_m"] > 0.1  # the forearm meets it, not the tool
     assert summary["ik_reference"]["max_error_m"] < 1e-6
     for label in (PD, QP, NMPC):
