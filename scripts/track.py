@@ -34,10 +34,10 @@ sphere welded in and the arm's collision geometry: ``PlantScenario(scene=)``):
   scene, margin, self_collision=True, activation)``), the window of target
   points from the preview, dt = --dt, horizon --horizon, LTV about the
   shifted previous plan;
-- nonlinear MPC (``stack.NonlinearMPC``, box-iLQR, --iterations per solve,
-  every --substeps block samples; Q = diag(100 on q, 1 on v), R = 0.01 I) on
-  the IK joint reference (NonlinearMPC has no task-space cost yet), with the
-  same ``ConstraintSet``, whose rows it holds as penalties.
+- nonlinear MPC (``stack.NonlinearMPC(task=)``, box-iLQR, --iterations per
+  solve, every --substeps block samples) with the same task cost, weights,
+  preview window and ``ConstraintSet``, whose hard rows it holds with
+  augmented-Lagrangian multipliers.
 
 Metrics per run, after a settling time (--settle s, default 1 s: the MPCs'
 start-up from rest; the target has moved off p0 by then):
@@ -62,6 +62,7 @@ touch themselves and keep |u| <= limit; otherwise "goal missed", exit 1
 Writes the LTV-QP MPC's replay (the obstacle drawn by the plant, the target
 as an animated red sphere and its circle as a line) to --html, the tracking
 error and Drake's clearance over time to --plot and the metrics to --json.
+Measurements and the metrics' definitions: docs/track.md.
 """
 
 from __future__ import annotations
@@ -113,13 +114,9 @@ def ik_path(arm, q0, points, *, steps: int = 5, damping: float = 1e-6) -> np.nda
     return np.array(qs)
 
 
-def ik_reference(arm, qs, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(xs [K, nx], us [K-1, nu]): the IK postures qs [K, nq] at step dt with
-    central-difference velocities, and the inverse-dynamics torques along them."""
-    vs = np.gradient(qs, dt, axis=0)
-    acc = np.gradient(vs, dt, axis=0)
-    us = np.array([arm.actuated_part(arm.inverse_dynamics(q, v, a)) for q, v, a in zip(qs[:-1], vs[:-1], acc[:-1])])
-    return np.hstack([qs, vs]), np.clip(us, -arm.torque_limits, arm.torque_limits)
+def ik_reference(qs, dt: float) -> np.ndarray:
+    """xs [K, nx]: the IK postures qs [K, nq] at step dt with central-difference velocities."""
+    return np.hstack([qs, np.gradient(qs, dt, axis=0)])
 
 
 def place_obstacle(arm, qs, t, args) -> tuple[Sphere, float]:
@@ -266,8 +263,9 @@ def qp_task(arm, p0, args) -> FrameTarget:
     return FrameTarget(arm.ee_frame, position=p0, weight=args.weight, terminal_weight=10.0)
 
 
-def controllers(arm, cs, q0, p0, reference, args) -> dict:
-    """{label: (block, joint reference or None, target source or None)}."""
+def controllers(arm, cs, q0, p0, xs_ik, args) -> dict:
+    """{label: (block, joint reference or None, target source or None)}: the PD on the IK
+    reference xs_ik [K, nx] (at ``IK_DT``), the two MPCs on the preview of the circle."""
     x0, u0 = arm.equilibrium(q0)
     pd = catalogue.pid_block(arm, q0, name="pd")
     dyn = arm.discretize(args.dt)
@@ -282,7 +280,7 @@ def controllers(arm, cs, q0, p0, reference, args) -> dict:
     nmpc = NonlinearMPC(dyn, N=args.horizon, Q=qp.Q, R=qp.R, x_goal=x0, u_goal=u0, constraints=cs,
                         iterations=args.iterations, substeps=args.substeps, task=qp_task(arm, p0, args))
     return {
-        PD_LABEL: (pd, (reference(IK_DT)[0], IK_DT), None),
+        PD_LABEL: (pd, (xs_ik, IK_DT), None),
         QP_LABEL: (MPCController(qp, name="ltv_qp", target_window=True), None,
                    TrajectoryPreview(path, args.horizon, args.dt)),
         NMPC_LABEL: (MPCController(nmpc, period=args.dt / args.substeps, name="nmpc", target_window=True), None,
@@ -331,12 +329,7 @@ def main(argv=None) -> dict:
     cs = ConstraintSet(arm, [Clearance(scene, margin=args.margin, self_collision=True, activation=args.activation,
                                        name="clearance")])
 
-    def reference(dt):
-        k = np.arange(0.0, t_ik[-1] + dt / 2, dt)
-        qs = np.array([np.interp(k, t_ik, qs_ik[:, i]) for i in range(arm.nq)]).T
-        return ik_reference(arm, qs, dt)
-
-    blocks = controllers(arm, cs, q0, p0, reference, args)
+    blocks = controllers(arm, cs, q0, p0, ik_reference(qs_ik, IK_DT), args)
     scenario = PlantScenario(scene=scene, time_step=PLANT_STEP)
     x0 = np.r_[q0, np.zeros(arm.nv)]
     runs, results = {}, {}
