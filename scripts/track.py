@@ -7,8 +7,8 @@ at --frequency Hz:
 
     p*(t) = p0 + radius [0, cos(2 pi f t) - 1, sin(2 pi f t)]
 
-The target comes from Drake systems: a ``TrajectorySource``-like preview
-(``systems.TrajectoryPreview`` of the circle as a ``PiecewisePolynomial``)
+The target comes from Drake systems: a preview
+(``systems.targets.TrajectoryPreview`` of the circle as a ``PiecewisePolynomial``)
 feeds the MPC block's ``target`` port the window of the next N+1 target
 points (the MPC's knots), at every sample.
 
@@ -345,8 +345,7 @@ def main(argv=None) -> dict:
                                  target=target)
         runs[label] = trace = simulate(loop, x0=x0, duration=args.duration)
         if record:
-            from armstack.systems import frame_run
-            from armstack.systems.replay import write_replay
+            from armstack.systems import frame_run, write_replay
             from armstack.systems.scene import framing_points
 
             draw_target(meshcat, loop.visualizer, trace, p0, args)

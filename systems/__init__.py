@@ -12,14 +12,16 @@ of a run (``make_meshcat``, ``add_replay_recorder`` or
 ``frame_camera``, ``frame_path``); the scene in the plant (``add_scene``,
 ``add_arm_collision``; ``PlantScenario(scene=...)`` does both) and the
 clearance of a run with Drake's own queries (``measure_clearance``, a
-``MeasuredClearance``; ``simulate`` fills ``Trace.clearance``).
+``MeasuredClearance``; ``simulate`` fills ``Trace.clearance``); a moving
+task-space target for an MPC's ``target`` port (``TrajectoryPreview``,
+``build_closed_loop(..., target=)``).
 Meshes and URDF rewriting for Drake are imported from their modules
 (``systems.meshes``, ``systems.urdf_for_drake``).
 """
 
 from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
 from armstack.systems.clearance import MeasuredClearance, measure_clearance
-from armstack.systems.diagram import ClosedLoop, Trace, TrajectoryPreview, build_closed_loop, simulate
+from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
 from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
 from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, add_scene_points,
@@ -27,6 +29,7 @@ from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, ad
                                      write_replay)
 from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.scene import add_arm_collision, add_scene
+from armstack.systems.targets import TrajectoryPreview
 from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
 
 __all__ = [

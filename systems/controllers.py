@@ -323,7 +323,7 @@ class MPCController(SampledController):
     the ``FrameTarget`` 's own target).  With ``target_window`` (a position
     target) the port carries a window instead, the target at every knot of the
     horizon: [3 (N+1)] (m), knot k's point p*_k (at t + k dt) in entries
-    3k..3k+2 -- a preview of a known motion (``systems.diagram.TrajectoryPreview``),
+    3k..3k+2 -- a preview of a known motion (``systems.targets.TrajectoryPreview``),
     so the plan leads a moving target instead of chasing its present point.
     The ``diagnostics`` port
     holds, for the last sample, [solved (1/0), solver iterations, solve time (s),

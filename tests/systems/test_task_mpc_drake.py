@@ -56,7 +56,7 @@ def test_a_preview_feeds_a_window_of_targets_and_is_logged(arms):
     from pydrake.trajectories import PiecewisePolynomial
 
     from armstack.models.errors import ParameterError, ShapeError
-    from armstack.systems.diagram import TrajectoryPreview
+    from armstack.systems.targets import TrajectoryPreview
 
     arm = arms["ur5"]
     p0 = arm.frame_position(arm.reference_q)
