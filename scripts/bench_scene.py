@@ -70,8 +70,7 @@ from armstack.experiments.report import print_verdict, verdict
 from armstack.models.collision import CollisionModel
 from armstack.models.scene import Box, Cylinder, Scene
 from armstack.models.scene_files import SHELF_GOAL_Q, SHELF_START_Q, load_scene
-from armstack.stack import MPC, ConstraintSet, NonlinearMPC
-from armstack.stack.clearance import Clearance
+from armstack.stack import MPC, Clearance, ConstraintSet, NonlinearMPC
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import shelf as _shelf  # noqa: E402  (the shelf task's guide)
