@@ -12,7 +12,9 @@ of a run (``make_meshcat``, ``add_replay_recorder`` or
 ``frame_camera``, ``frame_path``); the scene in the plant (``add_scene``,
 ``add_arm_collision``; ``PlantScenario(scene=...)`` does both) and the
 clearance of a run with Drake's own queries (``measure_clearance``, a
-``MeasuredClearance``; ``simulate`` fills ``Trace.clearance``).
+``MeasuredClearance``; ``simulate`` fills ``Trace.clearance``); a moving
+task-space target for an MPC's ``target`` port (``TrajectoryPreview``,
+``build_closed_loop(..., target=)``).
 Meshes and URDF rewriting for Drake are imported from their modules
 (``systems.meshes``, ``systems.urdf_for_drake``).
 """
@@ -27,6 +29,7 @@ from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, ad
                                      write_replay)
 from armstack.systems.scenario import PlantScenario, TorquePulse
 from armstack.systems.scene import add_arm_collision, add_scene
+from armstack.systems.targets import TrajectoryPreview
 from armstack.systems.unicycle import DriveController, UnicyclePlant, simulate_unicycle, write_unicycle_replay
 
 __all__ = [
@@ -44,6 +47,7 @@ __all__ = [
     "TorquePulse",
     "Trace",
     "TrackingController",
+    "TrajectoryPreview",
     "UnicyclePlant",
     "add_arm_collision",
     "add_arm_plant",

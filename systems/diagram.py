@@ -86,6 +86,8 @@ class Trace:
         clearance: Drake's signed distances of the collision pairs along the
             run (``systems.clearance.MeasuredClearance``: ``min_scene``, ``min_self``,
             ``summary()``), for a loop with a scene; else None.
+        target: [T, m] what the controller's ``target`` port received (a
+            loop built with ``target=``); else None.
     """
 
     t: np.ndarray
@@ -97,13 +99,14 @@ class Trace:
     compute_time: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
     clearance: object | None = None
+    target: np.ndarray | None = None
 
     @classmethod
     def from_logs(cls, loggers: dict, context, torque_limits, samples: dict | None = None) -> Trace:
         """The trace of a finished run from its ``VectorLogSink`` s.
 
         Args:
-            loggers: "x", "u_cmd", "u" and optionally "x_ref" -> the logger
+            loggers: "x", "u_cmd", "u" and optionally "x_ref" and "target" -> the logger
                 (``LogVectorOutput``) of that signal; all log at one period.
             context: the simulator's root context.
             torque_limits: [nu] the plant's limits (N·m).
@@ -131,7 +134,8 @@ class Trace:
         return cls(t=t, x=x, u_cmd=data("u_cmd"), u=data("u"),
                    x_ref=data("x_ref") if "x_ref" in logs else np.full_like(x, np.nan),
                    torque_limits=np.array(torque_limits, dtype=float),
-                   compute_time=compute_time, diagnostics=diagnostics)
+                   compute_time=compute_time, diagnostics=diagnostics,
+                   target=data("target") if "target" in logs else None)
 
 
 def log_samples(builder, block) -> dict:
@@ -220,6 +224,7 @@ def build_closed_loop(
     meshcat=None,
     log_period: float | None = None,
     collision=None,
+    target=None,
 ) -> ClosedLoop:
     """Wire plant + controller block (+ reference, faults, disturbances,
     visualiser, loggers).
@@ -255,6 +260,11 @@ def build_closed_loop(
             The obstacles and the robot's shapes are welded in before the plant
             is finalized (``systems.scene.add_plant_geometry``); the loop keeps
             their ids and pairs (``ClosedLoop.geometry``).
+        target: for a controller with a ``target`` input (an MPC with a
+            task-space objective): a Drake source of its target, wired into
+            that port and logged (``Trace.target``) -- a pydrake
+            ``Trajectory`` of the port's size, or a ``System`` whose output 0
+            has it (e.g. a ``systems.targets.TrajectoryPreview`` for a window port).
 
     Raises:
         ParameterError: a controller that needs a reference and got none, or
@@ -343,6 +353,19 @@ def build_closed_loop(
         src = builder.AddNamedSystem("reference", reference_source(reference, nx))
         ref_port = src.get_output_port()
         builder.Connect(ref_port, controller.get_desired_state_input_port())
+    target_port = None
+    if target is not None:
+        if not hasattr(controller, "get_target_input_port"):
+            raise ParameterError(f"target: controller {name!r} has no target input port; expected none")
+        port = controller.get_target_input_port()
+        from armstack.systems.targets import target_source
+
+        src = target_source(target, port.size())
+        if not src.get_name() or src.get_name().startswith("drake/"):
+            src.set_name("target")
+        builder.AddSystem(src)
+        target_port = src.get_output_port(0)
+        builder.Connect(target_port, port)
     if disturbances:
         dist = builder.AddNamedSystem("disturbance", TrajectorySource(pulses_trajectory(disturbances, plant_arm.nv)))
         builder.Connect(dist.get_output_port(), plant.get_applied_generalized_force_input_port())
@@ -354,6 +377,8 @@ def build_closed_loop(
     }
     if ref_port is not None:
         loggers["x_ref"] = LogVectorOutput(ref_port, builder, period)
+    if target_port is not None:
+        loggers["target"] = LogVectorOutput(target_port, builder, period)
     for key, logger in loggers.items():
         logger.set_name(f"log_{key}")
     sample_loggers = {block.get_name(): log_samples(builder, block) for block in (controller, outer)
