@@ -416,24 +416,25 @@ class NonlinearMPC:
                             self._at_bound(u), float("nan"), multipliers=tuple(mult))
             return u, info, new
         iterations = res.iterations
+        g = self._plan_rows(res, x) if self.m else None
         # While the plan breaks a hard row by more than violation_tol, up to repair_iterations
         # outer steps of the augmented Lagrangian: the multipliers' update from the plan's rows,
         # then one iteration from the plan (whose open-loop rollout it is).
         for _ in range(self.repair_iterations if self.n_lam else 0):
-            if self._hard_worst(res.xs) <= self.violation_tol:
+            if self._hard_worst(res.xs, g) <= self.violation_tol:
                 break
             if self.lagrangian:
-                lam = self._dual_update(lam, mult, res.xs, self._plan_rows(res, x) if self.m else None)
+                lam = self._dual_update(lam, mult, res.xs, g)
                 problem = self.problem(x, xs_ref, us_ref, mult, lam, target)
             more = solve(problem, res.us, workspace=self._scratch(problem), **dict(options, maxiter=1,
                                                                                    reg_init=res.reg_next))
             if more.iterations == 0 or not (np.isfinite(more.cost) and np.all(np.isfinite(more.us))):
                 break
             res, iterations = more, iterations + more.iterations
-        worst, pair, g, grown = float("nan"), {}, None, mult
+            g = self._plan_rows(res, x) if self.m else None
+        worst, pair, grown = float("nan"), {}, mult
         cs = self.constraints
         if cs is not None and cs.m:
-            g = self._plan_rows(res, x)
             worst = float(g.max())
             if len(cs.collision_rows):
                 pair = dict(zip(("worst_pair", "worst_pair_distance_m"), cs.worst_pair(g)))
@@ -450,11 +451,11 @@ class NonlinearMPC:
                         **pair)
         return u, info, new
 
-    def _hard_worst(self, xs) -> float:
-        """The worst hard row g at the knots 1..N of the states xs [N+1, nx] (m, rad/s; rad/s² for
-        the acceleration rows)."""
+    def _hard_worst(self, xs, g) -> float:
+        """The worst hard row at the knots 1..N of the plan xs [N+1, nx], g [N+1, m] its constraint
+        rows (None without) (m, rad/s; rad/s² for the acceleration rows)."""
         cs, acc = self.constraints, self.acceleration
-        worst = float(cs.evaluate(xs[1:])[:, cs.hard].max(initial=-np.inf)) if self.m else -np.inf
+        worst = float(g[1:, cs.hard].max(initial=-np.inf)) if self.m else -np.inf
         if acc is not None and acc.hard:
             worst = max(worst, float(AccelerationPenalty(acc, 1.0).residuals_along(xs).max()))
         return worst
