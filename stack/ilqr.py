@@ -204,7 +204,7 @@ class _Evaluator:
         # constraint set), and the rest; neither (None): the terms evaluate themselves.
         split = (split_sum(self.running, nx, nu, frames, N), split_sum(self.terminal, nx, nu, frames, 1))
         self.packed = (split[0].base, split[1].base) if all(sp.base_only for sp in split) else None
-        self.split, self.violation, self.last_rows = None, -np.inf, None
+        self.split, self.violation, self.last_rows, self.rows_of = None, -np.inf, None, {}
         if self.packed is None:
             pens = [sp.penalty for sp in split if sp.penalty is not None]
             if len({id(t.constraints) for t in pens}) <= 1 and not split[1].trajectory:
@@ -272,12 +272,18 @@ class _Evaluator:
         g = g if hard is None else g[:, hard]
         return max(worst, float(g.max(initial=-np.inf))) if np.all(np.isfinite(g)) else np.inf
 
+    def current_rows(self):
+        """(xs [N+1, nx], g [N+1, m]) of the current iterate's last rollout: the constraint rows
+        its cost read (None when the cost has no ``ConstraintPenalty`` or it has not run)."""
+        g = self.rows_of.get(id(self.cur)) if self.split is not None else None
+        return None if g is None else (self.cur.xs, g)
+
     def _rows(self, traj, jacobians: bool):
         if self.penalty is None:
             return self.no_rows
         g, G = self.penalty.rows_along(traj, jacobians)
         if not jacobians:
-            self.last_rows = g
+            self.last_rows = self.rows_of[id(traj)] = g
         return g, (G if jacobians else self.no_rows[1])
 
     def _split_cost(self, out) -> float:

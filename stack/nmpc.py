@@ -463,8 +463,10 @@ class NonlinearMPC:
     def _dual_update(self, lam, mult, xs, g) -> np.ndarray:
         """λ [N+1, n_lam] after the PHR update λ <- max(0, λ + μ g) of the hard rows (soft: 0) at the
         plan's states xs [N+1, nx], g [N+1, m] its constraint rows (None without)."""
-        lam = lam.copy()
         m, acc = self.m, self.acceleration
+        if m and acc is None:
+            return np.maximum(lam + self._row_weights(mult) * g, 0.0) * self._hard_rows
+        lam = lam.copy()
         if m:
             lam[:, :m] = np.maximum(lam[:, :m] + self._row_weights(mult) * g, 0.0) * self._hard_rows
         if acc is not None:
@@ -567,6 +569,10 @@ class NonlinearMPC:
         its controls (the same states, the frames placed by the model's fused
         rollout), else from the constraint set's own kinematics."""
         cs, traj = self.constraints, self._traj
+        # the rows the solve's own last rollout of this plan filled (its cost's), if it is that plan
+        known = self._ilqr_scratch.current_rows() if self._ilqr_scratch is not None else None
+        if known is not None and np.array_equal(known[0], res.xs) and np.array_equal(known[0][0], x):
+            return known[1]
         if traj is not None and traj.frames:
             zeros = np.zeros((self.N, self.nu, self.nx))
             if self.dyn.rollout_policy(x, res.us, res.xs, zeros, self.u_lower, self.u_upper, traj):
