@@ -88,6 +88,7 @@ readme: install browser
 	$(PY) scripts/hold.py --html "" --json docs/hold_ur5.json --plot ""
 	$(PY) scripts/acrobot.py --no-progress --html "" --json docs/acrobot.json --plot docs/acrobot.png
 	$(PY) scripts/avoid.py --html "" --json docs/avoid_ur5.json --plot docs/avoid_ur5.png
+	$(PY) scripts/shelf.py --html $(README_REPLAYS)/shelf.html --json docs/shelf_panda.json --plot docs/shelf_panda.png
 	$(PY) scripts/screenshot.py $(README_REPLAYS)/swingup.html docs/swingup.png \
 	  $(README_REPLAYS)/reach_panda_mpc.html docs/reach_panda_mpc.png $(README_REPLAYS)/layered_ur5.html docs/layered_ur5.png
 	rm -f docs/index.html docs/.index.lock  # the index of runs belongs with the runs in out/, not with the README's figures

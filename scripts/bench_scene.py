@@ -22,7 +22,7 @@ Four loops of an arm run in lockstep (one step of each in turn, so their times
 are paired sample by sample): the LTV-QP MPC about the previous plan
 (``stack.MPC``, backend ``--backend``, default "auto"; the backend that ran is
 reported) and ``stack.NonlinearMPC`` (1 iLQR iteration a step, the same
-``ConstraintSet`` as penalties), each with the links' exact convex hulls
+``ConstraintSet``, augmented Lagrangian), each with the links' exact convex hulls
 (``approximation="hull"``) and with the sphere fit ("spheres").  Per loop, over
 the steps after the first (``first_step_ms`` apart: it builds the first plan):
 

@@ -23,7 +23,8 @@ the same start:
   signed distance >= --margin to every obstacle and between the arm's links;
 - the nonlinear MPC (``stack.NonlinearMPC``, box-iLQR, --iterations per
   solve, solving every --substeps block samples) with the same
-  ``ConstraintSet``, whose rows it holds as penalties, not as constraints.
+  ``ConstraintSet``, its rows held by an augmented Lagrangian (multipliers in
+  its memory, a line-search filter and repair iterations: ``stack.nmpc``).
 
 Both MPCs use dt = --dt, horizon --horizon, Q = diag(100 on q, 1 on v),
 R = 0.01 I, and track a guide: the joint path from the start to an approach
@@ -82,7 +83,7 @@ POSTURES = {("panda", "shelf"): (scene_files.SHELF_START_Q, scene_files.SHELF_GO
             ("panda", "table_post"): (scene_files.POST_START_Q, scene_files.POST_GOAL_Q)}
 STRAIGHT = ("PD + gravity (straight path)", "clipped LQR (straight path)")
 QP_LABEL = "LTV-QP MPC (hard clearance rows)"
-NMPC_LABEL = "nonlinear MPC (clearance penalties)"
+NMPC_LABEL = "nonlinear MPC (augmented Lagrangian)"
 KIND_TITLES = {"scene": "arm-scene", "self": "self"}
 
 

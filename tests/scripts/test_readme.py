@@ -248,6 +248,12 @@ def _prose_claims():
     avoid_rows = {f"| {k} | {v['min_clearance_m']:+.3f} m | {v['worst_violation']:.3f} | {v['time_to_goal_s']:.2f} s | "
                   f"{v['max_u_over_limit']:.2f} |": "avoid.py" for k, v in avoid["runs"].items()}
     assert len(avoid_rows) == 4
+    shelf = _json("shelf_panda")
+    assert shelf["reached"] and shelf["straight_paths_collided"], "the README shows a reached shelf run"
+    shelf_rows = {f"| {k} | {v['drake_min_clearance_m']['scene']:+.3f} m | {v['drake_min_clearance_m']['self']:+.3f} m | "
+                  f"{v['final_error_rad']:.3f} rad | {v['max_u_over_limit']:.2f} |": "shelf.py"
+                  for k, v in shelf["runs"].items()}
+    assert len(shelf_rows) == 4
     acrobot = _json("acrobot")
     assert acrobot["plan"]["converged"] and acrobot["reached"], "the README says the acrobot plan converged and ended upright"
     plan, run = acrobot["plan"], acrobot["run"]
@@ -281,6 +287,7 @@ def _prose_claims():
         f"{run['final_speed_rad_s']:.4f} rad/s from the top, max |u|/limit {run['max_u_over_limit']:.2f}": "acrobot",
         f"solves its {avoid['ltv_qp']['rows']} constraint rows on the {avoid['ltv_qp']['backend']} backend": "avoid.py",
         **avoid_rows,
+        **shelf_rows,
     }
 
 
@@ -307,6 +314,7 @@ def test_readme_prose_quotes_the_committed_numbers():
     ("hold_ur5", ["hold.py"]),
     ("acrobot", ["acrobot.py", "--no-progress"]),
     ("avoid_ur5", ["avoid.py"]),
+    ("shelf_panda", ["shelf.py"]),
 ])
 def test_prose_json_is_what_the_scripts_produce(name, args, tmp_path):
     committed = _json(name)

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = [pytest.mark.drake, pytest.mark.slow]
 
-QP, NMPC = "LTV-QP MPC (hard clearance rows)", "nonlinear MPC (clearance penalties)"
+QP, NMPC = "LTV-QP MPC (hard clearance rows)", "nonlinear MPC (augmented Lagrangian)"
 STRAIGHT = ("PD + gravity (straight path)", "clipped LQR (straight path)")
 
 
