@@ -144,3 +144,13 @@ def test_no_import_circle_inside_the_package():
     # a cycle needs a module importing back into a package whose __init__ imports it.
     real = [c for c in cycles if not all(part.count(".") <= 1 for part in c.split(" -> "))]
     assert not real, "import circles:\n" + "\n".join(real)
+
+
+def test_no_two_test_files_share_a_name():
+    """pytest imports test files by their base name (no packages under tests/):
+    two of one name in different folders fail collection."""
+    names = {}
+    for path in sorted((ROOT / "tests").rglob("test_*.py")):
+        names.setdefault(path.name, []).append(str(path.relative_to(ROOT)))
+    shared = {k: v for k, v in names.items() if len(v) > 1}
+    assert not shared, f"test files of one name: {shared}"
