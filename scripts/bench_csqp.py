@@ -25,9 +25,8 @@ with both clearances >= --margin.  Every controller has the same model
   LTV about the previous plan, backend "auto", g the gravity torques of the
   predicted postures;
 - nonlinear MPC (``stack.nmpc.NonlinearMPC``, box-iLQR, --nmpc-iterations
-  per step, the constraints as penalties): it has no task-space objective
-  yet, so it regulates to a JOINT goal, the posture a damped least-squares
-  IK gives for p* (from the start posture), with its own joint weights.
+  per step, the constraints by its augmented Lagrangian): the same
+  ``task=FrameTarget`` and joint regularisation as the LTV-QP MPC.
 
 Plants.  "pin plant": the same simple simulator in each environment
 (``csqp_reference.plant_step``: Pinocchio's ABA, semi-implicit Euler at
@@ -78,8 +77,6 @@ _spec.loader.exec_module(ref)
 
 #: Joint-space regularisation of both task-space controllers (docs/mpc.md's task runs): Q = diag(q I, v I), R = r I.
 REG = {"q": 1e-2, "v": 1.0, "r": 1e-3}
-#: The nonlinear MPC's joint-goal weights (scripts/avoid.py's NMPC_WEIGHTS).
-NMPC_REG = {"q": 100.0, "v": 1.0, "r": 0.01}
 #: The task weight w: FrameTarget's default (per m^2).
 TASK_WEIGHT = FrameTarget.__dataclass_fields__["weight"].default
 #: The shortfalls the verdict allows (m): clearance below the margin, goal error above CSQP's.
@@ -141,12 +138,9 @@ def controllers(arm, sc, args) -> dict:
     ltv = MPC(dyn, N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref, mode="ltv", linearize_about="previous",
               constraints=cs, task=task, backend=args.qp_backend)
     q_ik = ik_posture(arm, x_ref[: arm.nq], np.asarray(sc["goal"]))
-    x_ik, u_ik = arm.equilibrium(q_ik)
-    nq = arm.nq
-    Qn = np.diag(np.r_[NMPC_REG["q"] * np.ones(nq), NMPC_REG["v"] * np.ones(arm.nv)])
-    nmpc = NonlinearMPC(dyn, N=sc["N"], Q=Qn, R=NMPC_REG["r"] * np.eye(arm.nu), x_goal=x_ik, u_goal=u_ik,
-                        constraints=cs, iterations=args.nmpc_iterations)
-    return {"ltv_qp": ltv, "nmpc_joint_goal": nmpc}, q_ik
+    nmpc = NonlinearMPC(dyn, N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref, constraints=cs, task=task,
+                        iterations=args.nmpc_iterations)
+    return {"ltv_qp": ltv, "nmpc": nmpc}, q_ik
 
 
 def run_pin_plant(mpc, sc, model, data, fid) -> dict:
@@ -236,8 +230,8 @@ def checks(results: dict, margin: float) -> list:
     rows = []
     if c is not None:
         rows += [("ltv_qp step median / csqp", results["ltv_qp"]["step_ms_median"] / c["step_ms_median"], 0.5),
-                 ("nmpc step median / csqp", results["nmpc_joint_goal"]["step_ms_median"] / c["step_ms_median"], 1.0)]
-    for name in [n for n in ("ltv_qp", "nmpc_joint_goal", "ltv_qp_drake_plant") if n in results]:
+                 ("nmpc step median / csqp", results["nmpc"]["step_ms_median"] / c["step_ms_median"], 1.0)]
+    for name in [n for n in ("ltv_qp", "nmpc", "ltv_qp_drake_plant") if n in results]:
         r = results[name]
         rows.append((f"{name} (margin - min sphere clearance) mm", 1e3 * (margin - r["min_clearance_m"]), 1.0))
         rows.append((f"{name} (margin - min plane margin) mm", 1e3 * (margin - r["min_plane_margin_m"]), 1.0))
@@ -337,8 +331,8 @@ def main(argv=None) -> dict:
     for k in mpcs:
         results[k]["plant"] = f"pinocchio {pin.__version__} ABA, semi-implicit Euler at plant_dt, ZOH at dt (armstack venv)"
     results["ltv_qp"].update(controller=f"stack.mpc.MPC ltv/previous, task FrameTarget, backend {mpcs['ltv_qp'].backend}")
-    results["nmpc_joint_goal"].update(controller="stack.nmpc.NonlinearMPC on the JOINT goal from IK "
-                                      f"(no task-space objective in NonlinearMPC yet), {args.nmpc_iterations} it/step",
+    results["nmpc"].update(controller="stack.nmpc.NonlinearMPC, task FrameTarget, augmented Lagrangian, "
+                                      f"{args.nmpc_iterations} it/step",
                                       q_goal_ik=q_ik.tolist())
     if not args.no_drake:
         results["ltv_qp_drake_plant"] = run_drake_plant(arm, mpcs["ltv_qp"], sc) | {
@@ -349,7 +343,7 @@ def main(argv=None) -> dict:
               "load_average_before": list(load_before), "load_average_after": list(os.getloadavg())}
     if "csqp" in results:
         report["ratio_step_median_ltv_qp_over_csqp"] = results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median"]
-        report["ratio_step_median_nmpc_over_csqp"] = (results["nmpc_joint_goal"]["step_ms_median"]
+        report["ratio_step_median_nmpc_over_csqp"] = (results["nmpc"]["step_ms_median"]
                                                       / results["csqp"]["step_ms_median"])
         # context, not a target: against CSQP's step less the time inside its Python residuals
         report["ratio_step_median_ltv_qp_over_csqp_less_python_residuals"] = (

@@ -22,7 +22,7 @@ def run_bench(*args, timeout=600):
 
 
 def _check_armstack_side(results, margin=0.02):
-    for name in ("ltv_qp", "nmpc_joint_goal"):
+    for name in ("ltv_qp", "nmpc"):
         r = results[name]
         assert r["steps"] == 10 and 0 < r["step_ms_median"] <= r["step_ms_p99"], (name, r)
         assert r["fallbacks"] == 0, (name, r)
@@ -30,7 +30,7 @@ def _check_armstack_side(results, margin=0.02):
         # departure from the model: a few mm at this speed; the benchmark's verdict judges the margin)
         assert r["min_clearance_m"] > margin / 2 and r["min_plane_margin_m"] > margin / 2, (name, r)
         assert "pin" in r["plant"] or "pinocchio" in r["plant"], r["plant"]
-    assert "JOINT goal" in results["nmpc_joint_goal"]["controller"]
+    assert "task FrameTarget" in results["nmpc"]["controller"]
 
 
 def test_bench_csqp_armstack_side_alone():
