@@ -4,19 +4,23 @@ Simulates --duration seconds of an arm (default UR5) holding a pose after a
 perturbation, twice on the same Drake plant (discrete, 1 ms step by default):
 
 * armstack: the ``PIDController`` block (PD + gravity compensation from the
-  controller's Pinocchio model, 1 kHz zero-order hold), ``Saturation``,
-  three loggers (``systems.diagram.build_closed_loop``);
+  controller's Pinocchio model, 1 kHz zero-order hold), built with
+  ``timing=False`` (no ``compute_time`` state, output or logger: nothing here
+  reads it), ``Saturation``, three loggers (``systems.diagram.build_closed_loop``);
 * drake: Drake's C++ ``PidController`` + ``InverseDynamics`` in gravity
   compensation mode, an ``Adder``, the same ``Saturation`` and loggers.
 
 Prints one JSON object: median wall time of each (over --repeats runs,
-interleaved), their ratio (target <= 2), and the final errors (both must hold).
+interleaved), their ratio (target <= 2), the armstack loop's overhead per
+control step over Drake's (µs: the wall-time difference over the number of
+steps), the load average before and after, and the final errors (both must hold).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -87,9 +91,10 @@ def main(argv=None) -> dict:
     x0 = x_ref + np.concatenate((0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
     kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
 
-    ours = build_closed_loop(arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd)), reference=x_ref,
+    ours = build_closed_loop(arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd), timing=False), reference=x_ref,
                              scenario=PlantScenario(time_step=args.time_step))
     *theirs, model_plant = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)  # model_plant: kept alive
+    load_before = os.getloadavg()
     walls = {"armstack": [], "drake_cpp": []}
     finals = {}
     for _ in range(args.repeats):
@@ -98,7 +103,9 @@ def main(argv=None) -> dict:
         walls["drake_cpp"].append(w)
     finals["armstack"] = run(ours.diagram, ours.plant, x0, args.duration)[1]
     finals["drake_cpp"] = run(*theirs, x0, args.duration)[1]
+    load_after = os.getloadavg()
     med = {k: float(np.median(v)) for k, v in walls.items()}
+    steps = round(args.duration / args.period)
     result = {
         "benchmark": "systems",
         "robot": arm.name,
@@ -108,6 +115,9 @@ def main(argv=None) -> dict:
         "repeats": args.repeats,
         "median_wall_s": med,
         "ratio_armstack_over_drake_cpp": med["armstack"] / med["drake_cpp"],
+        "control_steps": steps,
+        "per_step_overhead_us": 1e6 * (med["armstack"] - med["drake_cpp"]) / steps,
+        "load_average": {"before": list(load_before), "after": list(load_after)},
         "target_ratio": 2.0,
         "final_error_rad": {k: float(np.max(np.abs(v[: arm.nq] - x_ref[: arm.nq]))) for k, v in finals.items()},
     }

@@ -21,6 +21,7 @@ empty one, which the next sample sets up again from the memory in the state.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -84,7 +85,10 @@ class SampledController(LeafSystem):
     the controller's own state (integrators, previous samples), kept in the
     Context as a second discrete-state group.  ``compute_time`` holds the wall
     time (s) the last sample's computation took (NaN before the first sample);
-    ``build_closed_loop`` logs it into ``Trace.compute_time``.
+    ``build_closed_loop`` logs it into ``Trace.compute_time``.  A block made
+    with ``timing=False`` keeps no such state and has no ``compute_time`` port
+    (its samples skip the two clock reads and the state write, and a closed
+    loop logs nothing for it).
 
     Args:
         nx: length of the ``state`` (and ``desired_state``) ports.
@@ -92,14 +96,16 @@ class SampledController(LeafSystem):
         period: sample period (s).
         has_desired_state: declare the ``desired_state`` input port.
         u_initial: [nu] torque held before the first sample (default 0).
+        timing: keep the ``compute_time`` state and output (default True).
 
     Raises:
         ParameterError: a period that is not a finite number > 0.
     """
 
     def __init__(self, nx: int, nu: int, period: float, *, has_desired_state: bool, u_initial=None,
-                 extra_inputs: dict | None = None):
+                 extra_inputs: dict | None = None, timing: bool = True):
         super().__init__()
+        self.timing = bool(timing)
         self.nx, self.nu, self.period = nx, nu, _check_period(period)
         self._state_port = self.DeclareVectorInputPort("state", nx)
         self._desired_port = self.DeclareVectorInputPort("desired_state", nx) if has_desired_state else None
@@ -111,10 +117,13 @@ class SampledController(LeafSystem):
         # A zero-length group is not allowed; keep one dummy entry.
         self._memory_len = len(memory)
         self._memory_index = self.DeclareDiscreteState(memory if len(memory) else np.zeros(1))
-        self._compute_time_index = self.DeclareDiscreteState(np.full(1, np.nan))
         self._torque_port = self.DeclareStateOutputPort("torque", self._torque_index)
-        self._compute_time_port = self.DeclareStateOutputPort("compute_time", self._compute_time_index)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        if self.timing:
+            self._compute_time_index = self.DeclareDiscreteState(np.full(1, np.nan))
+            self._compute_time_port = self.DeclareStateOutputPort("compute_time", self._compute_time_index)
+        else:
+            self._compute_time_index = self._compute_time_port = None
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update_timed if self.timing else self._update)
 
     def initial_memory(self) -> np.ndarray:
         return np.zeros(0)
@@ -128,8 +137,12 @@ class SampledController(LeafSystem):
         ``discrete_state``."""
         return self.compute(t, x, x_ref, memory, **extras)
 
-    def _update(self, context, discrete_state):
+    def _update_timed(self, context, discrete_state):
         t0 = time.perf_counter()
+        self._update(context, discrete_state)
+        discrete_state.set_value(self._compute_time_index, [time.perf_counter() - t0])
+
+    def _update(self, context, discrete_state):
         x = self._state_port.Eval(context)
         x_ref = self._desired_port.Eval(context) if self._desired_port is not None else None
         memory = context.get_discrete_state(self._memory_index).get_value()[: self._memory_len]
@@ -138,7 +151,8 @@ class SampledController(LeafSystem):
         discrete_state.set_value(self._torque_index, u)
         if self._memory_len:
             discrete_state.set_value(self._memory_index, memory)
-        discrete_state.set_value(self._compute_time_index, [time.perf_counter() - t0])
+
+    _generic_update = _update  # a subclass's faster _update falls back on this one
 
     @property
     def needs_reference(self) -> bool:
@@ -158,7 +172,10 @@ class SampledController(LeafSystem):
         return self._torque_port
 
     def get_compute_time_output_port(self):
-        """The ``compute_time`` output: wall time (s) of the last sample, NaN before the first."""
+        """The ``compute_time`` output: wall time (s) of the last sample, NaN before the first
+        (ValueError for a block made with ``timing=False``)."""
+        if self._compute_time_port is None:
+            raise ValueError(f"{self.get_name()!r} has no compute_time output port (made with timing=False)")
         return self._compute_time_port
 
 
@@ -184,19 +201,55 @@ class PIDController(SampledController):
         period: optional, must equal ``pid.dt`` (s) if given.
         feedforward: declare a ``feedforward`` torque input, added before
             saturation (the inner loop of a layered stack).
+        timing: keep the ``compute_time`` state and output (default True;
+            ``SampledController``).
+
+    A PD on every joint (no integral, measured-velocity derivative without a
+    filter, no feedforward port) samples through a shorter path: the same
+    arithmetic as ``PID.update`` on the port values, in the same order (the
+    same torques and memory to the bit), without the ``PIDState`` round trip;
+    a non-finite input falls back to ``PID.update``, which names it.
 
     Raises:
         ParameterError: ``period`` differs from ``pid.dt``.
     """
 
-    def __init__(self, pid: PID, *, period: float | None = None, feedforward: bool = False, name: str = "pid"):
+    def __init__(self, pid: PID, *, period: float | None = None, feedforward: bool = False, name: str = "pid",
+                 timing: bool = True):
         if period is not None and period != pid.dt:
             raise ParameterError(f"period: expected the PID's own period pid.dt = {pid.dt!r} s (its integral "
                                  f"and derivative use it), got {period!r}; make the PID with that dt instead")
         self.pid = pid
         super().__init__(2 * pid.n, pid.nu, pid.dt, has_desired_state=True,
-                         extra_inputs={"feedforward": pid.nu} if feedforward else None)
+                         extra_inputs={"feedforward": pid.nu} if feedforward else None, timing=timing)
+        self._pd_fast = (pid.nu == pid.n and not np.any(pid.ki > 0) and pid.derivative == "velocity" and pid.tau_d == 0
+                         and not feedforward)
+        self._neg_u_max = -pid.u_max
         self.set_name(name)
+
+    def _update(self, context, discrete_state):
+        if not self._pd_fast:
+            return self._generic_update(context, discrete_state)
+        x = self._state_port.Eval(context)
+        x_ref = self._desired_port.Eval(context)
+        pid = self.pid
+        n = pid.n
+        if not (x.shape == x_ref.shape == (2 * n,) and math.isfinite(float(np.add.reduce(x) + np.add.reduce(x_ref)))):
+            return self._generic_update(context, discrete_state)  # PID.update raises the error that names the entry
+        # PID.update's PD branch (velocity derivative, no filter, all joints), term for term.
+        q = x[:n]
+        d = x_ref[n:] - x[n:]
+        u = pid.kp * (x_ref[:n] - q) + pid.kd * d
+        if pid.gravity is not None:
+            u += pid.gravity(q)
+        u = np.clip(u, self._neg_u_max, pid.u_max)
+        discrete_state.set_value(self._torque_index, u)
+        # Memory [integral, q_prev, d_filtered, started]: the integral stays as it is
+        # (the discrete state handed to an update starts as the Context's).
+        memory = discrete_state.get_mutable_value(self._memory_index)
+        memory[n : 2 * n] = q
+        memory[2 * n : 3 * n] = d
+        memory[3 * n] = 1.0
 
     def initial_memory(self) -> np.ndarray:
         return self.pid.initial_state().to_vector()

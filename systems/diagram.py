@@ -382,7 +382,8 @@ def build_closed_loop(
     for key, logger in loggers.items():
         logger.set_name(f"log_{key}")
     sample_loggers = {block.get_name(): log_samples(builder, block) for block in (controller, outer)
-                      if block is not None and hasattr(block, "get_compute_time_output_port")}
+                      if block is not None and hasattr(block, "get_compute_time_output_port")
+                      and getattr(block, "timing", True)}
 
     visualizer = None
     if meshcat is not None:

@@ -138,3 +138,68 @@ def test_commanded_torque_is_piecewise_constant(arms):
     changes = np.nonzero(np.any(np.diff(trace.u_cmd, axis=0) != 0, axis=1))[0] + 1
     assert len(changes) > 3
     assert np.all(np.diff(changes) % 10 == 0), f"torque changed at samples {changes}"
+
+
+def _pd_loop(arm, *, fast: bool, timing: bool = True, name: str = "pd"):
+    kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
+    block = PIDController(PID.for_arm(arm, 0.001, kp=kp, kd=kd), timing=timing, name=name)
+    assert block._pd_fast
+    block._pd_fast = fast  # False: the generic path through PID.update
+    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    return build_closed_loop(arm, block, reference=x_ref, scenario=PlantScenario(time_step=0.001))
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_pd_short_path_equals_pid_update(arms, rng, name):
+    """The PD block's short sample path gives PID.update's torques and memory, to the bit."""
+    arm = arms[name]
+    x0 = np.r_[arm.reference_q + 0.1 * rng.standard_normal(arm.nq), 0.2 * rng.standard_normal(arm.nv)]
+    runs = []
+    for fast in (True, False):
+        loop = _pd_loop(arm, fast=fast)
+        runs.append((simulate(loop, x0=x0, duration=0.3), loop))
+    (a, _), (b, _) = runs
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u_cmd, b.u_cmd)
+    # One sample from a Context's defaults: the same torque and memory.
+    blocks = [PIDController(PID.for_arm(arm, 0.001, kp=50.0, kd=5.0)) for _ in range(2)]
+    blocks[1]._pd_fast = False
+    out = []
+    for block in blocks:
+        context = block.CreateDefaultContext()
+        block.get_input_port(0).FixValue(context, x0)
+        block.get_input_port(1).FixValue(context, np.r_[arm.reference_q, np.zeros(arm.nv)])
+        discrete_update(block, context)
+        out.append([context.get_discrete_state(i).get_value().copy() for i in range(2)])
+    for fast_value, slow_value in zip(*out):
+        np.testing.assert_array_equal(fast_value, slow_value)
+
+
+def test_pd_short_path_names_a_non_finite_input(arms):
+    from armstack.models.errors import NonFiniteError
+
+    arm = arms["ur5"]
+    block = PIDController(PID.for_arm(arm, 0.001, kp=50.0, kd=5.0))
+    context = block.CreateDefaultContext()
+    x = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    block.get_input_port(1).FixValue(context, x)
+    x = x.copy()
+    x[2] = np.nan
+    block.get_input_port(0).FixValue(context, x)
+    with pytest.raises(NonFiniteError, match="x"):
+        discrete_update(block, context)
+
+
+def test_block_without_timing_has_no_compute_time(arms):
+    arm = arms["ur5"]
+    loop = _pd_loop(arm, fast=True, timing=False)
+    assert [p.get_name() for p in (loop.controller.get_output_port(i) for i in range(loop.controller.num_output_ports()))] == ["torque"]
+    with pytest.raises(ValueError, match="timing=False"):
+        loop.controller.get_compute_time_output_port()
+    x0 = np.r_[arm.reference_q + 0.05, np.zeros(arm.nv)]
+    trace = simulate(loop, x0=x0, duration=0.1)
+    assert trace.compute_time == {}
+    timed = simulate(_pd_loop(arm, fast=True), x0=x0, duration=0.1)
+    np.testing.assert_array_equal(trace.x, timed.x)
+    np.testing.assert_array_equal(trace.u_cmd, timed.u_cmd)
+    assert timed.compute_time["pd"].shape == (100,)
