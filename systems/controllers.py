@@ -222,8 +222,9 @@ class PIDController(SampledController):
         self.pid = pid
         super().__init__(2 * pid.n, pid.nu, pid.dt, has_desired_state=True,
                          extra_inputs={"feedforward": pid.nu} if feedforward else None, timing=timing)
+        # (and only where a subclass keeps PIDController's own compute: an override is called as it is)
         self._pd_fast = (pid.nu == pid.n and not np.any(pid.ki > 0) and pid.derivative == "velocity" and pid.tau_d == 0
-                         and not feedforward)
+                         and not feedforward and type(self).compute is PIDController.compute)
         self._neg_u_max = -pid.u_max
         self.set_name(name)
 
