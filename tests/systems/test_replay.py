@@ -2,6 +2,7 @@
 showing the arm when headless Chromium renders them with the network cut off."""
 
 import base64
+import gc
 import http.server
 import ipaddress
 import re
@@ -437,8 +438,16 @@ def test_replay_shows_the_arm_in_chromium(name, arms, meshcat, browser, tmp_path
     meshcat.Delete("/drake/visualizer")
     empty_html = atomic_write_text(tmp_path / f"{name}_empty.html", meshcat.StaticHtml())
     shots = [(arm_html, tmp_path / f"{name}.png"), (empty_html, tmp_path / f"{name}_empty.png")]
-    with ThreadPoolExecutor(2) as pool:
-        rendered = list(pool.map(lambda s: browser.screenshot(*s, size=WINDOW, wait_ms=WAIT_MS), shots))
+    # The recorded diagram's pydrake objects are garbage by now: collected here, in
+    # the main thread, and not by a collection that a screenshot thread happens to
+    # trigger (a pydrake destructor run there aborts the process).
+    gc.collect()
+    gc.disable()
+    try:
+        with ThreadPoolExecutor(2) as pool:
+            rendered = list(pool.map(lambda s: browser.screenshot(*s, size=WINDOW, wait_ms=WAIT_MS), shots))
+    finally:
+        gc.enable()
     for shot in rendered:
         assert not shot.external_requests, f"{name}: {shot.png.name} requested {shot.external_requests}"
         assert not shot.errors, f"{name}: JavaScript errors in {shot.png.name}: {shot.errors}"
