@@ -88,3 +88,12 @@ def with_plan_reference(trace, xs, dt: float):
     knots = dt * np.arange(len(xs))
     x_ref = np.column_stack([np.interp(trace.t, knots, xs[:, j]) for j in range(xs.shape[1])])
     return replace(trace, x_ref=x_ref)
+
+
+def time_to_goal(t, q, q_goal, band: float) -> float:
+    """The first time (s) after which every joint stays within ``band`` of q_goal; nan if never."""
+    inside = np.all(np.abs(q - q_goal) < band, axis=1)
+    if not inside[-1]:
+        return float("nan")
+    outside = np.flatnonzero(~inside)
+    return float(t[0] if not len(outside) else t[min(outside[-1] + 1, len(t) - 1)])

@@ -49,7 +49,7 @@ import numpy as np
 
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
-from armstack.experiments.tasks import load_arm_or_exit
+from armstack.experiments.tasks import load_arm_or_exit, time_to_goal
 from armstack.stack import MPC, ConstraintSet, HalfSpace, NonlinearMPC, Sphere, SphereClearance, VelocityBounds
 from armstack.systems import MPCController, build_closed_loop, simulate
 
@@ -96,15 +96,6 @@ def draw_scene(meshcat, sphere, table_z, arm) -> None:
     corners = np.array([[sx, sy, 0.0] for sx in (-1, 1) for sy in (-1, 1)]) * (size / 2)
     add_scene_points(meshcat, np.vstack([c + sphere.radius * np.vstack([np.eye(3), -np.eye(3)]),
                                          corners + [c[0], c[1], table_z]]))
-
-
-def time_to_goal(t, q, q_goal, band: float) -> float:
-    """The first time (s) after which every joint stays within ``band`` of q_goal; nan if never."""
-    inside = np.all(np.abs(q - q_goal) < band, axis=1)
-    if not inside[-1]:
-        return float("nan")
-    outside = np.flatnonzero(~inside)
-    return float(t[0] if not len(outside) else t[min(outside[-1] + 1, len(t) - 1)])
 
 
 def run_metrics(trace, cs, name, q_goal, args, *, solving=None) -> dict:

@@ -67,7 +67,7 @@ import numpy as np
 from armstack.errors import ArmstackError
 from armstack.experiments import catalogue, cli
 from armstack.experiments.report import add_task_arguments, finish_task, save_figure, task_outputs, torque_ok
-from armstack.experiments.tasks import load_arm_or_exit
+from armstack.experiments.tasks import load_arm_or_exit, time_to_goal
 from armstack.models import CollisionModel, scene_files
 from armstack.stack import MPC, Clearance, ConstraintSet, NonlinearMPC
 from armstack.systems import MPCController, PlantScenario, build_closed_loop, simulate
@@ -166,15 +166,6 @@ def coal_clearance(model, xs) -> dict:
     kinds = np.asarray(model.kinds)
     return {kind: (phi[:, kinds == kind].min(axis=1) if np.any(kinds == kind) else np.full(len(xs), np.inf))
             for kind in KIND_TITLES}
-
-
-def time_to_goal(t, q, q_goal, band: float) -> float:
-    """The first time (s) after which every joint stays within ``band`` of q_goal; nan if never."""
-    inside = np.all(np.abs(q - q_goal) < band, axis=1)
-    if not inside[-1]:
-        return float("nan")
-    outside = np.flatnonzero(~inside)
-    return float(t[0] if not len(outside) else t[min(outside[-1] + 1, len(t) - 1)])
 
 
 def run_metrics(trace, model, name: str, q_goal, args, *, solving=None) -> dict:
