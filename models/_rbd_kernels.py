@@ -391,6 +391,73 @@ def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_
 
 
 @kernel
+def point_velocities_along(parent, R_place, p_place, axis, kind, frame_joint, frame_offset, support, qs, vs,
+                           Rl, pl, oR, op, P, J, Pd, dPd):
+    """Points rigidly fixed on the arm along a trajectory: their positions, the
+    translational Jacobians, their velocities and the velocities' derivatives
+    in q.  For knot k and point j (fixed at frame_offset[j] in joint
+    frame_joint[j]), as ``frame_points_along``: P[j, k] = p, J[k, j] = dp/dq;
+    and Pd[k, j] = pdot = J v, dPd[k, j] = d(pdot)/dq.
+
+    With w_c the world axis of a revolute joint c supporting the point (zero
+    for a prismatic one) and J_c its column, a joint c rotates the subtree that
+    carries the columns c' >= c (dJ_c'/dq_c = w_c x J_c') and moves the point
+    on which the columns c' < c depend (dJ_c'/dq_c = w_c' x J_c), so
+
+        d(pdot)/dq_c = w_c x S_c + W_c x J_c,   S_c = sum_{c' >= c} J_c' v_c',
+                                                W_c = sum_{c' < c} w_c' v_c'
+
+    (supports ascending: a joint's ancestors have smaller indices).  Rl, pl,
+    oR, op: [nj, 3, 3] / [nj, 3] scratch; P [n, K, 3], J and dPd [K, n, 3, nv],
+    Pd [K, n, 3]; qs, vs [K, nv]."""
+    nf, nv = frame_joint.shape[0], support.shape[1]
+    w = np.zeros((nv, 3))
+    S = np.zeros(3)
+    W = np.zeros(3)
+    for k in range(qs.shape[0]):
+        place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
+        frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k)
+        for j in range(nf):
+            for c in range(nv):
+                i = c + 1
+                for r in range(3):
+                    J[k, j, r, c] = 0.0
+                    w[c, r] = 0.0
+                if not support[j, c]:
+                    continue
+                w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
+                w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
+                w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
+                if kind[i] == REVOLUTE:
+                    d0, d1, d2 = P[j, k, 0] - op[i, 0], P[j, k, 1] - op[i, 1], P[j, k, 2] - op[i, 2]
+                    J[k, j, 0, c] = w1 * d2 - w2 * d1
+                    J[k, j, 1, c] = w2 * d0 - w0 * d2
+                    J[k, j, 2, c] = w0 * d1 - w1 * d0
+                    w[c, 0], w[c, 1], w[c, 2] = w0, w1, w2
+                else:
+                    J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c] = w0, w1, w2
+            for r in range(3):
+                S[r] = 0.0
+                W[r] = 0.0
+            for c in range(nv - 1, -1, -1):  # S_c, from the last column down
+                for r in range(3):
+                    S[r] += J[k, j, r, c] * vs[k, c]
+                a0, a1, a2 = w[c, 0], w[c, 1], w[c, 2]
+                dPd[k, j, 0, c] = a1 * S[2] - a2 * S[1]
+                dPd[k, j, 1, c] = a2 * S[0] - a0 * S[2]
+                dPd[k, j, 2, c] = a0 * S[1] - a1 * S[0]
+            for r in range(3):
+                Pd[k, j, r] = S[r]
+            for c in range(nv):  # + W_c x J_c, W from the first column up
+                j0, j1, j2 = J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c]
+                dPd[k, j, 0, c] += W[1] * j2 - W[2] * j1
+                dPd[k, j, 1, c] += W[2] * j0 - W[0] * j2
+                dPd[k, j, 2, c] += W[0] * j1 - W[1] * j0
+                for r in range(3):
+                    W[r] += w[c, r] * vs[k, c]
+
+
+@kernel
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
                    x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)

@@ -84,6 +84,12 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
          "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
     ],
+    "armstack.models._rbd_kernels.point_velocities_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]",
+         "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]",
+         "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
+    ],
     "armstack.models._rbd_kernels.place_all": [
         ("int64[::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[::1]",
          "float64[:, :, ::1]", "float64[:, ::1]"),

@@ -4,8 +4,9 @@ u [nu] are the actuator torques, and the joint torque is B u - D v (the arm's
 actuation matrix B [nv, nu] and URDF damping D, ``models.arm``); see
 ``models.discrete`` for the two integrators and the trajectory interface.
 
-``ArmDynamicsEuler`` (semi-implicit Euler, the default) and ``ArmDynamicsRK4``
-(classic RK4) share ``ArmDynamicsBase``: the model, the joint torque and the
+``ArmDynamicsEuler`` (semi-implicit Euler, the default),
+``ArmDynamicsConstantAcceleration`` (the acceleration held over the step) and
+``ArmDynamicsRK4`` (classic RK4) share ``ArmDynamicsBase``: the model, the joint torque and the
 continuous dynamics F(x, u) = [v, ABA(q, v, B u - D v)] with its Jacobians.
 The Euler arm has fast single-knot paths and fused trajectory passes (a
 compiled rollout, ``models._rbd_kernels.rollout_policy``, on the arm's
@@ -29,14 +30,15 @@ from armstack.models.checks import expect_finite, expect_option, expect_positive
 from armstack.models.discrete import INTEGRATORS, DiscreteDynamicsBase, Trajectory
 from armstack.models.errors import DampingWarning
 
-__all__ = ["ArmDynamics", "ArmDynamicsBase", "ArmDynamicsEuler", "ArmDynamicsRK4", "EulerScratch",
+__all__ = ["ArmDynamics", "ArmDynamicsBase", "ArmDynamicsConstantAcceleration", "ArmDynamicsEuler", "ArmDynamicsRK4", "EulerScratch",
            "check_damping_step", "damping_rate"]
 
 
 # Largest dt·lambda on the negative real axis for which each integrator is
 # stable: semi-implicit Euler v+ = (1 - dt lambda) v on a pure damping mode;
-# classic RK4's stability region reaches -2.785.
-_DAMPING_STABILITY = {"semi_implicit_euler": 2.0, "rk4": 2.785}
+# the constant-acceleration step has the same velocity update; classic RK4's
+# stability region reaches -2.785.
+_DAMPING_STABILITY = {"semi_implicit_euler": 2.0, "constant_acceleration": 2.0, "rk4": 2.785}
 
 
 def damping_rate(arm, q=None) -> tuple[float, np.ndarray]:
@@ -452,6 +454,68 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         return fxs, fus, _numerics.sie_step_along(xs, a, self.dt)
 
 
+class ArmDynamicsConstantAcceleration(ArmDynamicsEuler):
+    """The arm discretised with its acceleration held over the step:
+
+        v+ = v + dt a,    q+ = q + dt (v + v+) / 2 = q + dt v + dt²/2 a,
+
+    a = ABA(q, v, B u - D v) at the start of the step: the exact step of a
+    held acceleration, where semi-implicit Euler (q+ = q + dt v+) puts the
+    whole velocity change into the position and so leads it by dt²/2 a every
+    step.  Under a zero-order-held torque on a finely integrated plant the
+    predicted positions are off by O(dt³) a step instead of O(dt²): a braking
+    plan of an MPC at dt = 10 ms stops where it says (``docs/mpc.md``).  Same
+    cost as semi-implicit Euler: its step, Jacobians and batched passes with a
+    linear correction (q+ = q+_SIE - dt/2 (v+ - v), and the same on the
+    Jacobians' position rows); the policy rollout and the fused linearisation
+    are the generic knot-by-knot ones, and iLQR's backward pass the generic one."""
+
+    integrator = "constant_acceleration"
+
+    def _correct(self, fx, fu):
+        """Semi-implicit Euler Jacobians [..., nx, nx], [..., nx, nu] -> this
+        step's, in place: position rows -= dt/2 (velocity rows - [0, I])."""
+        n, h = self.nq, 0.5 * self.dt
+        fx[..., :n, :] -= h * fx[..., n:, :]
+        fx[..., :n, n:] += h * self._eye
+        fu[..., :n, :] -= h * fu[..., n:, :]
+        return fx, fu
+
+    def _step_checked(self, x, u):
+        x_next, finite = super()._step_checked(x, u)
+        n = self.nq
+        x_next[:n] -= 0.5 * self.dt * (x_next[n:] - x[n:])
+        return x_next, finite
+
+    def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        return self._correct(*super().derivatives(x, u))
+
+    def _derivatives(self, x, u):
+        return self._correct(*super()._derivatives(x, u))
+
+    def _sie_along(self, xs, us):
+        fxs, fus, finite, a = super()._sie_along(xs, us)
+        self._correct(fxs, fus)
+        return fxs, fus, finite, a
+
+    def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        us = self._check_us(us)
+        N = len(us)
+        xs = np.asarray(xs, dtype=float)
+        if N == 0 or xs.ndim != 2 or xs.shape[1] != self.nx or xs.shape[0] not in (N, N + 1):
+            return DiscreteDynamicsBase.linearize_along(self, xs, us)  # the checked path, which names the bad shape
+        xs = np.ascontiguousarray(expect_finite(xs[:N], "xs"))
+        fxs, fus, _, a = self._sie_along(xs, us)
+        nxt = _numerics.sie_step_along(xs, a, self.dt)
+        n = self.nq
+        nxt[:, :n] -= 0.5 * self.dt * (nxt[:, n:] - xs[:, n:])
+        return fxs, fus, nxt
+
+    # The compiled rollout and the fused linearisation integrate semi-implicit Euler: the generic passes.
+    rollout_policy = DiscreteDynamicsBase.rollout_policy
+    linearize = DiscreteDynamicsBase.linearize
+
+
 class ArmDynamicsRK4(ArmDynamicsBase):
     """The arm discretised by classic RK4 (zero-order hold on u), with the
     exact Jacobians of the RK4 map; same interface as ``ArmDynamicsEuler``.
@@ -484,10 +548,12 @@ class ArmDynamicsRK4(ArmDynamicsBase):
 
 def ArmDynamics(arm, dt: float, integrator: str = "semi_implicit_euler") -> ArmDynamicsBase:
     """The arm discretised with time step dt (s) by ``integrator``:
-    "semi_implicit_euler" (``ArmDynamicsEuler``) or "rk4" (``ArmDynamicsRK4``).
+    "semi_implicit_euler" (``ArmDynamicsEuler``), "constant_acceleration"
+    (``ArmDynamicsConstantAcceleration``) or "rk4" (``ArmDynamicsRK4``).
 
     Raises:
         UnknownNameError: another integrator, listing the valid ones.
     """
-    kind = {"semi_implicit_euler": ArmDynamicsEuler, "rk4": ArmDynamicsRK4}
+    kind = {"semi_implicit_euler": ArmDynamicsEuler, "constant_acceleration": ArmDynamicsConstantAcceleration,
+            "rk4": ArmDynamicsRK4}
     return kind[expect_option(integrator, INTEGRATORS, "integrator")](arm, dt)

@@ -117,3 +117,17 @@ class CompiledModel:
         _rbd_kernels.frame_points_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, plan.joint, plan.offset,
                                         plan.support, qs, jacobian, *plan.scratch, P, J)
         return np.ascontiguousarray(P.transpose(1, 0, 2)), (J if jacobian else None)
+
+    def point_velocities_along(self, qs: np.ndarray, vs: np.ndarray, plan: FramesPlan):
+        """(P [K, n, 3] (m), J [K, n, 3, nv], Pdot [K, n, 3] (m/s), dPdot/dq
+        [K, n, 3, nv]) of the plan's points (frames, or any points given by a
+        joint and an offset in it) at the states (qs, vs) [K, nv] (C-contiguous
+        float64, already checked), in one compiled loop
+        (``_rbd_kernels.point_velocities_along``)."""
+        rb, K, n = self.rigid_body, len(qs), len(plan.joint)
+        P = np.empty((n, K, 3))
+        J, Pd, dPd = np.empty((K, n, 3, self.nv)), np.empty((K, n, 3)), np.empty((K, n, 3, self.nv))
+        _rbd_kernels.point_velocities_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, plan.joint,
+                                            plan.offset, plan.support, qs, vs, *plan.scratch, P, J, Pd, dPd)
+        return np.ascontiguousarray(P.transpose(1, 0, 2)), J, Pd, dPd
+

@@ -9,6 +9,11 @@ semi_implicit_euler (default; Crocoddyl's IntegratedActionModelEuler)::
 
     v+ = v + dt a,    q+ = q + dt v+
 
+constant_acceleration (the acceleration held over the step: exact for a
+held acceleration, where semi-implicit Euler's position leads by dt²/2 a)::
+
+    v+ = v + dt a,    q+ = q + dt v + dt²/2 a
+
 rk4: classic 4-stage Runge-Kutta on xdot = F(x, u) =
 [v, a(q, v, u)], with u held constant over the step (zero-order hold).
 
@@ -42,7 +47,7 @@ import numpy as np
 from armstack.models.checks import expect_finite, expect_shape, expect_vector
 from armstack.models.errors import ShapeError
 
-INTEGRATORS = ("semi_implicit_euler", "rk4")
+INTEGRATORS = ("semi_implicit_euler", "constant_acceleration", "rk4")
 
 
 @runtime_checkable

@@ -23,10 +23,21 @@ with both clearances >= --margin.  Every controller has the same model
 - LTV-QP MPC (``stack.mpc.MPC``): ``task=FrameTarget("tool0", goal)``,
   ``constraints=ConstraintSet(arm, [HalfSpace, SphereClearance(points=("tool0",))])``,
   LTV about the previous plan, backend "auto", g the gravity torques of the
-  predicted postures;
+  predicted postures; its model ``--ltv-integrator`` (default
+  constant_acceleration: semi-implicit Euler's position leads by dt²/2 a a
+  step, so a braking plan at dt = 10 ms stops ~4 mm lower on the plant than it
+  planned -- CSQP's plane shortfall), and the sphere's rows on the chord
+  between knots too (``SphereClearance(between_knots=dt)``; the tool passes
+  the sphere at ~4 m/s, and a 38 mm chord between two knots that hold sinks
+  ~2 mm into it); ``--knots-only`` drops those;
+- the same LTV-QP MPC on CSQP's own problem ("ltv_qp_csqp_model": semi-implicit
+  Euler, sphere at the knots; context, not judged; ``--no-csqp-model`` skips it);
 - nonlinear MPC (``stack.nmpc.NonlinearMPC``, box-iLQR, --nmpc-iterations
   per step, the constraints by its augmented Lagrangian): the same
-  ``task=FrameTarget`` and joint regularisation as the LTV-QP MPC.
+  ``task=FrameTarget``, joint regularisation and rows as the LTV-QP MPC, its
+  model ``--nmpc-integrator`` (default semi-implicit Euler: its compiled
+  rollout and backward pass are that integrator's; the constant-acceleration
+  model takes the generic ones, ~2x the step).
 
 Plants.  "pin plant": the same simple simulator in each environment
 (``csqp_reference.plant_step``: Pinocchio's ABA, semi-implicit Euler at
@@ -65,6 +76,7 @@ import numpy as np
 from armstack.experiments import cli
 from armstack.experiments.report import print_verdict, verdict
 from armstack.experiments.tasks import load_arm_or_exit
+from armstack.models import INTEGRATORS
 from armstack.stack import MPC, ConstraintSet, FrameTarget, HalfSpace, NonlinearMPC, Sphere, SphereClearance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,11 +115,11 @@ def scene(arm, args) -> dict:
             "scale_torque_rows": args.csqp_torque_rows == "scaled"}
 
 
-def constraint_set(arm, sc) -> ConstraintSet:
+def constraint_set(arm, sc, between_knots: float) -> ConstraintSet:
     return ConstraintSet(arm, [
         HalfSpace((0.0, 0.0, -1.0), -(sc["plane_z"] + sc["margin"]), points=(sc["frame"],), name="plane"),
         SphereClearance([Sphere(tuple(sc["sphere_center"]), sc["sphere_radius"], "sphere")],
-                        points=(sc["frame"],), margin=sc["margin"], name="sphere"),
+                        points=(sc["frame"],), margin=sc["margin"], name="sphere", between_knots=between_knots),
     ])
 
 
@@ -127,20 +139,31 @@ def ik_posture(arm, q_start, p_goal, *, iterations: int = 200, tol: float = 1e-9
 
 
 def controllers(arm, sc, args) -> dict:
-    """{label: a RecedingHorizon with ``control(x)``} of the armstack side, and the IK posture."""
-    dyn = arm.discretize(sc["dt"])
-    cs = constraint_set(arm, sc)
+    """{label: a RecedingHorizon with ``control(x)``} of the armstack side, and the IK posture.
+
+    "ltv_qp" and "nmpc" as configured (--ltv-integrator, --nmpc-integrator,
+    --between-knots); "ltv_qp_csqp_model" (unless --no-csqp-model) the LTV-QP
+    MPC on CSQP's own problem: semi-implicit Euler, the sphere at the knots only."""
+    chord = sc["dt"] if args.between_knots else 0.0
     x_ref = np.asarray(sc["x_ref"])
     _, u_ref = arm.equilibrium(x_ref[: arm.nq])
     Q, R = np.diag(sc["Q_diag"]), np.diag(sc["R_diag"])
     task = FrameTarget(sc["frame"], position=sc["goal"], weight=sc["task_weight"],
                        terminal_weight=sc["terminal_weight"])
-    ltv = MPC(dyn, N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref, mode="ltv", linearize_about="previous",
-              constraints=cs, task=task, backend=args.qp_backend)
+
+    def ltv(integrator, between_knots):
+        return MPC(arm.discretize(sc["dt"], integrator), N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref,
+                   mode="ltv", linearize_about="previous", constraints=constraint_set(arm, sc, between_knots),
+                   task=task, backend=args.qp_backend)
+
     q_ik = ik_posture(arm, x_ref[: arm.nq], np.asarray(sc["goal"]))
-    nmpc = NonlinearMPC(dyn, N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref, u_goal=u_ref, constraints=cs, task=task,
+    nmpc = NonlinearMPC(arm.discretize(sc["dt"], args.nmpc_integrator), N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref,
+                        u_goal=u_ref, constraints=constraint_set(arm, sc, chord), task=task,
                         iterations=args.nmpc_iterations)
-    return {"ltv_qp": ltv, "nmpc": nmpc}, q_ik
+    out = {"ltv_qp": ltv(args.ltv_integrator, chord), "nmpc": nmpc}
+    if not args.no_csqp_model:
+        out["ltv_qp_csqp_model"] = ltv("semi_implicit_euler", 0.0)
+    return out, q_ik
 
 
 def run_pin_plant(mpc, sc, model, data, fid) -> dict:
@@ -281,6 +304,15 @@ def main(argv=None) -> dict:
                         "(Crocoddyl's ResidualModelControl, on which its ADMM stalls)")
     parser.add_argument("--nmpc-iterations", type=cli.count(1, 100), default=1, help="NMPC iLQR iterations per step")
     parser.add_argument("--qp-backend", choices=("osqp", "dense", "auto"), default="auto")
+    parser.add_argument("--ltv-integrator", choices=INTEGRATORS, default="constant_acceleration",
+                        help="the LTV-QP MPC's model (constant_acceleration: the braking it plans is the plant's)")
+    parser.add_argument("--nmpc-integrator", choices=INTEGRATORS, default="semi_implicit_euler",
+                        help="the nonlinear MPC's model (its compiled rollout and backward pass are semi-implicit Euler's)")
+    parser.add_argument("--knots-only", dest="between_knots", action="store_false",
+                        help="the sphere rows at the knots only (default: also the chord between knots, "
+                             "SphereClearance(between_knots=dt))")
+    parser.add_argument("--no-csqp-model", action="store_true",
+                        help="skip the LTV-QP run on CSQP's own problem (semi-implicit Euler, knots only)")
     parser.add_argument("--repeats", type=cli.count(1, 100), default=3, help="interleaved rounds on the pin plant")
     parser.add_argument("--no-drake", action="store_true", help="skip the run on the Drake plant")
     parser.add_argument("--crocoddyl-python", type=Path, default=None,
@@ -330,10 +362,15 @@ def main(argv=None) -> dict:
     results = {k: pooled(v) for k, v in rounds.items() if v}
     for k in mpcs:
         results[k]["plant"] = f"pinocchio {pin.__version__} ABA, semi-implicit Euler at plant_dt, ZOH at dt (armstack venv)"
-    results["ltv_qp"].update(controller=f"stack.mpc.MPC ltv/previous, task FrameTarget, backend {mpcs['ltv_qp'].backend}")
+    chords = ", sphere rows between knots too" if args.between_knots else ", sphere rows at the knots"
+    results["ltv_qp"].update(controller=f"stack.mpc.MPC ltv/previous, task FrameTarget, backend {mpcs['ltv_qp'].backend}, "
+                                        f"{args.ltv_integrator}{chords}")
     results["nmpc"].update(controller="stack.nmpc.NonlinearMPC, task FrameTarget, augmented Lagrangian, "
-                                      f"{args.nmpc_iterations} it/step",
-                                      q_goal_ik=q_ik.tolist())
+                                      f"{args.nmpc_iterations} it/step, {args.nmpc_integrator}{chords}",
+                           q_goal_ik=q_ik.tolist())
+    if "ltv_qp_csqp_model" in results:
+        results["ltv_qp_csqp_model"].update(
+            controller="context: the ltv_qp MPC on CSQP's own problem (semi-implicit Euler, sphere at the knots)")
     if not args.no_drake:
         results["ltv_qp_drake_plant"] = run_drake_plant(arm, mpcs["ltv_qp"], sc) | {
             "plant": "armstack Drake MultibodyPlant (systems.build_closed_loop, default PlantScenario)",
@@ -345,6 +382,9 @@ def main(argv=None) -> dict:
         report["ratio_step_median_ltv_qp_over_csqp"] = results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median"]
         report["ratio_step_median_nmpc_over_csqp"] = (results["nmpc"]["step_ms_median"]
                                                       / results["csqp"]["step_ms_median"])
+        if "ltv_qp_csqp_model" in results:  # context: the same problem as CSQP's
+            report["ratio_step_median_ltv_qp_csqp_model_over_csqp"] = (
+                results["ltv_qp_csqp_model"]["step_ms_median"] / results["csqp"]["step_ms_median"])
         # context, not a target: against CSQP's step less the time inside its Python residuals
         report["ratio_step_median_ltv_qp_over_csqp_less_python_residuals"] = (
             results["ltv_qp"]["step_ms_median"] / results["csqp"]["step_ms_median_less_python_residuals"])

@@ -74,122 +74,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from armstack.models.checks import expect_int, expect_number, expect_numbers
+from armstack.models.checks import expect_number, expect_numbers
+from armstack.models.compiled import FramesPlan
 from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
 from armstack.stack import _constraint_kernels
 from armstack.stack.clearance import Clearance, ClearanceRows
+from armstack.stack.descriptions import (MAX_BETWEEN_KNOTS, ArmPoint, HalfSpace, Sphere, SphereClearance,
+                                         VelocityBounds, arm_points)
 
 __all__ = ["ArmPoint", "Clearance", "ConstraintSet", "HalfSpace", "Sphere", "SphereClearance", "VelocityBounds",
            "arm_points"]
-
-#: Default clearance margin (m): a link's half-thickness plus a safety distance.
-DEFAULT_MARGIN = 0.05
-#: Default penalty weight of a description (per unit² of violation: m², (rad/s)²).
-#: Against the tracking weights of ``experiments.catalogue`` (1e3 per rad² of
-#: position error) it keeps a violation near 1e3 / 1e6 = 1 mm where the two pull apart.
-DEFAULT_WEIGHT = 1e6
-#: Segments between joint origins shorter than this (m) get no points (``arm_points``).
-MIN_SEGMENT = 0.01
-
-
-# ------------------------------------------------------------------ descriptions
-@dataclass(frozen=True)
-class ArmPoint:
-    """A point fixed on the arm: p = (1 - s) p_F + s p_T + R_WF offset.
-
-    Attributes:
-        frame: frame F whose origin (and axes, for ``offset``) place the point.
-        offset: [3] offset from F's origin in F's axes (m).
-        toward: optional frame T: the point moves a fraction ``s`` of the way
-            from F's origin to T's (T on F's body, or the next joint's origin).
-        s: that fraction, in [0, 1].
-        name: a label (default built from the fields).
-    """
-
-    frame: str
-    offset: tuple = (0.0, 0.0, 0.0)
-    toward: str | None = None
-    s: float = 0.0
-    name: str | None = None
-
-    @property
-    def label(self) -> str:
-        if self.name:
-            return self.name
-        text = self.frame if self.toward is None else f"{self.frame}->{self.toward}@{self.s:.2f}"
-        if np.any(np.asarray(self.offset, dtype=float) != 0):
-            text += "+[" + ", ".join(f"{o:g}" for o in np.asarray(self.offset, dtype=float)) + "]"
-        return text
-
-
-@dataclass(frozen=True)
-class Sphere:
-    """A sphere obstacle: ``center`` [3] in the world frame (m), ``radius`` (m, >= 0)."""
-
-    center: tuple
-    radius: float
-    name: str | None = None
-
-
-@dataclass(frozen=True)
-class VelocityBounds:
-    """|v_i| <= fraction * limits_i (rad/s); ``limits`` [nv] default the URDF's
-    velocity limits (``Arm.velocity_limits``), inf for no bound."""
-
-    limits: tuple | None = None
-    fraction: float = 1.0
-    hard: bool = True
-    weight: float = DEFAULT_WEIGHT
-    name: str = "velocity"
-
-
-@dataclass(frozen=True)
-class HalfSpace:
-    """n' p <= d for every point p in ``points`` (default: the ee frame's origin);
-    ``normal`` [3] in the world frame (normalised), ``d`` (m)."""
-
-    normal: tuple
-    d: float
-    points: tuple | None = None
-    hard: bool = True
-    weight: float = DEFAULT_WEIGHT
-    name: str = "half_space"
-
-
-@dataclass(frozen=True)
-class SphereClearance:
-    """|p - c| - r >= margin (m) for every point p in ``points`` (default
-    ``arm_points(arm)``) and every sphere (c, r) in ``spheres`` (``Sphere``
-    or (center, radius) pairs)."""
-
-    spheres: tuple
-    points: tuple | None = None
-    margin: float = DEFAULT_MARGIN
-    hard: bool = True
-    weight: float = DEFAULT_WEIGHT
-    name: str = "clearance"
-
-
-def arm_points(arm, per_link: int = 3) -> tuple[ArmPoint, ...]:
-    """Points along the arm's links: ``per_link`` points at s = 1/per_link, ...,
-    1 on each segment between consecutive joint origins (in q order) and from
-    the last joint to the end-effector frame; segments shorter than
-    ``MIN_SEGMENT`` (measured at the reference posture; they are rigid) are
-    skipped.
-
-    Raises:
-        ParameterError: per_link not an integer >= 1.
-    """
-    expect_int(per_link, "per_link", minimum=1)
-    chain = list(arm.joint_names) + [arm.ee_frame]
-    q = arm.reference_q
-    points = []
-    for a, b in zip(chain[:-1], chain[1:]):
-        if np.linalg.norm(arm.frame_position(q, b) - arm.frame_position(q, a)) < MIN_SEGMENT:
-            continue
-        for j in range(1, per_link + 1):
-            points.append(ArmPoint(a, toward=b, s=j / per_link))
-    return tuple(points)
 
 
 # ------------------------------------------------------------------ the stacked rows
@@ -241,6 +135,8 @@ class ConstraintSet:
         self._vel_rows, self._vel_joint, self._vel_sign, self._vel_limit = [], [], [], []
         self._hs_rows, self._hs_point, self._hs_normal, self._hs_d = [], [], [], []
         self._cl_rows, self._cl_point, self._cl_center, self._cl_reach, self._cl_margin = [], [], [], [], []
+        # SphereClearance rows between knots (``_between_knots``): row, point, centre, reach, margin, h.
+        self._mid = ([], [], [], [], [], [])
         self._collision = []  # (row indices, stack.clearance.ClearanceRows) of each Clearance
         for gi, c in enumerate(self.descriptions):
             if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance, Clearance)):
@@ -281,6 +177,8 @@ class ConstraintSet:
         self._cl_center = np.array(self._cl_center, dtype=float).reshape(-1, 3)
         self._cl_reach = np.array(self._cl_reach, dtype=float)  # r + margin
         self._cl_margin = np.array(self._cl_margin, dtype=float)
+        self._mid = tuple(np.array(a, dtype=t) for a, t in zip(self._mid, (int, int, float, float, float, float)))
+        self._mid[2].shape = (-1, 3)
         p = self._pts
         self.point_labels = tuple(p.labels)
         self._p_frame = np.array(p.frame, dtype=int)
@@ -317,6 +215,8 @@ class ConstraintSet:
         pattern = np.zeros((self.m, self.nx), dtype=bool)
         pattern[self._vel_rows, self.nq + self._vel_joint] = True
         pattern[np.r_[self._hs_rows, self._cl_rows].astype(int), : self.nq] = True
+        pattern[self._mid[0]] = True  # on q and v
+        self._mid_plan = self._point_plan() if len(self._mid[0]) else None
         for rows, _ in self._collision:
             pattern[rows, : self.nq] = True
         self.pattern = pattern
@@ -421,6 +321,10 @@ class ConstraintSet:
             radius = expect_number(radius, f"{c.name}: spheres[{i}].radius", nonneg=True, unit=" (m)")
             resolved.append((center, radius, label))
         points = self._points(c.points, arm_points(self.arm), c.name)
+        h = 0.5 * expect_number(c.between_knots, f"{c.name}: between_knots", nonneg=True, unit=" (s)")
+        if h > 0.5 * MAX_BETWEEN_KNOTS:
+            raise ParameterError(f"{c.name}: between_knots: expected the knots' time step in [0, {MAX_BETWEEN_KNOTS:g}] "
+                                 f"s, got {c.between_knots!r}")
         for center, radius, label in resolved:
             for j in points:
                 self._cl_rows.append(len(names))
@@ -429,6 +333,11 @@ class ConstraintSet:
                 self._cl_reach.append(radius + margin)
                 self._cl_margin.append(margin)
                 names.append(f"{c.name}: {self._pts.labels[j]} / {label}")
+        for center, radius, label in resolved if h > 0 else ():
+            for j in points:
+                for column, value in zip(self._mid, (len(names), j, center, radius + margin, margin, h)):
+                    column.append(value)
+                names.append(f"{c.name}: {self._pts.labels[j]} / {label} between knots")
 
     # ---------------------------------------------------------------- kinematics
     def _check_xs(self, xs) -> np.ndarray:
@@ -542,8 +451,8 @@ class ConstraintSet:
         the points and spheres, and the collision pairs' distances (the margins
         not subtracted); inf without such rows."""
         xs = self._check_xs(xs)
-        rows, margins = np.r_[self._cl_rows, self.collision_rows].astype(int), np.r_[self._cl_margin,
-                                                                                     self.collision_margins]
+        rows = np.r_[self._cl_rows, self.collision_rows].astype(int)
+        margins = np.r_[self._cl_margin, self.collision_margins]
         if not len(rows):
             return np.full(len(xs), np.inf)
         # g = margin + r - |p - c| (g = margin - phi), so the distance is margin - g.
@@ -590,9 +499,65 @@ class ConstraintSet:
                 JRo = self._unused_J
         _constraint_kernels.constraint_rows(xs, self.nq, Pf, Jf, Ro, JRo, offsets, self._A, jacobians, *self._tables,
                                             g, G)
+        if len(self._mid[0]):
+            self._between_knots(xs, g, G, jacobians)
         for rows, clearance in self._collision:
             clearance.fill(xs, rows, g, G, jacobians)
         return g, (G if jacobians else None)
+
+    def _point_plan(self):
+        """(plan, B): rigid anchors of the compiled point kinematics
+        (``CompiledModel.point_velocities_along``) -- the frames, then one per
+        point with an offset (its frame's joint, the offset moved into the joint
+        frame) -- and B [n_points, n_anchors] with points = B anchors."""
+        arm, comp = self.arm, self.arm.compiled
+        if comp.rigid_body is None:
+            raise SpecError(f"{arm.name}: between_knots needs the compiled kinematics (revolute and prismatic "
+                            "joints); this arm has a joint they do not take")
+        anchors = [comp.anchor(arm.frame_id(f)) for f in self._frames]
+        B = np.zeros((len(self.point_labels), len(anchors) + int(self._p_has_offset.sum())))
+        B[:, : len(anchors)] = self._A
+        for i in np.flatnonzero(self._p_has_offset):
+            fid = int(self._p_frame[i])
+            a = comp.anchor(fid)
+            a.offset[:] += arm.model.frames[fid].placement.rotation @ self._p_offset[i]
+            B[i, len(anchors)] += 1.0
+            B[i, self._frame_row[fid]] -= 1.0  # p = A p_frames + (p_F + R_F o) - p_F
+            anchors.append(a)
+        n, nj = len(anchors), arm.model.njoints
+        plan = FramesPlan(
+            np.array([a.joint for a in anchors], dtype=np.int64),
+            np.array([a.offset for a in anchors], dtype=float).reshape(n, 3),
+            np.array([a.support for a in anchors], dtype=np.bool_).reshape(n, self.nv),
+            (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3))))
+        return plan, B
+
+    def _between_knots(self, xs, g, G, jacobians: bool) -> None:
+        """The rows of ``SphereClearance.between_knots``: with the point's
+        velocity pdot = J v and h half the knots' step,
+
+            g = sqrt((r + margin)² + h² |pdot|²) - |p - c|,
+            dg/dq = h² pdot' dpdot/dq / s - u' J,    dg/dv = h² pdot' J / s
+
+        (s the square root, u = (p - c) / |p - c|, +z where p = c)."""
+        nq = self.nq
+        rows, point, center, reach, _, half = self._mid
+        plan, B = self._mid_plan
+        Pa, Ja, Pda, dPda = self.arm.compiled.point_velocities_along(
+            np.ascontiguousarray(xs[:, :nq]), np.ascontiguousarray(xs[:, nq:]), plan)
+        K = len(xs)
+        P, Pd = np.matmul(B, Pa)[:, point], np.matmul(B, Pda)[:, point]  # [K, rows, 3]
+        d = P - center
+        dist = np.linalg.norm(d, axis=2)
+        s = np.sqrt(reach * reach + half * half * np.einsum("krc,krc->kr", Pd, Pd))
+        g[:, rows] = s - dist
+        if jacobians:
+            J = np.matmul(B, Ja.reshape(K, Ja.shape[1], -1)).reshape(K, -1, 3, self.nv)[:, point]
+            dPd = np.matmul(B, dPda.reshape(K, Ja.shape[1], -1)).reshape(K, -1, 3, self.nv)[:, point]
+            u = np.where(dist[..., None] > 0.0, d / np.where(dist > 0.0, dist, 1.0)[..., None], (0.0, 0.0, 1.0))
+            c = (half * half)[None, :, None] / s[..., None] * Pd  # h² pdot / s
+            G[:, rows, :nq] = np.einsum("krc,krcv->krv", c, dPd) - np.einsum("krc,krcv->krv", u, J)
+            G[:, rows, nq:] = np.einsum("krc,krcv->krv", c, J)
 
 
 def _skew(r) -> np.ndarray:  # [r]x: _skew(r) @ w = r x w

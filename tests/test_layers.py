@@ -92,7 +92,7 @@ def test_no_module_is_over_600_lines(layer):
 
 def test_no_private_name_crosses_modules():
     """No ``from m import _name`` of a private function or class, and no ``obj._x`` on
-    anything but ``self``/``cls`` (private modules of the package may be imported
+    anything but ``self``/``cls``/``super()`` (private modules of the package may be imported
     inside it: ``from armstack.models import _jit``)."""
     modules = _package_modules()
     bad = []
@@ -106,7 +106,8 @@ def test_no_private_name_crosses_modules():
                     if private and f"{node.module}.{a.name}" not in modules:
                         bad.append(f"{rel}:{node.lineno}: from {node.module} import {a.name}")
             elif (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
-                  and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                  and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))
+                  and not (isinstance(node.value, ast.Call) and ast.unparse(node.value) == "super()")):
                 seen = f"{ast.unparse(node.value)}.{node.attr}"
                 if (rel, seen) not in THIRD_PARTY_PRIVATE:
                     bad.append(f"{rel}:{node.lineno}: {seen}")

@@ -185,7 +185,7 @@ def test_bad_dt(arms, dt):
 
 
 def test_unknown_integrator_lists_valid(arms):
-    with pytest.raises(UnknownNameError, match="integrator: unknown value 'euler'; expected one of 'semi_implicit_euler', 'rk4'"):
+    with pytest.raises(UnknownNameError, match="integrator: unknown value 'euler'; expected one of 'semi_implicit_euler', 'constant_acceleration', 'rk4'"):
         arms["ur5"].discretize(0.01, "euler")
 
 
