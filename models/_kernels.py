@@ -21,8 +21,9 @@ import numpy as np
 from armstack.models._jit import kernel
 from armstack.models._numerics import joint_torque, policy_control, sie_step
 
-__all__ = ["derivative_knot", "frame_jacobian", "frame_jacobians_knot", "frame_point", "joint_torque",
-           "policy_knot", "sie_jacobians", "sie_jacobians_along", "sie_knot", "sie_update"]
+__all__ = ["constant_acceleration_jacobians", "derivative_knot", "frame_jacobian", "frame_jacobians_knot",
+           "frame_point", "joint_torque", "policy_knot", "sie_jacobians", "sie_jacobians_along", "sie_knot",
+           "sie_update"]
 
 
 @kernel
@@ -195,3 +196,19 @@ def derivative_knot(k, da_dq, da_dv, da_du, act, damping, dg, JT, p, support, fx
         for i in range(n):
             for j in range(n):
                 dgs[k, i, j] = dg[i, j]
+
+
+@kernel
+def constant_acceleration_jacobians(fxs, fus, dt):
+    """Semi-implicit Euler Jacobians fxs [K, 2n, 2n], fus [K, 2n, nu] -> the
+    constant-acceleration step's, in place: position rows -= dt/2 (velocity
+    rows - [0, I]) (``models.arm_dynamics.ArmDynamicsConstantAcceleration``)."""
+    n = fxs.shape[1] // 2
+    h = 0.5 * dt
+    for k in range(fxs.shape[0]):
+        for i in range(n):
+            for j in range(2 * n):
+                fxs[k, i, j] -= h * fxs[k, n + i, j]
+            fxs[k, i, n + i] += h
+            for j in range(fus.shape[2]):
+                fus[k, i, j] -= h * fus[k, n + i, j]

@@ -459,9 +459,10 @@ def point_velocities_along(parent, R_place, p_place, axis, kind, frame_joint, fr
 
 @kernel
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
-                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping):
+                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping, blend):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
-    under semi-implicit Euler (v+ = v + dt ABA(q, v, tau), q+ = q + dt v+,
+    under v+ = v + dt ABA(q, v, tau), q+ = q + dt (blend v+ + (1 - blend) v)
+    (blend 1: semi-implicit Euler; 1/2: the constant-acceleration step;
     tau = B u - D v: u on the actuated joints act [nu], damping D [nv]) from
     x0, writing xs [N+1, nx], us [N, nu], the frames' positions P [nf, N+1, 3]
     and (with_gravity) G [N, nv] = g(q_k).
@@ -506,6 +507,10 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
             T3)
         if not sie_step(xs[k], qdd, dt, xs[k + 1]):
             return k
+        if blend != 1.0:
+            h = (1.0 - blend) * dt
+            for i in range(n):
+                xs[k + 1, i] -= h * (xs[k + 1, n + i] - xs[k, n + i])
     if nf > 0:
         place_all(kind, axis, R_place, p_place, xs[N, :n], Rl, pl)
         frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, N)

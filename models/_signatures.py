@@ -37,6 +37,9 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "boolean[::1]", "boolean[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, :, ::1]"),
     ],
+    "armstack.models._kernels.constant_acceleration_jacobians": [
+        ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64"),
+    ],
     "armstack.models._kernels.derivative_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "boolean[::1]", "float64[:, :, ::1]",
@@ -99,7 +102,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]",
          "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]",
          "float64[::1]", "float64", "boolean", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
-         "float64[:, ::1]", "int64[::1]", "float64[::1]"),
+         "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64"),
     ],
     "armstack.stack._condensed_kernels.condense": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),
@@ -144,6 +147,11 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.stack._condensed_kernels.working_rows": [
         ("float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64", "boolean[::1]"),
+    ],
+    "armstack.stack._constraint_kernels.chord_rows": [
+        ("float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]",
+         "float64[:, ::1]", "int64[::1]", "float64[:, ::1]", "float64[::1]", "float64[::1]", "int64[::1]",
+         "int64", "boolean", "float64[:, ::1]", "float64[:, :, ::1]"),
     ],
     "armstack.stack._constraint_kernels.constraint_rows": [
         ("float64[:, ::1]", "int64", "float64[:, :, ::1]", "float64[:, :, :, ::1]", "float64[:, :, ::1]",

@@ -184,6 +184,8 @@ class ArmDynamicsEuler(ArmDynamicsBase):
     Jacobians, fast single-knot paths and fused trajectory passes."""
 
     integrator = "semi_implicit_euler"
+    #: q+ = q + dt (blend v+ + (1 - blend) v) in the compiled rollout.
+    _blend = 1.0
 
     def __init__(self, arm, dt: float, integrator: str | None = None):
         super().__init__(arm, dt, integrator)
@@ -350,7 +352,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         n = _rbd_kernels.rollout_policy(
             *self._rb, out.scratch.frame_joint, out.scratch.frame_offset, out.xs[0], us_ff, xs_ref, Ks,
             np.array(lower, dtype=float), np.array(upper, dtype=float), self.dt,
-            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping)
+            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping, self._blend)
         out.finite = n == out.N
         if not out.finite:
             out.mark_unfinished(n - 1)
@@ -467,18 +469,21 @@ class ArmDynamicsConstantAcceleration(ArmDynamicsEuler):
     plan of an MPC at dt = 10 ms stops where it says (``docs/mpc.md``).  Same
     cost as semi-implicit Euler: its step, Jacobians and batched passes with a
     linear correction (q+ = q+_SIE - dt/2 (v+ - v), and the same on the
-    Jacobians' position rows); the policy rollout and the fused linearisation
-    are the generic knot-by-knot ones, and iLQR's backward pass the generic one."""
+    Jacobians' position rows), the compiled policy rollout with its position
+    update; iLQR's backward pass is the generic one (the structured one is
+    semi-implicit Euler's)."""
 
     integrator = "constant_acceleration"
+    _blend = 0.5
 
     def _correct(self, fx, fu):
-        """Semi-implicit Euler Jacobians [..., nx, nx], [..., nx, nu] -> this
-        step's, in place: position rows -= dt/2 (velocity rows - [0, I])."""
-        n, h = self.nq, 0.5 * self.dt
-        fx[..., :n, :] -= h * fx[..., n:, :]
-        fx[..., :n, n:] += h * self._eye
-        fu[..., :n, :] -= h * fu[..., n:, :]
+        """Semi-implicit Euler Jacobians [(K,) nx, nx], [(K,) nx, nu] (fresh
+        C-contiguous arrays) -> this step's, in place
+        (``_kernels.constant_acceleration_jacobians``)."""
+        if fx.ndim == 2:
+            _kernels.constant_acceleration_jacobians(fx[None], fu[None], self.dt)
+        else:
+            _kernels.constant_acceleration_jacobians(fx, fu, self.dt)
         return fx, fu
 
     def _step_checked(self, x, u):
@@ -511,9 +516,17 @@ class ArmDynamicsConstantAcceleration(ArmDynamicsEuler):
         nxt[:, :n] -= 0.5 * self.dt * (nxt[:, n:] - xs[:, n:])
         return fxs, fus, nxt
 
-    # The compiled rollout and the fused linearisation integrate semi-implicit Euler: the generic passes.
-    rollout_policy = DiscreteDynamicsBase.rollout_policy
-    linearize = DiscreteDynamicsBase.linearize
+    def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
+        """The compiled rollout with this step; the generic knot-by-knot one for
+        a model the compiled kernels do not take."""
+        if self._rb is None:
+            return DiscreteDynamicsBase.rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out)
+        return super().rollout_policy(x0, us_ff, xs_ref, Ks, lower, upper, out)
+
+    def linearize(self, traj: Trajectory) -> None:
+        """The fused pass of semi-implicit Euler, its Jacobians then corrected."""
+        super().linearize(traj)
+        _kernels.constant_acceleration_jacobians(traj.fxs, traj.fus, self.dt)
 
 
 class ArmDynamicsRK4(ArmDynamicsBase):

@@ -34,10 +34,11 @@ with both clearances >= --margin.  Every controller has the same model
   Euler, sphere at the knots; context, not judged; ``--no-csqp-model`` skips it);
 - nonlinear MPC (``stack.nmpc.NonlinearMPC``, box-iLQR, --nmpc-iterations
   per step, the constraints by its augmented Lagrangian): the same
-  ``task=FrameTarget``, joint regularisation and rows as the LTV-QP MPC, its
-  model ``--nmpc-integrator`` (default semi-implicit Euler: its compiled
-  rollout and backward pass are that integrator's; the constant-acceleration
-  model takes the generic ones, ~2x the step).
+  ``task=FrameTarget``, joint regularisation, model and rows as the LTV-QP
+  MPC (``--nmpc-integrator``), its plan allowed to break a row by at most
+  ``--nmpc-violation`` (default 0.2 mm: ``violation_tol`` and
+  ``violation_cap``; at its default 1 mm the plant ends 1.0 mm inside the
+  margin, the model's own error on top).
 
 Plants.  "pin plant": the same simple simulator in each environment
 (``csqp_reference.plant_step``: Pinocchio's ABA, semi-implicit Euler at
@@ -159,7 +160,8 @@ def controllers(arm, sc, args) -> dict:
     q_ik = ik_posture(arm, x_ref[: arm.nq], np.asarray(sc["goal"]))
     nmpc = NonlinearMPC(arm.discretize(sc["dt"], args.nmpc_integrator), N=sc["N"], Q=Q, R=R, P=Q, x_goal=x_ref,
                         u_goal=u_ref, constraints=constraint_set(arm, sc, chord), task=task,
-                        iterations=args.nmpc_iterations)
+                        iterations=args.nmpc_iterations, violation_tol=args.nmpc_violation,
+                        violation_cap=args.nmpc_violation)
     out = {"ltv_qp": ltv(args.ltv_integrator, chord), "nmpc": nmpc}
     if not args.no_csqp_model:
         out["ltv_qp_csqp_model"] = ltv("semi_implicit_euler", 0.0)
@@ -306,8 +308,11 @@ def main(argv=None) -> dict:
     parser.add_argument("--qp-backend", choices=("osqp", "dense", "auto"), default="auto")
     parser.add_argument("--ltv-integrator", choices=INTEGRATORS, default="constant_acceleration",
                         help="the LTV-QP MPC's model (constant_acceleration: the braking it plans is the plant's)")
-    parser.add_argument("--nmpc-integrator", choices=INTEGRATORS, default="semi_implicit_euler",
-                        help="the nonlinear MPC's model (its compiled rollout and backward pass are semi-implicit Euler's)")
+    parser.add_argument("--nmpc-integrator", choices=INTEGRATORS, default="constant_acceleration",
+                        help="the nonlinear MPC's model")
+    parser.add_argument("--nmpc-violation", type=cli.finite_float(0, at_most=0.1), default=2e-4,
+                        help="the nonlinear MPC's violation_tol and violation_cap (m): how far its plan may break a "
+                             "row (its default 1e-3 leaves the plant ~1 mm inside the margin here)")
     parser.add_argument("--knots-only", dest="between_knots", action="store_false",
                         help="the sphere rows at the knots only (default: also the chord between knots, "
                              "SphereClearance(between_knots=dt))")
@@ -366,7 +371,8 @@ def main(argv=None) -> dict:
     results["ltv_qp"].update(controller=f"stack.mpc.MPC ltv/previous, task FrameTarget, backend {mpcs['ltv_qp'].backend}, "
                                         f"{args.ltv_integrator}{chords}")
     results["nmpc"].update(controller="stack.nmpc.NonlinearMPC, task FrameTarget, augmented Lagrangian, "
-                                      f"{args.nmpc_iterations} it/step, {args.nmpc_integrator}{chords}",
+                                      f"{args.nmpc_iterations} it/step, {args.nmpc_integrator}{chords}, "
+                                      f"violation <= {args.nmpc_violation:g}",
                            q_goal_ik=q_ik.tolist())
     if "ltv_qp_csqp_model" in results:
         results["ltv_qp_csqp_model"].update(

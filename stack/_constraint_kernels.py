@@ -115,3 +115,60 @@ def constraint_rows(xs, nq, Pf, Jf, Ro, JRo, offsets, A, jacobians,
                 Gr, JPj = G[k, r], JP[j]
                 for b in range(nv):
                     Gr[b] = -(u0 * JPj[0, b] + u1 * JPj[1, b] + u2 * JPj[2, b])
+
+
+@kernel
+def chord_rows(Pa, Ja, Pda, dPda, B, point, center, reach, half, rows, nq, jacobians, g, G):
+    """The rows of ``SphereClearance.between_knots`` (``ConstraintSet._between_knots``)
+    from the anchors' kinematics at every knot (``CompiledModel.point_velocities_along``:
+    Pa, Pda [K, na, 3], Ja, dPda [K, na, 3, nv]) and the points' weights on them,
+    B [n_points, na]: for row t (row index rows[t], point point[t], centre
+    center[t], reach = r + margin, half = dt/2), with p, pdot, J, dpdot/dq the
+    point's,
+
+        g = sqrt(reach² + half² |pdot|²) - |p - c|,
+        G[:nq] = half² pdot' dpdot/dq / s - u' J,   G[nq:] = half² pdot' J / s.
+    """
+    K, na = Pa.shape[0], Pa.shape[1]
+    nv = Ja.shape[3]
+    p = np.empty(3)
+    pd = np.empty(3)
+    Jp = np.empty((3, nv))
+    dJp = np.empty((3, nv))
+    for k in range(K):
+        for t in range(rows.shape[0]):
+            j, r = point[t], rows[t]
+            for c in range(3):
+                p[c] = 0.0
+                pd[c] = 0.0
+            if jacobians:
+                Jp[:, :] = 0.0
+                dJp[:, :] = 0.0
+            for a in range(na):
+                w = B[j, a]
+                if w == 0.0:
+                    continue
+                for c in range(3):
+                    p[c] += w * Pa[k, a, c]
+                    pd[c] += w * Pda[k, a, c]
+                    if jacobians:
+                        for b in range(nv):
+                            Jp[c, b] += w * Ja[k, a, c, b]
+                            dJp[c, b] += w * dPda[k, a, c, b]
+            d0, d1, d2 = p[0] - center[t, 0], p[1] - center[t, 1], p[2] - center[t, 2]
+            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            h2 = half[t] * half[t]
+            s = math.sqrt(reach[t] * reach[t] + h2 * (pd[0] * pd[0] + pd[1] * pd[1] + pd[2] * pd[2]))
+            g[k, r] = s - dist
+            if not jacobians:
+                continue
+            if dist > 0.0:
+                u0, u1, u2 = d0 / dist, d1 / dist, d2 / dist
+            else:  # at the centre: no gradient, the +z direction
+                u0, u1, u2 = 0.0, 0.0, 1.0
+            c0, c1, c2 = h2 * pd[0] / s, h2 * pd[1] / s, h2 * pd[2] / s
+            for b in range(nv):
+                Jb = c0 * Jp[0, b] + c1 * Jp[1, b] + c2 * Jp[2, b]
+                G[k, r, b] = c0 * dJp[0, b] + c1 * dJp[1, b] + c2 * dJp[2, b] \
+                    - (u0 * Jp[0, b] + u1 * Jp[1, b] + u2 * Jp[2, b])
+                G[k, r, nq + b] = Jb

@@ -545,19 +545,8 @@ class ConstraintSet:
         plan, B = self._mid_plan
         Pa, Ja, Pda, dPda = self.arm.compiled.point_velocities_along(
             np.ascontiguousarray(xs[:, :nq]), np.ascontiguousarray(xs[:, nq:]), plan)
-        K = len(xs)
-        P, Pd = np.matmul(B, Pa)[:, point], np.matmul(B, Pda)[:, point]  # [K, rows, 3]
-        d = P - center
-        dist = np.linalg.norm(d, axis=2)
-        s = np.sqrt(reach * reach + half * half * np.einsum("krc,krc->kr", Pd, Pd))
-        g[:, rows] = s - dist
-        if jacobians:
-            J = np.matmul(B, Ja.reshape(K, Ja.shape[1], -1)).reshape(K, -1, 3, self.nv)[:, point]
-            dPd = np.matmul(B, dPda.reshape(K, Ja.shape[1], -1)).reshape(K, -1, 3, self.nv)[:, point]
-            u = np.where(dist[..., None] > 0.0, d / np.where(dist > 0.0, dist, 1.0)[..., None], (0.0, 0.0, 1.0))
-            c = (half * half)[None, :, None] / s[..., None] * Pd  # h² pdot / s
-            G[:, rows, :nq] = np.einsum("krc,krcv->krv", c, dPd) - np.einsum("krc,krcv->krv", u, J)
-            G[:, rows, nq:] = np.einsum("krc,krcv->krv", c, J)
+        _constraint_kernels.chord_rows(Pa, Ja, Pda, dPda, B, point, center, reach, half, rows, nq, jacobians, g,
+                                       G if jacobians else self._unused_G)
 
 
 def _skew(r) -> np.ndarray:  # [r]x: _skew(r) @ w = r x w
