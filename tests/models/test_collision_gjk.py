@@ -13,7 +13,7 @@ from armstack.models import load_arm, load_scene
 from armstack.models import scene_files as sf
 from armstack.models.collision import GJK_TOLERANCE, CollisionModel, robot_shapes
 from armstack.models.narrow_phase import NarrowPhase
-from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Sphere, rpy_matrix
+from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Sphere
 from armstack.models.shapes_geometry import coal_geometry
 
 
