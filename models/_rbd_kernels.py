@@ -329,6 +329,23 @@ def gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, g, A, F):
 
 
 @kernel
+def gravity_along(parent, R_place, p_place, axis, kind, inertia, gravity, act, qs, G):
+    """G [K, nu] = B' g(q_k): the actuated joints' (act [nu]) gravity torques at
+    the postures qs [K, nq] (``gravity_torque`` at each)."""
+    nj, n = parent.shape[0], qs.shape[1]
+    Rl = np.zeros((nj, 3, 3))
+    pl = np.zeros((nj, 3))
+    A = np.zeros((nj, 6))
+    F = np.zeros((nj, 6))
+    g = np.zeros(n)
+    for k in range(qs.shape[0]):
+        place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
+        gravity_torque(parent, kind, axis, inertia, gravity, Rl, pl, g, A, F)
+        for j in range(act.shape[0]):
+            G[k, j] = g[act[j]]
+
+
+@kernel
 def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
     """P[j, k] = world position of tracked frame j (fixed at frame_offset[j]
     in joint frame_joint[j]), from the placements of q; oR [nj, 3, 3], op [nj, 3]

@@ -87,6 +87,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]",
          "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
     ],
+    "armstack.models._rbd_kernels.gravity_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
     "armstack.models._rbd_kernels.point_velocities_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "int64[::1]",
          "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
@@ -194,5 +198,9 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "int64", "int64",
          "float64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
+    ],
+    "armstack.stack._task_kernels.gauss_newton_terms": [
+        ("float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
+         "float64[:, ::1]"),
     ],
 }

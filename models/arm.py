@@ -181,9 +181,13 @@ class Arm:
         return pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
 
     def actuated_gravity_along(self, qs) -> np.ndarray:
-        """[K, nu] B' g(q_k): the actuated joints' gravity torques at the K postures qs [K, nq] (N·m)."""
+        """[K, nu] B' g(q_k): the actuated joints' gravity torques at the K postures qs [K, nq] (N·m);
+        one compiled loop (``CompiledModel.gravity_along``) where the kernels take the model."""
+        qs = np.asarray(qs, dtype=float)
+        if self.compiled.rigid_body is not None and qs.ndim == 2 and qs.shape[1] == self.nq:
+            return self.compiled.gravity_along(qs, self.actuated_index)
         model, data, act = self.model, self.data, self.actuated_index
-        return np.array([pin.computeGeneralizedGravity(model, data, q)[act] for q in np.asarray(qs, dtype=float)])
+        return np.array([pin.computeGeneralizedGravity(model, data, q)[act] for q in qs])
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) [nv, nv], symmetric positive definite (CRBA)."""

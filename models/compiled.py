@@ -131,3 +131,13 @@ class CompiledModel:
                                             plan.offset, plan.support, qs, vs, *plan.scratch, P, J, Pd, dPd)
         return np.ascontiguousarray(P.transpose(1, 0, 2)), J, Pd, dPd
 
+    def gravity_along(self, qs: np.ndarray, actuated) -> np.ndarray:
+        """[K, nu] the actuated joints' gravity torques g(q_k)[actuated] at the
+        postures qs [K, nq] (N·m), in one compiled loop (``_rbd_kernels.gravity_along``)."""
+        rb = self.rigid_body
+        act = np.array(actuated, dtype=np.int64)  # a writable copy: one kernel signature
+        G = np.empty((len(qs), len(act)))
+        _rbd_kernels.gravity_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.gravity, act,
+                                   np.ascontiguousarray(qs, dtype=float), G)
+        return G
+

@@ -32,6 +32,7 @@ import numpy as np
 from armstack.models.checks import expect_finite, expect_positive
 from armstack.models.errors import ShapeError
 from armstack.models.rotations import log3_along
+from armstack.stack import _task_kernels
 
 __all__ = ["FrameTarget", "TaskCost", "TaskTerms", "rotation_of"]
 
@@ -141,6 +142,7 @@ class TaskTerms:
         w = np.ones(N)
         self._knot_scale = [np.r_[w[:-1], t.terminal_weight] for t in targets]  # knots 1..N
         self.defaults = tuple(self._resolved(t, t.position, t.rotation) for t in targets)
+        self._weight_rows = [None] * len(targets)  # [N, n] per target and residual kind (``_weights``)
 
     def _window(self, p, t):
         """p [N+1, 3] of a point [3] or a window (ShapeError otherwise)."""
@@ -225,7 +227,10 @@ class TaskTerms:
         t = self.targets[i]
         w = ([t.weight] * 3 if t.position is not None else []) + ([t.orientation_weight] * 3 if t.rotation is not None
                                                                    else [])
-        return np.array(w)[None, :] * self._knot_scale[i][:, None]
+        cached = self._weight_rows[i]
+        if cached is None or cached.shape[1] != len(w):
+            cached = self._weight_rows[i] = np.ascontiguousarray(np.array(w)[None, :] * self._knot_scale[i][:, None])
+        return cached
 
     def cost(self, xs, resolved) -> float:
         """The task cost 1/2 sum_{k=1..N} |r(q_k)|^2_{W_k} of states xs [N+1, nx] (not linearised)."""
@@ -244,15 +249,12 @@ class TaskTerms:
         shift = xbar[1:, :nq] - qh  # [N, nq]
         dQ, dq = np.zeros((N + 1, nx, nx)), np.zeros((N + 1, nx))
         cost, err = 0.0, np.full(len(self.targets), np.nan)
+        shift = np.ascontiguousarray(shift)
         for i, (r, J) in enumerate(self.residuals(qh, resolved, knots)):
-            W = self._weights(i)  # [N, n]
-            cost += 0.5 * float(np.sum(W * r * r))
             if resolved[i][0] is not None:
                 err[i] = float(np.linalg.norm(r[0, :3]))
-            WJt = (W[:, :, None] * J).transpose(0, 2, 1)  # [N, nq, n]
-            dQ[1:, :nq, :nq] += WJt @ J
-            rl = r + (J @ shift[:, :, None])[:, :, 0]
-            dq[1:, :nq] += (WJt @ rl[:, :, None])[:, :, 0]
+            cost += _task_kernels.gauss_newton_terms(np.ascontiguousarray(r), np.ascontiguousarray(J),
+                                                     self._weights(i), shift, dQ, dq)
         return TaskCost(dQ=dQ, dq=dq, cost=cost, position_error=err)
 
     def gravity_reference(self, xs) -> np.ndarray:
