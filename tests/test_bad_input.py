@@ -61,7 +61,7 @@ CASES = [
     ("frame typo", lambda: UR5.frame_position(np.zeros(6), "tool", jacobian=True), UnknownNameError, "unknown frame 'tool'"),
     ("dt zero", lambda: UR5.discretize(0.0), ValueError, "dt: expected a finite number > 0, got 0.0"),
     ("dt nan", lambda: UR5.discretize(float("nan")), ValueError, "dt: expected"),
-    ("unknown integrator", lambda: UR5.discretize(0.01, "euler"), UnknownNameError, "'semi_implicit_euler', 'rk4'"),
+    ("unknown integrator", lambda: UR5.discretize(0.01, "euler"), UnknownNameError, "'semi_implicit_euler', 'constant_acceleration', 'rk4'"),
     ("x wrong shape", lambda: DYN.step(np.zeros(6), np.zeros(6)), ShapeError, r"x: expected \(12,\)"),
     ("u nan", lambda: DYN.derivatives(np.zeros(12), [np.nan] * 6), NonFiniteError, "u: expected finite"),
     ("us wrong width", lambda: DYN.rollout(np.zeros(12), np.zeros((4, 5))), ShapeError, "us: expected"),
