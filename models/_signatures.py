@@ -81,6 +81,11 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     "armstack.models._numerics.sie_step_along": [
         ("float64[:, ::1]", "float64[:, ::1]", "float64"),
     ],
+    "armstack.models._rbd_derivatives.aba_derivatives_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
+    ],
     "armstack.models._rbd_kernels.frame_points_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
          "int64[::1]", "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean",

@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from armstack.models import _kernels, _numerics, _rbd_kernels
+from armstack.models import _kernels, _numerics, _rbd_derivatives, _rbd_kernels
 from armstack.models.checks import expect_finite, expect_option, expect_positive, expect_vector
 from armstack.models.discrete import INTEGRATORS, DiscreteDynamicsBase, Trajectory
 from armstack.models.errors import DampingWarning
@@ -196,6 +196,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         # The model's parameters for the compiled rollout (None: a joint it
         # does not handle, and rollouts call Pinocchio knot by knot).
         self._rb = arm.compiled.rigid_body
+        self._nsub = None if self._rb is None else _rbd_derivatives.subtree_sizes(self._rb.parent)
 
     def _fast(self, x, u) -> bool:
         """True when x, u are float64 vectors of the right length (the common
@@ -275,12 +276,21 @@ class ArmDynamicsEuler(ArmDynamicsBase):
 
     def _sie_along(self, xs, us):
         """(fxs, fus, finite, a [N, nv]): the Jacobians along the knots and the
-        accelerations ``computeABADerivatives`` leaves in ``data.ddq``."""
+        accelerations, in one compiled call (``models._rbd_derivatives``, what
+        ``computeABADerivatives`` gives knot by knot), or, for a model the
+        kernels do not take or a knot they cannot (a mass matrix not positive
+        definite, a non-finite result), Pinocchio's knot by knot."""
         n, N = self.nq, len(us)
         A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
+        taus = us if self._plain else self._taus(xs, us)
+        rb = self._rb
+        if rb is not None and _rbd_derivatives.aba_derivatives_along(
+                rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity,
+                self._nsub, np.ascontiguousarray(xs[:, :n]), np.ascontiguousarray(xs[:, n:]),
+                np.ascontiguousarray(taus, dtype=float), a, A, B, C):
+            return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
-        taus = us if self._plain else self._taus(xs, us)
         for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], taus)):
             cabd(model, data, q, v, u)
             A[k] = dq
@@ -446,7 +456,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             return super().linearize_along(xs, us)  # the checked path, which names the bad shape
         xs = np.ascontiguousarray(expect_finite(xs[:N], "xs"))  # one kernel signature (C rows)
         n = self.nq
-        if N == 1:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
+        if N == 1 and self._rb is None:  # one knot (an MPC window moved by one): the single-knot kernels on the Data views
             x, u = xs[0], us[0]
             pin.computeABADerivatives(self.model, self.data, x[:n], x[n:], self._tau(x, u))
             fx, fu, _ = _kernels.sie_jacobians(self._da_dq, self._da_dv, self._da_du, self._act, self._damping,

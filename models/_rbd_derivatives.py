@@ -1,0 +1,335 @@
+"""Compiled (numba) analytic derivatives of the forward dynamics along a
+trajectory: ABA's qdd and its partial derivatives at every knot, in one call.
+
+What ``pinocchio.computeABADerivatives`` gives knot by knot (``data.ddq``,
+``ddq_dq``, ``ddq_dv``, ``Minv``), computed the way Pinocchio does for the
+joints ``models._rbd_kernels`` takes (1-dof revolute and prismatic, in
+Pinocchio's order, armature on the diagonal): qdd by the articulated-body
+algorithm (``_rbd_kernels.aba``), then the RNEA derivatives at (q, v, qdd)
+(Carpentier & Mansard 2018, Pinocchio's ``computeRNEADerivatives``, world
+frame), and
+
+    dqdd/dq = -M^-1 dtau/dq,   dqdd/dv = -M^-1 dtau/dv,   dqdd/dtau = M^-1,
+
+M = dtau/da + diag(armature) by its Cholesky factor.  Spatial quantities
+are 6-vectors [linear; angular] (Pinocchio's), in the world frame:
+
+    forward (joint i, parent p):  S_i = X_i (axis),  ov_i = ov_p + S_i v_i,
+        oa_i = oa_p + S_i qdd_i + ov_i x S_i v_i,  oa_gf_i = oa_i - [g; 0],
+        Y_i = X* I_i X^-1,  h_i = Y_i ov_i,  f_i = Y_i oa_gf_i + ov_i x* h_i,
+        dJ_i = ov_i x S_i,  dV_i = ov_p x S_i,  dA_i = oa_gf_p x S_i + ov_p x dV_i,
+        dAv_i = dJ_i + dV_i,  dY_i = ov_i x* Y_i - Y_i ov_i x + [m -> m x* h_i]
+    backward (i = n .. 1, subtree columns c..c+s):  Fa_i = Y_i S_i,
+        M[c, c..] = S_i' Fa_..;  Fq_i = dY_i dV_i + Y_i dA_i;  T_i = dY_i' S_i;
+        dtau/dq[j, c] = Fa_j' dA_i + T_j' dV_i (j > c),  dtau/dq[c, j] = S_i' Fq_j;
+        Fq_i += S_i x* f_i;  Fv_i = dY_i S_i + Y_i dAv_i;  dtau/dv likewise;
+        Y_p += Y_i,  dY_p += dY_i,  f_p += f_i
+
+(the subtree of a joint is contiguous in Pinocchio's order).  Tested against
+Pinocchio on every shipped arm, damping and actuation included
+(tests/models/test_rbd_derivatives.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armstack.models._jit import kernel
+from armstack.models._rbd_kernels import REVOLUTE, aba, place_all
+
+__all__ = ["aba_derivatives_along", "subtree_sizes"]
+
+
+def subtree_sizes(parent: np.ndarray) -> np.ndarray:
+    """[nj] the number of joints in each joint's subtree (itself included; 0 for the universe)."""
+    n = np.ones(len(parent), dtype=np.int64)
+    n[0] = 0
+    for i in range(len(parent) - 1, 0, -1):
+        if parent[i] > 0:
+            n[parent[i]] += n[i]
+    return n
+
+
+@kernel(inline="always")
+def _cross_motion(a, b, out):
+    """out = a x b (motion on motion): [aw x bv + av x bw; aw x bw]."""
+    av0, av1, av2, aw0, aw1, aw2 = a[0], a[1], a[2], a[3], a[4], a[5]
+    bv0, bv1, bv2, bw0, bw1, bw2 = b[0], b[1], b[2], b[3], b[4], b[5]
+    out[0] = aw1 * bv2 - aw2 * bv1 + av1 * bw2 - av2 * bw1
+    out[1] = aw2 * bv0 - aw0 * bv2 + av2 * bw0 - av0 * bw2
+    out[2] = aw0 * bv1 - aw1 * bv0 + av0 * bw1 - av1 * bw0
+    out[3] = aw1 * bw2 - aw2 * bw1
+    out[4] = aw2 * bw0 - aw0 * bw2
+    out[5] = aw0 * bw1 - aw1 * bw0
+
+
+@kernel(inline="always")
+def _cross_force(a, f, out):
+    """out = a x* f (motion on force): [aw x fl; aw x fa + av x fl]."""
+    av0, av1, av2, aw0, aw1, aw2 = a[0], a[1], a[2], a[3], a[4], a[5]
+    fl0, fl1, fl2, fa0, fa1, fa2 = f[0], f[1], f[2], f[3], f[4], f[5]
+    out[0] = aw1 * fl2 - aw2 * fl1
+    out[1] = aw2 * fl0 - aw0 * fl2
+    out[2] = aw0 * fl1 - aw1 * fl0
+    out[3] = aw1 * fa2 - aw2 * fa1 + av1 * fl2 - av2 * fl1
+    out[4] = aw2 * fa0 - aw0 * fa2 + av2 * fl0 - av0 * fl2
+    out[5] = aw0 * fa1 - aw1 * fa0 + av0 * fl1 - av1 * fl0
+
+
+@kernel(inline="always")
+def _matvec6(M, x, out):
+    for r in range(6):
+        s = 0.0
+        for c in range(6):
+            s += M[r, c] * x[c]
+        out[r] = s
+
+
+@kernel(inline="always")
+def _dot6(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+
+
+@kernel
+def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus,
+                          qdd, dq, dv, Minv):
+    """qdd [K, n] = ABA(q_k, v_k, tau_k) and its derivatives dq, dv, Minv
+    [K, n, n] (dqdd/dq, dqdd/dv, dqdd/dtau) at the K knots qs, vs, taus [K, n]
+    (see the module).  Returns whether every result is finite."""
+    nj = parent.shape[0]
+    n = nj - 1
+    Rl = np.zeros((nj, 3, 3))
+    pl = np.zeros((nj, 3))
+    V = np.zeros((nj, 6))
+    C = np.zeros((nj, 6))
+    Ya = np.zeros((nj, 6, 6))
+    PA = np.zeros((nj, 6))
+    U = np.zeros((nj, 6))
+    D = np.zeros(nj)
+    uu = np.zeros(nj)
+    A = np.zeros((nj, 6))
+    T3 = np.zeros((8, 3, 3))
+    oR = np.zeros((nj, 3, 3))
+    op = np.zeros((nj, 3))
+    S = np.zeros((nj, 6))
+    ov = np.zeros((nj, 6))
+    oa = np.zeros((nj, 6))
+    Y = np.zeros((nj, 6, 6))
+    dY = np.zeros((nj, 6, 6))
+    f = np.zeros((nj, 6))
+    dV = np.zeros((nj, 6))
+    dA = np.zeros((nj, 6))
+    dAv = np.zeros((nj, 6))
+    Fa = np.zeros((nj, 6))
+    Fq = np.zeros((nj, 6))
+    Fv = np.zeros((nj, 6))
+    T = np.zeros((nj, 6))
+    W = np.zeros((6, 6))
+    tmp = np.zeros(6)
+    tmp2 = np.zeros(6)
+    Sv = np.zeros(6)
+    h = np.zeros(6)
+    M = np.zeros((n, n))
+    L = np.zeros((n, n))
+    Tq = np.zeros((n, n))
+    Tv = np.zeros((n, n))
+    g6 = np.zeros(6)
+    for r in range(3):
+        g6[r] = -gravity[r]
+    ok = True
+    for k in range(qs.shape[0]):
+        place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
+        aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D, uu,
+            A, T3)
+        # ---- forward: world placements, motions, inertias
+        for i in range(1, nj):
+            par = parent[i]
+            for r in range(3):
+                if par > 0:
+                    s = op[par, r]
+                    for c in range(3):
+                        s += oR[par, r, c] * pl[i, c]
+                    op[i, r] = s
+                    for c in range(3):
+                        oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] \
+                            + oR[par, r, 2] * Rl[i, 2, c]
+                else:
+                    op[i, r] = pl[i, r]
+                    for c in range(3):
+                        oR[i, r, c] = Rl[i, r, c]
+            w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
+            w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
+            w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
+            p0, p1, p2 = op[i, 0], op[i, 1], op[i, 2]
+            if kind[i] == REVOLUTE:  # S = [p x w; w]
+                S[i, 0], S[i, 1], S[i, 2] = p1 * w2 - p2 * w1, p2 * w0 - p0 * w2, p0 * w1 - p1 * w0
+                S[i, 3], S[i, 4], S[i, 5] = w0, w1, w2
+            else:  # S = [w; 0]
+                S[i, 0], S[i, 1], S[i, 2] = w0, w1, w2
+                S[i, 3] = S[i, 4] = S[i, 5] = 0.0
+            qd, qa = vs[k, i - 1], qdd[k, i - 1]
+            for r in range(6):
+                Sv[r] = S[i, r] * qd
+                ov[i, r] = (ov[par, r] if par > 0 else 0.0) + Sv[r]
+            _cross_motion(ov[i], Sv, tmp)
+            for r in range(6):  # oa holds oa_gf = oa - [g; 0]: the parent's has it already
+                oa[i, r] = (oa[par, r] if par > 0 else g6[r]) + S[i, r] * qa + tmp[r]
+            # Y: the body's inertia in the world frame, from its mass m, centre of
+            # mass c and rotational inertia Ic about it (I = [[m, -m[c]x], [m[c]x, Ic - m[c]x[c]x]]):
+            # c_w = R c + p, Ic_w = R Ic R'
+            m = inertia[i, 0, 0]
+            if m > 0.0:
+                cl0, cl1, cl2 = inertia[i, 5, 1] / m, inertia[i, 3, 2] / m, inertia[i, 4, 0] / m
+            else:
+                cl0 = cl1 = cl2 = 0.0
+            # Ic = I_ang,ang + m [c]x[c]x
+            for r in range(3):
+                for c in range(3):
+                    W[r, c] = inertia[i, 3 + r, 3 + c]
+            cc = cl0 * cl0 + cl1 * cl1 + cl2 * cl2
+            cv = (cl0, cl1, cl2)
+            for r in range(3):
+                for c in range(3):
+                    W[r, c] += m * (cv[r] * cv[c] - (cc if r == c else 0.0))  # [c]x[c]x = c c' - |c|² I
+            for r in range(3):  # W[3:, :3] = R Ic
+                for c in range(3):
+                    W[3 + r, c] = oR[i, r, 0] * W[0, c] + oR[i, r, 1] * W[1, c] + oR[i, r, 2] * W[2, c]
+            cw0 = oR[i, 0, 0] * cl0 + oR[i, 0, 1] * cl1 + oR[i, 0, 2] * cl2 + p0
+            cw1 = oR[i, 1, 0] * cl0 + oR[i, 1, 1] * cl1 + oR[i, 1, 2] * cl2 + p1
+            cw2 = oR[i, 2, 0] * cl0 + oR[i, 2, 1] * cl1 + oR[i, 2, 2] * cl2 + p2
+            cw = (cw0, cw1, cw2)
+            ccw = cw0 * cw0 + cw1 * cw1 + cw2 * cw2
+            for r in range(3):
+                for c in range(3):
+                    icw = W[3 + r, 0] * oR[i, c, 0] + W[3 + r, 1] * oR[i, c, 1] + W[3 + r, 2] * oR[i, c, 2]
+                    Y[i, r, c] = m if r == c else 0.0
+                    Y[i, 3 + r, 3 + c] = icw - m * (cw[r] * cw[c] - (ccw if r == c else 0.0))
+            # m [c]x in the (ang, lin) block, its transpose -m [c]x in (lin, ang)
+            Y[i, 3, 0], Y[i, 3, 1], Y[i, 3, 2] = 0.0, -m * cw2, m * cw1
+            Y[i, 4, 0], Y[i, 4, 1], Y[i, 4, 2] = m * cw2, 0.0, -m * cw0
+            Y[i, 5, 0], Y[i, 5, 1], Y[i, 5, 2] = -m * cw1, m * cw0, 0.0
+            for r in range(3):
+                for c in range(3):
+                    Y[i, r, 3 + c] = Y[i, 3 + c, r]
+            _matvec6(Y[i], ov[i], h)
+            _matvec6(Y[i], oa[i], tmp)
+            _cross_force(ov[i], h, tmp2)
+            for r in range(6):
+                f[i, r] = tmp[r] + tmp2[r]
+            # dJ, dV, dA, dAv
+            _cross_motion(ov[i], S[i], dAv[i])  # dJ (dAv = dJ + dV below)
+            if par > 0:
+                _cross_motion(ov[par], S[i], dV[i])
+                _cross_motion(oa[par], S[i], dA[i])
+                _cross_motion(ov[par], dV[i], tmp)
+                for r in range(6):
+                    dA[i, r] += tmp[r]
+                    dAv[i, r] += dV[i, r]
+            else:
+                for r in range(6):
+                    dV[i, r] = 0.0
+                _cross_motion(g6, S[i], dA[i])
+            # dY = crf(ov) Y - Y crm(ov) + [m -> m x* h],  crf = -crm': with Y symmetric,
+            # Y crm(ov) = -(crf(ov) Y)', so dY = P + P' with P = crf(ov) Y (columns ov x* Y_c)
+            for c in range(6):
+                _cross_force(ov[i], Y[i, :, c], tmp)
+                for r in range(6):
+                    W[r, c] = tmp[r]
+            for r in range(6):
+                for c in range(6):
+                    dY[i, r, c] = W[r, c] + W[c, r]
+            hl0, hl1, hl2, ha0, ha1, ha2 = h[0], h[1], h[2], h[3], h[4], h[5]
+            # block (lin, ang) and (ang, lin) += skew(-h_lin); (ang, ang) += skew(-h_ang)
+            for o0, o1, s0, s1, s2 in ((0, 3, -hl0, -hl1, -hl2), (3, 0, -hl0, -hl1, -hl2),
+                                       (3, 3, -ha0, -ha1, -ha2)):
+                dY[i, o0 + 0, o1 + 1] += -s2
+                dY[i, o0 + 0, o1 + 2] += s1
+                dY[i, o0 + 1, o1 + 0] += s2
+                dY[i, o0 + 1, o1 + 2] += -s0
+                dY[i, o0 + 2, o1 + 0] += -s1
+                dY[i, o0 + 2, o1 + 1] += s0
+        # ---- backward
+        for i in range(nj - 1, 0, -1):
+            c0 = i - 1
+            ns = nsub[i]
+            par = parent[i]
+            _matvec6(Y[i], S[i], Fa[i])
+            for j in range(c0, c0 + ns):
+                M[c0, j] = _dot6(S[i], Fa[j + 1])
+            _matvec6(dY[i], dV[i], Fq[i])
+            _matvec6(Y[i], dA[i], tmp)
+            for r in range(6):
+                Fq[i, r] += tmp[r]
+            for r in range(6):  # T = dY' S
+                s = 0.0
+                for m in range(6):
+                    s += dY[i, m, r] * S[i, m]
+                T[i, r] = s
+            for j in range(c0 + 1, c0 + ns):
+                Tq[j, c0] = _dot6(Fa[j + 1], dA[i]) + _dot6(T[j + 1], dV[i])
+            for j in range(c0, c0 + ns):
+                Tq[c0, j] = _dot6(S[i], Fq[j + 1])
+            _cross_force(S[i], f[i], tmp)
+            for r in range(6):
+                Fq[i, r] += tmp[r]
+            _matvec6(dY[i], S[i], Fv[i])
+            _matvec6(Y[i], dAv[i], tmp)
+            for r in range(6):
+                Fv[i, r] += tmp[r]
+            for j in range(c0 + 1, c0 + ns):
+                Tv[j, c0] = _dot6(Fa[j + 1], dAv[i]) + _dot6(T[j + 1], S[i])
+            for j in range(c0, c0 + ns):
+                Tv[c0, j] = _dot6(S[i], Fv[j + 1])
+            if par > 0:
+                for r in range(6):
+                    f[par, r] += f[i, r]
+                    for c in range(6):
+                        Y[par, r, c] += Y[i, r, c]
+                        dY[par, r, c] += dY[i, r, c]
+        # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse
+        for a in range(n):
+            for b in range(a):
+                M[a, b] = M[b, a]
+            M[a, a] += armature[a + 1]
+        for a in range(n):
+            for b in range(a + 1):
+                s = M[a, b]
+                for m in range(b):
+                    s -= L[a, m] * L[b, m]
+                if a == b:
+                    if not s > 0.0:
+                        return False
+                    L[a, a] = math.sqrt(s)
+                else:
+                    L[a, b] = s / L[b, b]
+        Mi = Minv[k]
+        for col in range(n):  # M^-1 e_col by forward and back substitution
+            for a in range(n):
+                s = 1.0 if a == col else 0.0
+                for m in range(a):
+                    s -= L[a, m] * Mi[m, col]
+                Mi[a, col] = s / L[a, a]
+            for a in range(n - 1, -1, -1):
+                s = Mi[a, col]
+                for m in range(a + 1, n):
+                    s -= L[m, a] * Mi[m, col]
+                Mi[a, col] = s / L[a, a]
+        for a in range(n):
+            for b in range(n):
+                sq = 0.0
+                sv = 0.0
+                for m in range(n):
+                    sq += Mi[a, m] * Tq[m, b]
+                    sv += Mi[a, m] * Tv[m, b]
+                dq[k, a, b] = -sq
+                dv[k, a, b] = -sv
+            ok = ok and math.isfinite(qdd[k, a])
+        # the entries of Tq, Tv, M outside the subtrees stay zero: reset what this knot wrote
+        for a in range(n):
+            for b in range(n):
+                Tq[a, b] = 0.0
+                Tv[a, b] = 0.0
+                M[a, b] = 0.0
+    return ok

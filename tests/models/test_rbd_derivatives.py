@@ -1,0 +1,92 @@
+"""The compiled ABA derivatives (``models._rbd_derivatives``) against
+Pinocchio's ``computeABADerivatives`` on every shipped arm and the problem
+specs' arms, with armature; through the discretised arm (``derivatives_along``,
+``linearize_along``) with the URDF damping and an actuation matrix; and the
+fallback to Pinocchio where the compiled kernels do not take the model."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from armstack import models
+from armstack.models import _rbd_derivatives
+from armstack.models._rbd_kernels import RigidBodyArrays
+
+ARMS = models.registered_names() + ["kinova", "talos_arm", "acrobot"]
+
+
+def _compiled(rb, qs, vs, taus):
+    K, n = qs.shape
+    out = np.empty((K, n)), np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n, n))
+    ok = _rbd_derivatives.aba_derivatives_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia,
+                                                rb.armature, rb.gravity, _rbd_derivatives.subtree_sizes(rb.parent),
+                                                qs, vs, taus, *out)
+    return ok, out
+
+
+def _pinocchio(model, q, v, tau):
+    data = model.createData()
+    pin.computeABADerivatives(model, data, q, v, tau)
+    Minv = np.triu(data.Minv) + np.triu(data.Minv, 1).T
+    return data.ddq.copy(), data.ddq_dq.copy(), data.ddq_dv.copy(), Minv
+
+
+def _assert_matches(model, rb, rng, K=4):
+    n = model.nv
+    qs = pin.neutral(model) + 0.6 * rng.standard_normal((K, n))
+    vs, taus = 2.0 * rng.standard_normal((K, n)), 5.0 * rng.standard_normal((K, n))
+    ok, (qdd, dq, dv, Minv) = _compiled(rb, qs, vs, taus)
+    assert ok
+    for k in range(K):
+        ref = _pinocchio(model, qs[k], vs[k], taus[k])
+        for got, want, what in zip((qdd[k], dq[k], dv[k], Minv[k]), ref, ("qdd", "dqdd/dq", "dqdd/dv", "Minv")):
+            scale = max(1.0, float(np.abs(want).max()))
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * scale, err_msg=f"{model.name} {what}")
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_compiled_aba_derivatives_equal_pinocchios(rng, name):
+    arm = models.load_arm(name)
+    rb = arm.compiled.rigid_body
+    assert rb is not None, f"{name}: the compiled kernels should take every shipped arm"
+    _assert_matches(arm.model, rb, rng)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_with_armature(rng, name):
+    model = pin.Model(models.load_arm(name).model)
+    model.armature = rng.uniform(0.01, 0.5, model.nv)
+    rb = RigidBodyArrays.of(model)
+    assert rb.armature[1:].min() > 0
+    _assert_matches(model, rb, rng)
+
+
+@pytest.mark.parametrize("name", ["acrobot", "talos_arm", "ur5"])
+def test_the_discretised_arm_uses_them_with_damping_and_actuation(rng, name):
+    """derivatives_along (compiled, one call) against derivatives (Pinocchio,
+    knot by knot): the joint torque B u - D v of an underactuated (acrobot) or
+    damped (acrobot, talos_arm) arm, and the next states of linearize_along."""
+    arm = models.load_arm(name)
+    dyn = arm.discretize(0.001)
+    K = 5
+    xs = np.c_[arm.reference_q + 0.4 * rng.standard_normal((K + 1, arm.nq)), rng.standard_normal((K + 1, arm.nv))]
+    us = 0.3 * arm.torque_limits * rng.uniform(-1, 1, (K, arm.nu))
+    fxs, fus = dyn.derivatives_along(xs, us)
+    _, _, nxt = dyn.linearize_along(xs, us)
+    for k in range(K):
+        fx, fu = dyn.derivatives(xs[k], us[k])
+        np.testing.assert_allclose(fxs[k], fx, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(fus[k], fu, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(nxt[k], dyn.step(xs[k], us[k]), rtol=1e-12, atol=1e-12)
+
+
+def test_a_model_the_kernels_do_not_take_falls_back_to_pinocchio(rng, monkeypatch):
+    arm = models.load_arm("ur5")
+    dyn = arm.discretize(0.01)
+    xs = np.c_[arm.reference_q + 0.3 * rng.standard_normal((4, 6)), rng.standard_normal((4, 6))]
+    us = rng.standard_normal((3, 6))
+    compiled = dyn.derivatives_along(xs, us)
+    monkeypatch.setattr(dyn, "_rb", None)
+    fallback = dyn.derivatives_along(xs, us)
+    for a, b in zip(compiled, fallback):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
