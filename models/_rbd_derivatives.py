@@ -135,6 +135,8 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     L = np.zeros((n, n))
     Tq = np.zeros((n, n))
     Tv = np.zeros((n, n))
+    cv = np.zeros(3)
+    cw = np.zeros(3)
     g6 = np.zeros(6)
     for r in range(3):
         g6[r] = -gravity[r]
@@ -189,17 +191,16 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
                 for c in range(3):
                     W[r, c] = inertia[i, 3 + r, 3 + c]
             cc = cl0 * cl0 + cl1 * cl1 + cl2 * cl2
-            cv = (cl0, cl1, cl2)
+            cv[0], cv[1], cv[2] = cl0, cl1, cl2
             for r in range(3):
                 for c in range(3):
                     W[r, c] += m * (cv[r] * cv[c] - (cc if r == c else 0.0))  # [c]x[c]x = c c' - |c|² I
             for r in range(3):  # W[3:, :3] = R Ic
                 for c in range(3):
                     W[3 + r, c] = oR[i, r, 0] * W[0, c] + oR[i, r, 1] * W[1, c] + oR[i, r, 2] * W[2, c]
-            cw0 = oR[i, 0, 0] * cl0 + oR[i, 0, 1] * cl1 + oR[i, 0, 2] * cl2 + p0
-            cw1 = oR[i, 1, 0] * cl0 + oR[i, 1, 1] * cl1 + oR[i, 1, 2] * cl2 + p1
-            cw2 = oR[i, 2, 0] * cl0 + oR[i, 2, 1] * cl1 + oR[i, 2, 2] * cl2 + p2
-            cw = (cw0, cw1, cw2)
+            for r in range(3):
+                cw[r] = oR[i, r, 0] * cl0 + oR[i, r, 1] * cl1 + oR[i, r, 2] * cl2 + op[i, r]
+            cw0, cw1, cw2 = cw[0], cw[1], cw[2]
             ccw = cw0 * cw0 + cw1 * cw1 + cw2 * cw2
             for r in range(3):
                 for c in range(3):
@@ -241,15 +242,25 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
                 for c in range(6):
                     dY[i, r, c] = W[r, c] + W[c, r]
             hl0, hl1, hl2, ha0, ha1, ha2 = h[0], h[1], h[2], h[3], h[4], h[5]
-            # block (lin, ang) and (ang, lin) += skew(-h_lin); (ang, ang) += skew(-h_ang)
-            for o0, o1, s0, s1, s2 in ((0, 3, -hl0, -hl1, -hl2), (3, 0, -hl0, -hl1, -hl2),
-                                       (3, 3, -ha0, -ha1, -ha2)):
-                dY[i, o0 + 0, o1 + 1] += -s2
-                dY[i, o0 + 0, o1 + 2] += s1
-                dY[i, o0 + 1, o1 + 0] += s2
-                dY[i, o0 + 1, o1 + 2] += -s0
-                dY[i, o0 + 2, o1 + 0] += -s1
-                dY[i, o0 + 2, o1 + 1] += s0
+            # + [m -> m x* h]: blocks (lin, ang) and (ang, lin) += [-h_lin]x, (ang, ang) += [-h_ang]x
+            dY[i, 0, 4] += hl2
+            dY[i, 0, 5] -= hl1
+            dY[i, 1, 3] -= hl2
+            dY[i, 1, 5] += hl0
+            dY[i, 2, 3] += hl1
+            dY[i, 2, 4] -= hl0
+            dY[i, 3, 1] += hl2
+            dY[i, 3, 2] -= hl1
+            dY[i, 4, 0] -= hl2
+            dY[i, 4, 2] += hl0
+            dY[i, 5, 0] += hl1
+            dY[i, 5, 1] -= hl0
+            dY[i, 3, 4] += ha2
+            dY[i, 3, 5] -= ha1
+            dY[i, 4, 3] -= ha2
+            dY[i, 4, 5] += ha0
+            dY[i, 5, 3] += ha1
+            dY[i, 5, 4] -= ha0
         # ---- backward
         for i in range(nj - 1, 0, -1):
             c0 = i - 1

@@ -80,10 +80,20 @@ def factor(As, Bs, Qs, R, P):
     Scl = np.zeros((N, nx, nU))
     for k in range(N):
         a = k * nu
-        if k > 0:
-            Xk = np.ascontiguousarray(Scl[k - 1, :, :a])  # dx_k's response to v_0 .. v_{k-1}
-            Ginv[a : a + nu, :a] = nK[k] @ Xk
-            Scl[k, :, :a] = Acl[k] @ Xk
+        if k > 0:  # from dx_k's response to v_0 .. v_{k-1} (Scl[k-1, :, :a]), row by row: contiguous inner loops
+            X = Scl[k - 1]
+            for i in range(nu):
+                G = Ginv[a + i]
+                for p in range(nx):
+                    c, Xp = nK[k, i, p], X[p]
+                    for j in range(a):
+                        G[j] += c * Xp[j]
+            for i in range(nx):
+                Sk = Scl[k, i]
+                for p in range(nx):
+                    c, Xp = Acl[k, i, p], X[p]
+                    for j in range(a):
+                        Sk[j] += c * Xp[j]
         Ginv[a : a + nu, a : a + nu] = LiT[k]
         Scl[k, :, a : a + nu] = Bs[k] @ LiT[k]
     return Ginv, Scl.reshape(N * nx, nU), math.isfinite(np.sum(Scl) + np.sum(Ginv))
