@@ -39,7 +39,7 @@ import numpy as np
 from armstack.models._jit import kernel
 from armstack.models._rbd_kernels import REVOLUTE, aba, place_all
 
-__all__ = ["aba_derivatives_along", "subtree_sizes"]
+__all__ = ["aba_derivatives_along", "gravity_derivatives_along", "subtree_sizes"]
 
 
 def subtree_sizes(parent: np.ndarray) -> np.ndarray:
@@ -90,6 +90,170 @@ def _matvec6(M, x, out):
 @kernel(inline="always")
 def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+
+
+@kernel
+def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, Y, dY, f, dV, dA, dAv, Fa,
+                      Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv):
+    """The RNEA derivatives at (q, v, a), q's placements Rl, pl given
+    (``place_all``): Tq = dtau/dq, Tv = dtau/dv, M = dtau/da without armature
+    (upper triangle; zero outside the subtrees -- the caller resets them), by
+    the module's recursion; g6 = [-g; 0].  The rest: scratch."""
+    nj = parent.shape[0]
+    # ---- forward: world placements, motions, inertias
+    for i in range(1, nj):
+        par = parent[i]
+        for r in range(3):
+            if par > 0:
+                s = op[par, r]
+                for c in range(3):
+                    s += oR[par, r, c] * pl[i, c]
+                op[i, r] = s
+                for c in range(3):
+                    oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] \
+                        + oR[par, r, 2] * Rl[i, 2, c]
+            else:
+                op[i, r] = pl[i, r]
+                for c in range(3):
+                    oR[i, r, c] = Rl[i, r, c]
+        w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
+        w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
+        w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
+        p0, p1, p2 = op[i, 0], op[i, 1], op[i, 2]
+        if kind[i] == REVOLUTE:  # S = [p x w; w]
+            S[i, 0], S[i, 1], S[i, 2] = p1 * w2 - p2 * w1, p2 * w0 - p0 * w2, p0 * w1 - p1 * w0
+            S[i, 3], S[i, 4], S[i, 5] = w0, w1, w2
+        else:  # S = [w; 0]
+            S[i, 0], S[i, 1], S[i, 2] = w0, w1, w2
+            S[i, 3] = S[i, 4] = S[i, 5] = 0.0
+        qd, qa = v[i - 1], a[i - 1]
+        for r in range(6):
+            Sv[r] = S[i, r] * qd
+            ov[i, r] = (ov[par, r] if par > 0 else 0.0) + Sv[r]
+        _cross_motion(ov[i], Sv, tmp)
+        for r in range(6):  # oa holds oa_gf = oa - [g; 0]: the parent's has it already
+            oa[i, r] = (oa[par, r] if par > 0 else g6[r]) + S[i, r] * qa + tmp[r]
+        # Y: the body's inertia in the world frame, from its mass m, centre of
+        # mass c and rotational inertia Ic about it (I = [[m, -m[c]x], [m[c]x, Ic - m[c]x[c]x]]):
+        # c_w = R c + p, Ic_w = R Ic R'
+        m = inertia[i, 0, 0]
+        if m > 0.0:
+            cl0, cl1, cl2 = inertia[i, 5, 1] / m, inertia[i, 3, 2] / m, inertia[i, 4, 0] / m
+        else:
+            cl0 = cl1 = cl2 = 0.0
+        # Ic = I_ang,ang + m [c]x[c]x
+        for r in range(3):
+            for c in range(3):
+                W[r, c] = inertia[i, 3 + r, 3 + c]
+        cc = cl0 * cl0 + cl1 * cl1 + cl2 * cl2
+        cv[0], cv[1], cv[2] = cl0, cl1, cl2
+        for r in range(3):
+            for c in range(3):
+                W[r, c] += m * (cv[r] * cv[c] - (cc if r == c else 0.0))  # [c]x[c]x = c c' - |c|² I
+        for r in range(3):  # W[3:, :3] = R Ic
+            for c in range(3):
+                W[3 + r, c] = oR[i, r, 0] * W[0, c] + oR[i, r, 1] * W[1, c] + oR[i, r, 2] * W[2, c]
+        for r in range(3):
+            cw[r] = oR[i, r, 0] * cl0 + oR[i, r, 1] * cl1 + oR[i, r, 2] * cl2 + op[i, r]
+        cw0, cw1, cw2 = cw[0], cw[1], cw[2]
+        ccw = cw0 * cw0 + cw1 * cw1 + cw2 * cw2
+        for r in range(3):
+            for c in range(3):
+                icw = W[3 + r, 0] * oR[i, c, 0] + W[3 + r, 1] * oR[i, c, 1] + W[3 + r, 2] * oR[i, c, 2]
+                Y[i, r, c] = m if r == c else 0.0
+                Y[i, 3 + r, 3 + c] = icw - m * (cw[r] * cw[c] - (ccw if r == c else 0.0))
+        # m [c]x in the (ang, lin) block, its transpose -m [c]x in (lin, ang)
+        Y[i, 3, 0], Y[i, 3, 1], Y[i, 3, 2] = 0.0, -m * cw2, m * cw1
+        Y[i, 4, 0], Y[i, 4, 1], Y[i, 4, 2] = m * cw2, 0.0, -m * cw0
+        Y[i, 5, 0], Y[i, 5, 1], Y[i, 5, 2] = -m * cw1, m * cw0, 0.0
+        for r in range(3):
+            for c in range(3):
+                Y[i, r, 3 + c] = Y[i, 3 + c, r]
+        _matvec6(Y[i], ov[i], h)
+        _matvec6(Y[i], oa[i], tmp)
+        _cross_force(ov[i], h, tmp2)
+        for r in range(6):
+            f[i, r] = tmp[r] + tmp2[r]
+        # dJ, dV, dA, dAv
+        _cross_motion(ov[i], S[i], dAv[i])  # dJ (dAv = dJ + dV below)
+        if par > 0:
+            _cross_motion(ov[par], S[i], dV[i])
+            _cross_motion(oa[par], S[i], dA[i])
+            _cross_motion(ov[par], dV[i], tmp)
+            for r in range(6):
+                dA[i, r] += tmp[r]
+                dAv[i, r] += dV[i, r]
+        else:
+            for r in range(6):
+                dV[i, r] = 0.0
+            _cross_motion(g6, S[i], dA[i])
+        # dY = crf(ov) Y - Y crm(ov) + [m -> m x* h],  crf = -crm': with Y symmetric,
+        # Y crm(ov) = -(crf(ov) Y)', so dY = P + P' with P = crf(ov) Y (columns ov x* Y_c)
+        for c in range(6):
+            _cross_force(ov[i], Y[i, :, c], tmp)
+            for r in range(6):
+                W[r, c] = tmp[r]
+        for r in range(6):
+            for c in range(6):
+                dY[i, r, c] = W[r, c] + W[c, r]
+        hl0, hl1, hl2, ha0, ha1, ha2 = h[0], h[1], h[2], h[3], h[4], h[5]
+        # + [m -> m x* h]: blocks (lin, ang) and (ang, lin) += [-h_lin]x, (ang, ang) += [-h_ang]x
+        dY[i, 0, 4] += hl2
+        dY[i, 0, 5] -= hl1
+        dY[i, 1, 3] -= hl2
+        dY[i, 1, 5] += hl0
+        dY[i, 2, 3] += hl1
+        dY[i, 2, 4] -= hl0
+        dY[i, 3, 1] += hl2
+        dY[i, 3, 2] -= hl1
+        dY[i, 4, 0] -= hl2
+        dY[i, 4, 2] += hl0
+        dY[i, 5, 0] += hl1
+        dY[i, 5, 1] -= hl0
+        dY[i, 3, 4] += ha2
+        dY[i, 3, 5] -= ha1
+        dY[i, 4, 3] -= ha2
+        dY[i, 4, 5] += ha0
+        dY[i, 5, 3] += ha1
+        dY[i, 5, 4] -= ha0
+    # ---- backward
+    for i in range(nj - 1, 0, -1):
+        c0 = i - 1
+        ns = nsub[i]
+        par = parent[i]
+        _matvec6(Y[i], S[i], Fa[i])
+        for j in range(c0, c0 + ns):
+            M[c0, j] = _dot6(S[i], Fa[j + 1])
+        _matvec6(dY[i], dV[i], Fq[i])
+        _matvec6(Y[i], dA[i], tmp)
+        for r in range(6):
+            Fq[i, r] += tmp[r]
+        for r in range(6):  # T = dY' S
+            s = 0.0
+            for m in range(6):
+                s += dY[i, m, r] * S[i, m]
+            T[i, r] = s
+        for j in range(c0 + 1, c0 + ns):
+            Tq[j, c0] = _dot6(Fa[j + 1], dA[i]) + _dot6(T[j + 1], dV[i])
+        for j in range(c0, c0 + ns):
+            Tq[c0, j] = _dot6(S[i], Fq[j + 1])
+        _cross_force(S[i], f[i], tmp)
+        for r in range(6):
+            Fq[i, r] += tmp[r]
+        _matvec6(dY[i], S[i], Fv[i])
+        _matvec6(Y[i], dAv[i], tmp)
+        for r in range(6):
+            Fv[i, r] += tmp[r]
+        for j in range(c0 + 1, c0 + ns):
+            Tv[j, c0] = _dot6(Fa[j + 1], dAv[i]) + _dot6(T[j + 1], S[i])
+        for j in range(c0, c0 + ns):
+            Tv[c0, j] = _dot6(S[i], Fv[j + 1])
+        if par > 0:
+            for r in range(6):
+                f[par, r] += f[i, r]
+                for c in range(6):
+                    Y[par, r, c] += Y[i, r, c]
+                    dY[par, r, c] += dY[i, r, c]
 
 
 @kernel
@@ -145,160 +309,8 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
         aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D, uu,
             A, T3)
-        # ---- forward: world placements, motions, inertias
-        for i in range(1, nj):
-            par = parent[i]
-            for r in range(3):
-                if par > 0:
-                    s = op[par, r]
-                    for c in range(3):
-                        s += oR[par, r, c] * pl[i, c]
-                    op[i, r] = s
-                    for c in range(3):
-                        oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] \
-                            + oR[par, r, 2] * Rl[i, 2, c]
-                else:
-                    op[i, r] = pl[i, r]
-                    for c in range(3):
-                        oR[i, r, c] = Rl[i, r, c]
-            w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
-            w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
-            w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
-            p0, p1, p2 = op[i, 0], op[i, 1], op[i, 2]
-            if kind[i] == REVOLUTE:  # S = [p x w; w]
-                S[i, 0], S[i, 1], S[i, 2] = p1 * w2 - p2 * w1, p2 * w0 - p0 * w2, p0 * w1 - p1 * w0
-                S[i, 3], S[i, 4], S[i, 5] = w0, w1, w2
-            else:  # S = [w; 0]
-                S[i, 0], S[i, 1], S[i, 2] = w0, w1, w2
-                S[i, 3] = S[i, 4] = S[i, 5] = 0.0
-            qd, qa = vs[k, i - 1], qdd[k, i - 1]
-            for r in range(6):
-                Sv[r] = S[i, r] * qd
-                ov[i, r] = (ov[par, r] if par > 0 else 0.0) + Sv[r]
-            _cross_motion(ov[i], Sv, tmp)
-            for r in range(6):  # oa holds oa_gf = oa - [g; 0]: the parent's has it already
-                oa[i, r] = (oa[par, r] if par > 0 else g6[r]) + S[i, r] * qa + tmp[r]
-            # Y: the body's inertia in the world frame, from its mass m, centre of
-            # mass c and rotational inertia Ic about it (I = [[m, -m[c]x], [m[c]x, Ic - m[c]x[c]x]]):
-            # c_w = R c + p, Ic_w = R Ic R'
-            m = inertia[i, 0, 0]
-            if m > 0.0:
-                cl0, cl1, cl2 = inertia[i, 5, 1] / m, inertia[i, 3, 2] / m, inertia[i, 4, 0] / m
-            else:
-                cl0 = cl1 = cl2 = 0.0
-            # Ic = I_ang,ang + m [c]x[c]x
-            for r in range(3):
-                for c in range(3):
-                    W[r, c] = inertia[i, 3 + r, 3 + c]
-            cc = cl0 * cl0 + cl1 * cl1 + cl2 * cl2
-            cv[0], cv[1], cv[2] = cl0, cl1, cl2
-            for r in range(3):
-                for c in range(3):
-                    W[r, c] += m * (cv[r] * cv[c] - (cc if r == c else 0.0))  # [c]x[c]x = c c' - |c|² I
-            for r in range(3):  # W[3:, :3] = R Ic
-                for c in range(3):
-                    W[3 + r, c] = oR[i, r, 0] * W[0, c] + oR[i, r, 1] * W[1, c] + oR[i, r, 2] * W[2, c]
-            for r in range(3):
-                cw[r] = oR[i, r, 0] * cl0 + oR[i, r, 1] * cl1 + oR[i, r, 2] * cl2 + op[i, r]
-            cw0, cw1, cw2 = cw[0], cw[1], cw[2]
-            ccw = cw0 * cw0 + cw1 * cw1 + cw2 * cw2
-            for r in range(3):
-                for c in range(3):
-                    icw = W[3 + r, 0] * oR[i, c, 0] + W[3 + r, 1] * oR[i, c, 1] + W[3 + r, 2] * oR[i, c, 2]
-                    Y[i, r, c] = m if r == c else 0.0
-                    Y[i, 3 + r, 3 + c] = icw - m * (cw[r] * cw[c] - (ccw if r == c else 0.0))
-            # m [c]x in the (ang, lin) block, its transpose -m [c]x in (lin, ang)
-            Y[i, 3, 0], Y[i, 3, 1], Y[i, 3, 2] = 0.0, -m * cw2, m * cw1
-            Y[i, 4, 0], Y[i, 4, 1], Y[i, 4, 2] = m * cw2, 0.0, -m * cw0
-            Y[i, 5, 0], Y[i, 5, 1], Y[i, 5, 2] = -m * cw1, m * cw0, 0.0
-            for r in range(3):
-                for c in range(3):
-                    Y[i, r, 3 + c] = Y[i, 3 + c, r]
-            _matvec6(Y[i], ov[i], h)
-            _matvec6(Y[i], oa[i], tmp)
-            _cross_force(ov[i], h, tmp2)
-            for r in range(6):
-                f[i, r] = tmp[r] + tmp2[r]
-            # dJ, dV, dA, dAv
-            _cross_motion(ov[i], S[i], dAv[i])  # dJ (dAv = dJ + dV below)
-            if par > 0:
-                _cross_motion(ov[par], S[i], dV[i])
-                _cross_motion(oa[par], S[i], dA[i])
-                _cross_motion(ov[par], dV[i], tmp)
-                for r in range(6):
-                    dA[i, r] += tmp[r]
-                    dAv[i, r] += dV[i, r]
-            else:
-                for r in range(6):
-                    dV[i, r] = 0.0
-                _cross_motion(g6, S[i], dA[i])
-            # dY = crf(ov) Y - Y crm(ov) + [m -> m x* h],  crf = -crm': with Y symmetric,
-            # Y crm(ov) = -(crf(ov) Y)', so dY = P + P' with P = crf(ov) Y (columns ov x* Y_c)
-            for c in range(6):
-                _cross_force(ov[i], Y[i, :, c], tmp)
-                for r in range(6):
-                    W[r, c] = tmp[r]
-            for r in range(6):
-                for c in range(6):
-                    dY[i, r, c] = W[r, c] + W[c, r]
-            hl0, hl1, hl2, ha0, ha1, ha2 = h[0], h[1], h[2], h[3], h[4], h[5]
-            # + [m -> m x* h]: blocks (lin, ang) and (ang, lin) += [-h_lin]x, (ang, ang) += [-h_ang]x
-            dY[i, 0, 4] += hl2
-            dY[i, 0, 5] -= hl1
-            dY[i, 1, 3] -= hl2
-            dY[i, 1, 5] += hl0
-            dY[i, 2, 3] += hl1
-            dY[i, 2, 4] -= hl0
-            dY[i, 3, 1] += hl2
-            dY[i, 3, 2] -= hl1
-            dY[i, 4, 0] -= hl2
-            dY[i, 4, 2] += hl0
-            dY[i, 5, 0] += hl1
-            dY[i, 5, 1] -= hl0
-            dY[i, 3, 4] += ha2
-            dY[i, 3, 5] -= ha1
-            dY[i, 4, 3] -= ha2
-            dY[i, 4, 5] += ha0
-            dY[i, 5, 3] += ha1
-            dY[i, 5, 4] -= ha0
-        # ---- backward
-        for i in range(nj - 1, 0, -1):
-            c0 = i - 1
-            ns = nsub[i]
-            par = parent[i]
-            _matvec6(Y[i], S[i], Fa[i])
-            for j in range(c0, c0 + ns):
-                M[c0, j] = _dot6(S[i], Fa[j + 1])
-            _matvec6(dY[i], dV[i], Fq[i])
-            _matvec6(Y[i], dA[i], tmp)
-            for r in range(6):
-                Fq[i, r] += tmp[r]
-            for r in range(6):  # T = dY' S
-                s = 0.0
-                for m in range(6):
-                    s += dY[i, m, r] * S[i, m]
-                T[i, r] = s
-            for j in range(c0 + 1, c0 + ns):
-                Tq[j, c0] = _dot6(Fa[j + 1], dA[i]) + _dot6(T[j + 1], dV[i])
-            for j in range(c0, c0 + ns):
-                Tq[c0, j] = _dot6(S[i], Fq[j + 1])
-            _cross_force(S[i], f[i], tmp)
-            for r in range(6):
-                Fq[i, r] += tmp[r]
-            _matvec6(dY[i], S[i], Fv[i])
-            _matvec6(Y[i], dAv[i], tmp)
-            for r in range(6):
-                Fv[i, r] += tmp[r]
-            for j in range(c0 + 1, c0 + ns):
-                Tv[j, c0] = _dot6(Fa[j + 1], dAv[i]) + _dot6(T[j + 1], S[i])
-            for j in range(c0, c0 + ns):
-                Tv[c0, j] = _dot6(S[i], Fv[j + 1])
-            if par > 0:
-                for r in range(6):
-                    f[par, r] += f[i, r]
-                    for c in range(6):
-                        Y[par, r, c] += Y[i, r, c]
-                        dY[par, r, c] += dY[i, r, c]
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, Y, dY, f,
+                          dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse
         for a in range(n):
             for b in range(a):
@@ -344,3 +356,36 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
                 Tv[a, b] = 0.0
                 M[a, b] = 0.0
     return ok
+
+
+@kernel
+def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gravity, nsub, qs, dg):
+    """dg [K, n, n] = dg/dq at the postures qs [K, n]: the RNEA derivatives at
+    (q, 0, 0) (``_rnea_derivatives``; Pinocchio's
+    ``computeGeneralizedGravityDerivatives``)."""
+    nj = parent.shape[0]
+    n = nj - 1
+    Rl, pl = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
+    oR, op = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
+    S, ov, oa, f = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
+    Y, dY = np.zeros((nj, 6, 6)), np.zeros((nj, 6, 6))
+    dV, dA, dAv = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
+    Fa, Fq, Fv, T = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
+    W = np.zeros((6, 6))
+    tmp, tmp2, Sv, h = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)
+    cv, cw = np.zeros(3), np.zeros(3)
+    M, Tq, Tv = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
+    zero = np.zeros(n)
+    g6 = np.zeros(6)
+    for r in range(3):
+        g6[r] = -gravity[r]
+    for k in range(qs.shape[0]):
+        place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, zero, zero, g6, oR, op, S, ov, oa, Y, dY, f,
+                          dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
+        for a in range(n):
+            for b in range(n):
+                dg[k, a, b] = Tq[a, b]
+                Tq[a, b] = 0.0
+                Tv[a, b] = 0.0
+                M[a, b] = 0.0

@@ -86,6 +86,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
     ],
+    "armstack.models._rbd_derivatives.gravity_derivatives_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"),
+    ],
     "armstack.models._rbd_kernels.frame_points_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
          "int64[::1]", "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean",

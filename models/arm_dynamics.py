@@ -408,10 +408,13 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         return out.finite
 
     def linearize(self, traj: Trajectory) -> None:
-        """See ``DiscreteDynamicsBase.linearize``: one loop, per knot the ABA
-        derivatives (which also give the joint Jacobians) and the gravity
-        derivatives; the frame positions and gravity torques of the rollout
-        are reused."""
+        """See ``DiscreteDynamicsBase.linearize``: in compiled calls over all
+        knots (``_linearize_compiled``) where the kernels take the model; else
+        one loop, per knot Pinocchio's ABA derivatives (which also give the
+        joint Jacobians) and gravity derivatives.  The frame positions and
+        gravity torques of the rollout are reused."""
+        if self._rb is not None and self._linearize_compiled(traj):
+            return
         N, model, data, gdata = traj.N, self.model, self._tdata, self._gdata
         cabd, ggd = pin.computeABADerivatives, pin.computeGeneralizedGravityDerivatives
         dq, dv, Minv, JT = data.ddq_dq, data.ddq_dv, data.Minv, data.J.T
@@ -442,6 +445,34 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             pin.computeJointJacobians(model, data, qs[N])
             jacs(JT, N, P, supports, 0, Jall)
         traj.linearized = True
+
+    def _linearize_compiled(self, traj: Trajectory) -> bool:
+        """``linearize`` in three compiled calls: the ABA derivatives of every
+        knot (``_sie_along``), the tracked frames' Jacobians
+        (``CompiledModel.frames_along``) and the gravity derivatives
+        (``_rbd_derivatives.gravity_derivatives_along``).  False (nothing
+        written) where the ABA-derivative kernel cannot take a knot."""
+        N, n, rb = traj.N, self.nq, self._rb
+        xs, us = traj.xs, traj.us
+        taus = us if self._plain else self._taus(xs, us)
+        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
+        if not _rbd_derivatives.aba_derivatives_along(
+                rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity,
+                self._nsub, np.ascontiguousarray(xs[:N, :n]), np.ascontiguousarray(xs[:N, n:]),
+                np.ascontiguousarray(taus, dtype=float), a, A, B, C):
+            return False
+        traj.fxs[...], traj.fus[...], _ = _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt,
+                                                                        xs[:N], us)
+        qs = np.ascontiguousarray(xs[:, :n])
+        if traj.frames:
+            plan = self.arm.compiled.plan(tuple(self.arm.frame_id(f) for f in traj.frames))
+            _, J = self.arm.compiled.frames_along(qs, plan, True)
+            traj.J[...] = J.transpose(1, 0, 2, 3)
+        if traj.gravity:
+            _rbd_derivatives.gravity_derivatives_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia,
+                                                       rb.gravity, self._nsub, qs[:N], traj.dg)
+        traj.linearized = True
+        return True
 
     def linearize_along(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """As ``DiscreteDynamicsBase.linearize_along``, in one ABA-derivative

@@ -90,3 +90,32 @@ def test_a_model_the_kernels_do_not_take_falls_back_to_pinocchio(rng, monkeypatc
     fallback = dyn.derivatives_along(xs, us)
     for a, b in zip(compiled, fallback):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "acrobot", "talos_arm"])
+def test_the_fused_linearisation_in_compiled_calls_equals_pinocchios(rng, name, monkeypatch):
+    """``linearize`` of a trajectory with tracked frames and gravity: the
+    compiled calls (ABA derivatives, frame Jacobians, gravity derivatives)
+    against the per-knot Pinocchio loop, and the gravity derivatives against
+    ``computeGeneralizedGravityDerivatives``."""
+    arm = models.load_arm(name)
+    dyn = arm.discretize(0.001)
+    N = 6
+    frames = (arm.ee_frame, arm.joint_names[-1])
+    trajs = [dyn.trajectory(N, frames, gravity=True) for _ in range(2)]
+    x0 = np.r_[arm.reference_q + 0.3 * rng.standard_normal(arm.nq), rng.standard_normal(arm.nv)]
+    us = 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
+    Ks = np.zeros((N, arm.nu, dyn.nx))
+    for traj in trajs:
+        assert dyn.rollout_policy(x0, us, np.tile(x0, (N + 1, 1)), Ks, dyn.u_lower, dyn.u_upper, traj)
+    dyn.linearize(trajs[0])
+    monkeypatch.setattr(dyn, "_rb", None)
+    dyn.linearize(trajs[1])
+    a, b = trajs
+    assert a.linearized and b.linearized
+    for name_, x, y in (("fxs", a.fxs, b.fxs), ("fus", a.fus, b.fus), ("J", a.J, b.J), ("dg", a.dg, b.dg)):
+        np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-11, err_msg=name_)
+    data = arm.model.createData()
+    for k in range(N):
+        np.testing.assert_allclose(a.dg[k], pin.computeGeneralizedGravityDerivatives(arm.model, data, a.xs[k, :arm.nq]),
+                                   rtol=1e-10, atol=1e-11)
