@@ -33,11 +33,17 @@ Pinocchio on every shipped arm, damping and actuation included
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from armstack.models._jit import kernel
+from armstack.models import _rbd_kernels
+from armstack.models._jit import SHARED_SOURCES, kernel
 from armstack.models._rbd_kernels import REVOLUTE, aba, place_all
+
+# The kernels here call ABA and the joint placements of ``_rbd_kernels``: their
+# cache entries are keyed on that module's source too (``_jit.kernel``).
+_DEPS = (*SHARED_SOURCES, Path(_rbd_kernels.__file__))
 
 __all__ = ["aba_derivatives_along", "gravity_derivatives_along", "subtree_sizes"]
 
@@ -52,7 +58,7 @@ def subtree_sizes(parent: np.ndarray) -> np.ndarray:
     return n
 
 
-@kernel(inline="always")
+@kernel(inline="always", deps=_DEPS)
 def _cross_motion(a, b, out):
     """out = a x b (motion on motion): [aw x bv + av x bw; aw x bw]."""
     av0, av1, av2, aw0, aw1, aw2 = a[0], a[1], a[2], a[3], a[4], a[5]
@@ -65,7 +71,7 @@ def _cross_motion(a, b, out):
     out[5] = aw0 * bw1 - aw1 * bw0
 
 
-@kernel(inline="always")
+@kernel(inline="always", deps=_DEPS)
 def _cross_force(a, f, out):
     """out = a x* f (motion on force): [aw x fl; aw x fa + av x fl]."""
     av0, av1, av2, aw0, aw1, aw2 = a[0], a[1], a[2], a[3], a[4], a[5]
@@ -78,7 +84,7 @@ def _cross_force(a, f, out):
     out[5] = aw0 * fa1 - aw1 * fa0 + av0 * fl1 - av1 * fl0
 
 
-@kernel(inline="always")
+@kernel(inline="always", deps=_DEPS)
 def _matvec6(M, x, out):
     for r in range(6):
         s = 0.0
@@ -87,12 +93,12 @@ def _matvec6(M, x, out):
         out[r] = s
 
 
-@kernel(inline="always")
+@kernel(inline="always", deps=_DEPS)
 def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
-@kernel
+@kernel(deps=_DEPS)
 def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, Y, dY, f, dV, dA, dAv, Fa,
                       Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv):
     """The RNEA derivatives at (q, v, a), q's placements Rl, pl given
@@ -256,7 +262,7 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
                     dY[par, r, c] += dY[i, r, c]
 
 
-@kernel
+@kernel(deps=_DEPS)
 def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus,
                           qdd, dq, dv, Minv):
     """qdd [K, n] = ABA(q_k, v_k, tau_k) and its derivatives dq, dv, Minv
@@ -358,7 +364,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     return ok
 
 
-@kernel
+@kernel(deps=_DEPS)
 def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gravity, nsub, qs, dg):
     """dg [K, n, n] = dg/dq at the postures qs [K, n]: the RNEA derivatives at
     (q, 0, 0) (``_rnea_derivatives``; Pinocchio's

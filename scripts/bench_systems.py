@@ -7,13 +7,19 @@ perturbation, twice on the same Drake plant (discrete, 1 ms step by default):
   controller's Pinocchio model, 1 kHz zero-order hold), built with
   ``timing=False`` (no ``compute_time`` state, output or logger: nothing here
   reads it), ``Saturation``, three loggers (``systems.diagram.build_closed_loop``);
+* armstack_cxx: the same PD as ``systems.DrakePDController`` -- Drake's C++
+  ``PidController`` + ``InverseDynamics`` + ``Saturation`` + ``ZeroOrderHold``
+  at the period, in ``build_closed_loop`` (the same trace as the
+  ``PIDController`` block to 1e-9: tests/systems/test_drake_pd.py);
 * drake: Drake's C++ ``PidController`` + ``InverseDynamics`` in gravity
-  compensation mode, an ``Adder``, the same ``Saturation`` and loggers.
+  compensation mode, an ``Adder``, the same ``Saturation`` and loggers, not
+  sampled (evaluated at every plant step: the reference).
 
 Prints one JSON object: median wall time of each (over --repeats runs,
-interleaved), their ratio (target <= 2), the armstack loop's overhead per
-control step over Drake's (µs: the wall-time difference over the number of
-steps), the load average before and after, and the final errors (both must hold).
+interleaved), their ratios to the reference (targets: the Python block <= 2,
+the C++-built block <= 1.5), each armstack loop's overhead per control step
+over Drake's (µs: the wall-time difference over the number of steps), the load
+average before and after, and the final errors (all must hold).
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ from armstack.errors import ArmstackError
 from armstack.experiments import cli
 from armstack.experiments.report import print_verdict, verdict
 from armstack.stack import PID, gains_for_bandwidth
-from armstack.systems import PIDController, PlantScenario, add_arm_plant, build_closed_loop, make_arm_plant
+from armstack.systems import (DrakePDController, PIDController, PlantScenario, add_arm_plant, build_closed_loop,
+                              make_arm_plant)
 
 
 def drake_loop(arm, kp, kd, x_ref, time_step, period):
@@ -91,17 +98,23 @@ def main(argv=None) -> dict:
     x0 = x_ref + np.concatenate((0.05 * rng.standard_normal(arm.nq), np.zeros(arm.nv)))
     kp, _, kd = gains_for_bandwidth(arm, omega=30.0)
 
-    ours = build_closed_loop(arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd), timing=False), reference=x_ref,
-                             scenario=PlantScenario(time_step=args.time_step))
+    scenario = PlantScenario(time_step=args.time_step)
+    loops = {
+        "armstack": build_closed_loop(arm, PIDController(PID.for_arm(arm, args.period, kp=kp, kd=kd), timing=False),
+                                      reference=x_ref, scenario=scenario),
+        "armstack_cxx": build_closed_loop(arm, DrakePDController(PID.for_arm(arm, args.period, kp=kp, kd=kd), arm),
+                                          reference=x_ref, scenario=scenario),
+    }
     *theirs, model_plant = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)  # model_plant: kept alive
     load_before = os.getloadavg()
-    walls = {"armstack": [], "drake_cpp": []}
+    walls = {"armstack": [], "armstack_cxx": [], "drake_cpp": []}
     finals = {}
     for _ in range(args.repeats):
-        walls["armstack"].append(run(ours.diagram, ours.plant, x0, args.duration)[0])
-        w, xf = run(*theirs, x0, args.duration)
-        walls["drake_cpp"].append(w)
-    finals["armstack"] = run(ours.diagram, ours.plant, x0, args.duration)[1]
+        for label, loop in loops.items():
+            walls[label].append(run(loop.diagram, loop.plant, x0, args.duration)[0])
+        walls["drake_cpp"].append(run(*theirs, x0, args.duration)[0])
+    for label, loop in loops.items():
+        finals[label] = run(loop.diagram, loop.plant, x0, args.duration)[1]
     finals["drake_cpp"] = run(*theirs, x0, args.duration)[1]
     load_after = os.getloadavg()
     med = {k: float(np.median(v)) for k, v in walls.items()}
@@ -115,14 +128,19 @@ def main(argv=None) -> dict:
         "repeats": args.repeats,
         "median_wall_s": med,
         "ratio_armstack_over_drake_cpp": med["armstack"] / med["drake_cpp"],
+        "ratio_armstack_cxx_over_drake_cpp": med["armstack_cxx"] / med["drake_cpp"],
         "control_steps": steps,
         "per_step_overhead_us": 1e6 * (med["armstack"] - med["drake_cpp"]) / steps,
+        "per_step_overhead_cxx_us": 1e6 * (med["armstack_cxx"] - med["drake_cpp"]) / steps,
         "load_average": {"before": list(load_before), "after": list(load_after)},
         "target_ratio": 2.0,
+        "target_ratio_cxx": 1.5,
         "final_error_rad": {k: float(np.max(np.abs(v[: arm.nq] - x_ref[: arm.nq]))) for k, v in finals.items()},
     }
     result["verdict"] = verdict([("armstack/drake_cpp wall time", result["ratio_armstack_over_drake_cpp"],
-                                  result["target_ratio"])], note="target of this benchmark's docstring")
+                                  result["target_ratio"]),
+                                 ("armstack_cxx/drake_cpp wall time", result["ratio_armstack_cxx_over_drake_cpp"],
+                                  result["target_ratio_cxx"])], note="targets of this benchmark's docstring")
     print_verdict(result["verdict"], "bench_systems")
     print(json.dumps(result, indent=2))
     return result

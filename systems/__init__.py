@@ -2,7 +2,8 @@
 
 The face: the controller blocks (``PIDController``, ``LQRController``,
 ``TrackingController``, ``MPCController``, all ``SampledController`` s; the
-unicycle's ``DriveController``), the fault blocks (``MeasurementNoise``,
+same PD from Drake's C++ systems, ``DrakePDController``; the unicycle's
+``DriveController``), the fault blocks (``MeasurementNoise``,
 ``SampleAndHold``), the closed loop (``build_closed_loop`` on a
 ``PlantScenario`` with ``TorquePulse`` disturbances, ``simulate`` giving a
 ``Trace``), the plant (``add_arm_plant``, ``make_arm_plant``) and the replay
@@ -22,6 +23,7 @@ Meshes and URDF rewriting for Drake are imported from their modules
 from armstack.systems.controllers import LQRController, MPCController, PIDController, SampledController, TrackingController
 from armstack.systems.clearance import MeasuredClearance, measure_clearance
 from armstack.systems.diagram import ClosedLoop, Trace, build_closed_loop, simulate
+from armstack.systems.drake_pd import DrakePDController
 from armstack.systems.faults import MeasurementNoise, SampleAndHold
 from armstack.systems.plant import ArmPlant, add_arm_plant, arm_dof_indices, make_arm_plant
 from armstack.systems.replay import (add_goal_marker, add_meshcat_visualizer, add_replay_recorder, add_scene_points,
@@ -36,6 +38,7 @@ __all__ = [
     "ArmPlant",
     "MeasuredClearance",
     "ClosedLoop",
+    "DrakePDController",
     "DriveController",
     "LQRController",
     "MPCController",

@@ -108,10 +108,12 @@ def test_bench_systems_prints_ratio():
     out = run_script("bench_systems.py", "--duration", "0.2", "--repeats", "1")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
-    assert result["ratio_armstack_over_drake_cpp"] > 0
-    assert max(result["final_error_rad"].values()) < 0.1
-    (check,) = result["verdict"]["checks"]
-    assert check["target"] == "<= 2" and check["met"] == (result["ratio_armstack_over_drake_cpp"] <= 2.0)
+    assert result["ratio_armstack_over_drake_cpp"] > 0 and result["ratio_armstack_cxx_over_drake_cpp"] > 0
+    assert max(result["final_error_rad"].values()) < 0.1 and set(result["final_error_rad"]) == {
+        "armstack", "armstack_cxx", "drake_cpp"}
+    python_block, cxx_block = result["verdict"]["checks"]
+    assert python_block["target"] == "<= 2" and python_block["met"] == (result["ratio_armstack_over_drake_cpp"] <= 2.0)
+    assert cxx_block["target"] == "<= 1.5" and cxx_block["met"] == (result["ratio_armstack_cxx_over_drake_cpp"] <= 1.5)
     assert "bench_systems verdict:" in out.stderr
 
 

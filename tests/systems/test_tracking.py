@@ -75,9 +75,11 @@ def test_open_loop_drifts_and_feedback_arrives_with_model_mismatch(arms):
     heavy = models.with_scaled_link(arm, "link2", 1.1)
     from armstack.stack.problem import swingup_problem
 
-    # Plan within 80 % of the limits: the feedback needs authority left.
+    # Plan within 80 % of the limits: the feedback needs authority left.  N = 150: at N = 120 the
+    # problem sits between two local minima (cost 0.0066 and 0.83, the second at the bounds throughout),
+    # and rounding in the derivatives (1e-14, Pinocchio's or the compiled ones) picks one.
     dyn = arm.discretize(0.01)
-    problem = replace(swingup_problem(dyn, N=120, x0=[0.8, 0.0, 0.0, 0.0]), u_lower=0.8 * dyn.u_lower,
+    problem = replace(swingup_problem(dyn, N=150, x0=[0.8, 0.0, 0.0, 0.0]), u_lower=0.8 * dyn.u_lower,
                       u_upper=0.8 * dyn.u_upper)
     plan = solve_ilqr(problem, maxiter=200)
     assert plan.converged, plan.reason
