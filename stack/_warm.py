@@ -2,24 +2,72 @@
 numba's on-disk cache: ``python -m armstack.stack._warm`` (run by ``make install``).
 
 The signatures are the one table of ``models._signatures``; this imports every
-kernel module so that ``_jit.warm`` goes through all of it."""
+kernel module so that ``_jit.warm`` goes through all of it.  On a machine with
+two or more cores the kernel modules are compiled by two processes at once:
+this one, and a second one for the modules of ``SECOND_PART`` (a cold cache
+takes ~70 s of compiling in one process).  The two parts share no compiled
+(non-inlined) callee, so the processes never write the same cache entry."""
 
 from __future__ import annotations
 
+import argparse
+import os
+import subprocess
+import sys
 import time
 
 from armstack.models import _jit
-from armstack.models import _collision_kernels, _kernels, _numerics, _rbd_kernels  # noqa: F401  (kernel modules)
+from armstack.models import (_collision_kernels, _gjk_kernels, _kernels, _numerics, _rbd_derivatives,  # noqa: F401
+                             _rbd_kernels)
 from armstack.models._signatures import SIGNATURES
-from armstack.stack import _condensed_kernels, _constraint_kernels, _cost_kernels, _ilqr_kernels  # noqa: F401
+from armstack.stack import (_condensed_kernels, _constraint_kernels, _cost_kernels, _ilqr_kernels,  # noqa: F401
+                            _task_kernels)
+
+#: The kernel modules the second process compiles (about half of a cold cache's
+#: compile time; the other half: the dense QP's, iLQR's, the knot kernels and the
+#: shared numerics, which call each other).
+SECOND_PART = ("armstack.models._rbd_kernels", "armstack.models._rbd_derivatives", "armstack.models._collision_kernels",
+               "armstack.models._gjk_kernels", "armstack.stack._constraint_kernels", "armstack.stack._cost_kernels",
+               "armstack.stack._task_kernels")
 
 
-def main() -> float:
+def _modules(part: str) -> set:
+    every = {qualname.rsplit(".", 1)[0] for qualname in SIGNATURES}
+    second = set(SECOND_PART) & every
+    return {"all": every, "first": every - second, "second": second}[part]
+
+
+def _cold() -> bool:
+    """Whether the cache lacks a probe signature (the first of the second part's
+    first module): then the second process pays for itself; with a filled cache
+    loading everything here takes a fraction of a second."""
+    probe = next(q for q in SIGNATURES if q.rsplit(".", 1)[0] == SECOND_PART[0])
+    before = _jit.compile_seconds()
+    _jit.compile_signatures({probe: SIGNATURES[probe][:1]})
+    return _jit.compile_seconds() > before
+
+
+def main(argv=None) -> float:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--part", choices=("all", "first", "second"), default=None,
+                        help="compile only this part (default: all, in two processes where there are two cores)")
+    args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    compiled = _jit.warm()
-    n = sum(len(sigs) for sigs in SIGNATURES.values())
-    print(f"armstack: numba kernels ready, {n} signatures ({compiled:.1f} s compiling, "
-          f"{time.perf_counter() - t0:.1f} s in all)")
+    before = _jit.compile_seconds()
+    part = args.part or "all"
+    child = None
+    if args.part is None and (os.cpu_count() or 1) >= 2 and _cold():
+        child = subprocess.Popen([sys.executable, "-m", "armstack.stack._warm", "--part", "second"],
+                                 stdout=subprocess.DEVNULL)
+        part = "first"
+    _jit.compile_signatures(SIGNATURES, _modules(part))
+    if child is not None and child.wait() != 0:  # the second part here after all
+        _jit.compile_signatures(SIGNATURES, _modules("second"))
+    compiled = _jit.compile_seconds() - before
+    if args.part is None:
+        n = sum(len(sigs) for sigs in SIGNATURES.values())
+        print(f"armstack: numba kernels ready, {n} signatures ({compiled:.1f} s compiling here, "
+              f"{time.perf_counter() - t0:.1f} s in all{', two processes' if child is not None else ''})")
     return compiled
 
 
