@@ -310,7 +310,7 @@ def main(argv=None) -> dict:
                         help="the LTV-QP MPC's model (constant_acceleration: the braking it plans is the plant's)")
     parser.add_argument("--nmpc-integrator", choices=INTEGRATORS, default="constant_acceleration",
                         help="the nonlinear MPC's model")
-    parser.add_argument("--nmpc-violation", type=cli.finite_float(0, at_most=0.1), default=2e-4,
+    parser.add_argument("--nmpc-violation", type=cli.finite_float(0, min_inclusive=False, at_most=0.1), default=2e-4,
                         help="the nonlinear MPC's violation_tol and violation_cap (m): how far its plan may break a "
                              "row (its default 1e-3 leaves the plant ~1 mm inside the margin here)")
     parser.add_argument("--knots-only", dest="between_knots", action="store_false",

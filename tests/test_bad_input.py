@@ -286,6 +286,7 @@ BAD_NUMBER_CASES = [
     ("balance.py", ["--torque-limit=0"], "--torque-limit: expected a finite number > 0, got 0.0"),
     ("balance.py", ["--grid=-2"], "--grid: expected an integer >= 1, got -2"),
     ("bench_csqp.py", ["--sphere-at=1.5"], "--sphere-at: expected a finite number in [0, 1], got 1.5"),
+    ("bench_csqp.py", ["--nmpc-violation=0"], "--nmpc-violation: expected a finite number > 0, got 0.0"),
     ("bench_ilqr.py", ["--repeats=0"], "--repeats: expected an integer >= 1, got 0"),
     ("bench_models.py", ["--inner=-3"], "--inner: expected an integer >= 1, got -3"),
     ("bench_models.py", ["--horizon=1e3"], "--horizon: expected an integer >= 1, got '1e3'"),
