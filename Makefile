@@ -2,7 +2,7 @@
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
 #   make test   same venv, run the whole test suite on every core (pytest -n auto, pytest-xdist;
-#               1425 tests, 10.5 min end to end on a fresh clone, 2 cores; README.md says more)
+#               1484 tests, 9.7 min end to end on a fresh clone, 2 cores; README.md says more)
 #   make test-quick   the suite without the tests marked slow (pytest -n auto -m "not slow")
 PYTHON ?= python3
 VENV   ?= .venv
