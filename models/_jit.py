@@ -73,7 +73,15 @@ def kernel(fn=None, *, deps=SHARED_SOURCES, **options):
 
 
 _lock = threading.Lock()
-_state = {"seconds": 0.0, "depth": 0, "start": 0.0, "announced": False, "modules_seen": -1}
+_state = {"seconds": 0.0, "depth": 0, "start": 0.0, "announced": False, "modules_seen": -1,
+          "notice": "armstack: compiling the numba kernels, once (they are not in the on-disk cache yet; "
+                    "`make install` compiles them ahead)"}
+
+
+def set_compile_notice(text: str | None) -> None:
+    """The line said on stderr the first time this process compiles a kernel
+    (None: nothing); the default tells a solver's user why it waits."""
+    _state["notice"] = text
 
 
 def _ours(ev) -> bool:
@@ -93,8 +101,8 @@ class _CompileListener(event.Listener):
                 _state["start"] = time.perf_counter()
                 if not _state["announced"]:
                     _state["announced"] = True
-                    print("armstack: compiling the numba kernels, once (they are not in the on-disk cache yet; "
-                          "`make install` compiles them ahead)", file=sys.stderr, flush=True)
+                    if _state["notice"]:
+                        print(_state["notice"], file=sys.stderr, flush=True)
             _state["depth"] += 1
 
     def on_end(self, ev):

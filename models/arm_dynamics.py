@@ -245,14 +245,12 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         kernels do not take or a knot they cannot (a mass matrix not positive
         definite, a non-finite result), Pinocchio's knot by knot."""
         n, N = self.nq, len(us)
-        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
         taus = us if self._plain else self._taus(xs, us)
-        rb = self._rb
-        if rb is not None and _rbd_derivatives.aba_derivatives_along(
-                rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity,
-                self._nsub, np.ascontiguousarray(xs[:, :n]), np.ascontiguousarray(xs[:, n:]),
-                np.ascontiguousarray(taus, dtype=float), a, A, B, C):
+        compiled = self._compiled_derivatives(xs, taus)
+        if compiled is not None:
+            A, B, C, a = compiled
             return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
         for k, (q, v, u) in enumerate(zip(xs[:, :n], xs[:, n:], taus)):
@@ -262,6 +260,20 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             C[k] = du
             a[k] = data.ddq
         return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+
+    def _compiled_derivatives(self, xs, taus):
+        """(dqdd/dq, dqdd/dv, M^-1 [K, n, n], qdd [K, n]) at the K states xs and
+        joint torques taus [K, n] in one compiled call (``_rbd_derivatives``),
+        or None: a model the kernels do not take, or a knot they cannot."""
+        rb, n, K = self._rb, self.nq, len(taus)
+        if rb is None:
+            return None
+        A, B, C, a = np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n))
+        ok = _rbd_derivatives.aba_derivatives_along(
+            rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity, self._nsub,
+            np.ascontiguousarray(xs[:K, :n]), np.ascontiguousarray(xs[:K, n:]), np.ascontiguousarray(taus, dtype=float),
+            a, A, B, C)
+        return (A, B, C, a) if ok else None
 
     def _taus(self, xs, us):
         """[N, nv] joint torques B u_k - D v_k (N·m) at the knots k < N = len(us)."""
@@ -412,19 +424,16 @@ class ArmDynamicsEuler(ArmDynamicsBase):
 
     def _linearize_compiled(self, traj: Trajectory) -> bool:
         """``linearize`` in three compiled calls: the ABA derivatives of every
-        knot (``_sie_along``), the tracked frames' Jacobians
+        knot (``_compiled_derivatives``), the tracked frames' Jacobians
         (``CompiledModel.frames_along``) and the gravity derivatives
         (``_rbd_derivatives.gravity_derivatives_along``).  False (nothing
         written) where the ABA-derivative kernel cannot take a knot."""
         N, n, rb = traj.N, self.nq, self._rb
         xs, us = traj.xs, traj.us
-        taus = us if self._plain else self._taus(xs, us)
-        A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
-        if not _rbd_derivatives.aba_derivatives_along(
-                rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity,
-                self._nsub, np.ascontiguousarray(xs[:N, :n]), np.ascontiguousarray(xs[:N, n:]),
-                np.ascontiguousarray(taus, dtype=float), a, A, B, C):
+        compiled = self._compiled_derivatives(xs[:N], us if self._plain else self._taus(xs, us))
+        if compiled is None:
             return False
+        A, B, C, _ = compiled
         traj.fxs[...], traj.fus[...], _ = _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt,
                                                                         xs[:N], us)
         qs = np.ascontiguousarray(xs[:, :n])

@@ -53,6 +53,8 @@ def main(argv=None) -> float:
                         help="compile only this part (default: all, in two processes where there are two cores)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
+    _jit.set_compile_notice(None if args.part else "armstack: compiling the numba kernels into numba's on-disk "
+                            "cache (once after an install or a change to a kernel: about 40 s on two cores)")
     before = _jit.compile_seconds()
     part = args.part or "all"
     child = None
