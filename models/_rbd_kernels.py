@@ -395,16 +395,26 @@ def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_
                     for r in range(3):
                         J[k, j, r, c] = 0.0
                     continue
-                w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
-                w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
-                w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
-                if kind[i] == REVOLUTE:
-                    d0, d1, d2 = P[j, k, 0] - op[i, 0], P[j, k, 1] - op[i, 1], P[j, k, 2] - op[i, 2]
-                    J[k, j, 0, c] = w1 * d2 - w2 * d1
-                    J[k, j, 1, c] = w2 * d0 - w0 * d2
-                    J[k, j, 2, c] = w0 * d1 - w1 * d0
-                else:
-                    J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c] = w0, w1, w2
+                jacobian_column(kind, axis, oR, op, i, P[j, k], J[k, j], c)
+
+
+@kernel(inline="always")
+def jacobian_column(kind, axis, oR, op, i, p, Jp, c):
+    """Column c of the translational Jacobian Jp [3, nv] of the point p [3]
+    (world) on joint i's side: (oR_i a_i) x (p - op_i) for a revolute joint,
+    oR_i a_i for a prismatic one.  Returns the column's angular part (the
+    world axis of a revolute joint, zeros for a prismatic one)."""
+    w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
+    w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
+    w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
+    if kind[i] == REVOLUTE:
+        d0, d1, d2 = p[0] - op[i, 0], p[1] - op[i, 1], p[2] - op[i, 2]
+        Jp[0, c] = w1 * d2 - w2 * d1
+        Jp[1, c] = w2 * d0 - w0 * d2
+        Jp[2, c] = w0 * d1 - w1 * d0
+        return w0, w1, w2
+    Jp[0, c], Jp[1, c], Jp[2, c] = w0, w1, w2
+    return 0.0, 0.0, 0.0
 
 
 @kernel
@@ -442,17 +452,7 @@ def point_velocities_along(parent, R_place, p_place, axis, kind, frame_joint, fr
                     w[c, r] = 0.0
                 if not support[j, c]:
                     continue
-                w0 = oR[i, 0, 0] * axis[i, 0] + oR[i, 0, 1] * axis[i, 1] + oR[i, 0, 2] * axis[i, 2]
-                w1 = oR[i, 1, 0] * axis[i, 0] + oR[i, 1, 1] * axis[i, 1] + oR[i, 1, 2] * axis[i, 2]
-                w2 = oR[i, 2, 0] * axis[i, 0] + oR[i, 2, 1] * axis[i, 1] + oR[i, 2, 2] * axis[i, 2]
-                if kind[i] == REVOLUTE:
-                    d0, d1, d2 = P[j, k, 0] - op[i, 0], P[j, k, 1] - op[i, 1], P[j, k, 2] - op[i, 2]
-                    J[k, j, 0, c] = w1 * d2 - w2 * d1
-                    J[k, j, 1, c] = w2 * d0 - w0 * d2
-                    J[k, j, 2, c] = w0 * d1 - w1 * d0
-                    w[c, 0], w[c, 1], w[c, 2] = w0, w1, w2
-                else:
-                    J[k, j, 0, c], J[k, j, 1, c], J[k, j, 2, c] = w0, w1, w2
+                w[c, 0], w[c, 1], w[c, 2] = jacobian_column(kind, axis, oR, op, i, P[j, k], J[k, j], c)
             for r in range(3):
                 S[r] = 0.0
                 W[r] = 0.0
