@@ -264,10 +264,12 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
 
 @kernel(deps=_DEPS)
 def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus,
-                          qdd, dq, dv, Minv):
+                          given, qdd, dq, dv, Minv):
     """qdd [K, n] = ABA(q_k, v_k, tau_k) and its derivatives dq, dv, Minv
     [K, n, n] (dqdd/dq, dqdd/dv, dqdd/dtau) at the K knots qs, vs, taus [K, n]
-    (see the module).  Returns whether every result is finite."""
+    (see the module).  Returns whether every result is finite.  With
+    ``given``, qdd is read, not written: the accelerations ABA gives at these
+    knots (a rollout's), and ABA is not run again."""
     nj = parent.shape[0]
     n = nj - 1
     Rl = np.zeros((nj, 3, 3))
@@ -313,8 +315,9 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     ok = True
     for k in range(qs.shape[0]):
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
-        aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D, uu,
-            A, T3)
+        if not given:
+            aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D,
+                uu, A, T3)
         _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, Y, dY, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse

@@ -476,13 +476,14 @@ def point_velocities_along(parent, R_place, p_place, axis, kind, frame_joint, fr
 
 @kernel
 def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, gravity, frame_joint, frame_offset,
-                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping, blend):
+                   x0, us_ff, xs_ref, Ks, lower, upper, dt, with_gravity, xs, us, P, G, act, damping, blend, qdds):
     """Roll out u_k = clip(us_ff[k] + Ks[k] (x_k - xs_ref[k]), lower, upper)
     under v+ = v + dt ABA(q, v, tau), q+ = q + dt (blend v+ + (1 - blend) v)
     (blend 1: semi-implicit Euler; 1/2: the constant-acceleration step;
     tau = B u - D v: u on the actuated joints act [nu], damping D [nv]) from
-    x0, writing xs [N+1, nx], us [N, nu], the frames' positions P [nf, N+1, 3]
-    and (with_gravity) G [N, nv] = g(q_k).
+    x0, writing xs [N+1, nx], us [N, nu], the frames' positions P [nf, N+1, 3],
+    (with_gravity) G [N, nv] = g(q_k) and the accelerations qdds [N, nv] =
+    ABA(q_k, v_k, tau_k).
 
     Returns:
         The number of knots rolled out: N when every state and control stayed
@@ -522,6 +523,8 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
         joint_torque(act, damping, xs[k, n:], us[k], tau)
         aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, xs[k, n:], tau, qdd, V, C, Y, PA, U, D, uu, A,
             T3)
+        for i in range(n):
+            qdds[k, i] = qdd[i]
         if not sie_step(xs[k], qdd, dt, xs[k + 1]):
             return k
         if blend != 1.0:

@@ -84,7 +84,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     "armstack.models._rbd_derivatives.aba_derivatives_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
          "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]",
-         "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
+         "float64[:, ::1]", "boolean", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
     ],
     "armstack.models._rbd_derivatives.gravity_derivatives_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
@@ -115,7 +115,8 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]",
          "float64[::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]",
          "float64[::1]", "float64", "boolean", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
-         "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64"),
+         "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64",
+         "float64[:, ::1]"),
     ],
     "armstack.stack._condensed_kernels.condense": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]"),

@@ -18,14 +18,13 @@ compiled rollout, ``models._rbd_kernels.rollout_policy``, on the arm's
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from armstack.models import _kernels, _numerics, _rbd_derivatives, _rbd_kernels
 from armstack.models.checks import expect_finite, expect_option, expect_positive, expect_vector
-from armstack.models.discrete import INTEGRATORS, DiscreteDynamicsBase, Trajectory
+from armstack.models.discrete import INTEGRATORS, DiscreteDynamicsBase, EulerScratch, Trajectory
 from armstack.models.damping import check_damping_step, damping_rate
 
 __all__ = ["ArmDynamics", "ArmDynamicsBase", "ArmDynamicsConstantAcceleration", "ArmDynamicsEuler", "ArmDynamicsRK4", "EulerScratch",
@@ -106,40 +105,6 @@ class ArmDynamicsBase(DiscreteDynamicsBase):
         _, Fx, Fu = self._F_derivatives(expect_vector(x, self.nx, "x"), expect_vector(u, self.nu, "u"))
         return Fx, Fu
 
-
-
-@dataclass(frozen=True)
-class EulerScratch:
-    """What ``ArmDynamicsEuler``'s trajectory passes keep per trajectory
-    (``Trajectory.scratch``): per-knot views made once, which the loops pass
-    to Pinocchio, and the tracked frames' anchors.
-
-    Attributes:
-        q, v: [N+1] views xs[k, :nq], xs[k, nq:]; u: [N] views us[k].
-        taus: [N, nv] joint torques B u_k - D v_k, written by the rollouts
-            (``_kernels.policy_knot``); tau: [N] the joint torques Pinocchio
-            takes (the views u for a plain arm, else rows of taus).
-        anchors: per frame (R^T [3, 3] and t [3] views of its parent joint's
-            placement in the passes' Data, offset p_JF [3], support [nv]).
-        p_rows: per frame, [N+1] views of p[j, k].
-        first: the first frame's (R^T, t, offset, support, p [N+1, 3], J [N+1, 3, nv])
-            for the knot kernels (empty arrays without frames).
-        supports: [nf, nv] the frames' supports; dg: [nv, nv] zeros (no gravity tracked).
-        frame_joint: [nf] parent joint ids; frame_offset: [nf, 3] (the compiled rollout's).
-    """
-
-    q: list
-    v: list
-    u: list
-    taus: np.ndarray
-    tau: list
-    anchors: list
-    p_rows: list
-    first: tuple
-    supports: np.ndarray
-    dg: np.ndarray
-    frame_joint: np.ndarray
-    frame_offset: np.ndarray
 
 
 class ArmDynamicsEuler(ArmDynamicsBase):
@@ -261,18 +226,20 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             a[k] = data.ddq
         return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
 
-    def _compiled_derivatives(self, xs, taus):
+    def _compiled_derivatives(self, xs, taus, qdd=None):
         """(dqdd/dq, dqdd/dv, M^-1 [K, n, n], qdd [K, n]) at the K states xs and
-        joint torques taus [K, n] in one compiled call (``_rbd_derivatives``),
-        or None: a model the kernels do not take, or a knot they cannot."""
+        joint torques taus [K, n] in one compiled call (``_rbd_derivatives``;
+        ``qdd``: their accelerations, already known, e.g. a rollout's), or
+        None: a model the kernels do not take, or a knot they cannot."""
         rb, n, K = self._rb, self.nq, len(taus)
         if rb is None:
             return None
-        A, B, C, a = np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n))
+        A, B, C = np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n, n))
+        a = np.empty((K, n)) if qdd is None else qdd
         ok = _rbd_derivatives.aba_derivatives_along(
             rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity, self._nsub,
             np.ascontiguousarray(xs[:K, :n]), np.ascontiguousarray(xs[:K, n:]), np.ascontiguousarray(taus, dtype=float),
-            a, A, B, C)
+            qdd is not None, a, A, B, C)
         return (A, B, C, a) if ok else None
 
     def _taus(self, xs, us):
@@ -323,6 +290,10 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             dg=np.zeros((nv, nv)),
             frame_joint=np.array([a[4] for a in anchors], dtype=np.int64),
             frame_offset=np.array([a[2] for a in anchors], dtype=float).reshape(len(anchors), 3),
+            qdd=np.zeros((N, nv)),
+            rolled_xs=np.zeros_like(traj.xs),
+            rolled_us=np.zeros_like(traj.us),
+            rolled=np.zeros(1, dtype=bool),
         )
 
     def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
@@ -335,11 +306,16 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             return self._rollout_policy_pinocchio(x0, us_ff, xs_ref, Ks, lower, upper, out)
         out.linearized = False
         out.xs[0] = x0
+        sc = out.scratch
         n = _rbd_kernels.rollout_policy(
-            *self._rb, out.scratch.frame_joint, out.scratch.frame_offset, out.xs[0], us_ff, xs_ref, Ks,
+            *self._rb, sc.frame_joint, sc.frame_offset, out.xs[0], us_ff, xs_ref, Ks,
             np.array(lower, dtype=float), np.array(upper, dtype=float), self.dt,
-            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping, self._blend)
+            out.gravity, out.xs, out.us, out.p, out.g, self._act, self._damping, self._blend, sc.qdd)
         out.finite = n == out.N
+        sc.rolled[0] = out.finite
+        if out.finite:
+            sc.rolled_xs[...] = out.xs
+            sc.rolled_us[...] = out.us
         if not out.finite:
             out.mark_unfinished(n - 1)
         return out.finite
@@ -351,6 +327,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         N, model, data, gdata = out.N, self.model, self._tdata, self._gdata
         xs, us, g = out.xs, out.us, out.g
         out.linearized = False
+        out.scratch.rolled[0] = False
         xs[0] = x0
         R0, t0, o0, _, p0, _ = out.scratch.first
         lower = np.array(lower, dtype=float)
@@ -429,8 +406,11 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         (``_rbd_derivatives.gravity_derivatives_along``).  False (nothing
         written) where the ABA-derivative kernel cannot take a knot."""
         N, n, rb = traj.N, self.nq, self._rb
-        xs, us = traj.xs, traj.us
-        compiled = self._compiled_derivatives(xs[:N], us if self._plain else self._taus(xs, us))
+        xs, us, sc = traj.xs, traj.us, traj.scratch
+        # the rollout's accelerations, where xs and us are still what it rolled out
+        qdd = sc.qdd if sc.rolled[0] and np.array_equal(sc.rolled_xs, xs) and np.array_equal(sc.rolled_us, us) \
+            else None
+        compiled = self._compiled_derivatives(xs[:N], us if self._plain else self._taus(xs, us), qdd)
         if compiled is None:
             return False
         A, B, C, _ = compiled

@@ -40,6 +40,7 @@ discretisations are in ``models.arm_dynamics``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -261,3 +262,45 @@ class DiscreteDynamicsBase:
         fxs, fus = self.derivatives_along(xs, us)
         xs, us = np.asarray(xs, dtype=float), np.asarray(us, dtype=float)
         return fxs, fus, np.array([self._step(xs[k], us[k]) for k in range(len(us))])
+
+
+@dataclass(frozen=True)
+class EulerScratch:
+    """What ``ArmDynamicsEuler``'s trajectory passes keep per trajectory
+    (``Trajectory.scratch``): per-knot views made once, which the loops pass
+    to Pinocchio, and the tracked frames' anchors.
+
+    Attributes:
+        q, v: [N+1] views xs[k, :nq], xs[k, nq:]; u: [N] views us[k].
+        taus: [N, nv] joint torques B u_k - D v_k, written by the rollouts
+            (``_kernels.policy_knot``); tau: [N] the joint torques Pinocchio
+            takes (the views u for a plain arm, else rows of taus).
+        anchors: per frame (R^T [3, 3] and t [3] views of its parent joint's
+            placement in the passes' Data, offset p_JF [3], support [nv]).
+        p_rows: per frame, [N+1] views of p[j, k].
+        first: the first frame's (R^T, t, offset, support, p [N+1, 3], J [N+1, 3, nv])
+            for the knot kernels (empty arrays without frames).
+        supports: [nf, nv] the frames' supports; dg: [nv, nv] zeros (no gravity tracked).
+        frame_joint: [nf] parent joint ids; frame_offset: [nf, 3] (the compiled rollout's).
+        qdd: [N, nv] the accelerations of the last compiled rollout, of the
+            states and controls rolled_xs [N+1, nx], rolled_us [N, nu]
+            (rolled[0]: whether they are there); the fused linearisation
+            takes them where xs, us are still those.
+    """
+
+    q: list
+    v: list
+    u: list
+    taus: np.ndarray
+    tau: list
+    anchors: list
+    p_rows: list
+    first: tuple
+    supports: np.ndarray
+    dg: np.ndarray
+    frame_joint: np.ndarray
+    frame_offset: np.ndarray
+    qdd: np.ndarray
+    rolled_xs: np.ndarray
+    rolled_us: np.ndarray
+    rolled: np.ndarray

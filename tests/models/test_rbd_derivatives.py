@@ -18,9 +18,14 @@ ARMS = models.registered_names() + ["kinova", "talos_arm", "acrobot"]
 def _compiled(rb, qs, vs, taus):
     K, n = qs.shape
     out = np.empty((K, n)), np.empty((K, n, n)), np.empty((K, n, n)), np.empty((K, n, n))
-    ok = _rbd_derivatives.aba_derivatives_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia,
-                                                rb.armature, rb.gravity, _rbd_derivatives.subtree_sizes(rb.parent),
-                                                qs, vs, taus, *out)
+    args = (rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia, rb.armature, rb.gravity,
+            _rbd_derivatives.subtree_sizes(rb.parent), qs, vs, taus)
+    ok = _rbd_derivatives.aba_derivatives_along(*args, False, *out)
+    # given the accelerations (a rollout's), the same derivatives without a second ABA
+    given = out[0].copy(), np.empty_like(out[1]), np.empty_like(out[2]), np.empty_like(out[3])
+    assert _rbd_derivatives.aba_derivatives_along(*args, True, *given) == ok
+    for a, b in zip(out, given):
+        np.testing.assert_array_equal(a, b)
     return ok, out
 
 
@@ -119,3 +124,29 @@ def test_the_fused_linearisation_in_compiled_calls_equals_pinocchios(rng, name, 
     for k in range(N):
         np.testing.assert_allclose(a.dg[k], pin.computeGeneralizedGravityDerivatives(arm.model, data, a.xs[k, :arm.nq]),
                                    rtol=1e-10, atol=1e-11)
+
+
+def test_the_fused_linearisation_takes_the_rollouts_accelerations_only_while_they_hold(rng):
+    """After a compiled rollout the fused linearisation reuses its accelerations
+    (no second ABA); where xs or us were changed since, it computes them again:
+    both equal derivatives_along at the trajectory as it is."""
+    arm = models.load_arm("panda")
+    dyn = arm.discretize(0.01)
+    N = 5
+    traj = dyn.trajectory(N, (arm.ee_frame,), gravity=True)
+    x0 = np.r_[arm.reference_q + 0.2 * rng.standard_normal(arm.nq), rng.standard_normal(arm.nv)]
+    us = 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
+    assert dyn.rollout_policy(x0, us, np.tile(x0, (N + 1, 1)), np.zeros((N, arm.nu, dyn.nx)), dyn.u_lower,
+                              dyn.u_upper, traj)
+    assert traj.scratch.rolled[0]
+    np.testing.assert_allclose(traj.scratch.qdd, [arm.forward_dynamics(x[:7], x[7:], u) for x, u in
+                                                  zip(traj.xs[:N], traj.us)], rtol=1e-10, atol=1e-10)
+    for change in (None, "xs", "us"):
+        if change == "xs":
+            traj.xs[2, 3] += 0.1
+        if change == "us":
+            traj.us[1, 0] += 1.0
+        dyn.linearize(traj)
+        fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
+        np.testing.assert_allclose(traj.fxs, fxs, rtol=1e-11, atol=1e-12, err_msg=str(change))
+        np.testing.assert_allclose(traj.fus, fus, rtol=1e-11, atol=1e-12, err_msg=str(change))
