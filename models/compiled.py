@@ -95,17 +95,20 @@ class CompiledModel:
         or None when the model has a joint the kernels do not take."""
         cache = self._plans
         if frame_ids not in cache:
-            if self.rigid_body is None:
-                cache[frame_ids] = None
-            else:
-                anchors = [self.anchor(i) for i in frame_ids]
-                n, nj = len(frame_ids), self.model.njoints
-                cache[frame_ids] = FramesPlan(
-                    np.array([a.joint for a in anchors], dtype=np.int64),
-                    np.array([a.offset for a in anchors], dtype=float).reshape(n, 3),
-                    np.array([a.support for a in anchors], dtype=np.bool_).reshape(n, self.nv),
-                    (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3))))
+            cache[frame_ids] = (None if self.rigid_body is None
+                                else self.plan_of_anchors([self.anchor(i) for i in frame_ids]))
         return cache[frame_ids]
+
+    def plan_of_anchors(self, anchors) -> FramesPlan:
+        """The kernels' arrays for points given by their ``FrameAnchor`` s (a
+        frame's, or any point's: a joint, an offset in it and its support),
+        with fresh scratch; not cached."""
+        n, nj = len(anchors), self.model.njoints
+        return FramesPlan(
+            np.array([a.joint for a in anchors], dtype=np.int64),
+            np.array([a.offset for a in anchors], dtype=float).reshape(n, 3),
+            np.array([a.support for a in anchors], dtype=np.bool_).reshape(n, self.nv),
+            (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3))))
 
     def frames_along(self, qs: np.ndarray, plan: FramesPlan, jacobian: bool):
         """(P [K, n, 3] (m), J [K, n, 3, nv] or None) of the plan's frames at

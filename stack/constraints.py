@@ -75,7 +75,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armstack.models.checks import expect_number, expect_numbers
-from armstack.models.compiled import FramesPlan
 from armstack.models.errors import LimitError, NonFiniteError, ParameterError, ShapeError, SpecError
 from armstack.stack import _constraint_kernels
 from armstack.stack.clearance import Clearance, ClearanceRows
@@ -135,8 +134,8 @@ class ConstraintSet:
         self._vel_rows, self._vel_joint, self._vel_sign, self._vel_limit = [], [], [], []
         self._hs_rows, self._hs_point, self._hs_normal, self._hs_d = [], [], [], []
         self._cl_rows, self._cl_point, self._cl_center, self._cl_reach, self._cl_margin = [], [], [], [], []
-        # SphereClearance rows between knots (``_between_knots``): row, point, centre, reach, margin, h.
-        self._mid = ([], [], [], [], [], [])
+        # SphereClearance rows between knots (``_between_knots``): row, point, centre, reach, h.
+        self._chord = ([], [], [], [], [])
         self._collision = []  # (row indices, stack.clearance.ClearanceRows) of each Clearance
         for gi, c in enumerate(self.descriptions):
             if not isinstance(c, (VelocityBounds, HalfSpace, SphereClearance, Clearance)):
@@ -177,8 +176,8 @@ class ConstraintSet:
         self._cl_center = np.array(self._cl_center, dtype=float).reshape(-1, 3)
         self._cl_reach = np.array(self._cl_reach, dtype=float)  # r + margin
         self._cl_margin = np.array(self._cl_margin, dtype=float)
-        self._mid = tuple(np.array(a, dtype=t) for a, t in zip(self._mid, (int, int, float, float, float, float)))
-        self._mid[2].shape = (-1, 3)
+        self._chord = tuple(np.array(a, dtype=t) for a, t in zip(self._chord, (int, int, float, float, float)))
+        self._chord[2].shape = (-1, 3)
         p = self._pts
         self.point_labels = tuple(p.labels)
         self._p_frame = np.array(p.frame, dtype=int)
@@ -215,8 +214,8 @@ class ConstraintSet:
         pattern = np.zeros((self.m, self.nx), dtype=bool)
         pattern[self._vel_rows, self.nq + self._vel_joint] = True
         pattern[np.r_[self._hs_rows, self._cl_rows].astype(int), : self.nq] = True
-        pattern[self._mid[0]] = True  # on q and v
-        self._mid_plan = self._point_plan() if len(self._mid[0]) else None
+        pattern[self._chord[0]] = True  # on q and v
+        self._chord_plan = self._point_plan() if len(self._chord[0]) else None
         for rows, _ in self._collision:
             pattern[rows, : self.nq] = True
         self.pattern = pattern
@@ -335,7 +334,7 @@ class ConstraintSet:
                 names.append(f"{c.name}: {self._pts.labels[j]} / {label}")
         for center, radius, label in resolved if h > 0 else ():
             for j in points:
-                for column, value in zip(self._mid, (len(names), j, center, radius + margin, margin, h)):
+                for column, value in zip(self._chord, (len(names), j, center, radius + margin, h)):
                     column.append(value)
                 names.append(f"{c.name}: {self._pts.labels[j]} / {label} between knots")
 
@@ -499,7 +498,7 @@ class ConstraintSet:
                 JRo = self._unused_J
         _constraint_kernels.constraint_rows(xs, self.nq, Pf, Jf, Ro, JRo, offsets, self._A, jacobians, *self._tables,
                                             g, G)
-        if len(self._mid[0]):
+        if len(self._chord[0]):
             self._between_knots(xs, g, G, jacobians)
         for rows, clearance in self._collision:
             clearance.fill(xs, rows, g, G, jacobians)
@@ -524,13 +523,7 @@ class ConstraintSet:
             B[i, len(anchors)] += 1.0
             B[i, self._frame_row[fid]] -= 1.0  # p = A p_frames + (p_F + R_F o) - p_F
             anchors.append(a)
-        n, nj = len(anchors), arm.model.njoints
-        plan = FramesPlan(
-            np.array([a.joint for a in anchors], dtype=np.int64),
-            np.array([a.offset for a in anchors], dtype=float).reshape(n, 3),
-            np.array([a.support for a in anchors], dtype=np.bool_).reshape(n, self.nv),
-            (np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3))))
-        return plan, B
+        return comp.plan_of_anchors(anchors), B
 
     def _between_knots(self, xs, g, G, jacobians: bool) -> None:
         """The rows of ``SphereClearance.between_knots``: with the point's
@@ -541,8 +534,8 @@ class ConstraintSet:
 
         (s the square root, u = (p - c) / |p - c|, +z where p = c)."""
         nq = self.nq
-        rows, point, center, reach, _, half = self._mid
-        plan, B = self._mid_plan
+        rows, point, center, reach, half = self._chord
+        plan, B = self._chord_plan
         Pa, Ja, Pda, dPda = self.arm.compiled.point_velocities_along(
             np.ascontiguousarray(xs[:, :nq]), np.ascontiguousarray(xs[:, nq:]), plan)
         _constraint_kernels.chord_rows(Pa, Ja, Pda, dPda, B, point, center, reach, half, rows, nq, jacobians, g,
