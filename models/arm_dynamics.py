@@ -402,7 +402,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
     def _linearize_compiled(self, traj: Trajectory) -> bool:
         """``linearize`` in three compiled calls: the ABA derivatives of every
         knot (``_compiled_derivatives``), the tracked frames' Jacobians
-        (``CompiledModel.frames_along``) and the gravity derivatives
+        (``Arm.frames_along``) and the gravity derivatives
         (``_rbd_derivatives.gravity_derivatives_along``).  False (nothing
         written) where the ABA-derivative kernel cannot take a knot."""
         N, n, rb = traj.N, self.nq, self._rb
@@ -418,9 +418,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
                                                                         xs[:N], us)
         qs = np.ascontiguousarray(xs[:, :n])
         if traj.frames:
-            plan = self.arm.compiled.plan(tuple(self.arm.frame_id(f) for f in traj.frames))
-            _, J = self.arm.compiled.frames_along(qs, plan, True)
-            traj.J[...] = J.transpose(1, 0, 2, 3)
+            traj.J[...] = self.arm.frames_along(qs, traj.frames, jacobian=True)[1].transpose(1, 0, 2, 3)
         if traj.gravity:
             _rbd_derivatives.gravity_derivatives_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia,
                                                        rb.gravity, self._nsub, qs[:N], traj.dg)
@@ -480,11 +478,16 @@ class ArmDynamicsConstantAcceleration(ArmDynamicsEuler):
             _kernels.constant_acceleration_jacobians(fx, fu, self.dt)
         return fx, fu
 
+    def _held_positions(self, x_next, x):
+        """Semi-implicit Euler's next states x_next [(K,) nx] from x -> this
+        step's, in place: q+ -= dt/2 (v+ - v)."""
+        n = self.nq
+        x_next[..., :n] -= 0.5 * self.dt * (x_next[..., n:] - x[..., n:])
+        return x_next
+
     def _step_checked(self, x, u):
         x_next, finite = super()._step_checked(x, u)
-        n = self.nq
-        x_next[:n] -= 0.5 * self.dt * (x_next[n:] - x[n:])
-        return x_next, finite
+        return self._held_positions(x_next, x), finite
 
     def derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray]:
         return self._correct(*super().derivatives(x, u))
@@ -505,10 +508,7 @@ class ArmDynamicsConstantAcceleration(ArmDynamicsEuler):
             return DiscreteDynamicsBase.linearize_along(self, xs, us)  # the checked path, which names the bad shape
         xs = np.ascontiguousarray(expect_finite(xs[:N], "xs"))
         fxs, fus, _, a = self._sie_along(xs, us)
-        nxt = _numerics.sie_step_along(xs, a, self.dt)
-        n = self.nq
-        nxt[:, :n] -= 0.5 * self.dt * (nxt[:, n:] - xs[:, n:])
-        return fxs, fus, nxt
+        return fxs, fus, self._held_positions(_numerics.sie_step_along(xs, a, self.dt), xs)
 
     def rollout_policy(self, x0, us_ff, xs_ref, Ks, lower, upper, out: Trajectory) -> bool:
         """The compiled rollout with this step; the generic knot-by-knot one for

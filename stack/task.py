@@ -142,7 +142,11 @@ class TaskTerms:
         w = np.ones(N)
         self._knot_scale = [np.r_[w[:-1], t.terminal_weight] for t in targets]  # knots 1..N
         self.defaults = tuple(self._resolved(t, t.position, t.rotation) for t in targets)
-        self._weight_rows = [None] * len(targets)  # [N, n] per target and residual kind (``_weights``)
+        # [N, n] per target: its residuals' weights at knots 1..N (``_weights``)
+        self._weight_rows = [np.ascontiguousarray(np.array(([t.weight] * 3 if t.position is not None else [])
+                                                           + ([t.orientation_weight] * 3 if t.rotation is not None
+                                                              else []))[None, :] * scale[:, None])
+                             for t, scale in zip(targets, self._knot_scale)]
 
     def _window(self, p, t):
         """p [N+1, 3] of a point [3] or a window (ShapeError otherwise)."""
@@ -224,13 +228,7 @@ class TaskTerms:
 
     def _weights(self, i) -> np.ndarray:
         """[N, n] the residual weights of target i at knots 1..N."""
-        t = self.targets[i]
-        w = ([t.weight] * 3 if t.position is not None else []) + ([t.orientation_weight] * 3 if t.rotation is not None
-                                                                   else [])
-        cached = self._weight_rows[i]
-        if cached is None or cached.shape[1] != len(w):
-            cached = self._weight_rows[i] = np.ascontiguousarray(np.array(w)[None, :] * self._knot_scale[i][:, None])
-        return cached
+        return self._weight_rows[i]
 
     def cost(self, xs, resolved) -> float:
         """The task cost 1/2 sum_{k=1..N} |r(q_k)|^2_{W_k} of states xs [N+1, nx] (not linearised)."""

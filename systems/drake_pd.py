@@ -71,7 +71,7 @@ class DrakePDController(Diagram):
                                  "gravity compensation only; expected " + "; ".join(why)
                                  + " -- use systems.PIDController for the rest")
         self.pid, self.arm = pid, arm
-        self.nx, self.nu, self.period, self.needs_reference, self.timing = 2 * n, n, float(pid.dt), True, False
+        self.nx, self.nu, self.period, self.needs_reference = 2 * n, n, float(pid.dt), True
         builder = DiagramBuilder()
         pd = builder.AddNamedSystem("pid", PidController(np.asarray(pid.kp, dtype=float), np.zeros(n),
                                                          np.asarray(pid.kd, dtype=float)))
