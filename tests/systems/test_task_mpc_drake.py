@@ -1,10 +1,13 @@
-"""The MPC block with a task-space objective: its target port, sampled as the
-MPC's own step, and a closed loop on the Drake plant that reaches a point."""
+"""The MPC block with a task-space objective, for the LTV-QP MPC and the
+NonlinearMPC: its target port, sampled as the controller's own step, and
+closed loops on the Drake plant that reach a point (given, or fed through the
+port) and follow a moving one."""
 
 import numpy as np
 import pytest
 
 from armstack.stack.mpc import MPC
+from armstack.stack.nmpc import NonlinearMPC
 from armstack.stack.task import FrameTarget
 from armstack.systems.controllers import MPCController
 from armstack.systems.diagram import build_closed_loop, simulate
@@ -19,10 +22,18 @@ def _task_mpc(arm, target):
                linearize_about="previous", task=target)
 
 
-def test_target_port_feeds_the_step(arms):
+def _task_nmpc(arm, target):
+    x_g, u_g = arm.equilibrium(arm.reference_q)
+    Q = np.diag(np.r_[1e-2 * np.ones(arm.nq), np.ones(arm.nv)])
+    return NonlinearMPC(arm.discretize(0.02), N=20, Q=Q, R=1e-3 * np.eye(arm.nu), x_goal=x_g, u_goal=u_g,
+                        task=target)
+
+
+@pytest.mark.parametrize("make", [_task_mpc, _task_nmpc], ids=["ltv_qp", "nmpc"])
+def test_target_port_feeds_the_step(arms, make):
     arm = arms["ur5"]
     p0, R0 = arm.frame_position(arm.reference_q, rotation=True)
-    mpc = _task_mpc(arm, FrameTarget(arm.ee_frame, position=p0, rotation=R0))
+    mpc = make(arm, FrameTarget(arm.ee_frame, position=p0, rotation=R0))
     block = MPCController(mpc)
     port = block.get_target_input_port()
     assert port.get_name() == "target" and port.size() == 12
@@ -35,8 +46,13 @@ def test_target_port_feeds_the_step(arms):
     u_block = block.get_torque_output_port().Eval(context)
     u, _, _ = mpc.update(mpc.initial_memory(), x, target=target)
     np.testing.assert_allclose(u_block, u, atol=1e-12)
-    with pytest.raises(ValueError, match="no target input port"):
-        MPCController(MPC(mpc.dyn, N=5, Q=mpc.Q, R=mpc.R, x_goal=mpc.x_goal, u_goal=mpc.u_goal)).get_target_input_port()
+    if make is _task_nmpc:
+        u_own, _, _ = mpc.update(mpc.initial_memory(), x)
+        assert not np.allclose(u, u_own)  # the port's target, not the FrameTarget's own
+    else:
+        with pytest.raises(ValueError, match="no target input port"):
+            MPCController(MPC(mpc.dyn, N=5, Q=mpc.Q, R=mpc.R, x_goal=mpc.x_goal,
+                              u_goal=mpc.u_goal)).get_target_input_port()
 
 
 def test_task_mpc_reaches_a_point_on_the_plant(arms):
@@ -46,6 +62,21 @@ def test_task_mpc_reaches_a_point_on_the_plant(arms):
     trace = simulate(build_closed_loop(arm, block), x0=np.r_[arm.reference_q, np.zeros(arm.nv)], duration=2.0)
     error = np.linalg.norm(arm.frame_position(trace.x[-1, : arm.nq]) - p_t)
     assert error < 2e-3, error
+    assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9)
+
+
+def test_nmpc_block_reaches_the_point_fed_through_its_port(arms):
+    arm = arms["ur5"]
+    p0 = arm.frame_position(arm.reference_q)
+    p_t = p0 + np.array([0.1, -0.1, 0.1])
+    block = MPCController(_task_nmpc(arm, FrameTarget(arm.ee_frame, position=p0, weight=1e4, terminal_weight=10.0)),
+                          name="nmpc")
+    loop = build_closed_loop(arm, block)
+    context = loop.diagram.CreateDefaultContext()
+    block.get_target_input_port().FixValue(block.GetMyMutableContextFromRoot(context), p_t)
+    trace = simulate(loop, x0=np.r_[arm.reference_q, np.zeros(arm.nv)], duration=1.5, context=context)
+    error = np.linalg.norm(arm.frame_position(trace.x[-1, : arm.nq]) - p_t)
+    assert error < 3e-3, error
     assert np.all(np.abs(trace.u_cmd) <= arm.torque_limits + 1e-9)
 
 
