@@ -39,7 +39,7 @@ import numpy as np
 
 from armstack.models import _rbd_kernels
 from armstack.models._jit import SHARED_SOURCES, kernel
-from armstack.models._rbd_kernels import REVOLUTE, aba, place_all
+from armstack.models._rbd_kernels import REVOLUTE, aba, aba_scratch, place_all
 
 # The kernels here call ABA and the joint placements of ``_rbd_kernels``: their
 # cache entries are keyed on that module's source too (``_jit.kernel``).
@@ -82,6 +82,17 @@ def _cross_force(a, f, out):
     out[3] = aw1 * fa2 - aw2 * fa1 + av1 * fl2 - av2 * fl1
     out[4] = aw2 * fa0 - aw0 * fa2 + av2 * fl0 - av0 * fl2
     out[5] = aw0 * fa1 - aw1 * fa0 + av0 * fl1 - av1 * fl0
+
+
+@kernel(inline="always", deps=_DEPS)
+def _add_skew(M, r, c, s0, s1, s2):
+    """M[r:r+3, c:c+3] += [s]x."""
+    M[r, c + 1] -= s2
+    M[r, c + 2] += s1
+    M[r + 1, c] += s2
+    M[r + 1, c + 2] -= s0
+    M[r + 2, c] -= s1
+    M[r + 2, c + 1] += s0
 
 
 @kernel(inline="always", deps=_DEPS)
@@ -202,26 +213,10 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         for r in range(6):
             for c in range(6):
                 dY[i, r, c] = W[r, c] + W[c, r]
-        hl0, hl1, hl2, ha0, ha1, ha2 = h[0], h[1], h[2], h[3], h[4], h[5]
         # + [m -> m x* h]: blocks (lin, ang) and (ang, lin) += [-h_lin]x, (ang, ang) += [-h_ang]x
-        dY[i, 0, 4] += hl2
-        dY[i, 0, 5] -= hl1
-        dY[i, 1, 3] -= hl2
-        dY[i, 1, 5] += hl0
-        dY[i, 2, 3] += hl1
-        dY[i, 2, 4] -= hl0
-        dY[i, 3, 1] += hl2
-        dY[i, 3, 2] -= hl1
-        dY[i, 4, 0] -= hl2
-        dY[i, 4, 2] += hl0
-        dY[i, 5, 0] += hl1
-        dY[i, 5, 1] -= hl0
-        dY[i, 3, 4] += ha2
-        dY[i, 3, 5] -= ha1
-        dY[i, 4, 3] -= ha2
-        dY[i, 4, 5] += ha0
-        dY[i, 5, 3] += ha1
-        dY[i, 5, 4] -= ha0
+        _add_skew(dY[i], 0, 3, -h[0], -h[1], -h[2])
+        _add_skew(dY[i], 3, 0, -h[0], -h[1], -h[2])
+        _add_skew(dY[i], 3, 3, -h[3], -h[4], -h[5])
     # ---- backward
     for i in range(nj - 1, 0, -1):
         c0 = i - 1
@@ -274,15 +269,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     n = nj - 1
     Rl = np.zeros((nj, 3, 3))
     pl = np.zeros((nj, 3))
-    V = np.zeros((nj, 6))
-    C = np.zeros((nj, 6))
-    Ya = np.zeros((nj, 6, 6))
-    PA = np.zeros((nj, 6))
-    U = np.zeros((nj, 6))
-    D = np.zeros(nj)
-    uu = np.zeros(nj)
-    A = np.zeros((nj, 6))
-    T3 = np.zeros((8, 3, 3))
+    V, C, Ya, PA, U, D, uu, A, T3 = aba_scratch(nj)
     oR = np.zeros((nj, 3, 3))
     op = np.zeros((nj, 3))
     S = np.zeros((nj, 6))

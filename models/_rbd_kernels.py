@@ -143,6 +143,13 @@ def place_all(kind, axis, R_place, p_place, q, Rl, pl):
                                                  + R_place[i, r, 2] * axis[i, 2])
 
 
+@kernel(inline="always")
+def aba_scratch(nj):
+    """ABA's work arrays for a model of nj joints (``aba``'s V, C, Y, PA, U, D, uu, A, T3)."""
+    return (np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)),
+            np.zeros(nj), np.zeros(nj), np.zeros((nj, 6)), np.zeros((8, 3, 3)))
+
+
 @kernel
 def aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, v, tau, qdd, V, C, Y, PA, U, D, uu, A, T3):
     """qdd [nv] = ABA(q, v, tau) with the placements Rl, pl of q (``place_all``).
@@ -496,16 +503,8 @@ def rollout_policy(parent, R_place, p_place, axis, kind, inertia, armature, grav
     nf = frame_joint.shape[0]
     Rl = np.zeros((nj, 3, 3))
     pl = np.zeros((nj, 3))
-    V = np.zeros((nj, 6))
-    C = np.zeros((nj, 6))
-    Y = np.zeros((nj, 6, 6))
-    PA = np.zeros((nj, 6))
-    U = np.zeros((nj, 6))
-    D = np.zeros(nj)
-    uu = np.zeros(nj)
-    A = np.zeros((nj, 6))
+    V, C, Y, PA, U, D, uu, A, T3 = aba_scratch(nj)
     F = np.zeros((nj, 6))
-    T3 = np.zeros((8, 3, 3))
     oR = np.zeros((nj, 3, 3))
     op = np.zeros((nj, 3))
     qdd = np.zeros(n)
