@@ -11,12 +11,18 @@ STAMP  := $(VENV)/.armstack-installed
 
 .PHONY: demo test test-quick install browser bench lint readme crocoddyl-venv clean
 
+# The packages install with uv (from the same registry as pip, resolved against
+# the same pinned constraints.txt): it downloads and unpacks in parallel, 8 s where
+# pip takes ~45 s on a fresh machine.  `pip install -c constraints.txt -e ".[dev]"`
+# installs the same set.
+UV_VERSION := 0.13.15
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "uv==$(UV_VERSION)"
 	@# (setuptools warns at every editable install that a folder named like the package, armstack/,
 	@# may take precedence on imports: that folder is the package, on purpose.)
-	PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	PYTHONWARNINGS="ignore:Editable installation" $(VENV)/bin/uv pip install --quiet --python $(PY) \
+	  -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
 # The numba kernels compile once, here, into numba's on-disk cache (models/ and
@@ -33,7 +39,10 @@ browser:
 	      || echo "chromium could not be installed: browser tests will be skipped"; \
 	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
 
-demo: install
+# The demo compiles the kernels it runs (an iLQR solve's and the arm's step:
+# about 20 s on two cores into a cold cache) rather than all of them (`make install`).
+demo: $(STAMP)
+	$(PY) -m armstack.stack._warm --only ilqr
 	$(PY) scripts/demo.py
 	$(PY) scripts/swingup.py
 

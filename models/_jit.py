@@ -15,14 +15,16 @@ keep loading a cached caller after a callee in another module changed.
 Also here: a numba event listener that measures the time spent compiling armstack
 kernels in this process (``compile_seconds``) and says so, in one line on
 stderr, the first time a kernel has to be compiled; and ``warm()``, which
-compiles (or loads) every signature the solvers use, from the one table of
-them in ``models._signatures``, once per process (the solvers call it before
-they start their clock).
+compiles (or loads) signatures from the one table of them in
+``models._signatures``: those of the kernels a solver calls (iLQR's solve loads
+``ILQR_KERNELS`` before it starts its clock) or every one of the kernel modules
+imported, once per process.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import sys
 import threading
 import time
@@ -124,6 +126,7 @@ def compile_seconds() -> float:
 
 
 _warmed_modules: set = set()
+_warmed_kernels: set = set()
 
 
 def _type_source(t) -> str:
@@ -215,15 +218,24 @@ def compile_signatures(table, modules=None) -> int:
     return count
 
 
-def warm() -> float:
-    """Compile (or load from the cache) every signature of ``models._signatures``
-    of the kernel modules imported so far, once per module and process; returns
+def warm(kernels=None) -> float:
+    """Compile (or load from the cache) the signatures of ``models._signatures``:
+    of ``kernels`` (qualified names, e.g. ``_signatures.ILQR_KERNELS``) if given,
+    else of every kernel module imported so far; each once per process.  Returns
     the compile seconds it took."""
-    if len(sys.modules) == _state["modules_seen"]:  # nothing imported since: a solver's per-call check
-        return 0.0
     from armstack.models._signatures import SIGNATURES
 
     before = compile_seconds()
+    if kernels is not None:
+        todo = [q for q in kernels if q not in _warmed_kernels]
+        if todo:
+            for modname in {q.rsplit(".", 1)[0] for q in todo}:
+                importlib.import_module(modname)
+            compile_signatures({q: SIGNATURES[q] for q in todo})
+            _warmed_kernels.update(todo)
+        return compile_seconds() - before
+    if len(sys.modules) == _state["modules_seen"]:  # nothing imported since: a solver's per-call check
+        return 0.0
     loaded = {name for name in list(sys.modules) if name.startswith("armstack.")} - _warmed_modules
     if loaded:
         compile_signatures(SIGNATURES, loaded)

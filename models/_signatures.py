@@ -214,3 +214,26 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, ::1]"),
     ],
 }
+
+#: The kernels an iLQR solve calls (the compiled policy rollout, the ABA
+#: derivatives along it, the costs and their derivatives, the backward pass) and
+#: the discretised arm's step and Jacobians: what ``stack.ilqr.solve`` loads
+#: before it starts its clock (compiling them once into a cold cache), and what
+#: ``python -m armstack.stack._warm --only ilqr`` (``make demo``) compiles.
+ILQR_KERNELS: tuple[str, ...] = (
+    "armstack.models._kernels.constant_acceleration_jacobians",
+    "armstack.models._kernels.sie_jacobians",
+    "armstack.models._kernels.sie_jacobians_along",
+    "armstack.models._kernels.sie_update",
+    "armstack.models._numerics.sie_step_along",
+    "armstack.models._rbd_derivatives.aba_derivatives_along",
+    "armstack.models._rbd_derivatives.gravity_derivatives_along",
+    "armstack.models._rbd_kernels.frame_points_along",
+    "armstack.models._rbd_kernels.place_all",
+    "armstack.models._rbd_kernels.rollout_policy",
+    "armstack.stack._cost_kernels.extra_derivatives",
+    "armstack.stack._cost_kernels.extra_sum",
+    "armstack.stack._ilqr_kernels.backward",
+    "armstack.stack._ilqr_kernels.cost_derivatives",
+    "armstack.stack._ilqr_kernels.cost_sum",
+)

@@ -82,6 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armstack.models import _jit
+from armstack.models._signatures import ILQR_KERNELS
 from armstack.models.arm_dynamics import ArmDynamicsEuler
 from armstack.models.discrete import DiscreteDynamicsBase
 from armstack.stack import _cost_kernels
@@ -376,7 +377,7 @@ def solve(
     scratch space to reuse (one of another structure is not used).  Never raises for a numerical
     failure: the result says ``converged=False`` with the reason.
     """
-    _jit.warm()  # loads (or, once after install, compiles) the kernels: not solve time
+    _jit.warm(ILQR_KERNELS)  # loads (or, once into a cold cache, compiles) its kernels: not solve time
     t0 = time.perf_counter()
     compiled0 = _jit.compile_seconds()
     s = problem.settings

@@ -111,6 +111,52 @@ def test_no_solver_path_compiles_after_the_warm_up():
     assert compiled == 0.0 and "compiling the numba kernels" not in err, err[-3000:]
 
 
+# What ``make demo`` runs after ``_warm --only ilqr``, and an iLQR solve of every
+# shipped spec: after ``_jit.warm(ILQR_KERNELS)`` they load no other kernel.
+ILQR_PATHS = textwrap.dedent(
+    """
+    import importlib.util, json, sys, tempfile
+    from armstack.models import _jit
+    from armstack.models._signatures import ILQR_KERNELS
+    from armstack.problems import spec_names, spec_path
+    from armstack.stack.ilqr import solve
+    from armstack.stack.problem import load_problem
+
+    _jit.warm(ILQR_KERNELS)
+
+    def script(name, *argv):
+        spec = importlib.util.spec_from_file_location("task_" + name, f"scripts/{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        try:
+            module.main(list(argv))
+        except SystemExit:  # the short swing-up misses its goal: only its kernels matter here
+            pass
+
+    script("demo", "--repeats", "10", "--json", tempfile.mkdtemp() + "/demo.json")
+    script("swingup", "--no-progress", "--horizon", "80", "--maxiter", "5", "--hold", "0.2", "--html", "",
+           "--plot", "", "--json", "")
+    for name in spec_names():
+        solve(load_problem(spec_path(name)), maxiter=5)
+    print("SIGNATURES " + json.dumps(sorted(set(_jit.signatures_in_use()) - set(ILQR_KERNELS))))
+    """
+)
+
+
+def test_the_ilqr_warm_up_covers_the_demo_and_every_spec_solve():
+    """``_warm --only ilqr`` (``make demo``) compiles ``ILQR_KERNELS``: the demo's
+    scripts and an iLQR solve of every shipped spec call no kernel outside it, so
+    none compiles in them; every name in it is in the signature table."""
+    from armstack.models._signatures import ILQR_KERNELS, SIGNATURES
+
+    assert set(ILQR_KERNELS) <= set(SIGNATURES), sorted(set(ILQR_KERNELS) - set(SIGNATURES))
+    out = subprocess.run([sys.executable, "-c", ILQR_PATHS], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    line = next(line for line in out.stdout.splitlines() if line.startswith("SIGNATURES "))
+    extra = json.loads(line[len("SIGNATURES "):])
+    assert not extra, f"kernels outside ILQR_KERNELS (add them to models/_signatures.py): {extra}"
+
+
 def test_signature_table_names_kernels_that_exist():
     """Every entry of the table is a kernel of its module, and its text parses."""
     import importlib
