@@ -38,7 +38,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from armstack.models.errors import URDFError, UnknownNameError
 
@@ -328,6 +327,8 @@ def normalized(root: ET.Element, locked: dict[str, float] | None = None) -> ET.E
 
 def _weld(joint: ET.Element, value: float) -> None:
     """Turn a 1-dof joint into a fixed joint at ``value``."""
+    from scipy.spatial.transform import Rotation  # here: 0.3 s of every import otherwise (locked joints only)
+
     xyz, rpy = _origin(joint)
     R0 = Rotation.from_euler("xyz", rpy)  # URDF rpy: extrinsic roll-pitch-yaw
     axis = _axis(joint)

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from task_runs import task_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -22,9 +23,9 @@ def run_avoid(*args, timeout=600):
                           text=True, timeout=timeout, cwd=ROOT)
 
 
-def test_avoid_goes_around_the_sphere_where_the_straight_path_collides(tmp_path):
-    paths = {kind: tmp_path / f"avoid.{ext}" for kind, ext in (("html", "html"), ("plot", "png"), ("json", "json"))}
-    out = run_avoid("--duration", "2.0", *(a for k, p in paths.items() for a in (f"--{k}", str(p))))
+def test_avoid_goes_around_the_sphere_where_the_straight_path_collides(tmp_path_factory):
+    out = task_run(tmp_path_factory, "avoid.py", "--duration", "2.0")  # the replay test's run too
+    paths = out.paths
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(paths["json"].read_text())
     runs = summary["runs"]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from task_runs import task_run
 
 from armstack.problems import SPEC_DIR
 
@@ -66,12 +67,9 @@ def test_bench_models_rejects_bad_arguments(bad):
 
 
 @pytest.mark.drake
-def test_hold_pins_its_key_numbers(tmp_path):
-    paths = {k: tmp_path / f"hold.{k}" for k in ("json", "png")}
-    out = run_script(
-        "hold.py", "--duration", "1.5", "--pulse-start", "0.6", "--html", "",
-        "--json", str(paths["json"]), "--plot", str(paths["png"]),
-    )
+def test_hold_pins_its_key_numbers(tmp_path_factory):
+    out = task_run(tmp_path_factory, "hold.py", "--duration", "1.5", "--pulse-start", "0.6")  # the replay test's too
+    paths = {"json": out.paths["json"], "png": out.paths["plot"]}
     assert out.returncode == 0, out.stderr
     runs = json.loads(paths["json"].read_text())["runs"]
     pulse, pd, pid = runs.values()
@@ -267,12 +265,11 @@ def test_solve_of_a_diverging_rollout_fails_with_a_json_result(tmp_path, name):
 
 @pytest.mark.drake
 @pytest.mark.slow
-def test_swingup_pins_its_key_numbers(tmp_path):
-    """The full default swing-up (about 25 s): planned, tracked, caught; the
-    open-loop run on the heavier plant misses, the feedback run arrives."""
-    path = tmp_path / "swingup.json"
-    out = run_script("swingup.py", "--html", str(tmp_path / "s.html"), "--plot", str(tmp_path / "s.png"),
-                     "--json", str(path), "--no-progress", timeout=600)
+def test_swingup_pins_its_key_numbers(tmp_path_factory):
+    """The full default swing-up: planned, tracked, caught; the open-loop run on
+    the heavier plant misses, the feedback run arrives (the replay test's run too)."""
+    out = task_run(tmp_path_factory, "swingup.py", "--no-progress")
+    path = out.paths["json"]
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
     assert r["plan"]["converged"] and r["plan"]["reached"] and r["plan"]["max_u_over_limit"] <= 1.0 + 1e-9  # of the planned (90 %) bounds
@@ -285,17 +282,16 @@ def test_swingup_pins_its_key_numbers(tmp_path):
     for run in r["runs"].values():
         assert run["max_applied_u_over_limit"] <= 1.0 + 1e-9
     assert r["static_holding_torque_joint1_Nm"] > r["torque_limits_Nm"][0]
-    assert (tmp_path / "s.html").stat().st_size > 1_000_000
+    assert out.paths["html"].stat().st_size > 1_000_000
 
 
 @pytest.mark.drake
-def test_acrobot_swings_up_with_the_elbow_alone(tmp_path):
+def test_acrobot_swings_up_with_the_elbow_alone(tmp_path_factory):
     """The acrobot task with a short hold: the iLQR plan (elbow torque only,
     within 90 % of 20 N·m) ends upright, TVLQR + the LQR catch bring the Drake
     plant upright within the limit; replay and plot written."""
-    path = tmp_path / "a.json"
-    out = run_script("acrobot.py", "--hold", "0.5", "--html", str(tmp_path / "a.html"), "--plot",
-                     str(tmp_path / "a.png"), "--json", str(path), "--no-progress", timeout=600)
+    out = task_run(tmp_path_factory, "acrobot.py", "--hold", "0.5", "--no-progress")  # the replay test's run too
+    path = out.paths["json"]
     assert out.returncode == 0, out.stderr
     r = json.loads(path.read_text())
     assert r["actuated_joints"] == ["elbow"] and r["torque_limits_Nm"] == [20.0]
@@ -307,7 +303,7 @@ def test_acrobot_swings_up_with_the_elbow_alone(tmp_path):
     guess = r["plan"]["initial_guess"]
     assert guess["plan"] == "semi_implicit_euler" and r["plan"]["iterations"] < 60, r["plan"]
     assert r["plan"]["wall_time_s"] + guess["wall_time_s"] < 10.0, r["plan"]  # about 2 s; 17 s from rest
-    assert (tmp_path / "a.html").stat().st_size > 1_000_000 and (tmp_path / "a.png").stat().st_size > 10_000
+    assert out.paths["html"].stat().st_size > 1_000_000 and out.paths["plot"].stat().st_size > 10_000
     assert "goal reached" in out.stdout
 
 
@@ -400,9 +396,9 @@ def test_compare_writes_table_and_numbers(tmp_path):
 
 
 @pytest.mark.drake
-def test_layered_stack_reaches(tmp_path):
-    path = tmp_path / "l.json"
-    out = run_script("layered.py", "--duration", "0.6", "--mpc-backend", "osqp", "--html", "", "--plot", "", "--json", str(path))
+def test_layered_stack_reaches(tmp_path_factory):
+    out = task_run(tmp_path_factory, "layered.py", "--duration", "0.6", "--mpc-backend", "osqp")  # the replay test's too
+    path = out.paths["json"]
     assert out.returncode == 0, out.stderr
     report = json.loads(path.read_text())
     runs = report["runs"]
@@ -451,11 +447,11 @@ def test_swingup_that_misses_says_so_and_exits_1(tmp_path):
 
 
 @pytest.mark.drake
-def test_task_that_reaches_says_so_and_exits_0(tmp_path):
-    out = run_script("reach.py", "--duration", "1.5", "--html", "", "--plot", "", "--json", str(tmp_path / "r.json"))
+def test_task_that_reaches_says_so_and_exits_0(tmp_path_factory):
+    out = task_run(tmp_path_factory, "reach.py", "--duration", "1.5")  # the replay test's run too
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1].startswith("goal reached: final joint error <")
-    r = json.loads((tmp_path / "r.json").read_text())
+    r = json.loads(out.paths["json"].read_text())
     assert r["reached"] is True and r["options"]["robot"] == "ur5"
 
 

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from task_runs import task_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,9 +27,9 @@ def run_shelf(*args, timeout=600):
                           text=True, timeout=timeout, cwd=ROOT)
 
 
-def test_shelf_mpcs_reach_into_the_compartment_where_the_straight_path_collides(tmp_path):
-    paths = {kind: tmp_path / f"shelf.{ext}" for kind, ext in (("html", "html"), ("plot", "png"), ("json", "json"))}
-    out = run_shelf("--duration", "3.0", *(a for k, p in paths.items() for a in (f"--{k}", str(p))))
+def test_shelf_mpcs_reach_into_the_compartment_where_the_straight_path_collides(tmp_path_factory):
+    out = task_run(tmp_path_factory, "shelf.py", "--duration", "3.0")  # the replay test's run too
+    paths = out.paths
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(paths["json"].read_text())
     runs = summary["runs"]

@@ -9,26 +9,24 @@ differ are the arm's.  The camera is framed on the volume the run sweeps
 and not a speck, in both.
 """
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from task_runs import task_run
 
 pytestmark = [pytest.mark.drake, pytest.mark.browser, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[2]
 WINDOW = (800, 600)
-# Short runs of every task that writes a replay (options as in tests/scripts/test_scripts.py).
+# Short runs of every task that writes a replay: the runs the tasks' own tests
+# check (test_scripts.py, test_shelf.py, test_track.py, test_avoid.py), shared
+# with them (tests/task_runs.py: one run a session).
 TASKS = {
     "acrobot": ["--hold", "0.5", "--no-progress"],
     "swingup": ["--no-progress"],
     "reach": ["--duration", "1.5"],
-    "avoid": ["--duration", "1.5"],
+    "avoid": ["--duration", "2.0"],
     "shelf": ["--duration", "3.0"],  # the guide takes 2.6 s: a shorter run misses (exit 1)
-    "track": ["--duration", "1.5", "--settle", "0.5"],
-    "layered": ["--duration", "0.6"],
+    "track": ["--duration", "2.5"],
+    "layered": ["--duration", "0.6", "--mpc-backend", "osqp"],
     "hold": ["--duration", "1.5", "--pulse-start", "0.6"],
 }
 # The least fraction of the window the arm covers: the pendulums are thin rods
@@ -68,11 +66,10 @@ def browser():
 
 
 @pytest.mark.parametrize("task", list(TASKS))
-def test_task_replay_shows_the_arm_at_the_first_and_the_last_frame(task, browser, tmp_path):
-    html = tmp_path / f"{task}.html"
-    out = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{task}.py"), *TASKS[task], "--html", str(html),
-                          "--plot", "", "--json", ""], capture_output=True, text=True, timeout=300, cwd=ROOT)
+def test_task_replay_shows_the_arm_at_the_first_and_the_last_frame(task, browser, tmp_path, tmp_path_factory):
+    out = task_run(tmp_path_factory, f"{task}.py", *TASKS[task])
     assert out.returncode == 0, f"{task}: {out.stdout}\n{out.stderr}"
+    html = out.paths["html"]
     shots = {}
     with browser.open_page(size=WINDOW) as page:
         page.open(html)

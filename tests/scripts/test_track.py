@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from task_runs import task_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -55,9 +56,9 @@ def _assert_tracked(summary):
     assert summary["reached"] is True and all(summary["mpc_reached"].values())
 
 
-def test_track_mpcs_follow_the_target_past_the_sphere_where_the_pd_baseline_hits_it(tmp_path):
-    paths = {kind: tmp_path / f"track.{ext}" for kind, ext in (("html", "html"), ("plot", "png"), ("json", "json"))}
-    out = run_track("--duration", "2.5", *(a for k, p in paths.items() for a in (f"--{k}", str(p))))
+def test_track_mpcs_follow_the_target_past_the_sphere_where_the_pd_baseline_hits_it(tmp_path_factory):
+    out = task_run(tmp_path_factory, "track.py", "--duration", "2.5")  # the replay test's run too
+    paths = out.paths
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(paths["json"].read_text())
     assert summary["robot"] == "ur5" and summary["circle"]["radius_m"] == 0.15

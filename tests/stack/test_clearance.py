@@ -163,9 +163,11 @@ def test_soft_rows_take_a_start_inside_the_margin(panda, backend):
     x0 = np.r_[q0, np.zeros(panda.nv)]
     assert cs.clearance(x0).min() < 0.02
     assert not cs.hard.any()
-    mpc = _mpc(panda, cs, qg, backend)
-    u, info = mpc.control(x0)
+    # 8 steps: both backends are out of the margin by the third (OSQP takes up to its
+    # 20000 iterations a step on these rows: a longer loop adds minutes, not a check)
+    xs, infos = _closed_loop(panda, _mpc(panda, cs, qg, backend), q0, 8)
+    info = infos[0]  # the step from x0
     assert info.status == "solved" and not info.fallback
     assert info.constraint_slack > 1e-3  # the rows at the first knots use their slack
-    xs, infos = _closed_loop(panda, _mpc(panda, cs, qg, backend), q0, 30)
-    assert cs.clearance(xs[-10:]).min() > cs.clearance(x0).min()  # pushed out of the margin
+    # pushed out: from 1.6 cm to within 5 mm of the 10 cm margin from the third step on
+    assert cs.clearance(xs[-6:]).min() > 0.1 - 5e-3
