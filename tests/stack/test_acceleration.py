@@ -75,8 +75,8 @@ def test_fraction_scales_the_bound():
 def test_backends_agree_with_the_rows_active(setup, mode, about, hard):
     arm, dyn, spec, x0 = setup
     acc = AccelerationBounds(AMAX, hard=hard)
-    runs = {b: _run(MPC(dyn, backend=b, mode=mode, linearize_about=about, acceleration=acc, **spec), dyn, x0, 30)
-            for b in ("dense", "osqp")}
+    runs = {b: _run(MPC(dyn, backend=b, mode=mode, linearize_about=about, acceleration=acc, **spec), dyn, x0, 10)
+            for b in ("dense", "osqp")}  # the rows are active from the first step
     (ud, _, infos_d), (uo, _, infos_o) = runs["dense"], runs["osqp"]
     assert np.abs(ud - uo).max() < TOL, f"{mode}/{about}, hard={hard}: the backends' u_0 differ"
     assert max(i.active_acceleration_rows for i in infos_d) > 0
@@ -91,7 +91,9 @@ def test_bounds_hold_along_plan_and_closed_loop(setup, backend):
     kw = dict(backend=backend, mode="ltv", linearize_about="previous", **spec)
     mpc = MPC(dyn, acceleration=AccelerationBounds(AMAX), **kw)
     x, xs = np.array(x0), [np.array(x0)]
-    for _ in range(150):
+    # The rows are active for the first 93 steps; OSQP takes 0.1-0.5 s a step with them
+    # (10^4 ADMM iterations to its 1e-7 tolerances): 20 steps.
+    for _ in range(150 if backend == "dense" else 20):
         u, info = mpc.control(x)
         assert not info.fallback, info.status
         assert info.worst_acceleration_violation <= TOL
