@@ -4,6 +4,11 @@
 #   make test   same venv, run the whole test suite on every core (pytest -n auto, pytest-xdist;
 #               1484 tests, 9.7 min end to end on a fresh clone, 2 cores; README.md says more)
 #   make test-quick   the suite without the tests marked slow (pytest -n auto -m "not slow")
+# Python writes its bytecode caches (.pyc) here even where the environment says
+# not to (PYTHONDONTWRITEBYTECODE, set in many container images): every process
+# of the demo and the tests would otherwise compile pydrake's, scipy's and
+# armstack's modules from source again (1-2 s each).
+unexport PYTHONDONTWRITEBYTECODE
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
