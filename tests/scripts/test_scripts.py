@@ -359,7 +359,8 @@ def test_swingup_with_mpc_tracker(tmp_path):
 
 
 def test_bench_mpc_prints_ratios():
-    out = run_script("bench_mpc.py", "--horizon", "5", "--steps", "5", "--no-scene")  # (the scene: test_bench_mpc.py)
+    # (the constraints and scene sections: tests/scripts/test_bench_mpc.py)
+    out = run_script("bench_mpc.py", "--horizon", "5", "--steps", "5", "--no-scene", "--no-constraints")
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     results = report["results"]
