@@ -24,7 +24,7 @@ def run_avoid(*args, timeout=600):
 
 
 def test_avoid_goes_around_the_sphere_where_the_straight_path_collides(tmp_path_factory):
-    out = task_run(tmp_path_factory, "avoid.py", "--duration", "2.0")  # the replay test's run too
+    out = task_run(tmp_path_factory, "avoid.py")  # the README's run (test_readme.py) and the replay test's
     paths = out.paths
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(paths["json"].read_text())

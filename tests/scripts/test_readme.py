@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from task_runs import task_run
 
 from script_modules import script_module
 
@@ -306,6 +307,10 @@ def test_readme_prose_quotes_the_committed_numbers():
         assert " ".join(phrase.split()) in text, f"README prose should say {phrase!r} ({source}, docs/*.json): run `make readme`"
 
 
+# The runs test_avoid.py, test_shelf.py and the replay tests check too (tests/task_runs.py: once a session).
+SHARED_RUNS = {"avoid_ur5", "shelf_panda"}
+
+
 @pytest.mark.drake
 @pytest.mark.parametrize("name, args", [
     ("reach_panda_mpc", ["reach.py", "--robot", "panda", "--controller", "mpc"]),
@@ -316,10 +321,15 @@ def test_readme_prose_quotes_the_committed_numbers():
     ("avoid_ur5", ["avoid.py"]),
     ("shelf_panda", ["shelf.py"]),
 ])
-def test_prose_json_is_what_the_scripts_produce(name, args, tmp_path):
+def test_prose_json_is_what_the_scripts_produce(name, args, tmp_path, tmp_path_factory):
     committed = _json(name)
-    _run(ROOT / "scripts" / args[0], *args[1:], "--html", "", "--plot", "", "--json", tmp_path / "r.json")
-    fresh = json.loads((tmp_path / "r.json").read_text())
+    if name in SHARED_RUNS:
+        out = task_run(tmp_path_factory, *args)
+        assert out.returncode in (0, 1), out.stderr  # 1: a goal missed, still a result to compare
+        fresh = json.loads(out.paths["json"].read_text())
+    else:
+        _run(ROOT / "scripts" / args[0], *args[1:], "--html", "", "--plot", "", "--json", tmp_path / "r.json")
+        fresh = json.loads((tmp_path / "r.json").read_text())
     _same(fresh, committed, name, skip=PROSE_SKIP)
 
 

@@ -28,7 +28,7 @@ def run_shelf(*args, timeout=600):
 
 
 def test_shelf_mpcs_reach_into_the_compartment_where_the_straight_path_collides(tmp_path_factory):
-    out = task_run(tmp_path_factory, "shelf.py", "--duration", "3.0")  # the replay test's run too
+    out = task_run(tmp_path_factory, "shelf.py")  # the README's run (test_readme.py) and the replay test's
     paths = out.paths
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(paths["json"].read_text())

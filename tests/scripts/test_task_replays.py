@@ -17,14 +17,15 @@ pytestmark = [pytest.mark.drake, pytest.mark.browser, pytest.mark.slow]
 
 WINDOW = (800, 600)
 # Short runs of every task that writes a replay: the runs the tasks' own tests
-# check (test_scripts.py, test_shelf.py, test_track.py, test_avoid.py), shared
-# with them (tests/task_runs.py: one run a session).
+# check (test_scripts.py, test_shelf.py, test_track.py, test_avoid.py, and
+# test_readme.py the defaults of avoid and shelf), shared with them
+# (tests/task_runs.py: one run a session).
 TASKS = {
     "acrobot": ["--hold", "0.5", "--no-progress"],
     "swingup": ["--no-progress"],
     "reach": ["--duration", "1.5"],
-    "avoid": ["--duration", "2.0"],
-    "shelf": ["--duration", "3.0"],  # the guide takes 2.6 s: a shorter run misses (exit 1)
+    "avoid": [],  # the README's runs, as test_readme.py checks them
+    "shelf": [],
     "track": ["--duration", "2.5"],
     "layered": ["--duration", "0.6", "--mpc-backend", "osqp"],
     "hold": ["--duration", "1.5", "--pulse-start", "0.6"],
