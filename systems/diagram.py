@@ -434,6 +434,13 @@ def runaway_bounds(arm) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def plausible_box(arm) -> tuple[np.ndarray, np.ndarray]:
+    """([nx], [nx]) the box of plausible states x = [q, v]: ``runaway_bounds`` on q,
+    +-``RUNAWAY_SPEED`` on v.  A state inside it (NaN is not) is no runaway."""
+    lo, hi = runaway_bounds(arm)
+    return np.r_[lo, np.full(arm.nv, -RUNAWAY_SPEED)], np.r_[hi, np.full(arm.nv, RUNAWAY_SPEED)]
+
+
 def runaway(arm, x) -> str | None:
     """Why the state x = [q, v] of ``arm`` is no plausible state (non-finite, a
     joint faster than ``RUNAWAY_SPEED``, or beyond ``runaway_bounds``), or None."""
@@ -532,14 +539,19 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
 
     last_good = {"t": 0.0, "x": x0.copy()}
     failure = {}
+    # Called at every integrator step: one comparison with the plausible box, and
+    # ``runaway``'s diagnosis only for a state outside it (NaN included).
+    box_lo, box_hi = plausible_box(arm)
+    plant = loop.plant
 
     def monitor(root_context):
-        x = loop.plant.GetPositionsAndVelocities(loop.plant.GetMyContextFromRoot(root_context))
-        why = runaway(arm, x)
-        if why is not None:
-            failure.update(t=root_context.get_time(), why=why)
-            return EventStatus.Failed(loop.plant, why)
-        last_good["t"], last_good["x"] = root_context.get_time(), x.copy()
+        x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
+        if not ((x >= box_lo) & (x <= box_hi)).all():
+            why = runaway(arm, x)
+            if why is not None:
+                failure.update(t=root_context.get_time(), why=why)
+                return EventStatus.Failed(plant, why)
+        last_good["t"], last_good["x"] = root_context.get_time(), x
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)

@@ -9,7 +9,7 @@ from armstack.models.errors import LimitError, SimulationError
 from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID
 from armstack.systems.controllers import LQRController, PIDController
-from armstack.systems.diagram import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, build_closed_loop, runaway,
+from armstack.systems.diagram import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, build_closed_loop, plausible_box, runaway,
                                       runaway_bounds, simulate)
 
 pytestmark = pytest.mark.drake
@@ -51,6 +51,20 @@ def test_runaway_bounds_widen_limits_by_turns(ur5, double_pendulum):
     assert "joint 'elbow_joint' ran away to q = 20 rad" in runaway(ur5, x)
     x[2], x[6] = 0.0, np.nan
     assert "non-finite (x[6] = nan)" in runaway(ur5, x)
+
+
+def test_the_plausible_box_is_where_runaway_finds_nothing(ur5, double_pendulum, rng):
+    """``simulate``'s per-step test (inside ``plausible_box``) says what ``runaway``
+    says, on seeded states scattered across the box's faces, NaN and inf included."""
+    for arm in (ur5, double_pendulum):
+        lo, hi = plausible_box(arm)
+        assert lo.shape == hi.shape == (arm.nq + arm.nv,)
+        for _ in range(400):
+            x = lo + (hi - lo) * rng.uniform(-0.05, 1.05, lo.size)
+            if rng.uniform() < 0.1:
+                x[rng.integers(lo.size)] = rng.choice([np.nan, np.inf, -np.inf])
+            inside = bool(((x >= lo) & (x <= hi)).all())
+            assert inside == (runaway(arm, x) is None), (arm.name, x)
 
 
 def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position(ur5):
