@@ -9,8 +9,9 @@ from armstack.models.errors import LimitError, SimulationError
 from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID
 from armstack.systems.controllers import LQRController, PIDController
-from armstack.systems.diagram import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, build_closed_loop, plausible_box, runaway,
-                                      runaway_bounds, simulate)
+from armstack.systems.diagram import build_closed_loop, simulate
+from armstack.systems.runaway import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, plausible_box, runaway,
+                                      runaway_bounds)
 
 pytestmark = pytest.mark.drake
 
