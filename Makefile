@@ -45,7 +45,7 @@ browser:
 	  else echo "chromium missing and not root: browser tests will be skipped"; fi; }
 
 # The demo compiles the kernels it runs (an iLQR solve's and the arm's step:
-# about 20 s on two cores into a cold cache) rather than all of them (`make install`).
+# about 25 s on two cores into a cold cache) rather than all of them (`make install`).
 demo: $(STAMP)
 	$(PY) -m armstack.stack._warm --only ilqr
 	$(PY) scripts/demo.py

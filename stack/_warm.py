@@ -64,7 +64,7 @@ def main(argv=None) -> float:
     t0 = time.perf_counter()
     what = "the numba kernels" if args.only is None else f"the numba kernels of {args.only}"
     _jit.set_compile_notice(None if args.part else f"armstack: compiling {what} into numba's on-disk cache (once "
-                            f"after an install or a change to a kernel: about {20 if args.only else 40} s on two cores)")
+                            f"after an install or a change to a kernel: about {25 if args.only else 50} s on two cores)")
     before = _jit.compile_seconds()
     part = args.part or "all"
     child = None
