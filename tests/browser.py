@@ -64,7 +64,7 @@ LOCAL_SCHEMES = ("file:", "data:", "blob:", "about:")
 
 # True once Meshcat's scene has stopped changing (same meshes and vertices for 5
 # polls in a row, 0.5 s at the default poll) and no animation is playing.
-MESHCAT_READY = """(() => {
+_SCENE_STABLE = """(() => {
   if (document.readyState !== "complete" || typeof viewer === "undefined") return false;
   let meshes = 0, vertices = 0;
   viewer.scene.traverse(o => {
@@ -74,8 +74,12 @@ MESHCAT_READY = """(() => {
   const w = (window.__armstack_ready ??= {key: null, same: 0});
   w.same = key === w.key ? w.same + 1 : 0;
   w.key = key;
-  return w.same >= 5 && !viewer.animator.playing;
+  return w.same >= 5 && CONDITION;
 })()"""
+MESHCAT_READY = _SCENE_STABLE.replace("CONDITION", "!viewer.animator.playing")
+# The same, with the recording's animation loaded (playing or not): a test that seeks
+# it (``viewer.animator.pause(); viewer.animator.seek(t)``) need not wait for it to play.
+MESHCAT_LOADED = _SCENE_STABLE.replace("CONDITION", "viewer.animator.duration > 0")
 
 
 def chromium() -> str | None:

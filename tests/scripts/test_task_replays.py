@@ -1,8 +1,8 @@
 """Every task's replay shows the arm from its first frame to its last.
 
 Each task runs with short settings and writes its replay; headless Chromium
-(network off, tests/browser.py) plays it to the end and is captured at the last
-frame and, after seeking the animation back to t = 0, at the first -- each time
+(network off, tests/browser.py) loads it and is captured with the animation
+sought to its last frame and then to t = 0, its first -- each time
 once with the arm and once with the arm's geometry hidden, so the pixels that
 differ are the arm's.  The camera is framed on the volume the run sweeps
 (``systems.replay.frame_run``), so the arm is in view, off the window's edges
@@ -74,8 +74,11 @@ def test_task_replay_shows_the_arm_at_the_first_and_the_last_frame(task, browser
     shots = {}
     with browser.open_page(size=WINDOW) as page:
         page.open(html)
-        page.wait_for(browser.MESHCAT_READY, timeout_s=60)  # loaded, and the animation played to its end
-        for when, seek in (("last", "0"), ("first", "viewer.animator.seek(0)")):
+        # Loaded; the animation is paused and sought to its end rather than played there (the same
+        # pixels: compared on the reach and swing-up replays; tests/systems/test_replay.py plays them).
+        page.wait_for(browser.MESHCAT_LOADED, timeout_s=60)
+        for when, seek in (("last", "viewer.animator.pause(); viewer.animator.seek(viewer.animator.duration)"),
+                           ("first", "viewer.animator.seek(0)")):
             page.evaluate(_run(seek))
             for visible in (True, False):
                 page.evaluate(_show_arm(visible))
