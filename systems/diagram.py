@@ -34,8 +34,8 @@ from armstack.models.checks import expect_finite, expect_positive, expect_vector
 from armstack.models.errors import ParameterError, ShapeError, SimulationError
 from armstack.systems.builder import build_diagram
 from armstack.systems.plant import add_arm_plant
-from armstack.systems.runaway import (RUNAWAY_SPEED, RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, plausible_box,
-                                      runaway, runaway_bounds)
+from armstack.systems.runaway import (RUNAWAY_SPEED, RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, plausible,
+                                      plausible_box, runaway, runaway_bounds)
 from armstack.systems.scenario import PlantScenario, TorquePulse
 
 __all__ = ["RUNAWAY_SPEED", "RUNAWAY_TURNS_PAST_LIMIT", "RUNAWAY_TURNS_UNBOUNDED", "ClosedLoop", "PlantScenario",
@@ -487,12 +487,12 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     failure = {}
     # Called at every integrator step: one comparison with the plausible box, and
     # ``runaway``'s diagnosis only for a state outside it (NaN included).
-    box_lo, box_hi = plausible_box(arm)
+    box = plausible_box(arm)
     plant = loop.plant
 
     def monitor(root_context):
         x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
-        if not ((x >= box_lo) & (x <= box_hi)).all():
+        if not plausible(box, x):
             why = runaway(arm, x)
             if why is not None:
                 failure.update(t=root_context.get_time(), why=why)

@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# A run "ran away" -- diverged, rather than moved -- when its state leaves every
-# plausible range (``simulate``, ``runaway``):
+# The plausible ranges.  Speeds:
 RUNAWAY_SPEED = 1e3  # rad/s: a joint this fast is a blow-up, not motion
 # Positions: a joint more than this many turns beyond a finite limit (a real arm
 # would have hit its stop; a continuous plant does not enforce limits) ...
@@ -38,6 +37,13 @@ def plausible_box(arm) -> tuple[np.ndarray, np.ndarray]:
     +-``RUNAWAY_SPEED`` on v.  A state inside it (NaN is not) is no runaway."""
     lo, hi = runaway_bounds(arm)
     return np.r_[lo, np.full(arm.nv, -RUNAWAY_SPEED)], np.r_[hi, np.full(arm.nv, RUNAWAY_SPEED)]
+
+
+def plausible(box, x) -> bool:
+    """Whether the state x lies in ``box`` (``plausible_box``'s; False for NaN):
+    one comparison, what ``simulate`` asks at every integrator step."""
+    lo, hi = box
+    return bool(((x >= lo) & (x <= hi)).all())
 
 
 def runaway(arm, x) -> str | None:

@@ -63,7 +63,8 @@ CHROMIUM_FLAGS = (
 LOCAL_SCHEMES = ("file:", "data:", "blob:", "about:")
 
 # True once Meshcat's scene has stopped changing (same meshes and vertices for 5
-# polls in a row, 0.5 s at the default poll) and no animation is playing.
+# polls in a row, 0.5 s at the default poll) and CONDITION holds: for
+# MESHCAT_READY, no animation is playing.
 _SCENE_STABLE = """(() => {
   if (document.readyState !== "complete" || typeof viewer === "undefined") return false;
   let meshes = 0, vertices = 0;

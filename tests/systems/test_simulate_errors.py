@@ -10,8 +10,8 @@ from armstack.stack.lqr import Stabiliser
 from armstack.stack.pid import PID
 from armstack.systems.controllers import LQRController, PIDController
 from armstack.systems.diagram import build_closed_loop, simulate
-from armstack.systems.runaway import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, plausible_box, runaway,
-                                      runaway_bounds)
+from armstack.systems.runaway import (RUNAWAY_TURNS_PAST_LIMIT, RUNAWAY_TURNS_UNBOUNDED, plausible, plausible_box,
+                                      runaway, runaway_bounds)
 
 pytestmark = pytest.mark.drake
 
@@ -55,17 +55,16 @@ def test_runaway_bounds_widen_limits_by_turns(ur5, double_pendulum):
 
 
 def test_the_plausible_box_is_where_runaway_finds_nothing(ur5, double_pendulum, rng):
-    """``simulate``'s per-step test (inside ``plausible_box``) says what ``runaway``
-    says, on seeded states scattered across the box's faces, NaN and inf included."""
+    """``simulate``'s per-step test (``plausible``, in ``plausible_box``) says what
+    ``runaway`` says, on seeded states scattered across the box's faces, NaN and inf included."""
     for arm in (ur5, double_pendulum):
-        lo, hi = plausible_box(arm)
+        box = lo, hi = plausible_box(arm)
         assert lo.shape == hi.shape == (arm.nq + arm.nv,)
         for _ in range(400):
             x = lo + (hi - lo) * rng.uniform(-0.05, 1.05, lo.size)
             if rng.uniform() < 0.1:
                 x[rng.integers(lo.size)] = rng.choice([np.nan, np.inf, -np.inf])
-            inside = bool(((x >= lo) & (x <= hi)).all())
-            assert inside == (runaway(arm, x) is None), (arm.name, x)
+            assert plausible(box, x) == (runaway(arm, x) is None), (arm.name, x)
 
 
 def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position(ur5):
