@@ -15,10 +15,9 @@ import fcntl
 import hashlib
 import json
 import os
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUTS = {"html": "html", "plot": "png", "json": "json"}
@@ -53,9 +52,8 @@ def task_run(tmp_path_factory, script: str, *args: str, timeout: float = 600) ->
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not record.exists():
             run_dir.mkdir(exist_ok=True)
-            out = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args,
-                                  *(a for kind, path in paths.items() for a in (f"--{kind}", str(path)))],
-                                 capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+            outputs = (a for kind, path in paths.items() for a in (f"--{kind}", path))
+            out = run_python([ROOT / "scripts" / script, *args, *outputs], timeout=timeout, cwd=ROOT)
             record.write_text(json.dumps({"returncode": out.returncode, "stdout": out.stdout, "stderr": out.stderr}))
     done = json.loads(record.read_text())
     return TaskRun(done["returncode"], done["stdout"], done["stderr"], paths)

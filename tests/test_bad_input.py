@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_runs import run_python
 
 from armstack import models
 from armstack.models import (LimitError, NonFiniteError, NotStabilizableError, ShapeError, SpecError, UnknownNameError,
@@ -154,8 +155,7 @@ SCRIPT_CASES = [
 def test_scripts_reject_bad_arguments_cleanly(tmp_path, script, args, match):
     out_json = tmp_path / ("out.npz" if script == "solve.py" else "out.json")
     flag = "--save" if script == "solve.py" else "--json"
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args, flag, str(out_json)],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = run_python([str(ROOT / "scripts" / script), *args, flag, str(out_json)], timeout=300, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert match in proc.stderr and "Traceback" not in proc.stderr
     assert not out_json.exists() and not any(tmp_path.glob("**/*.tmp"))
@@ -392,9 +392,9 @@ def test_holding_torque_check_names_the_joint_and_the_smallest_limit(capsys):
 def test_acrobot_with_a_tiny_torque_limit_is_an_honest_miss(tmp_path):
     """The acrobot's upright needs no holding torque: a limit of 1e-6 N·m is
     no usage error but a task that misses, exit 1, no traceback."""
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "acrobot.py"), "--torque-limit", "1e-6",
-                           "--horizon", "20", "--maxiter", "3", "--hold", "0.1", "--html", "", "--plot", "",
-                           "--json", "", "--no-progress"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = run_python([ROOT / "scripts" / "acrobot.py", "--torque-limit", "1e-6", "--horizon", "20", "--maxiter", "3",
+                       "--hold", "0.1", "--html", "", "--plot", "", "--json", "", "--no-progress"], timeout=300,
+                      cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
     assert proc.stdout.strip().splitlines()[-1].startswith("goal missed:") and "Traceback" not in proc.stderr
 
@@ -433,8 +433,7 @@ BAD_NUMBER_RUNS = [
 def test_bad_number_exits_2_without_traceback(script, args, option, tmp_path):
     outputs = [x for flag in SCRIPT_OUTPUTS.get(script, ()) for x in (flag, str(tmp_path / "out" / flag[2:]))]
     argv = [*SCRIPT_POSITIONALS.get(script, []), *outputs, *args]
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *argv],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    proc = run_python([str(ROOT / "scripts" / script), *argv], timeout=120, cwd=tmp_path)
     assert proc.returncode == 2, f"{script} {argv}: exit {proc.returncode}, stderr {proc.stderr!r}"
     assert f"argument {option}: expected " in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert not list(tmp_path.rglob("*")), f"{script} {argv} wrote {list(tmp_path.rglob('*'))}"
@@ -495,9 +494,8 @@ def test_robustness_with_unreachable_scheduler_exits_2(tmp_path):
     address = f"127.0.0.1:{_closed_port()}"
     outputs = [x for flag in SCRIPT_OUTPUTS["robustness.py"] for x in (flag, str(tmp_path / "out" / flag[2:]))]
     # 25 s: well under Dask's 30 s default connect timeout, which this run must not wait for.
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "robustness.py"), "--scheduler", address,
-                           "--tasks", "balance", "--controllers", "PD", "--runs", "1", *outputs],
-                          capture_output=True, text=True, timeout=25, cwd=tmp_path)
+    proc = run_python([ROOT / "scripts" / "robustness.py", "--scheduler", address, "--tasks", "balance",
+                       "--controllers", "PD", "--runs", "1", *outputs], timeout=25, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert f"--scheduler: Dask scheduler {address!r}" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert not list(tmp_path.rglob("*"))
@@ -683,8 +681,7 @@ def test_solve_script_on_a_diverging_rollout_exits_1_with_json(tmp_path):
     spec["dynamics"]["dt"] = 2.0
     path = tmp_path / "diverging.json"
     path.write_text(json.dumps(spec))
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "solve.py"), str(path), "--json"],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = run_python([str(ROOT / "scripts" / "solve.py"), str(path), "--json"], timeout=300, cwd=tmp_path)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     report = json.loads(proc.stdout)  # strict JSON: no NaN
     assert report["converged"] is False and report["goal_error"] is None

@@ -6,12 +6,11 @@ the table."""
 import base64
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from task_runs import task_run
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -19,8 +18,7 @@ pytestmark = pytest.mark.drake
 
 
 def run_avoid(*args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "avoid.py"), *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / "avoid.py"), *args], timeout=timeout, cwd=ROOT)
 
 
 def test_avoid_goes_around_the_sphere_where_the_straight_path_collides(tmp_path_factory):

@@ -4,10 +4,10 @@ Crocoddyl's environment has mim_solvers, the CSQP side in the same run."""
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Crocoddyl's environment (``make crocoddyl-venv``); ARMSTACK_CROCODDYL_PYTHON overrides it (a worktree
@@ -17,8 +17,7 @@ TINY = ["--duration", "0.1", "--goal-time", "0.1", "--horizon", "5", "--repeats"
 
 
 def run_bench(*args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_csqp.py"), *TINY, *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / "bench_csqp.py"), *TINY, *args], timeout=timeout, cwd=ROOT)
 
 
 def _check_armstack_side(results, margin=0.02):

@@ -1,18 +1,16 @@
 """scripts/bench_mpc.py: per-backend step times against the raw solver calls (short settings)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_script(*args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_mpc.py"), *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / "bench_mpc.py"), *args], timeout=timeout, cwd=ROOT)
 
 
 def test_bench_mpc_quick_grid_reports_every_backend_against_raw_calls():

@@ -2,11 +2,10 @@
 (``--mpc-backend osqp`` or ``dense``; seeded runs, short settings)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -18,8 +17,7 @@ NOT_COMPARED = ("time", "_ms", "iterations", "backend", "layered_over_alone", "o
 
 
 def run_script(name, *args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / name), *args], timeout=timeout, cwd=ROOT)
 
 
 def _leaves(obj, path=""):

@@ -20,12 +20,12 @@ until `make readme` is rerun; an edit of the README by hand fails link 1.
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from task_runs import task_run
+from script_runs import run_python
 
 from script_modules import script_module
 
@@ -48,7 +48,7 @@ def _json(name) -> dict:
 
 
 def _run(*args, timeout=900):
-    out = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    out = run_python(args, timeout=timeout, cwd=ROOT)
     assert out.returncode in (0, 1), out.stderr  # 1: a goal missed, still a result to compare
     return out
 
@@ -354,6 +354,5 @@ def test_the_readme_has_python_blocks():
 @pytest.mark.parametrize("block", README_BLOCKS, ids=[_block_id(b) for b in README_BLOCKS])
 def test_readme_python_block_runs_as_shown(block, tmp_path):
     (tmp_path / "block.py").write_text(block)
-    out = subprocess.run([sys.executable, "block.py"], capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S,
-                         cwd=tmp_path)
+    out = run_python(["block.py"], timeout=BLOCK_TIMEOUT_S, cwd=tmp_path)
     assert out.returncode == 0, f"{_block_id(block)} fails as shown:\n{block}\n--- stderr:\n{out.stderr[-3000:]}"

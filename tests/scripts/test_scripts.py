@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from task_runs import task_run
+from script_runs import run_python
 
 from armstack.problems import SPEC_DIR
 
@@ -15,13 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_script(name, *args, timeout=300):
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / name), *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
+    out = run_python([str(ROOT / "scripts" / name), *args], timeout=timeout, cwd=ROOT)
     return out
 
 

@@ -7,12 +7,11 @@ is a usage error (exit 2)."""
 import base64
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from task_runs import task_run
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -23,8 +22,7 @@ STRAIGHT = ("PD + gravity (straight path)", "clipped LQR (straight path)")
 
 
 def run_shelf(*args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "shelf.py"), *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / "shelf.py"), *args], timeout=timeout, cwd=ROOT)
 
 
 def test_shelf_mpcs_reach_into_the_compartment_where_the_straight_path_collides(tmp_path_factory):

@@ -7,12 +7,11 @@ out of reach is a miss (exit 1)."""
 import base64
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from task_runs import task_run
+from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,8 +23,7 @@ NMPC = "nonlinear MPC (task cost, clearance rows as augmented Lagrangian)"
 
 
 def run_track(*args, timeout=600):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "track.py"), *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=ROOT)
+    return run_python([str(ROOT / "scripts" / "track.py"), *args], timeout=timeout, cwd=ROOT)
 
 
 def _assert_tracked(summary):

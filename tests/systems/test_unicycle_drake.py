@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from script_runs import run_python
 
 from armstack.models import Unicycle
 from armstack.stack.drive import DriveToGoal
@@ -31,14 +32,11 @@ def test_drive_block_reaches_goal_on_the_plant(tmp_path):
 
 def test_drive_script(tmp_path):
     import json
-    import subprocess
-    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    out = subprocess.run([sys.executable, str(root / "scripts" / "drive.py"), "--starts", "1", "--html", "",
-                          "--plot", str(tmp_path / "d.png"), "--json", str(tmp_path / "d.json")],
-                         capture_output=True, text=True, timeout=300)
+    out = run_python([root / "scripts" / "drive.py", "--starts", "1", "--html", "", "--plot", tmp_path / "d.png",
+                      "--json", tmp_path / "d.json"], timeout=300)
     assert out.returncode == 0, out.stderr
     runs = json.loads((tmp_path / "d.json").read_text())["runs"]
     assert {r["controller"] for r in runs} == {"proportional", "iLQR + TVLQR", "MPC"}
