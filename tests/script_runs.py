@@ -6,20 +6,23 @@ without paying the interpreter's imports again for each run.
 ...)`` returns: the exit status, stdout and stderr of a process that ran the
 script as ``__main__`` from its first line.  The process is forked from a
 server started once per test process (this file, run as a script), which has
-imported armstack's packages and nothing else: pydrake, numba, scipy and
-Pinocchio are imported once instead of once per run (about 1 s of every run on
-this project's machines, where a usage error then takes 0.03 s).  The fork
-gets the caller's working directory, environment and argv, its stdin is
-/dev/null, and it exits as ``python script.py`` does (an exception's traceback
-on stderr and status 1, ``sys.exit``'s status, the atexit handlers run).  The
-compiled kernels are not preloaded: each run loads them from the cache as a
-fresh process does.
+imported armstack's packages and loaded the compiled kernels from numba's
+cache: pydrake, numba, scipy and Pinocchio are imported, and the kernels
+linked, once instead of once per run (1-2 s of every run on this project's
+machines, where a usage error then takes 0.1 s).  The fork gets the caller's
+working directory, environment and argv, its stdin is /dev/null, and it exits
+as ``python script.py`` does (an exception's traceback on stderr and status 1,
+``sys.exit``'s status, the atexit handlers run).
 
-What a fork cannot show is a warning printed while those packages import; the
-server refuses to start if importing them prints anything.  A run falls back to
-a real subprocess when the caller's environment is not the one the server
-started with (a test that sets variables), for anything but a ``.py`` file,
-and for every run when ``ARMSTACK_TEST_SUBPROCESS=1``.
+What a fork cannot show is what a process prints while those packages import
+or the kernels load: the server refuses to start if importing prints anything,
+and where the cache lacks kernels it compiles them into it and starts again,
+so that its forks are processes started after the cache was filled (loading
+from the cache and the compile notice are tested in real processes:
+tests/stack/test_compiled_kernels.py, tests/scripts/test_solve_compile.py).
+A run falls back to a real subprocess when the caller's environment is not the
+one the server started with (a test that sets variables), for anything but a
+``.py`` file, and for every run when ``ARMSTACK_TEST_SUBPROCESS=1``.
 """
 
 from __future__ import annotations
@@ -58,12 +61,11 @@ class _Server:
         self.log = tempfile.NamedTemporaryFile(prefix="script-server-", suffix=".log", delete=False)
         self.proc = subprocess.Popen([sys.executable, __file__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self.log, bufsize=0, cwd=Path(__file__).parent)
-        ready = self._line(timeout=300)
-        printed = Path(self.log.name).read_text()
-        if ready != {"ready": True} or printed:
+        ready = self._line(timeout=900)
+        if ready != {"ready": True}:
             self.proc.kill()
-            raise RuntimeError(f"the script server did not start cleanly: {ready!r}; importing {PRELOAD} "
-                               f"printed: {printed!r}")
+            raise RuntimeError(f"the script server did not start: {ready!r}; it printed: "
+                               f"{Path(self.log.name).read_text()!r}")
 
     def _line(self, timeout):
         """The server's next reply (a JSON line), or None after ``timeout`` s."""
@@ -124,8 +126,9 @@ def run_python(argv, *, cwd=None, timeout: float = 300) -> subprocess.CompletedP
 # ---------------------------------------------------------------------------
 
 def _serve():
-    """Import PRELOAD, then fork a child per request; return the request in the child."""
+    """Import PRELOAD and load the kernels, then fork a child per request; return the request in the child."""
     import importlib
+    printed = os.fstat(2).st_size  # stderr: the server's log file
     for name in PRELOAD:
         importlib.import_module(name)
     reply = sys.stdout.buffer
@@ -134,8 +137,23 @@ def _serve():
         reply.write((json.dumps(message) + "\n").encode())
         reply.flush()
 
+    sys.stderr.flush()
+    if os.fstat(2).st_size != printed:
+        send({"error": "importing armstack printed something"})
+        sys.exit(1)
+    from armstack.models import _jit
+    from armstack.models._signatures import SIGNATURES
+    _jit.warm(list(SIGNATURES))
+    if _jit.compile_seconds() > 0:
+        # The cache lacked kernels, now compiled into it: start again and load them
+        # from it, so that no fork inherits this process's compile time.
+        if "--again" in sys.argv:
+            send({"error": "the kernels compiled again: numba's cache does not keep them"})
+            sys.exit(1)
+        sys.stderr.flush()
+        os.execv(sys.executable, [sys.executable, __file__, "--again"])
     import gc
-    gc.freeze()
+    gc.freeze()  # the preloaded objects: never collected, not even at a fork's exit (0.1 s of each)
     send({"ready": True})
     for line in sys.stdin.buffer:
         request = json.loads(line)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import script_runs
+from numba_caches import cache_without
 from script_runs import run_python
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,3 +101,20 @@ def test_a_changed_environment_runs_a_real_subprocess(tmp_path, monkeypatch):
     assert os.environ.get(script_runs.ALWAYS_SUBPROCESS) is None
     run_python([script, "return"], cwd=tmp_path)
     assert len(forks) == 1
+
+
+@pytest.mark.slow
+def test_a_server_whose_cache_lacks_a_kernel_compiles_it_and_starts_again(tmp_path, monkeypatch):
+    """Its forks are then processes started after the cache was filled: they
+    report no compile time and print no compile notice."""
+    cache_without(tmp_path / "numba", "_ilqr_kernels.cost_sum")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    server = script_runs._Server()
+    try:
+        log = Path(server.log.name).read_text()
+        assert log.count("compiling the numba kernels") == 1, log
+        out = server.run([ROOT / "scripts" / "solve.py", ROOT / "problems" / "ur5_reach.json", "--json"], ROOT, 600)
+    finally:
+        server.stop()
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["compile_s"] == 0.0 and "compiling" not in out.stderr, out.stderr

@@ -2,15 +2,14 @@
 in a process whose numba cache lacks a kernel it compiles once (one line on
 stderr, compile_s > 0), and the next process loads it (compile_s = 0)."""
 
-import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from numba_caches import cache_without
 
 from armstack.problems import SPEC_DIR
 
@@ -31,29 +30,11 @@ def test_solve_reports_solve_compile_and_process_time():
     assert report["process_s"] >= report["wall_time_s"]
 
 
-def _cache_without(cache_dir: Path, missing: str) -> None:
-    """Fill ``cache_dir`` (a NUMBA_CACHE_DIR) with the in-tree cache of the kernel
-    modules (``make install``'s warm-up), except the entries of the kernel
-    ``missing`` ("module.kernel").  The layout is numba's
-    ``_UserProvidedCacheLocator``: one folder per source folder, named by it and
-    the SHA-1 of its path (were that to change, nothing here would be found and
-    every kernel would compile: the test still holds, slower)."""
-    from armstack.models import _jit
-    from armstack.stack import _ilqr_kernels
-
-    for source_dir in {Path(_jit.__file__).parent, Path(_ilqr_kernels.__file__).parent}:
-        target = cache_dir / f"{source_dir.name}_{hashlib.sha1(str(source_dir).encode()).hexdigest()}"
-        target.mkdir(parents=True, exist_ok=True)
-        for entry in (source_dir / "__pycache__").glob("*.nb[ic]"):
-            if not entry.name.startswith(missing + "-"):
-                shutil.copy2(entry, target / entry.name)
-
-
 @pytest.mark.slow
 def test_first_process_compiles_once_and_says_so(tmp_path):
     """One kernel of the solve (the cost sum) is not in the cache: the first
     process compiles it (and only it: the rest loads), the second loads it."""
-    _cache_without(tmp_path / "numba", "_ilqr_kernels.cost_sum")
+    cache_without(tmp_path / "numba", "_ilqr_kernels.cost_sum")
     filled = set((tmp_path / "numba").rglob("*.nb[ic]"))
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     first, err = solve_json(env)
