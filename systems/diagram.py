@@ -487,7 +487,7 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     failure = {}
     # Called at every integrator step: one comparison with the plausible box, and
     # ``runaway``'s diagnosis only for a state outside it (NaN included).
-    box = plausible_box(arm)
+    box = tuple(bound.tolist() for bound in plausible_box(arm))
     plant = loop.plant
 
     def monitor(root_context):

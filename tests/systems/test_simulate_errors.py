@@ -64,7 +64,8 @@ def test_the_plausible_box_is_where_runaway_finds_nothing(ur5, double_pendulum, 
             x = lo + (hi - lo) * rng.uniform(-0.05, 1.05, lo.size)
             if rng.uniform() < 0.1:
                 x[rng.integers(lo.size)] = rng.choice([np.nan, np.inf, -np.inf])
-            assert plausible(box, x) == (runaway(arm, x) is None), (arm.name, x)
+            as_lists = (lo.tolist(), hi.tolist())  # as simulate's monitor passes it
+            assert plausible(box, x) == plausible(as_lists, x) == (runaway(arm, x) is None), (arm.name, x)
 
 
 def test_an_lqr_designed_at_a_coarse_dt_runs_away_by_position(ur5):
