@@ -33,6 +33,7 @@ import selectors
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 # What the task and benchmark scripts import from armstack (their own imports run in each fork).
@@ -58,6 +59,7 @@ class _Server:
 
     def __init__(self):
         self.env = _environment()
+        self.lock = threading.Lock()  # one run at a time (a test's threads may share the server)
         self.log = tempfile.NamedTemporaryFile(prefix="script-server-", suffix=".log", delete=False)
         self.proc = subprocess.Popen([sys.executable, __file__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self.log, bufsize=0, cwd=Path(__file__).parent)
@@ -82,7 +84,7 @@ class _Server:
         return json.loads(data)
 
     def run(self, argv, cwd, timeout):
-        with tempfile.TemporaryDirectory(prefix="script-run-") as tmp:
+        with self.lock, tempfile.TemporaryDirectory(prefix="script-run-") as tmp:
             out, err = Path(tmp, "stdout"), Path(tmp, "stderr")
             request = {"argv": [str(a) for a in argv], "cwd": str(cwd), "env": dict(os.environ), "stdout": str(out),
                        "stderr": str(err)}
