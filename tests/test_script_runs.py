@@ -89,6 +89,8 @@ def test_a_run_past_its_timeout_is_killed_and_raises(tmp_path):
 
 
 def test_a_changed_environment_runs_a_real_subprocess(tmp_path, monkeypatch):
+    if os.environ.get(script_runs.ALWAYS_SUBPROCESS) == "1":
+        pytest.skip(f"{script_runs.ALWAYS_SUBPROCESS}=1: every run is a fresh interpreter")
     script = tmp_path / "probe.py"
     script.write_text(PROBE)
     run_python([script, "return"], cwd=tmp_path)  # the server is up
@@ -98,7 +100,6 @@ def test_a_changed_environment_runs_a_real_subprocess(tmp_path, monkeypatch):
     out = run_python([script, "return"], cwd=tmp_path)
     assert json.loads(out.stdout.splitlines()[0])["env"] == "set" and not forks
     monkeypatch.delenv("ARMSTACK_PROBE")
-    assert os.environ.get(script_runs.ALWAYS_SUBPROCESS) is None
     run_python([script, "return"], cwd=tmp_path)
     assert len(forks) == 1
 
