@@ -15,11 +15,12 @@ as ``python script.py`` does (an exception's traceback on stderr and status 1,
 ``sys.exit``'s status, the atexit handlers run).
 
 What a fork cannot show is what a process prints while those packages import
-or the kernels load: the server refuses to start if importing prints anything,
-and where the cache lacks kernels it compiles them into it and starts again,
-so that its forks are processes started after the cache was filled (loading
-from the cache and the compile notice are tested in real processes:
-tests/stack/test_compiled_kernels.py, tests/scripts/test_solve_compile.py).
+or the kernels load: the server refuses to start if importing armstack or
+loading the kernels from the cache prints anything, and where the cache lacks
+kernels it compiles them into it and starts again, so that its forks are
+processes started after the cache was filled (loading from the cache and the
+compile notice are tested in real processes: tests/stack/test_compiled_kernels.py,
+tests/scripts/test_solve_compile.py).
 A run falls back to a real subprocess when the caller's environment is not the
 one the server started with (a test that sets variables), for anything but a
 ``.py`` file, and for every run when ``ARMSTACK_TEST_SUBPROCESS=1``.
@@ -154,6 +155,10 @@ def _serve():
             sys.exit(1)
         sys.stderr.flush()
         os.execv(sys.executable, [sys.executable, __file__, "--again"])
+    sys.stderr.flush()
+    if os.fstat(2).st_size != printed:
+        send({"error": "loading the kernels from the cache printed something"})
+        sys.exit(1)
     import gc
     gc.freeze()  # the preloaded objects: never collected, not even at a fork's exit (0.1 s of each)
     send({"ready": True})
