@@ -25,7 +25,9 @@ are 6-vectors [linear; angular] (Pinocchio's), in the world frame:
         Fq_i += S_i x* f_i;  Fv_i = dY_i S_i + Y_i dAv_i;  dtau/dv likewise;
         Y_p += Y_i,  dY_p += dY_i,  f_p += f_i
 
-(the subtree of a joint is contiguous in Pinocchio's order).  Tested against
+(the subtree of a joint is contiguous in Pinocchio's order; Y is applied and
+summed as its 10 numbers: mass, first moment, rotational inertia about the
+origin).  Tested against
 Pinocchio on every shipped arm, damping and actuation included
 (tests/models/test_rbd_derivatives.py).
 """
@@ -105,12 +107,28 @@ def _matvec6(M, x, out):
 
 
 @kernel(inline="always", deps=_DEPS)
+def _inertia_apply(I, x, out):
+    """out = Y x for the spatial inertia Y = [[m 1, -m[c]x], [m[c]x, Ib]] held as
+    I = [m, m c (3), Ib's xx, xy, xz, yy, yz, zz] (Ib: the rotational inertia about
+    the origin): [m x_l - mc x x_a; mc x x_l + Ib x_a], 42 flops where the 6 x 6
+    product takes 72."""
+    m, h0, h1, h2 = I[0], I[1], I[2], I[3]
+    l0, l1, l2, a0, a1, a2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    out[0] = m * l0 - (h1 * a2 - h2 * a1)
+    out[1] = m * l1 - (h2 * a0 - h0 * a2)
+    out[2] = m * l2 - (h0 * a1 - h1 * a0)
+    out[3] = h1 * l2 - h2 * l1 + I[4] * a0 + I[5] * a1 + I[6] * a2
+    out[4] = h2 * l0 - h0 * l2 + I[5] * a0 + I[7] * a1 + I[8] * a2
+    out[5] = h0 * l1 - h1 * l0 + I[6] * a0 + I[8] * a1 + I[9] * a2
+
+
+@kernel(inline="always", deps=_DEPS)
 def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
 @kernel(deps=_DEPS)
-def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, Y, dY, f, dV, dA, dAv, Fa,
+def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, Y, dY, Yc, f, dV, dA, dAv, Fa,
                       Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv):
     """The RNEA derivatives at (q, v, a), q's placements Rl, pl given
     (``place_all``): Tq = dtau/dq, Tv = dtau/dv, M = dtau/da without armature
@@ -186,8 +204,12 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         for r in range(3):
             for c in range(3):
                 Y[i, r, 3 + c] = Y[i, 3 + c, r]
-        _matvec6(Y[i], ov[i], h)
-        _matvec6(Y[i], oa[i], tmp)
+        # Yc: the same inertia as 10 numbers (``_inertia_apply``), summed over the subtree below
+        Yc[i, 0], Yc[i, 1], Yc[i, 2], Yc[i, 3] = m, m * cw0, m * cw1, m * cw2
+        Yc[i, 4], Yc[i, 5], Yc[i, 6] = Y[i, 3, 3], Y[i, 3, 4], Y[i, 3, 5]
+        Yc[i, 7], Yc[i, 8], Yc[i, 9] = Y[i, 4, 4], Y[i, 4, 5], Y[i, 5, 5]
+        _inertia_apply(Yc[i], ov[i], h)
+        _inertia_apply(Yc[i], oa[i], tmp)
         _cross_force(ov[i], h, tmp2)
         for r in range(6):
             f[i, r] = tmp[r] + tmp2[r]
@@ -222,11 +244,11 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         c0 = i - 1
         ns = nsub[i]
         par = parent[i]
-        _matvec6(Y[i], S[i], Fa[i])
+        _inertia_apply(Yc[i], S[i], Fa[i])
         for j in range(c0, c0 + ns):
             M[c0, j] = _dot6(S[i], Fa[j + 1])
         _matvec6(dY[i], dV[i], Fq[i])
-        _matvec6(Y[i], dA[i], tmp)
+        _inertia_apply(Yc[i], dA[i], tmp)
         for r in range(6):
             Fq[i, r] += tmp[r]
         for r in range(6):  # T = dY' S
@@ -242,7 +264,7 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         for r in range(6):
             Fq[i, r] += tmp[r]
         _matvec6(dY[i], S[i], Fv[i])
-        _matvec6(Y[i], dAv[i], tmp)
+        _inertia_apply(Yc[i], dAv[i], tmp)
         for r in range(6):
             Fv[i, r] += tmp[r]
         for j in range(c0 + 1, c0 + ns):
@@ -250,10 +272,11 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         for j in range(c0, c0 + ns):
             Tv[c0, j] = _dot6(S[i], Fv[j + 1])
         if par > 0:
+            for r in range(10):
+                Yc[par, r] += Yc[i, r]
             for r in range(6):
                 f[par, r] += f[i, r]
                 for c in range(6):
-                    Y[par, r, c] += Y[i, r, c]
                     dY[par, r, c] += dY[i, r, c]
 
 
@@ -277,6 +300,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     oa = np.zeros((nj, 6))
     Y = np.zeros((nj, 6, 6))
     dY = np.zeros((nj, 6, 6))
+    Yc = np.zeros((nj, 10))
     f = np.zeros((nj, 6))
     dV = np.zeros((nj, 6))
     dA = np.zeros((nj, 6))
@@ -292,6 +316,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     h = np.zeros(6)
     M = np.zeros((n, n))
     L = np.zeros((n, n))
+    Ld = np.zeros(n)
     Tq = np.zeros((n, n))
     Tv = np.zeros((n, n))
     cv = np.zeros(3)
@@ -305,7 +330,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
         if not given:
             aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D,
                 uu, A, T3)
-        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, Y, dY, f,
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, Y, dY, Yc, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse
         for a in range(n):
@@ -321,20 +346,21 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
                     if not s > 0.0:
                         return False
                     L[a, a] = math.sqrt(s)
+                    Ld[a] = 1.0 / L[a, a]
                 else:
-                    L[a, b] = s / L[b, b]
+                    L[a, b] = s * Ld[b]
         Mi = Minv[k]
-        for col in range(n):  # M^-1 e_col by forward and back substitution
+        for col in range(n):  # M^-1 e_col by forward and back substitution (Ld: 1 / diag L)
             for a in range(n):
                 s = 1.0 if a == col else 0.0
                 for m in range(a):
                     s -= L[a, m] * Mi[m, col]
-                Mi[a, col] = s / L[a, a]
+                Mi[a, col] = s * Ld[a]
             for a in range(n - 1, -1, -1):
                 s = Mi[a, col]
                 for m in range(a + 1, n):
                     s -= L[m, a] * Mi[m, col]
-                Mi[a, col] = s / L[a, a]
+                Mi[a, col] = s * Ld[a]
         for a in range(n):
             for b in range(n):
                 sq = 0.0
@@ -364,7 +390,7 @@ def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gra
     Rl, pl = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
     oR, op = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
     S, ov, oa, f = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
-    Y, dY = np.zeros((nj, 6, 6)), np.zeros((nj, 6, 6))
+    Y, dY, Yc = np.zeros((nj, 6, 6)), np.zeros((nj, 6, 6)), np.zeros((nj, 10))
     dV, dA, dAv = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
     Fa, Fq, Fv, T = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
     W = np.zeros((6, 6))
@@ -377,7 +403,7 @@ def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gra
         g6[r] = -gravity[r]
     for k in range(qs.shape[0]):
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
-        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, zero, zero, g6, oR, op, S, ov, oa, Y, dY, f,
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, zero, zero, g6, oR, op, S, ov, oa, Y, dY, Yc, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         for a in range(n):
             for b in range(n):
