@@ -87,26 +87,6 @@ def _cross_force(a, f, out):
 
 
 @kernel(inline="always", deps=_DEPS)
-def _add_skew(M, r, c, s0, s1, s2):
-    """M[r:r+3, c:c+3] += [s]x."""
-    M[r, c + 1] -= s2
-    M[r, c + 2] += s1
-    M[r + 1, c] += s2
-    M[r + 1, c + 2] -= s0
-    M[r + 2, c] -= s1
-    M[r + 2, c + 1] += s0
-
-
-@kernel(inline="always", deps=_DEPS)
-def _matvec6(M, x, out):
-    for r in range(6):
-        s = 0.0
-        for c in range(6):
-            s += M[r, c] * x[c]
-        out[r] = s
-
-
-@kernel(inline="always", deps=_DEPS)
 def _inertia_apply(I, x, out):
     """out = Y x for the spatial inertia Y = [[m 1, -m[c]x], [m[c]x, Ib]] held as
     I = [m, m c (3), Ib's xx, xy, xz, yy, yz, zz] (Ib: the rotational inertia about
@@ -123,12 +103,57 @@ def _inertia_apply(I, x, out):
 
 
 @kernel(inline="always", deps=_DEPS)
+def _dinertia(I, v, h, D):
+    """D = the 15 numbers of dY = crf(v) Y - Y crm(v) + [m -> m x* h] (``_dinertia_apply``)
+    for Y's 10 numbers I (``_inertia_apply``), the motion v and the momentum h = Y v.
+    Its symmetric part crf(v) Y - Y crm(v) is the rate of an inertia moving with v:
+    no mass, first moment hd = m v_l + w x mc, rotational inertia
+    dIb = [w]x Ib - Ib [w]x - (mc v_l' + v_l mc') + 2 (v_l . mc) 1 (w = v_ang); then h."""
+    m, c0, c1, c2 = I[0], I[1], I[2], I[3]
+    l0, l1, l2, w0, w1, w2 = v[0], v[1], v[2], v[3], v[4], v[5]
+    D[0] = m * l0 + (w1 * c2 - w2 * c1)
+    D[1] = m * l1 + (w2 * c0 - w0 * c2)
+    D[2] = m * l2 + (w0 * c1 - w1 * c0)
+    i00, i01, i02, i11, i12, i22 = I[4], I[5], I[6], I[7], I[8], I[9]
+    # G = [w]x Ib, then dIb = G + G' - (mc l' + l mc') + 2 (l . mc) 1
+    g00, g01, g02 = -w2 * i01 + w1 * i02, -w2 * i11 + w1 * i12, -w2 * i12 + w1 * i22
+    g10, g11, g12 = w2 * i00 - w0 * i02, w2 * i01 - w0 * i12, w2 * i02 - w0 * i22
+    g20, g21, g22 = -w1 * i00 + w0 * i01, -w1 * i01 + w0 * i11, -w1 * i02 + w0 * i12
+    lc = 2.0 * (l0 * c0 + l1 * c1 + l2 * c2)
+    D[3] = 2.0 * g00 - 2.0 * c0 * l0 + lc
+    D[4] = g01 + g10 - (c0 * l1 + l0 * c1)
+    D[5] = g02 + g20 - (c0 * l2 + l0 * c2)
+    D[6] = 2.0 * g11 - 2.0 * c1 * l1 + lc
+    D[7] = g12 + g21 - (c1 * l2 + l1 * c2)
+    D[8] = 2.0 * g22 - 2.0 * c2 * l2 + lc
+    for r in range(6):
+        D[9 + r] = h[r]
+
+
+@kernel(inline="always", deps=_DEPS)
+def _dinertia_apply(D, x, out, sign):
+    """out = dY x (sign 1) or dY' x (sign -1) for dY held as D = [hd (3), dIb's xx, xy,
+    xz, yy, yz, zz, h_lin (3), h_ang (3)]: an inertia's rate (``_dinertia``) plus the
+    blocks [-h_lin]x (lin, ang), [-h_lin]x (ang, lin), [-h_ang]x (ang, ang)."""
+    a0, a1, a2 = D[0] + sign * D[9], D[1] + sign * D[10], D[2] + sign * D[11]
+    b0, b1, b2 = D[0] - sign * D[9], D[1] - sign * D[10], D[2] - sign * D[11]
+    s0, s1, s2 = sign * D[12], sign * D[13], sign * D[14]
+    l0, l1, l2, x0, x1, x2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    out[0] = -(a1 * x2 - a2 * x1)
+    out[1] = -(a2 * x0 - a0 * x2)
+    out[2] = -(a0 * x1 - a1 * x0)
+    out[3] = b1 * l2 - b2 * l1 + D[3] * x0 + D[4] * x1 + D[5] * x2 - (s1 * x2 - s2 * x1)
+    out[4] = b2 * l0 - b0 * l2 + D[4] * x0 + D[6] * x1 + D[7] * x2 - (s2 * x0 - s0 * x2)
+    out[5] = b0 * l1 - b1 * l0 + D[5] * x0 + D[7] * x1 + D[8] * x2 - (s0 * x1 - s1 * x0)
+
+
+@kernel(inline="always", deps=_DEPS)
 def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
 @kernel(deps=_DEPS)
-def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, Y, dY, Yc, f, dV, dA, dAv, Fa,
+def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, op, S, ov, oa, dY, Yc, f, dV, dA, dAv, Fa,
                       Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv):
     """The RNEA derivatives at (q, v, a), q's placements Rl, pl given
     (``place_all``): Tq = dtau/dq, Tv = dtau/dv, M = dtau/da without armature
@@ -192,22 +217,16 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
             cw[r] = oR[i, r, 0] * cl0 + oR[i, r, 1] * cl1 + oR[i, r, 2] * cl2 + op[i, r]
         cw0, cw1, cw2 = cw[0], cw[1], cw[2]
         ccw = cw0 * cw0 + cw1 * cw1 + cw2 * cw2
-        for r in range(3):
-            for c in range(3):
-                icw = W[3 + r, 0] * oR[i, c, 0] + W[3 + r, 1] * oR[i, c, 1] + W[3 + r, 2] * oR[i, c, 2]
-                Y[i, r, c] = m if r == c else 0.0
-                Y[i, 3 + r, 3 + c] = icw - m * (cw[r] * cw[c] - (ccw if r == c else 0.0))
-        # m [c]x in the (ang, lin) block, its transpose -m [c]x in (lin, ang)
-        Y[i, 3, 0], Y[i, 3, 1], Y[i, 3, 2] = 0.0, -m * cw2, m * cw1
-        Y[i, 4, 0], Y[i, 4, 1], Y[i, 4, 2] = m * cw2, 0.0, -m * cw0
-        Y[i, 5, 0], Y[i, 5, 1], Y[i, 5, 2] = -m * cw1, m * cw0, 0.0
-        for r in range(3):
-            for c in range(3):
-                Y[i, r, 3 + c] = Y[i, 3 + c, r]
-        # Yc: the same inertia as 10 numbers (``_inertia_apply``), summed over the subtree below
+        # Y as its 10 numbers (``_inertia_apply``): m, m c_w, and the rotational inertia
+        # about the origin Ib = Ic_w - m [c_w]x[c_w]x (its upper triangle); summed over
+        # the subtree in the backward pass
         Yc[i, 0], Yc[i, 1], Yc[i, 2], Yc[i, 3] = m, m * cw0, m * cw1, m * cw2
-        Yc[i, 4], Yc[i, 5], Yc[i, 6] = Y[i, 3, 3], Y[i, 3, 4], Y[i, 3, 5]
-        Yc[i, 7], Yc[i, 8], Yc[i, 9] = Y[i, 4, 4], Y[i, 4, 5], Y[i, 5, 5]
+        e = 4
+        for r in range(3):
+            for c in range(r, 3):
+                icw = W[3 + r, 0] * oR[i, c, 0] + W[3 + r, 1] * oR[i, c, 1] + W[3 + r, 2] * oR[i, c, 2]
+                Yc[i, e] = icw - m * (cw[r] * cw[c] - (ccw if r == c else 0.0))
+                e += 1
         _inertia_apply(Yc[i], ov[i], h)
         _inertia_apply(Yc[i], oa[i], tmp)
         _cross_force(ov[i], h, tmp2)
@@ -226,19 +245,8 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
             for r in range(6):
                 dV[i, r] = 0.0
             _cross_motion(g6, S[i], dA[i])
-        # dY = crf(ov) Y - Y crm(ov) + [m -> m x* h],  crf = -crm': with Y symmetric,
-        # Y crm(ov) = -(crf(ov) Y)', so dY = P + P' with P = crf(ov) Y (columns ov x* Y_c)
-        for c in range(6):
-            _cross_force(ov[i], Y[i, :, c], tmp)
-            for r in range(6):
-                W[r, c] = tmp[r]
-        for r in range(6):
-            for c in range(6):
-                dY[i, r, c] = W[r, c] + W[c, r]
-        # + [m -> m x* h]: blocks (lin, ang) and (ang, lin) += [-h_lin]x, (ang, ang) += [-h_ang]x
-        _add_skew(dY[i], 0, 3, -h[0], -h[1], -h[2])
-        _add_skew(dY[i], 3, 0, -h[0], -h[1], -h[2])
-        _add_skew(dY[i], 3, 3, -h[3], -h[4], -h[5])
+        # dY = crf(ov) Y - Y crm(ov) + [m -> m x* h] as its 15 numbers (``_dinertia_apply``)
+        _dinertia(Yc[i], ov[i], h, dY[i])
     # ---- backward
     for i in range(nj - 1, 0, -1):
         c0 = i - 1
@@ -247,15 +255,11 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         _inertia_apply(Yc[i], S[i], Fa[i])
         for j in range(c0, c0 + ns):
             M[c0, j] = _dot6(S[i], Fa[j + 1])
-        _matvec6(dY[i], dV[i], Fq[i])
+        _dinertia_apply(dY[i], dV[i], Fq[i], 1.0)
         _inertia_apply(Yc[i], dA[i], tmp)
         for r in range(6):
             Fq[i, r] += tmp[r]
-        for r in range(6):  # T = dY' S
-            s = 0.0
-            for m in range(6):
-                s += dY[i, m, r] * S[i, m]
-            T[i, r] = s
+        _dinertia_apply(dY[i], S[i], T[i], -1.0)  # T = dY' S
         for j in range(c0 + 1, c0 + ns):
             Tq[j, c0] = _dot6(Fa[j + 1], dA[i]) + _dot6(T[j + 1], dV[i])
         for j in range(c0, c0 + ns):
@@ -263,7 +267,7 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         _cross_force(S[i], f[i], tmp)
         for r in range(6):
             Fq[i, r] += tmp[r]
-        _matvec6(dY[i], S[i], Fv[i])
+        _dinertia_apply(dY[i], S[i], Fv[i], 1.0)
         _inertia_apply(Yc[i], dAv[i], tmp)
         for r in range(6):
             Fv[i, r] += tmp[r]
@@ -274,10 +278,10 @@ def _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, v, a, g6, oR, o
         if par > 0:
             for r in range(10):
                 Yc[par, r] += Yc[i, r]
+            for r in range(15):
+                dY[par, r] += dY[i, r]
             for r in range(6):
                 f[par, r] += f[i, r]
-                for c in range(6):
-                    dY[par, r, c] += dY[i, r, c]
 
 
 @kernel(deps=_DEPS)
@@ -298,8 +302,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     S = np.zeros((nj, 6))
     ov = np.zeros((nj, 6))
     oa = np.zeros((nj, 6))
-    Y = np.zeros((nj, 6, 6))
-    dY = np.zeros((nj, 6, 6))
+    dY = np.zeros((nj, 15))
     Yc = np.zeros((nj, 10))
     f = np.zeros((nj, 6))
     dV = np.zeros((nj, 6))
@@ -330,7 +333,7 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
         if not given:
             aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D,
                 uu, A, T3)
-        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, Y, dY, Yc, f,
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, dY, Yc, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse
         for a in range(n):
@@ -390,7 +393,7 @@ def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gra
     Rl, pl = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
     oR, op = np.zeros((nj, 3, 3)), np.zeros((nj, 3))
     S, ov, oa, f = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
-    Y, dY, Yc = np.zeros((nj, 6, 6)), np.zeros((nj, 6, 6)), np.zeros((nj, 10))
+    dY, Yc = np.zeros((nj, 15)), np.zeros((nj, 10))
     dV, dA, dAv = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
     Fa, Fq, Fv, T = np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6))
     W = np.zeros((6, 6))
@@ -403,7 +406,7 @@ def gravity_derivatives_along(parent, R_place, p_place, axis, kind, inertia, gra
         g6[r] = -gravity[r]
     for k in range(qs.shape[0]):
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
-        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, zero, zero, g6, oR, op, S, ov, oa, Y, dY, Yc, f,
+        _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, zero, zero, g6, oR, op, S, ov, oa, dY, Yc, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
         for a in range(n):
             for b in range(n):
