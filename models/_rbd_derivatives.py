@@ -26,8 +26,8 @@ are 6-vectors [linear; angular] (Pinocchio's), in the world frame:
         Y_p += Y_i,  dY_p += dY_i,  f_p += f_i
 
 (the subtree of a joint is contiguous in Pinocchio's order; Y is applied and
-summed as its 10 numbers: mass, first moment, rotational inertia about the
-origin).  Tested against
+summed as its 10 numbers -- mass, first moment, rotational inertia about the
+origin -- and dY as its 15, ``_inertia_apply`` and ``_dinertia_apply``).  Tested against
 Pinocchio on every shipped arm, damping and actuation included
 (tests/models/test_rbd_derivatives.py).
 """
