@@ -82,12 +82,11 @@ def sie_jacobians(da_dq, da_dv, da_du, act, damping, dt, x, u):
 
 
 @kernel
-def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us):
-    """Batched ``sie_jacobians`` over [N, n, n] stacks.  Returns (fxs, fus, finite)
-    where finite covers xs [N, nx], us [N, nu] and the Jacobians."""
-    N, n = da_dq.shape[0], da_dq.shape[1]
-    fxs = np.empty((N, 2 * n, 2 * n))
-    fus = np.empty((N, 2 * n, act.shape[0]))
+def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us, fxs, fus):
+    """Batched ``sie_jacobians`` over [N, n, n] stacks, into fxs [N, 2n, 2n] and
+    fus [N, 2n, nu].  Returns whether xs [N, nx], us [N, nu] and the Jacobians
+    are finite."""
+    N = da_dq.shape[0]
     s = 0.0
     for k in range(N):
         s += _fill(da_dq[k], da_dv[k], da_du[k], act, damping, dt, fxs[k], fus[k])
@@ -96,7 +95,7 @@ def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us):
             s += xs[k, i]
         for i in range(us.shape[1]):
             s += us[k, i]
-    return fxs, fus, math.isfinite(s)
+    return math.isfinite(s)
 
 
 # ------------------------------------------------------------------------------------------

@@ -66,7 +66,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
     ],
     "armstack.models._kernels.sie_jacobians_along": [
         ("float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "int64[::1]", "float64[::1]",
-         "float64", "float64[:, ::1]", "float64[:, ::1]"),
+         "float64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]"),
     ],
     "armstack.models._kernels.sie_knot": [
         ("int64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]",

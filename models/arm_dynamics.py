@@ -213,8 +213,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         taus = us if self._plain else self._taus(xs, us)
         compiled = self._compiled_derivatives(xs, taus)
         if compiled is not None:
-            A, B, C, a = compiled
-            return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+            return (*self._sie_jacobians(*compiled[:3], xs, us), compiled[3])
         A, B, C, a = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n))
         cabd, model, data = pin.computeABADerivatives, self.model, self.data
         dq, dv, du = self._da_dq, self._da_dv, self._da_du
@@ -224,7 +223,14 @@ class ArmDynamicsEuler(ArmDynamicsBase):
             B[k] = dv
             C[k] = du
             a[k] = data.ddq
-        return (*_kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us), a)
+        return (*self._sie_jacobians(A, B, C, xs, us), a)
+
+    def _sie_jacobians(self, A, B, C, xs, us):
+        """(fxs, fus, finite) of the step from the ABA derivatives A, B, C [N, n, n] (new arrays)."""
+        N, nx = len(A), self.nx
+        fxs, fus = np.empty((N, nx, nx)), np.empty((N, nx, self.nu))
+        finite = _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs, us, fxs, fus)
+        return fxs, fus, finite
 
     def _compiled_derivatives(self, xs, taus, qdd=None):
         """(dqdd/dq, dqdd/dv, M^-1 [K, n, n], qdd [K, n]) at the K states xs and
@@ -414,8 +420,7 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         if compiled is None:
             return False
         A, B, C, _ = compiled
-        traj.fxs[...], traj.fus[...], _ = _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt,
-                                                                        xs[:N], us)
+        _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs[:N], us, traj.fxs, traj.fus)
         qs = np.ascontiguousarray(xs[:, :n])
         if traj.frames:
             traj.J[...] = self.arm.frames_along(qs, traj.frames, jacobian=True)[1].transpose(1, 0, 2, 3)
