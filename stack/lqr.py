@@ -58,96 +58,8 @@ import scipy.linalg
 from armstack.stack import _ilqr_kernels
 from armstack.models.errors import (CoarseSamplingWarning, DefectError, EquilibriumError, LimitError,  # noqa: F401
                                     NotStabilizableError, ParameterError, ShapeError, SolverError, WeightError)
-from armstack.models.checks import (check_weight, expect_finite, expect_real, expect_real_matrix, expect_vector)
-
-
-def _check_AB(A, B):
-    A = np.asarray(expect_real(A, "A"), dtype=float)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise ShapeError(f"A: expected a square matrix, got {A.shape}")
-    n = A.shape[0]
-    B = np.asarray(expect_real(B, "B"), dtype=float)
-    if B.ndim != 2 or B.shape[0] != n:
-        raise ShapeError(f"B: expected ({n}, nu), got {B.shape}")
-    return expect_real_matrix(A, (n, n), "A"), expect_real_matrix(B, B.shape, "B")
-
-
-def check_stabilizable(A, B, *, discrete: bool) -> None:
-    """PBH test: every mode that is not asymptotically stable must be
-    controllable, rank [A - lambda I, B] = n.
-
-    Raises:
-        NotStabilizableError naming the eigenvalue and its eigenvector.
-    """
-    n = A.shape[0]
-    eigvals, eigvecs = np.linalg.eig(A)
-    scale = max(1.0, np.linalg.norm(A), np.linalg.norm(B))
-    for lam, vec in zip(eigvals, eigvecs.T):
-        unstable = abs(lam) >= 1 - 1e-10 if discrete else lam.real >= -1e-10
-        if not unstable:
-            continue
-        M = np.hstack((A - lam * np.eye(n), B))
-        s = np.linalg.svd(M, compute_uv=False)
-        if s[-1] < 1e-9 * scale:
-            kind = "|lambda| >= 1" if discrete else "Re(lambda) >= 0"
-            raise NotStabilizableError(
-                f"(A, B) is not stabilizable: mode lambda = {lam:.6g} ({kind}) with eigenvector "
-                f"{np.round(vec, 6)} is not reachable from the input"
-            )
-
-
-def _checked_problem(A, B, Q, R, *, discrete: bool):
-    """(A, B, Q, R) of an infinite-horizon LQR, checked: shapes, finiteness,
-    Q PSD, R PD (symmetrised), (A, B) stabilisable."""
-    A, B = _check_AB(A, B)
-    nx, nu = B.shape
-    Q = check_weight(Q, nx, "Q", definite=False)
-    R = check_weight(R, nu, "R", definite=True)
-    check_stabilizable(A, B, discrete=discrete)
-    return A, B, Q, R
-
-
-# The closed loop A - B K a regulator returns must be strictly stable by a margin
-# of CLOSED_LOOP_RTOL times the size of the matrices it is formed from,
-# max(1, ||A||_2, ||B K||_2) (discrete) or max(||A||_2, ||B K||_2) (continuous):
-# eigenvalues of A - B K are computed to about eps times that size (and to
-# sqrt(eps) of it for a defective one), so a real part of +-1e-14 there is a
-# mode on the stability boundary, not a decaying one.  Riccati solvers return
-# such a "solution" when (A, Q) has an undetectable mode on the boundary
-# (Drake's 12x12 undetectable CARE case, issue RobotLocomotion/drake#19191).
-CLOSED_LOOP_RTOL = 1e-10
-
-
-def check_closed_loop(A, B, K, *, discrete: bool) -> np.ndarray:
-    """The eigenvalues [nx] of A - B K, checked strictly stable: max |lambda| <
-    1 - tol (discrete) or max Re(lambda) < -tol (continuous), tol =
-    ``CLOSED_LOOP_RTOL`` * max(1 (discrete only), ||A||_2, ||B K||_2).
-
-    Raises:
-        NotStabilizableError: naming the slowest closed-loop mode, the margin
-            required and the likely cause (a mode of A on the stability boundary
-            that Q does not weigh: (A, Q) not detectable).
-    """
-    BK = B @ K
-    size = max(float(np.linalg.norm(A, 2)), float(np.linalg.norm(BK, 2)), 1.0 if discrete else 0.0)
-    tol = CLOSED_LOOP_RTOL * size
-    eig = np.linalg.eigvals(A - BK)
-    if not eig.size:
-        return eig
-    if discrete:
-        i = int(np.argmax(np.abs(eig)))
-        worst, ok, need = abs(eig[i]), abs(eig[i]) < 1 - tol, f"|lambda| < 1 - {tol:.3g}"
-    else:
-        i = int(np.argmax(eig.real))
-        worst, ok, need = eig[i].real, eig[i].real < -tol, f"Re(lambda) < -{tol:.3g}"
-    if not ok:
-        kind = "|lambda|" if discrete else "Re(lambda)"
-        raise NotStabilizableError(
-            f"the LQR closed loop A - B K is not strictly stable: mode lambda = {complex(eig[i]):.6g} has "
-            f"{kind} = {worst:.6g}, expected {need} ({CLOSED_LOOP_RTOL:g} x the closed loop's scale "
-            f"{size:.4g}); the Riccati solution does not stabilise (A, B) -- typically a mode of A on the "
-            f"stability boundary that Q does not weigh, (A, Q) not detectable: weigh that mode in Q")
-    return eig
+from armstack.models.checks import check_weight, expect_finite, expect_real, expect_vector
+from armstack.stack.riccati import check_closed_loop, checked_problem, riccati
 
 
 # ------------------------------------------------------------- regulators
@@ -167,11 +79,8 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
         NotStabilizableError ((A, B) not stabilisable, or the closed loop not
         strictly stable: (A, Q) not detectable on the unit circle), SolverError.
     """
-    A, B, Q, R = _checked_problem(A, B, Q, R, discrete=True)
-    try:
-        S = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise SolverError(f"discrete Riccati equation has no stabilising solution: {exc}") from exc
+    A, B, Q, R = checked_problem(A, B, Q, R, discrete=True)
+    S = riccati(A, B, Q, R, discrete=True)
     K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
     check_closed_loop(A, B, K, discrete=True)
     return K, 0.5 * (S + S.T)
@@ -193,11 +102,8 @@ def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
         NotStabilizableError ((A, B) not stabilisable, or the closed loop not
         strictly stable: (A, Q) not detectable on the imaginary axis), SolverError.
     """
-    A, B, Q, R = _checked_problem(A, B, Q, R, discrete=False)
-    try:
-        S = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise SolverError(f"continuous Riccati equation has no stabilising solution: {exc}") from exc
+    A, B, Q, R = checked_problem(A, B, Q, R, discrete=False)
+    S = riccati(A, B, Q, R, discrete=False)
     K = np.linalg.solve(R, B.T @ S)
     check_closed_loop(A, B, K, discrete=False)
     return K, 0.5 * (S + S.T)

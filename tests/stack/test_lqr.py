@@ -346,7 +346,9 @@ def _drake_undetectable_12x12():
 
 
 def test_an_undetectable_pair_is_refused_by_its_closed_loop():
-    with pytest.raises(NotStabilizableError, match=r"not strictly stable.*Re\(lambda\).*detectable"):
+    # scipy's solver fails on it or returns a "solution" keeping the modes at 0, by
+    # rounding (LAPACK build, CPU): either way the design is refused naming the cause
+    with pytest.raises(NotStabilizableError, match=r"Re\(lambda\).*detectable"):
         lqr(*_drake_undetectable_12x12())
     # the double integrator with only its velocity weighed: the position mode stays at 0
     A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
@@ -356,6 +358,26 @@ def test_an_undetectable_pair_is_refused_by_its_closed_loop():
     Ad, Bd = np.eye(2) + 0.1 * A, np.array([[0.005], [0.1]])
     with pytest.raises(NotStabilizableError, match=r"\|lambda\| = 1"):
         dlqr(Ad, Bd, np.diag([0.0, 1.0]), np.eye(1))
+
+
+def test_a_failed_riccati_solve_names_the_undetectable_boundary_mode():
+    from armstack.stack.riccati import check_detectable, riccati
+    A, B, Q, R = _drake_undetectable_12x12()
+    # at lambda = 0 the position 3 is a mode Q does not weigh (4 and 5 are moved by A); +-i sqrt(12) are weighed
+    with pytest.raises(NotStabilizableError,
+                       match=r"lambda = 0\+0j of A \(Re\(lambda\) = 0.*eigenvector \[0\., 0\., 0\., 1\., (0\., ){7}0\.\] is not weighed"):
+        check_detectable(A, Q, discrete=False)
+    Q_all = np.diag([10.0] * 6 + [0.0] * 6)
+    check_detectable(A, Q_all, discrete=False)
+    np.testing.assert_allclose(riccati(A, B, Q_all, R, discrete=False),
+                               scipy.linalg.solve_continuous_are(A, B, Q_all, R))
+    # the double integrator's discretisation: lambda = 1 twice (defective), position unweighed
+    Ad = np.array([[1.0, 0.1], [0.0, 1.0]])
+    with pytest.raises(NotStabilizableError, match=r"\|lambda\| = 1"):
+        check_detectable(Ad, np.diag([0.0, 1.0]), discrete=True)
+    check_detectable(Ad, np.diag([1.0, 0.0]), discrete=True)  # the position seen: detectable
+    # off the boundary, an unobservable mode (lambda = 1, continuous) is not the solver's problem
+    check_detectable(np.array([[1.0, 2], [0, 2]]), np.diag([0.0, 1]), discrete=False)
 
 
 def test_detectable_and_marginal_but_stable_designs_are_kept():
