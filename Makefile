@@ -56,7 +56,10 @@ demo: $(STAMP)
 # ten slowest at the end.  Plain `pytest` (one process) runs the same tests.
 PYTEST_XDIST := -n auto --dist load
 
-test: install browser
+# The browser's download and install (about 30 s) runs beside the venv's install
+# and the kernels' compilation (make -j2), not after them.
+test:
+	$(MAKE) --no-print-directory -j2 install browser
 	$(PY) -m pytest $(PYTEST_XDIST) --durations=10
 
 test-quick: install
