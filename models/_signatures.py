@@ -209,6 +209,10 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]",
          "float64[:, ::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]"),
     ],
+    "armstack.stack._pid_kernels.pd_sample": [
+        ("float64[::1]", "float64[::1]", "float64[:, ::1]", "float64[::1]", "boolean", "float64[::1]",
+         "float64[::1]"),
+    ],
     "armstack.stack._task_kernels.gauss_newton_terms": [
         ("float64[:, ::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "float64[:, :, ::1]",
          "float64[:, ::1]"),

@@ -13,13 +13,20 @@ perturbation, twice on the same Drake plant (discrete, 1 ms step by default):
   ``PIDController`` block to 1e-9: tests/systems/test_drake_pd.py);
 * drake: Drake's C++ ``PidController`` + ``InverseDynamics`` in gravity
   compensation mode, an ``Adder``, the same ``Saturation`` and loggers, not
-  sampled (evaluated at every plant step: the reference).
+  sampled (evaluated at every plant step: the reference);
+* python_floor: the ``armstack`` loop with a block that only reads its state
+  port and writes, at each sample, the torque the PD block held there (its
+  run replayed: the same plant trajectory): what any Python block's sample
+  costs in Drake (pydrake's event dispatch, the port and the state), the
+  floor under the PD block's overhead.
 
 Prints one JSON object: median wall time of each (over --repeats runs,
-interleaved), their ratios to the reference (targets: the Python block <= 2,
-the C++-built block <= 1.5), each armstack loop's overhead per control step
-over Drake's (µs: the wall-time difference over the number of steps), the load
-average before and after, and the final errors (all must hold).
+interleaved), their ratios to the reference (targets: both blocks <= 1.5),
+each armstack loop's overhead per control step over Drake's (µs: the
+wall-time difference over the number of steps; the floor's too), the PD
+block's own share per sample (its overhead over the floor's: the law and its
+memory), the load average before and after, and the final errors (all must
+hold; the floor's equals the PD block's, the same trajectory).
 """
 
 from __future__ import annotations
@@ -40,8 +47,8 @@ from armstack.errors import ArmstackError
 from armstack.experiments import cli
 from armstack.experiments.report import print_verdict, verdict
 from armstack.stack import PID, gains_for_bandwidth
-from armstack.systems import (DrakePDController, PIDController, PlantScenario, add_arm_plant, build_closed_loop,
-                              make_arm_plant)
+from armstack.systems import (DrakePDController, PIDController, PlantScenario, SampledController, add_arm_plant,
+                              build_closed_loop, make_arm_plant, simulate)
 
 
 def drake_loop(arm, kp, kd, x_ref, time_step, period):
@@ -66,6 +73,33 @@ def drake_loop(arm, kp, kd, x_ref, time_step, period):
         LogVectorOutput(port, builder, period)
     # InverseDynamics holds a raw pointer to model_plant: the caller keeps it alive.
     return builder.Build(), plant, model_plant
+
+
+class RecordedPD(PIDController):
+    """The PD block, keeping the torque of every sample it takes (in order)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.samples = []
+
+    def _update(self, context, discrete_state):
+        super()._update(context, discrete_state)
+        self.samples.append(discrete_state.get_value(self._torque_index).copy())
+
+
+class ReplayedTorque(SampledController):
+    """A block that samples its state port and holds, at sample k, the torque
+    ``us[k]`` recorded from the PD block's run: the same plant trajectory as that
+    run, at the cost of a Python block's sample without any control law."""
+
+    def __init__(self, nx, us, period):
+        super().__init__(nx, us.shape[1], period, has_desired_state=True, timing=False)  # (0 before, as the PD)
+        self._us, self._last = np.array(us, dtype=float), len(us) - 1
+
+    def _update(self, context, discrete_state):
+        self._state_port.Eval(context)
+        k = min(int(context.get_time() / self.period + 0.5), self._last)
+        discrete_state.set_value(self._torque_index, self._us[k])
 
 
 def run(diagram, plant, x0, duration) -> tuple[float, np.ndarray]:
@@ -105,9 +139,13 @@ def main(argv=None) -> dict:
         "armstack_cxx": build_closed_loop(arm, DrakePDController(PID.for_arm(arm, args.period, kp=kp, kd=kd), arm),
                                           reference=x_ref, scenario=scenario),
     }
+    recorder = RecordedPD(PID.for_arm(arm, args.period, kp=kp, kd=kd), timing=False)
+    simulate(build_closed_loop(arm, recorder, reference=x_ref, scenario=scenario), x0=x0, duration=args.duration)
+    loops["python_floor"] = build_closed_loop(arm, ReplayedTorque(2 * arm.nv, np.array(recorder.samples), args.period),
+                                              reference=x_ref, scenario=scenario)
     *theirs, model_plant = drake_loop(arm, kp, kd, x_ref, args.time_step, args.period)  # model_plant: kept alive
     load_before = os.getloadavg()
-    walls = {"armstack": [], "armstack_cxx": [], "drake_cpp": []}
+    walls = {label: [] for label in (*loops, "drake_cpp")}
     finals = {}
     for _ in range(args.repeats):
         for label, loop in loops.items():
@@ -132,8 +170,10 @@ def main(argv=None) -> dict:
         "control_steps": steps,
         "per_step_overhead_us": 1e6 * (med["armstack"] - med["drake_cpp"]) / steps,
         "per_step_overhead_cxx_us": 1e6 * (med["armstack_cxx"] - med["drake_cpp"]) / steps,
+        "per_step_overhead_python_floor_us": 1e6 * (med["python_floor"] - med["drake_cpp"]) / steps,
+        "pd_law_per_sample_us": 1e6 * (med["armstack"] - med["python_floor"]) / steps,
         "load_average": {"before": list(load_before), "after": list(load_after)},
-        "target_ratio": 2.0,
+        "target_ratio": 1.5,
         "target_ratio_cxx": 1.5,
         "final_error_rad": {k: float(np.max(np.abs(v[: arm.nq] - x_ref[: arm.nq]))) for k, v in finals.items()},
     }

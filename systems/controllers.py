@@ -29,6 +29,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from armstack.models.errors import ParameterError
+from armstack.stack._pid_kernels import pd_sample
 from armstack.stack.pid import PID, PIDState
 
 
@@ -179,6 +180,21 @@ class SampledController(LeafSystem):
         return self._compute_time_port
 
 
+def _unchecked_gravity(gravity):
+    """For ``arm.gravity`` (a bound ``models.arm.Arm.gravity``): q -> g(q) as Pinocchio's
+    RNEA on q itself (for q already a float [nq] vector: ``Arm.gravity`` checks and copies
+    it); None for anything else."""
+    from armstack.models.arm import Arm
+
+    arm = getattr(gravity, "__self__", None)
+    if not (isinstance(arm, Arm) and getattr(gravity, "__func__", None) is Arm.gravity):
+        return None
+    import pinocchio as pin
+
+    model, data, rnea_gravity = arm.model, arm.data, pin.computeGeneralizedGravity
+    return lambda q: rnea_gravity(model, data, q)
+
+
 class PIDController(SampledController):
     """Joint-level PID/PD block around ``stack.pid.PID``.
 
@@ -205,10 +221,13 @@ class PIDController(SampledController):
             ``SampledController``).
 
     A PD on every joint (no integral, measured-velocity derivative without a
-    filter, no feedforward port) samples through a shorter path: the same
-    arithmetic as ``PID.update`` on the port values, in the same order (the
-    same torques and memory to the bit), without the ``PIDState`` round trip;
-    a non-finite input falls back to ``PID.update``, which names it.
+    filter, no feedforward port, gravity compensation from an arm's own model
+    or none) samples through a shorter path: the same arithmetic as
+    ``PID.update`` on the port values, in the same order (the same torques and
+    memory to the bit), in one compiled call (``stack._pid_kernels.pd_sample``)
+    without the ``PIDState`` round trip; a non-finite input falls back to
+    ``PID.update``, which names it.  That path takes the PID's gains and
+    limits when the block is made (a PID changed afterwards needs a new block).
 
     Raises:
         ParameterError: ``period`` differs from ``pid.dt``.
@@ -222,10 +241,14 @@ class PIDController(SampledController):
         self.pid = pid
         super().__init__(2 * pid.n, pid.nu, pid.dt, has_desired_state=True,
                          extra_inputs={"feedforward": pid.nu} if feedforward else None, timing=timing)
-        # (and only where a subclass keeps PIDController's own compute: an override is called as it is)
+        # The short path: a PD on every joint whose gravity, if any, is an arm's own (PID.for_arm),
+        # and only where a subclass keeps PIDController's own compute (an override is called as it is).
+        self._gravity = _unchecked_gravity(pid.gravity)
         self._pd_fast = (pid.nu == pid.n and not np.any(pid.ki > 0) and pid.derivative == "velocity" and pid.tau_d == 0
-                         and not feedforward and type(self).compute is PIDController.compute)
-        self._neg_u_max = -pid.u_max
+                         and not feedforward and type(self).compute is PIDController.compute
+                         and (pid.gravity is None or self._gravity is not None))
+        # Its gains and limits, taken when the block is made: [kp, kd, -u_max, u_max].
+        self._law = np.array([pid.kp, pid.kd, -pid.u_max, pid.u_max], dtype=float)
         self.set_name(name)
 
     def _update(self, context, discrete_state):
@@ -233,24 +256,14 @@ class PIDController(SampledController):
             return self._generic_update(context, discrete_state)
         x = self._state_port.Eval(context)
         x_ref = self._desired_port.Eval(context)
-        pid = self.pid
-        n = pid.n
-        if not (x.shape == x_ref.shape == (2 * n,) and math.isfinite(float(np.add.reduce(x) + np.add.reduce(x_ref)))):
+        g = self._gravity(x[: self.pid.n]) if self._gravity is not None else self._law[0]
+        # PID.update's PD branch (velocity derivative, no filter, all joints), term for term, in one call
+        # writing the torque and the memory [integral, q_prev, d_filtered, started] in place (the
+        # discrete state handed to an update starts as the Context's, so the integral stays).
+        if not pd_sample(x, x_ref, self._law, g, self._gravity is not None,
+                         discrete_state.get_mutable_value(self._torque_index),
+                         discrete_state.get_mutable_value(self._memory_index)):
             return self._generic_update(context, discrete_state)  # PID.update raises the error that names the entry
-        # PID.update's PD branch (velocity derivative, no filter, all joints), term for term.
-        q = x[:n]
-        d = x_ref[n:] - x[n:]
-        u = pid.kp * (x_ref[:n] - q) + pid.kd * d
-        if pid.gravity is not None:
-            u += pid.gravity(q)
-        u = np.clip(u, self._neg_u_max, pid.u_max)
-        discrete_state.set_value(self._torque_index, u)
-        # Memory [integral, q_prev, d_filtered, started]: the integral stays as it is
-        # (the discrete state handed to an update starts as the Context's).
-        memory = discrete_state.get_mutable_value(self._memory_index)
-        memory[n : 2 * n] = q
-        memory[2 * n : 3 * n] = d
-        memory[3 * n] = 1.0
 
     def initial_memory(self) -> np.ndarray:
         return self.pid.initial_state().to_vector()
@@ -284,12 +297,27 @@ class LQRController(SampledController):
         period: sample period (s); default ``stabiliser.dt``.
     """
 
-    def __init__(self, stabiliser, *, period: float | None = None, name: str = "lqr"):
+    def __init__(self, stabiliser, *, period: float | None = None, name: str = "lqr", timing: bool = True):
+        from armstack.stack.lqr import Stabiliser
+
         self.stabiliser = stabiliser
         nx, nu = stabiliser.x_goal.size, stabiliser.u_goal.size
         super().__init__(nx, nu, stabiliser.dt if period is None else period, has_desired_state=False,
-                         u_initial=stabiliser.u_goal)
+                         u_initial=stabiliser.u_goal, timing=timing)
+        # The short sample path: Stabiliser.control's arithmetic on the port value (whose
+        # size the port fixes), where neither the block's compute nor the law is overridden.
+        self._fast = (type(self).compute is LQRController.compute
+                      and type(stabiliser).control is Stabiliser.control)
         self.set_name(name)
+
+    def _update(self, context, discrete_state):
+        x = self._state_port.Eval(context)
+        st = self.stabiliser
+        if not (self._fast and math.isfinite(float(np.add.reduce(x)))):
+            return self._generic_update(context, discrete_state)  # control() names a bad entry
+        # Stabiliser.control, term for term: u = u_g - K (x - x_g), clipped into the bounds.
+        u = st.u_goal - st.K @ (x - st.x_goal)
+        discrete_state.set_value(self._torque_index, np.clip(u, st.u_lower, st.u_upper))
 
     def compute(self, t, x, x_ref, memory):
         return self.stabiliser.control(x), memory

@@ -103,9 +103,12 @@ def test_bench_systems_prints_ratio():
     result = json.loads(out.stdout)
     assert result["ratio_armstack_over_drake_cpp"] > 0 and result["ratio_armstack_cxx_over_drake_cpp"] > 0
     assert max(result["final_error_rad"].values()) < 0.1 and set(result["final_error_rad"]) == {
-        "armstack", "armstack_cxx", "drake_cpp"}
+        "armstack", "armstack_cxx", "python_floor", "drake_cpp"}
+    # The floor replays the PD block's torques: the same trajectory, to the bit.
+    assert result["final_error_rad"]["python_floor"] == result["final_error_rad"]["armstack"]
+    assert all(np.isfinite(result[k]) for k in ("per_step_overhead_python_floor_us", "pd_law_per_sample_us"))
     python_block, cxx_block = result["verdict"]["checks"]
-    assert python_block["target"] == "<= 2" and python_block["met"] == (result["ratio_armstack_over_drake_cpp"] <= 2.0)
+    assert python_block["target"] == "<= 1.5" and python_block["met"] == (result["ratio_armstack_over_drake_cpp"] <= 1.5)
     assert cxx_block["target"] == "<= 1.5" and cxx_block["met"] == (result["ratio_armstack_cxx_over_drake_cpp"] <= 1.5)
     assert "bench_systems verdict:" in out.stderr
 

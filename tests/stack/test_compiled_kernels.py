@@ -27,7 +27,7 @@ TASK_PATHS = textwrap.dedent(
     from armstack import models
     from armstack.models import _jit, _kernels, _numerics, _rbd_kernels  # noqa: F401
     from armstack.problems import spec_names, spec_path
-    from armstack.stack import _condensed_kernels, _constraint_kernels, _ilqr_kernels  # noqa: F401
+    from armstack.stack import _condensed_kernels, _constraint_kernels, _ilqr_kernels, _pid_kernels  # noqa: F401
     from armstack.stack.ilqr import solve
     from armstack.stack.problem import load_problem, state_goal_problem, unicycle_problem
     from armstack.stack.costs import ControlCost, CostSum, StateCost

@@ -175,6 +175,35 @@ def test_pd_short_path_equals_pid_update(arms, rng, name):
         np.testing.assert_array_equal(fast_value, slow_value)
 
 
+def _one_sample(block, x, x_ref):
+    context = block.CreateDefaultContext()
+    block.get_input_port(0).FixValue(context, x)
+    block.get_input_port(1).FixValue(context, x_ref)
+    discrete_update(block, context)
+    return [context.get_discrete_state(i).get_value().copy() for i in range(2)]
+
+
+@pytest.mark.parametrize("gravity", ["arm", "none", "other"])
+def test_pd_short_path_takes_an_arms_gravity_or_none(arms, rng, gravity):
+    """A PD whose gravity is the arm's own or none samples through the short path;
+    another gravity callable through PID.update; each as PID.update does, to the bit."""
+    arm = arms["ur5"]
+    pid = PID.for_arm(arm, 0.001, kp=50.0, kd=5.0, gravity_compensation=gravity != "none")
+    if gravity == "other":
+        pid.gravity = lambda q: 0.5 * arm.gravity(q)
+    block, reference = PIDController(pid), PIDController(pid)
+    assert block._pd_fast == (gravity != "other")
+    reference._pd_fast = False
+    x = np.r_[arm.reference_q + 0.1 * rng.standard_normal(arm.nq), rng.standard_normal(arm.nv)]
+    x_ref = np.r_[arm.reference_q, np.zeros(arm.nv)]
+    u_held, memory = _one_sample(block, x, x_ref)
+    for fast_value, slow_value in zip((u_held, memory), _one_sample(reference, x, x_ref)):
+        np.testing.assert_array_equal(fast_value, slow_value)
+    u, _ = pid.update(pid.initial_state(), x, x_ref)
+    np.testing.assert_array_equal(u_held, u)
+    assert np.abs(u).max() > 1.0  # a torque that is not merely the initial zero
+
+
 def test_pd_short_path_names_a_non_finite_input(arms):
     from armstack.models.errors import NonFiniteError
 

@@ -71,6 +71,42 @@ def test_block_output_without_simulator(arms):
     np.testing.assert_allclose(block.get_output_port(0).Eval(context), st.control(x))
 
 
+def test_block_short_path_equals_the_stabilisers_control(arms, rng):
+    """The block's sample (Stabiliser.control's arithmetic on the port value) gives
+    control(x) to the bit, saturated or not; a non-finite state goes through
+    control(x), which names it; a Stabiliser whose control is overridden is called."""
+    from armstack.models.errors import NonFiniteError
+
+    arm = arms["ur5"]
+    st = Stabiliser(arm.discretize(0.01), *arm.equilibrium(arm.reference_q))
+    block = LQRController(st)
+    assert block._fast
+    for scale in (0.01, 100.0):  # inside the torque limits, then saturating
+        x = st.x_goal + scale * rng.standard_normal(st.x_goal.size)
+        context = block.CreateDefaultContext()
+        block.get_input_port(0).FixValue(context, x)
+        context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+        np.testing.assert_array_equal(block.get_output_port(0).Eval(context), st.control(x))
+    assert np.any((st.control(x) == st.u_upper) | (st.control(x) == st.u_lower))
+    x[3] = np.nan
+    block.get_input_port(0).FixValue(context, x)
+    with pytest.raises(NonFiniteError, match="x"):
+        block.EvalUniquePeriodicDiscreteUpdate(context)
+
+    class Halved(Stabiliser):
+        def control(self, x, *, clip=True):
+            return 0.5 * super().control(x, clip=clip)
+
+    halved = Halved(arm.discretize(0.01), *arm.equilibrium(arm.reference_q))
+    block = LQRController(halved)
+    assert not block._fast
+    x = st.x_goal + 0.01
+    context = block.CreateDefaultContext()
+    block.get_input_port(0).FixValue(context, x)
+    context.SetDiscreteState(block.EvalUniquePeriodicDiscreteUpdate(context))
+    np.testing.assert_array_equal(block.get_output_port(0).Eval(context), halved.control(x))
+
+
 @pytest.mark.parametrize(
     "name, q_goal",
     [("ur5", None), ("panda", None), ("double_pendulum", [0.0, 0.0])],
