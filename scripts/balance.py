@@ -99,7 +99,7 @@ def region_of_attraction(arm, stabiliser, starts, *, duration, neighbourhood, pr
 
     One loop, built once, runs every start in a fresh Context, so the
     outcome of a start does not depend on the others."""
-    loop = build_closed_loop(arm, LQRController(stabiliser))
+    loop = build_closed_loop(arm, LQRController(stabiliser, timing=False))  # (no compute times: none reported)
     results = []
     with progress_bar(len(starts), "region of attraction", enabled=progress, leave=False) as bar:
         for q0 in starts:

@@ -490,8 +490,8 @@ def simulate(loop: ClosedLoop, *, x0, duration: float, html: str | Path | None =
     box = tuple(bound.tolist() for bound in plausible_box(arm))
     plant = loop.plant
 
-    def monitor(root_context):
-        x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
+    def monitor(root_context):  # (root_context is the simulator's: plant_context is its plant's)
+        x = plant.GetPositionsAndVelocities(plant_context)
         if not plausible(box, x):
             why = runaway(arm, x)
             if why is not None:
