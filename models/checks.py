@@ -37,9 +37,14 @@ def expect_shape(a, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 def expect_finite(arr: np.ndarray, name: str) -> np.ndarray:
     """Raise ``NonFiniteError`` naming the first bad entry unless ``arr`` is finite."""
-    # Fast path: a single reduction is finite iff every entry is (overflow aside,
-    # which falls through to the exact check below).
-    if math.isfinite(float(np.add.reduce(arr, axis=None))):
+    # Fast path: one sum is finite iff every entry is (overflow aside, which falls
+    # through to the exact check below).  A few numbers (a state, a torque: per knot
+    # and per sample) are summed as Python floats, quicker than numpy's reduction.
+    if arr.__class__ is np.ndarray and arr.ndim == 1 and arr.size <= 64:
+        total = sum(arr.tolist())
+    else:
+        total = float(np.add.reduce(arr, axis=None))
+    if math.isfinite(total):
         return arr
     bad = ~np.isfinite(arr)
     if not bad.any():
@@ -49,18 +54,8 @@ def expect_finite(arr: np.ndarray, name: str) -> np.ndarray:
     raise NonFiniteError(f"{name}: expected finite values, got {float(arr[idx])!r} at index {where}")
 
 
-_FLOAT64 = np.dtype(np.float64)
-
-
 def expect_vector(a, n: int, name: str) -> np.ndarray:
     """Return ``a`` as a finite float vector of length ``n``."""
-    if a.__class__ is np.ndarray and a.dtype is _FLOAT64 and a.shape == (n,):
-        # (the common case, per knot and per sample: a state's or a torque's few numbers summed
-        # as Python floats, finite iff every entry is, an overflow aside, which takes the exact
-        # check; expect_finite names a bad entry)
-        if n <= 64 and math.isfinite(sum(a.tolist())):
-            return a
-        return expect_finite(a, name)
     if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (n,):
         arr = a
     else:
