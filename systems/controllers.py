@@ -21,7 +21,6 @@ empty one, which the next sample sets up again from the memory in the state.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -304,20 +303,16 @@ class LQRController(SampledController):
         nx, nu = stabiliser.x_goal.size, stabiliser.u_goal.size
         super().__init__(nx, nu, stabiliser.dt if period is None else period, has_desired_state=False,
                          u_initial=stabiliser.u_goal, timing=timing)
-        # The short sample path: Stabiliser.control's arithmetic on the port value (whose
-        # size the port fixes), where neither the block's compute nor the law is overridden.
+        # The short sample path: Stabiliser.control on the port value, without the general
+        # path's memory and extra inputs, where neither the block's compute nor the law is overridden.
         self._fast = (type(self).compute is LQRController.compute
                       and type(stabiliser).control is Stabiliser.control)
         self.set_name(name)
 
     def _update(self, context, discrete_state):
-        x = self._state_port.Eval(context)
-        st = self.stabiliser
-        if not (self._fast and math.isfinite(float(np.add.reduce(x)))):
-            return self._generic_update(context, discrete_state)  # control() names a bad entry
-        # Stabiliser.control, term for term: u = u_g - K (x - x_g), clipped into the bounds.
-        u = st.u_goal - st.K @ (x - st.x_goal)
-        discrete_state.set_value(self._torque_index, np.clip(u, st.u_lower, st.u_upper))
+        if not self._fast:
+            return self._generic_update(context, discrete_state)
+        discrete_state.set_value(self._torque_index, self.stabiliser.control(self._state_port.Eval(context)))
 
     def compute(self, t, x, x_ref, memory):
         return self.stabiliser.control(x), memory
