@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from armstack.models._jit import kernel
-from armstack.models._numerics import joint_torque, policy_control, sie_step
+from armstack.models._numerics import joint_torque, policy_control, sie_jacobians_fill, sie_step
 
 __all__ = ["constant_acceleration_jacobians", "derivative_knot", "frame_jacobian", "frame_jacobians_knot",
            "frame_point", "joint_torque", "policy_knot", "sie_jacobians", "sie_jacobians_along", "sie_knot",
@@ -31,32 +31,6 @@ def sie_update(x, a, dt):
     """Semi-implicit Euler (``_numerics.sie_step``).  Returns (x+ [2n], finite)."""
     out = np.empty(2 * a.shape[0])
     return out, sie_step(x, a, dt, out)
-
-
-@kernel
-def _fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
-    """fx [2n, 2n], fu [2n, nu] of the semi-implicit Euler step (see
-    ``sie_jacobians``); returns the sum of the entries (a finiteness probe)."""
-    n = da_dq.shape[0]
-    s = 0.0
-    for i in range(n):
-        for j in range(n):
-            a = dt * da_dq[i, j]
-            b = dt * (da_dv[i, j] - Minv[i, j] * damping[j])
-            if i == j:
-                b += 1.0
-            fx[n + i, j] = a
-            fx[n + i, n + j] = b
-            fx[i, j] = dt * a
-            fx[i, n + j] = dt * b
-            s += a + b
-        fx[i, i] += 1.0
-        for j in range(act.shape[0]):
-            c = dt * Minv[i, act[j]]
-            fu[n + i, j] = c
-            fu[i, j] = dt * c
-            s += c
-    return s
 
 
 @kernel
@@ -73,7 +47,7 @@ def sie_jacobians(da_dq, da_dv, da_du, act, damping, dt, x, u):
     n = da_dq.shape[0]
     fx = np.empty((2 * n, 2 * n))
     fu = np.empty((2 * n, act.shape[0]))
-    s = _fill(da_dq, da_dv, da_du, act, damping, dt, fx, fu)
+    s = sie_jacobians_fill(da_dq, da_dv, da_du, act, damping, dt, fx, fu)
     for i in range(x.shape[0]):
         s += x[i]
     for i in range(u.shape[0]):
@@ -89,7 +63,7 @@ def sie_jacobians_along(da_dq, da_dv, da_du, act, damping, dt, xs, us, fxs, fus)
     N = da_dq.shape[0]
     s = 0.0
     for k in range(N):
-        s += _fill(da_dq[k], da_dv[k], da_du[k], act, damping, dt, fxs[k], fus[k])
+        s += sie_jacobians_fill(da_dq[k], da_dv[k], da_du[k], act, damping, dt, fxs[k], fus[k])
     for k in range(N):
         for i in range(xs.shape[1]):
             s += xs[k, i]
@@ -178,7 +152,7 @@ def frame_jacobians_knot(JT, k, p, supports, first, J):
 def sie_knot(k, da_dq, da_dv, da_du, act, damping, fxs, fus, dt):
     """Knot k of a linearisation that tracks nothing else: fxs[k], fus[k] as
     ``sie_jacobians``, from the ABA derivatives at knot k."""
-    _fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
+    sie_jacobians_fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
 
 
 @kernel
@@ -188,7 +162,7 @@ def derivative_knot(k, da_dq, da_dv, da_du, act, damping, dg, JT, p, support, fx
     tracked frame's Jacobian Jf[k] at its position p[k] (if Jf has rows);
     dgs[k] = dg (if dgs has rows)."""
     n = da_dq.shape[0]
-    _fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
+    sie_jacobians_fill(da_dq, da_dv, da_du, act, damping, dt, fxs[k], fus[k])
     if Jf.shape[0] > 0:
         frame_jacobian(JT, p[k], support, Jf[k])
     if dgs.shape[0] > 0:

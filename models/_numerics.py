@@ -5,7 +5,8 @@ every kernel calls it (compiled with ``_jit.kernel``, whose on-disk cache is
 keyed on this file's source too, so that a change here recompiles its callers
 in other modules):
 
-    semi-implicit Euler (``sie_step``): v+ = v + dt a,  q+ = q + dt v+,  x = [q, v]
+    semi-implicit Euler (``sie_step``): v+ = v + dt a,  q+ = q + dt v+,  x = [q, v];
+        its Jacobians from the ABA derivatives (``sie_jacobians_fill``)
     affine policy (``policy_control``): u = clip(u_ff + K (x - x_ref), lower, upper)
         (the kernels' convention du = k + K dx; the public one, u = u_ref - K dx,
         is its negation)
@@ -53,6 +54,35 @@ def sie_step(x, a, dt, out):
         s += q_next + v_next
     return math.isfinite(s)
 
+
+
+@kernel(inline="always")
+def sie_jacobians_fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
+    """fx [2n, 2n], fu [2n, nu] of the semi-implicit Euler step from the ABA
+    derivatives at tau = B u - D v (``models._kernels.sie_jacobians``):
+    dv+/d(q, v, u) = dt [da_dq, da_dv - Minv D, Minv B] + [0, I, 0],
+    dq+/d(q, v, u) = [I, 0, 0] + dt dv+/d(q, v, u).  Returns the sum of the
+    entries (a finiteness probe)."""
+    n = da_dq.shape[0]
+    s = 0.0
+    for i in range(n):
+        for j in range(n):
+            a = dt * da_dq[i, j]
+            b = dt * (da_dv[i, j] - Minv[i, j] * damping[j])
+            if i == j:
+                b += 1.0
+            fx[n + i, j] = a
+            fx[n + i, n + j] = b
+            fx[i, j] = dt * a
+            fx[i, n + j] = dt * b
+            s += a + b
+        fx[i, i] += 1.0
+        for j in range(act.shape[0]):
+            c = dt * Minv[i, act[j]]
+            fu[n + i, j] = c
+            fu[i, j] = dt * c
+            s += c
+    return s
 
 @kernel
 def sie_step_along(xs, a, dt):

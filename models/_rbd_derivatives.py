@@ -41,13 +41,14 @@ import numpy as np
 
 from armstack.models import _rbd_kernels
 from armstack.models._jit import SHARED_SOURCES, kernel
-from armstack.models._rbd_kernels import REVOLUTE, aba, aba_scratch, place_all
+from armstack.models._numerics import sie_jacobians_fill
+from armstack.models._rbd_kernels import REVOLUTE, aba, aba_scratch, frame_points, jacobian_column, place_all
 
 # The kernels here call ABA and the joint placements of ``_rbd_kernels``: their
 # cache entries are keyed on that module's source too (``_jit.kernel``).
 _DEPS = (*SHARED_SOURCES, Path(_rbd_kernels.__file__))
 
-__all__ = ["aba_derivatives_along", "gravity_derivatives_along", "subtree_sizes"]
+__all__ = ["aba_derivatives_along", "gravity_derivatives_along", "sie_linearize_along", "subtree_sizes"]
 
 
 def subtree_sizes(parent: np.ndarray) -> np.ndarray:
@@ -292,6 +293,63 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     (see the module).  Returns whether every result is finite.  With
     ``given``, qdd is read, not written: the accelerations ABA gives at these
     knots (a rollout's), and ABA is not run again."""
+    nv = qs.shape[1]
+    return _derivatives(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, given,
+                        qdd, dq, dv, Minv, np.zeros(0, dtype=np.int64), np.zeros((0, 3)),
+                        np.zeros((0, nv), dtype=np.bool_), np.zeros((0, 1, 3, nv)))
+
+
+@kernel(deps=_DEPS)
+def sie_linearize_along(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, qdd,
+                        act, damping, dt, frame_joint, frame_offset, support, fxs, fus, J):
+    """The semi-implicit Euler step's Jacobians fxs [N, 2n, 2n], fus [N, 2n, nu]
+    (``_numerics.sie_jacobians_fill``) at the N knots vs, taus [N, n] and their
+    rollout's accelerations qdd [N, n] (read, as ``aba_derivatives_along``'s
+    ``given``), and the translational Jacobians J [nf, N+1, 3, nv] of the frames
+    (joint frame_joint[j], offset frame_offset[j], supporting joints support[j])
+    at the N+1 postures qs [N+1, n] (``_rbd_kernels.frame_points_along``'s
+    columns, from the joint placements the derivatives compute): one call where
+    ABA's derivatives, the step's Jacobians and the frames' took three.  Returns
+    False (fxs, fus, J partly written) where ``aba_derivatives_along`` would."""
+    N, n = taus.shape[0], taus.shape[1]
+    dq, dv, Minv = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n))
+    if not _derivatives(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, True,
+                        qdd, dq, dv, Minv, frame_joint, frame_offset, support, J):
+        return False
+    for k in range(N):
+        sie_jacobians_fill(dq[k], dv[k], Minv[k], act, damping, dt, fxs[k], fus[k])
+    if qs.shape[0] > N and frame_joint.shape[0] > 0:  # the last posture's frames: placements alone
+        nj = parent.shape[0]
+        Rl, pl, oR, op = np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 3, 3)), np.zeros((nj, 3))
+        place_all(kind, axis, R_place, p_place, qs[N], Rl, pl)
+        frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, np.empty((frame_joint.shape[0], 1, 3)), 0)
+        _frame_columns(kind, axis, oR, op, frame_joint, frame_offset, support, J, N)
+    return True
+
+
+@kernel(inline="always", deps=_DEPS)
+def _frame_columns(kind, axis, oR, op, frame_joint, frame_offset, support, J, k):
+    """J[j, k] = the translational Jacobian [3, nv] of frame j at the joints' world placements
+    oR, op (oR[0], op[0]: the identity): ``_rbd_kernels.frame_points_along``'s arithmetic."""
+    p = np.empty(3)
+    for j in range(frame_joint.shape[0]):
+        i = frame_joint[j]
+        for r in range(3):
+            p[r] = op[i, r] + oR[i, r, 0] * frame_offset[j, 0] + oR[i, r, 1] * frame_offset[j, 1] \
+                + oR[i, r, 2] * frame_offset[j, 2]
+        for c in range(support.shape[1]):
+            if support[j, c]:
+                jacobian_column(kind, axis, oR, op, c + 1, p, J[j, k], c)
+            else:
+                for r in range(3):
+                    J[j, k, r, c] = 0.0
+
+
+@kernel(deps=_DEPS)
+def _derivatives(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, given, qdd, dq,
+                 dv, Minv, frame_joint, frame_offset, support, J):
+    """``aba_derivatives_along`` at the knots of taus [K, n] (qs, vs: at least K rows), and at each
+    the frames' Jacobians J[:, k] (``_frame_columns``; none where frame_joint is empty)."""
     nj = parent.shape[0]
     n = nj - 1
     Rl = np.zeros((nj, 3, 3))
@@ -328,13 +386,18 @@ def aba_derivatives_along(parent, R_place, p_place, axis, kind, inertia, armatur
     for r in range(3):
         g6[r] = -gravity[r]
     ok = True
-    for k in range(qs.shape[0]):
+    for r in range(3):  # the universe's placement (the recursion never writes it): for frames on it
+        oR[0, r, r] = 1.0
+    nf = frame_joint.shape[0]
+    for k in range(taus.shape[0]):
         place_all(kind, axis, R_place, p_place, qs[k], Rl, pl)
         if not given:
             aba(parent, kind, axis, inertia, armature, gravity, Rl, pl, vs[k], taus[k], qdd[k], V, C, Ya, PA, U, D,
                 uu, A, T3)
         _rnea_derivatives(parent, axis, kind, inertia, nsub, Rl, pl, vs[k], qdd[k], g6, oR, op, S, ov, oa, dY, Yc, f,
                           dV, dA, dAv, Fa, Fq, Fv, T, W, tmp, tmp2, Sv, h, cv, cw, M, Tq, Tv)
+        if nf > 0:
+            _frame_columns(kind, axis, oR, op, frame_joint, frame_offset, support, J, k)
         # ---- M = dtau/da + armature (upper triangle filled; zero where no path), Cholesky, inverse
         for a in range(n):
             for b in range(a):

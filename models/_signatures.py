@@ -90,6 +90,12 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
          "float64[:, :, ::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"),
     ],
+    "armstack.models._rbd_derivatives.sie_linearize_along": [
+        ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
+         "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "int64[::1]", "float64[:, ::1]", "float64[:, ::1]",
+         "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64", "int64[::1]",
+         "float64[:, ::1]", "boolean[:, ::1]", "float64[:, :, ::1]", "float64[:, :, ::1]", "float64[:, :, :, ::1]"),
+    ],
     "armstack.models._rbd_kernels.frame_points_along": [
         ("int64[::1]", "float64[:, :, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]",
          "int64[::1]", "float64[:, ::1]", "boolean[:, ::1]", "float64[:, ::1]", "boolean",
@@ -232,6 +238,7 @@ ILQR_KERNELS: tuple[str, ...] = (
     "armstack.models._numerics.sie_step_along",
     "armstack.models._rbd_derivatives.aba_derivatives_along",
     "armstack.models._rbd_derivatives.gravity_derivatives_along",
+    "armstack.models._rbd_derivatives.sie_linearize_along",
     "armstack.models._rbd_kernels.frame_points_along",
     "armstack.models._rbd_kernels.place_all",
     "armstack.models._rbd_kernels.rollout_policy",

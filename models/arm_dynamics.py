@@ -406,24 +406,34 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         traj.linearized = True
 
     def _linearize_compiled(self, traj: Trajectory) -> bool:
-        """``linearize`` in three compiled calls: the ABA derivatives of every
-        knot (``_compiled_derivatives``), the tracked frames' Jacobians
-        (``Arm.frames_along``) and the gravity derivatives
-        (``_rbd_derivatives.gravity_derivatives_along``).  False (nothing
-        written) where the ABA-derivative kernel cannot take a knot."""
+        """``linearize`` in compiled calls: on a rolled-out trajectory one
+        (``_rbd_derivatives.sie_linearize_along``: the ABA derivatives of every
+        knot at the rollout's accelerations, the step's Jacobians and the
+        tracked frames'), else three (``_compiled_derivatives``,
+        ``_kernels.sie_jacobians_along``, ``Arm.frames_along``); then the gravity
+        derivatives (``_rbd_derivatives.gravity_derivatives_along``).  False
+        (traj not marked linearized) where the ABA-derivative kernel cannot take a knot."""
         N, n, rb = traj.N, self.nq, self._rb
         xs, us, sc = traj.xs, traj.us, traj.scratch
         # the rollout's accelerations, where xs and us are still what it rolled out
         qdd = sc.qdd if sc.rolled[0] and np.array_equal(sc.rolled_xs, xs) and np.array_equal(sc.rolled_us, us) \
             else None
-        compiled = self._compiled_derivatives(xs[:N], us if self._plain else self._taus(xs, us), qdd)
-        if compiled is None:
-            return False
-        A, B, C, _ = compiled
-        _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs[:N], us, traj.fxs, traj.fus)
+        taus = us if self._plain else self._taus(xs, us)
         qs = np.ascontiguousarray(xs[:, :n])
-        if traj.frames:
-            traj.J[...] = self.arm.frames_along(qs, traj.frames, jacobian=True)[1].transpose(1, 0, 2, 3)
+        if qdd is not None:  # the usual case, in one call: the step's Jacobians and the frames' together
+            if not _rbd_derivatives.sie_linearize_along(
+                    *rb, self._nsub, qs, np.ascontiguousarray(xs[:N, n:]), np.ascontiguousarray(taus, dtype=float),
+                    qdd, self._act, self._damping, self.dt, sc.frame_joint, sc.frame_offset, sc.supports, traj.fxs,
+                    traj.fus, traj.J):
+                return False
+        else:
+            compiled = self._compiled_derivatives(xs[:N], taus)
+            if compiled is None:
+                return False
+            A, B, C, _ = compiled
+            _kernels.sie_jacobians_along(A, B, C, self._act, self._damping, self.dt, xs[:N], us, traj.fxs, traj.fus)
+            if traj.frames:
+                traj.J[...] = self.arm.frames_along(qs, traj.frames, jacobian=True)[1].transpose(1, 0, 2, 3)
         if traj.gravity:
             _rbd_derivatives.gravity_derivatives_along(rb.parent, rb.R_place, rb.p_place, rb.axis, rb.kind, rb.inertia,
                                                        rb.gravity, self._nsub, qs[:N], traj.dg)

@@ -150,3 +150,33 @@ def test_the_fused_linearisation_takes_the_rollouts_accelerations_only_while_the
         fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
         np.testing.assert_allclose(traj.fxs, fxs, rtol=1e-11, atol=1e-12, err_msg=str(change))
         np.testing.assert_allclose(traj.fus, fus, rtol=1e-11, atol=1e-12, err_msg=str(change))
+
+
+@pytest.mark.parametrize("name", ["ur5", "kinova", "acrobot", "talos_arm"])
+def test_the_one_call_linearisation_equals_the_three_calls_to_the_bit(rng, name):
+    """On a rolled-out trajectory ``linearize`` takes one compiled call
+    (``sie_linearize_along``: the derivatives at the rollout's accelerations, the
+    step's Jacobians and the frames' from the same joint placements); with the
+    rollout's record dropped, three (``aba_derivatives_along``,
+    ``sie_jacobians_along``, ``frames_along``).  The same numbers, to the bit, for
+    frames on a link and on the universe (a zero Jacobian), with damping and
+    underactuation (acrobot, talos_arm)."""
+    arm = models.load_arm(name)
+    dyn = arm.discretize(0.001)
+    N = 7
+    frames = (arm.ee_frame, arm.model.frames[0].name)
+    traj = dyn.trajectory(N, frames)
+    x0 = np.r_[arm.reference_q + 0.3 * rng.standard_normal(arm.nq), rng.standard_normal(arm.nv)]
+    us = 0.2 * arm.torque_limits * rng.uniform(-1, 1, (N, arm.nu))
+    assert dyn.rollout_policy(x0, us, np.tile(x0, (N + 1, 1)), np.zeros((N, arm.nu, dyn.nx)), dyn.u_lower,
+                              dyn.u_upper, traj)
+    dyn.linearize(traj)
+    one = traj.fxs.copy(), traj.fus.copy(), traj.J.copy()
+    traj.scratch.rolled[0] = False
+    dyn.linearize(traj)
+    for what, a, b in zip(("fxs", "fus", "J"), one, (traj.fxs, traj.fus, traj.J)):
+        np.testing.assert_array_equal(a, b, err_msg=what)
+    assert np.all(one[2][1] == 0.0) and np.abs(one[2][0]).max() > 0.1
+    fxs, fus = dyn.derivatives_along(traj.xs, traj.us)
+    np.testing.assert_allclose(one[0], fxs, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(one[1], fus, rtol=1e-11, atol=1e-12)
