@@ -22,8 +22,8 @@ from armstack.models._jit import kernel
 from armstack.models._numerics import joint_torque, policy_control, sie_jacobians_fill, sie_step
 
 __all__ = ["constant_acceleration_jacobians", "derivative_knot", "frame_jacobian", "frame_jacobians_knot",
-           "frame_point", "joint_torque", "policy_knot", "sie_jacobians", "sie_jacobians_along", "sie_knot",
-           "sie_update"]
+           "frame_point", "joint_torque", "policy_knot", "same_entries", "sie_jacobians", "sie_jacobians_along",
+           "sie_knot", "sie_update"]
 
 
 @kernel
@@ -185,3 +185,16 @@ def constant_acceleration_jacobians(fxs, fus, dt):
             fxs[k, i, n + i] += h
             for j in range(fus.shape[2]):
                 fus[k, i, j] -= h * fus[k, n + i, j]
+
+
+@kernel
+def same_entries(a, b):
+    """Whether a and b [K, m] have the same shape and entries (``np.array_equal``, a NaN
+    equal to nothing), in one compiled call where numpy takes several."""
+    if a.shape[0] != b.shape[0] or a.shape[1] != b.shape[1]:
+        return False
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if a[i, j] != b[i, j]:
+                return False
+    return True

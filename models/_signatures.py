@@ -58,6 +58,9 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "float64[:, ::1]", "float64[:, :, ::1]", "float64[::1]", "float64[::1]", "float64", "int64[::1]",
          "float64[::1]", "float64[:, ::1]"),
     ],
+    "armstack.models._kernels.same_entries": [
+        ("float64[:, ::1]", "float64[:, ::1]"),
+    ],
     "armstack.models._kernels.sie_jacobians": [
         ("float64[:, ::1]", "float64[:, ::1]", "float64[:, ::1]", "int64[::1]", "float64[::1]", "float64",
          "float64[::1]", "float64[::1]"),
@@ -199,6 +202,9 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
          "boolean", "boolean", "int64", "float64", "float64", "float64[:, ::1]", "float64[:, :, ::1]",
          "boolean", "float64", "float64[:, :, ::1]"),
     ],
+    "armstack.stack._ilqr_kernels.box_margin": [
+        ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]"),
+    ],
     "armstack.stack._ilqr_kernels.box_qp": [
         ("float64[:, ::1]", "float64[::1]", "float64[::1]", "float64[::1]", "float64[::1]", "int64",
          "float64", "float64"),
@@ -232,6 +238,7 @@ SIGNATURES: dict[str, list[tuple[str, ...]]] = {
 #: ``python -m armstack.stack._warm --only ilqr`` (``make demo``) compiles.
 ILQR_KERNELS: tuple[str, ...] = (
     "armstack.models._kernels.constant_acceleration_jacobians",
+    "armstack.models._kernels.same_entries",
     "armstack.models._kernels.sie_jacobians",
     "armstack.models._kernels.sie_jacobians_along",
     "armstack.models._kernels.sie_update",
@@ -245,6 +252,7 @@ ILQR_KERNELS: tuple[str, ...] = (
     "armstack.stack._cost_kernels.extra_derivatives",
     "armstack.stack._cost_kernels.extra_sum",
     "armstack.stack._ilqr_kernels.backward",
+    "armstack.stack._ilqr_kernels.box_margin",
     "armstack.stack._ilqr_kernels.cost_derivatives",
     "armstack.stack._ilqr_kernels.cost_sum",
 )

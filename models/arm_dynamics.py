@@ -416,8 +416,8 @@ class ArmDynamicsEuler(ArmDynamicsBase):
         N, n, rb = traj.N, self.nq, self._rb
         xs, us, sc = traj.xs, traj.us, traj.scratch
         # the rollout's accelerations, where xs and us are still what it rolled out
-        qdd = sc.qdd if sc.rolled[0] and np.array_equal(sc.rolled_xs, xs) and np.array_equal(sc.rolled_us, us) \
-            else None
+        same = _kernels.same_entries
+        qdd = sc.qdd if sc.rolled[0] and same(sc.rolled_xs, xs) and same(sc.rolled_us, us) else None
         taus = us if self._plain else self._taus(xs, us)
         qs = np.ascontiguousarray(xs[:, :n])
         if qdd is not None:  # the usual case, in one call: the step's Jacobians and the frames' together

@@ -6,7 +6,8 @@ error) and, in the same run, Crocoddyl 3.2.1's SolverBoxFDDP on the same
 problem (``scripts/crocoddyl_reference.py``, run in its own environment, since
 Crocoddyl 3.2.1 needs ``pin==4.0.0``; create it with ``make crocoddyl-venv`` or
 pass --crocoddyl-python).  Crocoddyl also evaluates the cost of armstack's
-solution, which checks that both solve the same problem.  Prints one JSON
+solution, which checks that both solve the same problem.  The two solvers'
+solves alternate (``bench_spec``), so both meet the same load.  Prints one JSON
 object: per problem both results, the wall-time ratio armstack / Crocoddyl and
 the relative cost difference; and a summary (every problem converged, the
 largest ratio, the largest cost excess).  A table goes to stderr.
@@ -35,42 +36,74 @@ DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
 DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
 
 
-def _run_crocoddyl(crocoddyl_python: Path, path: Path, repeats: int, result) -> tuple[dict | None, str]:
-    """Crocoddyl's result on ``path`` (median of ``repeats`` solves), with its
-    cost of armstack's solution; (None, error) if it failed."""
-    with tempfile.TemporaryDirectory() as tmp:
-        sol = Path(tmp) / "sol.npz"
-        np.savez(sol, xs=result.xs, us=result.us)
-        proc = subprocess.run(
-            [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path),
-             "--repeats", str(repeats), "--evaluate", str(sol)],
-            capture_output=True, text=True, timeout=900,
-        )
-    if proc.returncode != 0:
-        return None, (proc.stderr.strip().splitlines()[-1:] or ["failed"])[0]
-    return json.loads(proc.stdout), ""
+class _CrocoddylServer:
+    """``scripts/crocoddyl_reference.py --serve`` in Crocoddyl's environment: one
+    solve per ``solve()`` call, its wall time returned; ``finish()`` gives its
+    summary JSON (with its cost of armstack's solution ``sol``)."""
+
+    def __init__(self, crocoddyl_python: Path, path: Path, sol: Path):
+        self.proc = subprocess.Popen(
+            [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path), "--serve",
+             "--evaluate", str(sol)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.error = "" if self.proc.stdout.readline().strip() == "ready" else self._failure()
+
+    def _failure(self) -> str:
+        self.proc.kill()
+        _, err = self.proc.communicate(timeout=60)
+        return (err.strip().splitlines()[-1:] or ["failed"])[0]
+
+    def solve(self) -> float:
+        self.proc.stdin.write("solve\n")
+        self.proc.stdin.flush()
+        return float(json.loads(self.proc.stdout.readline())["wall_time_s"])
+
+    def finish(self) -> dict:
+        out, err = self.proc.communicate("done\n", timeout=900)
+        if self.proc.returncode != 0:
+            raise RuntimeError((err.strip().splitlines()[-1:] or ["failed"])[0])
+        return json.loads(out.strip().splitlines()[-1])
 
 
 def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time: float = 1.0) -> dict:
     """One spec.  Each solver runs n >= ``repeats`` solves, n chosen so that
-    armstack's take at least ``min_time`` seconds; armstack's are split in two
-    blocks, before and after Crocoddyl's, so a burst of load on the machine
-    does not fall on one solver alone; wall times are medians."""
+    armstack's take at least ``min_time`` seconds.  With Crocoddyl the solves
+    alternate, one of each in turn (Crocoddyl's in its own process, waiting for
+    its turn: ``crocoddyl_reference.py --serve``), the pair's order swapped every
+    time, so that a burst of load on the machine falls on both solvers alike;
+    wall times are medians, and the ratio is that of the medians (the median of
+    the n paired ratios is reported beside it)."""
     problem = load_problem(path)
     solve_ilqr(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
     result = solve_ilqr(problem)
     n = int(min(200, max(repeats, np.ceil(min_time / max(result.wall_time_s, 1e-6)))))
-    times = []
+    times, croc_times, croc, error = [], [], None, ""
 
-    def block(count):
+    def solve_ours():
         nonlocal result
-        for _ in range(count):
-            result = solve_ilqr(problem)
-            times.append(result.wall_time_s)
+        result = solve_ilqr(problem)
+        times.append(result.wall_time_s)
 
-    block(n // 2)
-    croc, error = (None, "") if crocoddyl_python is None else _run_crocoddyl(crocoddyl_python, path, n, result)
-    block(n - n // 2)
+    with tempfile.TemporaryDirectory() as tmp:
+        sol = Path(tmp) / "sol.npz"
+        np.savez(sol, xs=result.xs, us=result.us)
+        server = None if crocoddyl_python is None else _CrocoddylServer(crocoddyl_python, path, sol)
+        error = "" if server is None else server.error
+        for i in range(n):
+            if server is None or error:
+                solve_ours()
+                continue
+            if i % 2:
+                croc_times.append(server.solve())
+                solve_ours()
+            else:
+                solve_ours()
+                croc_times.append(server.solve())
+        if server is not None and not error:
+            try:
+                croc = server.finish()
+            except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
+                croc, error = None, str(exc)
     phases = [h.get("phase") for h in result.history]
     ours = {
         "converged": result.converged,
@@ -89,6 +122,7 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time
     if croc is not None:
         out["crocoddyl"] = croc
         out["ratio_wall_time_armstack_over_crocoddyl"] = ours["wall_time_s"] / croc["wall_time_s"]
+        out["ratio_wall_time_paired_median"] = float(np.median(np.array(times) / np.array(croc_times)))
         out["ratio_time_per_iteration"] = (ours["wall_time_s"] / ours["iterations"]) / (
             croc["wall_time_s"] / max(croc["iterations"], 1))
         out["cost_relative_difference"] = (ours["cost"] - croc["cost"]) / croc["cost"]

@@ -12,11 +12,16 @@ CostModelResidual with (weighted) quadratic activations, SolverBoxFDDP
 continuous joints read as unbounded revolute joints (q = angle, nq == nv, as
 armstack loads them), else taken from the loader; no armature.
 
-    python scripts/crocoddyl_reference.py SPEC [--repeats 10] [--evaluate sol.npz] [--save ref.npz]
+    python scripts/crocoddyl_reference.py SPEC [--repeats 10] [--evaluate sol.npz] [--save ref.npz] [--serve]
 
 Prints one JSON object: solver, converged, iterations, cost, median wall_time_s,
 goal_error, and with --evaluate, the cost Crocoddyl assigns to a given
-trajectory (xs, us) of another solver.
+trajectory (xs, us) of another solver.  With --serve the solves are taken on
+request, for a benchmark that interleaves them with another solver's (both then
+meet the same load on the machine): the problem built, it prints ``ready``,
+then for each line ``solve`` read on stdin one solve and its wall time
+(``{"wall_time_s": t}``), until ``done`` (or the end of stdin), after which it
+prints the JSON object of the solves it ran (--repeats is then not used).
 """
 
 from __future__ import annotations
@@ -229,6 +234,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=cli.count(1, cli.MAX_REPEATS), default=10, help="solves (median wall time)")
     parser.add_argument("--evaluate", default="", help=".npz with xs, us to evaluate Crocoddyl's cost of")
     parser.add_argument("--save", default="", help="write Crocoddyl's xs, us to this .npz")
+    parser.add_argument("--serve", action="store_true",
+                        help="solve once per 'solve' line on stdin, printing each wall time, until 'done'")
     args = parser.parse_args(argv)
     if args.save:
         _check_save(parser, args.save)
@@ -236,8 +243,9 @@ def main(argv=None):
     spec = json.load(open(args.spec))
     s = spec.get("solver_settings", {})
     problem, model, _ = build(spec, Path(args.spec).resolve().parent)
-    times, solver, converged = [], None, False
-    for _ in range(args.repeats):
+    times = []
+
+    def solve():
         xs0, us0 = initial_guess(spec, problem, model)
         solver = crocoddyl.SolverBoxFDDP(problem)
         logger = crocoddyl.CallbackLogger()
@@ -247,6 +255,22 @@ def main(argv=None):
         # The initial guess is a rollout, hence feasible (as in the README reference runs).
         converged = solver.solve(xs0, us0, s.get("maxiter", 100), True, s.get("reg_init", 1e-9))
         times.append(time.perf_counter() - t0)
+        return solver, logger, converged
+
+    if args.serve:
+        solver, logger, converged = solve()  # a first solve, untimed: warm, and a result even with no request
+        times.clear()
+        print("ready", flush=True)
+        for line in sys.stdin:
+            if line.strip() != "solve":
+                break
+            solver, logger, converged = solve()
+            print(json.dumps({"wall_time_s": times[-1]}), flush=True)
+        if not times:
+            times.append(float("nan"))
+    else:
+        for _ in range(args.repeats):
+            solver, logger, converged = solve()
     xs, us = np.array(solver.xs), np.array(solver.us)
     goal = spec.get("goal", {})
     if goal.get("type") == "frame_translation":

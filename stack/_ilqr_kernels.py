@@ -253,6 +253,27 @@ def backward(fxs, fus, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, us, lower, upper, ks_
     return True, d1, d2, n_qp
 
 
+@kernel(error_model="numpy")
+def box_margin(us, lower, upper, reach):
+    """(inside, worst) of the controls us [N, nu] against the box [lower, upper] [nu]:
+    whether every u_ki lies in it, and max |u_ki| / reach_i (NaN where some 0 / 0, as
+    numpy's max), in one compiled call where numpy takes six."""
+    inside = True
+    worst = -np.inf
+    nan = False
+    for k in range(us.shape[0]):
+        for i in range(us.shape[1]):
+            u = us[k, i]
+            if not (u >= lower[i] and u <= upper[i]):
+                inside = False
+            r = abs(u) / reach[i]
+            if r != r:
+                nan = True
+            elif r > worst:
+                worst = r
+    return inside, (np.nan if nan else worst)
+
+
 @kernel
 def cost_sum(xs, us, p, g, k0, k1, scale, state_ref, state_w, control_ref, control_w, gravity_w, frame,
              frame_target, frame_w):

@@ -411,6 +411,7 @@ def solve(
         return result(False, "initial rollout has a non-finite cost", 0)
     phase = "unconstrained" if (bounded and unconstrained_first) else "box"
     no_bounds = np.full(nu, np.inf)
+    no_lower = -no_bounds
     us0 = ev.cur.us.copy()
     # The best iterate inside the bounds so far: where the box phase starts.
     best_us, best_J = us0.copy(), J
@@ -447,7 +448,7 @@ def solve(
             history.append(record)
             converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (restart)"
             break
-        step_lo, step_hi = (-no_bounds, no_bounds) if phase == "unconstrained" else (lo, hi)
+        step_lo, step_hi = (no_lower, no_bounds) if phase == "unconstrained" else (lo, hi)
         accepted = False
         for alpha in alphas:
             expected = alpha * d1 + 0.5 * alpha**2 * d2
@@ -484,13 +485,13 @@ def solve(
         # cost; where th_stop is coarse against it, stop_count in a row.
         done = small >= stop_count or (small >= 1 and stop < 1e-6 * abs(J))
         if phase == "unconstrained":
-            inside = bool(np.all(ev.cur.us >= lo) and np.all(ev.cur.us <= hi))
+            inside, worst = _kernels.box_margin(ev.cur.us, lo, hi, reach)
             if inside and J < best_J:
                 best_us[...], best_J = ev.cur.us, J
             if done and inside:
                 converged, reason = True, f"expected decrease {stop:.3g} < th_stop {th_stop:g} (bounds inactive)"
                 break
-            far = np.max(np.abs(ev.cur.us) / reach) > free_margin
+            far = worst > free_margin
             if (stop < th_stop and not inside) or far or (not accepted and reg > reg_max):
                 # The box phase starts afresh from the best iterate inside the bounds.
                 phase, reg, small = "box", reg0, 0

@@ -490,3 +490,28 @@ def test_a_reused_workspace_gives_what_a_fresh_solve_gives():
     other = load_problem(PROBLEMS / "pendulum_swingup.json")
     assert not ws.retarget(other)
     np.testing.assert_array_equal(solve_ilqr(other, maxiter=3, workspace=ws).us, solve_ilqr(other, maxiter=3).us)
+
+
+def test_the_compiled_box_checks_equal_numpys(rng):
+    """The unconstrained phase's test of its iterate (every control inside the box; the
+    largest |u| / reach) and the linearisation's test that a trajectory is still its
+    rollout, as compiled calls: numpy's answers, NaN, infinite and zero reaches included."""
+    from armstack.models._kernels import same_entries
+    from armstack.stack._ilqr_kernels import box_margin
+
+    lo, hi = np.array([-1.0, -2.0, 0.0, -np.inf]), np.array([1.0, 2.0, 0.0, np.inf])
+    reach = np.maximum(np.abs(lo), np.abs(hi))
+    for case in range(40):
+        us = rng.uniform(-1.5, 1.5, (6, 4)) * (case % 2 + 0.5)
+        us[:, 2] = 0.0 if case % 3 else 1e-3  # the zero-width box: 0 / 0 where u = 0
+        if case % 5 == 0:
+            us[rng.integers(6), rng.integers(4)] = np.nan
+        with np.errstate(invalid="ignore", divide="ignore"):
+            want = (bool(np.all(us >= lo) and np.all(us <= hi)), float(np.max(np.abs(us) / reach)))
+        got = box_margin(us, lo, hi, reach)
+        assert got[0] is want[0], case
+        np.testing.assert_equal(got[1], want[1], err_msg=str(case))
+        other = us.copy()
+        assert same_entries(us, other) == np.array_equal(us, other)
+        other[rng.integers(6), rng.integers(4)] += 1.0
+        assert not same_entries(us, other) and not same_entries(us, other[:5])
