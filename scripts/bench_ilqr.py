@@ -34,6 +34,8 @@ from armstack.experiments.report import print_verdict, verdict
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SPECS = [spec_path(name) for name in spec_names()]
 DEFAULT_CROCODDYL = ROOT / ".venv-crocoddyl" / "bin" / "python"
+# Blocks of solves per solver (``bench_spec``).
+ROUNDS = 4
 
 
 class _CrocoddylServer:
@@ -68,11 +70,14 @@ class _CrocoddylServer:
 def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time: float = 1.0) -> dict:
     """One spec.  Each solver runs n >= ``repeats`` solves, n chosen so that
     armstack's take at least ``min_time`` seconds.  With Crocoddyl the solves
-    alternate, one of each in turn (Crocoddyl's in its own process, waiting for
-    its turn: ``crocoddyl_reference.py --serve``), the pair's order swapped every
-    time, so that a burst of load on the machine falls on both solvers alike;
-    wall times are medians, and the ratio is that of the medians (the median of
-    the n paired ratios is reported beside it)."""
+    come in ``ROUNDS`` rounds, each a block of armstack's and a block of
+    Crocoddyl's (Crocoddyl's in its own process, waiting for its turn:
+    ``crocoddyl_reference.py --serve``), the blocks' order swapped every round, so
+    that a burst of load on the machine falls on both solvers alike.  Each block
+    starts with an untimed solve: one solve of each in turn measured both solvers
+    cold (each evicting the other's code and data from the caches), armstack's
+    about 1.5x slower on kinova_reach, Crocoddyl's about the same.  Wall times are
+    medians; the ratio is that of the medians."""
     problem = load_problem(path)
     solve_ilqr(problem, maxiter=1)  # loads the kernels (from the cache, or compiles them): not solve time
     result = solve_ilqr(problem)
@@ -89,21 +94,33 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time
         np.savez(sol, xs=result.xs, us=result.us)
         server = None if crocoddyl_python is None else _CrocoddylServer(crocoddyl_python, path, sol)
         error = "" if server is None else server.error
-        for i in range(n):
-            if server is None or error:
+        paired = server is not None and not error
+        rounds = ROUNDS if paired else 1
+        per_block = -(-n // rounds)
+
+        def our_block():
+            solve_ilqr(problem)  # untimed: warm again after the other solver's block
+            for _ in range(per_block):
                 solve_ours()
-                continue
-            if i % 2:
-                croc_times.append(server.solve())
-                solve_ours()
-            else:
-                solve_ours()
-                croc_times.append(server.solve())
-        if server is not None and not error:
-            try:
+
+        def crocoddyl_block():
+            server.solve()
+            croc_times.extend(server.solve() for _ in range(per_block))
+
+        try:
+            for i in range(rounds):
+                blocks = (our_block, crocoddyl_block) if paired else (our_block,)
+                for block in (blocks if i % 2 == 0 else blocks[::-1]):
+                    block()
+            if paired:
                 croc = server.finish()
-            except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
-                croc, error = None, str(exc)
+                # the timed solves alone (the server's own median counts the blocks' warm-ups)
+                croc["wall_time_s"], croc["solves"] = float(np.median(croc_times)), len(croc_times)
+        except (RuntimeError, subprocess.TimeoutExpired, ValueError, OSError) as exc:
+            croc, error = None, f"Crocoddyl's solver process failed: {exc}"
+        finally:
+            if server is not None and server.proc.poll() is None:
+                server.proc.kill()
     phases = [h.get("phase") for h in result.history]
     ours = {
         "converged": result.converged,
@@ -122,7 +139,6 @@ def bench_spec(path: Path, repeats: int, crocoddyl_python: Path | None, min_time
     if croc is not None:
         out["crocoddyl"] = croc
         out["ratio_wall_time_armstack_over_crocoddyl"] = ours["wall_time_s"] / croc["wall_time_s"]
-        out["ratio_wall_time_paired_median"] = float(np.median(np.array(times) / np.array(croc_times)))
         out["ratio_time_per_iteration"] = (ours["wall_time_s"] / ours["iterations"]) / (
             croc["wall_time_s"] / max(croc["iterations"], 1))
         out["cost_relative_difference"] = (ours["cost"] - croc["cost"]) / croc["cost"]
