@@ -313,7 +313,8 @@ def sie_linearize_along(parent, R_place, p_place, axis, kind, inertia, armature,
     False (fxs, fus, J partly written) where ``aba_derivatives_along`` would."""
     N, n = taus.shape[0], taus.shape[1]
     dq, dv, Minv = np.empty((N, n, n)), np.empty((N, n, n)), np.empty((N, n, n))
-    if not _derivatives(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, True,
+    given = N >= 0  # True, as a run-time boolean: the callee's signature of aba_derivatives_along, compiled once
+    if not _derivatives(parent, R_place, p_place, axis, kind, inertia, armature, gravity, nsub, qs, vs, taus, given,
                         qdd, dq, dv, Minv, frame_joint, frame_offset, support, J):
         return False
     for k in range(N):
