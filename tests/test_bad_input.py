@@ -4,6 +4,7 @@ exit with a usage error, no traceback and no output file."""
 
 import argparse
 import importlib.util
+import inspect
 import json
 import re
 import signal
@@ -479,12 +480,15 @@ def test_unreachable_scheduler_is_a_typed_error_within_seconds():
 
     specs = campaign_specs(["balance"], ["PD"], [0.0], 1, seed=0, duration=0.1)
     address = f"tcp://127.0.0.1:{_closed_port()}"
+    # Dask's own connect timeout is 30 s; the campaign waits 5 s by default (the
+    # script's run, test_robustness_with_unreachable_scheduler_exits_2, waits for
+    # that one), here 1 s.
+    assert inspect.signature(run_campaign).parameters["timeout"].default == 5.0
     t0 = time.monotonic()
-    with pytest.raises(SchedulerError, match=re.escape(f"Dask scheduler {address!r}: no answer within 5 s")):
-        run_campaign(specs, scheduler=address, progress=False)
+    with pytest.raises(SchedulerError, match=re.escape(f"Dask scheduler {address!r}: no answer within 1 s")):
+        run_campaign(specs, scheduler=address, progress=False, timeout=1.0)
     elapsed = time.monotonic() - t0
-    # Dask's own connect timeout is 30 s; the campaign waits 5 s by default.
-    assert elapsed < 10, f"run_campaign(scheduler={address!r}) gave up after {elapsed:.1f} s"
+    assert elapsed < 5, f"run_campaign(scheduler={address!r}, timeout=1.0) gave up after {elapsed:.1f} s"
     with pytest.raises(SchedulerError, match="'127.0.0.1': not a scheduler address"):
         run_campaign(specs, scheduler="127.0.0.1", progress=False)
 

@@ -319,7 +319,7 @@ def test_bench_ilqr_without_crocoddyl():
     out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "1",
                      "--crocoddyl-python", sys.executable.replace("python", "python-missing"))
     assert out.returncode == 2 and "does not exist" in out.stderr
-    out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "1")
+    out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "1", "--min-time", "0")
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)["problems"]["ur5_reach"]["armstack_ilqr"]
     assert r["converged"] and r["wall_time_s"] > 0
