@@ -55,6 +55,7 @@ and ``exact`` False.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -65,8 +66,8 @@ import pinocchio as pin
 from armstack.models import hulls
 from armstack.models.errors import NonFiniteError, ParameterError, ShapeError, SpecError, UnknownNameError, URDFError
 from armstack.models.scene import Box, Capsule, ConvexMesh, Cylinder, Scene, Shape, Sphere
-from armstack.models.narrow_phase import GJK_FALLBACK_TOLERANCE, GJK_TOLERANCE, NarrowPhase
-from armstack.models.shapes_geometry import bounding_sphere, coal_geometry, cover_excess, fit_spheres, srdf_disabled_pairs
+from armstack.models.narrow_phase import GJK_FALLBACK_TOLERANCE, GJK_TOLERANCE, NarrowPhase, robot_part
+from armstack.models.shapes_geometry import bounding_sphere, cover_excess, fit_spheres, srdf_disabled_pairs
 
 __all__ = ["CollisionModel", "CollisionPair", "GJK_FALLBACK_TOLERANCE", "GJK_TOLERANCE", "LinkShape", "PairDistances",
            "fit_spheres", "robot_shapes"]
@@ -191,6 +192,27 @@ def robot_shapes(arm) -> tuple[LinkShape, ...]:
     return tuple(out)
 
 
+# The robot's side of every CollisionModel of an arm, made once per arm (its shapes
+# read from the URDF and hulled, their coal geometries and bounding spheres: ~75 ms
+# of a model's ~100 ms on the UR5), whatever the scene: a script that places an
+# obstacle by bisection builds dozens of models of one arm.
+_ROBOT_SIDE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _robot_side(arm):
+    """(robot_shapes(arm), their coal geometries, bounding-sphere centres [n, 3] and radii [n],
+    the narrow phase's ``robot_part`` of them), made at an arm's first model and shared by its
+    later ones (read, never changed)."""
+    side = _ROBOT_SIDE.get(arm)
+    if side is None:
+        shapes = robot_shapes(arm)
+        bs = [bounding_sphere(s.shape) for s in shapes]
+        part = robot_part([s.shape for s in shapes], [s.joint for s in shapes])
+        side = _ROBOT_SIDE[arm] = (shapes, part[3], np.array([b[0] for b in bs]).reshape(-1, 3),
+                                   np.array([b[1] for b in bs]), part)
+    return side
+
+
 # ------------------------------------------------------------------ the model
 class CollisionModel:
     """The pairs of shapes to keep apart on one arm in one scene, and their
@@ -232,7 +254,7 @@ class CollisionModel:
         if scene is not None and not isinstance(scene, Scene):
             raise TypeError(f"scene: expected a models.Scene or None, got {scene!r}")
         self.arm, self.scene, self.approximation = arm, scene or Scene(()), approximation
-        self.robot_shapes = robot_shapes(arm)
+        self.robot_shapes, self._shape_geom, self._shape_c, self._shape_r, robot = _robot_side(arm)
         model = arm.model
         links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY})
         dropped = set()
@@ -249,13 +271,9 @@ class CollisionModel:
         srdf_off = srdf_disabled_pairs(Path(srdf_path)) if srdf_path is not None else None
 
         shapes = self.robot_shapes
-        self._shape_geom = [coal_geometry(s.shape) for s in shapes]
         self._shape_joint = np.array([s.joint for s in shapes], dtype=np.int64)
         X = np.array([s.shape.transform for s in shapes]).reshape(-1, 4, 4)
         self._shape_R, self._shape_p = np.ascontiguousarray(X[:, :3, :3]), np.ascontiguousarray(X[:, :3, 3])
-        bs = [bounding_sphere(s.shape) for s in shapes]
-        self._shape_c = np.array([b[0] for b in bs]).reshape(-1, 3)
-        self._shape_r = np.array([b[1] for b in bs])
 
         obstacles = self.scene.obstacles
 
@@ -327,7 +345,8 @@ class CollisionModel:
                                          self._elem_c, self._elem_r, obstacles, self._pa, self._pb, self._self,
                                          self._support, [p.name for p in self.pairs],
                                          centres=self.sphere_centres if sphere_mode else None,
-                                         radii=self.sphere_radii if sphere_mode else None)
+                                         radii=self.sphere_radii if sphere_mode else None,
+                                         robot=None if sphere_mode else robot)
         self._approximation_error = None
 
     @property

@@ -86,6 +86,25 @@ def _adjacency(edges, n):
     return np.cumsum(start), np.ascontiguousarray(e[:, 1], dtype=np.int64)
 
 
+def _mids(table) -> np.ndarray:
+    """[G, 3] the hulls' vertex means (the primitives' centres: 0) of a ``_geometry_table``."""
+    mid = np.zeros((len(table[0]), 3))
+    for g in np.flatnonzero(table[0] == gk.HULL):
+        mid[g] = table[4][table[2][g]:table[2][g] + table[3][g]].mean(axis=0)
+    return mid
+
+
+def robot_part(elements, elem_joint, centres=None, radii=None) -> tuple:
+    """What a ``NarrowPhase`` holds of the robot alone (its geometry table, the table's
+    vertex adjacency, the hulls' vertex means, the coal geometries): made once for an
+    arm's shapes, it is shared by the narrow phases of every scene (``robot=``)."""
+    import coal
+
+    table = _geometry_table(elements, np.ascontiguousarray(elem_joint, dtype=np.int64), centres, radii)
+    geom = [coal.Sphere(float(r)) for r in radii] if elements is None else [coal_geometry(s) for s in elements]
+    return table, _adjacency(table[5], len(table[4])), _mids(table), geom
+
+
 class NarrowPhase:
     """Bounds, distances and Jacobian rows of a ``CollisionModel``'s pairs.
 
@@ -98,10 +117,11 @@ class NarrowPhase:
         pair_a, pair_b, pair_self: [P] the pairs (element a; element or obstacle b).
         support: [nj, nv] bool, the velocity coordinates moving each joint.
         names: [P] the pairs' names (for errors).
+        robot: ``robot_part`` of these elements, made before (else made here).
     """
 
     def __init__(self, elements, elem_joint, elem_c, elem_r, obstacles, pair_a, pair_b, pair_self, support, names,
-                 *, centres=None, radii=None):
+                 *, centres=None, radii=None, robot=None):
         import coal
 
         self.elem_joint, self.elem_c, self.elem_r = (np.ascontiguousarray(elem_joint, dtype=np.int64),
@@ -118,15 +138,18 @@ class NarrowPhase:
         sph = [bounding_sphere(o) for o in obstacles]
         self.obs_sc = np.ascontiguousarray(np.array([b[0] for b in sph]).reshape(-1, 3))
         self.obs_sr = np.ascontiguousarray(np.array([b[1] for b in sph]))
-        # the geometry table of convex_pairs: the elements, then the obstacles
-        robot = _geometry_table(None if self.spheres else elements, self.elem_joint, centres, radii)
+        # the geometry table of convex_pairs: the elements, then the obstacles (the scene's
+        # vertices numbered after the robot's, so the two adjacencies (CSR) join end to end)
+        if robot is None:
+            robot = robot_part(None if self.spheres else elements, self.elem_joint, centres, radii)
+        (rtable, (rstart, rnext), rmid, self.geom), nvr = robot, len(robot[0][4])
         scene = _geometry_table(list(obstacles), -np.ones(No, dtype=np.int64))
-        scene[2], scene[5] = scene[2] + len(robot[4]), scene[5] + len(robot[4])
-        table = [np.ascontiguousarray(np.concatenate([r, s])) for r, s in zip(robot, scene)]
-        mid = np.zeros((len(table[0]), 3))  # the hulls' vertex means, the primitives' centres (0)
-        for g in np.flatnonzero(table[0] == gk.HULL):
-            mid[g] = table[4][table[2][g]:table[2][g] + table[3][g]].mean(axis=0)
-        self.table = [*table[:5], *_adjacency(table[5], len(table[4])), mid, *table[6:]]
+        sstart, snext = _adjacency(scene[5], len(scene[4]))
+        smid = _mids(scene)
+        scene[2] = scene[2] + nvr
+        table = [np.ascontiguousarray(np.concatenate([r, s])) for r, s in zip(rtable, scene)]
+        adjacency = (np.concatenate([rstart, rstart[-1] + sstart[1:]]), np.concatenate([rnext, snext + nvr]))
+        self.table = [*table[:5], *adjacency, np.concatenate([rmid, smid]), *table[6:]]
         self.curved = np.isin(table[0], (gk.SPHERE, gk.CYLINDER, gk.CAPSULE))
         self.pair_ga = self.pair_a
         self.pair_gb = np.ascontiguousarray(np.where(self.pair_self, self.pair_b, E + self.pair_b))
@@ -137,7 +160,6 @@ class NarrowPhase:
         self.req_fallback = coal.DistanceRequest()
         self.req_fallback.gjk_tolerance = self.req_fallback.epa_tolerance = GJK_FALLBACK_TOLERANCE
         self.res = coal.DistanceResult()
-        self.geom = [coal.Sphere(float(r)) for r in radii] if self.spheres else [coal_geometry(s) for s in elements]
         self.obs_geom = [coal_geometry(o) for o in obstacles]
         # the obstacles as the closed forms take them (spheres)
         codes = {Sphere: ck.SPHERE, Box: ck.BOX, Cylinder: ck.CYLINDER, Capsule: ck.CAPSULE}

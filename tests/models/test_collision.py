@@ -196,3 +196,46 @@ def test_post_task_postures_clear_and_the_straight_path_collides():
     assert cm.distances(start).phi.min() >= 0.03 and cm.distances(goal).phi.min() >= 0.03
     phi, _, _ = cm.distances_along(np.linspace(start, goal, 41))
     assert phi.min() < 0
+
+
+def test_models_of_one_arm_share_its_robot_side_and_measure_as_a_fresh_one(rng):
+    """The robot's shapes, their coal geometries, bounding spheres and the narrow phase's
+    robot table are made at an arm's first CollisionModel and shared by its later ones,
+    whatever their scene: the same tables and distances as a model made from nothing,
+    the scene's hulls numbered after the robot's."""
+    from armstack.models import collision
+    from armstack.models.narrow_phase import NarrowPhase
+
+    arm = load_arm("panda")
+    hull = ConvexMesh(vertices=rng.uniform(-0.05, 0.05, (12, 3)), position=(0.35, -0.2, 0.45), name="rock")
+    scenes = [Scene((Sphere(radius=0.05, position=(0.4, 0.0, 0.5), name="ball"),)),
+              Scene((Box(size=(0.2, 0.3, 0.1), position=(0.3, 0.2, 0.2), name="box"), hull))]
+    qs = arm.reference_q + 0.4 * rng.standard_normal((6, arm.nq))
+    first = CollisionModel(arm, scenes[0])
+    for scene in scenes:
+        shared = CollisionModel(arm, scene)
+        assert shared.robot_shapes is first.robot_shapes and shared._shape_geom is first._shape_geom
+        del collision._ROBOT_SIDE[arm]
+        fresh = CollisionModel(arm, scene)
+        assert fresh.robot_shapes is not first.robot_shapes
+        uncached = NarrowPhase([s.shape for s in fresh.robot_shapes], fresh._elem_joint, fresh._elem_c, fresh._elem_r,
+                               scene.obstacles, fresh._pa, fresh._pb, fresh._self, fresh._support,
+                               [p.name for p in fresh.pairs])
+        for a, b, c in zip(shared._narrow_phase.table, fresh._narrow_phase.table, uncached.table):
+            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(a, c)
+        # the joined table as one made of all its hulls at once: each hull's vertices, edges
+        # (both ways, within the hull) and vertex mean
+        kind, _, v0, nv, V, start, nbrs, mid = shared._narrow_phase.table[:8]
+        hulls = [(g, v0[g], v0[g] + nv[g]) for g in range(len(kind)) if nv[g] > 0]
+        assert len(hulls) == len([s for s in shared.robot_shapes if isinstance(s.shape, ConvexMesh)]) \
+            + sum(isinstance(o, ConvexMesh) for o in scene.obstacles)
+        assert start[-1] == len(nbrs) and len(start) == len(V) + 1
+        for g, lo, hi in hulls:
+            np.testing.assert_allclose(mid[g], V[lo:hi].mean(axis=0), rtol=0, atol=1e-15)
+            for v in range(lo, hi):
+                assert np.all((nbrs[start[v]:start[v + 1]] >= lo) & (nbrs[start[v]:start[v + 1]] < hi))
+                assert all(v in nbrs[start[w]:start[w + 1]] for w in nbrs[start[v]:start[v + 1]])
+        d_shared, d_fresh = shared.distances_along(qs), fresh.distances_along(qs)
+        np.testing.assert_array_equal(d_shared[0], d_fresh[0])
+        first = fresh
