@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import select
 import subprocess
 import sys
 import tempfile
@@ -48,7 +49,13 @@ class _CrocoddylServer:
             [str(crocoddyl_python), str(ROOT / "scripts" / "crocoddyl_reference.py"), str(path), "--serve",
              "--evaluate", str(sol)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.error = "" if self.proc.stdout.readline().strip() == "ready" else self._failure()
+        self.error = "" if self._line() == "ready" else self._failure()
+
+    def _line(self, timeout: float = 900.0) -> str:
+        """The server's next line; "" if it closed its output or gave none within ``timeout`` s."""
+        if not select.select([self.proc.stdout], [], [], timeout)[0]:
+            return ""
+        return self.proc.stdout.readline().strip()
 
     def _failure(self) -> str:
         self.proc.kill()
@@ -58,7 +65,7 @@ class _CrocoddylServer:
     def solve(self) -> float:
         self.proc.stdin.write("solve\n")
         self.proc.stdin.flush()
-        return float(json.loads(self.proc.stdout.readline())["wall_time_s"])
+        return float(json.loads(self._line())["wall_time_s"])
 
     def finish(self) -> dict:
         out, err = self.proc.communicate("done\n", timeout=900)

@@ -329,6 +329,21 @@ def test_bench_ilqr_without_crocoddyl():
     assert json.loads(out.stdout)["verdict"]["all_met"] is None and "bench_ilqr verdict" in out.stderr
 
 
+
+def test_bench_ilqr_reports_a_crocoddyl_that_fails_and_still_times_armstack(tmp_path):
+    """A Crocoddyl environment whose solver process dies at start (a stand-in python that
+    prints an error and exits 1): the spec's result names the error, armstack's solves are
+    timed, and no ratio is made up."""
+    fake = tmp_path / "python"
+    fake.write_text("#!/bin/sh\necho 'ImportError: no module named crocoddyl' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    out = run_script("bench_ilqr.py", str(PROBLEMS / "ur5_reach.json"), "--repeats", "2", "--min-time", "0",
+                     "--crocoddyl-python", str(fake))
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)["problems"]["ur5_reach"]
+    assert r["crocoddyl_error"] == ["ImportError: no module named crocoddyl"]
+    assert "ratio_wall_time_armstack_over_crocoddyl" not in r and r["armstack_ilqr"]["solves"] == 2
+
 @pytest.mark.drake
 def test_reach_mpc_beats_clipped_lqr(tmp_path):
     path = tmp_path / "r.json"
