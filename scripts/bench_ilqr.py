@@ -7,8 +7,8 @@ problem (``scripts/crocoddyl_reference.py``, run in its own environment, since
 Crocoddyl 3.2.1 needs ``pin==4.0.0``; create it with ``make crocoddyl-venv`` or
 pass --crocoddyl-python).  Crocoddyl also evaluates the cost of armstack's
 solution, which checks that both solve the same problem.  The two solvers'
-solves alternate (``bench_spec``), so both meet the same load.  Prints one JSON
-object: per problem both results, the wall-time ratio armstack / Crocoddyl and
+solves alternate in blocks (``bench_spec``), so both meet the same load.
+Prints one JSON object: per problem both results, the wall-time ratio armstack / Crocoddyl and
 the relative cost difference; and a summary (every problem converged, the
 largest ratio, the largest cost excess).  A table goes to stderr.
 """
