@@ -2,7 +2,7 @@
 #   make demo   create .venv if missing, install, summarise the UR5 model, run the
 #               double-pendulum swing-up -> out/ (see out/index.html)
 #   make test   same venv, run the whole test suite on every core (pytest -n auto, pytest-xdist;
-#               1507 tests, 5.5 min end to end on a fresh clone, 2 cores; README.md says more)
+#               1508 tests, 5.5-6 min end to end on a fresh clone, 2 cores; README.md says more)
 #   make test-quick   the suite without the tests marked slow (pytest -n auto -m "not slow")
 # Python writes its bytecode caches (.pyc) here even where the environment says
 # not to (PYTHONDONTWRITEBYTECODE, set in many container images): every process
