@@ -55,7 +55,6 @@ def sie_step(x, a, dt, out):
     return math.isfinite(s)
 
 
-
 @kernel(inline="always")
 def sie_jacobians_fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
     """fx [2n, 2n], fu [2n, nu] of the semi-implicit Euler step from the ABA
@@ -83,6 +82,7 @@ def sie_jacobians_fill(da_dq, da_dv, Minv, act, damping, dt, fx, fu):
             fu[i, j] = dt * c
             s += c
     return s
+
 
 @kernel
 def sie_step_along(xs, a, dt):

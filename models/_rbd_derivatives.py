@@ -42,7 +42,8 @@ import numpy as np
 from armstack.models import _rbd_kernels
 from armstack.models._jit import SHARED_SOURCES, kernel
 from armstack.models._numerics import sie_jacobians_fill
-from armstack.models._rbd_kernels import REVOLUTE, aba, aba_scratch, frame_points, jacobian_column, place_all
+from armstack.models._rbd_kernels import (REVOLUTE, aba, aba_scratch, frame_points, place_all, point_jacobian,
+                                         point_position)
 
 # The kernels here call ABA and the joint placements of ``_rbd_kernels``: their
 # cache entries are keyed on that module's source too (``_jit.kernel``).
@@ -331,19 +332,11 @@ def sie_linearize_along(parent, R_place, p_place, axis, kind, inertia, armature,
 @kernel(inline="always", deps=_DEPS)
 def _frame_columns(kind, axis, oR, op, frame_joint, frame_offset, support, J, k):
     """J[j, k] = the translational Jacobian [3, nv] of frame j at the joints' world placements
-    oR, op (oR[0], op[0]: the identity): ``_rbd_kernels.frame_points_along``'s arithmetic."""
+    oR, op (oR[0], op[0]: the identity): ``_rbd_kernels.frame_points_along``'s helpers."""
     p = np.empty(3)
     for j in range(frame_joint.shape[0]):
-        i = frame_joint[j]
-        for r in range(3):
-            p[r] = op[i, r] + oR[i, r, 0] * frame_offset[j, 0] + oR[i, r, 1] * frame_offset[j, 1] \
-                + oR[i, r, 2] * frame_offset[j, 2]
-        for c in range(support.shape[1]):
-            if support[j, c]:
-                jacobian_column(kind, axis, oR, op, c + 1, p, J[j, k], c)
-            else:
-                for r in range(3):
-                    J[j, k, r, c] = 0.0
+        point_position(oR, op, frame_joint[j], frame_offset[j], p)
+        point_jacobian(kind, axis, oR, op, support[j], p, J[j, k])
 
 
 @kernel(deps=_DEPS)

@@ -372,10 +372,14 @@ def frame_points(parent, Rl, pl, frame_joint, frame_offset, oR, op, P, k):
             for c in range(3):
                 oR[i, r, c] = oR[par, r, 0] * Rl[i, 0, c] + oR[par, r, 1] * Rl[i, 1, c] + oR[par, r, 2] * Rl[i, 2, c]
     for j in range(frame_joint.shape[0]):
-        i = frame_joint[j]
-        for r in range(3):
-            P[j, k, r] = op[i, r] + oR[i, r, 0] * frame_offset[j, 0] + oR[i, r, 1] * frame_offset[j, 1] \
-                + oR[i, r, 2] * frame_offset[j, 2]
+        point_position(oR, op, frame_joint[j], frame_offset[j], P[j, k])
+
+
+@kernel(inline="always")
+def point_position(oR, op, i, offset, p):
+    """p [3] = the world position of the point at ``offset`` [3] in joint i, placed at oR[i], op[i]."""
+    for r in range(3):
+        p[r] = op[i, r] + oR[i, r, 0] * offset[0] + oR[i, r, 1] * offset[1] + oR[i, r, 2] * offset[2]
 
 
 @kernel
@@ -396,13 +400,19 @@ def frame_points_along(parent, R_place, p_place, axis, kind, frame_joint, frame_
         if not jacobians:
             continue
         for j in range(nf):
-            for c in range(support.shape[1]):
-                i = c + 1
-                if not support[j, c]:
-                    for r in range(3):
-                        J[k, j, r, c] = 0.0
-                    continue
-                jacobian_column(kind, axis, oR, op, i, P[j, k], J[k, j], c)
+            point_jacobian(kind, axis, oR, op, support[j], P[j, k], J[k, j])
+
+
+@kernel(inline="always")
+def point_jacobian(kind, axis, oR, op, support, p, Jp):
+    """Jp [3, nv] = the translational Jacobian of the world point p [3] carried by the
+    joints ``support`` [nv] (``jacobian_column``; zero columns for the others)."""
+    for c in range(support.shape[0]):
+        if support[c]:
+            jacobian_column(kind, axis, oR, op, c + 1, p, Jp, c)
+        else:
+            for r in range(3):
+                Jp[r, c] = 0.0
 
 
 @kernel(inline="always")

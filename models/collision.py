@@ -200,16 +200,15 @@ _ROBOT_SIDE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _robot_side(arm):
-    """(robot_shapes(arm), their coal geometries, bounding-sphere centres [n, 3] and radii [n],
-    the narrow phase's ``robot_part`` of them), made at an arm's first model and shared by its
-    later ones (read, never changed)."""
+    """(robot_shapes(arm), their bounding-sphere centres [n, 3] and radii [n], the narrow
+    phase's ``robot_part`` of them: its last item their coal geometries), made at an arm's
+    first model and shared by its later ones (read, never changed)."""
     side = _ROBOT_SIDE.get(arm)
     if side is None:
         shapes = robot_shapes(arm)
         bs = [bounding_sphere(s.shape) for s in shapes]
-        part = robot_part([s.shape for s in shapes], [s.joint for s in shapes])
-        side = _ROBOT_SIDE[arm] = (shapes, part[3], np.array([b[0] for b in bs]).reshape(-1, 3),
-                                   np.array([b[1] for b in bs]), part)
+        side = _ROBOT_SIDE[arm] = (shapes, np.array([b[0] for b in bs]).reshape(-1, 3), np.array([b[1] for b in bs]),
+                                   robot_part([s.shape for s in shapes], [s.joint for s in shapes]))
     return side
 
 
@@ -254,7 +253,8 @@ class CollisionModel:
         if scene is not None and not isinstance(scene, Scene):
             raise TypeError(f"scene: expected a models.Scene or None, got {scene!r}")
         self.arm, self.scene, self.approximation = arm, scene or Scene(()), approximation
-        self.robot_shapes, self._shape_geom, self._shape_c, self._shape_r, robot = _robot_side(arm)
+        self.robot_shapes, self._shape_c, self._shape_r, robot = _robot_side(arm)
+        self._shape_geom = robot[3]
         model = arm.model
         links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY})
         dropped = set()

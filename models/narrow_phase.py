@@ -147,10 +147,11 @@ class NarrowPhase:
         sstart, snext = _adjacency(scene[5], len(scene[4]))
         smid = _mids(scene)
         scene[2] = scene[2] + nvr
-        table = [np.ascontiguousarray(np.concatenate([r, s])) for r, s in zip(rtable, scene)]
+        # every field joined but the edges (field 5), which enter as the adjacency
+        join = [np.ascontiguousarray(np.concatenate([r, s])) for f, (r, s) in enumerate(zip(rtable, scene)) if f != 5]
         adjacency = (np.concatenate([rstart, rstart[-1] + sstart[1:]]), np.concatenate([rnext, snext + nvr]))
-        self.table = [*table[:5], *adjacency, np.concatenate([rmid, smid]), *table[6:]]
-        self.curved = np.isin(table[0], (gk.SPHERE, gk.CYLINDER, gk.CAPSULE))
+        self.table = [*join[:5], *adjacency, np.concatenate([rmid, smid]), *join[5:]]
+        self.curved = np.isin(join[0], (gk.SPHERE, gk.CYLINDER, gk.CAPSULE))
         self.pair_ga = self.pair_a
         self.pair_gb = np.ascontiguousarray(np.where(self.pair_self, self.pair_b, E + self.pair_b))
         # coal, for what GJK leaves
